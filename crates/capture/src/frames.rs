@@ -1,0 +1,354 @@
+//! Streaming the frames of a capture: numbered PNGs in `frames/`, or `video.mp4` decoded by
+//! the `ffmpeg` command-line tool.
+//!
+//! Frames are yielded one at a time so memory stays flat in clip length. Frames the analysis
+//! does not want (see [`FrameSource::keep`]) are skipped without decoding where the format
+//! allows it.
+
+use crate::{meta::CaptureMeta, names, CaptureError, Frame, Pixels};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, Stdio};
+
+enum Backend {
+    Pngs(Vec<PathBuf>),
+    Video {
+        path: PathBuf,
+        child: Child,
+        stdout: ChildStdout,
+        frame_bytes: usize,
+    },
+}
+
+/// Which frames of the source to yield.
+type Keep = Box<dyn FnMut(usize) -> bool + Send>;
+
+/// An iterator over the frames of a capture, in order.
+pub struct FrameSource {
+    backend: Backend,
+    fps: f64,
+    width: u32,
+    height: u32,
+    next: usize,
+    keep: Keep,
+    failed: bool,
+}
+
+impl std::fmt::Debug for FrameSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameSource")
+            .field("next", &self.next)
+            .field("fps", &self.fps)
+            .finish()
+    }
+}
+
+/// The path of frame `index` in a capture folder.
+pub fn frame_path(dir: &Path, index: usize) -> PathBuf {
+    dir.join(names::FRAMES).join(format!("{index:06}.png"))
+}
+
+/// The path of the truth mask of frame `index` in a capture folder.
+pub fn mask_path(dir: &Path, index: usize) -> PathBuf {
+    dir.join(names::MASKS).join(format!("{index:06}.png"))
+}
+
+/// The numbered PNGs of `frames/`, checked to run 000000, 000001, ... without holes.
+pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, CaptureError> {
+    let folder = dir.join(names::FRAMES);
+    let mut found: Vec<(usize, PathBuf)> = Vec::new();
+    for entry in std::fs::read_dir(&folder).map_err(|e| CaptureError::io(&folder, e))? {
+        let entry = entry.map_err(|e| CaptureError::io(&folder, e))?;
+        let path = entry.path();
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let Some(stem) = name.strip_suffix(".png") else {
+            continue;
+        };
+        let idx: usize = stem.parse().map_err(|_| {
+            CaptureError::invalid(
+                &path,
+                None,
+                "frame files must be named by number, 000000.png, 000001.png, ...",
+            )
+        })?;
+        found.push((idx, path));
+    }
+    found.sort();
+    if found.is_empty() {
+        return Err(CaptureError::invalid(&folder, None, "holds no .png frames"));
+    }
+    for (expect, (idx, path)) in found.iter().enumerate() {
+        if *idx != expect {
+            return Err(CaptureError::invalid(
+                path,
+                None,
+                format!("frame {expect:06}.png is missing (frames must be numbered without holes)"),
+            ));
+        }
+    }
+    Ok(found.into_iter().map(|(_, p)| p).collect())
+}
+
+impl FrameSource {
+    /// Opens `frames/` or, when there is none, `video.mp4`.
+    pub fn open(dir: &Path, meta: &CaptureMeta) -> Result<Self, CaptureError> {
+        let (w, h) = (meta.camera.width, meta.camera.height);
+        let backend = if dir.join(names::FRAMES).is_dir() {
+            Backend::Pngs(list_frames(dir)?)
+        } else if dir.join(names::VIDEO).is_file() {
+            open_video(&dir.join(names::VIDEO), w, h)?
+        } else {
+            return Err(CaptureError::invalid(
+                dir,
+                None,
+                format!(
+                    "has neither a `{}/` folder nor `{}`",
+                    names::FRAMES,
+                    names::VIDEO
+                ),
+            ));
+        };
+        Ok(FrameSource {
+            backend,
+            fps: meta.fps,
+            width: w,
+            height: h,
+            next: 0,
+            keep: Box::new(|_| true),
+            failed: false,
+        })
+    }
+
+    /// Yields only the frames for which `keep(index)` is true (the analysis frame rate).
+    pub fn keep(mut self, keep: impl FnMut(usize) -> bool + Send + 'static) -> Self {
+        self.keep = Box::new(keep);
+        self
+    }
+
+    /// Number of frames, when known without decoding (a frames folder).
+    pub fn len_hint(&self) -> Option<usize> {
+        match &self.backend {
+            Backend::Pngs(p) => Some(p.len()),
+            Backend::Video { .. } => None,
+        }
+    }
+
+    fn check_size(&self, path: &Path, pixels: &Pixels) -> Result<(), CaptureError> {
+        let (w, h) = pixels.dimensions();
+        if (w, h) != (self.width, self.height) {
+            return Err(CaptureError::invalid(
+                path,
+                None,
+                format!(
+                    "frame is {w}x{h} but capture.json says the camera is {}x{}",
+                    self.width, self.height
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn next_frame(&mut self) -> Option<Result<Frame, CaptureError>> {
+        loop {
+            let index = self.next;
+            let wanted = match &self.backend {
+                Backend::Pngs(p) if index >= p.len() => return None,
+                _ => (self.keep)(index),
+            };
+            self.next += 1;
+            let t_s = index as f64 / self.fps;
+            match &mut self.backend {
+                Backend::Pngs(paths) => {
+                    if !wanted {
+                        continue;
+                    }
+                    let path = paths[index].clone();
+                    let img = match image::open(&path) {
+                        Ok(i) => i,
+                        Err(e) => {
+                            return Some(Err(CaptureError::invalid(
+                                &path,
+                                None,
+                                format!("cannot decode: {e}"),
+                            )))
+                        }
+                    };
+                    let pixels = Pixels::from_dynamic(img);
+                    if let Err(e) = self.check_size(&path, &pixels) {
+                        return Some(Err(e));
+                    }
+                    return Some(Ok(Frame::new(index, t_s, pixels)));
+                }
+                Backend::Video {
+                    path,
+                    stdout,
+                    frame_bytes,
+                    ..
+                } => {
+                    let mut buf = vec![0u8; *frame_bytes];
+                    match read_full(stdout, &mut buf) {
+                        Ok(false) => return None,
+                        Ok(true) => {}
+                        Err(e) => return Some(Err(CaptureError::io(path, e))),
+                    }
+                    if !wanted {
+                        continue;
+                    }
+                    let img = image::RgbImage::from_raw(self.width, self.height, buf)
+                        .expect("buffer sized to the frame");
+                    return Some(Ok(Frame::new(index, t_s, Pixels::Rgb8(img))));
+                }
+            }
+        }
+    }
+}
+
+impl Iterator for FrameSource {
+    type Item = Result<Frame, CaptureError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let item = self.next_frame();
+        if matches!(item, Some(Err(_))) {
+            self.failed = true;
+        }
+        item
+    }
+}
+
+impl Drop for FrameSource {
+    fn drop(&mut self) {
+        if let Backend::Video { child, .. } = &mut self.backend {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Fills `buf`; `Ok(false)` at a clean end of stream before any byte.
+fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<bool> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..])? {
+            0 if got == 0 => return Ok(false),
+            0 => {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::UnexpectedEof,
+                    "video ended in the middle of a frame",
+                ))
+            }
+            n => got += n,
+        }
+    }
+    Ok(true)
+}
+
+fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureError> {
+    // The ffmpeg CLI rather than linked libav: no build-time dependencies, and decoding is not
+    // the bottleneck (the frames are analysed at 10-15 fps).
+    let mut child = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-i"])
+        .arg(path)
+        .args([
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            &format!("{width}x{height}"),
+            "-",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| {
+            CaptureError::invalid(
+                path,
+                None,
+                format!("cannot start `ffmpeg` to decode the video ({e}); install ffmpeg or provide frames/ as PNGs"),
+            )
+        })?;
+    let stdout = child.stdout.take().expect("stdout was piped");
+    Ok(Backend::Video {
+        path: path.to_path_buf(),
+        child,
+        stdout,
+        frame_bytes: width as usize * height as usize * 3,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gallop_camera::{Distortion, Intrinsics};
+
+    fn write_capture(dir: &Path, n: usize) -> CaptureMeta {
+        let meta = CaptureMeta::new(
+            25.0,
+            Intrinsics::from_sensor(8, 4, 12.0, 5.86e-3, Distortion::default()),
+            None,
+        );
+        std::fs::create_dir_all(dir.join(names::FRAMES)).unwrap();
+        for i in 0..n {
+            image::GrayImage::from_pixel(8, 4, image::Luma([i as u8]))
+                .save(frame_path(dir, i))
+                .unwrap();
+        }
+        meta
+    }
+
+    #[test]
+    fn streams_pngs_with_times_and_skips() {
+        let dir = tempfile::tempdir().unwrap();
+        let meta = write_capture(dir.path(), 5);
+        let src = FrameSource::open(dir.path(), &meta).unwrap();
+        assert_eq!(src.len_hint(), Some(5));
+        let frames: Vec<Frame> = src.keep(|i| i % 2 == 0).map(|f| f.unwrap()).collect();
+        assert_eq!(
+            frames.iter().map(|f| f.index).collect::<Vec<_>>(),
+            vec![0, 2, 4]
+        );
+        assert!((frames[1].t_s - 0.08).abs() < 1e-12);
+        assert!((frames[2].luma().get_pixel(0, 0).0[0] - 4.0 / 255.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn missing_and_bad_frames_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let meta = write_capture(dir.path(), 3);
+        std::fs::remove_file(frame_path(dir.path(), 1)).unwrap();
+        let e = FrameSource::open(dir.path(), &meta).unwrap_err();
+        assert!(e.to_string().contains("000001.png"), "{e}");
+
+        let dir = tempfile::tempdir().unwrap();
+        let meta = write_capture(dir.path(), 2);
+        std::fs::write(frame_path(dir.path(), 1), b"not a png").unwrap();
+        let mut src = FrameSource::open(dir.path(), &meta).unwrap();
+        assert!(src.next().unwrap().is_ok());
+        let e = src.next().unwrap().unwrap_err();
+        assert!(e.to_string().contains("000001.png"), "{e}");
+        assert!(src.next().is_none(), "a source stops after an error");
+
+        let dir = tempfile::tempdir().unwrap();
+        let mut meta = write_capture(dir.path(), 1);
+        meta.camera.width = 9;
+        let e = FrameSource::open(dir.path(), &meta)
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap_err();
+        assert!(e.to_string().contains("8x4"), "{e}");
+    }
+
+    #[test]
+    fn no_frames_at_all_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let meta = write_capture(dir.path(), 0);
+        std::fs::remove_dir(dir.path().join(names::FRAMES)).unwrap();
+        let e = FrameSource::open(dir.path(), &meta).unwrap_err();
+        assert!(e.to_string().contains("video.mp4"), "{e}");
+    }
+}

@@ -1,0 +1,370 @@
+//! `sensors.csv`: the laser range and gimbal angles, each at its own rate.
+//!
+//! Header `t_s,range_m,pitch_deg,yaw_deg` (any column order; extra columns are ignored). A row
+//! may leave a cell empty when that sensor gave no reading at that time, so a 10 Hz laser and a
+//! 50 Hz gimbal share one file. Each column is interpolated on its own; times farther than
+//! [`Sensors::max_gap_s`] from a reading are flagged as gaps.
+
+use crate::CaptureError;
+use std::path::Path;
+
+/// The column names of `sensors.csv`.
+pub const COLUMNS: [&str; 4] = ["t_s", "range_m", "pitch_deg", "yaw_deg"];
+
+/// One sensor's samples, sorted by time.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SensorTrack {
+    /// Sample times, seconds from the first frame, strictly increasing.
+    pub t_s: Vec<f64>,
+    /// Sample values, in the unit of the track.
+    pub value: Vec<f64>,
+}
+
+impl SensorTrack {
+    /// Linear interpolation at `t_s`, clamped at the ends, with the distance to the nearest
+    /// sample (0 at a sample). `None` when the track is empty.
+    pub fn at(&self, t_s: f64) -> Option<(f64, f64)> {
+        let n = self.t_s.len();
+        if n == 0 {
+            return None;
+        }
+        let i = self.t_s.partition_point(|&t| t <= t_s);
+        Some(if i == 0 {
+            (self.value[0], self.t_s[0] - t_s)
+        } else if i == n {
+            (self.value[n - 1], t_s - self.t_s[n - 1])
+        } else {
+            let (t0, t1) = (self.t_s[i - 1], self.t_s[i]);
+            let w = (t_s - t0) / (t1 - t0);
+            (
+                self.value[i - 1] * (1.0 - w) + self.value[i] * w,
+                (t_s - t0).min(t1 - t_s),
+            )
+        })
+    }
+
+    /// Median interval between samples, seconds (`None` with fewer than two samples).
+    pub fn median_interval_s(&self) -> Option<f64> {
+        let mut d: Vec<f64> = self.t_s.windows(2).map(|w| w[1] - w[0]).collect();
+        if d.is_empty() {
+            return None;
+        }
+        d.sort_by(f64::total_cmp);
+        Some(d[d.len() / 2])
+    }
+
+    /// Sample standard deviation about a running mean of `half_window` samples each side: the
+    /// sensor's short-term noise, which the uncertainty estimate uses when no spec is given.
+    pub fn noise_std(&self, half_window: usize) -> Option<f64> {
+        let n = self.value.len();
+        if n < 2 * half_window + 2 {
+            return None;
+        }
+        let mut ss = 0.0;
+        let mut count = 0usize;
+        for i in half_window..n - half_window {
+            let w = &self.value[i - half_window..=i + half_window];
+            let others = (w.iter().sum::<f64>() - self.value[i]) / (w.len() - 1) as f64;
+            ss += (self.value[i] - others).powi(2);
+            count += 1;
+        }
+        // Var(x - mean of m others) = sigma^2 (1 + 1/m).
+        let m = (2 * half_window) as f64;
+        Some((ss / count as f64 / (1.0 + 1.0 / m)).sqrt())
+    }
+}
+
+/// The sensor state at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorReading {
+    /// Laser range along the optical axis to the aimed conductor, metres.
+    pub range_m: f64,
+    /// Gimbal pitch: elevation of the optical axis above horizontal, + up, radians.
+    pub pitch_rad: f64,
+    /// Gimbal yaw: azimuth of the optical axis, clockwise from above, in the gimbal's frame,
+    /// radians.
+    pub yaw_rad: f64,
+    /// The range was interpolated across a gap (or extrapolated) wider than the allowed gap.
+    pub range_gap: bool,
+    /// The angles were interpolated across a gap wider than the allowed gap.
+    pub angle_gap: bool,
+}
+
+/// One row to write: `None` leaves the cell empty.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorRow {
+    /// Time from the first frame, seconds.
+    pub t_s: f64,
+    /// Laser range, metres.
+    pub range_m: Option<f64>,
+    /// Gimbal pitch, degrees.
+    pub pitch_deg: Option<f64>,
+    /// Gimbal yaw, degrees.
+    pub yaw_deg: Option<f64>,
+}
+
+/// All of `sensors.csv`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Sensors {
+    /// Laser range, metres.
+    pub range_m: SensorTrack,
+    /// Gimbal pitch, degrees.
+    pub pitch_deg: SensorTrack,
+    /// Gimbal yaw, degrees.
+    pub yaw_deg: SensorTrack,
+}
+
+impl Sensors {
+    /// Reads and checks `sensors.csv`; every error names the file, the line and the column.
+    pub fn read(path: &Path) -> Result<Self, CaptureError> {
+        let text = std::fs::read_to_string(path).map_err(|e| CaptureError::io(path, e))?;
+        Self::parse(&text).map_err(|(line, msg)| CaptureError::invalid(path, line, msg))
+    }
+
+    /// Parses the text of `sensors.csv`; errors carry the 1-based line.
+    pub fn parse(text: &str) -> Result<Self, (Option<usize>, String)> {
+        let mut rdr = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .flexible(false)
+            .from_reader(text.as_bytes());
+        let header = rdr
+            .headers()
+            .map_err(|e| (Some(1), format!("cannot read the header: {e}")))?
+            .clone();
+        let mut col = [0usize; 4];
+        for (k, name) in COLUMNS.iter().enumerate() {
+            col[k] = header.iter().position(|h| h == *name).ok_or_else(|| {
+                (
+                    Some(1),
+                    format!(
+                        "missing column `{name}` (header is `{}`; expected `{}`)",
+                        header.iter().collect::<Vec<_>>().join(","),
+                        COLUMNS.join(",")
+                    ),
+                )
+            })?;
+        }
+        let mut s = Sensors::default();
+        let mut last_t = f64::NEG_INFINITY;
+        for rec in rdr.records() {
+            let rec = rec.map_err(|e| {
+                let line = e.position().map(|p| p.line() as usize);
+                (line, e.to_string())
+            })?;
+            let line = rec.position().map(|p| p.line() as usize);
+            let cell = |k: usize| -> Result<Option<f64>, (Option<usize>, String)> {
+                let raw = rec.get(col[k]).unwrap_or("");
+                if raw.is_empty() {
+                    return Ok(None);
+                }
+                match raw.parse::<f64>() {
+                    Ok(v) if v.is_finite() => Ok(Some(v)),
+                    _ => Err((
+                        line,
+                        format!("column `{}` holds `{raw}`, not a finite number", COLUMNS[k]),
+                    )),
+                }
+            };
+            let t = cell(0)?.ok_or((line, "column `t_s` is empty".to_string()))?;
+            if t <= last_t {
+                return Err((
+                    line,
+                    format!("t_s = {t} is not after the previous row's {last_t}: rows must be sorted by time"),
+                ));
+            }
+            last_t = t;
+            if let Some(r) = cell(1)? {
+                if r <= 0.0 {
+                    return Err((line, format!("range_m = {r} must be > 0")));
+                }
+                s.range_m.t_s.push(t);
+                s.range_m.value.push(r);
+            }
+            if let Some(p) = cell(2)? {
+                if p.abs() > 90.0 {
+                    return Err((line, format!("pitch_deg = {p} is outside -90..90 degrees")));
+                }
+                s.pitch_deg.t_s.push(t);
+                s.pitch_deg.value.push(p);
+            }
+            if let Some(y) = cell(3)? {
+                s.yaw_deg.t_s.push(t);
+                s.yaw_deg.value.push(y);
+            }
+        }
+        for (name, track) in [
+            ("range_m", &s.range_m),
+            ("pitch_deg", &s.pitch_deg),
+            ("yaw_deg", &s.yaw_deg),
+        ] {
+            if track.t_s.is_empty() {
+                return Err((None, format!("column `{name}` has no readings")));
+            }
+        }
+        Ok(s)
+    }
+
+    /// Writes `sensors.csv` from rows sorted by time.
+    pub fn write(path: &Path, rows: &[SensorRow]) -> Result<(), CaptureError> {
+        use std::fmt::Write;
+        let mut out = COLUMNS.join(",");
+        out.push('\n');
+        let f = |v: Option<f64>| v.map(|x| format!("{x}")).unwrap_or_default();
+        for r in rows {
+            writeln!(
+                out,
+                "{},{},{},{}",
+                r.t_s,
+                f(r.range_m),
+                f(r.pitch_deg),
+                f(r.yaw_deg)
+            )
+            .expect("writing to a String");
+        }
+        std::fs::write(path, out).map_err(|e| CaptureError::io(path, e))
+    }
+
+    /// The widest gap a reading may be interpolated across before it is flagged: three median
+    /// sample intervals, but at least 0.3 s (so one dropped 10 Hz laser reading is not a gap).
+    pub fn max_gap_s(track: &SensorTrack) -> f64 {
+        track
+            .median_interval_s()
+            .map(|d| (3.0 * d).max(0.3))
+            .unwrap_or(0.3)
+    }
+
+    /// The interpolated sensor state at `t_s`.
+    pub fn at(&self, t_s: f64) -> SensorReading {
+        let flag = |track: &SensorTrack| -> (f64, bool) {
+            let (v, dist) = track.at(t_s).expect("checked non-empty when read");
+            // `dist` is the distance to the nearest sample; a gap of width g leaves g/2.
+            (v, dist > Self::max_gap_s(track) / 2.0)
+        };
+        let (range_m, range_gap) = flag(&self.range_m);
+        let (pitch, pg) = flag(&self.pitch_deg);
+        let (yaw, yg) = flag(&self.yaw_deg);
+        SensorReading {
+            range_m,
+            pitch_rad: pitch.to_radians(),
+            yaw_rad: yaw.to_radians(),
+            range_gap,
+            angle_gap: pg || yg,
+        }
+    }
+
+    /// Time ranges `[start, end]` where a track has no reading for longer than its allowed gap.
+    pub fn gaps(track: &SensorTrack) -> Vec<(f64, f64)> {
+        let g = Self::max_gap_s(track);
+        track
+            .t_s
+            .windows(2)
+            .filter(|w| w[1] - w[0] > g)
+            .map(|w| (w[0], w[1]))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interpolates_each_column_on_its_own() {
+        let s = Sensors::parse(
+            "t_s,range_m,pitch_deg,yaw_deg\n0,100,30,10\n0.05,,30.5,10\n0.1,102,31,10\n",
+        )
+        .unwrap();
+        let r = s.at(0.05);
+        assert!((r.range_m - 101.0).abs() < 1e-12);
+        assert!((r.pitch_rad - 30.5f64.to_radians()).abs() < 1e-12);
+        assert!(!r.range_gap && !r.angle_gap);
+    }
+
+    #[test]
+    fn flags_gaps() {
+        let mut text = String::from("t_s,range_m,pitch_deg,yaw_deg\n");
+        for i in 0..50 {
+            let t = i as f64 * 0.1;
+            if (20..35).contains(&i) {
+                text += &format!("{t},,30,0\n");
+            } else {
+                text += &format!("{t},100,30,0\n");
+            }
+        }
+        let s = Sensors::parse(&text).unwrap();
+        assert!(s.at(2.7).range_gap);
+        assert!(!s.at(2.7).angle_gap);
+        assert!(!s.at(1.0).range_gap);
+        assert!(s.at(30.0).range_gap, "far past the last reading");
+        assert_eq!(Sensors::gaps(&s.range_m).len(), 1);
+    }
+
+    #[test]
+    fn errors_name_line_and_column() {
+        let cases = [
+            ("t_s,range_m,pitch_deg\n0,1,2\n", "yaw_deg"),
+            (
+                "t_s,range_m,pitch_deg,yaw_deg\n0,100,30,0\n0.1,NaN,30,0\n",
+                "range_m",
+            ),
+            (
+                "t_s,range_m,pitch_deg,yaw_deg\n0,100,30,0\n-1,100,30,0\n",
+                "sorted",
+            ),
+            ("t_s,range_m,pitch_deg,yaw_deg\n0,-5,30,0\n", "range_m = -5"),
+            ("t_s,range_m,pitch_deg,yaw_deg\n0,5,95,0\n", "pitch_deg"),
+            ("t_s,range_m,pitch_deg,yaw_deg\n0,5,30\n", ""),
+            (
+                "t_s,range_m,pitch_deg,yaw_deg\n0,,30,0\n",
+                "range_m` has no readings",
+            ),
+        ];
+        for (text, needle) in cases {
+            let (line, msg) = Sensors::parse(text).unwrap_err();
+            assert!(msg.contains(needle), "{text:?}: {msg}");
+            if needle == "range_m" || needle == "sorted" {
+                assert_eq!(line, Some(3), "{msg}");
+            }
+        }
+    }
+
+    #[test]
+    fn write_read_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("sensors.csv");
+        let rows = [
+            SensorRow {
+                t_s: 0.0,
+                range_m: Some(120.25),
+                pitch_deg: Some(30.0),
+                yaw_deg: Some(-4.5),
+            },
+            SensorRow {
+                t_s: 0.04,
+                range_m: None,
+                pitch_deg: Some(30.0001),
+                yaw_deg: Some(-4.5),
+            },
+        ];
+        Sensors::write(&p, &rows).unwrap();
+        let s = Sensors::read(&p).unwrap();
+        assert_eq!(s.range_m.value, vec![120.25]);
+        assert_eq!(s.pitch_deg.t_s, vec![0.0, 0.04]);
+        let e = Sensors::read(&dir.path().join("nope.csv")).unwrap_err();
+        assert!(e.to_string().contains("nope.csv"));
+    }
+
+    #[test]
+    fn noise_std_recovers_white_noise() {
+        // Deterministic pseudo-noise: a fixed sequence with known spread.
+        let vals: Vec<f64> = (0..2000)
+            .map(|i| 100.0 + if i % 2 == 0 { 0.3 } else { -0.3 })
+            .collect();
+        let t = SensorTrack {
+            t_s: (0..2000).map(|i| i as f64 * 0.1).collect(),
+            value: vals,
+        };
+        let s = t.noise_std(5).unwrap();
+        assert!(s > 0.25 && s < 0.4, "{s}");
+    }
+}

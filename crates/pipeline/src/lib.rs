@@ -1,0 +1,1 @@
+//! The streaming core: frame source -> segmenter -> contours -> geometry -> signal -> sink

@@ -1,0 +1,1 @@
+//! Sinks: report.json, displacement.csv, plots and overlays

@@ -1,0 +1,122 @@
+//! Stage 2 of the pipeline: masks are made here.
+//!
+//! A [`Segmenter`] tracks **one** object (one conductor) through a video, as the paper runs one
+//! SAM2 tracking instance per conductor (§3.4.2), each with its own memory. It is initialised
+//! on a frame with point prompts (the output of line-centre adsorption, plus any negative
+//! taps), then asked for a mask on every analysed frame. Backends are swappable: the
+//! weight-free line tracker of this crate is the default, SAM2 (crate `gallop-sam2`) another.
+//! A [`SegmenterFactory`] makes one instance per conductor; a backend whose per-frame work is
+//! shared by all objects (SAM2's image encoder) shares it behind the factory, so that
+//! per-object instances stay independent in their memory but do not repeat that work.
+//!
+//! Occlusion and crossing correction runs after any backend, on all conductors' masks of a
+//! frame together (module `occlusion`, the paper's `HoughCorrection`).
+
+use gallop_capture::Frame;
+use image::GrayImage;
+
+/// A point prompt in image pixels (sub-pixel, pixel-centre convention).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointPrompt {
+    /// Horizontal pixel coordinate.
+    pub u_px: f64,
+    /// Vertical pixel coordinate (down).
+    pub v_px: f64,
+    /// `true` for a positive point (on the object), `false` for a negative one.
+    pub positive: bool,
+}
+
+/// What a backend says about one object on one frame.
+#[derive(Debug, Clone)]
+pub struct SegmentOutput {
+    /// Binary mask of the object at frame resolution: 255 inside, 0 outside.
+    pub mask: GrayImage,
+    /// Confidence in the mask, 0..1 (SAM2: the predicted IoU; line tracker: its fit quality).
+    pub confidence: f32,
+    /// Whether the backend believes the object is visible in this frame at all (SAM2: object
+    /// score > 0). A lost conductor has `present == false` and its mask is not to be used.
+    pub present: bool,
+}
+
+impl SegmentOutput {
+    /// An empty output for an object that is not visible.
+    pub fn absent(width: u32, height: u32) -> Self {
+        SegmentOutput {
+            mask: GrayImage::new(width, height),
+            confidence: 0.0,
+            present: false,
+        }
+    }
+
+    /// Number of mask pixels.
+    pub fn area_px(&self) -> usize {
+        self.mask.as_raw().iter().filter(|&&v| v != 0).count()
+    }
+}
+
+/// Why a backend could not produce a mask.
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    /// The prompts were unusable (none positive, outside the image, ...).
+    #[error("bad prompt: {0}")]
+    BadPrompt(String),
+    /// `track` or `correct` was called before `init`.
+    #[error("the tracker was not initialised with a prompt")]
+    NotInitialised,
+    /// The frame does not match the one the tracker was initialised on (size).
+    #[error("frame {index} is {got_w}x{got_h}, the tracker was initialised on {want_w}x{want_h}")]
+    FrameSize {
+        /// Frame index.
+        index: usize,
+        /// Frame width.
+        got_w: u32,
+        /// Frame height.
+        got_h: u32,
+        /// Expected width.
+        want_w: u32,
+        /// Expected height.
+        want_h: u32,
+    },
+    /// The backend itself failed (model error, device error, ...).
+    #[error("{backend}: {message}")]
+    Backend {
+        /// Backend name.
+        backend: &'static str,
+        /// What failed.
+        message: String,
+    },
+}
+
+/// A video-segmentation backend tracking one object.
+pub trait Segmenter: Send {
+    /// The backend's short name, as in `--segmenter` (`line`, `sam2`).
+    fn name(&self) -> &'static str;
+
+    /// Starts tracking on `frame` from point prompts (at least one positive). This frame is
+    /// the global anchor of the tracker's memory.
+    fn init(
+        &mut self,
+        frame: &Frame,
+        prompts: &[PointPrompt],
+    ) -> Result<SegmentOutput, SegmentError>;
+
+    /// Adds correction prompts on a later frame (it becomes a conditioning frame) and returns
+    /// the corrected mask for that frame.
+    fn correct(
+        &mut self,
+        frame: &Frame,
+        prompts: &[PointPrompt],
+    ) -> Result<SegmentOutput, SegmentError>;
+
+    /// Segments the next analysed frame from memory.
+    fn track(&mut self, frame: &Frame) -> Result<SegmentOutput, SegmentError>;
+}
+
+/// Makes one [`Segmenter`] per tracked object.
+pub trait SegmenterFactory {
+    /// The backend's short name.
+    fn name(&self) -> &'static str;
+
+    /// A fresh tracker for object `object_id` (0-based, in click order).
+    fn create(&self, object_id: usize) -> Result<Box<dyn Segmenter>, SegmentError>;
+}

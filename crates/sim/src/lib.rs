@@ -1,0 +1,1 @@
+//! Ground-truth galloping simulator: catenary physics, galloping modes, camera, sensors, renderer, presets
