@@ -1,19 +1,49 @@
-//! `gallop`: the command line. It only parses arguments and wires the crates together.
+//! `gallop`: the command line. It only parses arguments and wires the crates together; every
+//! subcommand lives in its own module under `cmd/`.
+
+mod cmd;
 
 use clap::{Parser, Subcommand};
 
 /// Measures the galloping of overhead power lines from video.
 #[derive(Parser)]
-#[command(name = "gallop", version, about)]
+#[command(name = "gallop", version, about, long_about = None)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Write a simulated capture with exact ground truth.
+    Simulate(cmd::simulate::Args),
+    /// Measure amplitude, frequency and spacing from a capture, starting from taps on frame 0.
+    Measure(cmd::measure::Args),
+    /// Score tracking and measurement against simulator truth.
+    Eval(cmd::eval::Args),
+    /// Simulate a built-in scene, tap its conductors, measure, and compare with the truth.
+    Demo(cmd::demo::Args),
+    /// Benchmarks that print tables (speed, accuracy).
+    Bench(cmd::bench::Args),
+    /// SAM2 tools (reference runs for parity checks).
+    Sam2(cmd::sam2::Args),
+}
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    match cli.command {}
+    let result = match cli.command {
+        Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Measure(a) => cmd::measure::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
+        Command::Sam2(a) => cmd::sam2::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }
