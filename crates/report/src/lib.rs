@@ -4,6 +4,7 @@
 //! Plotting goes through [`plot`], which embeds its own font (DejaVu Sans) so charts render on
 //! a machine without fontconfig or system fonts.
 
+pub mod overlay;
 pub mod plot;
 
 /// Why a report file could not be written.
