@@ -29,8 +29,8 @@ pub fn draw(frame: &RgbImage, items: &[OverlayItem<'_>]) -> RgbImage {
             if mask.dimensions() == out.dimensions() {
                 for (m, px) in mask.pixels().zip(out.pixels_mut()) {
                     if m.0[0] != 0 {
-                        for c in 0..3 {
-                            px.0[c] = ((px.0[c] as u16 + 2 * color[c] as u16) / 3) as u8;
+                        for (v, c) in px.0.iter_mut().zip(color) {
+                            *v = ((*v as u16 + 2 * c as u16) / 3) as u8;
                         }
                     }
                 }
