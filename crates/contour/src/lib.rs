@@ -1,1 +1,629 @@
-//! Stage 3: masks become fitted conductor centrelines (grouped polynomial fits, Z-score rejection, 200 resampled points)
+//! Stage 3: masks become fitted conductor centrelines (paper §3.5).
+//!
+//! A segmentation backend hands over a binary mask per conductor and frame; its edges carry
+//! burrs, holes and stray blobs, and a few pixels of error there become centimetres of fake
+//! galloping after mapping. [`fit_centreline`] turns a mask into a [`Centreline`]: 200 points
+//! ordered along the image x axis, in distorted pixel coordinates (geometry undistorts them).
+//! The paper's three-level scheme, "local grouping -> anomaly elimination -> global
+//! optimisation", is followed step by step:
+//!
+//! 1. **clean-up**: connected components (8-connected, on column runs: [`columns`]) smaller
+//!    than a floor are dropped; gaps of a pixel or two across the conductor are closed;
+//! 2. **skeleton points**: one point per column run, at the run's centre or, when the frame's
+//!    luma is given, at the intensity-weighted centre of the conductor's cross-section
+//!    ([`subpixel`]), which takes static jitter from ~0.3 px (mask quantisation) to a few
+//!    hundredths;
+//! 3. **local grouping**: K equal sub-intervals along u, each fitted with a low-order
+//!    polynomial, points off their group's fit by more than z robust sigmas dropped;
+//! 4. **Z-score rejection**: the groups' fit residual, curvature and offset from a robust
+//!    global fit are Z-scored across groups; a group with |z| > threshold on any is removed;
+//! 5. **global fit** of the remaining points ([`fit::CurveModel`]: a penalised cubic spline by
+//!    default, the paper's high-order polynomial as an option), a last point-level rejection
+//!    against it, and 200 points resampled uniformly in u over the supported range.
+//!
+//! Z-scores are robust by default (median and 1.4826 x MAD instead of mean and standard
+//! deviation): with K = 10 groups the classic score of a single outlier can never exceed
+//! (K - 1)/sqrt(K) = 2.85, so the paper's |z| > 3 rule could not fire at all; the robust score
+//! is not diluted by the outlier itself. [`ZScore::Classic`] keeps the paper's form for the
+//! ablation.
+//!
+//! Every setting is in [`ContourConfig`], whose defaults are the paper's (K = 12 within its
+//! 10-20, |z| > 3, quadratic local fits, 200 points).
+
+pub mod columns;
+pub mod fit;
+pub mod subpixel;
+
+use columns::MaskColumns;
+use fit::{median_in_place, robust_sigma, Curve, CurveModel};
+use gallop_capture::LumaImage;
+use image::GrayImage;
+
+/// How group statistics are turned into Z-scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ZScore {
+    /// (x - median) / (1.4826 MAD): not diluted by the outliers it looks for.
+    Robust,
+    /// (x - mean) / std, as the paper writes it.
+    Classic,
+}
+
+/// Settings of the contour stage; [`Default`] gives the paper's values.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct ContourConfig {
+    /// K: number of equal sub-intervals along u for the local fits (paper: 10-20).
+    pub groups: usize,
+    /// Degree of each group's local least-squares polynomial.
+    pub local_order: usize,
+    /// Whether groups and points are rejected by Z-score at all (ablation switch).
+    pub z_rejection: bool,
+    /// The |z| above which a group (or a point) is rejected (paper: 3).
+    pub z_threshold: f64,
+    /// Robust or classic Z-scores.
+    pub z_score: ZScore,
+    /// The global smooth fit.
+    pub global: CurveModel,
+    /// Number of resampled output points (paper: 200).
+    pub points: usize,
+    /// Components smaller than this many pixels are dropped.
+    pub min_component_px: usize,
+    /// Components smaller than this fraction of the largest are dropped.
+    pub min_component_frac: f64,
+    /// Gaps up to this many rows inside a column are closed.
+    pub close_gap_px: u32,
+    /// Intensity-weighted sub-pixel centre across the conductor (needs the luma plane).
+    pub subpixel: bool,
+    /// Fewer supported columns than this: no centreline.
+    pub min_columns: usize,
+    /// A final RMS residual above this (px) means the mask is not one smooth conductor.
+    pub max_residual_px: f64,
+}
+
+impl Default for ContourConfig {
+    fn default() -> Self {
+        ContourConfig {
+            groups: 12,
+            local_order: 2,
+            z_rejection: true,
+            z_threshold: 3.0,
+            z_score: ZScore::Robust,
+            global: CurveModel::Spline {
+                intervals: 12,
+                smoothing: 1e-3,
+            },
+            points: 200,
+            min_component_px: 6,
+            min_component_frac: 0.02,
+            close_gap_px: 2,
+            subpixel: true,
+            min_columns: 20,
+            max_residual_px: 3.0,
+        }
+    }
+}
+
+impl ContourConfig {
+    /// Checks the settings, naming the field at fault.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(2..=200).contains(&self.groups) {
+            return Err(format!(
+                "contour.groups = {} (must be 2..=200)",
+                self.groups
+            ));
+        }
+        if self.local_order > 4 {
+            return Err(format!(
+                "contour.local_order = {} (must be 0..=4)",
+                self.local_order
+            ));
+        }
+        if !(self.z_threshold.is_finite() && self.z_threshold > 0.0) {
+            return Err(format!(
+                "contour.z_threshold = {} (must be > 0)",
+                self.z_threshold
+            ));
+        }
+        if self.points < 2 {
+            return Err(format!("contour.points = {} (must be >= 2)", self.points));
+        }
+        match self.global {
+            CurveModel::Polynomial { order } if order > 20 => {
+                return Err(format!(
+                    "contour.global polynomial order = {order} (must be <= 20)"
+                ))
+            }
+            CurveModel::Spline {
+                intervals,
+                smoothing,
+            } if intervals == 0 || intervals > 60 || smoothing.is_nan() || smoothing < 0.0 => {
+                return Err(format!(
+                    "contour.global spline intervals = {intervals}, smoothing = {smoothing} \
+                     (intervals 1..=60, smoothing >= 0)"
+                ))
+            }
+            _ => {}
+        }
+        if self.max_residual_px.is_nan() || self.max_residual_px <= 0.0 {
+            return Err(format!(
+                "contour.max_residual_px = {} (must be > 0)",
+                self.max_residual_px
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A fitted conductor centreline on one frame.
+#[derive(Debug, Clone)]
+pub struct Centreline {
+    /// The resampled points `[u_px, v_px]` (distorted pixel coordinates, as imaged), uniform in
+    /// u over the supported range, ordered by increasing u.
+    pub points_px: Vec<[f64; 2]>,
+    /// RMS distance (px, along v) of the kept skeleton points from the global fit.
+    pub residual_px: f64,
+    /// First and last supported column.
+    pub u_range_px: [f64; 2],
+    /// Columns with a kept skeleton point.
+    pub support_columns: usize,
+    /// `support_columns` over the number of columns in `u_range_px` (1 = no gaps).
+    pub coverage: f64,
+    /// Groups removed by the Z-score test.
+    pub groups_rejected: usize,
+    /// Skeleton points removed (group and point rejection together).
+    pub points_rejected: usize,
+    /// Median vertical extent of the mask across the conductor, px.
+    pub width_px: f64,
+    /// The global curve, for evaluation between the resampled points.
+    pub curve: Curve,
+}
+
+impl Centreline {
+    /// The centreline's v at column `u`, if `u` lies in the supported range.
+    pub fn v_at(&self, u_px: f64) -> Option<f64> {
+        let [a, b] = self.u_range_px;
+        (u_px >= a - 0.5 && u_px <= b + 0.5).then(|| self.curve.eval(u_px))
+    }
+
+    /// Mean absolute vertical distance (px) to another polyline ordered by u, over the columns
+    /// both cover; `None` when they do not overlap.
+    pub fn mean_distance_px(&self, other: &[[f64; 2]]) -> Option<f64> {
+        let mut sum = 0.0;
+        let mut n = 0usize;
+        for p in other {
+            if let Some(v) = self.v_at(p[0]) {
+                sum += (v - p[1]).abs();
+                n += 1;
+            }
+        }
+        (n > 0).then(|| sum / n as f64)
+    }
+}
+
+/// Why a mask gave no centreline.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ContourFailure {
+    /// The mask has no pixels.
+    #[error("the mask is empty")]
+    EmptyMask,
+    /// Too little of the conductor is covered.
+    #[error("only {columns} columns hold the conductor (need {needed})")]
+    TooFewColumns {
+        /// Supported columns.
+        columns: usize,
+        /// The configured minimum.
+        needed: usize,
+    },
+    /// The least-squares system was singular.
+    #[error("the centreline fit failed (degenerate points)")]
+    FitFailed,
+    /// The points are not one smooth curve.
+    #[error("residual {residual_px:.2} px exceeds the limit {limit_px:.2} px")]
+    ResidualTooLarge {
+        /// RMS residual.
+        residual_px: f64,
+        /// The configured limit.
+        limit_px: f64,
+    },
+    /// The configuration is invalid.
+    #[error("invalid contour settings: {0}")]
+    Config(String),
+}
+
+/// A skeleton point: column, centre row, and the run's length.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    u: f64,
+    v: f64,
+    len: f64,
+}
+
+/// The centreline of `mask`, or `None` when the mask is not usable (see [`fit`] for why).
+/// `luma` is the frame's luma plane (`Frame::luma()`), used for the sub-pixel centre.
+pub fn fit_centreline(
+    mask: &GrayImage,
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Option<Centreline> {
+    fit(mask, luma, cfg).ok()
+}
+
+/// The centreline of `mask`, or the reason there is none.
+pub fn fit(
+    mask: &GrayImage,
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Result<Centreline, ContourFailure> {
+    let cols = MaskColumns::from_mask(mask);
+    fit_columns(cols, luma, cfg)
+}
+
+/// As [`fit`], for a mask already split into column runs (the occlusion stage has them).
+pub fn fit_columns(
+    mut cols: MaskColumns,
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Result<Centreline, ContourFailure> {
+    cfg.validate().map_err(ContourFailure::Config)?;
+    if cols.n_runs() == 0 {
+        return Err(ContourFailure::EmptyMask);
+    }
+    cols.close_vertical(cfg.close_gap_px);
+    cols.remove_small_components(cfg.min_component_px, cfg.min_component_frac);
+
+    // Skeleton points, one per run.
+    let polarity = match (cfg.subpixel, luma) {
+        (true, Some(l)) => subpixel::polarity(&cols, l),
+        _ => None,
+    };
+    let mut pts: Vec<Point> = Vec::with_capacity(cols.n_runs());
+    for u in 0..cols.width() {
+        for r in cols.column(u) {
+            let v = match (polarity, luma) {
+                (Some(sign), Some(l)) => subpixel::centre(l, u, *r, sign),
+                _ => r.mid(),
+            };
+            pts.push(Point {
+                u: u as f64,
+                v,
+                len: r.len() as f64,
+            });
+        }
+    }
+    let columns = count_columns(&pts);
+    if columns < cfg.min_columns {
+        return Err(ContourFailure::TooFewColumns {
+            columns,
+            needed: cfg.min_columns,
+        });
+    }
+    let u_lo = pts.first().map(|p| p.u).unwrap_or(0.0);
+    let u_hi = pts.last().map(|p| p.u).unwrap_or(0.0);
+    let range = [u_lo, u_hi.max(u_lo + 1.0)];
+
+    // Below this scatter a point is never an outlier: mask centres are quantised to half a
+    // pixel (a uniform error of sd 0.29 px); sub-pixel centres are good to a few hundredths.
+    let sigma_floor = if polarity.is_some() { 0.1 } else { 0.3 };
+    let n_all = pts.len();
+    let mut groups_rejected = 0;
+    if cfg.z_rejection {
+        groups_rejected = reject_groups(&mut pts, range, sigma_floor, cfg);
+    }
+    let (u, v): (Vec<f64>, Vec<f64>) = pts.iter().map(|p| (p.u, p.v)).unzip();
+    let (curve, keep) = if cfg.z_rejection {
+        cfg.global
+            .fit_robust(&u, &v, range, cfg.z_threshold, sigma_floor, 8)
+            .ok_or(ContourFailure::FitFailed)?
+    } else {
+        let w = vec![1.0; u.len()];
+        let c = cfg
+            .global
+            .fit(&u, &v, &w, range)
+            .ok_or(ContourFailure::FitFailed)?;
+        (c, vec![true; u.len()])
+    };
+    let kept: Vec<Point> = pts
+        .iter()
+        .zip(&keep)
+        .filter(|(_, &k)| k)
+        .map(|(p, _)| *p)
+        .collect();
+    let support_columns = count_columns(&kept);
+    if support_columns < cfg.min_columns {
+        return Err(ContourFailure::TooFewColumns {
+            columns: support_columns,
+            needed: cfg.min_columns,
+        });
+    }
+    let ss: f64 = kept.iter().map(|p| (p.v - curve.eval(p.u)).powi(2)).sum();
+    let residual_px = (ss / kept.len() as f64).sqrt();
+    if residual_px > cfg.max_residual_px {
+        return Err(ContourFailure::ResidualTooLarge {
+            residual_px,
+            limit_px: cfg.max_residual_px,
+        });
+    }
+    let a = kept.first().map(|p| p.u).unwrap_or(u_lo);
+    let b = kept.last().map(|p| p.u).unwrap_or(u_hi);
+    let n_out = cfg.points;
+    let points_px = (0..n_out)
+        .map(|i| {
+            let uu = a + (b - a) * i as f64 / (n_out - 1) as f64;
+            [uu, curve.eval(uu)]
+        })
+        .collect();
+    let mut lens: Vec<f64> = kept.iter().map(|p| p.len).collect();
+    let width_px = median_in_place(&mut lens);
+    Ok(Centreline {
+        points_px,
+        residual_px,
+        u_range_px: [a, b],
+        support_columns,
+        coverage: support_columns as f64 / (b - a + 1.0),
+        groups_rejected,
+        points_rejected: n_all - kept.len(),
+        width_px,
+        curve,
+    })
+}
+
+fn count_columns(pts: &[Point]) -> usize {
+    let mut n = 0;
+    let mut last = f64::NAN;
+    for p in pts {
+        if p.u != last {
+            n += 1;
+            last = p.u;
+        }
+    }
+    n
+}
+
+/// Local fits per group, point rejection inside each group, then Z-score rejection of whole
+/// groups on residual, curvature and offset from a robust global fit. Returns the number of
+/// groups removed; `pts` keeps the survivors.
+fn reject_groups(
+    pts: &mut Vec<Point>,
+    range: [f64; 2],
+    sigma_floor: f64,
+    cfg: &ContourConfig,
+) -> usize {
+    let k = cfg.groups;
+    let [a, b] = range;
+    let width = (b - a + 1.0) / k as f64;
+    let group_of = |u: f64| (((u - a) / width).floor().max(0.0) as usize).min(k - 1);
+    let local = CurveModel::Polynomial {
+        order: cfg.local_order,
+    };
+    // The robust global reference for the offset index.
+    let (u_all, v_all): (Vec<f64>, Vec<f64>) = pts.iter().map(|p| (p.u, p.v)).unzip();
+    let reference = cfg
+        .global
+        .fit_robust(&u_all, &v_all, range, cfg.z_threshold, sigma_floor, 8)
+        .map(|(c, _)| c);
+
+    #[derive(Clone, Copy)]
+    struct Stat {
+        resid: f64,
+        curv: f64,
+        offset: f64,
+    }
+    let mut keep_pt = vec![true; pts.len()];
+    let mut stats: Vec<Option<Stat>> = vec![None; k];
+    let mut start = 0;
+    while start < pts.len() {
+        let g = group_of(pts[start].u);
+        let mut end = start;
+        while end < pts.len() && group_of(pts[end].u) == g {
+            end += 1;
+        }
+        let slice = &pts[start..end];
+        if slice.len() >= cfg.local_order + 4 {
+            let u: Vec<f64> = slice.iter().map(|p| p.u).collect();
+            let v: Vec<f64> = slice.iter().map(|p| p.v).collect();
+            let lo = u[0];
+            let hi = u[u.len() - 1].max(lo + 1.0);
+            if let Some((c, inl)) =
+                local.fit_robust(&u, &v, [lo, hi], cfg.z_threshold, sigma_floor, 4)
+            {
+                let mut ss = 0.0;
+                let mut n = 0;
+                for (i, &ok) in inl.iter().enumerate() {
+                    keep_pt[start + i] = ok;
+                    if ok {
+                        ss += (v[i] - c.eval(u[i])).powi(2);
+                        n += 1;
+                    }
+                }
+                let mid = 0.5 * (lo + hi);
+                let offset = match &reference {
+                    Some(r) => {
+                        let mut d: Vec<f64> = u.iter().map(|&x| c.eval(x) - r.eval(x)).collect();
+                        median_in_place(&mut d).abs()
+                    }
+                    None => 0.0,
+                };
+                stats[g] = Some(Stat {
+                    resid: (ss / n.max(1) as f64).sqrt(),
+                    curv: c.curvature(mid),
+                    offset,
+                });
+            }
+        }
+        start = end;
+    }
+    // Z-scores across the groups that have statistics. Floors keep a perfect mask (MAD = 0)
+    // from turning noise-level differences into huge scores.
+    let valid: Vec<(usize, Stat)> = stats
+        .iter()
+        .enumerate()
+        .filter_map(|(g, s)| s.map(|s| (g, s)))
+        .collect();
+    let mut bad = vec![false; k];
+    if valid.len() >= 3 {
+        let score = |xs: Vec<f64>, floor: f64| -> Vec<f64> {
+            let (centre, spread) = match cfg.z_score {
+                ZScore::Robust => {
+                    let mut c = xs.clone();
+                    (median_in_place(&mut c), robust_sigma(&xs))
+                }
+                ZScore::Classic => {
+                    let n = xs.len() as f64;
+                    let m = xs.iter().sum::<f64>() / n;
+                    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+                    (m, var.sqrt())
+                }
+            };
+            let s = spread.max(floor);
+            xs.iter().map(|x| (x - centre) / s).collect()
+        };
+        let zr = score(valid.iter().map(|(_, s)| s.resid).collect(), 0.1);
+        let zc = score(valid.iter().map(|(_, s)| s.curv).collect(), 2e-4);
+        let zo = score(valid.iter().map(|(_, s)| s.offset).collect(), 0.3);
+        for (i, (g, _)) in valid.iter().enumerate() {
+            // A low residual or offset is good news; only the high side is an anomaly.
+            if zr[i] > cfg.z_threshold || zc[i].abs() > cfg.z_threshold || zo[i] > cfg.z_threshold {
+                bad[*g] = true;
+            }
+        }
+    }
+    let mut i = 0;
+    pts.retain(|p| {
+        let ok = keep_pt[i] && !bad[group_of(p.u)];
+        i += 1;
+        ok
+    });
+    bad.iter().filter(|&&x| x).count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Luma;
+
+    /// A mask of the band |v - f(u)| <= half_px over the columns in `cols`.
+    fn band(
+        w: u32,
+        h: u32,
+        f: impl Fn(f64) -> f64,
+        half_px: f64,
+        cols: std::ops::Range<u32>,
+    ) -> GrayImage {
+        let mut m = GrayImage::new(w, h);
+        for u in cols {
+            let c = f(u as f64);
+            for v in 0..h {
+                if (v as f64 - c).abs() <= half_px {
+                    m.put_pixel(u, v, Luma([255]));
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn clean_band_gives_its_centre() {
+        let f = |u: f64| 100.0 + 0.05 * u + 3e-4 * (u - 200.0).powi(2) / 4.0;
+        let m = band(400, 200, f, 1.6, 0..400);
+        let c = fit_centreline(&m, None, &ContourConfig::default()).unwrap();
+        assert_eq!(c.points_px.len(), 200);
+        assert!(c.points_px.windows(2).all(|p| p[1][0] > p[0][0]));
+        // Mask quantisation alone: centres are within half a pixel.
+        for p in &c.points_px {
+            assert!((p[1] - f(p[0])).abs() < 0.5, "{p:?} vs {}", f(p[0]));
+        }
+        assert_eq!(c.groups_rejected, 0);
+        assert!((c.coverage - 1.0).abs() < 1e-9);
+        assert!(c.residual_px < 0.5);
+        assert_eq!(c.width_px, 3.0);
+    }
+
+    #[test]
+    fn an_attached_branch_is_rejected_and_a_speck_removed() {
+        let f = |u: f64| 80.0 + 0.02 * u;
+        let mut m = band(600, 160, f, 1.0, 0..600);
+        // A branch leaving the conductor between columns 300 and 340.
+        for u in 300..340u32 {
+            let v = (f(u as f64) + 3.0 + 0.6 * (u - 300) as f64).round() as u32;
+            for dv in 0..2 {
+                m.put_pixel(u, v + dv, Luma([255]));
+            }
+        }
+        m.put_pixel(100, 150, Luma([255]));
+        let c = fit_centreline(&m, None, &ContourConfig::default()).unwrap();
+        for p in &c.points_px {
+            assert!((p[1] - f(p[0])).abs() < 0.6, "{p:?}");
+        }
+        assert!(c.points_rejected >= 30);
+    }
+
+    #[test]
+    fn z_rejection_matters_for_a_branch() {
+        // The ablation row "without Z-score rejection" is worse on the same mask.
+        let f = |u: f64| 80.0 + 0.02 * u;
+        let mut m = band(600, 200, f, 1.0, 0..600);
+        for u in 300..360u32 {
+            let v = (f(u as f64) + 3.0 + 1.0 * (u - 300) as f64).round() as u32;
+            m.put_pixel(u, v, Luma([255]));
+        }
+        let err = |cfg: &ContourConfig| {
+            let c = fit_centreline(&m, None, cfg).unwrap();
+            c.points_px
+                .iter()
+                .map(|p| (p[1] - f(p[0])).abs())
+                .fold(0.0, f64::max)
+        };
+        let with = err(&ContourConfig::default());
+        let without = err(&ContourConfig {
+            z_rejection: false,
+            max_residual_px: 100.0,
+            ..ContourConfig::default()
+        });
+        assert!(
+            with < 0.6 && without > 2.0 * with,
+            "with {with}, without {without}"
+        );
+    }
+
+    #[test]
+    fn occluded_third_is_bridged() {
+        let f = |u: f64| 150.0 + 20.0 * (u / 640.0 * std::f64::consts::PI).sin();
+        let mut m = band(640, 300, f, 1.2, 0..640);
+        for u in 200..413 {
+            for v in 0..300 {
+                m.put_pixel(u, v, Luma([0]));
+            }
+        }
+        let c = fit_centreline(&m, None, &ContourConfig::default()).unwrap();
+        let worst = c
+            .points_px
+            .iter()
+            .map(|p| (p[1] - f(p[0])).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 3.0, "worst {worst} px across a 33 % occlusion");
+        assert!(c.coverage < 0.7);
+    }
+
+    #[test]
+    fn unusable_masks_say_why() {
+        let cfg = ContourConfig::default();
+        let empty = GrayImage::new(50, 50);
+        assert_eq!(
+            fit(&empty, None, &cfg).unwrap_err(),
+            ContourFailure::EmptyMask
+        );
+        let short = band(50, 50, |_| 20.0, 1.0, 0..10);
+        assert!(matches!(
+            fit(&short, None, &cfg),
+            Err(ContourFailure::TooFewColumns { columns: 10, .. })
+        ));
+        let bad = ContourConfig {
+            groups: 1,
+            ..ContourConfig::default()
+        };
+        assert!(
+            matches!(fit(&short, None, &bad), Err(ContourFailure::Config(m)) if m.contains("groups"))
+        );
+    }
+}

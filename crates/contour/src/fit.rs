@@ -1,0 +1,491 @@
+//! Smooth curves `v = f(u)` fitted by (robust) least squares.
+//!
+//! Conductors in gallop's images run across the frame (the camera looks at the span from the
+//! side, with at most +-45 deg of yaw), so a centreline is a function of the image column `u`.
+//! Two models are offered:
+//! - [`CurveModel::Polynomial`]: the paper's "global high-order polynomial" (§3.5 step 4), in a
+//!   Chebyshev basis on the normalised column so that orders up to ~10 stay well conditioned;
+//! - [`CurveModel::Spline`]: a penalised uniform cubic B-spline (P-spline, Eilers & Marx 1996).
+//!   A galloping conductor in two or three loops seen in perspective needs a polynomial of order
+//!   ten or more to be followed to a tenth of a pixel, and such a polynomial swings wildly across
+//!   an occluded gap; the P-spline follows the loops locally and bridges gaps with the smoothest
+//!   (minimum second difference) curve. It is the default.
+//!
+//! Both reduce to a small weighted linear least-squares problem solved through its normal
+//! equations (a few hundred to a few thousand samples, at most ~40 unknowns), so a fit costs
+//! tens of microseconds — cheap enough to run several robust iterations per conductor per frame.
+
+use nalgebra::{DMatrix, DVector};
+
+/// Which smooth curve family to fit.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum CurveModel {
+    /// A polynomial of the given order (degree) in `u`.
+    Polynomial {
+        /// Degree; 1 = straight line.
+        order: usize,
+    },
+    /// A uniform cubic B-spline with `intervals` equal knot intervals and a second-difference
+    /// penalty `smoothing` (relative to the data weight, so it does not depend on the number of
+    /// samples; 1e-3 bridges gaps without flattening the curve).
+    Spline {
+        /// Number of knot intervals over the fitted range.
+        intervals: usize,
+        /// Relative weight of the roughness penalty.
+        smoothing: f64,
+    },
+}
+
+impl CurveModel {
+    /// Number of unknown coefficients.
+    pub fn n_coeffs(&self) -> usize {
+        match *self {
+            CurveModel::Polynomial { order } => order + 1,
+            CurveModel::Spline { intervals, .. } => intervals.max(1) + 3,
+        }
+    }
+
+    /// The fewest samples the model needs for a determined fit without the penalty.
+    pub fn min_samples(&self) -> usize {
+        match *self {
+            CurveModel::Polynomial { order } => order + 2,
+            // The penalty makes the spline solvable with few samples; require a handful so the
+            // curve is supported by data at all.
+            CurveModel::Spline { .. } => 6,
+        }
+    }
+
+    /// Weighted least-squares fit of `v = f(u)` over the column range `range_u` (the curve is
+    /// parameterised on that range and extrapolated beyond it). Returns `None` when there are too
+    /// few samples with positive weight, the range is empty, or the system is singular.
+    pub fn fit(&self, u: &[f64], v: &[f64], w: &[f64], range_u: [f64; 2]) -> Option<Curve> {
+        debug_assert_eq!(u.len(), v.len());
+        debug_assert_eq!(u.len(), w.len());
+        let [u_min, u_max] = range_u;
+        if u_max - u_min <= 1e-9 || u_max.is_nan() || u_min.is_nan() {
+            return None;
+        }
+        let used = w.iter().filter(|&&x| x > 0.0).count();
+        if used < self.min_samples() {
+            return None;
+        }
+        let basis = Basis::new(*self, u_min, u_max);
+        let m = basis.n();
+        let mut ata = DMatrix::<f64>::zeros(m, m);
+        let mut atb = DVector::<f64>::zeros(m);
+        let mut row = vec![0.0; m];
+        let mut w_sum = 0.0;
+        for i in 0..u.len() {
+            let wi = w[i];
+            if wi <= 0.0 {
+                continue;
+            }
+            w_sum += wi;
+            let (start, len) = basis.row(u[i], &mut row);
+            for a in 0..len {
+                let ra = row[a] * wi;
+                atb[start + a] += ra * v[i];
+                for b in a..len {
+                    ata[(start + a, start + b)] += ra * row[b];
+                }
+            }
+        }
+        for a in 0..m {
+            for b in 0..a {
+                ata[(a, b)] = ata[(b, a)];
+            }
+        }
+        if let CurveModel::Spline { smoothing, .. } = *self {
+            // Second-difference penalty D'D, scaled to the data weight per coefficient.
+            let lambda = smoothing.max(0.0) * w_sum / m as f64;
+            for k in 0..m.saturating_sub(2) {
+                let d = [1.0, -2.0, 1.0];
+                for a in 0..3 {
+                    for b in 0..3 {
+                        ata[(k + a, k + b)] += lambda * d[a] * d[b];
+                    }
+                }
+            }
+        }
+        // A whisper of ridge keeps the system positive definite when a spline interval has no
+        // data and the smoothing is zero; it is far below any data term.
+        let ridge = 1e-9 * (w_sum / m as f64).max(1e-12);
+        for a in 0..m {
+            ata[(a, a)] += ridge;
+        }
+        let chol = ata.cholesky()?;
+        let c = chol.solve(&atb);
+        if c.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
+        Some(Curve {
+            basis,
+            coeffs: c.iter().copied().collect(),
+        })
+    }
+
+    /// Iteratively reweighted fit with Tukey's biweight: samples further than `z_threshold`
+    /// robust standard deviations (1.4826 x MAD, at least `min_sigma_px`) from the curve get no
+    /// weight. Returns the curve and the inlier flags of the last iteration.
+    pub fn fit_robust(
+        &self,
+        u: &[f64],
+        v: &[f64],
+        range_u: [f64; 2],
+        z_threshold: f64,
+        min_sigma_px: f64,
+        iterations: usize,
+    ) -> Option<(Curve, Vec<bool>)> {
+        let mut w = vec![1.0; u.len()];
+        let mut curve = self.fit(u, v, &w, range_u)?;
+        let mut resid = vec![0.0; u.len()];
+        for _ in 0..iterations {
+            for i in 0..u.len() {
+                resid[i] = v[i] - curve.eval(u[i]);
+            }
+            let sigma = robust_sigma(&resid).max(min_sigma_px);
+            let c = z_threshold * sigma;
+            let mut changed = false;
+            for i in 0..u.len() {
+                let r = resid[i] / c;
+                let nw = if r.abs() < 1.0 {
+                    let t = 1.0 - r * r;
+                    t * t
+                } else {
+                    0.0
+                };
+                if (nw - w[i]).abs() > 1e-3 {
+                    changed = true;
+                }
+                w[i] = nw;
+            }
+            match self.fit(u, v, &w, range_u) {
+                Some(c) => curve = c,
+                None => break,
+            }
+            if !changed {
+                break;
+            }
+        }
+        let sigma = {
+            for i in 0..u.len() {
+                resid[i] = v[i] - curve.eval(u[i]);
+            }
+            robust_sigma(&resid).max(min_sigma_px)
+        };
+        let inliers = resid
+            .iter()
+            .map(|r| r.abs() <= z_threshold * sigma)
+            .collect();
+        Some((curve, inliers))
+    }
+}
+
+/// A fitted curve `v = f(u)`.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    basis: Basis,
+    coeffs: Vec<f64>,
+}
+
+impl Curve {
+    /// The curve at column `u` (extrapolated outside the fitted range).
+    pub fn eval(&self, u: f64) -> f64 {
+        let mut row = [0.0; 64];
+        let (start, len) = self.basis.row(u, &mut row);
+        (0..len).map(|k| row[k] * self.coeffs[start + k]).sum()
+    }
+
+    /// The slope `dv/du` at column `u`.
+    pub fn slope(&self, u: f64) -> f64 {
+        let mut row = [0.0; 64];
+        let (start, len) = self.basis.deriv_row(u, 1, &mut row);
+        (0..len).map(|k| row[k] * self.coeffs[start + k]).sum()
+    }
+
+    /// The second derivative `d2v/du2` at column `u`.
+    pub fn second_derivative(&self, u: f64) -> f64 {
+        let mut row = [0.0; 64];
+        let (start, len) = self.basis.deriv_row(u, 2, &mut row);
+        (0..len).map(|k| row[k] * self.coeffs[start + k]).sum()
+    }
+
+    /// The signed curvature `v'' / (1 + v'^2)^(3/2)` at `u`, in 1/px.
+    pub fn curvature(&self, u: f64) -> f64 {
+        let s = self.slope(u);
+        self.second_derivative(u) / (1.0 + s * s).powf(1.5)
+    }
+
+    /// The column range the curve was parameterised on.
+    pub fn range_u(&self) -> [f64; 2] {
+        [self.basis.u_min, self.basis.u_max]
+    }
+}
+
+/// 1.4826 x the median absolute deviation from the median: the standard deviation of Gaussian
+/// data, unmoved by up to half the samples being outliers. Zero for fewer than two samples.
+pub fn robust_sigma(x: &[f64]) -> f64 {
+    if x.len() < 2 {
+        return 0.0;
+    }
+    let mut s: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
+    if s.len() < 2 {
+        return 0.0;
+    }
+    let med = median_in_place(&mut s);
+    for v in s.iter_mut() {
+        *v = (*v - med).abs();
+    }
+    1.4826 * median_in_place(&mut s)
+}
+
+/// Median of a slice (reorders it). NaN-free input expected; 0 for an empty slice.
+pub fn median_in_place(x: &mut [f64]) -> f64 {
+    if x.is_empty() {
+        return 0.0;
+    }
+    let n = x.len();
+    let mid = n / 2;
+    x.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    let hi = x[mid];
+    if n % 2 == 1 {
+        hi
+    } else {
+        let lo = x[..mid].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lo + hi)
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Basis {
+    model: CurveModel,
+    u_min: f64,
+    u_max: f64,
+}
+
+impl Basis {
+    fn new(model: CurveModel, u_min: f64, u_max: f64) -> Self {
+        Basis {
+            model,
+            u_min,
+            u_max,
+        }
+    }
+
+    fn n(&self) -> usize {
+        self.model.n_coeffs()
+    }
+
+    /// Normalised parameter: t in [-1, 1] over the range (polynomial).
+    fn t_poly(&self, u: f64) -> f64 {
+        2.0 * (u - self.u_min) / (self.u_max - self.u_min) - 1.0
+    }
+
+    /// Spline interval index and local parameter in [0, 1] (beyond the ends: extrapolated).
+    fn spline_local(&self, u: f64, intervals: usize) -> (usize, f64, f64) {
+        let h = (self.u_max - self.u_min) / intervals as f64;
+        let x = (u - self.u_min) / h;
+        let j = (x.floor().max(0.0) as usize).min(intervals - 1);
+        (j, x - j as f64, h)
+    }
+
+    /// Basis values at `u`: writes the non-zero entries into `out` and returns where they start
+    /// in the coefficient vector and how many there are.
+    fn row(&self, u: f64, out: &mut [f64]) -> (usize, usize) {
+        self.deriv_row(u, 0, out)
+    }
+
+    fn deriv_row(&self, u: f64, deriv: usize, out: &mut [f64]) -> (usize, usize) {
+        match self.model {
+            CurveModel::Polynomial { order } => {
+                let t = self.t_poly(u);
+                let dt_du = 2.0 / (self.u_max - self.u_min);
+                chebyshev(t, order, deriv, out);
+                let scale = dt_du.powi(deriv as i32);
+                for v in out.iter_mut().take(order + 1) {
+                    *v *= scale;
+                }
+                (0, order + 1)
+            }
+            CurveModel::Spline { intervals, .. } => {
+                let intervals = intervals.max(1);
+                let (j, t, h) = self.spline_local(u, intervals);
+                let (t2, t3) = (t * t, t * t * t);
+                let vals = match deriv {
+                    0 => [
+                        (1.0 - t).powi(3) / 6.0,
+                        (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
+                        (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
+                        t3 / 6.0,
+                    ],
+                    1 => [
+                        -(1.0 - t).powi(2) / 2.0 / h,
+                        (3.0 * t2 - 4.0 * t) / 2.0 / h,
+                        (-3.0 * t2 + 2.0 * t + 1.0) / 2.0 / h,
+                        t2 / 2.0 / h,
+                    ],
+                    _ => [
+                        (1.0 - t) / (h * h),
+                        (3.0 * t - 2.0) / (h * h),
+                        (-3.0 * t + 1.0) / (h * h),
+                        t / (h * h),
+                    ],
+                };
+                out[..4].copy_from_slice(&vals);
+                (j, 4)
+            }
+        }
+    }
+}
+
+/// Chebyshev polynomials T_0..T_order at t (deriv 0), or their first / second derivatives.
+fn chebyshev(t: f64, order: usize, deriv: usize, out: &mut [f64]) {
+    // T_k and its derivatives by the three-term recurrence T_{k+1} = 2t T_k - T_{k-1},
+    // differentiated: T'_{k+1} = 2 T_k + 2t T'_k - T'_{k-1}, T''_{k+1} = 4 T'_k + 2t T''_k - T''_{k-1}.
+    let n = order + 1;
+    let (mut t0, mut t1) = (1.0, t);
+    let (mut d0, mut d1) = (0.0, 1.0);
+    let (mut s0, mut s1) = (0.0, 0.0);
+    for (k, slot) in out.iter_mut().enumerate().take(n) {
+        let val = match k {
+            0 => [1.0, 0.0, 0.0],
+            1 => [t, 1.0, 0.0],
+            _ => {
+                let t2 = 2.0 * t * t1 - t0;
+                let d2 = 2.0 * t1 + 2.0 * t * d1 - d0;
+                let s2 = 4.0 * d1 + 2.0 * t * s1 - s0;
+                t0 = t1;
+                t1 = t2;
+                d0 = d1;
+                d1 = d2;
+                s0 = s1;
+                s1 = s2;
+                [t2, d2, s2]
+            }
+        };
+        *slot = val[deriv.min(2)];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn samples(f: impl Fn(f64) -> f64, n: usize) -> (Vec<f64>, Vec<f64>) {
+        let u: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        let v = u.iter().map(|&x| f(x)).collect();
+        (u, v)
+    }
+
+    #[test]
+    fn polynomial_reproduces_a_cubic_and_its_derivatives() {
+        let f = |x: f64| 300.0 + 0.1 * x - 2e-4 * x * x + 1e-7 * x * x * x;
+        let (u, v) = samples(f, 1000);
+        let w = vec![1.0; u.len()];
+        let c = CurveModel::Polynomial { order: 3 }
+            .fit(&u, &v, &w, [0.0, 999.0])
+            .unwrap();
+        for x in [0.0, 123.4, 500.0, 999.0] {
+            assert!((c.eval(x) - f(x)).abs() < 1e-6, "value at {x}");
+            let slope = 0.1 - 4e-4 * x + 3e-7 * x * x;
+            assert!((c.slope(x) - slope).abs() < 1e-8, "slope at {x}");
+            let second = -4e-4 + 6e-7 * x;
+            assert!((c.second_derivative(x) - second).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn spline_follows_three_loops_to_a_tenth_of_a_pixel() {
+        // A three-loop galloping shape of 40 px on a sag parabola across 1280 columns.
+        let f = |x: f64| {
+            let s = x / 1279.0;
+            400.0 + 80.0 * s * (1.0 - s) + 20.0 * (3.0 * std::f64::consts::PI * s).sin()
+        };
+        let (u, v) = samples(f, 1280);
+        let w = vec![1.0; u.len()];
+        let model = CurveModel::Spline {
+            intervals: 12,
+            smoothing: 1e-3,
+        };
+        let c = model.fit(&u, &v, &w, [0.0, 1279.0]).unwrap();
+        let worst = u
+            .iter()
+            .map(|&x| (c.eval(x) - f(x)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.1, "worst spline error {worst} px");
+        // The same order-6 polynomial cannot: that is why the spline is the default.
+        let p = CurveModel::Polynomial { order: 6 }
+            .fit(&u, &v, &w, [0.0, 1279.0])
+            .unwrap();
+        let worst_p = u
+            .iter()
+            .map(|&x| (p.eval(x) - f(x)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst_p > 5.0 * worst, "poly {worst_p} vs spline {worst}");
+    }
+
+    #[test]
+    fn spline_bridges_a_gap_smoothly() {
+        let f = |x: f64| 200.0 + 0.05 * x + 1e-4 * (x - 640.0).powi(2);
+        let (u, v) = samples(f, 1280);
+        // A third of the columns occluded, as an occluder would.
+        let w: Vec<f64> = u
+            .iter()
+            .map(|&x| {
+                if (400.0..800.0).contains(&x) {
+                    0.0
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let model = CurveModel::Spline {
+            intervals: 12,
+            smoothing: 1e-3,
+        };
+        let c = model.fit(&u, &v, &w, [0.0, 1279.0]).unwrap();
+        let worst = (400..800)
+            .map(|x| (c.eval(x as f64) - f(x as f64)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1.0, "bridge error {worst} px");
+    }
+
+    #[test]
+    fn robust_fit_ignores_an_attached_branch() {
+        let f = |x: f64| 300.0 + 0.02 * x;
+        let (u, mut v) = samples(f, 600);
+        for (i, vi) in v.iter_mut().enumerate().skip(200).take(60) {
+            *vi += 15.0 + 0.3 * (i - 200) as f64; // a branch leaving the conductor
+        }
+        let model = CurveModel::Spline {
+            intervals: 10,
+            smoothing: 1e-3,
+        };
+        let (c, inl) = model
+            .fit_robust(&u, &v, [0.0, 599.0], 3.0, 0.1, 10)
+            .unwrap();
+        assert!((c.eval(230.0) - f(230.0)).abs() < 0.2);
+        assert!(!inl[230] && inl[100]);
+    }
+
+    #[test]
+    fn too_few_samples_or_empty_range_give_none() {
+        let model = CurveModel::Polynomial { order: 3 };
+        assert!(model
+            .fit(&[1.0, 2.0], &[1.0, 2.0], &[1.0, 1.0], [0.0, 3.0])
+            .is_none());
+        assert!(model
+            .fit(&[1.0; 10], &[1.0; 10], &[1.0; 10], [1.0, 1.0])
+            .is_none());
+    }
+
+    #[test]
+    fn robust_sigma_of_gaussianish_data() {
+        let x: Vec<f64> = (0..1001).map(|i| (i as f64 - 500.0) / 500.0).collect();
+        // Uniform on [-1, 1]: MAD = 0.5, so 1.4826 x 0.5.
+        assert!((robust_sigma(&x) - 0.7413).abs() < 0.01);
+        let mut y = vec![3.0, 1.0, 2.0, 4.0];
+        assert_eq!(median_in_place(&mut y), 2.5);
+    }
+}
