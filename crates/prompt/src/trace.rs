@@ -1,0 +1,417 @@
+//! Following a conductor along the image from one point on it.
+//!
+//! The tracker starts from a single adsorbed point and needs the whole visible conductor; the
+//! duplicate-tap check needs to know whether two points lie on one line. Both walk column by
+//! column from the seed: predict the next centre from a line fitted to the last accepted
+//! centres, search a few rows around it with the [`column_response`] bar detector (averaged
+//! over a few neighbouring columns along the predicted direction, which lifts a faint line out
+//! of night-time noise), and accept the best row when its contrast is a fair share of the
+//! seed's and clearly above the noise. Gaps (a snow flake, an occluder, a crossing) are
+//! bridged by extrapolation, with a search window that widens as the gap grows, up to
+//! `max_gap_cols`.
+
+use crate::ridge::{column_response, robust_spread, Bar, Polarity};
+use gallop_capture::LumaImage;
+
+/// Settings of the conductor follower.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TraceConfig {
+    /// Half height of the search window around the predicted row, px.
+    pub search_px: f64,
+    /// Extra half height per column of gap, px (slope uncertainty).
+    pub search_growth_px: f64,
+    /// Longest run of columns without an acceptable centre before the trace stops.
+    pub max_gap_cols: usize,
+    /// Columns averaged each side along the predicted direction.
+    pub smooth_cols: u32,
+    /// Minimum contrast relative to the seed's.
+    pub min_rel_contrast: f32,
+    /// Minimum contrast in noise standard deviations of the (smoothed) response.
+    pub min_snr: f32,
+    /// Accepted centres used for the local direction.
+    pub slope_window: usize,
+    /// Candidates within this distance of an excluded point (a negative tap) are refused.
+    pub exclude_radius_px: f64,
+}
+
+impl Default for TraceConfig {
+    fn default() -> Self {
+        TraceConfig {
+            search_px: 2.5,
+            search_growth_px: 0.15,
+            max_gap_cols: 48,
+            smooth_cols: 2,
+            min_rel_contrast: 0.35,
+            min_snr: 3.0,
+            slope_window: 24,
+            exclude_radius_px: 4.0,
+        }
+    }
+}
+
+/// What the follower knows about the conductor it follows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineLook {
+    /// Dark or bright.
+    pub polarity: Polarity,
+    /// Vertical extent across a column, px.
+    pub width_px: f64,
+    /// Bar response at the seed (luma units).
+    pub contrast: f32,
+    /// Noise of the smoothed bar response (luma units).
+    pub noise: f32,
+}
+
+/// Estimates the look of the line through `seed` with tangent slope `slope`: polarity from
+/// the sign of the contrast, width from the best-matching bar, noise from the response away
+/// from the line in the seed's columns.
+pub fn look_at(
+    luma: &LumaImage,
+    seed: [f64; 2],
+    slope: f64,
+    cfg: &TraceConfig,
+) -> Option<LineLook> {
+    let u = seed[0].round() as i64;
+    if u < 0 || u >= luma.width() as i64 {
+        return None;
+    }
+    let mut best: Option<(f32, Polarity, f64)> = None;
+    for pol in [Polarity::Dark, Polarity::Bright] {
+        for w in [1.0, 2.0, 3.0, 5.0, 7.0, 9.0] {
+            let r = smoothed_at(
+                luma,
+                seed,
+                slope,
+                Bar::for_width(w),
+                pol,
+                1,
+                cfg.smooth_cols,
+            );
+            // Per unit of bar height the wider bars win only when the line is that wide:
+            // weigh the contrast by sqrt(bar rows), the matched-filter gain.
+            let bar = Bar::for_width(w);
+            let score = r * ((2 * bar.half_inner + 1) as f32).sqrt();
+            if best.is_none_or(|b| score > b.0) {
+                best = Some((score, pol, w));
+            }
+        }
+    }
+    let (_, polarity, width_px) = best?;
+    let bar = Bar::for_width(width_px);
+    let contrast = smoothed_at(luma, seed, slope, bar, polarity, 1, cfg.smooth_cols);
+    if contrast <= 0.0 {
+        return None;
+    }
+    // Noise: the response over rows 8..40 px away from the line on both sides.
+    let mut far = Vec::new();
+    let mut scratch = Vec::new();
+    let mut out = Vec::new();
+    let k = cfg.smooth_cols as i64;
+    let (lo, hi) = (seed[1].round() as i64 - 40, seed[1].round() as i64 + 40);
+    let mut acc = vec![0.0f32; (hi - lo + 1) as usize];
+    let mut n = 0.0;
+    for du in -k..=k {
+        let uu = u + du;
+        if uu < 0 || uu >= luma.width() as i64 {
+            continue;
+        }
+        column_response(
+            luma,
+            uu as u32,
+            lo,
+            hi,
+            bar,
+            polarity,
+            &mut scratch,
+            &mut out,
+        );
+        for (a, o) in acc.iter_mut().zip(&out) {
+            *a += o;
+        }
+        n += 1.0;
+    }
+    for (i, a) in acc.iter().enumerate() {
+        let d = (lo + i as i64) as f64 - seed[1];
+        if d.abs() >= 8.0 {
+            far.push(a / n);
+        }
+    }
+    let noise = robust_spread(&far).max(1e-4);
+    Some(LineLook {
+        polarity,
+        width_px,
+        contrast,
+        noise,
+    })
+}
+
+/// The bar response at a sub-pixel point, averaged over `2 k + 1` columns along `slope`, at
+/// the best of the rows within `+-search` of the point.
+fn smoothed_at(
+    luma: &LumaImage,
+    p: [f64; 2],
+    slope: f64,
+    bar: Bar,
+    pol: Polarity,
+    search: i64,
+    k: u32,
+) -> f32 {
+    let mut scratch = Vec::new();
+    let mut out = Vec::new();
+    let u0 = p[0].round() as i64;
+    let mut acc = vec![0.0f32; (2 * search + 1) as usize];
+    let mut n = 0.0;
+    for du in -(k as i64)..=(k as i64) {
+        let uu = u0 + du;
+        if uu < 0 || uu >= luma.width() as i64 {
+            continue;
+        }
+        let c = (p[1] + slope * du as f64).round() as i64;
+        column_response(
+            luma,
+            uu as u32,
+            c - search,
+            c + search,
+            bar,
+            pol,
+            &mut scratch,
+            &mut out,
+        );
+        for (a, o) in acc.iter_mut().zip(&out) {
+            *a += o;
+        }
+        n += 1.0;
+    }
+    if n == 0.0 {
+        return 0.0;
+    }
+    acc.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x)) / n
+}
+
+/// A conductor follower over one frame: what it follows, what it must avoid, how.
+#[derive(Debug, Clone, Copy)]
+pub struct Follower<'a> {
+    /// The frame's luma.
+    pub luma: &'a LumaImage,
+    /// The look of the line being followed.
+    pub look: &'a LineLook,
+    /// Points (negative taps) whose neighbourhood is refused.
+    pub exclude: &'a [[f64; 2]],
+    /// Settings.
+    pub cfg: &'a TraceConfig,
+}
+
+impl Follower<'_> {
+    /// Follows the line from `seed` (slope `slope`) in direction `dir` (+1 = increasing u,
+    /// -1 = decreasing) until it is lost, the image ends, or column `until_u` is reached.
+    /// Returns the accepted centres `[u, v]` in stepping order (the seed itself not included).
+    pub fn follow(
+        &self,
+        seed: [f64; 2],
+        slope: f64,
+        dir: i64,
+        until_u: Option<i64>,
+    ) -> Vec<[f64; 2]> {
+        let Follower {
+            luma,
+            look,
+            exclude,
+            cfg,
+        } = *self;
+        let width = luma.width() as i64;
+        let bar = Bar::for_width(look.width_px);
+        let threshold = (cfg.min_rel_contrast * look.contrast).max(cfg.min_snr * look.noise);
+        let mut accepted: Vec<[f64; 2]> = Vec::new();
+        let mut recent: std::collections::VecDeque<[f64; 2]> = std::collections::VecDeque::new();
+        recent.push_back(seed);
+        let mut slope = slope;
+        let mut last = seed;
+        let mut u = seed[0].round() as i64;
+        let mut gap = 0usize;
+        let k = cfg.smooth_cols as i64;
+        let mut scratch = Vec::new();
+        let mut out = Vec::new();
+        loop {
+            u += dir;
+            if u < 0 || u >= width || until_u.is_some_and(|t| (u - t) * dir > 0) {
+                break;
+            }
+            let pred = last[1] + slope * (u as f64 - last[0]);
+            let r = (cfg.search_px + cfg.search_growth_px * gap as f64).ceil() as i64;
+            let c = pred.round() as i64;
+            let mut acc = vec![0.0f32; (2 * r + 1) as usize];
+            let mut n = 0.0;
+            for du in -k..=k {
+                let uu = u + du;
+                if uu < 0 || uu >= width {
+                    continue;
+                }
+                let shift = (slope * du as f64).round() as i64;
+                column_response(
+                    luma,
+                    uu as u32,
+                    c - r + shift,
+                    c + r + shift,
+                    bar,
+                    look.polarity,
+                    &mut scratch,
+                    &mut out,
+                );
+                for (a, o) in acc.iter_mut().zip(&out) {
+                    *a += o;
+                }
+                n += 1.0;
+            }
+            let mut best: Option<(usize, f32)> = None;
+            for (i, &a) in acc.iter().enumerate() {
+                // A mild preference for the predicted row, so that of two lines in the window
+                // (a crossing) the one continuing this line wins unless the other is much stronger.
+                let d = (i as f64 - r as f64) / (r as f64 + 1.0);
+                let a = a / n * (1.0 - 0.3 * d * d) as f32;
+                let v = (c - r + i as i64) as f64;
+                let excluded = exclude
+                    .iter()
+                    .any(|e| (e[0] - u as f64).hypot(e[1] - v) <= cfg.exclude_radius_px);
+                if excluded {
+                    continue;
+                }
+                if best.is_none_or(|b| a > b.1) {
+                    best = Some((i, a));
+                }
+            }
+            let accepted_here = match best {
+                Some((i, a)) if a >= threshold => {
+                    // Parabolic sub-pixel peak.
+                    let off = if i > 0 && i + 1 < acc.len() {
+                        let (l, m, rr) = (acc[i - 1], acc[i], acc[i + 1]);
+                        let den = l - 2.0 * m + rr;
+                        if den < 0.0 {
+                            (0.5 * (l - rr) / den).clamp(-0.5, 0.5) as f64
+                        } else {
+                            0.0
+                        }
+                    } else {
+                        0.0
+                    };
+                    Some([u as f64, (c - r + i as i64) as f64 + off])
+                }
+                _ => None,
+            };
+            match accepted_here {
+                Some(p) => {
+                    gap = 0;
+                    accepted.push(p);
+                    last = p;
+                    recent.push_back(p);
+                    if recent.len() > cfg.slope_window {
+                        recent.pop_front();
+                    }
+                    if recent.len() >= 6 {
+                        slope = ls_slope(recent.iter());
+                    }
+                }
+                None => {
+                    gap += 1;
+                    if gap > cfg.max_gap_cols {
+                        break;
+                    }
+                }
+            }
+        }
+        accepted
+    }
+
+    /// Follows the line through `seed` both ways across the whole image: the centres `[u, v]`
+    /// ordered by u, the seed included.
+    pub fn follow_both(&self, seed: [f64; 2], slope: f64) -> Vec<[f64; 2]> {
+        let mut left = self.follow(seed, slope, -1, None);
+        let right = self.follow(seed, slope, 1, None);
+        left.reverse();
+        left.push([seed[0].round(), seed[1]]);
+        left.extend(right);
+        left
+    }
+}
+
+/// Least-squares slope dv/du of a set of points.
+fn ls_slope<'a>(pts: impl Iterator<Item = &'a [f64; 2]> + Clone) -> f64 {
+    let n = pts.clone().count() as f64;
+    let (su, sv) = pts
+        .clone()
+        .fold((0.0, 0.0), |a, p| (a.0 + p[0], a.1 + p[1]));
+    let (mu, mv) = (su / n, sv / n);
+    let (mut suu, mut suv) = (0.0, 0.0);
+    for p in pts {
+        suu += (p[0] - mu) * (p[0] - mu);
+        suv += (p[0] - mu) * (p[1] - mv);
+    }
+    if suu > 0.0 {
+        suv / suu
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{blob, draw_scene, Line};
+
+    #[test]
+    fn follows_a_sagging_line_across_gaps_and_past_a_crossing() {
+        let mut cond = Line::straight(0.05, 60.0, 1.2);
+        cond.poly[2] = 2e-4;
+        let crossing = Line::straight(-0.4, 200.0, 1.2);
+        let mut img = draw_scene(400, 160, &[cond, crossing], 0.01, 0.8, 3);
+        // An occluder: 20 columns brightened to sky.
+        for u in 150..170 {
+            for v in 0..160 {
+                img.put_pixel(u, v, image::Luma([0.8]));
+            }
+        }
+        blob(&mut img, [120.0, cond.v_at(120.0)], 2.0, 0.3);
+        let seed = [50.0, cond.v_at(50.0)];
+        let cfg = TraceConfig::default();
+        let look = look_at(&img, seed, cond.slope_at(50.0), &cfg).unwrap();
+        assert_eq!(look.polarity, Polarity::Dark);
+        let f = Follower {
+            luma: &img,
+            look: &look,
+            exclude: &[],
+            cfg: &cfg,
+        };
+        let pts = f.follow_both(seed, cond.slope_at(50.0));
+        assert!(pts.first().unwrap()[0] <= 1.0 && pts.last().unwrap()[0] >= 398.0);
+        // The lines cross at u = 277: within a few columns of it the two cross-sections
+        // overlap and the bar response of the pair peaks between them.
+        for p in &pts {
+            let tol = if (p[0] - 277.0).abs() <= 6.0 {
+                2.5
+            } else {
+                1.0
+            };
+            assert!(
+                (p[1] - cond.v_at(p[0])).abs() < tol,
+                "{p:?} off the conductor"
+            );
+        }
+    }
+
+    #[test]
+    fn stops_where_the_line_ends() {
+        let mut cond = Line::straight(0.0, 50.0, 1.0);
+        cond.u_range = [0.0, 200.0];
+        let img = draw_scene(400, 100, &[cond], 0.01, 0.8, 4);
+        let cfg = TraceConfig::default();
+        let look = look_at(&img, [100.0, 50.0], 0.0, &cfg).unwrap();
+        let f = Follower {
+            luma: &img,
+            look: &look,
+            exclude: &[],
+            cfg: &cfg,
+        };
+        let pts = f.follow_both([100.0, 50.0], 0.0);
+        let end = pts.last().unwrap()[0];
+        assert!((195.0..=205.0).contains(&end), "ended at {end}");
+    }
+}
