@@ -17,6 +17,7 @@ pub mod frame;
 pub mod frames;
 pub mod meta;
 pub mod sensors;
+pub mod truth;
 
 pub use frame::{Frame, LumaImage, Pixels};
 pub use meta::CaptureMeta;

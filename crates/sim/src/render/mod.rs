@@ -1,0 +1,3 @@
+//! Rendering frames and label masks.
+
+pub mod occluders;

@@ -1,0 +1,123 @@
+//! The sensor streams of `sensors.csv`: laser range at its rate, gimbal pitch and yaw at theirs.
+//!
+//! - **Range**: the co-axial laser measures along the (shaken) optical axis to the vertical
+//!   plane of the aimed conductor at rest. Galloping moves the conductor within that plane
+//!   (mostly), so the range is the stable depth of the target, as a field rangefinder aimed at
+//!   a galloping line reports; plus a constant bias, Gaussian noise and random dropouts.
+//! - **Angles**: the gimbal's encoders report its pose (not the tripod shake, which rocks the
+//!   encoders' base too), plus a constant mounting bias and Gaussian noise. Yaw is in the
+//!   gimbal's own frame: `yaw = world_azimuth + span_azimuth - 90 deg`, the inverse of
+//!   [`gallop_camera::world_azimuth_rad`].
+
+use crate::Simulation;
+use gallop_capture::sensors::SensorRow;
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// Wraps an angle in degrees into (-180, 180].
+pub fn wrap_deg(a: f64) -> f64 {
+    let w = a.rem_euclid(360.0);
+    if w > 180.0 {
+        w - 360.0
+    } else {
+        w
+    }
+}
+
+/// The gimbal's noise-free yaw reading for a world azimuth of the optical axis, degrees.
+pub fn gimbal_yaw_deg(world_azimuth_deg: f64, span_azimuth_deg: f64) -> f64 {
+    wrap_deg(world_azimuth_deg + span_azimuth_deg - 90.0)
+}
+
+/// The noisy sensor rows of a simulation, sorted by time; rows where only one sensor has a
+/// reading leave the other cells empty.
+pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
+    let scene = sim.scene();
+    let spec = &scene.sensors;
+    let t_end = sim.time_s(sim.frame_count() - 1);
+    let seed = scene.seed;
+
+    let mut laser_rng = crate::rng::stream(seed, "laser");
+    let mut laser: Vec<(f64, Option<f64>)> = Vec::new();
+    let mut k = 0usize;
+    loop {
+        let t = k as f64 / spec.laser_rate_hz;
+        if t > t_end + 1e-9 {
+            break;
+        }
+        let dropped = laser_rng.random::<f64>() < spec.range_dropout;
+        let n: f64 = StandardNormal.sample(&mut laser_rng);
+        let value = (!dropped).then(|| {
+            let r = sim.true_range_m(t) + spec.range_bias_m + spec.range_sigma_m * n;
+            (r * 1000.0).round() / 1000.0
+        });
+        laser.push((t, value));
+        k += 1;
+    }
+
+    let mut gimbal_rng = crate::rng::stream(seed, "gimbal");
+    let pose = sim.gimbal_pose();
+    let pitch_true = pose.pitch_rad().to_degrees();
+    let yaw_true = sim.gimbal_yaw_deg();
+    let sigma_deg = spec.angle_sigma_arcsec / 3600.0;
+    let mut gimbal: Vec<(f64, f64, f64)> = Vec::new();
+    let mut j = 0usize;
+    loop {
+        let t = j as f64 / spec.gimbal_rate_hz;
+        if t > t_end + 1e-9 {
+            break;
+        }
+        let np: f64 = StandardNormal.sample(&mut gimbal_rng);
+        let ny: f64 = StandardNormal.sample(&mut gimbal_rng);
+        gimbal.push((
+            t,
+            pitch_true + spec.pitch_bias_deg + sigma_deg * np,
+            wrap_deg(yaw_true + spec.yaw_bias_deg + sigma_deg * ny),
+        ));
+        j += 1;
+    }
+
+    // Merge the two time bases (k / rate is correctly rounded, so equal times are equal floats).
+    let mut rows = Vec::with_capacity(laser.len() + gimbal.len());
+    let (mut a, mut b) = (0, 0);
+    while a < laser.len() || b < gimbal.len() {
+        let ta = laser.get(a).map_or(f64::INFINITY, |l| l.0);
+        let tb = gimbal.get(b).map_or(f64::INFINITY, |g| g.0);
+        let t = ta.min(tb);
+        let mut row = SensorRow {
+            t_s: t,
+            range_m: None,
+            pitch_deg: None,
+            yaw_deg: None,
+        };
+        if ta == t {
+            row.range_m = laser[a].1;
+            a += 1;
+        }
+        if tb == t {
+            row.pitch_deg = Some(gimbal[b].1);
+            row.yaw_deg = Some(gimbal[b].2);
+            b += 1;
+        }
+        if row.range_m.is_some() || row.pitch_deg.is_some() {
+            rows.push(row);
+        }
+    }
+    rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_and_yaw_convention() {
+        assert_eq!(wrap_deg(190.0), -170.0);
+        assert_eq!(wrap_deg(-180.0), 180.0);
+        // Looking along the span (world azimuth 90) reads the span azimuth.
+        assert_eq!(gimbal_yaw_deg(90.0, 37.0), 37.0);
+        let yaw = gimbal_yaw_deg(12.0, 112.0);
+        let world = gallop_camera::world_azimuth_rad(yaw.to_radians(), 112f64.to_radians());
+        assert!((world.to_degrees() - 12.0).abs() < 1e-9);
+    }
+}
