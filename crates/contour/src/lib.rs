@@ -169,6 +169,8 @@ pub struct Centreline {
     pub support_columns: usize,
     /// `support_columns` over the number of columns in `u_range_px` (1 = no gaps).
     pub coverage: f64,
+    /// Columns supplied by the occlusion stage's prior rather than seen.
+    pub prior_columns: usize,
     /// Groups removed by the Z-score test.
     pub groups_rejected: usize,
     /// Skeleton points removed (group and point rejection together).
@@ -261,12 +263,25 @@ pub fn fit(
 
 /// As [`fit`], for a mask already split into column runs (the occlusion stage has them).
 pub fn fit_columns(
+    cols: MaskColumns,
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Result<Centreline, ContourFailure> {
+    fit_columns_with_prior(cols, &[], luma, cfg)
+}
+
+/// As [`fit_columns`], with extra centre points `prior_px` (`[u, v]`, increasing u) where
+/// the conductor is hidden: the occlusion stage's curve prior across an occluded span. They
+/// join the skeleton points as they are (no sub-pixel step: there is no conductor to see
+/// there) and go through the same grouping and rejection.
+pub fn fit_columns_with_prior(
     mut cols: MaskColumns,
+    prior_px: &[[f64; 2]],
     luma: Option<&LumaImage>,
     cfg: &ContourConfig,
 ) -> Result<Centreline, ContourFailure> {
     cfg.validate().map_err(ContourFailure::Config)?;
-    if cols.n_runs() == 0 {
+    if cols.n_runs() == 0 && prior_px.is_empty() {
         return Err(ContourFailure::EmptyMask);
     }
     cols.close_vertical(cfg.close_gap_px);
@@ -290,6 +305,20 @@ pub fn fit_columns(
                 len: r.len() as f64,
             });
         }
+    }
+    let prior_columns = prior_px.len();
+    if !prior_px.is_empty() {
+        pts.extend(
+            prior_px
+                .iter()
+                .filter(|p| p[0].is_finite() && p[1].is_finite())
+                .map(|p| Point {
+                    u: p[0],
+                    v: p[1],
+                    len: 0.0,
+                }),
+        );
+        pts.sort_by(|a, b| a.u.total_cmp(&b.u));
     }
     let columns = count_columns(&pts);
     if columns < cfg.min_columns {
@@ -353,7 +382,7 @@ pub fn fit_columns(
             [uu, curve.eval(uu)]
         })
         .collect();
-    let mut lens: Vec<f64> = kept.iter().map(|p| p.len).collect();
+    let mut lens: Vec<f64> = kept.iter().filter(|p| p.len > 0.0).map(|p| p.len).collect();
     let width_px = median_in_place(&mut lens);
     Ok(Centreline {
         points_px,
@@ -361,6 +390,7 @@ pub fn fit_columns(
         u_range_px: [a, b],
         support_columns,
         coverage: support_columns as f64 / (b - a + 1.0),
+        prior_columns,
         groups_rejected,
         points_rejected: n_all - kept.len(),
         width_px,
@@ -603,6 +633,17 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst < 3.0, "worst {worst} px across a 33 % occlusion");
         assert!(c.coverage < 0.7);
+        // With the occlusion stage's prior across the gap, the bridge is exact.
+        let prior: Vec<[f64; 2]> = (200..413).map(|u| [u as f64, f(u as f64)]).collect();
+        let cols = MaskColumns::from_mask(&m);
+        let c = fit_columns_with_prior(cols, &prior, None, &ContourConfig::default()).unwrap();
+        let worst = c
+            .points_px
+            .iter()
+            .map(|p| (p[1] - f(p[0])).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.5, "worst {worst} px with the prior");
+        assert_eq!(c.prior_columns, 213);
     }
 
     #[test]

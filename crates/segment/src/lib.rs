@@ -12,6 +12,17 @@
 //! Occlusion and crossing correction runs after any backend, on all conductors' masks of a
 //! frame together (module `occlusion`, the paper's `HoughCorrection`).
 
+pub mod hough;
+pub mod line;
+pub mod log;
+pub mod memory;
+pub mod occlusion;
+
+pub use hough::{HoughConfig, HoughFactory, HoughSegmenter};
+pub use line::{LineConfig, LineFactory, LineTracker};
+pub use log::TrackLog;
+pub use occlusion::{Corrected, OcclusionConfig, OcclusionReport, OcclusionStage};
+
 use gallop_capture::Frame;
 use image::GrayImage;
 

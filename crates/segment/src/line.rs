@@ -1,0 +1,1057 @@
+//! The weight-free default backend (`--segmenter line`): a thin-conductor tracker.
+//!
+//! **Init** (frame 0, from the adsorbed tap): the prompt is re-adsorbed to get the local
+//! direction and polarity, the conductor's look (width, contrast, noise) is measured, and the
+//! conductor is followed both ways across the image ([`gallop_prompt::trace`]). A robust
+//! smooth curve through the followed centres is the first centreline; it is the global anchor
+//! of the memory ([`crate::memory`]).
+//!
+//! **Track** (every analysed frame): the memory predicts the centreline; only a band of
+//! +-r rows around the prediction is read (r from the recent prediction error: a few pixels
+//! when galloping is smooth, wider after shake or loss), so the cost is O(width x r), not
+//! O(frame). In the band, each column's bar response matched to the remembered width is
+//! averaged along the predicted direction over a few columns (low light), local maxima
+//! above a threshold (a share of the remembered contrast and a multiple of this frame's
+//! noise) become candidates, weighted by a Gaussian prior around the prediction (so a
+//! crossing conductor in the band loses). A robust smooth curve through the best candidates,
+//! a re-selection of the candidate nearest to it in each column, and a final fit give the
+//! centreline; the share of expected columns that hold the conductor is its support.
+//!
+//! **Presence**: support below `min_support` means the conductor is not visible (occluded,
+//! out of view): `present = false`, the memory is not updated, and the search widens around
+//! where it has been seen (the memory's mean and spread) until it is found again, with a
+//! stricter support, which counts as a re-acquisition.
+//!
+//! **Mask**: the centreline painted with the remembered width in the supported columns (and
+//! across gaps of a few columns), touching only those pixels of the zeroed frame-size mask.
+//!
+//! With `memory: false` the tracker is the single-frame baseline of the paper's Table 3: every
+//! frame is handled like frame 0 from the original taps, with nothing carried over.
+
+use crate::memory::{FrameMemory, MemoryBank};
+use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactory};
+use gallop_capture::{Frame, LumaImage};
+use gallop_contour::fit::{robust_sigma, Curve, CurveModel};
+use gallop_prompt::ridge::{column_response, robust_spread, Bar, Polarity};
+use gallop_prompt::trace::{look_at, Follower, TraceConfig};
+use gallop_prompt::{adsorb, AdsorbConfig};
+use image::GrayImage;
+
+/// Settings of the line tracker; [`Default`] gives the tuned defaults (N = 6 as the paper).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LineConfig {
+    /// N: recent frames kept in memory besides the anchor(s) (paper: 6).
+    pub memory_frames: usize,
+    /// `false`: single-frame mode, no memory at all (the paper's "no memory" row).
+    pub memory: bool,
+    /// Smallest half height of the search band, px.
+    pub search_min_px: f64,
+    /// Largest half height of the search band, px.
+    pub search_max_px: f64,
+    /// Band half height per px of recent prediction error.
+    pub search_gain: f64,
+    /// Band half height while the memory holds fewer than three frames (motion unknown).
+    pub search_startup_px: f64,
+    /// Smallest standard deviation of the Gaussian prior around the prediction, px.
+    pub prior_sigma_min_px: f64,
+    /// Columns averaged each side along the predicted direction.
+    pub smooth_cols: u32,
+    /// Candidates need this share of the remembered contrast...
+    pub min_rel_contrast: f32,
+    /// ...and this many noise standard deviations.
+    pub min_snr: f32,
+    /// Share of the expected columns that must hold the conductor for it to be present.
+    pub min_support: f64,
+    /// The same share needed to re-acquire a lost conductor.
+    pub reacquire_support: f64,
+    /// Candidates within this distance of the robust curve are re-selected, px (at least
+    /// half the width).
+    pub inlier_px: f64,
+    /// Gaps of at most this many columns are painted into the mask.
+    pub bridge_gap_cols: u32,
+    /// The centreline model fitted each frame.
+    pub fit: CurveModel,
+    /// Adsorption settings (init, correction, and every frame in single-frame mode).
+    pub adsorb: AdsorbConfig,
+    /// Follower settings (init).
+    pub trace: TraceConfig,
+}
+
+impl Default for LineConfig {
+    fn default() -> Self {
+        LineConfig {
+            memory_frames: 6,
+            memory: true,
+            search_min_px: 6.0,
+            search_max_px: 60.0,
+            search_gain: 3.0,
+            search_startup_px: 24.0,
+            prior_sigma_min_px: 2.5,
+            smooth_cols: 2,
+            min_rel_contrast: 0.3,
+            min_snr: 3.5,
+            min_support: 0.2,
+            reacquire_support: 0.35,
+            inlier_px: 1.5,
+            bridge_gap_cols: 6,
+            fit: CurveModel::Spline {
+                intervals: 16,
+                smoothing: 1e-3,
+            },
+            adsorb: AdsorbConfig::default(),
+            trace: TraceConfig::default(),
+        }
+    }
+}
+
+impl LineConfig {
+    /// The single-frame, no-memory baseline with otherwise the same settings.
+    pub fn single_frame() -> Self {
+        LineConfig {
+            memory: false,
+            memory_frames: 0,
+            ..LineConfig::default()
+        }
+    }
+
+    /// Checks the settings, naming the field at fault.
+    pub fn validate(&self) -> Result<(), SegmentError> {
+        let bad = |m: String| {
+            Err(SegmentError::BadPrompt(format!(
+                "line tracker settings: {m}"
+            )))
+        };
+        if self.memory && self.memory_frames == 0 {
+            return bad(
+                "memory_frames = 0 with memory on (use memory: false for no memory)".into(),
+            );
+        }
+        if !(self.search_min_px > 0.0 && self.search_max_px >= self.search_min_px) {
+            return bad(format!(
+                "search_min_px = {}, search_max_px = {} (need 0 < min <= max)",
+                self.search_min_px, self.search_max_px
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.min_support)
+            || !(0.0..=1.0).contains(&self.reacquire_support)
+        {
+            return bad(format!(
+                "min_support = {}, reacquire_support = {} (must be 0..=1)",
+                self.min_support, self.reacquire_support
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Makes [`LineTracker`]s.
+#[derive(Debug, Clone, Default)]
+pub struct LineFactory {
+    /// Settings given to every tracker.
+    pub config: LineConfig,
+}
+
+impl LineFactory {
+    /// A factory with the given settings.
+    pub fn new(config: LineConfig) -> Self {
+        LineFactory { config }
+    }
+}
+
+impl SegmenterFactory for LineFactory {
+    fn name(&self) -> &'static str {
+        "line"
+    }
+
+    fn create(&self, object_id: usize) -> Result<Box<dyn Segmenter>, SegmentError> {
+        self.config.validate()?;
+        Ok(Box::new(LineTracker::new(self.config.clone(), object_id)))
+    }
+}
+
+/// Pixel points `[u, v]`.
+type Points = Vec<[f64; 2]>;
+
+/// A candidate centre in one column.
+#[derive(Debug, Clone, Copy)]
+struct Cand {
+    v: f64,
+    strength: f32,
+}
+
+/// What the tracker found on one frame (before deciding presence).
+#[derive(Debug, Clone)]
+struct Found {
+    curve: Curve,
+    /// Selected centre per supported column.
+    cols: Vec<(u32, f64)>,
+    contrast: f32,
+    expected_cols: usize,
+}
+
+/// The line tracker for one conductor.
+#[derive(Debug, Clone)]
+pub struct LineTracker {
+    cfg: LineConfig,
+    object_id: usize,
+    size: Option<(u32, u32)>,
+    positives: Vec<[f64; 2]>,
+    negatives: Vec<[f64; 2]>,
+    polarity: Polarity,
+    memory: MemoryBank,
+    pred_err_px: f64,
+    lost_for: usize,
+    reacquisitions: usize,
+    last_confidence: f32,
+    // Scratch buffers reused every frame (no per-frame allocation besides the mask).
+    band: Vec<f32>,
+    smooth: Vec<f32>,
+    pred: Vec<f64>,
+    col_scratch: Vec<f32>,
+    col_out: Vec<f32>,
+    cands: Vec<[Option<Cand>; 3]>,
+}
+
+impl LineTracker {
+    /// A tracker for object `object_id` (used in messages).
+    pub fn new(cfg: LineConfig, object_id: usize) -> Self {
+        let n = cfg.memory_frames;
+        LineTracker {
+            cfg,
+            object_id,
+            size: None,
+            positives: Vec::new(),
+            negatives: Vec::new(),
+            polarity: Polarity::Dark,
+            memory: MemoryBank::new(n),
+            pred_err_px: 0.0,
+            lost_for: 0,
+            reacquisitions: 0,
+            last_confidence: 0.0,
+            band: Vec::new(),
+            smooth: Vec::new(),
+            pred: Vec::new(),
+            col_scratch: Vec::new(),
+            col_out: Vec::new(),
+            cands: Vec::new(),
+        }
+    }
+
+    /// How many times the conductor was found again after being lost.
+    pub fn reacquisitions(&self) -> usize {
+        self.reacquisitions
+    }
+
+    /// Frames since the conductor was last seen (0 while tracked).
+    pub fn lost_for(&self) -> usize {
+        self.lost_for
+    }
+
+    /// The memory bank (anchor and recent frames).
+    pub fn memory(&self) -> &MemoryBank {
+        &self.memory
+    }
+
+    /// The conductor's polarity, as measured at init.
+    pub fn polarity(&self) -> Polarity {
+        self.polarity
+    }
+
+    fn check_frame(&self, frame: &Frame) -> Result<(), SegmentError> {
+        let Some((w, h)) = self.size else {
+            return Err(SegmentError::NotInitialised);
+        };
+        if (frame.width(), frame.height()) != (w, h) {
+            return Err(SegmentError::FrameSize {
+                index: frame.index,
+                got_w: frame.width(),
+                got_h: frame.height(),
+                want_w: w,
+                want_h: h,
+            });
+        }
+        Ok(())
+    }
+
+    fn split_prompts(
+        &self,
+        frame: &Frame,
+        prompts: &[PointPrompt],
+    ) -> Result<(Points, Points), SegmentError> {
+        let (w, h) = (frame.width() as f64, frame.height() as f64);
+        let mut pos = Vec::new();
+        let mut neg = Vec::new();
+        for (i, p) in prompts.iter().enumerate() {
+            if !(p.u_px.is_finite() && p.v_px.is_finite()) {
+                return Err(SegmentError::BadPrompt(format!(
+                    "conductor {}: prompt {i} is not a finite point ({}, {})",
+                    self.object_id, p.u_px, p.v_px
+                )));
+            }
+            if p.u_px < -0.5 || p.v_px < -0.5 || p.u_px > w - 0.5 || p.v_px > h - 0.5 {
+                return Err(SegmentError::BadPrompt(format!(
+                    "conductor {}: prompt {i} at ({:.1}, {:.1}) is outside the {}x{} frame",
+                    self.object_id, p.u_px, p.v_px, w, h
+                )));
+            }
+            if p.positive {
+                pos.push([p.u_px, p.v_px]);
+            } else {
+                neg.push([p.u_px, p.v_px]);
+            }
+        }
+        if pos.is_empty() {
+            return Err(SegmentError::BadPrompt(format!(
+                "conductor {}: no positive prompt (at least one point on the conductor is needed)",
+                self.object_id
+            )));
+        }
+        Ok((pos, neg))
+    }
+
+    /// Finds the conductor from point prompts on one frame, without memory.
+    fn detect(
+        &mut self,
+        luma: &LumaImage,
+        positives: &[[f64; 2]],
+        negatives: &[[f64; 2]],
+    ) -> Result<(Found, f64), String> {
+        let mut u = Vec::new();
+        let mut v = Vec::new();
+        let mut contrast = 0.0f32;
+        let mut width = 1.0;
+        for (k, p) in positives.iter().enumerate() {
+            let a = adsorb(luma, k, *p, negatives, &self.cfg.adsorb).map_err(|e| e.to_string())?;
+            let Some(look) = look_at(luma, a.centre_px, a.slope(), &self.cfg.trace) else {
+                return Err(format!(
+                    "no line contrast at ({:.1}, {:.1})",
+                    a.centre_px[0], a.centre_px[1]
+                ));
+            };
+            if k == 0 {
+                self.polarity = look.polarity;
+                contrast = look.contrast;
+                width = look.width_px;
+            }
+            let f = Follower {
+                luma,
+                look: &look,
+                exclude: negatives,
+                cfg: &self.cfg.trace,
+            };
+            for p in f.follow_both(a.centre_px, a.slope()) {
+                u.push(p[0]);
+                v.push(p[1]);
+            }
+        }
+        // Merge several traces: order by column.
+        let mut idx: Vec<usize> = (0..u.len()).collect();
+        idx.sort_by(|&a, &b| u[a].total_cmp(&u[b]));
+        let u: Vec<f64> = idx.iter().map(|&i| u[i]).collect();
+        let v: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
+        if u.len() < 12 {
+            return Err(format!(
+                "the conductor could be followed over {} columns only",
+                u.len()
+            ));
+        }
+        let range = [u[0], u[u.len() - 1].max(u[0] + 1.0)];
+        let (curve, inl) = self
+            .cfg
+            .fit
+            .fit_robust(&u, &v, range, 3.0, 0.5, 6)
+            .ok_or_else(|| "the followed centres do not fit a smooth curve".to_string())?;
+        let mut cols: Vec<(u32, f64)> = Vec::with_capacity(u.len());
+        for i in 0..u.len() {
+            if inl[i] && cols.last().is_none_or(|c| c.0 != u[i] as u32) {
+                cols.push((u[i] as u32, v[i]));
+            }
+        }
+        let n = cols.len();
+        let w = measure_width(luma, &curve, &cols, self.polarity, width);
+        Ok((
+            Found {
+                curve,
+                cols,
+                contrast,
+                expected_cols: n,
+            },
+            w,
+        ))
+    }
+
+    fn remember(&mut self, frame: &Frame, found: &Found, width_px: f64, anchor: bool) {
+        let first = found.cols.first().map_or(0.0, |c| c.0 as f64);
+        let last = found.cols.last().map_or(0.0, |c| c.0 as f64);
+        let m = FrameMemory {
+            frame_index: frame.index,
+            t_s: frame.t_s,
+            curve: found.curve.clone(),
+            u_range: [first, last],
+            width_px,
+            contrast: found.contrast,
+            support: found.cols.len() as f64 / found.expected_cols.max(1) as f64,
+        };
+        if anchor {
+            self.memory.add_anchor(m);
+        } else {
+            self.memory.push(m);
+        }
+    }
+
+    fn start(
+        &mut self,
+        frame: &Frame,
+        prompts: &[PointPrompt],
+        correction: bool,
+    ) -> Result<SegmentOutput, SegmentError> {
+        self.cfg.validate()?;
+        if !correction {
+            self.size = Some((frame.width(), frame.height()));
+        }
+        let (pos, neg) = self.split_prompts(frame, prompts)?;
+        let luma = frame.luma();
+        let mut negatives = if correction {
+            self.negatives.clone()
+        } else {
+            Vec::new()
+        };
+        negatives.extend(neg);
+        let (found, width) = self.detect(luma, &pos, &negatives).map_err(|m| {
+            SegmentError::BadPrompt(format!(
+                "conductor {} on frame {}: {m}",
+                self.object_id, frame.index
+            ))
+        })?;
+        self.positives = pos;
+        self.negatives = negatives;
+        if !correction {
+            self.memory.clear();
+        }
+        self.remember(frame, &found, width, true);
+        self.lost_for = 0;
+        self.pred_err_px = 0.0;
+        Ok(self.output(frame, &found, width, 1.0))
+    }
+
+    fn output(
+        &mut self,
+        frame: &Frame,
+        found: &Found,
+        width_px: f64,
+        support: f64,
+    ) -> SegmentOutput {
+        let mask = paint(
+            frame.width(),
+            frame.height(),
+            &found.curve,
+            &found.cols,
+            width_px,
+            self.cfg.bridge_gap_cols,
+        );
+        let resid = rms_residual(&found.curve, &found.cols);
+        let confidence = (support.clamp(0.0, 1.0) / (1.0 + resid)) as f32;
+        self.last_confidence = confidence;
+        SegmentOutput {
+            mask,
+            confidence,
+            present: true,
+        }
+    }
+
+    /// One frame of tracking from memory.
+    fn track_memory(&mut self, frame: &Frame) -> SegmentOutput {
+        let (w, h) = (frame.width(), frame.height());
+        let luma = frame.luma();
+        let Some(range) = self.memory.u_range() else {
+            return SegmentOutput::absent(w, h);
+        };
+        let margin = 16.0;
+        let ua = (range[0] - margin).max(0.0) as u32;
+        let ub = ((range[1] + margin).min(w as f64 - 1.0)).max(ua as f64) as u32;
+        let n_cols = (ub - ua + 1) as usize;
+        let lost = self.lost_for > 0;
+
+        // Prediction per column (exact at knots every 8 columns, linear between).
+        self.pred.clear();
+        self.pred.resize(n_cols, 0.0);
+        let knot = 8usize;
+        let mut prev: Option<(usize, f64)> = None;
+        let mut spread_max: f64 = 0.0;
+        let mut i = 0usize;
+        loop {
+            let u = ua as f64 + i as f64;
+            let p = if lost {
+                spread_max = spread_max.max(self.memory.spread_at(u));
+                self.memory.mean_at(u)
+            } else {
+                self.memory.predict(u, frame.t_s)
+            }
+            .unwrap_or(0.0);
+            if let Some((i0, p0)) = prev {
+                for j in i0..=i {
+                    let f = (j - i0) as f64 / (i - i0).max(1) as f64;
+                    self.pred[j] = p0 + (p - p0) * f;
+                }
+            } else {
+                self.pred[0] = p;
+            }
+            prev = Some((i, p));
+            if i == n_cols - 1 {
+                break;
+            }
+            i = (i + knot).min(n_cols - 1);
+        }
+        let r_px = if lost {
+            (0.5 * spread_max + self.cfg.search_min_px + 4.0 * self.lost_for as f64)
+                .min(self.cfg.search_max_px)
+        } else if self.memory.recent().len() < 3 {
+            // The motion is not known yet: a galloping conductor can move several pixels per
+            // analysed frame, so the first frames after init look wider.
+            self.cfg.search_startup_px.min(self.cfg.search_max_px)
+        } else {
+            (self.cfg.search_min_px + self.cfg.search_gain * self.pred_err_px)
+                .min(self.cfg.search_max_px)
+        };
+        let r = r_px.ceil() as i64;
+        let rows = (2 * r + 1) as usize;
+
+        // The band of bar responses, rows relative to each column's rounded prediction.
+        let width_mem = self.memory.width_px();
+        let bar = Bar::for_width(width_mem);
+        self.band.clear();
+        self.band.resize(n_cols * rows, 0.0);
+        let mut expected = 0usize;
+        let mut valid = vec![false; n_cols];
+        let hh = h as i64;
+        for (i, ok) in valid.iter_mut().enumerate() {
+            let c = self.pred[i].round() as i64;
+            // Columns whose prediction is off the image are not expected to hold it.
+            if c < -r || c > hh - 1 + r {
+                continue;
+            }
+            *ok = true;
+            let u = ua as f64 + i as f64;
+            if u >= range[0] && u <= range[1] && c >= 0 && c < hh {
+                expected += 1;
+            }
+            column_response(
+                luma,
+                ua + i as u32,
+                c - r,
+                c + r,
+                bar,
+                self.polarity,
+                &mut self.col_scratch,
+                &mut self.col_out,
+            );
+            // Rows off the image read the edge row: they carry no evidence.
+            for (d, val) in self.col_out.iter().enumerate() {
+                let v = c - r + d as i64;
+                self.band[i * rows + d] = if v < 0 || v >= hh { 0.0 } else { *val };
+            }
+        }
+        if expected == 0 {
+            self.lost_for += 1;
+            return SegmentOutput::absent(w, h);
+        }
+
+        // Along-curve smoothing: a running mean over 2k+1 columns in band coordinates.
+        let k = self.cfg.smooth_cols as usize;
+        self.smooth.clear();
+        self.smooth.resize(n_cols * rows, 0.0);
+        for d in 0..rows {
+            let mut acc = 0.0f32;
+            let mut cnt = 0usize;
+            for i in 0..n_cols.min(k + 1) {
+                acc += self.band[i * rows + d];
+                cnt += 1;
+            }
+            for i in 0..n_cols {
+                self.smooth[i * rows + d] = acc / cnt as f32;
+                if i + k + 1 < n_cols {
+                    acc += self.band[(i + k + 1) * rows + d];
+                    cnt += 1;
+                }
+                if i >= k {
+                    acc -= self.band[(i - k) * rows + d];
+                    cnt -= 1;
+                }
+            }
+        }
+        // This frame's noise. The band is narrow, so the conductor fills a good part of it and
+        // the spread of the responses themselves would count the conductor as noise. The
+        // difference between neighbouring columns cancels the (smooth, nearly horizontal)
+        // conductor and leaves sqrt(2) x the noise of one column's response; the running
+        // mean divides it by sqrt(2k + 1).
+        let mut diffs = Vec::with_capacity(rows * n_cols / 3 + 1);
+        for i in (0..n_cols.saturating_sub(1)).step_by(3) {
+            if valid[i] && valid[i + 1] {
+                for d in 0..rows {
+                    diffs.push(self.band[i * rows + d] - self.band[(i + 1) * rows + d]);
+                }
+            }
+        }
+        let noise =
+            (robust_spread(&diffs) / std::f32::consts::SQRT_2 / ((2 * k + 1) as f32).sqrt())
+                .max(1e-5);
+        let contrast_mem = self.memory.contrast();
+        let thr = (self.cfg.min_rel_contrast * contrast_mem).max(self.cfg.min_snr * noise);
+
+        // Candidates: local maxima above threshold, up to three per column.
+        let sigma_p = self
+            .cfg
+            .prior_sigma_min_px
+            .max(2.0 * self.pred_err_px)
+            .max(if lost { r_px / 2.0 } else { 0.0 });
+        self.cands.clear();
+        self.cands.resize(n_cols, [None; 3]);
+        let mut best_u = Vec::with_capacity(n_cols);
+        let mut best_v = Vec::with_capacity(n_cols);
+        for (i, _) in valid.iter().enumerate().filter(|(_, ok)| **ok) {
+            let col = &self.smooth[i * rows..(i + 1) * rows];
+            let c = self.pred[i].round() as i64;
+            let mut found: [Option<Cand>; 3] = [None; 3];
+            let mut best: Option<(f32, f64)> = None;
+            for d in 1..rows.saturating_sub(1) {
+                let m = col[d];
+                if m < thr || m < col[d - 1] || m < col[d + 1] {
+                    continue;
+                }
+                let den = col[d - 1] - 2.0 * m + col[d + 1];
+                let off = if den < 0.0 {
+                    (0.5 * (col[d - 1] - col[d + 1]) / den).clamp(-0.5, 0.5) as f64
+                } else {
+                    0.0
+                };
+                let v = (c - r + d as i64) as f64 + off;
+                let cand = Cand { v, strength: m };
+                // Keep the three strongest.
+                let mut slot = None;
+                for (s, f) in found.iter().enumerate() {
+                    if f.is_none_or(|x| x.strength < m) {
+                        slot = Some(s);
+                        break;
+                    }
+                }
+                if let Some(s) = slot {
+                    for t in (s + 1..3).rev() {
+                        found[t] = found[t - 1];
+                    }
+                    found[s] = Some(cand);
+                }
+                let dz = (v - self.pred[i]) / sigma_p;
+                let score = m * (-0.5 * dz * dz).exp() as f32;
+                if best.is_none_or(|b| score > b.0) {
+                    best = Some((score, v));
+                }
+            }
+            self.cands[i] = found;
+            if let Some((_, v)) = best {
+                best_u.push(ua as f64 + i as f64);
+                best_v.push(v);
+            }
+        }
+        let need = if lost {
+            self.cfg.reacquire_support
+        } else {
+            self.cfg.min_support
+        };
+        if (best_u.len() as f64) < need * expected as f64 || best_u.len() < 8 {
+            self.lost_for += 1;
+            return SegmentOutput::absent(w, h);
+        }
+        let fit_range = [ua as f64, ub.max(ua + 1) as f64];
+        let Some((curve0, _)) = self
+            .cfg
+            .fit
+            .fit_robust(&best_u, &best_v, fit_range, 3.0, 0.5, 6)
+        else {
+            self.lost_for += 1;
+            return SegmentOutput::absent(w, h);
+        };
+        // Re-select per column the candidate nearest to the robust curve.
+        let tol = self.cfg.inlier_px.max(0.5 * width_mem);
+        let mut su = Vec::with_capacity(n_cols);
+        let mut sv = Vec::with_capacity(n_cols);
+        let mut strengths = Vec::with_capacity(n_cols);
+        for i in 0..n_cols {
+            let u = ua as f64 + i as f64;
+            let target = curve0.eval(u);
+            let mut pick: Option<Cand> = None;
+            for c in self.cands[i].iter().flatten() {
+                if (c.v - target).abs() <= tol
+                    && pick.is_none_or(|p| (c.v - target).abs() < (p.v - target).abs())
+                {
+                    pick = Some(*c);
+                }
+            }
+            if let Some(c) = pick {
+                su.push(u);
+                sv.push(c.v);
+                strengths.push(c.strength as f64);
+            }
+        }
+        let support = su.len() as f64 / expected as f64;
+        if support < need || su.len() < 8 {
+            self.lost_for += 1;
+            return SegmentOutput::absent(w, h);
+        }
+        let ones = vec![1.0; su.len()];
+        let Some(curve) = self.cfg.fit.fit(&su, &sv, &ones, fit_range) else {
+            self.lost_for += 1;
+            return SegmentOutput::absent(w, h);
+        };
+        let contrast = gallop_contour::fit::median_in_place(&mut strengths) as f32;
+        // A re-acquired conductor must look like the remembered one.
+        if lost && !(0.4..=2.5).contains(&(contrast / contrast_mem.max(1e-6))) {
+            self.lost_for += 1;
+            return SegmentOutput::absent(w, h);
+        }
+        // Prediction error for the next band: median over the supported columns.
+        let mut err: Vec<f64> = su
+            .iter()
+            .zip(&sv)
+            .map(|(&u, &v)| (v - self.pred[(u as u32 - ua) as usize]).abs())
+            .collect();
+        let e = gallop_contour::fit::median_in_place(&mut err);
+        self.pred_err_px = if lost {
+            e
+        } else {
+            0.5 * self.pred_err_px + 0.5 * e
+        };
+        if lost {
+            self.reacquisitions += 1;
+        }
+        self.lost_for = 0;
+        let cols: Vec<(u32, f64)> = su.iter().zip(&sv).map(|(&u, &v)| (u as u32, v)).collect();
+        let width = measure_width(luma, &curve, &cols, self.polarity, width_mem);
+        let found = Found {
+            curve,
+            cols,
+            contrast,
+            expected_cols: expected,
+        };
+        self.remember(frame, &found, width, false);
+        let width_out = self.memory.width_px();
+        self.output(frame, &found, width_out, support)
+    }
+
+    /// One frame of the single-frame baseline: detection from the original taps.
+    fn track_single(&mut self, frame: &Frame) -> SegmentOutput {
+        let luma = frame.luma();
+        let pos = self.positives.clone();
+        let neg = self.negatives.clone();
+        match self.detect(luma, &pos, &neg) {
+            Ok((found, width)) => {
+                let s = found.cols.len() as f64 / frame.width() as f64;
+                self.output(frame, &found, width, s.min(1.0))
+            }
+            Err(_) => SegmentOutput::absent(frame.width(), frame.height()),
+        }
+    }
+}
+
+impl Segmenter for LineTracker {
+    fn name(&self) -> &'static str {
+        "line"
+    }
+
+    fn init(
+        &mut self,
+        frame: &Frame,
+        prompts: &[PointPrompt],
+    ) -> Result<SegmentOutput, SegmentError> {
+        self.reacquisitions = 0;
+        self.start(frame, prompts, false)
+    }
+
+    fn correct(
+        &mut self,
+        frame: &Frame,
+        prompts: &[PointPrompt],
+    ) -> Result<SegmentOutput, SegmentError> {
+        self.check_frame(frame)?;
+        self.start(frame, prompts, true)
+    }
+
+    fn track(&mut self, frame: &Frame) -> Result<SegmentOutput, SegmentError> {
+        self.check_frame(frame)?;
+        Ok(if self.cfg.memory {
+            self.track_memory(frame)
+        } else {
+            self.track_single(frame)
+        })
+    }
+}
+
+/// RMS distance of the selected centres from the curve, px.
+fn rms_residual(curve: &Curve, cols: &[(u32, f64)]) -> f64 {
+    if cols.is_empty() {
+        return 0.0;
+    }
+    let ss: f64 = cols
+        .iter()
+        .map(|&(u, v)| (v - curve.eval(u as f64)).powi(2))
+        .sum();
+    (ss / cols.len() as f64).sqrt()
+}
+
+/// The conductor's vertical extent across a column: the equivalent width (integrated contrast
+/// over peak contrast) of its luma profile, median over a sample of the supported columns.
+/// Returns `prior` when it cannot be measured.
+fn measure_width(
+    luma: &LumaImage,
+    curve: &Curve,
+    cols: &[(u32, f64)],
+    polarity: Polarity,
+    prior: f64,
+) -> f64 {
+    let h = luma.height() as i64;
+    let reach = ((prior / 2.0).ceil() as i64 + 4).min(16);
+    let sign = polarity.sign();
+    let mut widths = Vec::new();
+    let step = (cols.len() / 64).max(1);
+    for &(u, _) in cols.iter().step_by(step) {
+        let c = curve.eval(u as f64).round() as i64;
+        if c - reach < 0 || c + reach >= h {
+            continue;
+        }
+        let at = |v: i64| luma.get_pixel(u, v as u32).0[0];
+        let bg_a = 0.5 * (at(c - reach) + at(c - reach + 1));
+        let bg_b = 0.5 * (at(c + reach) + at(c + reach - 1));
+        let (mut sum, mut peak) = (0.0f32, 0.0f32);
+        for v in (c - reach + 2)..=(c + reach - 2) {
+            let t = (v - (c - reach)) as f32 / (2 * reach) as f32;
+            let bg = bg_a + (bg_b - bg_a) * t;
+            let x = (sign * (bg - at(v))).max(0.0);
+            sum += x;
+            peak = peak.max(x);
+        }
+        if peak > 0.0 {
+            widths.push((sum / peak) as f64);
+        }
+    }
+    if widths.len() < 3 {
+        return prior;
+    }
+    let spread = robust_sigma(&widths);
+    let w = gallop_contour::fit::median_in_place(&mut widths);
+    if w.is_finite() && spread.is_finite() {
+        w.clamp(0.5, 24.0)
+    } else {
+        prior
+    }
+}
+
+/// The mask: rows within half the width of the centreline, in the supported columns and
+/// across gaps of at most `bridge` columns. Only those pixels are written.
+fn paint(
+    w: u32,
+    h: u32,
+    curve: &Curve,
+    cols: &[(u32, f64)],
+    width_px: f64,
+    bridge: u32,
+) -> GrayImage {
+    let mut mask = GrayImage::new(w, h);
+    let half = (0.5 * width_px).max(0.5);
+    let buf: &mut [u8] = &mut mask;
+    let mut draw = |u: u32| {
+        let c = curve.eval(u as f64);
+        let lo = (c - half).ceil().max(0.0) as i64;
+        let hi = ((c + half).floor() as i64).min(h as i64 - 1);
+        for v in lo..=hi {
+            buf[(v as usize) * w as usize + u as usize] = 255;
+        }
+    };
+    let mut prev: Option<u32> = None;
+    for &(u, _) in cols {
+        if let Some(p) = prev {
+            if u > p + 1 && u - p - 1 <= bridge {
+                for g in p + 1..u {
+                    draw(g);
+                }
+            }
+        }
+        draw(u);
+        prev = Some(u);
+    }
+    mask
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gallop_prompt::synth::{draw_scene, frame_from_luma, Line};
+
+    fn pos(p: [f64; 2]) -> PointPrompt {
+        PointPrompt {
+            u_px: p[0],
+            v_px: p[1],
+            positive: true,
+        }
+    }
+
+    /// Mask IoU with a 1-px tolerance against the band of `line` (half width `half`).
+    fn tolerant_hits(mask: &GrayImage, line: &Line) -> (f64, f64) {
+        let (mut inside, mut total) = (0usize, 0usize);
+        for (u, v, p) in mask.enumerate_pixels() {
+            if p.0[0] > 0 {
+                total += 1;
+                if (v as f64 - line.v_at(u as f64)).abs() <= 0.5 * line.width_px + 1.0 {
+                    inside += 1;
+                }
+            }
+        }
+        let cols = (0..mask.width())
+            .filter(|&u| {
+                let c = line.v_at(u as f64).round() as i64;
+                (c - 1..=c + 1).any(|v| {
+                    v >= 0 && v < mask.height() as i64 && mask.get_pixel(u, v as u32).0[0] > 0
+                })
+            })
+            .count();
+        (
+            inside as f64 / total.max(1) as f64,
+            cols as f64 / mask.width() as f64,
+        )
+    }
+
+    #[test]
+    fn tracks_a_galloping_line_through_frames() {
+        let mut tracker = LineTracker::new(LineConfig::default(), 0);
+        let line_at = |k: usize| {
+            let t = k as f64 / 12.5;
+            let mut l = Line::straight(0.02, 100.0, 1.2);
+            l.poly[2] = 1e-4;
+            l.amp_px = 25.0 * (2.0 * std::f64::consts::PI * 0.5 * t).sin();
+            l.wavelength_px = 1280.0;
+            l
+        };
+        for k in 0..20 {
+            let l = line_at(k);
+            let img = draw_scene(640, 240, &[l], 0.02, 0.7, k as u64);
+            let f = frame_from_luma(k * 2, k as f64 / 12.5, &img);
+            let out = if k == 0 {
+                tracker.init(&f, &[pos([300.0, l.v_at(300.0)])]).unwrap()
+            } else {
+                tracker.track(&f).unwrap()
+            };
+            assert!(out.present, "frame {k} lost");
+            let (precision, coverage) = tolerant_hits(&out.mask, &l);
+            assert!(
+                precision > 0.98 && coverage > 0.98,
+                "frame {k}: {precision} {coverage}"
+            );
+        }
+        assert_eq!(tracker.reacquisitions(), 0);
+    }
+
+    #[test]
+    fn reports_loss_and_reacquisition() {
+        let mut tracker = LineTracker::new(LineConfig::default(), 0);
+        let l = Line::straight(0.0, 80.0, 1.5);
+        let present: Vec<bool> = (0..12)
+            .map(|k| {
+                let lines = if (4..8).contains(&k) { vec![] } else { vec![l] };
+                let img = draw_scene(320, 160, &lines, 0.02, 0.7, k as u64);
+                let f = frame_from_luma(k, k as f64 / 12.5, &img);
+                let out = if k == 0 {
+                    tracker.init(&f, &[pos([100.0, 80.0])]).unwrap()
+                } else {
+                    tracker.track(&f).unwrap()
+                };
+                assert_eq!(out.present, out.area_px() > 0);
+                out.present
+            })
+            .collect();
+        assert_eq!(
+            present,
+            [true, true, true, true, false, false, false, false, true, true, true, true]
+        );
+        assert_eq!(tracker.reacquisitions(), 1);
+    }
+
+    #[test]
+    fn keeps_its_conductor_through_a_crossing() {
+        // Two conductors crossing in the middle, one moving up through the other.
+        let mut trackers = [
+            LineTracker::new(LineConfig::default(), 0),
+            LineTracker::new(LineConfig::default(), 1),
+        ];
+        let lines_at = |k: usize| {
+            let a = Line::straight(0.0, 60.0 + 4.0 * k as f64, 1.2);
+            let b = Line::straight(0.0, 140.0 - 4.0 * k as f64, 2.0);
+            [a, b]
+        };
+        for k in 0..20 {
+            let ls = lines_at(k);
+            let img = draw_scene(400, 200, &ls, 0.015, 0.7, k as u64);
+            let f = frame_from_luma(k, k as f64 / 12.5, &img);
+            for (i, t) in trackers.iter_mut().enumerate() {
+                let out = if k == 0 {
+                    t.init(&f, &[pos([200.0, ls[i].v_at(200.0)])]).unwrap()
+                } else {
+                    t.track(&f).unwrap()
+                };
+                // Near the crossing frame (k = 10) the two coincide; elsewhere each stays on its own.
+                if out.present && (k as i64 - 10).abs() > 2 {
+                    let (precision, _) = tolerant_hits(&out.mask, &ls[i]);
+                    assert!(
+                        precision > 0.95,
+                        "frame {k}, conductor {i}: precision {precision}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn single_frame_mode_loses_a_line_that_moves_away_from_the_tap() {
+        let mut t = LineTracker::new(LineConfig::single_frame(), 0);
+        let mut m = LineTracker::new(LineConfig::default(), 0);
+        let mut lost_single = 0;
+        for k in 0..12 {
+            let l = Line::straight(0.0, 60.0 + 8.0 * k as f64, 1.2);
+            let img = draw_scene(300, 200, &[l], 0.015, 0.7, k as u64);
+            let f = frame_from_luma(k, k as f64 / 12.5, &img);
+            let (a, b) = if k == 0 {
+                let p = [pos([150.0, 60.0])];
+                (t.init(&f, &p).unwrap(), m.init(&f, &p).unwrap())
+            } else {
+                (t.track(&f).unwrap(), m.track(&f).unwrap())
+            };
+            if !a.present {
+                lost_single += 1;
+            }
+            assert!(b.present, "memory tracker lost frame {k}");
+        }
+        // The line is beyond the 40 px adsorption radius of the tap from frame 6 on.
+        assert!(lost_single >= 5, "single-frame lost {lost_single} frames");
+    }
+
+    #[test]
+    fn bad_prompts_and_frames_are_clear_errors() {
+        let l = Line::straight(0.0, 50.0, 1.0);
+        let img = draw_scene(100, 100, &[l], 0.01, 0.7, 1);
+        let f = frame_from_luma(0, 0.0, &img);
+        let mut t = LineTracker::new(LineConfig::default(), 2);
+        assert!(matches!(t.track(&f), Err(SegmentError::NotInitialised)));
+        let neg = PointPrompt {
+            u_px: 50.0,
+            v_px: 50.0,
+            positive: false,
+        };
+        let e = t.init(&f, &[neg]).unwrap_err().to_string();
+        assert!(e.contains("no positive prompt"), "{e}");
+        let e = t.init(&f, &[pos([150.0, 50.0])]).unwrap_err().to_string();
+        assert!(e.contains("outside the 100x100 frame"), "{e}");
+        t.init(&f, &[pos([50.0, 50.0])]).unwrap();
+        let small = frame_from_luma(1, 0.1, &draw_scene(80, 100, &[l], 0.01, 0.7, 2));
+        assert!(matches!(
+            t.track(&small),
+            Err(SegmentError::FrameSize { .. })
+        ));
+    }
+}
