@@ -17,11 +17,13 @@ pub mod line;
 pub mod log;
 pub mod memory;
 pub mod occlusion;
+pub mod session;
 
 pub use hough::{HoughConfig, HoughFactory, HoughSegmenter};
 pub use line::{LineConfig, LineFactory, LineTracker};
 pub use log::TrackLog;
 pub use occlusion::{Corrected, OcclusionConfig, OcclusionReport, OcclusionStage};
+pub use session::{prompts_for, ConductorFrame, FrameResult, SessionConfig, TrackSession};
 
 use gallop_capture::Frame;
 use image::GrayImage;
