@@ -31,7 +31,7 @@
 use crate::memory::{FrameMemory, MemoryBank};
 use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactory};
 use gallop_capture::{Frame, LumaImage};
-use gallop_contour::fit::{robust_sigma, Curve, CurveModel};
+use gallop_contour::fit::{Curve, CurveModel};
 use gallop_prompt::ridge::{column_response, robust_spread, Bar, Polarity};
 use gallop_prompt::trace::{look_at, Follower, TraceConfig};
 use gallop_prompt::{adsorb, AdsorbConfig};
@@ -71,6 +71,9 @@ pub struct LineConfig {
     pub bridge_gap_cols: u32,
     /// The centreline model fitted each frame.
     pub fit: CurveModel,
+    /// Standard deviation of the optics' blur (PSF and pixel together), px: the measured
+    /// profile width is de-blurred by it to get the conductor's width for the mask.
+    pub blur_px: f64,
     /// Adsorption settings (init, correction, and every frame in single-frame mode).
     pub adsorb: AdsorbConfig,
     /// Follower settings (init).
@@ -98,6 +101,7 @@ impl Default for LineConfig {
                 intervals: 16,
                 smoothing: 1e-3,
             },
+            blur_px: 0.75,
             adsorb: AdsorbConfig::default(),
             trace: TraceConfig::default(),
         }
@@ -368,7 +372,7 @@ impl LineTracker {
             }
         }
         let n = cols.len();
-        let w = measure_width(luma, &curve, &cols, self.polarity, width);
+        let w = measure_width(luma, &curve, &cols, self.polarity, width, self.cfg.blur_px);
         Ok((
             Found {
                 curve,
@@ -518,7 +522,7 @@ impl LineTracker {
 
         // The band of bar responses, rows relative to each column's rounded prediction.
         let width_mem = self.memory.width_px();
-        let bar = Bar::for_width(width_mem);
+        let bar = Bar::for_width(width_mem.max(1.0));
         self.band.clear();
         self.band.resize(n_cols * rows, 0.0);
         let mut expected = 0usize;
@@ -725,7 +729,14 @@ impl LineTracker {
         }
         self.lost_for = 0;
         let cols: Vec<(u32, f64)> = su.iter().zip(&sv).map(|(&u, &v)| (u as u32, v)).collect();
-        let width = measure_width(luma, &curve, &cols, self.polarity, width_mem);
+        let width = measure_width(
+            luma,
+            &curve,
+            &cols,
+            self.polarity,
+            width_mem,
+            self.cfg.blur_px,
+        );
         let found = Found {
             curve,
             cols,
@@ -797,20 +808,22 @@ fn rms_residual(curve: &Curve, cols: &[(u32, f64)]) -> f64 {
     (ss / cols.len() as f64).sqrt()
 }
 
-/// The conductor's vertical extent across a column: the equivalent width (integrated contrast
-/// over peak contrast) of its luma profile, median over a sample of the supported columns.
-/// Returns `prior` when it cannot be measured.
+/// The conductor's physical width across its direction, px: the equivalent width
+/// (integrated contrast over peak contrast) of its luma profile along a column, median over a
+/// sample of the supported columns, brought to the normal (divided by sqrt(1 + slope^2)) and
+/// de-blurred. Returns `prior` when it cannot be measured.
 fn measure_width(
     luma: &LumaImage,
     curve: &Curve,
     cols: &[(u32, f64)],
     polarity: Polarity,
     prior: f64,
+    blur_px: f64,
 ) -> f64 {
     let h = luma.height() as i64;
-    let reach = ((prior / 2.0).ceil() as i64 + 4).min(16);
+    let reach = ((prior / 2.0 + 2.5 * blur_px).ceil() as i64 + 3).min(18);
     let sign = polarity.sign();
-    let mut widths = Vec::new();
+    let mut eqs = Vec::new();
     let step = (cols.len() / 64).max(1);
     for &(u, _) in cols.iter().step_by(step) {
         let c = curve.eval(u as f64).round() as i64;
@@ -829,23 +842,54 @@ fn measure_width(
             peak = peak.max(x);
         }
         if peak > 0.0 {
-            widths.push((sum / peak) as f64);
+            let slope = curve.slope(u as f64);
+            eqs.push((sum / peak) as f64 / (1.0 + slope * slope).sqrt());
         }
     }
-    if widths.len() < 3 {
+    if eqs.len() < 3 {
         return prior;
     }
-    let spread = robust_sigma(&widths);
-    let w = gallop_contour::fit::median_in_place(&mut widths);
-    if w.is_finite() && spread.is_finite() {
-        w.clamp(0.5, 24.0)
+    let eq = gallop_contour::fit::median_in_place(&mut eqs);
+    if eq.is_finite() {
+        deblurred_width(eq, blur_px).clamp(0.0, 24.0)
     } else {
         prior
     }
 }
 
-/// The mask: rows within half the width of the centreline, in the supported columns and
-/// across gaps of at most `bridge` columns. Only those pixels are written.
+/// Width `w` of a bar whose profile blurred by a Gaussian of standard deviation `blur_px` has
+/// equivalent width `eq_px`: for a box of width w convolved with that Gaussian, the integral
+/// is w x C and the peak C x erf(w / (2 sqrt(2) s)), so eq = w / erf(w / (2 sqrt(2) s)), which
+/// rises from sqrt(2 pi) s at w = 0 towards w. Solved by bisection; an eq below the w = 0
+/// value (noise) gives 0.
+fn deblurred_width(eq_px: f64, blur_px: f64) -> f64 {
+    let s = blur_px.max(1e-3);
+    let g = |w: f64| {
+        if w < 1e-9 {
+            (2.0 * std::f64::consts::PI).sqrt() * s
+        } else {
+            w / statrs::function::erf::erf(w / (2.0 * std::f64::consts::SQRT_2 * s))
+        }
+    };
+    if eq_px <= g(0.0) {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (0.0, eq_px);
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if g(mid) < eq_px {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The mask: the pixels whose centre lies within max(width / 2, 0.5) px of the centreline
+/// (the simulator's label rule: a line thinner than a pixel still gets a one-pixel trace), in
+/// the supported columns and across gaps of at most `bridge` columns. Only those pixels are
+/// written.
 fn paint(
     w: u32,
     h: u32,
@@ -855,10 +899,12 @@ fn paint(
     bridge: u32,
 ) -> GrayImage {
     let mut mask = GrayImage::new(w, h);
-    let half = (0.5 * width_px).max(0.5);
+    let half_perp = (0.5 * width_px).max(0.5);
     let buf: &mut [u8] = &mut mask;
     let mut draw = |u: u32| {
         let c = curve.eval(u as f64);
+        let s = curve.slope(u as f64);
+        let half = half_perp * (1.0 + s * s).sqrt();
         let lo = (c - half).ceil().max(0.0) as i64;
         let hi = ((c + half).floor() as i64).min(h as i64 - 1);
         for v in lo..=hi {
@@ -1029,6 +1075,28 @@ mod tests {
         }
         // The line is beyond the 40 px adsorption radius of the tap from frame 6 on.
         assert!(lost_single >= 5, "single-frame lost {lost_single} frames");
+    }
+
+    #[test]
+    fn widths_are_deblurred() {
+        // eq of a box of width w through a blur s, and back.
+        for (w, s) in [(0.5, 0.75), (2.0, 0.75), (6.0, 0.75), (3.0, 1.2)] {
+            let eq = w / statrs::function::erf::erf(w / (2.0 * std::f64::consts::SQRT_2 * s));
+            assert!((deblurred_width(eq, s) - w).abs() < 1e-6, "w {w} s {s}");
+        }
+        assert_eq!(deblurred_width(1.0, 0.75), 0.0);
+        // Measured on a drawn 5 px line (synth blurs by 0.7 px; 4x4 supersampling adds a
+        // little): within a quarter pixel.
+        let l = Line::straight(0.1, 50.0, 5.0);
+        let img = draw_scene(200, 100, &[l], 0.005, 0.7, 3);
+        let cols: Vec<(u32, f64)> = (10..190).map(|u| (u, l.v_at(u as f64))).collect();
+        let u: Vec<f64> = cols.iter().map(|c| c.0 as f64).collect();
+        let v: Vec<f64> = cols.iter().map(|c| c.1).collect();
+        let curve = CurveModel::Polynomial { order: 1 }
+            .fit(&u, &v, &vec![1.0; u.len()], [10.0, 189.0])
+            .unwrap();
+        let w = measure_width(&img, &curve, &cols, Polarity::Dark, 3.0, 0.75);
+        assert!((w - 5.0).abs() < 0.25, "measured {w}");
     }
 
     #[test]
