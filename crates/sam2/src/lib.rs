@@ -1,1 +1,88 @@
-//! SAM2 video segmentation on candle: Hiera trunk, FPN neck, prompt encoder, mask decoder, memory encoder and attention, streaming predictor
+//! SAM2 (Segment Anything 2) video segmentation on candle, ported from the official
+//! implementation (`facebookresearch/sam2`, commit 2b90b9f = PyPI `sam2==1.1.0`), module for
+//! module, with struct fields named after the checkpoint keys:
+//!
+//! | reference (`sam2/modeling/...`) | here |
+//! |---|---|
+//! | `backbones/hieradet.py` | [`hieradet`] |
+//! | `backbones/utils.py` | [`backbone_utils`] |
+//! | `backbones/image_encoder.py` | [`image_encoder`] |
+//! | `position_encoding.py` | [`position_encoding`] |
+//! | `sam/prompt_encoder.py` | [`prompt_encoder`] |
+//! | `sam/mask_decoder.py` | [`mask_decoder`] |
+//! | `sam/transformer.py` | [`transformer`] |
+//! | `memory_encoder.py` | [`memory_encoder`] |
+//! | `memory_attention.py` | [`memory_attention`] |
+//! | `sam2_utils.py` | [`sam2_utils`] |
+//! | `sam2_base.py` | [`sam2_base`] |
+//! | `sam2_video_predictor.py` | [`video_predictor`] |
+//! | `configs/sam2.1/*.yaml`, Hydra | [`config`] |
+//! | `build_sam.py` checkpoint loading | [`load`] |
+//! | `F.interpolate` (bicubic, bilinear) | [`interpolate`] |
+//!
+//! The official video predictor loads every frame up front and keeps every output; the
+//! [`video_predictor::ObjectTracker`] here keeps only what the next frame can read (the
+//! conditioning frames, the last `num_maskmem - 1` memories, the last
+//! `max_obj_ptrs_in_encoder - 1` object pointers), so memory is flat over any clip length, and
+//! [`segmenter::Sam2Factory`] plugs it into gallop's `Segmenter` trait with one image encoding per
+//! frame shared by all objects.
+
+pub mod backbone_utils;
+pub mod config;
+pub mod hieradet;
+pub mod image_encoder;
+pub mod interpolate;
+pub mod load;
+pub mod mask_decoder;
+pub mod memory_attention;
+pub mod memory_encoder;
+pub mod position_encoding;
+pub mod predict;
+pub mod prompt_encoder;
+pub mod sam2_base;
+pub mod sam2_utils;
+pub mod segmenter;
+pub mod transformer;
+pub mod video_predictor;
+
+pub use config::Sam2Config;
+pub use load::Checkpoint;
+pub use sam2_base::Sam2Base;
+pub use segmenter::Sam2Factory;
+pub use video_predictor::{ObjectTracker, TrackerOptions};
+
+/// Everything that can go wrong in this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum Sam2Error {
+    /// A config is invalid or not an official-format config.
+    #[error("config: {0}")]
+    Config(String),
+    /// A checkpoint is unreadable, truncated, or does not match the config.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What is wrong (names the key).
+        message: String,
+    },
+    /// Bad input data (frames, prompts).
+    #[error("input: {0}")]
+    Input(String),
+    /// A tensor operation failed.
+    #[error("tensor: {0}")]
+    Tensor(#[from] candle_core::Error),
+}
+
+/// Result with [`Sam2Error`].
+pub type Result<T> = std::result::Result<T, Sam2Error>;
+
+/// The device the CPU build runs on; with the `cuda` feature, the first GPU if there is one.
+pub fn default_device() -> candle_core::Device {
+    #[cfg(feature = "cuda")]
+    {
+        if let Ok(d) = candle_core::Device::new_cuda(0) {
+            return d;
+        }
+    }
+    candle_core::Device::Cpu
+}

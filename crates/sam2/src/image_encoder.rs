@@ -1,0 +1,160 @@
+//! `sam2/modeling/backbones/image_encoder.py`: the image encoder (Hiera trunk + FPN neck).
+
+use crate::config::{FpnNeckConfig, ImageEncoderConfig};
+use crate::hieradet::Hiera;
+use crate::interpolate::{interpolate, Mode};
+use crate::position_encoding::PositionEmbeddingSine;
+use candle_core::{Module, Tensor};
+use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
+
+/// `FpnNeck`: 1x1 lateral convs, top-down upsampling on the configured levels, a sine position
+/// encoding per level (precomputed for the model's input size).
+#[derive(Debug, Clone)]
+pub struct FpnNeck {
+    /// `convs.{i}.conv`, lowest resolution first.
+    pub convs: Vec<Conv2d>,
+    /// Levels that receive top-down features.
+    pub fpn_top_down_levels: Vec<usize>,
+    /// Top-down mode.
+    pub bilinear: bool,
+    /// `fuse_type == "avg"`.
+    pub fuse_avg: bool,
+    /// `position_encoding`.
+    pub position_encoding: PositionEmbeddingSine,
+    /// Precomputed encodings per level (highest resolution first), for the model's input size.
+    pub pos: Vec<Tensor>,
+}
+
+impl FpnNeck {
+    fn new(c: &FpnNeckConfig, image_size: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        let mut convs = Vec::new();
+        for (i, &dim) in c.backbone_channel_list.iter().enumerate() {
+            let v = vb.pp(format!("convs.{i}.conv"));
+            let w = v.get((c.d_model, dim, c.kernel_size, c.kernel_size), "weight")?;
+            let b = v.get(c.d_model, "bias")?;
+            convs.push(Conv2d::new(
+                w,
+                Some(b),
+                Conv2dConfig {
+                    padding: c.padding,
+                    stride: c.stride,
+                    ..Default::default()
+                },
+            ));
+        }
+        let n = convs.len();
+        let position_encoding = PositionEmbeddingSine::new(&c.position_encoding);
+        let pos = (0..n)
+            .map(|l| {
+                let s = image_size >> (l + 2);
+                position_encoding.encode(s, s, vb.device())
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(FpnNeck {
+            convs,
+            fpn_top_down_levels: c.fpn_top_down_levels.clone().unwrap_or((0..n).collect()),
+            bilinear: c.fpn_interp_model == "bilinear",
+            fuse_avg: c.fuse_type == "avg",
+            position_encoding,
+            pos,
+        })
+    }
+
+    /// Features and position encodings per level, highest resolution first.
+    pub fn forward(&self, xs: &[Tensor]) -> candle_core::Result<(Vec<Tensor>, Vec<Tensor>)> {
+        let n = self.convs.len() - 1;
+        let mut out: Vec<Option<Tensor>> = vec![None; n + 1];
+        let mut prev: Option<Tensor> = None;
+        for i in (0..=n).rev() {
+            let lateral = self.convs[n - i].forward(&xs[i])?;
+            let feat = match (&prev, self.fpn_top_down_levels.contains(&i)) {
+                (Some(p), true) => {
+                    let (_, _, h, w) = p.dims4()?;
+                    let td = if self.bilinear {
+                        interpolate(p, (2 * h, 2 * w), Mode::Bilinear)?
+                    } else {
+                        p.upsample_nearest2d(2 * h, 2 * w)?
+                    };
+                    let s = (lateral + td)?;
+                    if self.fuse_avg {
+                        (s / 2.0)?
+                    } else {
+                        s
+                    }
+                }
+                _ => lateral,
+            };
+            out[i] = Some(feat.clone());
+            prev = Some(feat);
+        }
+        let feats: Vec<Tensor> = out
+            .into_iter()
+            .map(|t| t.expect("every level set"))
+            .collect();
+        let mut pos = Vec::with_capacity(feats.len());
+        for (l, f) in feats.iter().enumerate() {
+            let (_, _, h, w) = f.dims4()?;
+            match self.pos.get(l) {
+                Some(p) if p.dim(2)? == h && p.dim(3)? == w => pos.push(p.clone()),
+                _ => pos.push(self.position_encoding.encode(h, w, f.device())?),
+            }
+        }
+        Ok((feats, pos))
+    }
+}
+
+/// What the image encoder returns (`vision_features`, `vision_pos_enc`, `backbone_fpn`).
+#[derive(Debug, Clone)]
+pub struct ImageEncoderOutput {
+    /// FPN features, highest resolution first, after `scalp`.
+    pub backbone_fpn: Vec<Tensor>,
+    /// Their position encodings.
+    pub vision_pos_enc: Vec<Tensor>,
+}
+
+impl ImageEncoderOutput {
+    /// `vision_features`: the last (lowest-resolution) kept level.
+    pub fn vision_features(&self) -> &Tensor {
+        self.backbone_fpn.last().expect("at least one level")
+    }
+}
+
+/// `ImageEncoder`.
+#[derive(Debug, Clone)]
+pub struct ImageEncoder {
+    /// `trunk`.
+    pub trunk: Hiera,
+    /// `neck`.
+    pub neck: FpnNeck,
+    /// Lowest-resolution levels dropped.
+    pub scalp: usize,
+}
+
+impl ImageEncoder {
+    /// Loads `trunk` and `neck` under `vb` (`image_encoder`).
+    pub fn new(
+        c: &ImageEncoderConfig,
+        image_size: usize,
+        vb: VarBuilder,
+    ) -> candle_core::Result<Self> {
+        Ok(ImageEncoder {
+            trunk: Hiera::new(&c.trunk, image_size, vb.pp("trunk"))?,
+            neck: FpnNeck::new(&c.neck, image_size, vb.pp("neck"))?,
+            scalp: c.scalp,
+        })
+    }
+
+    /// Runs trunk and neck on a normalised `[B, 3, S, S]` batch.
+    pub fn forward(&self, x: &Tensor) -> candle_core::Result<ImageEncoderOutput> {
+        let trunk = self.trunk.forward(x)?;
+        let (mut feats, mut pos) = self.neck.forward(&trunk)?;
+        for _ in 0..self.scalp {
+            feats.pop();
+            pos.pop();
+        }
+        Ok(ImageEncoderOutput {
+            backbone_fpn: feats,
+            vision_pos_enc: pos,
+        })
+    }
+}

@@ -1,0 +1,340 @@
+//! `sam2/modeling/memory_encoder.py`: the memory encoder (mask downsampler, pixel-feature
+//! projection, CXBlock fuser, output projection, sine position encoding).
+
+use crate::config::{CXBlockConfig, MemoryEncoderConfig};
+use crate::position_encoding::PositionEmbeddingSine;
+use crate::sam2_utils::{Activation, LayerNorm2d, Linear};
+use candle_core::{Device, Module, Tensor};
+use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
+
+fn conv(
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    padding: usize,
+    vb: VarBuilder,
+) -> candle_core::Result<Conv2d> {
+    Ok(Conv2d::new(
+        vb.get((cout, cin, k, k), "weight")?,
+        Some(vb.get(cout, "bias")?),
+        Conv2dConfig {
+            stride,
+            padding,
+            ..Default::default()
+        },
+    ))
+}
+
+/// `MaskDownSampler`: (conv, LayerNorm2d, GELU) x log_stride(total_stride), then a 1x1 conv.
+#[derive(Debug, Clone)]
+pub struct MaskDownSampler {
+    /// `encoder.{3i}` convs and `encoder.{3i+1}` norms.
+    pub layers: Vec<(Conv2d, LayerNorm2d)>,
+    /// The final 1x1 conv `encoder.{3n}`.
+    pub out: Conv2d,
+}
+
+impl MaskDownSampler {
+    fn new(c: &crate::config::MaskDownSamplerConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        let num_layers = ((c.total_stride as f64).log2() / (c.stride as f64).log2()).floor() as u32;
+        if c.stride.pow(num_layers) != c.total_stride {
+            candle_core::bail!(
+                "mask_downsampler: stride {} does not divide total_stride {} into whole layers",
+                c.stride,
+                c.total_stride
+            );
+        }
+        let vb = vb.pp("encoder");
+        let (mut cin, mut cout) = (1, 1);
+        let mut layers = Vec::new();
+        for i in 0..num_layers as usize {
+            cout = cin * c.stride * c.stride;
+            layers.push((
+                conv(
+                    cin,
+                    cout,
+                    c.kernel_size,
+                    c.stride,
+                    c.padding,
+                    vb.pp(format!("{}", 3 * i)),
+                )?,
+                LayerNorm2d::new(cout, vb.pp(format!("{}", 3 * i + 1)))?,
+            ));
+            cin = cout;
+        }
+        let out = conv(
+            cout,
+            c.embed_dim,
+            1,
+            1,
+            0,
+            vb.pp(format!("{}", 3 * num_layers)),
+        )?;
+        Ok(MaskDownSampler { layers, out })
+    }
+}
+
+impl Module for MaskDownSampler {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let mut x = x.clone();
+        for (c, n) in &self.layers {
+            x = Activation::Gelu.apply(&n.forward(&c.forward(&x)?)?)?;
+        }
+        self.out.forward(&x)
+    }
+}
+
+/// Depthwise 2-D convolution (`groups = channels`) of a `[1, C, H, W]` map, stride 1.
+///
+/// candle runs a grouped conv as one conv per group (256 tiny convs here); a direct loop over
+/// the channels is much faster on the CPU. Other devices use candle's grouped conv.
+pub fn depthwise_conv2d(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    padding: usize,
+) -> candle_core::Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    let k = weight.dim(2)?;
+    if !matches!(x.device(), Device::Cpu) {
+        let cfg = Conv2dConfig {
+            padding,
+            groups: c,
+            ..Default::default()
+        };
+        return Conv2d::new(weight.clone(), Some(bias.clone()), cfg).forward(x);
+    }
+    let oh = h + 2 * padding + 1 - k;
+    let ow = w + 2 * padding + 1 - k;
+    let xs = x.flatten_all()?.to_vec1::<f32>()?;
+    let ws = weight.flatten_all()?.to_vec1::<f32>()?;
+    let bs = bias.to_vec1::<f32>()?;
+    let mut out = vec![0f32; b * c * oh * ow];
+    for bi in 0..b {
+        for ch in 0..c {
+            let src = &xs[(bi * c + ch) * h * w..(bi * c + ch + 1) * h * w];
+            let kw = &ws[ch * k * k..(ch + 1) * k * k];
+            let dst = &mut out[(bi * c + ch) * oh * ow..(bi * c + ch + 1) * oh * ow];
+            dst.iter_mut().for_each(|v| *v = bs[ch]);
+            for ky in 0..k {
+                for kx in 0..k {
+                    let wv = kw[ky * k + kx];
+                    for oy in 0..oh {
+                        let iy = oy as isize + ky as isize - padding as isize;
+                        if iy < 0 || iy >= h as isize {
+                            continue;
+                        }
+                        let row = &src[iy as usize * w..(iy as usize + 1) * w];
+                        let drow = &mut dst[oy * ow..(oy + 1) * ow];
+                        // Output columns whose input column ox + kx - padding is inside.
+                        let lo = padding.saturating_sub(kx);
+                        let hi = (w + padding).saturating_sub(kx).min(ow);
+                        for ox in lo..hi {
+                            drow[ox] += wv * row[ox + kx - padding];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Tensor::from_vec(out, (b, c, oh, ow), x.device())
+}
+
+/// `CXBlock` (ConvNeXt block): depthwise conv, LayerNorm2d, pointwise MLP with GELU, layer
+/// scale, residual.
+#[derive(Debug, Clone)]
+pub struct CXBlock {
+    /// `dwconv.weight`, `[C, 1 or C, k, k]`.
+    pub dwconv_weight: Tensor,
+    /// `dwconv.bias`.
+    pub dwconv_bias: Tensor,
+    /// Whether the conv is depthwise.
+    pub use_dwconv: bool,
+    /// Padding of the conv.
+    pub padding: usize,
+    /// `norm`.
+    pub norm: LayerNorm2d,
+    /// `pwconv1`.
+    pub pwconv1: Linear,
+    /// `pwconv2`.
+    pub pwconv2: Linear,
+    /// `gamma` (layer scale), absent when `layer_scale_init_value <= 0`.
+    pub gamma: Option<Tensor>,
+}
+
+impl CXBlock {
+    fn new(c: &CXBlockConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        let cin = if c.use_dwconv { 1 } else { c.dim };
+        Ok(CXBlock {
+            dwconv_weight: vb.get((c.dim, cin, c.kernel_size, c.kernel_size), "dwconv.weight")?,
+            dwconv_bias: vb.get(c.dim, "dwconv.bias")?,
+            use_dwconv: c.use_dwconv,
+            padding: c.padding,
+            norm: LayerNorm2d::new(c.dim, vb.pp("norm"))?,
+            pwconv1: Linear::new(c.dim, 4 * c.dim, vb.pp("pwconv1"))?,
+            pwconv2: Linear::new(4 * c.dim, c.dim, vb.pp("pwconv2"))?,
+            gamma: if c.layer_scale_init_value > 0.0 {
+                Some(vb.get(c.dim, "gamma")?)
+            } else {
+                None
+            },
+        })
+    }
+}
+
+impl Module for CXBlock {
+    fn forward(&self, input: &Tensor) -> candle_core::Result<Tensor> {
+        let x = if self.use_dwconv {
+            depthwise_conv2d(input, &self.dwconv_weight, &self.dwconv_bias, self.padding)?
+        } else {
+            Conv2d::new(
+                self.dwconv_weight.clone(),
+                Some(self.dwconv_bias.clone()),
+                Conv2dConfig {
+                    padding: self.padding,
+                    ..Default::default()
+                },
+            )
+            .forward(input)?
+        };
+        let x = self.norm.forward(&x)?.permute((0, 2, 3, 1))?;
+        let x = self.pwconv1.forward(&x)?;
+        let x = Activation::Gelu.apply(&x)?;
+        let mut x = self.pwconv2.forward(&x)?;
+        if let Some(g) = &self.gamma {
+            x = x.broadcast_mul(g)?;
+        }
+        let x = x.permute((0, 3, 1, 2))?;
+        input + x
+    }
+}
+
+/// What the memory encoder returns.
+#[derive(Debug, Clone)]
+pub struct MemoryEncoderOutput {
+    /// `vision_features`, `[B, M, h, w]`.
+    pub vision_features: Tensor,
+    /// `vision_pos_enc[0]`, `[1, M, h, w]`.
+    pub vision_pos_enc: Tensor,
+    /// Mask downsampler output (for parity checks).
+    pub mask_ds: Tensor,
+    /// Pixel-feature projection (for parity checks).
+    pub pix_proj: Tensor,
+    /// Fuser output (for parity checks).
+    pub fused: Tensor,
+}
+
+/// `MemoryEncoder`.
+#[derive(Debug, Clone)]
+pub struct MemoryEncoder {
+    /// `mask_downsampler`.
+    pub mask_downsampler: MaskDownSampler,
+    /// `pix_feat_proj`.
+    pub pix_feat_proj: Conv2d,
+    /// `fuser.proj` (optional input projection).
+    pub fuser_proj: Option<Conv2d>,
+    /// `fuser.layers`.
+    pub fuser_layers: Vec<CXBlock>,
+    /// `out_proj` (when out_dim != in_dim).
+    pub out_proj: Option<Conv2d>,
+    /// `position_encoding`.
+    pub position_encoding: PositionEmbeddingSine,
+    /// The encoding for the model's memory size, built once.
+    pub pos: Tensor,
+}
+
+impl MemoryEncoder {
+    /// Loads under `vb` (`memory_encoder`); `side` is the memory map size (image_size / 16).
+    pub fn new(c: &MemoryEncoderConfig, side: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        let position_encoding = PositionEmbeddingSine::new(&c.position_encoding);
+        let pos = position_encoding.encode(side, side, vb.device())?;
+        Ok(MemoryEncoder {
+            mask_downsampler: MaskDownSampler::new(&c.mask_downsampler, vb.pp("mask_downsampler"))?,
+            pix_feat_proj: conv(c.in_dim, c.in_dim, 1, 1, 0, vb.pp("pix_feat_proj"))?,
+            fuser_proj: match (c.fuser.input_projection, c.fuser.dim) {
+                (true, Some(d)) => Some(conv(d, d, 1, 1, 0, vb.pp("fuser.proj"))?),
+                _ => None,
+            },
+            fuser_layers: (0..c.fuser.num_layers)
+                .map(|i| CXBlock::new(&c.fuser.layer, vb.pp(format!("fuser.layers.{i}"))))
+                .collect::<candle_core::Result<Vec<_>>>()?,
+            out_proj: if c.out_dim != c.in_dim {
+                Some(conv(c.in_dim, c.out_dim, 1, 1, 0, vb.pp("out_proj"))?)
+            } else {
+                None
+            },
+            position_encoding,
+            pos,
+        })
+    }
+
+    /// `forward(pix_feat, masks, skip_mask_sigmoid)`.
+    pub fn forward(
+        &self,
+        pix_feat: &Tensor,
+        masks: &Tensor,
+        skip_mask_sigmoid: bool,
+    ) -> candle_core::Result<MemoryEncoderOutput> {
+        let masks = if skip_mask_sigmoid {
+            masks.clone()
+        } else {
+            candle_nn::ops::sigmoid(masks)?
+        };
+        let mask_ds = self.mask_downsampler.forward(&masks)?;
+        let pix_proj = self.pix_feat_proj.forward(pix_feat)?;
+        let mut x = (&pix_proj + &mask_ds)?;
+        if let Some(p) = &self.fuser_proj {
+            x = p.forward(&x)?;
+        }
+        for l in &self.fuser_layers {
+            x = l.forward(&x)?;
+        }
+        let fused = x.clone();
+        if let Some(o) = &self.out_proj {
+            x = o.forward(&x)?;
+        }
+        let (_, _, h, w) = x.dims4()?;
+        let pos = if self.pos.dim(2)? == h && self.pos.dim(3)? == w {
+            self.pos.clone()
+        } else {
+            self.position_encoding.encode(h, w, x.device())?
+        };
+        Ok(MemoryEncoderOutput {
+            vision_features: x,
+            vision_pos_enc: pos,
+            mask_ds,
+            pix_proj,
+            fused,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depthwise_conv_equals_candle_grouped_conv() {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (1, 5, 9, 11), &dev).unwrap();
+        let w = Tensor::randn(0f32, 1.0, (5, 1, 7, 7), &dev).unwrap();
+        let b = Tensor::randn(0f32, 1.0, 5, &dev).unwrap();
+        let got = depthwise_conv2d(&x, &w, &b, 3).unwrap();
+        let cfg = Conv2dConfig {
+            padding: 3,
+            groups: 5,
+            ..Default::default()
+        };
+        let want = Conv2d::new(w, Some(b), cfg).forward(&x).unwrap();
+        let d = (got - want)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d < 1e-5, "{d}");
+    }
+}
