@@ -4,7 +4,7 @@
 Issue 5 item 9. Never run by CI. Needs the venv of README.md and, for the Rust half, a release
 build of `gallop` (`cargo build --release -p gallop`).
 
-  tools/sam2-reference/.venv/bin/python tools/sam2-reference/bench.py [--frames 6] [--threads 2]
+  tools/sam2-reference/.venv/bin/python tools/sam2-reference/bench.py [--frames 10] [--threads 2]
 
 Steps:
  1. writes the inputs once into --work (default tools/sam2-reference/out/bench, git-ignored): the
@@ -76,7 +76,6 @@ def python_worker(work, threads, out_json):
 
     torch = mf.setup_torch(threads)
     torch.use_deterministic_algorithms(False)  # time the ordinary kernels
-    import sam2  # noqa: F401
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
     from safetensors.torch import load_file
@@ -89,7 +88,7 @@ def python_worker(work, threads, out_json):
     mf.patch_loader(torch, frames)
 
     load_before = os.getloadavg()[0]
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0 = time.perf_counter()
     state = model.init_state(video_path="<synthetic>")
     mf.add_prompts(model, state, prompts)
     t_prev, c_prev = time.perf_counter(), time.process_time()
@@ -116,6 +115,14 @@ def python_worker(work, threads, out_json):
         # time is inflated, CPU time / threads is not (for a well-parallelised workload)
         "per_frame_cpu_ms": cpu_ms,
         "per_frame_cpu_ms_median": statistics.median(cpu_ms),
+        # frames whose memory bank is full (t >= num_maskmem): the steady per-frame cost
+        "steady_from_frame": int(model.num_maskmem),
+        "per_frame_ms_median_steady": (
+            statistics.median(ms[model.num_maskmem - 1 :]) if len(ms) >= model.num_maskmem else None
+        ),
+        "per_frame_cpu_ms_median_steady": (
+            statistics.median(cpu_ms[model.num_maskmem - 1 :]) if len(cpu_ms) >= model.num_maskmem else None
+        ),
         "loadavg_1min_before_after": [load_before, os.getloadavg()[0]],
         "first_frame_ms": 1000 * first_s,
         "torch": torch.__version__,
@@ -145,11 +152,18 @@ def find_gallop(explicit):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--frames", type=int, default=6, help="clip length T (default %(default)s)")
+    ap.add_argument(
+        "--frames",
+        type=int,
+        default=10,
+        help="clip length T (default %(default)s; >= 8 fills the memory bank)",
+    )
     ap.add_argument("--threads", type=int, default=2, help="threads for both halves (default %(default)s)")
     ap.add_argument("--image-size", type=int, default=1024)
     ap.add_argument("--work", type=Path, default=HERE / "out" / "bench")
-    ap.add_argument("--gallop", help="path of the gallop binary (default: $CARGO_TARGET_DIR or target/, release)")
+    ap.add_argument(
+        "--gallop", help="path of the gallop binary (default: $CARGO_TARGET_DIR or target/, release)"
+    )
     ap.add_argument("--python-only", action="store_true")
     ap.add_argument("--worker-python", metavar="OUT_JSON", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -165,8 +179,18 @@ def main():
     prepare(args.work, args.image_size, args.frames, args.threads)
     py_json = args.work / "python.json"
     rc, wall, py_rss, out = run_timed(
-        [sys.executable, __file__, "--work", str(args.work), "--threads", str(args.threads),
-         "--worker-python", str(py_json)], env)
+        [
+            sys.executable,
+            __file__,
+            "--work",
+            str(args.work),
+            "--threads",
+            str(args.threads),
+            "--worker-python",
+            str(py_json),
+        ],
+        env,
+    )
     if rc != 0:
         sys.exit(f"PyTorch half failed (rc {rc}):\n{out[-4000:]}")
     py = json.loads(py_json.read_text())
@@ -177,13 +201,18 @@ def main():
     if not args.python_only:
         gallop = find_gallop(args.gallop)
         if gallop is None:
-            print("gallop release binary not found (cargo build --release -p gallop, or --gallop PATH); "
-                  "printing the PyTorch half only", file=sys.stderr)
+            print(
+                "gallop release binary not found (cargo build --release -p gallop, or --gallop PATH); "
+                "printing the PyTorch half only",
+                file=sys.stderr,
+            )
         else:
             rows.append(run_rust(gallop, args, env, py_json))
 
-    print(f"\nSAM2 per-frame time, sam2.1 tiny architecture at {args.image_size} px, random weights, "
-          f"{args.frames} frames (frames 1..{args.frames - 1} timed), {args.threads} threads")
+    print(
+        f"\nSAM2 per-frame time, sam2.1 tiny architecture at {args.image_size} px, random weights, "
+        f"{args.frames} frames (frames 1..{args.frames - 1} timed), {args.threads} threads"
+    )
     print(f"{'implementation':<24} {'median ms':>10} {'mean ms':>10} {'peak RSS MiB':>13}  note")
     for name, med, mean, rss, note in rows:
         print(f"{name:<24} {med:>10.1f} {mean:>10.1f} {rss:>13.0f}  {note}")
@@ -191,28 +220,59 @@ def main():
         ratio = rows[1][1] / rows[0][1]
         verdict = "meets" if ratio <= 0.8 else "MISSES"
         print(f"ratio Rust / PyTorch (median per frame) = {ratio:.3f}  ({verdict} the <= 0.8 target)")
-    print(f"PyTorch per-frame ms: {[round(x, 1) for x in py['per_frame_ms']]}; frame 0 (init_state + "
-          f"prompt + memory) {py['first_frame_ms']:.0f} ms; torch {py['torch']}")
-    print(f"PyTorch CPU time per frame (all threads) median {py['per_frame_cpu_ms_median']:.0f} ms; "
-          f"1-min load average before/after {py['loadavg_1min_before_after']}")
+    print(
+        f"PyTorch per-frame ms: {[round(x, 1) for x in py['per_frame_ms']]}; frame 0 (init_state + "
+        f"prompt + memory) {py['first_frame_ms']:.0f} ms; torch {py['torch']}"
+    )
+    if py.get("per_frame_ms_median_steady") is not None:
+        print(
+            f"PyTorch with a full memory bank (frames >= {py['steady_from_frame']}): median "
+            f"{py['per_frame_ms_median_steady']:.0f} ms wall, {py['per_frame_cpu_ms_median_steady']:.0f} ms CPU"
+        )
+    print(
+        f"PyTorch CPU time per frame (all threads) median {py['per_frame_cpu_ms_median']:.0f} ms; "
+        f"1-min load average before/after {py['loadavg_1min_before_after']}"
+    )
     if max(py["loadavg_1min_before_after"]) > args.threads + 0.5:
-        print(f"WARNING: the machine was busy (load > {args.threads} threads): wall times are inflated; "
-              "rerun when idle, the ratio is only fair if both halves saw the same load")
+        print(
+            f"WARNING: the machine was busy (load > {args.threads} threads): wall times are inflated; "
+            "rerun when idle, the ratio is only fair if both halves saw the same load"
+        )
 
 
 def run_rust(gallop, args, env, py_json):
     w = args.work
     rust_json = w / "rust.json"
-    common = ["--config", str(w / "config.yaml"), "--checkpoint", str(w / "weights.safetensors"),
-              "--frames", str(w / "frames.npy"), "--prompts", str(w / "prompts.json")]
-    cmd = [str(gallop), "bench", "sam2", *common, "--threads", str(args.threads),
-           "--json", str(rust_json), "--python-json", str(py_json)]
+    common = [
+        "--config",
+        str(w / "config.yaml"),
+        "--checkpoint",
+        str(w / "weights.safetensors"),
+        "--frames",
+        str(w / "frames.npy"),
+        "--prompts",
+        str(w / "prompts.json"),
+    ]
+    cmd = [
+        str(gallop),
+        "bench",
+        "sam2",
+        *common,
+        "--threads",
+        str(args.threads),
+        "--json",
+        str(rust_json),
+        "--python-json",
+        str(py_json),
+    ]
     rc, wall, rss, out = run_timed(cmd, env)
     if rc == 0 and rust_json.exists():
         r = json.loads(rust_json.read_text())
         return ("Rust (gallop bench)", r["per_frame_ms_median"], r["per_frame_ms_mean"], rss, "")
-    print(f"`{' '.join(cmd[:3])}` failed (rc {rc}); falling back to `gallop sam2 predict`:\n{out[-2000:]}",
-          file=sys.stderr)
+    print(
+        f"`{' '.join(cmd[:3])}` failed (rc {rc}); falling back to `gallop sam2 predict`:\n{out[-2000:]}",
+        file=sys.stderr,
+    )
     cmd = [str(gallop), "sam2", "predict", *common, "--out", str(w / "rust_out.npz")]
     rc, wall, rss, out = run_timed(cmd, env)
     if rc != 0:

@@ -102,9 +102,10 @@ CPU_POSTPROCESSING = [
 
 FIXTURES = {
     # The official tiny stage layout (stages 1,2,7,2; global blocks 5,7,9; window_spec left at the
-    # Hiera default 8,4,14,7 as the official YAML does) at width 8/32/8 and 256 px: stage 3 (16x16,
-    # window 14) and stage 4 (8x8, window 7) both pad and split into 4 windows. One object, one
-    # positive click on frame 0 (multimask path), 4 frames (< 16: the pointer-count trap shows).
+    # Hiera default 8,4,14,7 as the official YAML does) at widths 8/32/8 and 192 px: stages 1-2 are
+    # split into 6x6 windows, stage 3 (12x12, window 14) and stage 4 (6x6, window 7) are padded as
+    # at 1024 px. One object, one positive click on frame 0 (multimask path), 3 frames (< 16: the
+    # pointer-count trap of FIXTURES.md shows). 192 rather than 256 px keeps both fixtures < 15 MB.
     "tiny_layout": {
         "seed": 4,
         "image_size": 192,
@@ -260,16 +261,26 @@ class Scene:
                     "shade": rng.uniform(0.08, 0.22),
                 }
             )
-        self.cloud = [(rng.uniform(0, size), rng.uniform(0, size), rng.uniform(0.1, 0.3) * size,
-                       rng.uniform(0.03, 0.08)) for _ in range(4)]
+        self.cloud = [
+            (
+                rng.uniform(0, size),
+                rng.uniform(0, size),
+                rng.uniform(0.1, 0.3) * size,
+                rng.uniform(0.03, 0.08),
+            )
+            for _ in range(4)
+        ]
         self.noise_seed = 2000 + seed
 
     def curve_y(self, c, t, x):
         p = self.curves[c]
         u = np.asarray(x, dtype=np.float64) / (self.size - 1)
-        return (p["y0"] + p["tilt"] * (u - 0.5) + p["sag"] * 4 * u * (1 - u)
-                + p["amp"] * np.sin(2 * np.pi * p["cycles_per_frame"] * t + p["phase"])
-                * np.sin(np.pi * u))
+        return (
+            p["y0"]
+            + p["tilt"] * (u - 0.5)
+            + p["sag"] * 4 * u * (1 - u)
+            + p["amp"] * np.sin(2 * np.pi * p["cycles_per_frame"] * t + p["phase"]) * np.sin(np.pi * u)
+        )
 
     def render(self, t):
         """RGB in 0..1, [3, S, S], quantised to 8 bits like a decoded frame."""
@@ -489,9 +500,11 @@ class Recorder:
 
         self.hook(trunk.patch_embed, on_patch_embed)
         for j, blk in enumerate(trunk.blocks):
+
             def on_block(a, o, j=j):
                 if self.img_frame == 0:
                     self.put(f"f0.block.{j}", o[0])
+
             self.hook(blk, on_block)
 
         def on_trunk(a, o):
@@ -555,10 +568,12 @@ class Recorder:
 
         self.hook(dec.transformer, on_transformer)
         for i, layer in enumerate(dec.transformer.layers):
+
             def on_twoway_layer(a, o, i=i):
                 if (k := self.obj_key(f"dec.layer.{i}.queries")) is not None:
                     self.put(k, o[0][0])
                     self.put(self.obj_key(f"dec.layer.{i}.keys"), o[1][0])
+
             self.hook(layer, on_twoway_layer)
 
         def on_upscaled(a, o):
@@ -596,21 +611,30 @@ class Recorder:
                 self.put(self.obj_key("memattn.curr_pos"), curr_pos[:, 0])
                 self.put(self.obj_key("memattn.memory"), kw["memory"][:, 0])
                 self.put(self.obj_key("memattn.memory_pos"), kw["memory_pos"][:, 0])
-                self.put(self.obj_key("memattn.num_obj_ptr_tokens"),
-                         self.torch.tensor([float(kw["num_obj_ptr_tokens"])]))
+                self.put(
+                    self.obj_key("memattn.num_obj_ptr_tokens"),
+                    self.torch.tensor([float(kw["num_obj_ptr_tokens"])]),
+                )
 
         self.hook(m.memory_attention, on_memattn, with_kwargs=True)
         for k_, layer in enumerate(m.memory_attention.layers):
+
             def on_memattn_layer(a, o, k_=k_):
                 if (k := self.obj_key(f"memattn.layer.{k_}")) is not None:
                     self.put(k, o[0])
+
             self.hook(layer, on_memattn_layer)
 
-        for name, mod in (("mem.mask_ds", me.mask_downsampler), ("mem.pix_proj", me.pix_feat_proj),
-                          ("mem.fused", me.fuser)):
+        for name, mod in (
+            ("mem.mask_ds", me.mask_downsampler),
+            ("mem.pix_proj", me.pix_feat_proj),
+            ("mem.fused", me.fuser),
+        ):
+
             def on_mem_part(a, o, name=name):
                 if (k := self.obj_key(name)) is not None:
                     self.put(k, o[0])
+
             self.hook(mod, on_mem_part)
 
         def on_mem(a, o):
@@ -715,8 +739,12 @@ def make_fixture(name, spec, out_root, threads):
     golden, video_res = run_official(torch, model, frames, prompts, obj_ids)
     golden.update(stream)
     golden.update(rec.data)
-    golden["pos_embed"] = model.image_encoder.trunk._get_pos_embed(
-        (spec["image_size"] // 4, spec["image_size"] // 4))[0].detach().float().numpy()
+    golden["pos_embed"] = (
+        model.image_encoder.trunk._get_pos_embed((spec["image_size"] // 4, spec["image_size"] // 4))[0]
+        .detach()
+        .float()
+        .numpy()
+    )
     golden["image_pe"] = model.sam_prompt_encoder.get_dense_pe()[0].detach().float().numpy()
 
     # Self-checks: recorded intermediates agree with the end-to-end outputs.
@@ -737,7 +765,9 @@ def make_fixture(name, spec, out_root, threads):
                 assert np.array_equal(golden[f"obj{oid}"], golden[f"stream.obj{oid}"]), oid
     check_documented(golden)
 
-    scores = np.concatenate([golden[f"score{o}"] for o in obj_ids] + [golden[f"stream.score{o}"] for o in obj_ids])
+    scores = np.concatenate(
+        [golden[f"score{o}"] for o in obj_ids] + [golden[f"stream.score{o}"] for o in obj_ids]
+    )
     meta = {
         "fixture": name,
         **versions(),
@@ -777,7 +807,11 @@ def make_fixture(name, spec, out_root, threads):
     out = out_root / name
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(cfg_yaml)
-    save_file({k: v.contiguous() for k, v in sd.items()}, str(out / "weights.safetensors"), metadata={"format": "pt"})
+    save_file(
+        {k: v.contiguous() for k, v in sd.items()},
+        str(out / "weights.safetensors"),
+        metadata={"format": "pt"},
+    )
     if spec.get("save_pt"):
         torch.save({"model": sd}, out / "weights.pt")
     np.save(out / "frames.npy", frames)
