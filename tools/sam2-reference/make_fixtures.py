@@ -10,8 +10,9 @@ What it does, per fixture (see FIXTURES.md for every file and key):
     no CUDA extension needed), seeded;
   * perturbs EVERY state-dict tensor deterministically (a quarter of them are constant under the
     default init -- zero position embeddings, 1e-6 layer scales, LayerNorm 1/0 -- and would leave
-    code paths untested) and adds a positive bias to the object-score head (with random weights
-    the object score is negative and every mask would become -1024);
+    code paths untested) and adds a per-fixture bias to the object-score head, which decides
+    presence (with the plain default init the score is negative and every mask becomes -1024;
+    here multi_object is present everywhere, tiny_layout absent on frame 0 and present after);
   * renders a synthetic clip (thin dark moving curves on a sky), normalises it like
     sam2.utils.misc.load_video_frames does, and runs the official SAM2VideoPredictor twice:
     "official" (all prompts, then propagate_in_video) and "stream" (frame by frame, a prompt applied
