@@ -62,72 +62,18 @@ impl CurveModel {
     pub fn fit(&self, u: &[f64], v: &[f64], w: &[f64], range_u: [f64; 2]) -> Option<Curve> {
         debug_assert_eq!(u.len(), v.len());
         debug_assert_eq!(u.len(), w.len());
-        let [u_min, u_max] = range_u;
-        if u_max - u_min <= 1e-9 || u_max.is_nan() || u_min.is_nan() {
-            return None;
-        }
-        let used = w.iter().filter(|&&x| x > 0.0).count();
-        if used < self.min_samples() {
-            return None;
-        }
-        let basis = Basis::new(*self, u_min, u_max);
-        let m = basis.n();
-        let mut ata = DMatrix::<f64>::zeros(m, m);
-        let mut atb = DVector::<f64>::zeros(m);
-        let mut row = vec![0.0; m];
-        let mut w_sum = 0.0;
-        for i in 0..u.len() {
-            let wi = w[i];
-            if wi <= 0.0 {
-                continue;
-            }
-            w_sum += wi;
-            let (start, len) = basis.row(u[i], &mut row);
-            for a in 0..len {
-                let ra = row[a] * wi;
-                atb[start + a] += ra * v[i];
-                for b in a..len {
-                    ata[(start + a, start + b)] += ra * row[b];
-                }
-            }
-        }
-        for a in 0..m {
-            for b in 0..a {
-                ata[(a, b)] = ata[(b, a)];
-            }
-        }
-        if let CurveModel::Spline { smoothing, .. } = *self {
-            // Second-difference penalty D'D, scaled to the data weight per coefficient.
-            let lambda = smoothing.max(0.0) * w_sum / m as f64;
-            for k in 0..m.saturating_sub(2) {
-                let d = [1.0, -2.0, 1.0];
-                for a in 0..3 {
-                    for b in 0..3 {
-                        ata[(k + a, k + b)] += lambda * d[a] * d[b];
-                    }
-                }
-            }
-        }
-        // A whisper of ridge keeps the system positive definite when a spline interval has no
-        // data and the smoothing is zero; it is far below any data term.
-        let ridge = 1e-9 * (w_sum / m as f64).max(1e-12);
-        for a in 0..m {
-            ata[(a, a)] += ridge;
-        }
-        let chol = ata.cholesky()?;
-        let c = chol.solve(&atb);
-        if c.iter().any(|x| !x.is_finite()) {
-            return None;
-        }
+        let design = Design::new(*self, u, range_u)?;
+        let coeffs = design.solve(v, w, self.min_samples())?;
         Some(Curve {
-            basis,
-            coeffs: c.iter().copied().collect(),
+            basis: design.basis,
+            coeffs,
         })
     }
 
     /// Iteratively reweighted fit with Tukey's biweight: samples further than `z_threshold`
     /// robust standard deviations (1.4826 x MAD, at least `min_sigma_px`) from the curve get no
-    /// weight. Returns the curve and the inlier flags of the last iteration.
+    /// weight. Stops after `iterations` reweightings or when the curve moves by less than a
+    /// hundredth of a pixel. Returns the curve and the inlier flags of the last iteration.
     pub fn fit_robust(
         &self,
         u: &[f64],
@@ -137,48 +83,172 @@ impl CurveModel {
         min_sigma_px: f64,
         iterations: usize,
     ) -> Option<(Curve, Vec<bool>)> {
-        let mut w = vec![1.0; u.len()];
-        let mut curve = self.fit(u, v, &w, range_u)?;
-        let mut resid = vec![0.0; u.len()];
+        let design = Design::new(*self, u, range_u)?;
+        let n = u.len();
+        let mut w = vec![1.0; n];
+        let mut coeffs = design.solve(v, &w, self.min_samples())?;
+        let mut resid = vec![0.0; n];
+        let mut fitted = vec![0.0; n];
+        design.eval_into(&coeffs, &mut fitted);
         for _ in 0..iterations {
-            for i in 0..u.len() {
-                resid[i] = v[i] - curve.eval(u[i]);
+            for i in 0..n {
+                resid[i] = v[i] - fitted[i];
             }
             let sigma = robust_sigma(&resid).max(min_sigma_px);
             let c = z_threshold * sigma;
-            let mut changed = false;
-            for i in 0..u.len() {
+            for i in 0..n {
                 let r = resid[i] / c;
-                let nw = if r.abs() < 1.0 {
+                w[i] = if r.abs() < 1.0 {
                     let t = 1.0 - r * r;
                     t * t
                 } else {
                     0.0
                 };
-                if (nw - w[i]).abs() > 1e-3 {
-                    changed = true;
-                }
-                w[i] = nw;
             }
-            match self.fit(u, v, &w, range_u) {
-                Some(c) => curve = c,
-                None => break,
+            let Some(next) = design.solve(v, &w, self.min_samples()) else {
+                break;
+            };
+            coeffs = next;
+            let mut moved: f64 = 0.0;
+            for (i, f) in fitted.iter_mut().enumerate() {
+                let nf = design.eval_at(i, &coeffs);
+                moved = moved.max((nf - *f).abs());
+                *f = nf;
             }
-            if !changed {
+            if moved < 0.01 {
                 break;
             }
         }
-        let sigma = {
-            for i in 0..u.len() {
-                resid[i] = v[i] - curve.eval(u[i]);
-            }
-            robust_sigma(&resid).max(min_sigma_px)
-        };
+        for i in 0..n {
+            resid[i] = v[i] - fitted[i];
+        }
+        let sigma = robust_sigma(&resid).max(min_sigma_px);
         let inliers = resid
             .iter()
             .map(|r| r.abs() <= z_threshold * sigma)
             .collect();
-        Some((curve, inliers))
+        Some((
+            Curve {
+                basis: design.basis,
+                coeffs,
+            },
+            inliers,
+        ))
+    }
+}
+
+/// The basis rows of a set of samples, computed once and reused by every iteration of a
+/// robust fit (the rows do not change, only the weights).
+struct Design {
+    basis: Basis,
+    /// Row width (4 for a spline, order + 1 for a polynomial).
+    stride: usize,
+    /// First coefficient of each sample's row.
+    start: Vec<u32>,
+    /// Row values, `stride` per sample.
+    vals: Vec<f64>,
+}
+
+impl Design {
+    fn new(model: CurveModel, u: &[f64], range_u: [f64; 2]) -> Option<Self> {
+        let [u_min, u_max] = range_u;
+        if u_max - u_min <= 1e-9 || u_max.is_nan() || u_min.is_nan() {
+            return None;
+        }
+        let basis = Basis::new(model, u_min, u_max);
+        let stride = match model {
+            CurveModel::Polynomial { order } => order + 1,
+            CurveModel::Spline { .. } => 4,
+        };
+        if basis.n() > MAX_COEFFS {
+            return None;
+        }
+        let mut start = Vec::with_capacity(u.len());
+        let mut vals = Vec::with_capacity(u.len() * stride);
+        let mut row = [0.0f64; MAX_COEFFS];
+        for &x in u {
+            let (s, len) = basis.row(x, &mut row);
+            start.push(s as u32);
+            vals.extend_from_slice(&row[..len]);
+        }
+        Some(Design {
+            basis,
+            stride,
+            start,
+            vals,
+        })
+    }
+
+    #[inline]
+    fn eval_at(&self, i: usize, coeffs: &[f64]) -> f64 {
+        let s = self.start[i] as usize;
+        let r = &self.vals[i * self.stride..(i + 1) * self.stride];
+        r.iter().zip(&coeffs[s..s + self.stride]).map(|(a, b)| a * b).sum()
+    }
+
+    fn eval_into(&self, coeffs: &[f64], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.eval_at(i, coeffs);
+        }
+    }
+
+    /// Weighted normal equations (plus the spline's roughness penalty), solved by Cholesky.
+    fn solve(&self, v: &[f64], w: &[f64], min_samples: usize) -> Option<Vec<f64>> {
+        let used = w.iter().filter(|&&x| x > 0.0).count();
+        if used < min_samples {
+            return None;
+        }
+        let m = self.basis.n();
+        let k = self.stride;
+        // Flat row-major buffer; each sample adds the upper triangle of its outer product.
+        let mut ata = vec![0.0f64; m * m];
+        let mut atb = vec![0.0f64; m];
+        let mut w_sum = 0.0;
+        for (i, (&wi, &vi)) in w.iter().zip(v).enumerate() {
+            if wi <= 0.0 {
+                continue;
+            }
+            w_sum += wi;
+            let start = self.start[i] as usize;
+            let row = &self.vals[i * k..(i + 1) * k];
+            for a in 0..k {
+                let ra = row[a] * wi;
+                atb[start + a] += ra * vi;
+                let base = (start + a) * m + start;
+                for b in a..k {
+                    ata[base + b] += ra * row[b];
+                }
+            }
+        }
+        for a in 0..m {
+            for b in 0..a {
+                ata[a * m + b] = ata[b * m + a];
+            }
+        }
+        if let CurveModel::Spline { smoothing, .. } = self.basis.model {
+            // Second-difference penalty D'D, scaled to the data weight per coefficient.
+            let lambda = smoothing.max(0.0) * w_sum / m as f64;
+            let d = [1.0, -2.0, 1.0];
+            for c in 0..m.saturating_sub(2) {
+                for a in 0..3 {
+                    for b in 0..3 {
+                        ata[(c + a) * m + c + b] += lambda * d[a] * d[b];
+                    }
+                }
+            }
+        }
+        // A whisper of ridge keeps the system positive definite when a spline interval has no
+        // data and the smoothing is zero; it is far below any data term.
+        let ridge = 1e-9 * (w_sum / m as f64).max(1e-12);
+        for a in 0..m {
+            ata[a * m + a] += ridge;
+        }
+        let chol = DMatrix::from_row_slice(m, m, &ata).cholesky()?;
+        let c = chol.solve(&DVector::from_vec(atb));
+        if c.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
+        Some(c.iter().copied().collect())
     }
 }
 
@@ -191,24 +261,28 @@ pub struct Curve {
 
 impl Curve {
     /// The curve at column `u` (extrapolated outside the fitted range).
+    #[inline]
     pub fn eval(&self, u: f64) -> f64 {
-        let mut row = [0.0; 64];
-        let (start, len) = self.basis.row(u, &mut row);
-        (0..len).map(|k| row[k] * self.coeffs[start + k]).sum()
+        self.eval_deriv(u, 0)
     }
 
     /// The slope `dv/du` at column `u`.
+    #[inline]
     pub fn slope(&self, u: f64) -> f64 {
-        let mut row = [0.0; 64];
-        let (start, len) = self.basis.deriv_row(u, 1, &mut row);
-        (0..len).map(|k| row[k] * self.coeffs[start + k]).sum()
+        self.eval_deriv(u, 1)
     }
 
     /// The second derivative `d2v/du2` at column `u`.
+    #[inline]
     pub fn second_derivative(&self, u: f64) -> f64 {
-        let mut row = [0.0; 64];
-        let (start, len) = self.basis.deriv_row(u, 2, &mut row);
-        (0..len).map(|k| row[k] * self.coeffs[start + k]).sum()
+        self.eval_deriv(u, 2)
+    }
+
+    fn eval_deriv(&self, u: f64, deriv: usize) -> f64 {
+        let mut row = [0.0; MAX_COEFFS];
+        let (start, len) = self.basis.deriv_row(u, deriv, &mut row);
+        let c = &self.coeffs[start..start + len];
+        row[..len].iter().zip(c).map(|(a, b)| a * b).sum()
     }
 
     /// The signed curvature `v'' / (1 + v'^2)^(3/2)` at `u`, in 1/px.
@@ -222,6 +296,9 @@ impl Curve {
         [self.basis.u_min, self.basis.u_max]
     }
 }
+
+/// The most coefficients a model may have (polynomial order 20, spline 60 intervals).
+pub const MAX_COEFFS: usize = 64;
 
 /// 1.4826 x the median absolute deviation from the median: the standard deviation of Gaussian
 /// data, unmoved by up to half the samples being outliers. Zero for fewer than two samples.
