@@ -13,10 +13,15 @@
 //!   [`Simulation::true_centreline_px`] (projected, distorted), [`Simulation::sensor_rows`]
 //!   (noisy laser and gimbal, as in `sensors.csv`), [`Simulation::truth`] (what `truth.json`
 //!   holds, [`gallop_capture::truth::Truth`]);
+//! - **pixels**: [`Simulation::render`] draws a frame and optionally its label mask
+//!   ([`render`]);
+//! - **a capture folder**: [`write_capture`] writes `capture.json`, `sensors.csv`,
+//!   `frames/`, `masks/` and `truth.json`.
 //!
 //! World frame (as everywhere in gallop, see `gallop_camera`): x along the span from tower A
 //! (x = 0) to tower B (x = L), y horizontal across it, z up; the camera stands on the -y side.
 
+pub mod bench;
 pub mod error;
 pub mod physics;
 pub mod placement;
@@ -27,17 +32,21 @@ pub mod scene;
 pub mod sensors;
 pub mod shake;
 pub mod truth;
+pub mod write;
 
 pub use error::SimError;
 pub use presets::preset_names;
 pub use scene::Scene;
+pub use write::{write_capture, WriteOptions};
 
 use gallop_camera::{Camera, Intrinsics, Pose};
 use gallop_capture::sensors::SensorRow;
 use gallop_capture::truth::{ProjectedCentreline, Truth};
 use gallop_capture::CaptureMeta;
+use image::{GrayImage, RgbImage};
 use nalgebra::{Point3, Vector3};
 use physics::{Catenary, ConductorMotion, Displacement, GallopModel};
+use std::sync::OnceLock;
 
 /// Number of span stations at which truth centrelines are sampled per conductor.
 pub const CENTRELINE_STATIONS: usize = 201;
@@ -61,6 +70,7 @@ pub struct Simulation {
     conductors: Vec<ConductorState>,
     shake: shake::Shake,
     target_m: Point3<f64>,
+    render_cache: OnceLock<render::StaticLayers>,
 }
 
 impl Simulation {
@@ -142,6 +152,7 @@ impl Simulation {
             model,
             conductors,
             target_m,
+            render_cache: OnceLock::new(),
         };
         // Scale each conductor's modes so its truth amplitude is exactly the asked figure (dz
         // is linear in the scale, so one measurement at unit scale fixes it).
@@ -341,6 +352,21 @@ impl Simulation {
     /// Everything `truth.json` holds (see [`gallop_capture::truth`] for the definitions).
     pub fn truth(&self) -> Truth {
         truth::build(self)
+    }
+
+    /// Renders frame `frame` into `rgb` (reallocated to the camera's size if needed) and, when
+    /// given, its label mask (pixel value = conductor id + 1, 0 = none; the rule that turns a
+    /// sub-pixel line into mask pixels is in [`render::conductors`]). The static layers are
+    /// built on the first call (tens of milliseconds) and reused.
+    pub fn render(&self, frame: usize, rgb: &mut RgbImage, labels: Option<&mut GrayImage>) {
+        let layers = self.static_layers();
+        render::render_frame(self, layers, frame, rgb, labels);
+    }
+
+    /// The per-clip static layers of the renderer (built on first use).
+    pub fn static_layers(&self) -> &render::StaticLayers {
+        self.render_cache
+            .get_or_init(|| render::StaticLayers::new(self))
     }
 }
 

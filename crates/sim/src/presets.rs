@@ -202,7 +202,7 @@ fn huaian() -> Result<Scene, SimError> {
     s.camera.yaw_deg = 12.0;
     s.laser_target.conductor = 1;
     s.laser_target.station_x_m = 140.0;
-    winter(&mut s, 0.35, 1800);
+    winter(&mut s, 0.35, 3000);
     s.look.read_noise = 0.006;
     s.clutter.trees = 3;
     s.clutter.tree_height_frac = 0.25;
@@ -251,7 +251,7 @@ fn lianyungang() -> Result<Scene, SimError> {
     s.camera.yaw_deg = -8.0;
     s.laser_target.conductor = 1;
     s.laser_target.station_x_m = 165.0;
-    winter(&mut s, 0.6, 1500);
+    winter(&mut s, 0.6, 3000);
     s.clutter.trees = 2;
     let build = |s: &mut Scene, spacing: f64| {
         let mut c = horizontal_phases(3, -spacing, 24.0, spacing, 8.0, 60.0);

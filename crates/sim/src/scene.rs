@@ -729,6 +729,54 @@ impl Scene {
         c.finish()
     }
 
+    /// The scene `gallop simulate` runs: a preset (or the default scene), then a partial scene
+    /// file merged onto it, then `seed` and `frames`, then the `key=value` overrides, each
+    /// later step winning.
+    pub fn compose(
+        preset: Option<&str>,
+        scene_file: Option<&std::path::Path>,
+        seed: Option<u64>,
+        frames: Option<usize>,
+        overrides: &[String],
+    ) -> Result<Scene, SimError> {
+        let base = match preset {
+            Some(name) => Scene::preset(name, seed.unwrap_or(1))?,
+            None => Scene::default(),
+        };
+        let mut tree = base.to_value();
+        if let Some(path) = scene_file {
+            let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            let patch: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| SimError::SceneFormat {
+                    source_name: format!("{}:{}", path.display(), e.line()),
+                    message: e.to_string(),
+                })?;
+            if !patch.is_object() {
+                return Err(SimError::SceneFormat {
+                    source_name: path.display().to_string(),
+                    message: "a scene file holds one JSON object {...}".into(),
+                });
+            }
+            merge_json(&mut tree, patch);
+            // Check the file's names and types here, so an error names the file.
+            Scene::from_value(tree.clone(), &path.display().to_string())?;
+        }
+        let mut all: Vec<String> = Vec::new();
+        if let Some(seed) = seed {
+            all.push(format!("seed={seed}"));
+        }
+        if let Some(frames) = frames {
+            all.push(format!("frames={frames}"));
+        }
+        all.extend(overrides.iter().cloned());
+        let scene = Scene::from_value(tree, "scene")?.with_overrides(&all)?;
+        scene.validate()?;
+        Ok(scene)
+    }
+
     /// Duration from the first to the last frame, seconds.
     pub fn duration_s(&self) -> f64 {
         self.frames.saturating_sub(1) as f64 / self.fps
@@ -983,6 +1031,44 @@ mod tests {
             let msg = r.expect_err(needle).to_string();
             assert!(msg.contains(needle), "{sets:?}: {msg}");
         }
+    }
+
+    #[test]
+    fn compose_layers_preset_file_and_overrides() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("s.json");
+        std::fs::write(
+            &file,
+            r#"{"camera": {"elevation_deg": 40}, "seed": 3, "frames": 9}"#,
+        )
+        .unwrap();
+        let s = Scene::compose(
+            Some("table5-15"),
+            Some(&file),
+            Some(7),
+            None,
+            &["camera.yaw_deg=5".into()],
+        )
+        .unwrap();
+        assert_eq!(s.camera.elevation_deg, 40.0, "file over preset");
+        assert_eq!(s.seed, 7, "--seed over file");
+        assert_eq!(s.frames, 9);
+        assert_eq!(s.camera.yaw_deg, 5.0);
+        assert_eq!(s.name, "table5-15");
+        std::fs::write(&file, r#"{"camera": {"elevaton_deg": 40}}"#).unwrap();
+        let e = Scene::compose(None, Some(&file), None, None, &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("s.json") && e.contains("elevaton_deg"), "{e}");
+        std::fs::write(&file, "{\n\"seed\": }").unwrap();
+        let e = Scene::compose(None, Some(&file), None, None, &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("s.json:2"), "{e}");
+        let e = Scene::compose(None, None, None, Some(0), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("frames"), "{e}");
     }
 
     #[test]

@@ -1,10 +1,116 @@
-//! `gallop simulate`.
+//! `gallop simulate`: writes a simulated capture with exact ground truth.
+
+use anyhow::Context;
+use gallop_sim::{preset_names, write_capture, Scene, Simulation, WriteOptions};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
 
 /// Arguments of `gallop simulate`.
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(
+    after_help = "Every scene parameter can be changed: with --scene FILE.json (a partial \
+scene, merged onto the preset) and with --set key=value (dotted names, e.g. \
+--set camera.elevation_deg=45 --set conductors.1.sag_m=9 --set weather.snow_flakes=0). \
+--print-scene shows the whole scene with every name."
+)]
+pub struct Args {
+    /// Built-in scene to start from (default: the paper's benchmark, one conductor at 30 deg).
+    #[arg(long, value_name = "NAME")]
+    preset: Option<String>,
+    /// Output capture folder (created if missing; must be empty unless --force).
+    #[arg(long, value_name = "DIR", required_unless_present_any = ["list_presets", "print_scene"])]
+    out: Option<PathBuf>,
+    /// Random seed (noise, snow, clutter, shake); the same seed gives the same bytes.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Number of frames (default 500, 20 s at 25 fps).
+    #[arg(long)]
+    frames: Option<usize>,
+    /// A scene file (JSON, may be partial) merged onto the preset.
+    #[arg(long, value_name = "FILE.json")]
+    scene: Option<PathBuf>,
+    /// Change one parameter, `dotted.key=value` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Write into a non-empty folder, replacing a previous capture there.
+    #[arg(long)]
+    force: bool,
+    /// Do not write the label masks (masks/).
+    #[arg(long)]
+    no_masks: bool,
+    /// Write 8-bit grey frames instead of RGB.
+    #[arg(long)]
+    grey: bool,
+    /// List the presets and exit.
+    #[arg(long)]
+    list_presets: bool,
+    /// Print the resulting scene as JSON (a scene file to edit) and exit.
+    #[arg(long)]
+    print_scene: bool,
+}
 
 /// Runs `gallop simulate`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`gallop simulate` is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.list_presets {
+        for name in preset_names() {
+            println!("{name}");
+        }
+        return Ok(());
+    }
+    let scene = Scene::compose(
+        args.preset.as_deref(),
+        args.scene.as_deref(),
+        args.seed,
+        args.frames,
+        &args.set,
+    )?;
+    if args.print_scene {
+        println!("{}", serde_json::to_string_pretty(&scene.to_value())?);
+        return Ok(());
+    }
+    let out = args.out.expect("clap requires --out");
+    let sim = Simulation::new(&scene)?;
+    let opts = WriteOptions {
+        overwrite: args.force,
+        masks: !args.no_masks,
+        grey: args.grey,
+    };
+    let bar = ProgressBar::new(sim.frame_count() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("simulating {}", scene.name));
+    write_capture(&sim, &out, &opts, &mut |done, _| {
+        bar.set_position(done as u64)
+    })
+    .with_context(|| format!("writing the capture to {}", out.display()))?;
+    bar.finish_and_clear();
+    let truth = gallop_capture::truth::Truth::read(&out.join(gallop_capture::names::TRUTH))?;
+    println!(
+        "wrote {} frames of `{}` (seed {}) to {}",
+        sim.frame_count(),
+        scene.name,
+        scene.seed,
+        out.display()
+    );
+    for c in &truth.conductors {
+        println!(
+            "  conductor {} ({}{}): amplitude {:.3} m at x = {:.1} m, frequency {:.3} Hz",
+            c.id,
+            c.label,
+            if c.ground_wire { ", ground wire" } else { "" },
+            c.amplitude_m,
+            c.amplitude_station_x_m,
+            c.frequency_hz
+        );
+    }
+    for s in &truth.spacings {
+        println!(
+            "  spacing {}-{}: minimum {:.3} m at t = {:.2} s, x = {:.1} m",
+            s.a, s.b, s.min_spacing_m, s.time_s, s.station_x_m
+        );
+    }
+    Ok(())
 }

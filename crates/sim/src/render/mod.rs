@@ -1,3 +1,399 @@
-//! Rendering frames and label masks.
+//! Rendering frames that are hard in the ways the field is hard, and their label masks.
+//!
+//! Per clip, [`StaticLayers`] precomputes what does not move: the sky with clouds and a ridge
+//! ([`sky`]), bare trees and the lattice towers ([`clutter`]), all for the gimbal's view with a
+//! margin, plus the snowflakes' constants and the occluders' places. Per frame:
+//!
+//! 1. the static layer is sampled through the tripod-shake homography `K R^T K^-1` (a pure
+//!    rotation moves every depth alike), or copied when the tripod is still;
+//! 2. the conductors are projected with the true camera and drawn with their physical width
+//!    through the optical line profile ([`canvas`], [`conductors`]), far ones first, fogged by
+//!    distance;
+//! 3. occluders ([`occluders`]) and falling snow in front of everything ([`weather`]);
+//! 4. vignetting, exposure, auto-gain, read and photon noise, 8-bit quantisation ([`noise`]).
+//!
+//! Steps 1-4 run fused in horizontal bands of rows in parallel (rayon). Every random number
+//! of a pixel comes from a stateless stream keyed by (seed, frame, row), so the bytes do not
+//! depend on the thread count or order. The label mask follows the rule in [`conductors`].
 
+pub mod canvas;
+pub mod clutter;
+pub mod conductors;
+pub mod noise;
 pub mod occluders;
+pub mod sky;
+pub mod weather;
+
+use crate::rng::RowNoise;
+use crate::Simulation;
+use canvas::{total_blur_px, Coverage};
+use image::{GrayImage, RgbImage};
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+
+/// Linear RGB in 0..1.
+pub type Rgb = [f32; 3];
+
+/// Blends `c` over `px` with opacity `a`.
+#[inline]
+pub fn blend(px: &mut Rgb, c: Rgb, a: f32) {
+    px[0] += (c[0] - px[0]) * a;
+    px[1] += (c[1] - px[1]) * a;
+    px[2] += (c[2] - px[2]) * a;
+}
+
+/// Rows per parallel band (small enough that a band's buffers stay in cache).
+const BAND_ROWS: usize = 16;
+
+/// Exposure time as a fraction of the frame interval (motion blur of snow).
+const SHUTTER_FRACTION: f64 = 0.5;
+
+/// What is computed once per clip.
+#[derive(Debug)]
+pub struct StaticLayers {
+    margin: usize,
+    /// Width of `bg`, including the margins.
+    stride: usize,
+    /// Sky, ridge, trees and towers for the gimbal's view, `(W + 2M) x (H + 2M)`.
+    bg: Vec<Rgb>,
+    /// Stations at which each conductor's polyline is drawn.
+    pub draw_stations: Vec<Vec<f64>>,
+    occluders: Vec<occluders::Sprite>,
+    flakes: Vec<weather::Flake>,
+    blur_px: f32,
+}
+
+impl StaticLayers {
+    /// Precomputes the static layers of a simulation.
+    pub fn new(sim: &Simulation) -> Self {
+        let scene = sim.scene();
+        let k = *sim.intrinsics();
+        let pose = sim.gimbal_pose();
+        let (w, h) = (k.width as usize, k.height as usize);
+        // Room for 4 sigma of shake plus the blur, so the warp never samples outside.
+        let shake_px = 4.0 * scene.shake.rms_deg.to_radians() * k.fx.max(k.fy) * 1.3;
+        let margin = (shake_px.ceil() as usize + 4).min(96);
+        let stride = w + 2 * margin;
+        let rows = h + 2 * margin;
+        let px_angle = (1.0 / k.fx) as f32;
+        let mut bg = vec![[0.0f32; 3]; stride * rows];
+        bg.par_chunks_mut(stride).enumerate().for_each(|(y, row)| {
+            for (x, cell) in row.iter_mut().enumerate() {
+                let d = sky::pixel_direction(
+                    &k,
+                    &pose,
+                    x as f32 - margin as f32,
+                    y as f32 - margin as f32,
+                );
+                *cell = sky::sky_colour(scene, &d, px_angle);
+            }
+        });
+        let blur_px = total_blur_px(scene.look.psf_sigma_px);
+        let horizon = scene.look.sky_horizon_rgb.map(|v| v as f32);
+        let mut composite = |cov: &Coverage, rgb: Rgb| {
+            for (cell, a) in bg.iter_mut().zip(&cov.data) {
+                if *a > 0.0 {
+                    blend(cell, rgb, *a);
+                }
+            }
+        };
+        let fogged = |rgb: Rgb, d_m: f64| {
+            let f = weather::fog_fraction(scene, d_m);
+            [
+                rgb[0] + (horizon[0] - rgb[0]) * f,
+                rgb[1] + (horizon[1] - rgb[1]) * f,
+                rgb[2] + (horizon[2] - rgb[2]) * f,
+            ]
+        };
+        if scene.clutter.trees > 0 {
+            let mut cov = Coverage::new(stride, rows);
+            clutter::draw_trees(sim, &mut cov, margin as f32, blur_px);
+            // Trees stand beyond the corridor, a couple of hundred metres away.
+            composite(&cov, fogged([0.20, 0.18, 0.17], 250.0));
+        }
+        if scene.clutter.towers {
+            let mut cov = Coverage::new(stride, rows);
+            if let Some(d) = clutter::draw_towers(sim, &mut cov, margin as f32, blur_px) {
+                composite(&cov, fogged([0.30, 0.31, 0.32], d));
+            }
+        }
+        StaticLayers {
+            margin,
+            stride,
+            bg,
+            draw_stations: (0..sim.conductor_count())
+                .map(|c| conductors::draw_stations(sim, c))
+                .collect(),
+            occluders: occluders::layouts(sim)
+                .iter()
+                .map(|o| occluders::Sprite::new(o, scene.seed))
+                .collect(),
+            flakes: weather::flakes(scene),
+            blur_px,
+        }
+    }
+
+    /// Bilinear sample of the static layer at gimbal-view pixel `(u, v)`.
+    #[inline]
+    fn sample(&self, u: f32, v: f32) -> Rgb {
+        let m = self.margin as f32;
+        let rows = self.bg.len() / self.stride;
+        let x = (u + m).clamp(0.0, (self.stride - 2) as f32);
+        let y = (v + m).clamp(0.0, (rows - 2) as f32);
+        let (x0, y0) = (x as usize, y as usize);
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let i = y0 * self.stride + x0;
+        let top = &self.bg[i..i + 2];
+        let bottom = &self.bg[i + self.stride..i + self.stride + 2];
+        let (w00, w01) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
+        let (w10, w11) = ((1.0 - fx) * fy, fx * fy);
+        let mut out = [0.0; 3];
+        for (ch, o) in out.iter_mut().enumerate() {
+            *o = top[0][ch] * w00 + top[1][ch] * w01 + bottom[0][ch] * w10 + bottom[1][ch] * w11;
+        }
+        out
+    }
+}
+
+/// Everything one frame's bands need, computed once per frame.
+struct FrameJob<'a> {
+    layers: &'a StaticLayers,
+    lines: Vec<conductors::LineDraw>,
+    flakes: Vec<weather::FlakeDraw>,
+    occluders: Vec<(&'a occluders::Sprite, i64)>,
+    /// Shaken pixel -> gimbal-view pixel homography, when the tripod moved.
+    warp: Option<Matrix3<f32>>,
+    sensor: noise::SensorModel,
+    vignetting: f32,
+    seed: u64,
+    frame: usize,
+    width: usize,
+    centre: [f32; 2],
+    inv_r2: f32,
+}
+
+/// Renders one frame (see the module doc).
+pub fn render_frame(
+    sim: &Simulation,
+    layers: &StaticLayers,
+    frame: usize,
+    rgb: &mut RgbImage,
+    labels: Option<&mut GrayImage>,
+) {
+    let scene = sim.scene();
+    let k = *sim.intrinsics();
+    if rgb.dimensions() != (k.width, k.height) {
+        *rgb = RgbImage::new(k.width, k.height);
+    }
+    let t_s = sim.time_s(frame);
+    let cam = sim.camera_at(frame);
+    let warp = (cam.pose != sim.gimbal_pose()).then(|| {
+        // A pure rotation R of the camera maps pixels by K R^T K^-1 (from the shaken view
+        // back to the gimbal's, where the static layer was drawn).
+        let r = cam.pose.world_to_camera * sim.gimbal_pose().world_to_camera.inverse();
+        let kk = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
+        let kinv = kk.try_inverse().expect("focal lengths are positive");
+        (kk * r.inverse().matrix() * kinv).cast::<f32>()
+    });
+    let (cx, cy) = (k.cx as f32, k.cy as f32);
+    let job = FrameJob {
+        layers,
+        lines: conductors::lines(sim, layers, &cam, t_s),
+        flakes: weather::flake_draws(scene, &layers.flakes, t_s, SHUTTER_FRACTION / scene.fps),
+        occluders: layers
+            .occluders
+            .iter()
+            .filter_map(|o| o.offset_px(t_s).map(|off| (o, off)))
+            .collect(),
+        warp,
+        sensor: noise::SensorModel::new(
+            scene.look.exposure,
+            scene.look.read_noise,
+            scene.look.shot_noise,
+        ),
+        vignetting: scene.look.vignetting as f32,
+        seed: scene.seed,
+        frame,
+        width: k.width as usize,
+        centre: [cx, cy],
+        inv_r2: 1.0 / (cx * cx + cy * cy),
+    };
+    let w = job.width;
+    let out: &mut [u8] = rgb.as_mut();
+    out.par_chunks_mut(BAND_ROWS * w * 3)
+        .enumerate()
+        .for_each(|(band, out)| job.band(band * BAND_ROWS, out));
+    if let Some(labels) = labels {
+        if labels.dimensions() != (k.width, k.height) {
+            *labels = GrayImage::new(k.width, k.height);
+        }
+        conductors::labels(&job.lines, &job.occluders, labels);
+    }
+}
+
+impl FrameJob<'_> {
+    /// Renders the rows `y0 ..` that `out` holds (RGB8).
+    fn band(&self, y0: usize, out: &mut [u8]) {
+        let w = self.width;
+        let rows = out.len() / (w * 3);
+        let mut buf: Vec<Rgb> = Vec::with_capacity(w * rows);
+        self.background(y0, rows, &mut buf);
+        self.conductors(y0, rows, &mut buf);
+        self.occluders(y0, rows, &mut buf);
+        self.snow(y0, rows, &mut buf);
+        self.sensor(y0, rows, &buf, out);
+    }
+
+    /// 1. The static layer, through the shake warp.
+    #[inline(never)]
+    fn background(&self, y0: usize, rows: usize, buf: &mut Vec<Rgb>) {
+        let (w, layers) = (self.width, self.layers);
+        for y in y0..y0 + rows {
+            match &self.warp {
+                None => {
+                    let start = (y + layers.margin) * layers.stride + layers.margin;
+                    buf.extend_from_slice(&layers.bg[start..start + w]);
+                }
+                Some(hm) => {
+                    // Along a row the homography's numerators and denominator are linear in u;
+                    // the shake is a fraction of a degree, so 1/z is linear to 1e-6 over the
+                    // row as well: interpolate the mapped point instead of dividing per pixel.
+                    let map = |u: f32| {
+                        let yf = y as f32;
+                        let z = hm[(2, 0)] * u + hm[(2, 1)] * yf + hm[(2, 2)];
+                        [
+                            (hm[(0, 0)] * u + hm[(0, 1)] * yf + hm[(0, 2)]) / z,
+                            (hm[(1, 0)] * u + hm[(1, 1)] * yf + hm[(1, 2)]) / z,
+                        ]
+                    };
+                    let (a, b) = (map(0.0), map((w - 1) as f32));
+                    let step = [
+                        (b[0] - a[0]) / (w - 1) as f32,
+                        (b[1] - a[1]) / (w - 1) as f32,
+                    ];
+                    for x in 0..w {
+                        let xf = x as f32;
+                        buf.push(layers.sample(a[0] + step[0] * xf, a[1] + step[1] * xf));
+                    }
+                }
+            }
+        }
+    }
+
+    /// 2. The conductors, far first.
+    #[inline(never)]
+    fn conductors(&self, y0: usize, rows: usize, buf: &mut [Rgb]) {
+        let w = self.width;
+        let mut cov = vec![0.0f32; w * rows];
+        let mut touched = vec![(usize::MAX, 0usize); rows];
+        for line in &self.lines {
+            conductors::raster_band(
+                line,
+                self.layers.blur_px,
+                &mut cov,
+                w,
+                y0,
+                rows,
+                &mut touched,
+            );
+            for (r, t) in touched.iter_mut().enumerate() {
+                if t.0 == usize::MAX {
+                    continue;
+                }
+                for x in t.0..=t.1 {
+                    let i = r * w + x;
+                    let a = cov[i];
+                    if a > 0.0 {
+                        let px = &mut buf[i];
+                        blend(px, line.rgb, a);
+                        cov[i] = 0.0;
+                    }
+                }
+                *t = (usize::MAX, 0);
+            }
+        }
+    }
+
+    /// 3a. Occluders in front of the conductors.
+    #[inline(never)]
+    fn occluders(&self, y0: usize, rows: usize, buf: &mut [Rgb]) {
+        let w = self.width;
+        for &(o, off) in &self.occluders {
+            let ya = (o.v0 + off).max(y0 as i64);
+            let yb = (o.v0 + off + o.height as i64 - 1).min((y0 + rows) as i64 - 1);
+            let xa = o.u0.max(0);
+            let xb = (o.u0 + o.width as i64 - 1).min(w as i64 - 1);
+            for y in ya..=yb {
+                for x in xa..=xb {
+                    let a = o.alpha_at(x, y, off);
+                    if a > 0.0 {
+                        let c = o.rgb_at(x, y, off);
+                        let px = &mut buf[(y as usize - y0) * w + x as usize];
+                        blend(px, c, a);
+                    }
+                }
+            }
+        }
+    }
+
+    /// 3b. Falling snow in front of everything.
+    #[inline(never)]
+    fn snow(&self, y0: usize, rows: usize, buf: &mut [Rgb]) {
+        let w = self.width;
+        let (band_top, band_bottom) = (y0 as f32, (y0 + rows) as f32 - 1.0);
+        for f in &self.flakes {
+            let (top, bottom) = f.rows();
+            if bottom < band_top || top > band_bottom {
+                continue;
+            }
+            let reach = 3.0 * f.sigma_px + 1.0;
+            let xa = (f.a[0].min(f.b[0]) - reach).max(0.0).ceil() as usize;
+            let xb = (f.a[0].max(f.b[0]) + reach).min(w as f32 - 1.0);
+            if xb < xa as f32 {
+                continue;
+            }
+            let ya = top.max(band_top).ceil() as usize;
+            let yb = bottom.min(band_bottom) as usize;
+            let k2 = -0.5 / (f.sigma_px * f.sigma_px);
+            let cut2 = reach * reach;
+            for y in ya..=yb {
+                let row = &mut buf[(y - y0) * w..(y - y0 + 1) * w];
+                for (x, px) in row.iter_mut().enumerate().take(xb as usize + 1).skip(xa) {
+                    let d2 = canvas::segment_distance2([x as f32, y as f32], f.a, f.b);
+                    if d2 > cut2 {
+                        continue;
+                    }
+                    let a = f.opacity * (d2 * k2).exp();
+                    blend(px, weather::FLAKE_RGB, a);
+                }
+            }
+        }
+    }
+
+    /// 4. Vignetting, exposure, gain, noise, quantisation.
+    #[inline(never)]
+    fn sensor(&self, y0: usize, rows: usize, buf: &[Rgb], out: &mut [u8]) {
+        let w = self.width;
+        let [cx, cy] = self.centre;
+        for r in 0..rows {
+            let y = y0 + r;
+            let mut rng = RowNoise::new(self.seed, self.frame, y);
+            let dy = y as f32 - cy;
+            let row_out = &mut out[r * w * 3..(r + 1) * w * 3];
+            for (x, (px, o)) in buf[r * w..(r + 1) * w]
+                .iter()
+                .zip(row_out.chunks_exact_mut(3))
+                .enumerate()
+            {
+                let dx = x as f32 - cx;
+                let vig = 1.0 - self.vignetting * (dx * dx + dy * dy) * self.inv_r2;
+                let [cr, cg, cb] = self
+                    .sensor
+                    .respond_rgb([px[0] * vig, px[1] * vig, px[2] * vig], rng.normal());
+                o[0] = (cr * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
+                o[1] = (cg * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
+                o[2] = (cb * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+}

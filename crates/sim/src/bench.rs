@@ -1,0 +1,111 @@
+//! Measuring rendering speed (`gallop bench render` prints the table; no unit test times
+//! anything).
+
+use crate::{Scene, SimError, Simulation};
+use image::{GrayImage, RgbImage};
+use std::time::Instant;
+
+/// How fast a scene renders.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderSpeed {
+    /// Frames rendered (after one warm-up frame).
+    pub frames: usize,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Wall-clock seconds for those frames.
+    pub wall_s: f64,
+    /// Process CPU seconds (all threads) for those frames, when the OS reports it.
+    pub cpu_s: Option<f64>,
+    /// Seconds to build the per-clip static layers (once per clip, not per frame).
+    pub static_s: f64,
+    /// Whether label masks were rendered too.
+    pub with_masks: bool,
+}
+
+impl RenderSpeed {
+    /// Frames per second, wall clock.
+    pub fn frames_per_s(&self) -> f64 {
+        self.frames as f64 / self.wall_s
+    }
+
+    /// Milliseconds per frame, wall clock.
+    pub fn ms_per_frame(&self) -> f64 {
+        1e3 * self.wall_s / self.frames as f64
+    }
+
+    /// CPU milliseconds per frame (all threads together).
+    pub fn cpu_ms_per_frame(&self) -> Option<f64> {
+        self.cpu_s.map(|c| 1e3 * c / self.frames as f64)
+    }
+}
+
+/// This process's CPU time (user + system, all threads), seconds; Linux only (`/proc`).
+pub fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // /proc reports in USER_HZ, which is 100 on every Linux ABI.
+    Some(ticks / 100.0)
+}
+
+/// Renders `frames` frames of `scene` (spread over the clip) on `threads` threads (default:
+/// rayon's global pool) and times them.
+pub fn render_speed(
+    scene: &Scene,
+    frames: usize,
+    with_masks: bool,
+    threads: Option<usize>,
+) -> Result<RenderSpeed, SimError> {
+    match threads {
+        None => render_speed_here(scene, frames, with_masks),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build()
+            .map_err(|e| SimError::invalid("threads", n, e.to_string()))?
+            .install(|| render_speed_here(scene, frames, with_masks)),
+    }
+}
+
+/// Number of threads rendering uses by default.
+pub fn default_threads() -> usize {
+    rayon::current_num_threads()
+}
+
+fn render_speed_here(
+    scene: &Scene,
+    frames: usize,
+    with_masks: bool,
+) -> Result<RenderSpeed, SimError> {
+    let sim = Simulation::new(scene)?;
+    let t0 = Instant::now();
+    sim.static_layers();
+    let static_s = t0.elapsed().as_secs_f64();
+    let mut rgb = RgbImage::new(1, 1);
+    let mut labels = GrayImage::new(1, 1);
+    let n = sim.frame_count();
+    sim.render(0, &mut rgb, with_masks.then_some(&mut labels));
+    let cpu0 = process_cpu_s();
+    let t1 = Instant::now();
+    for k in 0..frames {
+        let frame = (k * 7919) % n;
+        sim.render(frame, &mut rgb, with_masks.then_some(&mut labels));
+    }
+    let wall_s = t1.elapsed().as_secs_f64();
+    let cpu_s = match (cpu0, process_cpu_s()) {
+        (Some(a), Some(b)) => Some(b - a),
+        _ => None,
+    };
+    Ok(RenderSpeed {
+        frames,
+        width: rgb.width(),
+        height: rgb.height(),
+        wall_s,
+        cpu_s,
+        static_s,
+        with_masks,
+    })
+}
