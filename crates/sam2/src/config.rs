@@ -337,10 +337,12 @@ impl Sam2Config {
                     )))
                 }
             };
-        let bkg = if matches!(name, "tiny" | "t" | "small" | "s") {
-            (7, 7)
-        } else {
+        // b+ is the only sam2.1 YAML without `window_pos_embed_bkg_spatial_size` (class
+        // default 14x14); t, s and l set 7x7.
+        let bkg = if matches!(name, "base_plus" | "b+") {
             (14, 14)
+        } else {
+            (7, 7)
         };
         let trunk = HieraConfig {
             embed_dim,
@@ -612,7 +614,7 @@ impl Sam2Config {
                 t.stages.len() - 1
             ));
         }
-        if self.image_size == 0 || self.image_size % 32 != 0 {
+        if self.image_size == 0 || !self.image_size.is_multiple_of(32) {
             return bad(format!(
                 "image_size = {} must be a positive multiple of 32",
                 self.image_size
@@ -660,7 +662,7 @@ impl Sam2Config {
             ));
         }
         let d = self.image_encoder.neck.d_model;
-        if d % 16 != 0 {
+        if !d.is_multiple_of(16) {
             return bad(format!("neck.d_model = {d} must be a multiple of 16"));
         }
         if self.memory_attention.d_model != d {
@@ -723,7 +725,7 @@ impl Sam2Config {
         if self.clear_non_cond_mem_around_input {
             return bad("clear_non_cond_mem_around_input is not implemented".into());
         }
-        if d % self.memory_encoder.out_dim != 0 {
+        if !d.is_multiple_of(self.memory_encoder.out_dim) {
             return bad(format!(
                 "hidden dim {d} is not a multiple of memory_encoder.out_dim = {}",
                 self.memory_encoder.out_dim

@@ -81,17 +81,18 @@ fn resize_planes(
             let (iy, wy) = (&ty.idx[oy], &ty.w[oy]);
             for ox in 0..ow {
                 let (ix, wx) = (&tx.idx[ox], &tx.w[ox]);
+                // Sequential sums in PyTorch's order: first tap, then += the others.
                 let row = |r: usize| {
                     let base = &src[iy[r] * w..iy[r] * w + w];
                     let mut acc = base[ix[0]] * wx[0];
-                    for j in 1..tx.n {
-                        acc += base[ix[j]] * wx[j];
+                    for (&i, &wj) in ix.iter().zip(wx.iter()).take(tx.n).skip(1) {
+                        acc += base[i] * wj;
                     }
                     acc
                 };
                 let mut acc = row(0) * wy[0];
-                for i in 1..ty.n {
-                    acc += row(i) * wy[i];
+                for (r, &wr) in wy.iter().enumerate().take(ty.n).skip(1) {
+                    acc += row(r) * wr;
                 }
                 dst[oy * ow + ox] = acc;
             }
@@ -145,6 +146,7 @@ pub fn interpolate(
 }
 
 #[cfg(test)]
+#[allow(clippy::excessive_precision)] // reference values as PyTorch printed them
 mod tests {
     use super::*;
 

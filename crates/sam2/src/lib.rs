@@ -28,6 +28,7 @@
 //! frame shared by all objects.
 
 pub mod backbone_utils;
+pub mod bench;
 pub mod config;
 pub mod hieradet;
 pub mod image_encoder;
@@ -45,6 +46,7 @@ pub mod segmenter;
 pub mod transformer;
 pub mod video_predictor;
 
+pub use candle_core;
 pub use config::Sam2Config;
 pub use load::Checkpoint;
 pub use sam2_base::Sam2Base;

@@ -30,10 +30,13 @@ const IMG_STD: [f32; 3] = [0.229, 0.224, 0.225];
 // enough; two covers a correction on the previous frame.
 const FEATURE_CACHE_FRAMES: usize = 2;
 
+/// (frame index, frame size, features).
+type CachedFeatures = (usize, (u32, u32), Arc<FrameFeatures>);
+
 struct Shared {
     model: Arc<Sam2Base>,
     opts: TrackerOptions,
-    cache: Mutex<Vec<(usize, (u32, u32), Arc<FrameFeatures>)>>,
+    cache: Mutex<Vec<CachedFeatures>>,
 }
 
 /// Makes per-conductor SAM2 trackers sharing one model and one image encoding per frame.

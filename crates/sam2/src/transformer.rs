@@ -35,7 +35,7 @@ impl Attention {
         vb: VarBuilder,
     ) -> candle_core::Result<Self> {
         let internal_dim = embedding_dim / downsample_rate;
-        if num_heads == 0 || internal_dim % num_heads != 0 {
+        if num_heads == 0 || !internal_dim.is_multiple_of(num_heads) {
             candle_core::bail!("num_heads {num_heads} must divide internal dim {internal_dim}");
         }
         let kv = kv_in_dim.unwrap_or(embedding_dim);
@@ -235,6 +235,9 @@ impl TwoWayAttentionBlock {
     }
 }
 
+/// Tokens `[B, N, C]`, image tokens `[B, hw, C]`, and each layer's (queries, keys).
+pub type TwoWayOutput = (Tensor, Tensor, Vec<(Tensor, Tensor)>);
+
 /// `TwoWayTransformer`.
 #[derive(Debug, Clone)]
 pub struct TwoWayTransformer {
@@ -288,7 +291,7 @@ impl TwoWayTransformer {
         image_embedding: &Tensor,
         image_pe: &Tensor,
         point_embedding: &Tensor,
-    ) -> candle_core::Result<(Tensor, Tensor, Vec<(Tensor, Tensor)>)> {
+    ) -> candle_core::Result<TwoWayOutput> {
         let image_embedding = image_embedding
             .flatten_from(2)?
             .transpose(1, 2)?

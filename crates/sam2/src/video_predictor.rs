@@ -32,7 +32,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 /// How a tracker keeps memory.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrackerOptions {
     /// Non-conditioning frames kept as spatial memory (N of the paper; at most
     /// `num_maskmem - 1`, the default, = 6 for the official configs).
@@ -43,16 +43,6 @@ pub struct TrackerOptions {
     /// Store corrections as conditioning frames (`None` = the config's
     /// `add_all_frames_to_correct_as_cond`).
     pub correction_as_cond: Option<bool>,
-}
-
-impl Default for TrackerOptions {
-    fn default() -> Self {
-        TrackerOptions {
-            num_recent_frames: None,
-            num_frames: None,
-            correction_as_cond: None,
-        }
-    }
 }
 
 /// One object's result on one frame.

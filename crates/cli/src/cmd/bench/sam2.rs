@@ -1,10 +1,252 @@
-//! `gallop bench sam2`.
+//! `gallop bench sam2`: per-frame time and peak memory of the Rust SAM2 predictor (the full
+//! sam2.1 tiny architecture at 1024 px with random weights by default, or exactly the
+//! config/weights/frames/prompts the Python side ran), the ratio to PyTorch when its timings
+//! are given, and memory flatness of the streaming tracker over a long clip.
+//!
+//! Checks (the command fails when one fails): Rust median per-frame time <= 0.8 x PyTorch's
+//! (only with `--python-json`), and over the long clip the tracker's own memory is constant
+//! once its windows are full and the process RSS grows by less than 5 % from a quarter of the
+//! clip to its end.
+
+use anyhow::Context;
+use gallop_sam2::bench::{self, Timing};
+use gallop_sam2::load::Checkpoint;
+use gallop_sam2::predict;
+use gallop_sam2::{Sam2Base, Sam2Config};
+use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Arguments of `gallop bench sam2`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Official-format config to time (default: the sam2.1 tiny preset at --image-size).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Weights for --config (default: random weights, --seed).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Normalised frames `.npy` (T x 3 x S x S) to time (default: synthetic frames).
+    #[arg(long)]
+    frames: Option<PathBuf>,
+    /// Prompts for --frames (default: one positive click on frame 0).
+    #[arg(long)]
+    prompts: Option<PathBuf>,
+    /// Input size of the default model.
+    #[arg(long, default_value_t = 1024)]
+    image_size: usize,
+    /// Synthetic frames to time (after the prompted frame and the warm-up).
+    #[arg(long, default_value_t = 6)]
+    num_frames: usize,
+    /// Timed frames dropped as warm-up.
+    #[arg(long, default_value_t = 1)]
+    warmup: usize,
+    /// CPU threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Seed of the random weights.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Frames of the memory-flatness run (0 = skip).
+    #[arg(long, default_value_t = 200)]
+    flat_frames: usize,
+    /// Input size of the memory-flatness run.
+    #[arg(long, default_value_t = 256)]
+    flat_size: usize,
+    /// PyTorch timings JSON (`per_frame_ms_median` or `per_frame_ms`) from
+    /// tools/sam2-reference/bench.py, for the ratio check.
+    #[arg(long)]
+    python_json: Option<PathBuf>,
+    /// Write the Rust timings as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn python_median(path: &PathBuf) -> anyhow::Result<(f64, Option<String>)> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let torch = v.get("torch").and_then(|t| t.as_str()).map(str::to_string);
+    if let Some(m) = v.get("per_frame_ms_median").and_then(|m| m.as_f64()) {
+        return Ok((m, torch));
+    }
+    let list: Vec<f64> = v
+        .get("per_frame_ms")
+        .and_then(|l| l.as_array())
+        .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+        .unwrap_or_default();
+    anyhow::ensure!(
+        !list.is_empty(),
+        "{}: neither per_frame_ms_median nor a non-empty per_frame_ms",
+        path.display()
+    );
+    let mut s = list;
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    let m = if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    };
+    Ok((m, torch))
+}
 
 /// Runs `gallop bench sam2`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`gallop bench sam2` is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    bench::set_threads(threads);
+    let dev = gallop_sam2::default_device();
+    let mut failed = Vec::new();
+
+    // 1. Per-frame time.
+    let (model, frames, prompts, what) = match (&args.config, &args.frames) {
+        (Some(c), Some(f)) => {
+            let cfg = Sam2Config::from_yaml_file(c)?;
+            let model = match &args.checkpoint {
+                Some(w) => Arc::new(Sam2Base::from_checkpoint(
+                    &cfg,
+                    &Checkpoint::open(w)?,
+                    &dev,
+                )?),
+                None => bench::random_model(&cfg, args.seed, &dev)?,
+            };
+            let frames = predict::read_frames(f, cfg.image_size)?;
+            let prompts = match &args.prompts {
+                Some(p) => predict::read_prompts(p, frames.dim(0)?, cfg.image_size)?,
+                None => bench::synthetic_clip(1, cfg.image_size, &dev)?.1,
+            };
+            (
+                model,
+                frames,
+                prompts,
+                format!("{} with {}", c.display(), f.display()),
+            )
+        }
+        (None, None) => {
+            let mut cfg = Sam2Config::preset("tiny")?;
+            cfg.image_size = args.image_size;
+            let model = bench::random_model(&cfg, args.seed, &dev)?;
+            let (frames, prompts) =
+                bench::synthetic_clip(1 + args.warmup + args.num_frames, args.image_size, &dev)?;
+            (
+                model,
+                frames,
+                prompts,
+                format!(
+                    "sam2.1 tiny architecture, random weights (seed {})",
+                    args.seed
+                ),
+            )
+        }
+        _ => anyhow::bail!("--config and --frames go together"),
+    };
+    let s = model.cfg.image_size;
+    println!(
+        "SAM2 predictor: {what}, {s}x{s} input, {threads} threads, device {:?}",
+        dev
+    );
+    let timing: Timing = bench::time_clip(&model, &frames, &prompts, args.warmup)?;
+    anyhow::ensure!(
+        !timing.per_frame_ms.is_empty(),
+        "no tracked frame was timed (clip too short for --warmup {})",
+        args.warmup
+    );
+    println!(
+        "{:>8} {:>14} {:>12} {:>18} {:>14}",
+        "frames", "median ms", "mean ms", "image encoder ms", "peak RSS MiB"
+    );
+    println!(
+        "{:>8} {:>14.1} {:>12.1} {:>18.1} {:>14}",
+        timing.frames,
+        timing.median_ms(),
+        timing.mean_ms(),
+        timing.median_encoder_ms(),
+        timing
+            .peak_rss_mib
+            .map_or("n/a".into(), |m| format!("{m:.0}"))
+    );
+    if let Some(p) = &args.python_json {
+        let (py, torch) = python_median(p)?;
+        let ratio = timing.median_ms() / py;
+        let ok = ratio <= 0.8;
+        println!(
+            "PyTorch{} median {py:.1} ms/frame; Rust/PyTorch = {ratio:.2} (target <= 0.80): {}",
+            torch.map_or(String::new(), |t| format!(" {t}")),
+            if ok { "PASS" } else { "FAIL" }
+        );
+        if !ok {
+            failed.push(format!("time ratio {ratio:.2} > 0.80"));
+        }
+    }
+    if let Some(j) = &args.json {
+        let v = serde_json::json!({
+            "image_size": s,
+            "frames": timing.frames,
+            "threads": threads,
+            "per_frame_ms": timing.per_frame_ms,
+            "per_frame_ms_median": timing.median_ms(),
+            "per_frame_ms_mean": timing.mean_ms(),
+            "encoder_ms_median": timing.median_encoder_ms(),
+            "peak_rss_mib": timing.peak_rss_mib,
+        });
+        std::fs::write(j, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("writing {}", j.display()))?;
+    }
+    drop(model);
+    drop(frames);
+
+    // 2. Memory over a long clip.
+    if args.flat_frames > 0 {
+        let mut cfg = Sam2Config::preset("tiny")?;
+        cfg.image_size = args.flat_size;
+        let model = bench::random_model(&cfg, args.seed, &dev)?;
+        let every = (args.flat_frames / 10).max(1);
+        let samples = bench::memory_over_clip(&model, args.flat_frames, every)?;
+        println!(
+            "\nMemory over {} frames (tiny architecture, {}x{} input, one object):",
+            args.flat_frames, args.flat_size, args.flat_size
+        );
+        println!("{:>8} {:>14} {:>12}", "frame", "tracker KiB", "RSS MiB");
+        for smp in &samples {
+            println!(
+                "{:>8} {:>14.1} {:>12}",
+                smp.frame,
+                smp.tracker_bytes as f64 / 1024.0,
+                smp.rss_mib.map_or("n/a".into(), |m| format!("{m:.1}"))
+            );
+        }
+        // Windows are full after max_obj_ptrs_in_encoder frames.
+        let full = model.cfg.max_obj_ptrs_in_encoder;
+        let steady: Vec<_> = samples.iter().filter(|x| x.frame > full).collect();
+        let tracker_flat = steady
+            .windows(2)
+            .all(|w| w[0].tracker_bytes == w[1].tracker_bytes);
+        let quarter = samples.iter().find(|x| x.frame >= args.flat_frames / 4);
+        let rss_growth = match (
+            quarter.and_then(|q| q.rss_mib),
+            samples.last().and_then(|l| l.rss_mib),
+        ) {
+            (Some(a), Some(b)) => Some((b - a) / a),
+            _ => None,
+        };
+        let rss_ok = rss_growth.is_none_or(|g| g < 0.05);
+        println!(
+            "tracker memory constant after frame {full}: {}; RSS growth from frame {} to the end: {}: {}",
+            if tracker_flat { "yes" } else { "NO" },
+            quarter.map_or(0, |q| q.frame),
+            rss_growth.map_or("n/a".into(), |g| format!("{:+.1} %", 100.0 * g)),
+            if tracker_flat && rss_ok { "PASS" } else { "FAIL" }
+        );
+        if !(tracker_flat && rss_ok) {
+            failed.push("memory is not flat over the clip".into());
+        }
+    }
+    anyhow::ensure!(
+        failed.is_empty(),
+        "benchmark checks failed: {}",
+        failed.join("; ")
+    );
+    Ok(())
 }
