@@ -10,7 +10,7 @@
 //! bridged by extrapolation, with a search window that widens as the gap grows, up to
 //! `max_gap_cols`.
 
-use crate::ridge::{column_response, robust_spread, Bar, Polarity};
+use crate::ridge::{column_response, pixel_noise, Bar, Polarity};
 use gallop_capture::LumaImage;
 
 /// Settings of the conductor follower.
@@ -22,8 +22,12 @@ pub struct TraceConfig {
     pub search_growth_px: f64,
     /// Longest run of columns without an acceptable centre before the trace stops.
     pub max_gap_cols: usize,
-    /// Columns averaged each side along the predicted direction.
-    pub smooth_cols: u32,
+    /// Fewest columns averaged each side along the predicted direction.
+    pub min_smooth_cols: u32,
+    /// Most columns averaged each side (a faint line at night).
+    pub max_smooth_cols: u32,
+    /// Signal-to-noise the averaging aims for.
+    pub target_snr: f64,
     /// Minimum contrast relative to the seed's.
     pub min_rel_contrast: f32,
     /// Minimum contrast in noise standard deviations of the (smoothed) response.
@@ -40,7 +44,9 @@ impl Default for TraceConfig {
             search_px: 2.5,
             search_growth_px: 0.15,
             max_gap_cols: 48,
-            smooth_cols: 2,
+            min_smooth_cols: 2,
+            max_smooth_cols: 16,
+            target_snr: 6.0,
             min_rel_contrast: 0.35,
             min_snr: 3.0,
             slope_window: 24,
@@ -60,93 +66,71 @@ pub struct LineLook {
     pub contrast: f32,
     /// Noise of the smoothed bar response (luma units).
     pub noise: f32,
+    /// Columns averaged each side along the line.
+    pub smooth_cols: u32,
 }
 
-/// Estimates the look of the line through `seed` with tangent slope `slope`: polarity from
-/// the sign of the contrast, width from the best-matching bar, noise from the response away
-/// from the line in the seed's columns.
+/// Estimates the look of the line of `polarity` through `seed` with tangent slope `slope`:
+/// width from the best-matching bar, contrast as the mean bar response over 41 columns along
+/// the line, noise from the frame's pixel noise (robust, see [`pixel_noise`]), and from
+/// their ratio the number of columns to average so that the follower sees the line at
+/// `target_snr` (2 each side in daylight, up to `max_smooth_cols` at night).
 pub fn look_at(
     luma: &LumaImage,
     seed: [f64; 2],
     slope: f64,
+    polarity: Polarity,
     cfg: &TraceConfig,
 ) -> Option<LineLook> {
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
     let u = seed[0].round() as i64;
-    if u < 0 || u >= luma.width() as i64 {
+    let v = seed[1].round() as i64;
+    if u < 0 || u >= w || v < 0 || v >= h {
         return None;
     }
-    let mut best: Option<(f32, Polarity, f64)> = None;
-    for pol in [Polarity::Dark, Polarity::Bright] {
-        for w in [1.0, 2.0, 3.0, 5.0, 7.0, 9.0] {
-            let r = smoothed_at(
-                luma,
-                seed,
-                slope,
-                Bar::for_width(w),
-                pol,
-                1,
-                cfg.smooth_cols,
-            );
-            // Per unit of bar height the wider bars win only when the line is that wide:
-            // weigh the contrast by sqrt(bar rows), the matched-filter gain.
-            let bar = Bar::for_width(w);
-            let score = r * ((2 * bar.half_inner + 1) as f32).sqrt();
-            if best.is_none_or(|b| score > b.0) {
-                best = Some((score, pol, w));
-            }
+    let mut best: Option<(f32, f64)> = None;
+    for width in [1.0, 2.0, 3.0, 5.0, 7.0, 9.0] {
+        let bar = Bar::for_width(width);
+        let r = smoothed_at(luma, seed, slope, bar, polarity, 2, LOOK_HALF_COLS);
+        // Wider bars win only when the line is that wide: weigh the contrast by
+        // sqrt(bar rows), the matched-filter gain.
+        let score = r * ((2 * bar.half_inner + 1) as f32).sqrt();
+        if best.is_none_or(|b| score > b.0) {
+            best = Some((score, width));
         }
     }
-    let (_, polarity, width_px) = best?;
+    let (_, width_px) = best?;
     let bar = Bar::for_width(width_px);
-    let contrast = smoothed_at(luma, seed, slope, bar, polarity, 1, cfg.smooth_cols);
+    let contrast = smoothed_at(luma, seed, slope, bar, polarity, 2, LOOK_HALF_COLS);
     if contrast <= 0.0 {
         return None;
     }
-    // Noise: the response over rows 8..40 px away from the line on both sides.
-    let mut far = Vec::new();
-    let mut scratch = Vec::new();
-    let mut out = Vec::new();
-    let k = cfg.smooth_cols as i64;
-    let (lo, hi) = (seed[1].round() as i64 - 40, seed[1].round() as i64 + 40);
-    let mut acc = vec![0.0f32; (hi - lo + 1) as usize];
-    let mut n = 0.0;
-    for du in -k..=k {
-        let uu = u + du;
-        if uu < 0 || uu >= luma.width() as i64 {
-            continue;
-        }
-        column_response(
-            luma,
-            uu as u32,
-            lo,
-            hi,
-            bar,
-            polarity,
-            &mut scratch,
-            &mut out,
-        );
-        for (a, o) in acc.iter_mut().zip(&out) {
-            *a += o;
-        }
-        n += 1.0;
-    }
-    for (i, a) in acc.iter().enumerate() {
-        let d = (lo + i as i64) as f64 - seed[1];
-        if d.abs() >= 8.0 {
-            far.push(a / n);
-        }
-    }
-    let noise = robust_spread(&far).max(1e-4);
+    let region = [
+        (u - 48).max(0),
+        (v - 48).max(0),
+        (u + 48).min(w - 1),
+        (v + 48).min(h - 1),
+    ];
+    let per_col = pixel_noise(luma, region)
+        * (1.0 / (2 * bar.half_inner + 1) as f32 + 1.0 / bar.side as f32).sqrt();
+    let snr1 = (contrast / per_col.max(1e-7)) as f64;
+    let need = ((cfg.target_snr / snr1.max(1e-3)).powi(2) - 1.0) / 2.0;
+    let k = (need.ceil().max(0.0) as u32).clamp(cfg.min_smooth_cols, cfg.max_smooth_cols);
     Some(LineLook {
         polarity,
         width_px,
         contrast,
-        noise,
+        noise: (per_col / ((2 * k + 1) as f32).sqrt()).max(1e-6),
+        smooth_cols: k,
     })
 }
 
-/// The bar response at a sub-pixel point, averaged over `2 k + 1` columns along `slope`, at
-/// the best of the rows within `+-search` of the point.
+/// Columns each side over which [`look_at`] averages the contrast.
+const LOOK_HALF_COLS: u32 = 20;
+
+/// The bar response at a sub-pixel point: per row within `+-search` of the point, the median
+/// over `2 k + 1` columns along `slope` (a median, so that snow flakes in front of the line
+/// in a few of the columns do not hide it), and the best of those rows.
 fn smoothed_at(
     luma: &LumaImage,
     p: [f64; 2],
@@ -159,8 +143,8 @@ fn smoothed_at(
     let mut scratch = Vec::new();
     let mut out = Vec::new();
     let u0 = p[0].round() as i64;
-    let mut acc = vec![0.0f32; (2 * search + 1) as usize];
-    let mut n = 0.0;
+    let rows = (2 * search + 1) as usize;
+    let mut cols: Vec<Vec<f32>> = vec![Vec::with_capacity(2 * k as usize + 1); rows];
     for du in -(k as i64)..=(k as i64) {
         let uu = u0 + du;
         if uu < 0 || uu >= luma.width() as i64 {
@@ -177,15 +161,18 @@ fn smoothed_at(
             &mut scratch,
             &mut out,
         );
-        for (a, o) in acc.iter_mut().zip(&out) {
-            *a += o;
+        for (col, o) in cols.iter_mut().zip(&out) {
+            col.push(*o);
         }
-        n += 1.0;
     }
-    if n == 0.0 {
-        return 0.0;
-    }
-    acc.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x)) / n
+    cols.iter_mut()
+        .filter(|c| !c.is_empty())
+        .map(|c| {
+            let mid = c.len() / 2;
+            *c.select_nth_unstable_by(mid, f32::total_cmp).1
+        })
+        .fold(f32::NEG_INFINITY, f32::max)
+        .max(0.0)
 }
 
 /// A conductor follower over one frame: what it follows, what it must avoid, how.
@@ -228,7 +215,7 @@ impl Follower<'_> {
         let mut last = seed;
         let mut u = seed[0].round() as i64;
         let mut gap = 0usize;
-        let k = cfg.smooth_cols as i64;
+        let k = look.smooth_cols as i64;
         let mut scratch = Vec::new();
         let mut out = Vec::new();
         loop {
@@ -372,7 +359,7 @@ mod tests {
         blob(&mut img, [120.0, cond.v_at(120.0)], 2.0, 0.3);
         let seed = [50.0, cond.v_at(50.0)];
         let cfg = TraceConfig::default();
-        let look = look_at(&img, seed, cond.slope_at(50.0), &cfg).unwrap();
+        let look = look_at(&img, seed, cond.slope_at(50.0), Polarity::Dark, &cfg).unwrap();
         assert_eq!(look.polarity, Polarity::Dark);
         let f = Follower {
             luma: &img,
@@ -403,7 +390,7 @@ mod tests {
         cond.u_range = [0.0, 200.0];
         let img = draw_scene(400, 100, &[cond], 0.01, 0.8, 4);
         let cfg = TraceConfig::default();
-        let look = look_at(&img, [100.0, 50.0], 0.0, &cfg).unwrap();
+        let look = look_at(&img, [100.0, 50.0], 0.0, Polarity::Dark, &cfg).unwrap();
         let f = Follower {
             luma: &img,
             look: &look,

@@ -16,6 +16,7 @@ pub mod hough;
 pub mod line;
 pub mod log;
 pub mod memory;
+pub mod metrics;
 pub mod occlusion;
 pub mod session;
 

@@ -54,8 +54,6 @@ pub struct LineConfig {
     pub search_startup_px: f64,
     /// Smallest standard deviation of the Gaussian prior around the prediction, px.
     pub prior_sigma_min_px: f64,
-    /// Columns averaged each side along the predicted direction.
-    pub smooth_cols: u32,
     /// Candidates need this share of the remembered contrast...
     pub min_rel_contrast: f32,
     /// ...and this many noise standard deviations.
@@ -90,13 +88,12 @@ impl Default for LineConfig {
             search_gain: 3.0,
             search_startup_px: 24.0,
             prior_sigma_min_px: 2.5,
-            smooth_cols: 2,
             min_rel_contrast: 0.3,
             min_snr: 3.5,
             min_support: 0.2,
             reacquire_support: 0.35,
             inlier_px: 1.5,
-            bridge_gap_cols: 6,
+            bridge_gap_cols: 24,
             fit: CurveModel::Spline {
                 intervals: 16,
                 smoothing: 1e-3,
@@ -202,6 +199,8 @@ pub struct LineTracker {
     positives: Vec<[f64; 2]>,
     negatives: Vec<[f64; 2]>,
     polarity: Polarity,
+    /// Columns averaged each side along the predicted curve (from the look at init).
+    smooth_k: u32,
     memory: MemoryBank,
     pred_err_px: f64,
     lost_for: usize,
@@ -227,6 +226,7 @@ impl LineTracker {
             positives: Vec::new(),
             negatives: Vec::new(),
             polarity: Polarity::Dark,
+            smooth_k: 2,
             memory: MemoryBank::new(n),
             pred_err_px: 0.0,
             lost_for: 0,
@@ -326,7 +326,8 @@ impl LineTracker {
         let mut width = 1.0;
         for (k, p) in positives.iter().enumerate() {
             let a = adsorb(luma, k, *p, negatives, &self.cfg.adsorb).map_err(|e| e.to_string())?;
-            let Some(look) = look_at(luma, a.centre_px, a.slope(), &self.cfg.trace) else {
+            let Some(look) = look_at(luma, a.centre_px, a.slope(), a.polarity, &self.cfg.trace)
+            else {
                 return Err(format!(
                     "no line contrast at ({:.1}, {:.1})",
                     a.centre_px[0], a.centre_px[1]
@@ -334,6 +335,7 @@ impl LineTracker {
             };
             if k == 0 {
                 self.polarity = look.polarity;
+                self.smooth_k = look.smooth_cols;
                 contrast = look.contrast;
                 width = look.width_px;
             }
@@ -523,6 +525,7 @@ impl LineTracker {
         // The band of bar responses, rows relative to each column's rounded prediction.
         let width_mem = self.memory.width_px();
         let bar = Bar::for_width(width_mem.max(1.0));
+        let floor = -self.memory.contrast();
         self.band.clear();
         self.band.resize(n_cols * rows, 0.0);
         let mut expected = 0usize;
@@ -549,10 +552,16 @@ impl LineTracker {
                 &mut self.col_scratch,
                 &mut self.col_out,
             );
-            // Rows off the image read the edge row: they carry no evidence.
+            // Rows off the image read the edge row: they carry no evidence. A snow flake in
+            // front of the conductor makes a strongly negative response; clipped, it costs
+            // that column its evidence but does not cancel its neighbours' in the smoothing.
             for (d, val) in self.col_out.iter().enumerate() {
                 let v = c - r + d as i64;
-                self.band[i * rows + d] = if v < 0 || v >= hh { 0.0 } else { *val };
+                self.band[i * rows + d] = if v < 0 || v >= hh {
+                    0.0
+                } else {
+                    val.max(floor)
+                };
             }
         }
         if expected == 0 {
@@ -561,7 +570,7 @@ impl LineTracker {
         }
 
         // Along-curve smoothing: a running mean over 2k+1 columns in band coordinates.
-        let k = self.cfg.smooth_cols as usize;
+        let k = self.smooth_k as usize;
         self.smooth.clear();
         self.smooth.resize(n_cols * rows, 0.0);
         for d in 0..rows {
