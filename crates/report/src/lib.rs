@@ -6,6 +6,7 @@
 
 pub mod overlay;
 pub mod plot;
+pub mod report;
 
 /// Why a report file could not be written.
 #[derive(Debug, thiserror::Error)]

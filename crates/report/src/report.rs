@@ -1,0 +1,476 @@
+//! `report.json`, `displacement.csv`, `amplitude.png` and `spectrum.png` of `gallop measure`.
+//!
+//! The report leads with the figures a grid engineer asks for, per conductor in click order
+//! and per adjacent pair, flat and with units in the names; a value that could not be
+//! measured is `null` with its reason in `not_measurable`. The full stage-4 result
+//! ([`Measurement`]: geometry decisions, spectra, stationarity, uncertainty budget) follows
+//! under `details`.
+
+use crate::plot::{Chart, Series, VLine, PALETTE};
+use crate::ReportError;
+use gallop_signal::{Measurement, Quantity};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The format tag of `report.json`.
+pub const REPORT_FORMAT: &str = "gallop-report/1";
+
+/// Tracking figures of one conductor (stages 1-3), filled in by the pipeline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackInfo {
+    /// Where the operator tapped, `[u_px, v_px]`.
+    pub click_px: [f64; 2],
+    /// The adsorbed prompt (P_center), `[u_px, v_px]`.
+    pub prompt_px: [f64; 2],
+    /// Analysed frames.
+    pub frames: usize,
+    /// Frames on which the segmenter found the conductor.
+    pub tracked: usize,
+    /// Frames on which it did not.
+    pub lost: usize,
+    /// Video frame ranges `[first, end)` of each loss.
+    pub lost_frames: Vec<[usize; 2]>,
+    /// Losses after which the conductor was found again.
+    pub reacquisitions: usize,
+    /// Frames with a usable fitted centreline.
+    pub centreline_frames: usize,
+}
+
+/// One quantity that has no value, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Missing {
+    /// Which field is null (`amplitude_m`, `frequency_hz`, `min_spacing_m`, ...).
+    pub quantity: String,
+    /// Machine-readable reason code.
+    pub code: String,
+    /// The reason for a person.
+    pub reason: String,
+}
+
+/// One conductor's headline figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConductorReport {
+    /// 0-based, in click order.
+    pub conductor: usize,
+    /// Full (peak-to-trough) galloping amplitude, metres.
+    pub amplitude_m: Option<f64>,
+    /// Its 95 % interval `[lo, hi]`, metres.
+    pub amplitude_ci95_m: Option<[f64; 2]>,
+    /// Where on the first frame the amplitude occurs, `[u_px, v_px]`.
+    pub amplitude_station_px: Option<[f64; 2]>,
+    /// Where along the span, metres from the laser's aim point.
+    pub amplitude_station_x_m: Option<f64>,
+    /// Dominant galloping frequency, Hz.
+    pub frequency_hz: Option<f64>,
+    /// Its 95 % interval `[lo, hi]`, Hz.
+    pub frequency_ci95_hz: Option<[f64; 2]>,
+    /// Whether the ADF test found the displacement stationary (null when not tested).
+    pub stationary: Option<bool>,
+    /// Tracking.
+    pub track: TrackInfo,
+    /// Why any of the values above is null.
+    pub not_measurable: Vec<Missing>,
+}
+
+/// One pair's headline figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairReport {
+    /// The two conductors, in click order.
+    pub conductors: [usize; 2],
+    /// Minimum inter-phase spacing over the clip and the span, metres.
+    pub min_spacing_m: Option<f64>,
+    /// Its 95 % interval `[lo, hi]`, metres.
+    pub min_spacing_ci95_m: Option<[f64; 2]>,
+    /// When it occurs, seconds from the first frame.
+    pub min_spacing_time_s: Option<f64>,
+    /// Where along the span, metres from the laser's aim point.
+    pub min_spacing_station_x_m: Option<f64>,
+    /// What the spacing rests on (measured or assumed planes).
+    pub basis: Option<String>,
+    /// Why the values are null.
+    pub not_measurable: Vec<Missing>,
+}
+
+/// An alarm threshold crossed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Alarm {
+    /// `amplitude` or `spacing`.
+    pub kind: String,
+    /// Conductor or pair it concerns.
+    pub conductors: Vec<usize>,
+    /// The measured value, metres.
+    pub value_m: f64,
+    /// The threshold, metres.
+    pub threshold_m: f64,
+    /// Whether even the favourable end of the 95 % interval crosses the threshold.
+    pub certain: bool,
+    /// A sentence for the operator.
+    pub message: String,
+}
+
+/// Alarm thresholds (none by default).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct AlarmThresholds {
+    /// Alarm when a conductor's amplitude exceeds this, metres.
+    pub amplitude_m: Option<f64>,
+    /// Alarm when a pair's minimum spacing falls below this (the clearance), metres.
+    pub min_spacing_m: Option<f64>,
+}
+
+/// The whole `report.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Always [`REPORT_FORMAT`].
+    pub format: String,
+    /// gallop's version.
+    pub version: String,
+    /// The capture folder measured.
+    pub capture: String,
+    /// Segmentation backend (`line`, `sam2`).
+    pub segmenter: String,
+    /// Pixel-to-metre mapping (`pixel`, `ipm-elt`, `span-plane`).
+    pub mapping: String,
+    /// The settings of the run, as given.
+    pub settings: serde_json::Value,
+    /// Per conductor, in click order.
+    pub conductors: Vec<ConductorReport>,
+    /// Per analysed pair (adjacent conductors in click order).
+    pub pairs: Vec<PairReport>,
+    /// Thresholds crossed.
+    pub alarms: Vec<Alarm>,
+    /// Things the user should know (assumptions, Nyquist, gaps, lost conductors).
+    pub warnings: Vec<String>,
+    /// The full stage-4 result.
+    pub details: Measurement,
+}
+
+fn missing<T>(q: &Quantity<T>, quantity: &str, out: &mut Vec<Missing>) {
+    if let Some(n) = q.reason() {
+        out.push(Missing {
+            quantity: quantity.into(),
+            code: n.code.code().into(),
+            reason: n.reason.clone(),
+        });
+    }
+}
+
+impl Report {
+    /// Assembles the report from the measurement and the tracking figures (one `TrackInfo`
+    /// per conductor, in the measurement's order).
+    pub fn new(
+        capture: &str,
+        segmenter: &str,
+        settings: serde_json::Value,
+        measurement: Measurement,
+        tracks: Vec<TrackInfo>,
+        thresholds: &AlarmThresholds,
+    ) -> Self {
+        let mut conductors = Vec::new();
+        for (c, track) in measurement.conductors.iter().zip(tracks) {
+            let mut not_measurable = Vec::new();
+            missing(&c.amplitude, "amplitude_m", &mut not_measurable);
+            missing(&c.frequency, "frequency_hz", &mut not_measurable);
+            missing(&c.stationarity, "stationary", &mut not_measurable);
+            let a = c.amplitude.value();
+            let f = c.frequency.value();
+            conductors.push(ConductorReport {
+                conductor: c.conductor,
+                amplitude_m: a.map(|a| a.amplitude_m),
+                amplitude_ci95_m: a.map(|a| a.ci95_m),
+                amplitude_station_px: a.and_then(|a| a.station.pixel_first_frame),
+                amplitude_station_x_m: a.map(|a| a.station.x_m),
+                frequency_hz: f.map(|f| f.frequency_hz),
+                frequency_ci95_hz: f.map(|f| f.ci95_hz),
+                stationary: c.stationarity.value().map(|s| s.stationary),
+                track,
+                not_measurable,
+            });
+        }
+        let pairs: Vec<PairReport> = measurement
+            .pairs
+            .iter()
+            .map(|p| {
+                let mut not_measurable = Vec::new();
+                missing(&p.spacing, "min_spacing_m", &mut not_measurable);
+                let s = p.spacing.value();
+                PairReport {
+                    conductors: [p.a, p.b],
+                    min_spacing_m: s.map(|s| s.min_spacing_m),
+                    min_spacing_ci95_m: s.map(|s| s.ci95_m),
+                    min_spacing_time_s: s.map(|s| s.time_s),
+                    min_spacing_station_x_m: s.map(|s| s.station.x_m),
+                    basis: s.map(|s| s.basis.clone()),
+                    not_measurable,
+                }
+            })
+            .collect();
+        let alarms = alarms(&conductors, &pairs, thresholds);
+        let mut warnings = measurement.warnings.clone();
+        for c in &conductors {
+            if c.track.tracked == 0 {
+                warnings.push(format!(
+                    "conductor {} was lost on every analysed frame; nothing is reported for it",
+                    c.conductor
+                ));
+            }
+        }
+        Report {
+            format: REPORT_FORMAT.into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            capture: capture.into(),
+            segmenter: segmenter.into(),
+            mapping: measurement.mapping.name().into(),
+            settings,
+            conductors,
+            pairs,
+            alarms,
+            warnings,
+            details: measurement,
+        }
+    }
+
+    /// Writes `report.json`, `displacement.csv`, `amplitude.png` and `spectrum.png` into `dir`.
+    pub fn write_all(&self, dir: &Path) -> Result<(), ReportError> {
+        let json = serde_json::to_string_pretty(self).map_err(|e| ReportError::write(dir, e))?;
+        let p = dir.join("report.json");
+        std::fs::write(&p, json + "\n").map_err(|e| ReportError::write(&p, e))?;
+        self.write_displacement_csv(&dir.join("displacement.csv"))?;
+        self.amplitude_chart()
+            .write_png(&dir.join("amplitude.png"))?;
+        self.spectrum_chart().write_png(&dir.join("spectrum.png"))?;
+        Ok(())
+    }
+
+    /// `displacement.csv`: `t_s` and, per conductor, the vertical displacement at its
+    /// amplitude station (`D<i>_m`); empty cells where a conductor has no series or the
+    /// sample was bridged across a gap.
+    pub fn write_displacement_csv(&self, path: &Path) -> Result<(), ReportError> {
+        use std::fmt::Write;
+        let series: Vec<_> = self
+            .details
+            .conductors
+            .iter()
+            .map(|c| c.displacement.as_ref())
+            .collect();
+        // All series share the uniform time base; take the longest as the clock.
+        let clock = series
+            .iter()
+            .flatten()
+            .max_by_key(|s| s.t_s.len())
+            .map(|s| s.t_s.clone())
+            .unwrap_or_default();
+        let mut out = String::from("t_s");
+        for c in &self.details.conductors {
+            let _ = write!(out, ",D{}_m", c.conductor);
+        }
+        out.push('\n');
+        for (k, t) in clock.iter().enumerate() {
+            let _ = write!(out, "{t:.4}");
+            for s in &series {
+                match s {
+                    Some(s) if k < s.t_s.len() && !s.gap[k] => {
+                        let _ = write!(out, ",{:.5}", s.displacement_m[k]);
+                    }
+                    _ => out.push(','),
+                }
+            }
+            out.push('\n');
+        }
+        std::fs::write(path, out).map_err(|e| ReportError::write(path, e))
+    }
+
+    /// The amplitude-time chart: the displacement at each conductor's amplitude station and
+    /// its sliding-window peak-to-trough envelope.
+    pub fn amplitude_chart(&self) -> Chart {
+        let mut c = Chart::new(
+            "Galloping displacement at the amplitude station",
+            "time (s)",
+            "vertical displacement D (m)",
+        );
+        for (i, r) in self.details.conductors.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            if let Some(d) = &r.displacement {
+                let pts = d
+                    .t_s
+                    .iter()
+                    .zip(&d.displacement_m)
+                    .zip(&d.gap)
+                    .map(|((&t, &v), &g)| (t, if g { f64::NAN } else { v }))
+                    .collect();
+                let label = match r.amplitude.value() {
+                    Some(a) => format!(
+                        "conductor {} (A = {:.2} m at x = {:.0} m)",
+                        r.conductor, a.amplitude_m, a.station.x_m
+                    ),
+                    None => format!("conductor {}", r.conductor),
+                };
+                c.series.push(Series {
+                    name: label,
+                    points: pts,
+                    color,
+                    markers: false,
+                });
+            }
+            if let Some(a) = r.amplitude.value() {
+                // Half the window's peak-to-trough above and below zero: the envelope.
+                c.series.push(Series {
+                    name: format!("conductor {} envelope (A/2)", r.conductor),
+                    points: a
+                        .envelope
+                        .iter()
+                        .map(|e| (e.t_s, e.amplitude_m / 2.0))
+                        .collect(),
+                    color,
+                    markers: true,
+                });
+            }
+        }
+        c
+    }
+
+    /// The spectrum chart with each conductor's dominant peak marked.
+    pub fn spectrum_chart(&self) -> Chart {
+        let mut c = Chart::new(
+            "Spectrum of the displacement (Hann window)",
+            "frequency (Hz)",
+            "amplitude (m)",
+        );
+        let mut f_max: f64 = 0.0;
+        for (i, r) in self.details.conductors.iter().enumerate() {
+            if let Some(f) = r.frequency.value() {
+                c.series.push(Series {
+                    name: format!("conductor {}", r.conductor),
+                    points: f
+                        .spectrum
+                        .frequency_hz
+                        .iter()
+                        .copied()
+                        .zip(f.spectrum.amplitude_m.iter().copied())
+                        .collect(),
+                    color: PALETTE[i % PALETTE.len()],
+                    markers: false,
+                });
+                c.vlines.push(VLine {
+                    x: f.frequency_hz,
+                    label: format!("{:.3} Hz", f.frequency_hz),
+                });
+                f_max = f_max.max(f.frequency_hz);
+            }
+        }
+        if f_max > 0.0 {
+            // Up to the fifth harmonic of the fastest conductor, where the content ends.
+            let hi = c
+                .series
+                .iter()
+                .flat_map(|s| s.points.last().map(|p| p.0))
+                .fold(0.0, f64::max);
+            c.x_range = Some((0.0, (f_max * 5.5).min(hi.max(f_max * 1.5))));
+        }
+        c
+    }
+}
+
+fn alarms(conductors: &[ConductorReport], pairs: &[PairReport], t: &AlarmThresholds) -> Vec<Alarm> {
+    let mut out = Vec::new();
+    if let Some(th) = t.amplitude_m {
+        for c in conductors {
+            if let (Some(a), Some(ci)) = (c.amplitude_m, c.amplitude_ci95_m) {
+                if a > th || ci[1] > th {
+                    out.push(Alarm {
+                        kind: "amplitude".into(),
+                        conductors: vec![c.conductor],
+                        value_m: a,
+                        threshold_m: th,
+                        certain: ci[0] > th,
+                        message: format!(
+                            "conductor {} gallops {a:.2} m peak-to-trough (95 % {:.2}-{:.2} m), threshold {th:.2} m",
+                            c.conductor, ci[0], ci[1]
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    if let Some(th) = t.min_spacing_m {
+        for p in pairs {
+            if let (Some(s), Some(ci)) = (p.min_spacing_m, p.min_spacing_ci95_m) {
+                if s < th || ci[0] < th {
+                    out.push(Alarm {
+                        kind: "spacing".into(),
+                        conductors: p.conductors.to_vec(),
+                        value_m: s,
+                        threshold_m: th,
+                        certain: ci[1] < th,
+                        message: format!(
+                            "conductors {} and {} come within {s:.2} m (95 % {:.2}-{:.2} m), clearance {th:.2} m",
+                            p.conductors[0], p.conductors[1], ci[0], ci[1]
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn conductor(a: f64, ci: [f64; 2]) -> ConductorReport {
+        ConductorReport {
+            conductor: 0,
+            amplitude_m: Some(a),
+            amplitude_ci95_m: Some(ci),
+            amplitude_station_px: None,
+            amplitude_station_x_m: Some(10.0),
+            frequency_hz: Some(0.3),
+            frequency_ci95_hz: Some([0.29, 0.31]),
+            stationary: Some(true),
+            track: TrackInfo {
+                click_px: [0.0, 0.0],
+                prompt_px: [0.0, 0.0],
+                frames: 10,
+                tracked: 10,
+                lost: 0,
+                lost_frames: vec![],
+                reacquisitions: 0,
+                centreline_frames: 10,
+            },
+            not_measurable: vec![],
+        }
+    }
+
+    fn pair(s: f64, ci: [f64; 2]) -> PairReport {
+        PairReport {
+            conductors: [0, 1],
+            min_spacing_m: Some(s),
+            min_spacing_ci95_m: Some(ci),
+            min_spacing_time_s: Some(1.0),
+            min_spacing_station_x_m: Some(0.0),
+            basis: None,
+            not_measurable: vec![],
+        }
+    }
+
+    #[test]
+    fn alarms_follow_thresholds_and_intervals() {
+        let t = AlarmThresholds {
+            amplitude_m: Some(2.0),
+            min_spacing_m: Some(5.0),
+        };
+        // Clearly over, borderline (interval straddles), clearly under.
+        let c = [
+            conductor(2.5, [2.3, 2.7]),
+            conductor(1.9, [1.7, 2.1]),
+            conductor(1.0, [0.9, 1.1]),
+        ];
+        let p = [pair(4.0, [3.8, 4.2]), pair(8.0, [7.5, 8.5])];
+        let a = alarms(&c, &p, &t);
+        assert_eq!(a.len(), 3, "{a:?}");
+        assert!(a[0].certain && a[0].kind == "amplitude");
+        assert!(!a[1].certain);
+        assert!(a[2].kind == "spacing" && a[2].certain);
+        assert!(alarms(&c, &p, &AlarmThresholds::default()).is_empty());
+    }
+}
