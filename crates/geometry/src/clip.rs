@@ -751,10 +751,28 @@ impl ClipGeometry {
         let pose = self.pose(frame)?;
         let y_c = *self.plane_y.get(c)?;
         let out: Vec<SpanPoint> = match self.mapping {
-            Mapping::SpanPlane => points_px
-                .iter()
-                .filter_map(|p| self.span_plane_point(&pose, y_c, *p))
-                .collect(),
+            Mapping::SpanPlane => {
+                // The camera-to-world rotation once per frame, and the 3x3 product written
+                // out: this loop runs for every point of every frame of every Monte-Carlo
+                // replicate, and nalgebra's generic product is several times slower here.
+                let m = pose.world_to_camera.matrix();
+                let r = [
+                    [m[(0, 0)], m[(1, 0)], m[(2, 0)]],
+                    [m[(0, 1)], m[(1, 1)], m[(2, 1)]],
+                    [m[(0, 2)], m[(1, 2)], m[(2, 2)]],
+                ];
+                let mut out = Vec::with_capacity(points_px.len());
+                for p in points_px {
+                    let [x, y] = self.intrinsics.normalize(*p);
+                    let d = Vector3::new(
+                        r[0][0] * x + r[0][1] * y + r[0][2],
+                        r[1][0] * x + r[1][1] * y + r[1][2],
+                        r[2][0] * x + r[2][1] * y + r[2][2],
+                    );
+                    out.extend(self.plane_point(&d, y_c));
+                }
+                out
+            }
             Mapping::Pixel => {
                 let f = pose.forward();
                 if f.y <= 1e-6 {
@@ -782,7 +800,14 @@ impl ClipGeometry {
     }
 
     fn span_plane_point(&self, pose: &Pose, y_c: f64, px: [f64; 2]) -> Option<SpanPoint> {
-        let d = pose.camera_to_world_dir(&self.intrinsics.unproject(px));
+        self.plane_point(
+            &pose.camera_to_world_dir(&self.intrinsics.unproject(px)),
+            y_c,
+        )
+    }
+
+    /// Where a world-frame ray direction from the camera meets the plane `y = y_c`.
+    fn plane_point(&self, d: &Vector3<f64>, y_c: f64) -> Option<SpanPoint> {
         if d.y <= 1e-9 * d.norm() {
             return None;
         }

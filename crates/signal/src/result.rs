@@ -1,0 +1,257 @@
+//! What stage 4b reports: plain, serialisable result types (the report writer turns them into
+//! `report.json`). Every number is finite; what cannot be measured is a
+//! [`Quantity::NotMeasurable`] with its reason.
+//!
+//! Units are in the field names. Stations (`x_m`) are metres along the span (tower A -> B)
+//! from the laser's aim point; heights are metres above the camera centre; times are seconds
+//! from the first frame.
+
+use crate::adf::AdfResult;
+use crate::quantity::Quantity;
+use crate::spectrum::Harmonic;
+use crate::uncertainty::{EffectiveSigmas, FirstOrder, McSummary, NoiseModel};
+use gallop_geometry::{GeometryReport, Mapping, PlaneReport};
+use serde::{Deserialize, Serialize};
+
+/// Everything measured on one clip.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// The pixel-to-metre mapping used.
+    pub mapping: Mapping,
+    /// What the geometry stage decided (span direction, range, planes, vanishing point, IPM).
+    pub geometry: GeometryReport,
+    /// Rate of the uniform time base, Hz.
+    pub analysis_fps: f64,
+    /// Length of the analysed clip, seconds.
+    pub duration_s: f64,
+    /// One entry per conductor, in input order.
+    pub conductors: Vec<ConductorResult>,
+    /// One entry per analysed pair (adjacent conductors unless the caller chose pairs).
+    pub pairs: Vec<PairResult>,
+    /// How the intervals were obtained.
+    pub uncertainty: UncertaintyReport,
+    /// Things the user should know (assumptions, Nyquist, gaps, fallbacks).
+    pub warnings: Vec<String>,
+}
+
+/// A place on the span.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Station {
+    /// Metres along the span from the laser's aim point (+ towards tower B).
+    pub x_m: f64,
+    /// Where it is imaged on the first tracked frame, `[u_px, v_px]` (distorted pixels).
+    pub pixel_first_frame: Option<[f64; 2]>,
+}
+
+/// One conductor's results.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConductorResult {
+    /// Index in the input.
+    pub conductor: usize,
+    /// Its plane (measured or assumed).
+    pub plane: PlaneReport,
+    /// Tracking coverage.
+    pub track: TrackSummary,
+    /// The station grid the series were built on (absent when there is none).
+    pub stations: Option<StationGrid>,
+    /// Full (peak-to-trough) galloping amplitude.
+    pub amplitude: Quantity<Amplitude>,
+    /// Dominant galloping frequency.
+    pub frequency: Quantity<Frequency>,
+    /// Stationarity test and, when it fails, the frequency per sub-window.
+    pub stationarity: Quantity<Stationarity>,
+    /// The displacement series at the amplitude station (for `displacement.csv` and the
+    /// amplitude-time plot).
+    pub displacement: Option<DisplacementSeries>,
+}
+
+/// How much of the clip the conductor was tracked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackSummary {
+    /// Frames in the clip.
+    pub frames: usize,
+    /// Frames with a centreline that could be mapped.
+    pub mapped: usize,
+    /// `mapped / frames`.
+    pub mapped_fraction: f64,
+    /// Time spans `[start_s, end_s]` of consecutive frames without a mapped centreline.
+    pub lost_s: Vec<[f64; 2]>,
+}
+
+/// The station grid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StationGrid {
+    /// First station, metres from the laser's aim point.
+    pub first_x_m: f64,
+    /// Last station.
+    pub last_x_m: f64,
+    /// Number of stations.
+    pub count: usize,
+}
+
+/// The full galloping amplitude of a conductor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Amplitude {
+    /// Largest peak-to-trough vertical motion over the stations and the clip's windows, metres.
+    pub amplitude_m: f64,
+    /// 95 % interval, metres (Monte Carlo, basic bootstrap).
+    pub ci95_m: [f64; 2],
+    /// Where along the span it occurs.
+    pub station: Station,
+    /// Centre of the window where it occurs, seconds.
+    pub time_s: f64,
+    /// Length of the sliding window, seconds.
+    pub window_s: f64,
+    /// The amplitude at every station (the along-span profile).
+    pub profile: Vec<ProfilePoint>,
+    /// The amplitude at the amplitude station per window (the amplitude-time curve).
+    pub envelope: Vec<EnvelopePoint>,
+    /// The paper's first-order budget (§5.2).
+    pub first_order: FirstOrder,
+    /// The Monte-Carlo distribution behind the interval.
+    pub monte_carlo: McSummary,
+}
+
+/// Amplitude at one station.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ProfilePoint {
+    /// Station, metres from the laser's aim point.
+    pub x_m: f64,
+    /// Largest peak-to-trough there, metres.
+    pub amplitude_m: f64,
+}
+
+/// Amplitude in one window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EnvelopePoint {
+    /// Window centre, seconds.
+    pub t_s: f64,
+    /// Peak-to-trough in that window, metres.
+    pub amplitude_m: f64,
+}
+
+/// The dominant galloping frequency.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Frequency {
+    /// Dominant frequency in the galloping band, Hz (sub-bin refined).
+    pub frequency_hz: f64,
+    /// 95 % interval, Hz.
+    pub ci95_hz: [f64; 2],
+    /// FFT bin width of the clip, `fs / N`, Hz (the paper's "resolution").
+    pub bin_width_hz: f64,
+    /// Galloping cycles in the clip at this frequency.
+    pub cycles: f64,
+    /// Peak power over the band's median power.
+    pub prominence: f64,
+    /// Nyquist frequency of the analysis rate, Hz.
+    pub nyquist_hz: f64,
+    /// Harmonics of the fundamental at the amplitude station.
+    pub harmonics: Vec<Harmonic>,
+    /// The amplitude spectrum at the amplitude station, for the plot.
+    pub spectrum: SpectrumSeries,
+    /// The Monte-Carlo distribution behind the interval.
+    pub monte_carlo: McSummary,
+}
+
+/// An amplitude spectrum.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpectrumSeries {
+    /// Station the spectrum was taken at, metres from the laser's aim point.
+    pub station_x_m: f64,
+    /// Frequencies, Hz.
+    pub frequency_hz: Vec<f64>,
+    /// Sinusoid amplitude (half peak-to-trough) at each frequency, metres.
+    pub amplitude_m: Vec<f64>,
+}
+
+/// The augmented Dickey-Fuller test of the displacement and the frequency per sub-window.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stationarity {
+    /// The test (constant, AIC lag, MacKinnon p-value), on the amplitude station's series.
+    pub adf: AdfResult,
+    /// Station tested, metres from the laser's aim point.
+    pub station_x_m: f64,
+    /// `p <= alpha`: the unit-root hypothesis is rejected, the series is stationary.
+    pub stationary: bool,
+    /// The significance level used.
+    pub alpha: f64,
+    /// Frequency per sub-window, when `p > alpha` (or when asked for always).
+    pub windows: Vec<WindowFrequency>,
+}
+
+/// The dominant frequency in one sub-window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WindowFrequency {
+    /// Window start, seconds.
+    pub start_s: f64,
+    /// Window end, seconds.
+    pub end_s: f64,
+    /// Dominant frequency there, Hz.
+    pub frequency_hz: f64,
+}
+
+/// The displacement series at one station.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DisplacementSeries {
+    /// Station, metres from the laser's aim point.
+    pub station_x_m: f64,
+    /// Sample times (uniform), seconds.
+    pub t_s: Vec<f64>,
+    /// Vertical displacement from the static shape, metres.
+    pub displacement_m: Vec<f64>,
+    /// Its low-pass model (fundamental and harmonics band), metres.
+    pub smoothed_m: Vec<f64>,
+    /// Samples interpolated across a tracking or sensor gap.
+    pub gap: Vec<bool>,
+}
+
+/// One pair of conductors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairResult {
+    /// First conductor index.
+    pub a: usize,
+    /// Second conductor index.
+    pub b: usize,
+    /// Their minimum spacing.
+    pub spacing: Quantity<Spacing>,
+}
+
+/// Minimum inter-phase spacing of a pair.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Spacing {
+    /// Smallest 3D distance between the two centrelines at one station over the clip, metres.
+    pub min_spacing_m: f64,
+    /// 95 % interval, metres.
+    pub ci95_m: [f64; 2],
+    /// When, seconds.
+    pub time_s: f64,
+    /// Where.
+    pub station: Station,
+    /// Distance at rest (static shapes) at that station, metres.
+    pub static_spacing_m: f64,
+    /// Horizontal distance between the two conductors' planes, metres.
+    pub plane_offset_m: f64,
+    /// What the planes rest on (measurement or assumption), for both conductors.
+    pub basis: String,
+    /// The paper's first-order budget.
+    pub first_order: FirstOrder,
+    /// The Monte-Carlo distribution behind the interval.
+    pub monte_carlo: McSummary,
+}
+
+/// How the intervals were made.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UncertaintyReport {
+    /// The noise model as configured.
+    pub noise: NoiseModel,
+    /// The standard deviations it resolved to on this clip.
+    pub effective: EffectiveSigmas,
+    /// Centreline jitter per conductor from the residuals, pixels at the amplitude station.
+    pub pixel_jitter_px: Vec<Option<f64>>,
+    /// Monte-Carlo replicates.
+    pub replicates: usize,
+    /// Seed of the replicates.
+    pub seed: u64,
+    /// One sentence on the method.
+    pub method: String,
+}

@@ -1,0 +1,146 @@
+//! Minimum inter-phase spacing: the smallest 3D distance between two adjacent conductors'
+//! centrelines at the same span station, over the clip and the stations both show.
+//!
+//! Both conductors are mapped into the same span frame, so equal `x` is the same station. In
+//! its own plane a conductor is known in x and z; across the span only its plane's position is
+//! known (the laser, a per-conductor range, or the stated assumption), so the distance is
+//! `sqrt(Δy² + Δz²)` with `Δy` the planes' offset — out-of-plane galloping motion is not
+//! observable by one camera and is not in it. The series are low-passed (fundamental plus a
+//! few harmonics) first, as the minimum of a noisy distance is biased low by the noise.
+
+use crate::series::Displacement;
+
+/// The minimum found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MinSpacing {
+    /// The distance, metres.
+    pub spacing_m: f64,
+    /// Sample index of the minimum.
+    pub sample: usize,
+    /// Station of the minimum, metres from the laser's aim point.
+    pub x_m: f64,
+    /// The static (rest) distance at that station, metres.
+    pub static_m: f64,
+}
+
+/// Height (static + smoothed motion) of a conductor at station `x` and sample `j`, by linear
+/// interpolation between its grid stations; `None` outside its stations or in a gap.
+fn height(d: &Displacement, smooth: &[Vec<f64>], x: f64, j: usize) -> Option<(f64, f64)> {
+    let xs = &d.stations_x_m;
+    if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
+        return None;
+    }
+    let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
+    if d.gap[i - 1][j] || d.gap[i][j] {
+        return None;
+    }
+    let w = (x - xs[i - 1]) / (xs[i] - xs[i - 1]);
+    let lerp = |a: f64, b: f64| a + w * (b - a);
+    let st = lerp(d.static_z_m[i - 1], d.static_z_m[i]);
+    Some((st + lerp(smooth[i - 1][j], smooth[i][j]), st))
+}
+
+/// The minimum over `stations` (a common grid of x) and all samples; `plane_offset_m` is the
+/// horizontal distance between the two planes.
+pub fn minimum(
+    a: &Displacement,
+    smooth_a: &[Vec<f64>],
+    b: &Displacement,
+    smooth_b: &[Vec<f64>],
+    plane_offset_m: f64,
+    stations: &[f64],
+) -> Option<MinSpacing> {
+    let n = a.grid.len.min(b.grid.len);
+    let dy2 = plane_offset_m * plane_offset_m;
+    let mut best: Option<MinSpacing> = None;
+    for &x in stations {
+        for j in 0..n {
+            let (Some((za, sa)), Some((zb, sb))) =
+                (height(a, smooth_a, x, j), height(b, smooth_b, x, j))
+            else {
+                continue;
+            };
+            let dist = (dy2 + (za - zb).powi(2)).sqrt();
+            if best.is_none_or(|m| dist < m.spacing_m) {
+                best = Some(MinSpacing {
+                    spacing_m: dist,
+                    sample: j,
+                    x_m: x,
+                    static_m: (dy2 + (sa - sb).powi(2)).sqrt(),
+                });
+            }
+        }
+    }
+    best
+}
+
+/// The stations two conductors share: `n` equal steps over the overlap of their grids.
+pub fn common_stations(a: &Displacement, b: &Displacement, n: usize) -> Option<Vec<f64>> {
+    let lo = a.stations_x_m.first()?.max(*b.stations_x_m.first()?);
+    let hi = a.stations_x_m.last()?.min(*b.stations_x_m.last()?);
+    (hi > lo).then(|| crate::series::stations([lo, hi], n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::series::TimeGrid;
+
+    fn curve(z0: f64, amp: f64, phase: f64, n: usize, fs: f64, xs: &[f64]) -> Displacement {
+        Displacement {
+            stations_x_m: xs.to_vec(),
+            grid: TimeGrid {
+                t0_s: 0.0,
+                fs_hz: fs,
+                len: n,
+            },
+            motion_m: xs
+                .iter()
+                .map(|x| {
+                    (0..n)
+                        .map(|j| {
+                            amp * (1.0 - (x / 50.0).powi(2))
+                                * (2.0 * std::f64::consts::PI * 0.4 * j as f64 / fs + phase).sin()
+                        })
+                        .collect()
+                })
+                .collect(),
+            static_z_m: vec![z0; xs.len()],
+            gap: vec![vec![false; n]; xs.len()],
+        }
+    }
+
+    #[test]
+    fn two_curves_of_known_minimum_distance() {
+        // Upper phase 8 m above the lower, both +-1 m in antiphase at x = 0: the closest
+        // approach is 8 - 2 = 6 m at x = 0 when the upper one is down (quarter period).
+        let xs: Vec<f64> = (-20..=20).map(|k| k as f64).collect();
+        let fs = 16.0;
+        let a = curve(30.0, 1.0, std::f64::consts::PI, 500, fs, &xs);
+        let b = curve(22.0, 1.0, 0.0, 500, fs, &xs);
+        let st = common_stations(&a, &b, 41).unwrap();
+        let m = minimum(&a, &a.motion_m, &b, &b.motion_m, 0.0, &st).unwrap();
+        assert!((m.spacing_m - 6.0).abs() < 1e-6, "{m:?}");
+        assert!(m.x_m.abs() < 1e-9);
+        // sin(2π 0.4 t) = 1 for b (and -1 for a) at t = 0.625 s (+ k 2.5 s) = sample 10 + 40k.
+        assert_eq!(m.sample % 40, 10, "{}", m.sample);
+        assert!((m.static_m - 8.0).abs() < 1e-9);
+        // Planes 5 m apart horizontally.
+        let m5 = minimum(&a, &a.motion_m, &b, &b.motion_m, 5.0, &st).unwrap();
+        assert!((m5.spacing_m - (25.0f64 + 36.0).sqrt()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn gaps_and_disjoint_stations() {
+        let xs: Vec<f64> = (0..10).map(|k| k as f64).collect();
+        let a = curve(10.0, 0.5, 0.0, 50, 10.0, &xs);
+        let far: Vec<f64> = (20..30).map(|k| k as f64).collect();
+        let b = curve(0.0, 0.5, 0.0, 50, 10.0, &far);
+        assert!(common_stations(&a, &b, 10).is_none());
+        let mut c = curve(0.0, 0.5, 0.0, 50, 10.0, &xs);
+        c.gap
+            .iter_mut()
+            .for_each(|g| g.iter_mut().for_each(|v| *v = true));
+        assert!(minimum(&a, &a.motion_m, &c, &c.motion_m, 0.0, &xs).is_none());
+    }
+}

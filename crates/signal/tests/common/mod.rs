@@ -1,0 +1,147 @@
+//! Simulator scenes as plain stage-4 input: truth centrelines (resampled to 200 points like
+//! the contour stage's output, optionally with pixel noise) and the noisy sensor log.
+
+use gallop_camera::Intrinsics;
+use gallop_capture::{SensorTrack, Sensors};
+use gallop_geometry::{CentrelineTracks, ClipInput};
+use gallop_sim::{Scene, Simulation};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// One clip's data, owned.
+pub struct Clip {
+    pub times: Vec<f64>,
+    pub tracks: CentrelineTracks,
+    pub intrinsics: Intrinsics,
+    pub sensors: Sensors,
+    pub span_azimuth_deg: Option<f64>,
+}
+
+impl Clip {
+    pub fn input(&self) -> ClipInput<'_> {
+        ClipInput {
+            frame_times_s: &self.times,
+            centrelines: &self.tracks,
+            intrinsics: &self.intrinsics,
+            sensors: &self.sensors,
+        }
+    }
+}
+
+/// `n` points uniform in u along a polyline ordered by u.
+pub fn resample_u(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let (u0, u1) = (pts[0][0], pts[pts.len() - 1][0]);
+    let mut out = Vec::with_capacity(n);
+    let mut i = 1;
+    for k in 0..n {
+        let u = u0 + (u1 - u0) * k as f64 / (n - 1) as f64;
+        while i < pts.len() - 1 && pts[i][0] < u {
+            i += 1;
+        }
+        let (a, b) = (pts[i - 1], pts[i]);
+        let w = if b[0] > a[0] {
+            (u - a[0]) / (b[0] - a[0])
+        } else {
+            0.0
+        };
+        out.push([u, a[1] + w * (b[1] - a[1])]);
+    }
+    out
+}
+
+pub fn sensors_of(sim: &Simulation) -> Sensors {
+    let mut s = Sensors {
+        range_m: SensorTrack::default(),
+        pitch_deg: SensorTrack::default(),
+        yaw_deg: SensorTrack::default(),
+    };
+    for r in sim.sensor_rows() {
+        for (track, v) in [
+            (&mut s.range_m, r.range_m),
+            (&mut s.pitch_deg, r.pitch_deg),
+            (&mut s.yaw_deg, r.yaw_deg),
+        ] {
+            if let Some(v) = v {
+                track.t_s.push(r.t_s);
+                track.value.push(v);
+            }
+        }
+    }
+    s
+}
+
+/// A clip from a scene: every `every`-th frame, truth centrelines with `noise_px` Gaussian
+/// noise on v.
+pub fn clip(scene: &Scene, every: usize, noise_px: f64, seed: u64) -> (Simulation, Clip) {
+    let sim = Simulation::new(scene).expect("valid scene");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, noise_px.max(1e-300)).unwrap();
+    let frames: Vec<usize> = (0..sim.frame_count()).step_by(every).collect();
+    let times: Vec<f64> = frames.iter().map(|&f| sim.time_s(f)).collect();
+    let tracks = (0..sim.conductor_count())
+        .map(|c| {
+            frames
+                .iter()
+                .map(|&f| {
+                    let p = sim.true_centreline_px(c, f);
+                    (p.len() >= 10).then(|| {
+                        let mut r = resample_u(&p, 200);
+                        if noise_px > 0.0 {
+                            for q in &mut r {
+                                q[1] += noise.sample(&mut rng);
+                            }
+                        }
+                        r
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    let meta = sim.meta();
+    let clip = Clip {
+        times,
+        tracks,
+        intrinsics: *sim.intrinsics(),
+        sensors: sensors_of(&sim),
+        span_azimuth_deg: meta.span_azimuth_deg,
+    };
+    (sim, clip)
+}
+
+/// The paper's Table 5 condition (2.0 m, 0.5 Hz) with three phases 4 m apart, one above the
+/// other (or side by side, 5 m apart), the laser on the middle one; in-plane galloping unless
+/// `axis_ratio` > 0.
+pub fn three_phases(
+    elevation_deg: f64,
+    yaw_deg: f64,
+    axis_ratio: f64,
+    horizontal: bool,
+    seed: u64,
+) -> Scene {
+    let mut s = Scene::preset("table5-30", seed).unwrap();
+    s.camera.elevation_deg = elevation_deg;
+    s.camera.yaw_deg = yaw_deg;
+    s.gallop.axis_ratio = axis_ratio;
+    s.gallop.tilt_deg = 0.0;
+    s.conductors = (0..3)
+        .map(|k| {
+            let (y, z) = if horizontal {
+                (-5.0 + 5.0 * k as f64, 24.0)
+            } else {
+                (0.0, 32.0 - 4.0 * k as f64)
+            };
+            gallop_sim::scene::ConductorSpec {
+                label: ["A", "B", "C"][k].into(),
+                a_y_m: y,
+                b_y_m: y,
+                a_z_m: z,
+                b_z_m: z,
+                phase_lag_deg: 40.0 * k as f64,
+                ..Default::default()
+            }
+        })
+        .collect();
+    s.laser_target.conductor = 1;
+    s
+}
