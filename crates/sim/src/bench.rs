@@ -39,6 +39,20 @@ impl RenderSpeed {
     pub fn cpu_ms_per_frame(&self) -> Option<f64> {
         self.cpu_s.map(|c| 1e3 * c / self.frames as f64)
     }
+
+    /// Fraction of `threads` cores the process actually got while rendering (1 = the machine
+    /// was otherwise idle; well below 1 = other processes competed for the cores).
+    pub fn utilisation(&self, threads: usize) -> Option<f64> {
+        self.cpu_s.map(|c| c / (self.wall_s * threads as f64))
+    }
+
+    /// Frames per second the same work would give with `threads` cores to itself: frames over
+    /// CPU time per core. A bound, since rendering is not perfectly parallel.
+    pub fn idle_frames_per_s(&self, threads: usize) -> Option<f64> {
+        self.cpu_s
+            .filter(|c| *c > 0.0)
+            .map(|c| self.frames as f64 * threads as f64 / c)
+    }
 }
 
 /// This process's CPU time (user + system, all threads), seconds; Linux only (`/proc`).

@@ -155,11 +155,20 @@ impl Simulation {
             render_cache: OnceLock::new(),
         };
         // Scale each conductor's modes so its truth amplitude is exactly the asked figure (dz
-        // is linear in the scale, so one measurement at unit scale fixes it).
+        // is linear in the scale, so one measurement at unit scale fixes it). A clip shorter
+        // than one galloping period is scaled as if it lasted a period: it then sees less than
+        // the full amplitude, as a camera would, instead of an exaggerated motion.
+        let period_s = 1.0 / sim.scene.gallop.frequency_hz;
+        let scale_times: Vec<f64> = if sim.scene.duration_s() >= period_s {
+            truth::clip_times_s(&sim)
+        } else {
+            let n = (period_s * sim.scene.fps).ceil() as usize + 1;
+            (0..n).map(|k| k as f64 / sim.scene.fps).collect()
+        };
         for i in 0..sim.conductors.len() {
             let want_m = sim.scene.gallop.amplitude_m * sim.scene.conductors[i].amplitude_scale;
             sim.conductors[i].motion.scale_m = 1.0;
-            let unit = truth::amplitude(&sim, i).amplitude_m;
+            let unit = truth::amplitude_over(&sim, i, &scale_times).amplitude_m;
             if want_m > 0.0 && unit < 1e-9 {
                 return Err(SimError::invalid(
                     "gallop.modes",

@@ -15,7 +15,7 @@
 //! | `tripod-shake` | 1 | 2.0 m | 0.5 Hz | whole-image motion of a few pixels |
 //! | `drift` | 2 | 2.0 m | 0.40 -> 0.58 Hz | non-stationary: frequency drift and amplitude growth |
 //! | `close-range` | 3 | 1.0 m | 0.6 Hz | conductors 4-7 px wide, trees and tower clutter |
-//! | `close-range-snow` | 3 | 1.0 m | 0.6 Hz | the same in snow and dusk light |
+//! | `close-range-snow` | 3 | 1.0 m | 0.6 Hz | snow, dusk light, looking towards a lattice tower |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
@@ -206,6 +206,7 @@ fn huaian() -> Result<Scene, SimError> {
     s.look.read_noise = 0.006;
     s.clutter.trees = 3;
     s.clutter.tree_height_frac = 0.25;
+    s.clutter.ridge_height_deg = 9.0;
     let build = |s: &mut Scene, spacing: f64| {
         let mut c = vertical_phases(3, 0.0, 24.0, spacing, 7.0, 40.0);
         for (k, cond) in c.iter_mut().enumerate() {
@@ -310,12 +311,12 @@ fn night() -> Scene {
     s.camera.elevation_deg = 15.0;
     s.laser_target.conductor = 1;
     // A dark overcast sky lit from below by a town's glow.
-    s.look.sky_zenith_rgb = [0.05, 0.05, 0.08];
-    s.look.sky_horizon_rgb = [0.30, 0.22, 0.16];
+    s.look.sky_zenith_rgb = [0.12, 0.11, 0.14];
+    s.look.sky_horizon_rgb = [0.55, 0.42, 0.30];
     s.look.cloud_cover = 0.9;
     s.look.cloud_brightness = 1.1;
     s.look.conductor_rgb = [0.02, 0.02, 0.02];
-    s.look.exposure = 0.12;
+    s.look.exposure = 0.15;
     s.look.read_noise = 0.006;
     s.look.shot_noise = 0.02;
     s.clutter.ridge = true;
@@ -436,6 +437,9 @@ fn close_range(snow: bool) -> Scene {
     if snow {
         winter(&mut s, 0.4, 2500);
         s.weather.snow_size_px = 7.0;
+        // Look along the line towards tower B: its lattice stands behind the conductors.
+        s.laser_target.station_x_m = 140.0;
+        s.camera.yaw_deg = 32.0;
     }
     s
 }

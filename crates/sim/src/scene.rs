@@ -450,7 +450,7 @@ impl Default for ClutterSpec {
         ClutterSpec {
             towers: true,
             ridge: true,
-            ridge_height_deg: 2.0,
+            ridge_height_deg: 4.0,
             trees: 0,
             tree_height_frac: 0.35,
         }

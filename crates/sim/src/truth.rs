@@ -33,11 +33,21 @@ pub struct Spacing {
     pub station_x_m: f64,
 }
 
+/// The clip's frame times, seconds.
+pub fn clip_times_s(sim: &Simulation) -> Vec<f64> {
+    (0..sim.frame_count()).map(|k| sim.time_s(k)).collect()
+}
+
 /// Peak-to-trough of dz over the clip's frames at station `x_m`.
 pub fn peak_to_trough_m(sim: &Simulation, conductor: usize, x_m: f64) -> f64 {
+    peak_to_trough_over_m(sim, conductor, x_m, &clip_times_s(sim))
+}
+
+/// Peak-to-trough of dz over the times `times_s` at station `x_m`.
+pub fn peak_to_trough_over_m(sim: &Simulation, conductor: usize, x_m: f64, times_s: &[f64]) -> f64 {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for k in 0..sim.frame_count() {
-        let dz = sim.displacement(conductor, x_m, sim.time_s(k)).dz_m;
+    for &t in times_s {
+        let dz = sim.displacement(conductor, x_m, t).dz_m;
         lo = lo.min(dz);
         hi = hi.max(dz);
     }
@@ -91,10 +101,19 @@ fn maximise(lo: f64, hi: f64, f: impl Fn(f64) -> f64) -> (f64, f64) {
     best
 }
 
-/// The truth amplitude of a conductor (max over visible stations of the peak-to-trough).
+/// The truth amplitude of a conductor (max over visible stations of the peak-to-trough over
+/// the clip).
 pub fn amplitude(sim: &Simulation, conductor: usize) -> Amplitude {
+    amplitude_over(sim, conductor, &clip_times_s(sim))
+}
+
+/// The amplitude of a conductor over the times `times_s` (max over visible stations of the
+/// peak-to-trough).
+pub fn amplitude_over(sim: &Simulation, conductor: usize, times_s: &[f64]) -> Amplitude {
     let [lo, hi] = sim.visible_x_m(conductor);
-    let (x, a) = maximise(lo, hi, |x| peak_to_trough_m(sim, conductor, x));
+    let (x, a) = maximise(lo, hi, |x| {
+        peak_to_trough_over_m(sim, conductor, x, times_s)
+    });
     Amplitude {
         amplitude_m: a,
         station_x_m: x,

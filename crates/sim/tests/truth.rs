@@ -274,3 +274,22 @@ fn same_seed_same_truth_and_sensors() {
     let c = Simulation::new(&other).unwrap();
     assert_ne!(a.sensor_rows(), c.sensor_rows());
 }
+
+#[test]
+fn a_clip_shorter_than_a_period_sees_less_than_the_full_amplitude() {
+    // 8 frames of a 0.45 Hz gallop: the motion is the preset's (to the frame sampling of the
+    // peak, a few mm), only partly seen.
+    let full = sim("crossing");
+    let s = short("crossing", 8);
+    let x = 150.0;
+    for k in 0..8 {
+        let (a, b) = (
+            full.displacement(0, x, full.time_s(k)),
+            s.displacement(0, x, s.time_s(k)),
+        );
+        assert!((a.dz_m - b.dz_m).abs() < 5e-3 && (a.dy_m - b.dy_m).abs() < 5e-3);
+    }
+    let t = s.truth();
+    assert!(t.conductors[0].amplitude_m < 2.0);
+    assert!(t.spacings[0].min_spacing_m >= full.truth().spacings[0].min_spacing_m - 0.01);
+}

@@ -45,6 +45,9 @@ pub fn blend(px: &mut Rgb, c: Rgb, a: f32) {
 /// Rows per parallel band (small enough that a band's buffers stay in cache).
 const BAND_ROWS: usize = 16;
 
+/// Pixels per run of the shake warp that share one shift.
+const WARP_RUN: usize = 64;
+
 /// Exposure time as a fraction of the frame interval (motion blur of snow).
 const SHUTTER_FRACTION: f64 = 0.5;
 
@@ -54,13 +57,16 @@ pub struct StaticLayers {
     margin: usize,
     /// Width of `bg`, including the margins.
     stride: usize,
-    /// Sky, ridge, trees and towers for the gimbal's view, `(W + 2M) x (H + 2M)`.
-    bg: Vec<Rgb>,
+    /// Sky, ridge, trees and towers for the gimbal's view, `(W + 2M) x (H + 2M)`; four lanes
+    /// per pixel (the fourth unused) so the shake warp's bilinear taps are one SIMD load each.
+    bg: Vec<[f32; 4]>,
     /// Stations at which each conductor's polyline is drawn.
     pub draw_stations: Vec<Vec<f64>>,
     occluders: Vec<occluders::Sprite>,
     flakes: Vec<weather::Flake>,
     blur_px: f32,
+    /// The column part of the vignetting, `(u - cx)^2 / (cx^2 + cy^2)`.
+    column_vignetting: Vec<f32>,
 }
 
 impl StaticLayers {
@@ -120,7 +126,7 @@ impl StaticLayers {
         StaticLayers {
             margin,
             stride,
-            bg,
+            bg: bg.iter().map(|c| [c[0], c[1], c[2], 0.0]).collect(),
             draw_stations: (0..sim.conductor_count())
                 .map(|c| conductors::draw_stations(sim, c))
                 .collect(),
@@ -130,28 +136,38 @@ impl StaticLayers {
                 .collect(),
             flakes: weather::flakes(scene),
             blur_px,
+            column_vignetting: {
+                let (cx, cy) = (k.cx as f32, k.cy as f32);
+                (0..w)
+                    .map(|u| (u as f32 - cx).powi(2) / (cx * cx + cy * cy))
+                    .collect()
+            },
         }
     }
 
-    /// Bilinear sample of the static layer at gimbal-view pixel `(u, v)`.
+    /// Appends `n` pixels of the static layer sampled at gimbal-view points `(u + k, v)`,
+    /// k = 0..n: one bilinear weight set for the whole run.
     #[inline]
-    fn sample(&self, u: f32, v: f32) -> Rgb {
+    fn sample_run(&self, u: f32, v: f32, n: usize, out: &mut Vec<Rgb>) {
         let m = self.margin as f32;
         let rows = self.bg.len() / self.stride;
-        let x = (u + m).clamp(0.0, (self.stride - 2) as f32);
+        let x = (u + m).clamp(0.0, (self.stride - n - 1) as f32);
         let y = (v + m).clamp(0.0, (rows - 2) as f32);
         let (x0, y0) = (x as usize, y as usize);
         let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let i = y0 * self.stride + x0;
-        let top = &self.bg[i..i + 2];
-        let bottom = &self.bg[i + self.stride..i + self.stride + 2];
         let (w00, w01) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
         let (w10, w11) = ((1.0 - fx) * fy, fx * fy);
-        let mut out = [0.0; 3];
-        for (ch, o) in out.iter_mut().enumerate() {
-            *o = top[0][ch] * w00 + top[1][ch] * w01 + bottom[0][ch] * w10 + bottom[1][ch] * w11;
-        }
-        out
+        let i = y0 * self.stride + x0;
+        let top = &self.bg[i..i + n + 1];
+        let bottom = &self.bg[i + self.stride..i + self.stride + n + 1];
+        out.extend((0..n).map(|k| {
+            let (a, b, c, d) = (top[k], top[k + 1], bottom[k], bottom[k + 1]);
+            [
+                a[0] * w00 + b[0] * w01 + c[0] * w10 + d[0] * w11,
+                a[1] * w00 + b[1] * w01 + c[1] * w10 + d[1] * w11,
+                a[2] * w00 + b[2] * w01 + c[2] * w10 + d[2] * w11,
+            ]
+        }));
     }
 }
 
@@ -252,28 +268,27 @@ impl FrameJob<'_> {
             match &self.warp {
                 None => {
                     let start = (y + layers.margin) * layers.stride + layers.margin;
-                    buf.extend_from_slice(&layers.bg[start..start + w]);
+                    buf.extend(
+                        layers.bg[start..start + w]
+                            .iter()
+                            .map(|c| [c[0], c[1], c[2]]),
+                    );
                 }
                 Some(hm) => {
-                    // Along a row the homography's numerators and denominator are linear in u;
-                    // the shake is a fraction of a degree, so 1/z is linear to 1e-6 over the
-                    // row as well: interpolate the mapped point instead of dividing per pixel.
-                    let map = |u: f32| {
-                        let yf = y as f32;
-                        let z = hm[(2, 0)] * u + hm[(2, 1)] * yf + hm[(2, 2)];
-                        [
-                            (hm[(0, 0)] * u + hm[(0, 1)] * yf + hm[(0, 2)]) / z,
-                            (hm[(1, 0)] * u + hm[(1, 1)] * yf + hm[(1, 2)]) / z,
-                        ]
-                    };
-                    let (a, b) = (map(0.0), map((w - 1) as f32));
-                    let step = [
-                        (b[0] - a[0]) / (w - 1) as f32,
-                        (b[1] - a[1]) / (w - 1) as f32,
-                    ];
-                    for x in 0..w {
-                        let xf = x as f32;
-                        buf.push(layers.sample(a[0] + step[0] * xf, a[1] + step[1] * xf));
+                    // A shake of a fraction of a degree maps a run of 64 pixels to a run of
+                    // 64 source pixels shifted by a constant to within 0.01 px: per run, one
+                    // mapped point gives the shift, then a constant-weight bilinear streams
+                    // over contiguous memory.
+                    let yf = y as f32;
+                    let mut x0 = 0;
+                    while x0 < w {
+                        let n = WARP_RUN.min(w - x0);
+                        let xc = x0 as f32 + 0.5 * (n - 1) as f32;
+                        let z = hm[(2, 0)] * xc + hm[(2, 1)] * yf + hm[(2, 2)];
+                        let su = (hm[(0, 0)] * xc + hm[(0, 1)] * yf + hm[(0, 2)]) / z;
+                        let sv = (hm[(1, 0)] * xc + hm[(1, 1)] * yf + hm[(1, 2)]) / z;
+                        layers.sample_run(x0 as f32 + (su - xc), sv, n, buf);
+                        x0 += n;
                     }
                 }
             }
@@ -374,25 +389,30 @@ impl FrameJob<'_> {
     #[inline(never)]
     fn sensor(&self, y0: usize, rows: usize, buf: &[Rgb], out: &mut [u8]) {
         let w = self.width;
-        let [cx, cy] = self.centre;
+        let [_, cy] = self.centre;
+        let mut noise: Vec<f32> = Vec::with_capacity(w);
         for r in 0..rows {
             let y = y0 + r;
             let mut rng = RowNoise::new(self.seed, self.frame, y);
+            noise.clear();
+            noise.extend((0..w).map(|_| rng.normal()));
             let dy = y as f32 - cy;
+            let row_vig = 1.0 - self.vignetting * dy * dy * self.inv_r2;
             let row_out = &mut out[r * w * 3..(r + 1) * w * 3];
-            for (x, (px, o)) in buf[r * w..(r + 1) * w]
+            for (((px, o), n), cv) in buf[r * w..(r + 1) * w]
                 .iter()
                 .zip(row_out.chunks_exact_mut(3))
-                .enumerate()
+                .zip(&noise)
+                .zip(&self.layers.column_vignetting)
             {
-                let dx = x as f32 - cx;
-                let vig = 1.0 - self.vignetting * (dx * dx + dy * dy) * self.inv_r2;
+                let vig = row_vig - self.vignetting * cv;
                 let [cr, cg, cb] = self
                     .sensor
-                    .respond_rgb([px[0] * vig, px[1] * vig, px[2] * vig], rng.normal());
-                o[0] = (cr * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
-                o[1] = (cg * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
-                o[2] = (cb * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
+                    .respond_rgb([px[0] * vig, px[1] * vig, px[2] * vig], *n);
+                // `as u8` saturates (and maps NaN to 0): no clamp needed.
+                o[0] = (cr * 255.0 + 0.5) as u8;
+                o[1] = (cg * 255.0 + 0.5) as u8;
+                o[2] = (cb * 255.0 + 0.5) as u8;
             }
         }
     }

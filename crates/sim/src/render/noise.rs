@@ -53,7 +53,7 @@ pub fn fbm1(x: f32, octaves: u32, seed: u64) -> f32 {
 /// A dark scene gives the sensor `exposure` times less light; the camera's auto-gain
 /// `exposure^-1/2` brings half of it back, amplifying the noise with it: read noise and photon
 /// noise (variance proportional to the collected signal).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct SensorModel {
     /// Light reaching the sensor relative to daylight.
     pub exposure: f32,
@@ -63,16 +63,26 @@ pub struct SensorModel {
     pub read_noise: f32,
     /// Photon noise factor.
     pub shot_noise: f32,
+    /// Noise standard deviation (before gain) by mean sensor signal, in steps of
+    /// 1/[`SIGMA_STEPS`]: a square root per pixel costs more than the rest of the noise.
+    sigma_lut: Vec<f32>,
 }
+
+/// Resolution of the noise look-up table (its error is far below one 8-bit level).
+const SIGMA_STEPS: f32 = 1024.0;
 
 impl SensorModel {
     /// The model of a scene's look.
     pub fn new(exposure: f64, read_noise: f64, shot_noise: f64) -> Self {
+        let (read, shot) = (read_noise as f32, shot_noise as f32);
         SensorModel {
             exposure: exposure as f32,
             gain: (exposure as f32).powf(-0.5),
-            read_noise: read_noise as f32,
-            shot_noise: shot_noise as f32,
+            read_noise: read,
+            shot_noise: shot,
+            sigma_lut: (0..=2 * SIGMA_STEPS as usize)
+                .map(|k| (read * read + shot * shot * k as f32 / SIGMA_STEPS).sqrt())
+                .collect(),
         }
     }
 
@@ -82,9 +92,8 @@ impl SensorModel {
     #[inline]
     pub fn respond_rgb(&self, rgb: [f32; 3], n: f32) -> [f32; 3] {
         let mean = (rgb[0] + rgb[1] + rgb[2]) * (1.0 / 3.0) * self.exposure;
-        let var =
-            self.read_noise * self.read_noise + self.shot_noise * self.shot_noise * mean.max(0.0);
-        let noise = var.sqrt() * n;
+        let idx = ((mean.max(0.0) * SIGMA_STEPS) as usize).min(self.sigma_lut.len() - 1);
+        let noise = self.sigma_lut[idx] * n;
         let e = self.exposure;
         [
             (rgb[0] * e + noise) * self.gain,

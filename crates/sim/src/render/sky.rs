@@ -71,13 +71,13 @@ pub fn sky_colour(scene: &Scene, d: &Vector3<f32>, px_angle_rad: f32) -> Rgb {
             * (0.3 + 0.7 * fbm1(azimuth * 4.0, 5, seed ^ 0x41d6));
         let a = (0.5 - (elev - h) / px_angle_rad).clamp(0.0, 1.0);
         if a > 0.0 {
-            // A snowy, hazy distant ridge: darker than the horizon sky, lit from above.
-            let ridge = mix([0.33, 0.35, 0.37], horizon, 0.45);
-            let ridge = mix(
-                ridge,
-                [0.55, 0.56, 0.58],
-                0.4 * fbm1(azimuth * 60.0, 3, seed ^ 7),
-            );
+            // A snowy, hazy distant ridge: nearer (lower in the view) hills are less hazy;
+            // snowy fields and dark woods mottle them.
+            let below = ((h - elev) / (2.0 * h.max(px_angle_rad))).clamp(0.0, 1.0);
+            let ridge = mix([0.30, 0.32, 0.33], horizon, 0.55 - 0.35 * below);
+            let mottle = fbm(azimuth * 90.0, elev * 160.0, 4, 0.55, seed ^ 7);
+            let snow = 0.6 * ((mottle - 0.45) * 3.0).clamp(0.0, 1.0);
+            let ridge = mix(ridge, [0.62, 0.63, 0.65], snow);
             c = mix(c, ridge, a);
         }
     } else if elev < 0.0 {

@@ -28,6 +28,9 @@ pub struct Args {
     threads: Option<usize>,
 }
 
+/// Below this share of the cores the machine counts as busy, and the verdict uses CPU time.
+const BUSY_UTILISATION: f64 = 0.8;
+
 /// Runs `gallop bench render`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.frames > 0, "--frames must be at least 1");
@@ -37,42 +40,63 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if args.masks { ", with label masks" } else { "" }
     );
     println!(
-        "{:<18} {:>9} {:>7} {:>9} {:>9} {:>12} {:>10} {:>7} {:>6}",
+        "{:<18} {:>9} {:>6} {:>9} {:>9} {:>8} {:>6} {:>9} {:>7} {:>7} {:>6}",
         "preset",
         "size",
         "frames",
         "frames/s",
         "ms/frame",
-        "cpu ms/frame",
-        "static ms",
+        "cpu ms",
+        "cores",
+        "idle f/s",
+        "static",
         "target",
         "result"
     );
     let mut failed = 0;
+    let mut busy = false;
     for name in &args.presets {
         let scene = Scene::preset(name, 1)?;
         let r = render_speed(&scene, args.frames, args.masks, Some(threads))?;
         let fps = r.frames_per_s();
-        let pass = fps >= TARGET_FPS;
+        let util = r.utilisation(threads);
+        let idle = r.idle_frames_per_s(threads);
+        // On a machine other processes are using, wall time measures them, not the renderer:
+        // judge by CPU time then (and say so below).
+        let contended = util.is_some_and(|u| u < BUSY_UTILISATION);
+        busy |= contended;
+        let judged = if contended { idle.unwrap_or(fps) } else { fps };
+        let pass = judged >= TARGET_FPS;
         failed += usize::from(!pass);
+        let opt =
+            |v: Option<f64>, prec: usize| v.map_or("n/a".to_string(), |x| format!("{x:.prec$}"));
         println!(
-            "{:<18} {:>9} {:>7} {:>9.1} {:>9.1} {:>12} {:>10.0} {:>7.0} {:>6}",
+            "{:<18} {:>9} {:>6} {:>9.1} {:>9.1} {:>8} {:>6} {:>9} {:>6.0}ms {:>7.0} {:>5}{}",
             name,
             format!("{}x{}", r.width, r.height),
             r.frames,
             fps,
             r.ms_per_frame(),
-            r.cpu_ms_per_frame()
-                .map_or("n/a".into(), |c| format!("{c:.1}")),
+            opt(r.cpu_ms_per_frame(), 1),
+            opt(util.map(|u| u * threads as f64), 2),
+            opt(idle, 1),
             r.static_s * 1e3,
             TARGET_FPS,
-            if pass { "PASS" } else { "FAIL" }
+            if pass { "PASS" } else { "FAIL" },
+            if contended { "*" } else { "" }
         );
     }
     println!(
-        "cpu ms/frame / {threads} = the ms/frame an otherwise idle machine would give; the \
-         static layers are built once per clip."
+        "cpu ms = CPU time per frame over all threads; cores = cores the renderer got; idle f/s = \
+         frames/s with {threads} free cores (frames x threads / CPU time); static = per-clip \
+         layers, built once."
     );
+    if busy {
+        println!(
+            "* the machine was busy (renderer got < {:.0} % of {threads} cores): judged by idle f/s.",
+            BUSY_UTILISATION * 100.0
+        );
+    }
     anyhow::ensure!(
         failed == 0,
         "{failed} preset(s) render below {TARGET_FPS} frames/s"
