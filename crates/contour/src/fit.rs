@@ -260,7 +260,7 @@ pub struct Curve {
 }
 
 impl Curve {
-    /// The curve at column `u` (extrapolated outside the fitted range).
+    /// The curve at column `u` (continued along the end tangent outside the fitted range).
     #[inline]
     pub fn eval(&self, u: f64) -> f64 {
         self.eval_deriv(u, 0)
@@ -279,6 +279,22 @@ impl Curve {
     }
 
     fn eval_deriv(&self, u: f64, deriv: usize) -> f64 {
+        // Beyond the fitted range the curve continues straight along its end tangent: a
+        // cubic or a high-order polynomial extrapolated far swings away, and predictions
+        // beyond a conductor's seen extent (where it is being re-found) need to stay sane.
+        let (a, b) = (self.basis.u_min, self.basis.u_max);
+        if u < a || u > b {
+            let e = if u < a { a } else { b };
+            return match deriv {
+                0 => self.eval_inner(e, 0) + self.eval_inner(e, 1) * (u - e),
+                1 => self.eval_inner(e, 1),
+                _ => 0.0,
+            };
+        }
+        self.eval_inner(u, deriv)
+    }
+
+    fn eval_inner(&self, u: f64, deriv: usize) -> f64 {
         let mut row = [0.0; MAX_COEFFS];
         let (start, len) = self.basis.deriv_row(u, deriv, &mut row);
         let c = &self.coeffs[start..start + len];

@@ -8,7 +8,8 @@
 //! optimisation", is followed step by step:
 //!
 //! 1. **clean-up**: connected components (8-connected, on column runs: [`columns`]) smaller
-//!    than a floor are dropped; gaps of a pixel or two across the conductor are closed;
+//!    than a floor are dropped; gaps across the conductor are closed (holes, and the sky
+//!    between the sub-conductors of a bundle, whose centreline is the bundle's centre);
 //! 2. **skeleton points**: one point per column run, at the run's centre or, when the frame's
 //!    luma is given, at the intensity-weighted centre of the conductor's cross-section
 //!    ([`subpixel`]), which takes static jitter from ~0.3 px (mask quantisation) to a few
@@ -71,7 +72,8 @@ pub struct ContourConfig {
     pub min_component_px: usize,
     /// Components smaller than this fraction of the largest are dropped.
     pub min_component_frac: f64,
-    /// Gaps up to this many rows inside a column are closed.
+    /// Gaps up to this many rows inside a column are closed (holes in a wide mask, and the
+    /// sky between the sub-conductors of a bundle, a few pixels apart).
     pub close_gap_px: u32,
     /// Intensity-weighted sub-pixel centre across the conductor (needs the luma plane).
     pub subpixel: bool,
@@ -96,7 +98,7 @@ impl Default for ContourConfig {
             points: 200,
             min_component_px: 6,
             min_component_frac: 0.02,
-            close_gap_px: 2,
+            close_gap_px: 12,
             subpixel: true,
             min_columns: 20,
             max_residual_px: 3.0,
@@ -284,8 +286,11 @@ pub fn fit_columns_with_prior(
     if cols.n_runs() == 0 && prior_px.is_empty() {
         return Err(ContourFailure::EmptyMask);
     }
-    cols.close_vertical(cfg.close_gap_px);
+    // Specks first (so that closing does not glue them on), then the closing across the
+    // conductor, which also joins the sub-conductors of a bundle into one run per column: the
+    // centreline of a bundle is its centre.
     cols.remove_small_components(cfg.min_component_px, cfg.min_component_frac);
+    cols.close_vertical(cfg.close_gap_px);
 
     // Skeleton points, one per run.
     let polarity = match (cfg.subpixel, luma) {

@@ -572,7 +572,8 @@ fn remove_structure(
         if da > std::f64::consts::FRAC_PI_2 {
             da = std::f64::consts::PI - da;
         }
-        if across <= e.half_width_px && da <= max_angle {
+        let near = du.hypot(dv) <= 2.0;
+        if near || (across <= e.half_width_px && da <= max_angle) {
             *f = false;
         }
     }
@@ -704,9 +705,10 @@ fn cross_section(
         })
         .collect();
     let mid = m / 2;
-    // The origin is the crest of the line measure, on the line: its peak is within a pixel or
-    // two (a neighbouring dark band further out must not take over).
-    let lim = ((2.0 / step) as usize).min(mid);
+    // The origin is the crest of the line measure: on the line, or (where a wide bar won,
+    // covering the line and some clutter) within half that bar of it. A neighbouring dark
+    // band further out must not take over.
+    let lim = (((2.0 + 0.5 * (reach - 4.0) / 1.5) / step) as usize).min(mid);
     let (i_peak, &d_peak) = d[mid - lim..=mid + lim]
         .iter()
         .enumerate()

@@ -11,8 +11,10 @@
 //! - [`LineMeasure`], the same bar averaged along oriented digital lines over a 2D window, for
 //!   every slope a conductor can have and several widths. It needs no prior on direction or
 //!   width, so adsorption (§3.3) uses it around the operator's tap. Conductors run across the
-//!   image (the camera looks at the span from the side), so slopes up to 1.5 (56 deg) are
-//!   searched; steeper structures (tree trunks, tower legs) are not lines to it.
+//!   image (the camera looks at the span from the side with at most +-45 deg of yaw, which at
+//!   70 deg of elevation tilts the span's image by at most atan(sin 70 tan 45) = 43 deg), so
+//!   slopes up to 1 are searched; steeper structures (tree trunks, tower legs) are not lines
+//!   to it.
 
 use gallop_capture::LumaImage;
 
@@ -175,7 +177,7 @@ impl Default for MeasureConfig {
     fn default() -> Self {
         MeasureConfig {
             widths_px: vec![1.0, 2.0, 3.5, 6.0, 9.0],
-            max_slope: 1.5,
+            max_slope: 1.0,
             half_length: 20,
         }
     }
@@ -341,6 +343,22 @@ impl LineMeasure {
                             let c = b - a;
                             let is = inv_sigma[c] / c as f32;
                             let z = (line[b][0] - line[a][0]) * is;
+                            if z <= 0.0 {
+                                continue;
+                            }
+                            // A line has evidence along all of the segment. A steep segment
+                            // through two conductors collects evidence only where it crosses
+                            // them: each third of the segment must hold some on its own.
+                            let t1 = a + c / 3;
+                            let t2 = a + 2 * c / 3;
+                            let mean = (line[b][0] - line[a][0]) / c as f32;
+                            let part_ok = |p: usize, q: usize| {
+                                let n = q - p;
+                                n == 0 || (line[q][0] - line[p][0]) / n as f32 >= PART_SHARE * mean
+                            };
+                            if !(part_ok(a, t1) && part_ok(t1, t2) && part_ok(t2, b)) {
+                                continue;
+                            }
                             let zr = (line[b][1] - line[a][1]) * is;
                             let k = (v - y0) as usize * ww + wx;
                             if z > snr[pol][k] {
@@ -458,6 +476,11 @@ pub fn pixel_noise(luma: &LumaImage, region: [i64; 4]) -> f32 {
 
 /// Per-column bar responses are capped at this many noise standard deviations.
 const CLIP_SNR_PER_COLUMN: f32 = 3.0;
+
+/// Each third of an averaging segment must hold at least this share of the segment's mean
+/// evidence: a line's is spread evenly, noise at night leaves each third well above a third
+/// of it, while a segment crossing two lines has none between them.
+const PART_SHARE: f32 = 0.3;
 
 /// Slope step, in rows of misalignment at the ends of the averaging segment (per half
 /// length): 1.5 means the segment's ends are off the line by at most 0.75 px.

@@ -100,6 +100,25 @@ pub fn look_at(
         }
     }
     let (_, width_px) = best?;
+    look_with_width(luma, seed, slope, polarity, width_px, cfg)
+}
+
+/// As [`look_at`] with the bar width given (a sub-conductor of a bundle, whose neighbours
+/// would make the best-matching bar cover two of them).
+pub fn look_with_width(
+    luma: &LumaImage,
+    seed: [f64; 2],
+    slope: f64,
+    polarity: Polarity,
+    width_px: f64,
+    cfg: &TraceConfig,
+) -> Option<LineLook> {
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
+    let u = seed[0].round() as i64;
+    let v = seed[1].round() as i64;
+    if u < 0 || u >= w || v < 0 || v >= h {
+        return None;
+    }
     let bar = Bar::for_width(width_px);
     let contrast = smoothed_at(luma, seed, slope, bar, polarity, 2, LOOK_HALF_COLS);
     if contrast <= 0.0 {
@@ -309,15 +328,123 @@ impl Follower<'_> {
     }
 
     /// Follows the line through `seed` both ways across the whole image: the centres `[u, v]`
-    /// ordered by u, the seed included.
+    /// ordered by u, the seed included. Each way is checked for a crossing taken the wrong
+    /// way ([`Self::follow_untangled`]).
     pub fn follow_both(&self, seed: [f64; 2], slope: f64) -> Vec<[f64; 2]> {
-        let mut left = self.follow(seed, slope, -1, None);
-        let right = self.follow(seed, slope, 1, None);
+        let mut left = self.follow_untangled(seed, slope, -1);
+        let right = self.follow_untangled(seed, slope, 1);
         left.reverse();
         left.push([seed[0].round(), seed[1]]);
         left.extend(right);
         left
     }
+}
+
+impl Follower<'_> {
+    /// As [`Self::follow`] to the image's edge, but where another line crosses at a shallow
+    /// angle the two are one blur for tens of columns and the follower may come out on the
+    /// wrong one. Following back from where it ended tells: if that leads to another row at
+    /// the seed's column, it switched. The separation between the two traces on the seed's
+    /// side, fitted by a straight line, gives the crossing column and the angle; the trace is
+    /// kept up to where the lines merge, and resumed beyond the merge on the other side, at
+    /// the row the separation line predicts for this conductor.
+    pub fn follow_untangled(&self, seed: [f64; 2], slope: f64, dir: i64) -> Vec<[f64; 2]> {
+        let fwd = self.follow(seed, slope, dir, None);
+        if fwd.len() < 60 {
+            return fwd;
+        }
+        let tail = &fwd[fwd.len() - 30..];
+        let end = fwd[fwd.len() - 1];
+        let back = self.follow(
+            end,
+            ls_slope(tail.iter()),
+            -dir,
+            Some(seed[0].round() as i64),
+        );
+        // Rows of both traces by column.
+        let u0 = seed[0].round() as i64;
+        let index = |pts: &[[f64; 2]]| -> std::collections::BTreeMap<i64, f64> {
+            pts.iter().map(|p| (p[0] as i64, p[1])).collect()
+        };
+        let (fm, bm) = (index(&fwd), index(&back));
+        let b_seed = bm
+            .range(u0 - 3..=u0 + 3)
+            .map(|(_, v)| *v)
+            .min_by(|a, b| (a - seed[1]).abs().total_cmp(&(b - seed[1]).abs()));
+        match b_seed {
+            Some(b) if (b - seed[1]).abs() > 3.0 => {}
+            // Consistent, or the way back got lost: nothing to untangle.
+            _ => return fwd,
+        }
+        // Separation d(u) = fwd - back where they are clearly apart, on the seed's side.
+        let (mut us, mut ds) = (Vec::new(), Vec::new());
+        for (&u, &vf) in &fm {
+            if let Some(&vb) = bm.get(&u) {
+                let d = vf - vb;
+                if d.abs() > 3.0 {
+                    us.push(u as f64);
+                    ds.push(d);
+                }
+            }
+        }
+        if us.len() < 20 {
+            return fwd;
+        }
+        let (alpha, beta) = ls_line(&us, &ds);
+        if beta.abs() < 1e-3 {
+            return fwd;
+        }
+        let u_cross = -alpha / beta;
+        if (u_cross - seed[0]) * dir as f64 <= 0.0 {
+            return fwd;
+        }
+        // Lines closer than 3 px are one blur: the merged zone's half width.
+        let half_zone = (3.0 / beta.abs()).clamp(8.0, 250.0);
+        let keep_until = u_cross - dir as f64 * half_zone;
+        let mut out: Vec<[f64; 2]> = fwd
+            .iter()
+            .copied()
+            .filter(|p| (keep_until - p[0]) * dir as f64 >= 0.0)
+            .collect();
+        // Resume where the lines are twice as far apart as the blur that merges them.
+        let u_restart = (u_cross + dir as f64 * (2.0 * half_zone + 10.0)).round() as i64;
+        let Some(&vb) = bm.get(&u_restart) else {
+            return out;
+        };
+        let v_restart = vb + alpha + beta * u_restart as f64;
+        let b_slope = {
+            let near: Vec<[f64; 2]> = back
+                .iter()
+                .copied()
+                .filter(|p| (p[0] - u_restart as f64).abs() <= 15.0)
+                .collect();
+            if near.len() >= 6 {
+                ls_slope(near.iter())
+            } else {
+                slope
+            }
+        };
+        let resumed = self.follow([u_restart as f64, v_restart], b_slope + beta, dir, None);
+        if resumed.first().is_some_and(|p| {
+            (p[1] - (v_restart + (b_slope + beta) * (p[0] - u_restart as f64))).abs() <= 3.0
+        }) {
+            out.extend(resumed);
+        }
+        out
+    }
+}
+
+/// Least-squares line `y = a + b x`: `(a, b)`.
+fn ls_line(x: &[f64], y: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let (mut sxx, mut sxy) = (0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        sxx += (a - mx) * (a - mx);
+        sxy += (a - mx) * (b - my);
+    }
+    let b = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    (my - b * mx, b)
 }
 
 /// Least-squares slope dv/du of a set of points.

@@ -32,9 +32,10 @@ use crate::memory::{FrameMemory, MemoryBank};
 use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactory};
 use gallop_capture::{Frame, LumaImage};
 use gallop_contour::fit::{Curve, CurveModel};
+use gallop_prompt::ridge::LineMeasure;
 use gallop_prompt::ridge::{column_response, robust_spread, Bar, Polarity};
-use gallop_prompt::trace::{look_at, Follower, TraceConfig};
-use gallop_prompt::{adsorb, AdsorbConfig};
+use gallop_prompt::trace::{look_at, look_with_width, Follower, LineLook, TraceConfig};
+use gallop_prompt::{adsorb, AdsorbConfig, Adsorbed};
 use image::GrayImage;
 
 /// Settings of the line tracker; [`Default`] gives the tuned defaults (N = 6 as the paper).
@@ -201,6 +202,8 @@ pub struct LineTracker {
     polarity: Polarity,
     /// Columns averaged each side along the predicted curve (from the look at init).
     smooth_k: u32,
+    /// Rows of the sub-conductors relative to the tracked centre (`[0]` for a single one).
+    sub_offsets: Vec<f64>,
     memory: MemoryBank,
     pred_err_px: f64,
     lost_for: usize,
@@ -227,6 +230,7 @@ impl LineTracker {
             negatives: Vec::new(),
             polarity: Polarity::Dark,
             smooth_k: 2,
+            sub_offsets: vec![0.0],
             memory: MemoryBank::new(n),
             pred_err_px: 0.0,
             lost_for: 0,
@@ -325,17 +329,53 @@ impl LineTracker {
         let mut contrast = 0.0f32;
         let mut width = 1.0;
         for (k, p) in positives.iter().enumerate() {
-            let a = adsorb(luma, k, *p, negatives, &self.cfg.adsorb).map_err(|e| e.to_string())?;
-            let Some(look) = look_at(luma, a.centre_px, a.slope(), a.polarity, &self.cfg.trace)
-            else {
-                return Err(format!(
-                    "no line contrast at ({:.1}, {:.1})",
-                    a.centre_px[0], a.centre_px[1]
-                ));
+            let trusted = on_line(luma, k, *p, &self.cfg.adsorb).and_then(|a| {
+                look_at(luma, a.centre_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
+            });
+            let (a, look) = match trusted {
+                Some(x) => x,
+                None => {
+                    let a = adsorb(luma, k, *p, negatives, &self.cfg.adsorb)
+                        .map_err(|e| e.to_string())?;
+                    let Some(look) =
+                        look_at(luma, a.centre_px, a.slope(), a.polarity, &self.cfg.trace)
+                    else {
+                        return Err(format!(
+                            "no line contrast at ({:.1}, {:.1})",
+                            a.centre_px[0], a.centre_px[1]
+                        ));
+                    };
+                    (a, look)
+                }
             };
+            // The object is the bundle the tap landed on (one sub-conductor of it): the
+            // traced line is moved to the bundle's centre, and the sub-lines are remembered
+            // relative to it.
+            let offsets = detect_bundle(luma, a.centre_px, a.slope(), &look);
+            let look = if offsets.len() > 1 {
+                // Follow one sub-line with a bar that fits between its neighbours.
+                let spacing = offsets
+                    .windows(2)
+                    .map(|w| w[1] - w[0])
+                    .fold(f64::INFINITY, f64::min);
+                let sub_w = look.width_px.min((spacing - 2.0).max(1.0));
+                look_with_width(
+                    luma,
+                    a.centre_px,
+                    a.slope(),
+                    a.polarity,
+                    sub_w,
+                    &self.cfg.trace,
+                )
+                .unwrap_or(look)
+            } else {
+                look
+            };
+            let shift = offsets.iter().sum::<f64>() / offsets.len() as f64;
             if k == 0 {
                 self.polarity = look.polarity;
                 self.smooth_k = look.smooth_cols;
+                self.sub_offsets = offsets.iter().map(|o| o - shift).collect();
                 contrast = look.contrast;
                 width = look.width_px;
             }
@@ -347,7 +387,11 @@ impl LineTracker {
             };
             for p in f.follow_both(a.centre_px, a.slope()) {
                 u.push(p[0]);
-                v.push(p[1]);
+                v.push(p[1] + shift);
+            }
+            if offsets.len() > 1 {
+                // Further prompts may have landed on other sub-lines; the first one decides.
+                break;
             }
         }
         // Merge several traces: order by column.
@@ -374,7 +418,15 @@ impl LineTracker {
             }
         }
         let n = cols.len();
-        let w = measure_width(luma, &curve, &cols, self.polarity, width, self.cfg.blur_px);
+        let w = measure_width(
+            luma,
+            &curve,
+            &cols,
+            self.polarity,
+            width,
+            self.cfg.blur_px,
+            &self.sub_offsets,
+        );
         Ok((
             Found {
                 curve,
@@ -454,6 +506,7 @@ impl LineTracker {
             &found.cols,
             width_px,
             self.cfg.bridge_gap_cols,
+            &self.sub_offsets,
         );
         let resid = rms_residual(&found.curve, &found.cols);
         let confidence = (support.clamp(0.0, 1.0) / (1.0 + resid)) as f32;
@@ -472,7 +525,9 @@ impl LineTracker {
         let Some(range) = self.memory.u_range() else {
             return SegmentOutput::absent(w, h);
         };
-        let margin = 16.0;
+        // The search reaches beyond the seen extent, so that a part not seen at init (hidden,
+        // or cut at a crossing) is found within a few frames.
+        let margin = 96.0;
         let ua = (range[0] - margin).max(0.0) as u32;
         let ub = ((range[1] + margin).min(w as f64 - 1.0)).max(ua as f64) as u32;
         let n_cols = (ub - ua + 1) as usize;
@@ -526,6 +581,8 @@ impl LineTracker {
         let width_mem = self.memory.width_px();
         let bar = Bar::for_width(width_mem.max(1.0));
         let floor = -self.memory.contrast();
+        let subs: Vec<i64> = self.sub_offsets.iter().map(|o| o.round() as i64).collect();
+        let o_max = subs.iter().map(|o| o.abs()).max().unwrap_or(0);
         self.band.clear();
         self.band.resize(n_cols * rows, 0.0);
         let mut expected = 0usize;
@@ -545,8 +602,8 @@ impl LineTracker {
             column_response(
                 luma,
                 ua + i as u32,
-                c - r,
-                c + r,
+                c - r - o_max,
+                c + r + o_max,
                 bar,
                 self.polarity,
                 &mut self.col_scratch,
@@ -555,13 +612,22 @@ impl LineTracker {
             // Rows off the image read the edge row: they carry no evidence. A snow flake in
             // front of the conductor makes a strongly negative response; clipped, it costs
             // that column its evidence but does not cancel its neighbours' in the smoothing.
-            for (d, val) in self.col_out.iter().enumerate() {
-                let v = c - r + d as i64;
-                self.band[i * rows + d] = if v < 0 || v >= hh {
-                    0.0
-                } else {
-                    val.max(floor)
-                };
+            // A bundle's response at a centre row is the weakest of its sub-lines' there:
+            // shifted by one sub-line spacing, all but one still match, and a mean would
+            // give that wrong position three quarters of the right one's response.
+            for d in 0..rows {
+                let mut acc = f32::INFINITY;
+                for &o in &subs {
+                    let j = (d as i64 + o_max + o) as usize;
+                    let v = c - r - o_max + j as i64;
+                    let x = if v < 0 || v >= hh {
+                        0.0
+                    } else {
+                        self.col_out[j].max(floor)
+                    };
+                    acc = acc.min(x);
+                }
+                self.band[i * rows + d] = acc;
             }
         }
         if expected == 0 {
@@ -745,6 +811,7 @@ impl LineTracker {
             self.polarity,
             width_mem,
             self.cfg.blur_px,
+            &self.sub_offsets,
         );
         let found = Found {
             curve,
@@ -805,6 +872,204 @@ impl Segmenter for LineTracker {
     }
 }
 
+/// The prompt as it is, when it already lies on a line (the pipeline hands over adsorbed
+/// centres): its direction and polarity from the strongest line-measure response within a
+/// couple of rows of it over +-12 columns. Adsorbing an adsorbed centre again could move it to
+/// a stronger line nearby, so the full adsorption is only the fallback for a raw tap (and
+/// for a prompt the follower then finds no line at).
+fn on_line(luma: &LumaImage, tap: usize, p: [f64; 2], cfg: &AdsorbConfig) -> Option<Adsorbed> {
+    // Dark only: a bright conductor is rare enough to go through the full adsorption, which
+    // looks for dark lines first as the session's adsorption did.
+    let m = LineMeasure::compute_for(luma, p, 12, &cfg.measure, &[Polarity::Dark]);
+    let (pu, pv) = (p[0].round() as i64, p[1].round() as i64);
+    let best = (-12..=12)
+        .flat_map(|du| (-2..=2).map(move |dv| (du, dv)))
+        .filter_map(|(du, dv)| m.index(pu + du, pv + dv))
+        .max_by(|&a, &b| m.snr[0][a].total_cmp(&m.snr[0][b]))?;
+    // The prompt is trusted to be on a conductor: a lower bar than for finding one.
+    if m.snr[0][best] < 0.6 * cfg.foreground_snr {
+        return None;
+    }
+    let s = m.slope[0][best] as f64;
+    let n = (1.0 + s * s).sqrt();
+    Some(Adsorbed {
+        tap,
+        tap_px: p,
+        init_px: p,
+        centre_px: p,
+        tangent: [1.0 / n, s / n],
+        polarity: Polarity::Dark,
+        width_px: m.width[0][best] as f64,
+        snr: m.snr[0][best] as f64,
+        moved_px: 0.0,
+    })
+}
+
+/// The rows, relative to the line through `seed`, of the parallel sub-lines of the bundle the
+/// line belongs to (`[0.0]` for a single conductor). A 500 kV phase is a bundle of two or
+/// four sub-conductors a few pixels apart; its centreline (and the truth's) is the bundle's
+/// centre, so the tracker follows the group. The luma in the columns +-40 px along the line,
+/// median per row, gives the cross-section; its darkness (brightness) peaks about as deep
+/// (half to twice) and as narrow as the seed's, each separated from the next by sky (the
+/// profile recovering half-way to the background) and by at most `BUNDLE_GAP_PX`,
+/// chained from the seed, are the sub-lines (at most four). A single thick conductor is one
+/// broad peak; a cloud band beside a conductor is wider than it.
+fn detect_bundle(luma: &LumaImage, seed: [f64; 2], slope: f64, look: &LineLook) -> Vec<f64> {
+    // The tap's tangent may be off by a little; a wrong slope smears the 81-column profile,
+    // so the slope that gives the sharpest (deepest) seed line is used.
+    let sign = look.polarity.sign() as f64;
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for k in -5..=5 {
+        let s = slope + 0.02 * k as f64;
+        let Some(prof) = bundle_profile(luma, seed, s) else {
+            continue;
+        };
+        let n = prof.len();
+        let c = n / 2;
+        let bg = 0.5 * (prof[0] + prof[n - 1]);
+        let depth = prof[c - 1..=c + 1]
+            .iter()
+            .map(|p| sign * (bg - p))
+            .fold(f64::NEG_INFINITY, f64::max);
+        if best.as_ref().is_none_or(|b| depth > b.0) {
+            best = Some((depth, prof));
+        }
+    }
+    let Some((_, prof)) = best else {
+        return vec![0.0];
+    };
+    bundle_offsets(&prof, sign)
+}
+
+/// Rows either side of the seed in the bundle cross-section.
+const BUNDLE_REACH: i64 = 24;
+
+/// The median luma per row offset (-24..=24) over the 81 columns along `slope` through `seed`.
+fn bundle_profile(luma: &LumaImage, seed: [f64; 2], slope: f64) -> Option<Vec<f64>> {
+    const HALF_COLS: i64 = 40;
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
+    let n = (2 * BUNDLE_REACH + 1) as usize;
+    let mut per_row: Vec<Vec<f32>> = vec![Vec::new(); n];
+    let u0 = seed[0].round() as i64;
+    for du in -HALF_COLS..=HALF_COLS {
+        let u = u0 + du;
+        if u < 0 || u >= w {
+            continue;
+        }
+        let c = (seed[1] + slope * du as f64).round() as i64;
+        for (k, row) in per_row.iter_mut().enumerate() {
+            let v = c - BUNDLE_REACH + k as i64;
+            if v >= 0 && v < h {
+                row.push(luma.get_pixel(u as u32, v as u32).0[0]);
+            }
+        }
+    }
+    per_row
+        .iter_mut()
+        .map(|r| {
+            if r.is_empty() {
+                return None;
+            }
+            let mid = r.len() / 2;
+            Some(*r.select_nth_unstable_by(mid, f32::total_cmp).1 as f64)
+        })
+        .collect()
+}
+
+/// The sub-line offsets in a bundle cross-section `prof` (see [`detect_bundle`]).
+fn bundle_offsets(prof: &[f64], sign: f64) -> Vec<f64> {
+    let n = prof.len();
+    // Background: a line through the medians of the outer rows on each side.
+    let side = |r: std::ops::Range<usize>| {
+        let mut v: Vec<f64> = prof[r].to_vec();
+        gallop_contour::fit::median_in_place(&mut v)
+    };
+    let (b_lo, b_hi) = (side(0..6), side(n - 6..n));
+    let dark: Vec<f64> = (0..n)
+        .map(|k| sign * (b_lo + (b_hi - b_lo) * k as f64 / (n - 1) as f64 - prof[k]))
+        .collect();
+    let centre = n / 2;
+    let (k0, &d0) = dark[centre - 1..=centre + 1]
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .unwrap_or((1, &0.0));
+    let k0 = k0 + centre - 1;
+    if d0 <= 0.0 {
+        return vec![0.0];
+    }
+    let is_peak = |k: usize| k > 0 && k < n - 1 && dark[k] >= dark[k - 1] && dark[k] > dark[k + 1];
+    let sub_pixel = |k: usize| {
+        let (a, b, c) = (dark[k - 1], dark[k], dark[k + 1]);
+        let den = a - 2.0 * b + c;
+        let off = if den < 0.0 {
+            (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        k as f64 + off
+    };
+    let seed_pos = if is_peak(k0) {
+        sub_pixel(k0)
+    } else {
+        k0 as f64
+    };
+    // Full width at half maximum of the peak at k (a sub-conductor is as narrow as the seed
+    // line; a cloud band next to it is not).
+    let fwhm = |k: usize| -> f64 {
+        let half = 0.5 * dark[k];
+        let mut lo = k;
+        while lo > 0 && dark[lo - 1] >= half {
+            lo -= 1;
+        }
+        let mut hi = k;
+        while hi + 1 < n && dark[hi + 1] >= half {
+            hi += 1;
+        }
+        (hi - lo + 1) as f64
+    };
+    let seed_fwhm = fwhm(k0);
+    let mut group = vec![seed_pos];
+    for dir in [-1i64, 1] {
+        let mut last = k0;
+        loop {
+            // Walk to the next peak, noting the lowest darkness (the sky) in between.
+            let mut k = last as i64 + dir;
+            let mut valley = dark[last];
+            let mut found = None;
+            while k > 0 && (k as usize) < n - 1 && ((k - last as i64).abs() as f64) <= BUNDLE_GAP_PX
+            {
+                let ku = k as usize;
+                valley = valley.min(dark[ku]);
+                if is_peak(ku)
+                    && dark[ku] >= 0.5 * d0
+                    && dark[ku] <= 2.0 * d0
+                    && fwhm(ku) <= 2.0 * seed_fwhm + 2.0
+                {
+                    found = Some((ku, valley));
+                    break;
+                }
+                k += dir;
+            }
+            match found {
+                Some((ku, valley)) if valley <= 0.5 * dark[ku].min(dark[last]) => {
+                    group.push(sub_pixel(ku));
+                    last = ku;
+                }
+                _ => break,
+            }
+        }
+    }
+    if group.len() > 4 {
+        return vec![0.0];
+    }
+    group.sort_by(f64::total_cmp);
+    group.iter().map(|g| g - seed_pos).collect()
+}
+
+/// Largest gap between neighbouring sub-lines of a bundle, px.
+const BUNDLE_GAP_PX: f64 = 12.0;
+
 /// RMS distance of the selected centres from the curve, px.
 fn rms_residual(curve: &Curve, cols: &[(u32, f64)]) -> f64 {
     if cols.is_empty() {
@@ -828,14 +1093,28 @@ fn measure_width(
     polarity: Polarity,
     prior: f64,
     blur_px: f64,
+    offsets: &[f64],
 ) -> f64 {
     let h = luma.height() as i64;
-    let reach = ((prior / 2.0 + 2.5 * blur_px).ceil() as i64 + 3).min(18);
+    // One sub-line of a bundle is measured, with its neighbours kept out of the window.
+    let spacing = offsets
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(f64::INFINITY, f64::min);
+    let cap = if spacing.is_finite() {
+        ((spacing / 2.0).floor() as i64).max(3)
+    } else {
+        18
+    };
+    let reach = ((prior / 2.0 + 2.5 * blur_px).ceil() as i64 + 3)
+        .min(18)
+        .min(cap);
+    let off = offsets.first().copied().unwrap_or(0.0);
     let sign = polarity.sign();
     let mut eqs = Vec::new();
     let step = (cols.len() / 64).max(1);
     for &(u, _) in cols.iter().step_by(step) {
-        let c = curve.eval(u as f64).round() as i64;
+        let c = (curve.eval(u as f64) + off).round() as i64;
         if c - reach < 0 || c + reach >= h {
             continue;
         }
@@ -906,18 +1185,22 @@ fn paint(
     cols: &[(u32, f64)],
     width_px: f64,
     bridge: u32,
+    offsets: &[f64],
 ) -> GrayImage {
     let mut mask = GrayImage::new(w, h);
     let half_perp = (0.5 * width_px).max(0.5);
     let buf: &mut [u8] = &mut mask;
     let mut draw = |u: u32| {
-        let c = curve.eval(u as f64);
+        let centre = curve.eval(u as f64);
         let s = curve.slope(u as f64);
         let half = half_perp * (1.0 + s * s).sqrt();
-        let lo = (c - half).ceil().max(0.0) as i64;
-        let hi = ((c + half).floor() as i64).min(h as i64 - 1);
-        for v in lo..=hi {
-            buf[(v as usize) * w as usize + u as usize] = 255;
+        for &o in offsets {
+            let c = centre + o;
+            let lo = (c - half).ceil().max(0.0) as i64;
+            let hi = ((c + half).floor() as i64).min(h as i64 - 1);
+            for v in lo..=hi {
+                buf[(v as usize) * w as usize + u as usize] = 255;
+            }
         }
     };
     let mut prev: Option<u32> = None;
@@ -1104,7 +1387,7 @@ mod tests {
         let curve = CurveModel::Polynomial { order: 1 }
             .fit(&u, &v, &vec![1.0; u.len()], [10.0, 189.0])
             .unwrap();
-        let w = measure_width(&img, &curve, &cols, Polarity::Dark, 3.0, 0.75);
+        let w = measure_width(&img, &curve, &cols, Polarity::Dark, 3.0, 0.75, &[0.0]);
         assert!((w - 5.0).abs() < 0.25, "measured {w}");
     }
 
