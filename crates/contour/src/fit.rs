@@ -183,7 +183,10 @@ impl Design {
     fn eval_at(&self, i: usize, coeffs: &[f64]) -> f64 {
         let s = self.start[i] as usize;
         let r = &self.vals[i * self.stride..(i + 1) * self.stride];
-        r.iter().zip(&coeffs[s..s + self.stride]).map(|(a, b)| a * b).sum()
+        r.iter()
+            .zip(&coeffs[s..s + self.stride])
+            .map(|(a, b)| a * b)
+            .sum()
     }
 
     fn eval_into(&self, coeffs: &[f64], out: &mut [f64]) {

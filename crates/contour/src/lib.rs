@@ -346,9 +346,25 @@ pub fn fit_columns_with_prior(
     }
     let (u, v): (Vec<f64>, Vec<f64>) = pts.iter().map(|p| (p.u, p.v)).unzip();
     let (curve, keep) = if cfg.z_rejection {
-        cfg.global
-            .fit_robust(&u, &v, range, cfg.z_threshold, sigma_floor, 8)
-            .ok_or(ContourFailure::FitFailed)?
+        // The robust iterations on a few hundred points, then the inliers among all points
+        // (by the robust curve and its scatter) in one last least-squares fit: the same
+        // result as iterating on all of them, at a fraction of the cost.
+        let thin = (u.len() / 400).max(1);
+        let tu: Vec<f64> = u.iter().step_by(thin).copied().collect();
+        let tv: Vec<f64> = v.iter().step_by(thin).copied().collect();
+        let (rough, _) = cfg
+            .global
+            .fit_robust(&tu, &tv, range, cfg.z_threshold, sigma_floor, 8)
+            .ok_or(ContourFailure::FitFailed)?;
+        let resid: Vec<f64> = u.iter().zip(&v).map(|(&a, &b)| b - rough.eval(a)).collect();
+        let limit = cfg.z_threshold * fit::robust_sigma(&resid).max(sigma_floor);
+        let keep: Vec<bool> = resid.iter().map(|r| r.abs() <= limit).collect();
+        let w: Vec<f64> = keep.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
+        let c = cfg
+            .global
+            .fit(&u, &v, &w, range)
+            .ok_or(ContourFailure::FitFailed)?;
+        (c, keep)
     } else {
         let w = vec![1.0; u.len()];
         let c = cfg
@@ -431,8 +447,10 @@ fn reject_groups(
     let local = CurveModel::Polynomial {
         order: cfg.local_order,
     };
-    // The robust global reference for the offset index.
-    let (u_all, v_all): (Vec<f64>, Vec<f64>) = pts.iter().map(|p| (p.u, p.v)).unzip();
+    // The robust global reference for the offset index. A few hundred points describe a
+    // smooth curve as well as a thousand; thinning them keeps this fit cheap.
+    let thin = (pts.len() / 400).max(1);
+    let (u_all, v_all): (Vec<f64>, Vec<f64>) = pts.iter().step_by(thin).map(|p| (p.u, p.v)).unzip();
     let reference = cfg
         .global
         .fit_robust(&u_all, &v_all, range, cfg.z_threshold, sigma_floor, 8)

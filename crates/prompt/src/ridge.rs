@@ -112,47 +112,48 @@ pub fn column_response(
     let reach = bar.reach() as i64;
     let (a, b) = (lo - reach, hi + reach);
     let d = bar.detrend as i64;
-    // scratch holds two prefix sums: raw luma over rows a-d-1..=b+d, then detrended luma over
-    // rows a..=b (prefix[k] = sum of rows a..a+k-1).
+    let col = u as usize;
+    let stride = w as usize;
+    // scratch holds two prefix sums: raw luma over rows a-d..=b+d (raw[k] = sum of the first
+    // k rows), then detrended luma over rows a..=b.
+    let n_raw = (b - a + 2 * d + 1) as usize;
+    let n_det = (b - a + 1) as usize;
     scratch.clear();
-    let raw_len = (b - a + 2 * d + 2) as usize;
-    scratch.reserve(raw_len + (b - a + 2) as usize);
-    scratch.push(0.0);
+    scratch.resize(n_raw + 1 + n_det + 1, 0.0);
+    let (raw_p, det_p) = scratch.split_at_mut(n_raw + 1);
     let mut acc = 0.0f32;
-    for v in (a - d)..=(b + d) {
-        let vv = v.clamp(0, h - 1);
-        acc += raw[(vv * w + u as i64) as usize];
-        scratch.push(acc);
+    for (k, v) in ((a - d)..=(b + d)).enumerate() {
+        acc += raw[v.clamp(0, h - 1) as usize * stride + col];
+        raw_p[k + 1] = acc;
     }
     let inv = 1.0 / (2 * d + 1) as f32;
-    let base = scratch.len();
-    scratch.push(0.0);
+    let d_us = d as usize;
     let mut acc = 0.0f32;
-    for v in a..=b {
-        let k = (v - (a - d)) as usize; // index of row v in the raw prefix (row v is k..k+1)
-        let value = scratch[k + 1] - scratch[k];
+    for i in 0..n_det {
+        // Row a+i is raw index i+d; its running mean covers raw rows i..=i+2d.
+        let value = raw_p[i + d_us + 1] - raw_p[i + d_us];
         let mean = if d > 0 {
-            (scratch[k + d as usize + 1] - scratch[k - d as usize]) * inv
+            (raw_p[i + 2 * d_us + 1] - raw_p[i]) * inv
         } else {
             0.0
         };
         acc += value - mean;
-        scratch.push(acc);
+        det_p[i + 1] = acc;
     }
-    let scratch = &scratch[base..];
     let sum = |from: i64, to: i64| -> f32 {
         // rows from..=to, relative to a
-        scratch[(to - a + 1) as usize] - scratch[(from - a) as usize]
+        det_p[(to - a + 1) as usize] - det_p[(from - a) as usize]
     };
     let hi_ = bar.half_inner as i64;
     let g = bar.gap as i64;
     let s = bar.side as i64;
-    let n_in = (2 * hi_ + 1) as f32;
-    let n_side = s as f32;
+    let n_in = 1.0 / (2 * hi_ + 1) as f32;
+    let n_side = 1.0 / s as f32;
+    out.reserve((hi - lo + 1) as usize);
     for c in lo..=hi {
-        let inner = sum(c - hi_, c + hi_) / n_in;
-        let above = sum(c - hi_ - g - s, c - hi_ - g - 1) / n_side;
-        let below = sum(c + hi_ + g + 1, c + hi_ + g + s) / n_side;
+        let inner = sum(c - hi_, c + hi_) * n_in;
+        let above = sum(c - hi_ - g - s, c - hi_ - g - 1) * n_side;
+        let below = sum(c + hi_ + g + 1, c + hi_ + g + s) * n_side;
         let r = match polarity {
             Polarity::Dark => above.min(below) - inner,
             Polarity::Bright => inner - above.max(below),

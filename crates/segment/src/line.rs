@@ -639,23 +639,33 @@ impl LineTracker {
         let k = self.smooth_k as usize;
         self.smooth.clear();
         self.smooth.resize(n_cols * rows, 0.0);
-        for d in 0..rows {
-            let mut acc = 0.0f32;
-            let mut cnt = 0usize;
-            for i in 0..n_cols.min(k + 1) {
-                acc += self.band[i * rows + d];
+        // Column by column with a running sum per row: contiguous memory.
+        let mut acc = vec![0.0f32; rows];
+        let mut cnt = 0usize;
+        for i in 0..n_cols.min(k + 1) {
+            for (a, b) in acc.iter_mut().zip(&self.band[i * rows..(i + 1) * rows]) {
+                *a += b;
+            }
+            cnt += 1;
+        }
+        for i in 0..n_cols {
+            let inv = 1.0 / cnt as f32;
+            for (o, a) in self.smooth[i * rows..(i + 1) * rows].iter_mut().zip(&acc) {
+                *o = a * inv;
+            }
+            if i + k + 1 < n_cols {
+                let j = i + k + 1;
+                for (a, b) in acc.iter_mut().zip(&self.band[j * rows..(j + 1) * rows]) {
+                    *a += b;
+                }
                 cnt += 1;
             }
-            for i in 0..n_cols {
-                self.smooth[i * rows + d] = acc / cnt as f32;
-                if i + k + 1 < n_cols {
-                    acc += self.band[(i + k + 1) * rows + d];
-                    cnt += 1;
+            if i >= k {
+                let j = i - k;
+                for (a, b) in acc.iter_mut().zip(&self.band[j * rows..(j + 1) * rows]) {
+                    *a -= b;
                 }
-                if i >= k {
-                    acc -= self.band[(i - k) * rows + d];
-                    cnt -= 1;
-                }
+                cnt -= 1;
             }
         }
         // This frame's noise. The band is narrow, so the conductor fills a good part of it and
@@ -741,11 +751,11 @@ impl LineTracker {
             return SegmentOutput::absent(w, h);
         }
         let fit_range = [ua as f64, ub.max(ua + 1) as f64];
-        let Some((curve0, _)) = self
-            .cfg
-            .fit
-            .fit_robust(&best_u, &best_v, fit_range, 3.0, 0.5, 6)
-        else {
+        // The robust curve only guides the re-selection: a few hundred columns suffice.
+        let thin = (best_u.len() / 400).max(1);
+        let tu: Vec<f64> = best_u.iter().step_by(thin).copied().collect();
+        let tv: Vec<f64> = best_v.iter().step_by(thin).copied().collect();
+        let Some((curve0, _)) = self.cfg.fit.fit_robust(&tu, &tv, fit_range, 3.0, 0.5, 6) else {
             self.lost_for += 1;
             return SegmentOutput::absent(w, h);
         };

@@ -172,7 +172,7 @@ impl OcclusionStage {
                     .flatten()
             })
             .collect();
-        if self.cfg.attribution && n > 1 {
+        if self.cfg.attribution && n > 1 && any_close(&cols, &refs) {
             let changed = attribute(&mut cols, &refs, &mut reports);
             for i in 0..n {
                 if changed[i] {
@@ -315,6 +315,10 @@ fn reference_curve(cols: &MaskColumns, last: Option<&Snapshot>) -> Option<Curve>
         return None;
     }
     let range = [u[0], u[u.len() - 1].max(u[0] + 1.0)];
+    // A few hundred columns describe the reference as well as all of them.
+    let thin = (u.len() / 400).max(1);
+    let u: Vec<f64> = u.into_iter().step_by(thin).collect();
+    let v: Vec<f64> = v.into_iter().step_by(thin).collect();
     CurveModel::Spline {
         intervals: 12,
         smoothing: 1e-2,
@@ -356,6 +360,29 @@ fn median_distance(a: &[f32], b: &[f32]) -> Option<f64> {
         return None;
     }
     Some(median_in_place(&mut d))
+}
+
+/// Whether some conductor's mask comes within a few pixels of another conductor's reference
+/// curve (the only place attribution can change anything; usually nowhere).
+fn any_close(cols: &[MaskColumns], refs: &[Option<Curve>]) -> bool {
+    const NEAR_PX: f64 = 4.0;
+    let width = cols[0].width();
+    (0..width).any(|u| {
+        let targets: Vec<Option<f64>> = refs
+            .iter()
+            .map(|r| r.as_ref().map(|c| c.eval(u as f64)))
+            .collect();
+        cols.iter().enumerate().any(|(i, c)| {
+            c.column(u).iter().any(|r| {
+                targets.iter().enumerate().any(|(j, t)| {
+                    j != i
+                        && t.is_some_and(|t| {
+                            t >= r.v0 as f64 - NEAR_PX && t <= r.v1 as f64 + NEAR_PX
+                        })
+                })
+            })
+        })
+    })
 }
 
 /// Moves runs to the conductor whose reference curve they lie on; splits runs spanning two.
