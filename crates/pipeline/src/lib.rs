@@ -1,3 +1,13 @@
 //! The streaming core: a frame/sensor source -> a `Segmenter` per conductor -> contours ->
 //! geometry -> signal -> sinks. `gallop measure`, `gallop demo`, `gallop eval` and the
 //! benchmarks all run through it; there is no second pipeline.
+//!
+//! - [`run`]: a measurement fed frame by frame ([`run::Run`]), and [`run::measure_capture`]
+//!   which drives it from a capture folder into [`run::FrameSink`]s.
+//! - [`session`]: stages 2 and 3 for all conductors of one frame (trackers, occlusion and
+//!   crossing correction, contour fits).
+
+pub mod run;
+pub mod sinks;
+// Moving here from gallop-segment (the track helper replaces this line with `pub mod session;`).
+pub use gallop_segment::session;

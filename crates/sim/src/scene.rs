@@ -356,8 +356,11 @@ impl Default for GallopSpec {
             amplitude_m: 2.0,
             frequency_hz: 0.5,
             modes: vec![ModeSpec::default()],
-            axis_ratio: 0.3,
-            tilt_deg: 10.0,
+            // In-plane by default, as the paper's simulator and its Table 5: a single camera cannot
+            // see across-span motion, so elliptical galloping is an explicit choice (see the
+            // `elliptical` preset and the README on out-of-plane leakage).
+            axis_ratio: 0.0,
+            tilt_deg: 0.0,
             drift_hz_per_s: 0.0,
             growth_per_s: 0.0,
         }
