@@ -19,6 +19,7 @@
 //! | `configs/sam2.1/*.yaml`, Hydra | [`config`] |
 //! | `build_sam.py` checkpoint loading | [`load`] |
 //! | `F.interpolate` (bicubic, bilinear) | [`interpolate`] |
+//! | PyTorch's CPU GELU / softmax arithmetic | [`kernels`] |
 //!
 //! The official video predictor loads every frame up front and keeps every output; the
 //! [`video_predictor::ObjectTracker`] here keeps only what the next frame can read (the
@@ -33,6 +34,7 @@ pub mod config;
 pub mod hieradet;
 pub mod image_encoder;
 pub mod interpolate;
+pub mod kernels;
 pub mod load;
 pub mod mask_decoder;
 pub mod memory_attention;

@@ -133,7 +133,7 @@ impl Activation {
     pub fn apply(self, x: &Tensor) -> candle_core::Result<Tensor> {
         match self {
             Activation::Relu => x.relu(),
-            Activation::Gelu => x.gelu_erf(),
+            Activation::Gelu => crate::kernels::gelu(x),
         }
     }
 }
@@ -265,8 +265,8 @@ pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
     let per_row = b * h * nk;
     let chunk = (ATTN_CHUNK_ELEMS / per_row.max(1)).max(1);
     if chunk >= nq {
-        let s = (q.contiguous()?.matmul(&kt)? * scale)?;
-        let p = candle_nn::ops::softmax_last_dim(&s)?;
+        let s = q.contiguous()?.matmul(&kt)?;
+        let p = crate::kernels::scaled_softmax_last_dim(&s, scale)?;
         return p.matmul(&v);
     }
     let mut outs = Vec::with_capacity(nq.div_ceil(chunk));
@@ -274,8 +274,8 @@ pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
     while start < nq {
         let n = chunk.min(nq - start);
         let qc = q.narrow(2, start, n)?.contiguous()?;
-        let s = (qc.matmul(&kt)? * scale)?;
-        let p = candle_nn::ops::softmax_last_dim(&s)?;
+        let s = qc.matmul(&kt)?;
+        let p = crate::kernels::scaled_softmax_last_dim(&s, scale)?;
         outs.push(p.matmul(&v)?);
         start += n;
     }

@@ -1,0 +1,300 @@
+//! CPU kernels for the element-wise work that dominates SAM2 outside the matmuls: GELU and the
+//! attention softmax.
+//!
+//! Why hand-written: candle's `gelu_erf` calls a scalar `erf` (~20 ns per element) and its
+//! softmax a scalar `exp`; per 1024-px frame the tiny model pushes ~10^8 elements through GELU
+//! and ~7.5 x 10^8 attention scores through softmax, which made them the largest costs after
+//! the matmuls. These loops are branch-free f32 arithmetic the compiler vectorises with the
+//! baseline SIMD of the target, and they run in parallel over rows (rayon).
+//!
+//! They follow what PyTorch's CPU kernels compute, not just the mathematical function:
+//! * GELU: PyTorch's vectorised `GeluKernel` evaluates `x * 0.5 * (1 + erf(x / sqrt 2))` with
+//!   `Vectorized<float>::erf`, which is the Abramowitz–Stegun 7.1.26 rational approximation
+//!   (max abs error 1.5e-7) around a 1-ulp `exp`; the same formula is used here.
+//! * softmax: `softmax(x * scale)` per row: scale, subtract the row maximum, `exp`, divide by
+//!   the sum, as the attention kernels do. `exp` is the Cephes single-precision polynomial
+//!   (about 1 ulp on the range used), with round-to-nearest by the 1.5 * 2^23 trick so no
+//!   libm call blocks vectorisation.
+
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use rayon::prelude::*;
+
+/// `exp(x)` for f32 in about 1 ulp (Cephes `expf`), saturating below -87.3 (to ~1e-38) and above
+/// 88.
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const C1: f32 = 0.693_359_4;
+    const C2: f32 = -2.121_944_4e-4;
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding and subtracting it rounds to nearest
+    // max/min rather than clamp: the same result here, and it vectorises (clamp's NaN
+    // handling does not).
+    #[allow(clippy::manual_clamp)]
+    let x = x.max(-87.3).min(88.0);
+    let n = (x * LOG2E + MAGIC) - MAGIC;
+    let r = x - n * C1 - n * C2;
+    let mut p = 1.987_569_1e-4_f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 0.5; // Cephes: 5.0000001201e-1, which rounds to 0.5 in f32
+    let e = p * r * r + r + 1.0;
+    // 2^n from its exponent bits, n + 127 in 1..=254 after the clamp. The integer n + 127 is
+    // read from the mantissa of (n + 127) + 2^23 instead of a float-to-int conversion, which
+    // keeps the whole function in plain SIMD lanes.
+    let biased = ((n + 127.0) + 8_388_608.0)
+        .to_bits()
+        .wrapping_sub(0x4B00_0000);
+    e * f32::from_bits(biased << 23)
+}
+
+/// `erf(x)` as PyTorch's vectorised CPU path computes it (Abramowitz–Stegun 7.1.26).
+#[inline(always)]
+pub fn erf_f32(x: f32) -> f32 {
+    const P: f32 = 0.327_591_1;
+    const A1: f32 = 0.254_829_6;
+    const A2: f32 = -0.284_496_74;
+    const A3: f32 = 1.421_413_7;
+    const A4: f32 = -1.453_152;
+    const A5: f32 = 1.061_405_4;
+    let a = x.abs();
+    let t = 1.0 / (P * a + 1.0);
+    let r = (((A5 * t + A4) * t + A3) * t + A2) * t + A1;
+    let y = 1.0 - r * t * exp_f32(-x * x);
+    if x < 0.0 {
+        -y
+    } else {
+        y
+    }
+}
+
+/// Exact-erf GELU, `x * 0.5 * (1 + erf(x / sqrt 2))`.
+#[inline(always)]
+pub fn gelu_f32(x: f32) -> f32 {
+    x * 0.5 * (1.0 + erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
+fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout) -> candle_core::Result<&'a [f32]> {
+    let CpuStorage::F32(data) = storage else {
+        candle_core::bail!("kernel expects f32 data");
+    };
+    match layout.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => candle_core::bail!("kernel expects a contiguous tensor"),
+    }
+}
+
+const CHUNK: usize = 1 << 14;
+const LANES: usize = 8;
+
+struct Gelu;
+
+impl CustomOp1 for Gelu {
+    fn name(&self) -> &'static str {
+        "sam2-gelu"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let src = contiguous_f32(storage, layout)?;
+        let mut out = vec![0f32; src.len()];
+        out.par_chunks_mut(CHUNK)
+            .zip(src.par_chunks(CHUNK))
+            .for_each(|(o, s)| {
+                for (o, &x) in o.iter_mut().zip(s) {
+                    *o = gelu_f32(x);
+                }
+            });
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
+    }
+}
+
+/// GELU (exact form) of an f32 tensor; on the CPU with the kernel above, elsewhere candle's.
+pub fn gelu(x: &Tensor) -> candle_core::Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        x.contiguous()?.apply_op1_no_bwd(&Gelu)
+    } else {
+        x.gelu_erf()
+    }
+}
+
+struct ScaledSoftmax {
+    scale: f32,
+}
+
+impl CustomOp1 for ScaledSoftmax {
+    fn name(&self) -> &'static str {
+        "sam2-scaled-softmax"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let src = contiguous_f32(storage, layout)?;
+        let n = layout.shape().dims().last().copied().unwrap_or(1).max(1);
+        let scale = self.scale;
+        let mut out = vec![0f32; src.len()];
+        out.par_chunks_mut(n)
+            .zip(src.par_chunks(n))
+            .for_each(|(o, s)| softmax_row(o, s, scale));
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
+    }
+}
+
+// One row of `softmax(x * scale)`. The reductions run in LANES independent accumulators so
+// they vectorise (a single running max or sum is a serial dependency kept in order).
+fn softmax_row(o: &mut [f32], s: &[f32], scale: f32) {
+    let n = s.len();
+    let split = n - n % LANES;
+    let mut m8 = [f32::NEG_INFINITY; LANES];
+    for (oc, sc) in o[..split]
+        .chunks_exact_mut(LANES)
+        .zip(s[..split].chunks_exact(LANES))
+    {
+        for k in 0..LANES {
+            let v = sc[k] * scale;
+            oc[k] = v;
+            m8[k] = if v > m8[k] { v } else { m8[k] };
+        }
+    }
+    let mut m = m8
+        .iter()
+        .fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    for (ov, &x) in o[split..].iter_mut().zip(&s[split..]) {
+        let v = x * scale;
+        *ov = v;
+        m = if v > m { v } else { m };
+    }
+    for v in o.iter_mut() {
+        *v = exp_f32(*v - m);
+    }
+    let mut s8 = [0f32; LANES];
+    for c in o[..split].chunks_exact(LANES) {
+        for k in 0..LANES {
+            s8[k] += c[k];
+        }
+    }
+    let sum = s8.iter().sum::<f32>() + o[split..].iter().sum::<f32>();
+    let inv = 1.0 / sum;
+    for v in o.iter_mut() {
+        *v *= inv;
+    }
+}
+
+/// `softmax(x * scale)` over the last dimension.
+pub fn scaled_softmax_last_dim(x: &Tensor, scale: f64) -> candle_core::Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        x.contiguous()?.apply_op1_no_bwd(&ScaledSoftmax {
+            scale: scale as f32,
+        })
+    } else {
+        candle_nn::ops::softmax_last_dim(&(x * scale)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_is_within_two_ulp_of_libm() {
+        let mut worst = 0f32;
+        let mut x = -80.0f32;
+        while x < 80.0 {
+            let (a, b) = (exp_f32(x), x.exp());
+            worst = worst.max(((a - b) / b).abs());
+            x += 0.0137;
+        }
+        assert!(worst < 2.5e-7, "relative error {worst}");
+        assert_eq!(exp_f32(-200.0).min(1e-37), exp_f32(-200.0));
+        assert!(exp_f32(0.0) == 1.0);
+    }
+
+    #[test]
+    fn erf_approximation_is_within_its_published_bound() {
+        // Abramowitz–Stegun 7.1.26: |error| <= 1.5e-7 (plus f32 rounding).
+        let mut x = -5.0f64;
+        while x < 5.0 {
+            let exact = libm_erf(x);
+            let got = erf_f32(x as f32) as f64;
+            assert!(
+                (got - exact).abs() < 4e-7,
+                "erf({x}) = {got}, exact {exact}"
+            );
+            x += 0.01;
+        }
+    }
+
+    // erf by its Taylor series / continued fraction in f64, good to ~1e-12 on [-5, 5].
+    fn libm_erf(x: f64) -> f64 {
+        if x.abs() < 2.5 {
+            let mut term = x;
+            let mut sum = x;
+            let mut n = 0.0;
+            loop {
+                n += 1.0;
+                term *= -x * x / n;
+                let add = term / (2.0 * n + 1.0);
+                sum += add;
+                if add.abs() < 1e-17 {
+                    break;
+                }
+            }
+            sum * 2.0 / std::f64::consts::PI.sqrt()
+        } else {
+            // erfc continued fraction (Lentz), then erf = 1 - erfc.
+            let a = x.abs();
+            let mut f = 0.0;
+            for k in (1..60).rev() {
+                f = (k as f64 / 2.0) / (a + f);
+            }
+            let erfc = (-a * a).exp() / (std::f64::consts::PI.sqrt() * (a + f));
+            (1.0 - erfc).copysign(x)
+        }
+    }
+
+    #[test]
+    fn softmax_matches_candle() {
+        let dev = candle_core::Device::Cpu;
+        let x = Tensor::randn(0f32, 3.0, (7, 33), &dev).unwrap();
+        let got = scaled_softmax_last_dim(&x, 0.25).unwrap();
+        let want = candle_nn::ops::softmax_last_dim(&(&x * 0.25).unwrap()).unwrap();
+        let d = (got - want)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d < 1e-6, "{d}");
+        let sums = scaled_softmax_last_dim(&x, 1.0)
+            .unwrap()
+            .sum(1)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5));
+    }
+
+    #[test]
+    fn gelu_matches_candle_exact_gelu() {
+        let dev = candle_core::Device::Cpu;
+        let x = Tensor::randn(0f32, 4.0, 10_000, &dev).unwrap();
+        let d = (gelu(&x).unwrap() - x.gelu_erf().unwrap())
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d < 2e-6, "{d}");
+    }
+}
