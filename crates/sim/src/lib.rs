@@ -23,6 +23,7 @@
 
 pub mod bench;
 pub mod error;
+pub mod operator;
 pub mod physics;
 pub mod placement;
 pub mod presets;

@@ -190,10 +190,11 @@ fn huaian() -> Result<Scene, SimError> {
     s.span.length_m = 280.0;
     s.gallop.amplitude_m = 4.3;
     s.gallop.frequency_hz = 0.37;
-    // Field galloping is mildly elliptical; kept small so the across-span motion a single
-    // camera cannot see stays within the field sites' error budget.
+    // Field galloping is mildly elliptical. The orbit's axes are kept vertical/horizontal: a
+    // tilted orbit moves the conductor across the span in step with its vertical motion, which
+    // a single camera reads as extra vertical motion (see the `elliptical` preset).
     s.gallop.axis_ratio = 0.1;
-    s.gallop.tilt_deg = 5.0;
+    s.gallop.tilt_deg = 0.0;
     s.gallop.modes = vec![
         ModeSpec::default(),
         ModeSpec {
@@ -243,7 +244,7 @@ fn lianyungang() -> Result<Scene, SimError> {
     s.gallop.amplitude_m = 2.33;
     s.gallop.frequency_hz = 0.30;
     s.gallop.axis_ratio = 0.1;
-    s.gallop.tilt_deg = 5.0;
+    s.gallop.tilt_deg = 0.0;
     s.gallop.modes = vec![
         ModeSpec::default(),
         ModeSpec {
@@ -278,7 +279,7 @@ fn suqian() -> Scene {
     s.gallop.amplitude_m = 1.6;
     s.gallop.frequency_hz = 0.74;
     s.gallop.axis_ratio = 0.1;
-    s.gallop.tilt_deg = 5.0;
+    s.gallop.tilt_deg = 0.0;
     // 500 kV: four-bundles of LGJ-400 (27.6 mm) with 450 mm spacing, 13 m between phases.
     s.conductors = horizontal_phases(2, -6.5, 44.0, 13.0, 14.0, 50.0);
     for c in &mut s.conductors {

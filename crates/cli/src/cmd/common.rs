@@ -77,6 +77,16 @@ pub struct PipelineArgs {
     /// Distance between adjacent phases' planes for `--arrangement horizontal`, metres.
     #[arg(long)]
     pub phase_spacing_m: Option<f64>,
+    /// Each conductor's plane offset from the laser conductor's plane, metres across the span
+    /// (+ = farther from the camera), one per tap in click order, e.g. `-10.2,0,10.2` (from the
+    /// line's design drawings). Overrides --arrangement.
+    #[arg(
+        long,
+        value_name = "M,M,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
+    pub plane_offsets_m: Vec<f64>,
     /// Ignore `span_azimuth_deg` of capture.json and estimate the span from the vanishing point.
     #[arg(long)]
     pub ignore_span_azimuth: bool,
@@ -85,7 +95,7 @@ pub struct PipelineArgs {
     pub monte_carlo: usize,
     /// Seed of the Monte Carlo.
     #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    pub mc_seed: u64,
 }
 
 fn parse_mapping(s: &str) -> Result<Mapping, String> {
@@ -145,7 +155,50 @@ impl PipelineArgs {
         } else {
             span_azimuth_deg
         };
-        g.planes = match (self.arrangement, self.phase_spacing_m) {
+        g.planes = if !self.plane_offsets_m.is_empty() {
+            self.offsets_planes(conductors)?
+        } else {
+            self.arrangement_planes(conductors)?
+        };
+        cfg.measure.monte_carlo = self.monte_carlo;
+        cfg.measure.seed = self.mc_seed;
+        Ok(cfg)
+    }
+
+    fn offsets_planes(&self, conductors: usize) -> anyhow::Result<Vec<PlaneSpec>> {
+        let o = &self.plane_offsets_m;
+        if o.len() != conductors {
+            bail!(
+                "--plane-offsets-m has {} value(s) but {conductors} conductor(s) were tapped",
+                o.len()
+            );
+        }
+        if let Some(v) = o.iter().find(|v| !v.is_finite()) {
+            bail!("--plane-offsets-m holds {v}, not a finite number of metres");
+        }
+        let laser = o.get(self.laser_conductor).copied().unwrap_or(0.0);
+        if laser != 0.0 {
+            bail!(
+                "--plane-offsets-m gives the laser conductor (tap {}) an offset of {laser} m; it must be 0 (offsets are from its plane)",
+                self.laser_conductor
+            );
+        }
+        Ok(o.iter()
+            .enumerate()
+            .map(|(i, &off)| {
+                if i == self.laser_conductor {
+                    PlaneSpec::Laser
+                } else if off == 0.0 {
+                    PlaneSpec::SameAsLaser
+                } else {
+                    PlaneSpec::OffsetFromLaser { offset_m: off }
+                }
+            })
+            .collect())
+    }
+
+    fn arrangement_planes(&self, conductors: usize) -> anyhow::Result<Vec<PlaneSpec>> {
+        Ok(match (self.arrangement, self.phase_spacing_m) {
             (Arrangement::Vertical, None) => {
                 PlaneSpec::vertical_arrangement(conductors, self.laser_conductor)
             }
@@ -161,10 +214,7 @@ impl PipelineArgs {
             (Arrangement::Horizontal, None) => bail!(
                 "--arrangement horizontal needs --phase-spacing-m: a single camera cannot see how far apart side-by-side phases are"
             ),
-        };
-        cfg.measure.monte_carlo = self.monte_carlo;
-        cfg.measure.seed = self.seed;
-        Ok(cfg)
+        })
     }
 }
 

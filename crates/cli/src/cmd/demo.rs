@@ -1,10 +1,182 @@
-//! `gallop demo`.
+//! `gallop demo`: simulate a built-in scene into a capture folder, tap its conductors as an
+//! operator would, measure through the same path as `gallop measure`, and print the result
+//! beside the simulator's truth.
+
+use super::common::PipelineArgs;
+use super::measure::{measure_to_dir, print_summary};
+use anyhow::{bail, Context};
+use gallop_capture::truth::Truth;
+use gallop_report::report::Report;
+use gallop_sim::operator::operator_input;
+use gallop_sim::{write_capture, Scene, Simulation, WriteOptions};
+use std::path::PathBuf;
 
 /// Arguments of `gallop demo`.
-#[derive(clap::Args)]
-pub struct Args {}
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The built-in scene (see `gallop simulate --help` for the list).
+    #[arg(long, default_value = "lianyungang")]
+    pub preset: String,
+    /// Random seed of the scene.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Frames to simulate (the paper's clips are 500 frames, 20 s at 25 fps).
+    #[arg(long, default_value_t = 500)]
+    pub frames: usize,
+    /// Where to write the measurement (report.json, plots, overlays).
+    #[arg(long, default_value = "gallop-demo")]
+    pub out: PathBuf,
+    /// Keep the simulated capture in this folder (default: a temporary folder, removed after).
+    #[arg(long, value_name = "DIR")]
+    pub keep_capture: Option<PathBuf>,
+    /// How far from the conductor the simulated operator taps, px.
+    #[arg(long, default_value_t = 6.0)]
+    pub tap_offset_px: f64,
+    /// Segmenter, mapping and analysis options (the taps, laser conductor and phase planes
+    /// come from the scene).
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
 
 /// Runs `gallop demo`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`gallop demo` is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let scene = Scene::compose(
+        Some(&args.preset),
+        None,
+        Some(args.seed),
+        Some(args.frames),
+        &[],
+    )?;
+    let sim = Simulation::new(&scene)?;
+    let Some(op) = operator_input(&sim, 0.4, args.tap_offset_px) else {
+        bail!(
+            "preset `{}`: the laser conductor is not a phase visible on frame 0",
+            args.preset
+        );
+    };
+    let temp;
+    let capture_dir = match &args.keep_capture {
+        Some(dir) => {
+            super::common::prepare_out_dir(dir, false)?;
+            dir.clone()
+        }
+        None => {
+            temp = tempfile::Builder::new()
+                .prefix("gallop-demo-")
+                .tempdir()
+                .context("cannot create a temporary folder for the simulated capture")?;
+            temp.path().to_path_buf()
+        }
+    };
+    println!(
+        "simulating `{}` (seed {}, {} frames) into {}",
+        args.preset,
+        args.seed,
+        sim.frame_count(),
+        capture_dir.display()
+    );
+    let bar = super::common::frame_bar(Some(sim.frame_count()), "simulate");
+    write_capture(
+        &sim,
+        &capture_dir,
+        &WriteOptions {
+            overwrite: true,
+            ..WriteOptions::default()
+        },
+        &mut |done, _| bar.set_position(done as u64),
+    )?;
+    bar.finish_and_clear();
+    let truth = Truth::read(&capture_dir.join(gallop_capture::names::TRUTH))?;
+    let clicks: Vec<String> = op
+        .clicks_px
+        .iter()
+        .map(|c| format!("--click {:.0},{:.0}", c[0], c[1]))
+        .collect();
+    println!(
+        "tapping {} conductor(s) on frame 0: {} (laser on tap {})",
+        op.clicks_px.len(),
+        clicks.join(" "),
+        op.laser_tap
+    );
+    let mut pipeline = args.pipeline.clone();
+    pipeline.laser_conductor = op.laser_tap;
+    pipeline.plane_offsets_m = op.plane_offsets_m.clone();
+    let margs = super::measure::Args {
+        capture: capture_dir.clone(),
+        clicks: op.clicks_px.clone(),
+        negatives: Vec::new(),
+        out: args.out.clone(),
+        force: true,
+        calibration: None,
+        overlay_every: 5,
+        alarm_amplitude_m: None,
+        alarm_spacing_m: None,
+        pipeline,
+    };
+    let report = measure_to_dir(&margs)?;
+    print_summary(&report);
+    println!();
+    print_comparison(&report, &truth, &op.conductors);
+    println!("\nreport, plots and overlays in {}", args.out.display());
+    Ok(())
+}
+
+/// The measured figures beside the truth.
+fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
+    let cell = |v: Option<f64>, d: usize| v.map_or("n/m".to_string(), |v| format!("{v:.d$}"));
+    let inside = |v: f64, ci: Option<[f64; 2]>| match ci {
+        Some([lo, hi]) if lo <= v && v <= hi => "yes",
+        Some(_) => "no",
+        None => "-",
+    };
+    println!("| quantity | measured | 95 % interval | truth | error | truth in interval |");
+    println!("|---|---|---|---|---|---|");
+    for (c, &id) in report.conductors.iter().zip(ids) {
+        let t = &truth.conductors[id];
+        let ci = |v: Option<[f64; 2]>, d: usize| {
+            v.map_or("-".into(), |[a, b]| format!("{a:.d$} .. {b:.d$}"))
+        };
+        let err =
+            |m: Option<f64>, t: f64, d: usize| m.map_or("-".into(), |m| format!("{:+.d$}", m - t));
+        println!(
+            "| amplitude {} (m) | {} | {} | {:.3} | {} | {} |",
+            t.label,
+            cell(c.amplitude_m, 3),
+            ci(c.amplitude_ci95_m, 3),
+            t.amplitude_m,
+            err(c.amplitude_m, t.amplitude_m, 3),
+            inside(t.amplitude_m, c.amplitude_ci95_m)
+        );
+        println!(
+            "| frequency {} (Hz) | {} | {} | {:.4} | {} | {} |",
+            t.label,
+            cell(c.frequency_hz, 4),
+            ci(c.frequency_ci95_hz, 4),
+            t.frequency_hz,
+            err(c.frequency_hz, t.frequency_hz, 4),
+            inside(t.frequency_hz, c.frequency_ci95_hz)
+        );
+    }
+    for p in &report.pairs {
+        let (a, b) = (ids[p.conductors[0]], ids[p.conductors[1]]);
+        let Some(s) = truth
+            .spacings
+            .iter()
+            .find(|s| (s.a, s.b) == (a, b) || (s.a, s.b) == (b, a))
+        else {
+            continue;
+        };
+        let la = &truth.conductors[a].label;
+        let lb = &truth.conductors[b].label;
+        println!(
+            "| min spacing {la}-{lb} (m) | {} | {} | {:.3} | {} | {} |",
+            cell(p.min_spacing_m, 3),
+            p.min_spacing_ci95_m
+                .map_or("-".into(), |[x, y]| format!("{x:.3} .. {y:.3}")),
+            s.min_spacing_m,
+            p.min_spacing_m
+                .map_or("-".into(), |m| format!("{:+.3}", m - s.min_spacing_m)),
+            inside(s.min_spacing_m, p.min_spacing_ci95_m)
+        );
+    }
 }
