@@ -27,8 +27,8 @@ pub fn exp_f32(x: f32) -> f32 {
     const C1: f32 = 0.693_359_4;
     const C2: f32 = -2.121_944_4e-4;
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding and subtracting it rounds to nearest
-    // max/min rather than clamp: the same result here, and it vectorises (clamp's NaN
-    // handling does not).
+                                     // max/min rather than clamp: the same result here, and it vectorises (clamp's NaN
+                                     // handling does not).
     #[allow(clippy::manual_clamp)]
     let x = x.max(-87.3).min(88.0);
     let n = (x * LOG2E + MAGIC) - MAGIC;
