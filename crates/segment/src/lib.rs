@@ -12,6 +12,7 @@
 //! Occlusion and crossing correction runs after any backend, on all conductors' masks of a
 //! frame together (module `occlusion`, the paper's `HoughCorrection`).
 
+pub mod bench;
 pub mod hough;
 pub mod line;
 pub mod log;
@@ -24,7 +25,9 @@ pub use hough::{HoughConfig, HoughFactory, HoughSegmenter};
 pub use line::{LineConfig, LineFactory, LineTracker};
 pub use log::TrackLog;
 pub use occlusion::{Corrected, OcclusionConfig, OcclusionReport, OcclusionStage};
-pub use session::{prompts_for, ConductorFrame, FrameResult, SessionConfig, TrackSession};
+pub use session::{
+    prompts_for, ConductorFrame, FrameResult, SessionConfig, StageTiming, TrackSession,
+};
 
 use gallop_capture::Frame;
 use image::GrayImage;

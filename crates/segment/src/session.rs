@@ -63,6 +63,20 @@ pub struct FrameResult {
     pub t_s: f64,
     /// Per conductor, in click order.
     pub conductors: Vec<ConductorFrame>,
+    /// Wall time of each stage on this frame.
+    pub timing: StageTiming,
+}
+
+/// Wall time spent per stage on one frame, milliseconds (the luma plane is computed by the
+/// first stage that reads it, usually the segmenter).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTiming {
+    /// The trackers (all conductors).
+    pub segment_ms: f64,
+    /// The occlusion / crossing stage.
+    pub occlusion_ms: f64,
+    /// The contour fits (all conductors).
+    pub contour_ms: f64,
 }
 
 /// Trackers, occlusion stage and contour settings for the conductors of one capture.
@@ -123,15 +137,17 @@ impl TrackSession {
             logs: vec![TrackLog::new(); prompts.len()],
             cfg,
         };
+        let t0 = std::time::Instant::now();
         let outputs = s.run(|t, i| t.init(frame, &prompts[i]))?;
-        let r = s.finish(frame, outputs);
+        let r = s.finish(frame, outputs, t0);
         Ok((s, r))
     }
 
     /// Tracks every conductor on the next analysed frame.
     pub fn step(&mut self, frame: &Frame) -> Result<FrameResult, SegmentError> {
+        let t0 = std::time::Instant::now();
         let outputs = self.run(|t, _| t.track(frame))?;
-        Ok(self.finish(frame, outputs))
+        Ok(self.finish(frame, outputs, t0))
     }
 
     /// Corrects conductor `i` on `frame` with new prompts (all other conductors are tracked as
@@ -142,6 +158,7 @@ impl TrackSession {
         frame: &Frame,
         prompts: &[PointPrompt],
     ) -> Result<FrameResult, SegmentError> {
+        let t0 = std::time::Instant::now();
         let outputs = self.run(|t, k| {
             if k == i {
                 t.correct(frame, prompts)
@@ -149,7 +166,7 @@ impl TrackSession {
                 t.track(frame)
             }
         })?;
-        Ok(self.finish(frame, outputs))
+        Ok(self.finish(frame, outputs, t0))
     }
 
     /// Each conductor's presence history.
@@ -186,7 +203,13 @@ impl TrackSession {
         }
     }
 
-    fn finish(&mut self, frame: &Frame, mut outputs: Vec<SegmentOutput>) -> FrameResult {
+    fn finish(
+        &mut self,
+        frame: &Frame,
+        mut outputs: Vec<SegmentOutput>,
+        t0: std::time::Instant,
+    ) -> FrameResult {
+        let t1 = std::time::Instant::now();
         let corrected = match &mut self.stage {
             Some(stage) => stage.apply(frame, &mut outputs),
             None => outputs
@@ -198,6 +221,7 @@ impl TrackSession {
                 })
                 .collect(),
         };
+        let t2 = std::time::Instant::now();
         let luma = frame.luma();
         let contour = &self.cfg.contour;
         let fit_one = |(o, c): (SegmentOutput, crate::occlusion::Corrected)| {
@@ -225,10 +249,17 @@ impl TrackSession {
         for (log, c) in self.logs.iter_mut().zip(&conductors) {
             log.push(frame.index, c.output.present);
         }
+        let t3 = std::time::Instant::now();
+        let ms = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64() * 1e3;
         FrameResult {
             frame_index: frame.index,
             t_s: frame.t_s,
             conductors,
+            timing: StageTiming {
+                segment_ms: ms(t0, t1),
+                occlusion_ms: ms(t1, t2),
+                contour_ms: ms(t2, t3),
+            },
         }
     }
 }

@@ -1,0 +1,272 @@
+//! Throughput and memory of stages 2 and 3 (`gallop bench track`).
+//!
+//! [`measure_throughput`] feeds analysed frames, one at a time as a decoder would, to two
+//! [`TrackSession`]s started on the same taps: one running the conductors on the rayon pool,
+//! one on a single thread. Each frame is timed from the decoded pixels (so the luma
+//! conversion counts) to the fitted centrelines. Peak memory is read after a checkpoint
+//! frame and at the end: streaming keeps it flat, whatever the clip length.
+//!
+//! On a machine other processes are using, wall time measures them too; the single-thread
+//! session's CPU time gives a rate that contention does not depress (the work is CPU-bound),
+//! and it is a lower bound of what the two cores do in parallel. The verdict uses the better
+//! of the parallel wall rate and that CPU-time rate, and says which.
+
+use crate::{PointPrompt, SegmentError, SegmenterFactory, SessionConfig, TrackSession};
+use gallop_capture::Frame;
+
+/// Settings of a throughput run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThroughputConfig {
+    /// Analysed frames to time.
+    pub frames: usize,
+    /// Frames before them not timed (the trackers' first frames search wider).
+    pub warmup: usize,
+    /// After this many timed frames the peak memory is noted, to compare with the end.
+    pub checkpoint: usize,
+}
+
+/// The clock of one session over the run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SessionClock {
+    /// Wall time over the timed frames, seconds.
+    pub wall_s: f64,
+    /// Process CPU time over the timed frames, seconds (`None` where `/proc` is missing).
+    pub cpu_s: Option<f64>,
+    /// Wall time per frame, ms.
+    pub per_frame_ms: Vec<f64>,
+    /// Luma conversion, ms in total.
+    pub luma_ms: f64,
+    /// Trackers, ms in total.
+    pub segment_ms: f64,
+    /// Occlusion / crossing stage, ms in total.
+    pub occlusion_ms: f64,
+    /// Contour fits, ms in total.
+    pub contour_ms: f64,
+}
+
+impl SessionClock {
+    /// Analysed frames per second per conductor, by wall time.
+    pub fn fps_per_conductor(&self, conductors: usize) -> f64 {
+        (self.per_frame_ms.len() * conductors) as f64 / self.wall_s.max(1e-9)
+    }
+
+    /// Analysed frames per second per conductor, by CPU time (what one free core does).
+    pub fn cpu_fps_per_conductor(&self, conductors: usize) -> Option<f64> {
+        self.cpu_s
+            .map(|c| (self.per_frame_ms.len() * conductors) as f64 / c.max(1e-9))
+    }
+
+    /// The `q`-quantile of the per-frame wall time, ms.
+    pub fn percentile_ms(&self, q: f64) -> f64 {
+        let mut v = self.per_frame_ms.clone();
+        v.sort_by(f64::total_cmp);
+        v.get(((v.len().max(1) as f64 - 1.0) * q.clamp(0.0, 1.0)).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+    }
+
+    fn add(&mut self, wall_s: f64, cpu_s: Option<f64>, luma_ms: f64, r: &crate::FrameResult) {
+        self.cpu_s = match (self.cpu_s, cpu_s) {
+            (Some(a), Some(b)) => Some(a + b),
+            (None, Some(b)) if self.per_frame_ms.is_empty() => Some(b),
+            _ => None,
+        };
+        self.wall_s += wall_s;
+        self.per_frame_ms.push(wall_s * 1e3);
+        self.luma_ms += luma_ms;
+        self.segment_ms += r.timing.segment_ms;
+        self.occlusion_ms += r.timing.occlusion_ms;
+        self.contour_ms += r.timing.contour_ms;
+    }
+}
+
+/// What a throughput run measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThroughputReport {
+    /// Conductors tracked.
+    pub conductors: usize,
+    /// Timed frames.
+    pub frames: usize,
+    /// Threads of the rayon pool.
+    pub threads: usize,
+    /// The parallel session.
+    pub parallel: SessionClock,
+    /// The one-thread session.
+    pub serial: SessionClock,
+    /// Timed frames on which every conductor had a centreline (parallel session).
+    pub frames_all_centrelines: usize,
+    /// Peak and current RSS at the checkpoint, MB.
+    pub rss_checkpoint_mb: Option<(f64, f64)>,
+    /// Peak and current RSS at the end, MB.
+    pub rss_end_mb: Option<(f64, f64)>,
+}
+
+/// How a run is judged.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    /// The throughput the verdict used, analysed frames/s per conductor.
+    pub fps_per_conductor: f64,
+    /// Which measurement that was.
+    pub basis: &'static str,
+    /// Throughput at or above the target.
+    pub fps_pass: bool,
+    /// Peak memory at the end within the allowed growth over the checkpoint (`None`: not
+    /// measurable here).
+    pub memory_pass: Option<bool>,
+    /// The allowed end peak, MB.
+    pub memory_limit_mb: Option<f64>,
+}
+
+impl ThroughputReport {
+    /// Judges the run against `target_fps` per conductor and a peak-memory growth of at most
+    /// `max(growth_abs_mb, growth_rel x checkpoint peak)`.
+    pub fn verdict(&self, target_fps: f64, growth_abs_mb: f64, growth_rel: f64) -> Verdict {
+        let wall = self.parallel.fps_per_conductor(self.conductors);
+        let cpu = self.serial.cpu_fps_per_conductor(self.conductors);
+        let (fps, basis) = match cpu {
+            Some(c) if c > wall => (c, "one-thread CPU time (the machine was busy)"),
+            _ => (wall, "parallel wall time"),
+        };
+        let (memory_pass, memory_limit_mb) = match (self.rss_checkpoint_mb, self.rss_end_mb) {
+            (Some((peak_a, _)), Some((peak_b, _))) => {
+                let limit = peak_a + growth_abs_mb.max(growth_rel * peak_a);
+                (Some(peak_b <= limit), Some(limit))
+            }
+            _ => (None, None),
+        };
+        Verdict {
+            fps_per_conductor: fps,
+            basis,
+            fps_pass: fps >= target_fps,
+            memory_pass,
+            memory_limit_mb,
+        }
+    }
+}
+
+/// Peak (`VmHWM`) and current (`VmRSS`) resident set size of this process, MB (Linux).
+pub fn rss_mb() -> Option<(f64, f64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |name: &str| -> Option<f64> {
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb / 1024.0)
+    };
+    Some((field("VmHWM:")?, field("VmRSS:")?))
+}
+
+/// This process's CPU time (user + system, all threads), seconds (Linux `/proc`). Read from
+/// `/proc/self/stat` by hand: a dozen lines, no crate needed.
+pub fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // /proc reports in USER_HZ, which is 100 on every Linux ABI.
+    Some(ticks / 100.0)
+}
+
+/// Starts both sessions on `frame0` with `prompts` and times them over the analysed frames
+/// `next_frame(1)`, `next_frame(2)`, ... (`None` ends the run early).
+pub fn measure_throughput(
+    factory: &dyn SegmenterFactory,
+    frame0: &Frame,
+    prompts: &[Vec<PointPrompt>],
+    cfg: &ThroughputConfig,
+    mut next_frame: impl FnMut(usize) -> Option<Frame>,
+) -> Result<ThroughputReport, SegmentError> {
+    let serial_cfg = SessionConfig {
+        parallel: false,
+        ..SessionConfig::default()
+    };
+    let (mut par, _) = TrackSession::start(factory, frame0, prompts, SessionConfig::default())?;
+    let (mut ser, _) = TrackSession::start(factory, frame0, prompts, serial_cfg)?;
+    let mut report = ThroughputReport {
+        conductors: prompts.len(),
+        frames: 0,
+        threads: rayon::current_num_threads(),
+        parallel: SessionClock::default(),
+        serial: SessionClock::default(),
+        frames_all_centrelines: 0,
+        rss_checkpoint_mb: None,
+        rss_end_mb: None,
+    };
+    for k in 1..=cfg.warmup + cfg.frames {
+        let Some(decoded) = next_frame(k) else {
+            break;
+        };
+        let timed = k > cfg.warmup;
+        for (which, session) in [&mut par, &mut ser].into_iter().enumerate() {
+            // A fresh frame per session (its luma not yet computed), made before the clock
+            // starts: as a decoder hands it over.
+            let frame = Frame::new(decoded.index, decoded.t_s, decoded.pixels().clone());
+            let cpu0 = process_cpu_s();
+            let t0 = std::time::Instant::now();
+            let _ = frame.luma();
+            let luma_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let r = session.step(&frame)?;
+            let wall = t0.elapsed().as_secs_f64();
+            let cpu = cpu0.zip(process_cpu_s()).map(|(a, b)| b - a);
+            if !timed {
+                continue;
+            }
+            if which == 0 {
+                report.parallel.add(wall, cpu, luma_ms, &r);
+                report.frames += 1;
+                if r.conductors.iter().all(|c| c.centreline.is_some()) {
+                    report.frames_all_centrelines += 1;
+                }
+            } else {
+                report.serial.add(wall, cpu, luma_ms, &r);
+            }
+        }
+        if timed && k - cfg.warmup == cfg.checkpoint {
+            report.rss_checkpoint_mb = rss_mb();
+        }
+    }
+    report.rss_end_mb = rss_mb();
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{prompts_for, LineFactory};
+    use gallop_prompt::synth::{draw_scene, frame_from_luma, Line};
+    use gallop_prompt::{adsorb_all, AdsorbConfig};
+
+    #[test]
+    fn a_short_run_reports_every_stage_and_judges() {
+        let line = Line::straight(0.02, 60.0, 1.5);
+        let f0 = frame_from_luma(0, 0.0, &draw_scene(320, 120, &[line], 0.01, 0.7, 0));
+        let taps = adsorb_all(f0.luma(), &[[160.0, 64.0]], &[], &AdsorbConfig::default()).unwrap();
+        let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
+        let cfg = ThroughputConfig {
+            frames: 6,
+            warmup: 1,
+            checkpoint: 3,
+        };
+        let r = measure_throughput(&LineFactory::default(), &f0, &prompts, &cfg, |k| {
+            (k < 100).then(|| {
+                frame_from_luma(
+                    2 * k,
+                    k as f64 / 12.5,
+                    &draw_scene(320, 120, &[line], 0.01, 0.7, k as u64),
+                )
+            })
+        })
+        .unwrap();
+        assert_eq!((r.frames, r.conductors), (6, 1));
+        assert_eq!(r.frames_all_centrelines, 6);
+        assert_eq!(r.parallel.per_frame_ms.len(), 6);
+        assert_eq!(r.serial.per_frame_ms.len(), 6);
+        assert!(r.parallel.wall_s > 0.0 && r.parallel.segment_ms > 0.0);
+        // A target nobody reaches fails, zero passes: the verdict follows the numbers.
+        assert!(!r.verdict(1e12, 8.0, 0.05).fps_pass);
+        assert!(r.verdict(0.0, 8.0, 0.05).fps_pass);
+        if r.rss_end_mb.is_some() {
+            assert!(r.verdict(0.0, 1e6, 0.0).memory_pass.unwrap());
+        }
+    }
+}
