@@ -98,9 +98,16 @@ impl Chart {
         let x = self
             .x_range
             .unwrap_or_else(|| fix(span(&mut finite().map(|p| p.0)), 0.0));
-        let y = self
-            .y_range
-            .unwrap_or_else(|| fix(span(&mut finite().map(|p| p.1)), 0.08));
+        let y = self.y_range.unwrap_or_else(|| {
+            let (lo, hi) = fix(span(&mut finite().map(|p| p.1)), 0.08);
+            // Headroom above the data for the legend, so it never hides a curve.
+            let rows = self.series.len() as f64;
+            if rows > 1.0 {
+                (lo, hi + (hi - lo) * (0.06 * rows).min(0.6))
+            } else {
+                (lo, hi)
+            }
+        });
         (x, y)
     }
 
@@ -174,6 +181,7 @@ impl Chart {
         if self.series.len() > 1 {
             chart
                 .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
                 .label_font(("sans-serif", 15))

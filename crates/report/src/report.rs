@@ -312,14 +312,17 @@ impl Report {
                 });
             }
             if let Some(a) = r.amplitude.value() {
-                // Half the window's peak-to-trough above and below zero: the envelope.
+                // Each window's peak-to-trough drawn as +-A/2 about zero: the envelope that the
+                // amplitude is read from.
+                let mut pts: Vec<(f64, f64)> = a
+                    .envelope
+                    .iter()
+                    .map(|e| (e.t_s, e.amplitude_m / 2.0))
+                    .collect();
+                pts.extend(a.envelope.iter().map(|e| (e.t_s, -e.amplitude_m / 2.0)));
                 c.series.push(Series {
-                    name: format!("conductor {} envelope (A/2)", r.conductor),
-                    points: a
-                        .envelope
-                        .iter()
-                        .map(|e| (e.t_s, e.amplitude_m / 2.0))
-                        .collect(),
+                    name: format!("conductor {} window peak-to-trough (+-A/2)", r.conductor),
+                    points: pts,
                     color,
                     markers: true,
                 });
