@@ -40,6 +40,16 @@ pub fn rss_mib() -> Option<(f64, f64)> {
     Some((field("VmRSS:")?, field("VmHWM:")?))
 }
 
+/// CPU time (user + system, all threads) this process has used, in ms (`/proc/self/stat`, 10 ms
+/// ticks; `None` without procfs). Less sensitive than wall time to other load on the machine.
+pub fn cpu_time_ms() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = s.get(s.rfind(')')? + 2..)?;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks * 10.0)
+}
+
 /// A model with the given config and random weights.
 pub fn random_model(cfg: &Sam2Config, seed: u64, dev: &Device) -> Result<Arc<Sam2Base>> {
     Ok(Arc::new(Sam2Base::new(cfg, random_var_builder(seed, dev))?))
@@ -81,6 +91,8 @@ pub struct Timing {
     pub per_frame_ms: Vec<f64>,
     /// Image-encoder part, ms.
     pub encoder_ms: Vec<f64>,
+    /// Process CPU time per frame (all threads), ms.
+    pub cpu_ms: Vec<f64>,
     /// Peak resident memory at the end, MiB.
     pub peak_rss_mib: Option<f64>,
 }
@@ -111,6 +123,10 @@ impl Timing {
     /// Median image-encoder time, ms.
     pub fn median_encoder_ms(&self) -> f64 {
         median(&self.encoder_ms)
+    }
+    /// Median CPU time per frame, ms (NaN without procfs).
+    pub fn median_cpu_ms(&self) -> f64 {
+        median(&self.cpu_ms)
     }
 }
 
@@ -172,9 +188,11 @@ pub fn time_clip(
     let start = prompts.iter().map(|p| p.frame).min().unwrap_or(0);
     let mut per_frame_ms = Vec::new();
     let mut encoder_ms = Vec::new();
+    let mut cpu_ms = Vec::new();
     let mut timed = 0;
     for t in start..t_len {
         let all_cond = cond.iter().all(|c| c.contains(&t));
+        let c0 = cpu_time_ms();
         let t0 = Instant::now();
         let feats = model.forward_image(&frames.get(t)?.unsqueeze(0)?)?;
         let t1 = Instant::now();
@@ -184,6 +202,7 @@ pub fn time_clip(
             let _ = r.pred_masks.sum_all()?.to_scalar::<f32>()?;
         }
         let t2 = Instant::now();
+        let c2 = cpu_time_ms();
         if all_cond {
             continue;
         }
@@ -191,6 +210,9 @@ pub fn time_clip(
         if timed > warmup {
             per_frame_ms.push((t2 - t0).as_secs_f64() * 1e3);
             encoder_ms.push((t1 - t0).as_secs_f64() * 1e3);
+            if let (Some(a), Some(b)) = (c0, c2) {
+                cpu_ms.push(b - a);
+            }
         }
     }
     Ok(Timing {
@@ -198,6 +220,7 @@ pub fn time_clip(
         frames: per_frame_ms.len(),
         per_frame_ms,
         encoder_ms,
+        cpu_ms,
         peak_rss_mib: rss_mib().map(|(_, p)| p),
     })
 }

@@ -61,6 +61,11 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
+fn python_cpu_median(path: &PathBuf) -> Option<f64> {
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    v.get("per_frame_cpu_ms_median")?.as_f64()
+}
+
 fn python_median(path: &PathBuf) -> anyhow::Result<(f64, Option<String>)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -154,15 +159,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.warmup
     );
     println!(
-        "{:>8} {:>14} {:>12} {:>18} {:>14}",
-        "frames", "median ms", "mean ms", "image encoder ms", "peak RSS MiB"
+        "{:>8} {:>14} {:>12} {:>18} {:>14} {:>14}",
+        "frames", "median ms", "mean ms", "image encoder ms", "CPU ms/frame", "peak RSS MiB"
     );
     println!(
-        "{:>8} {:>14.1} {:>12.1} {:>18.1} {:>14}",
+        "{:>8} {:>14.1} {:>12.1} {:>18.1} {:>14.0} {:>14}",
         timing.frames,
         timing.median_ms(),
         timing.mean_ms(),
         timing.median_encoder_ms(),
+        timing.median_cpu_ms(),
         timing
             .peak_rss_mib
             .map_or("n/a".into(), |m| format!("{m:.0}"))
@@ -176,6 +182,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             torch.map_or(String::new(), |t| format!(" {t}")),
             if ok { "PASS" } else { "FAIL" }
         );
+        if let Some(py_cpu) = python_cpu_median(p) {
+            println!(
+                "CPU time per frame (all threads): PyTorch {py_cpu:.0} ms, Rust {:.0} ms, ratio {:.2} (informative: less sensitive to other load)",
+                timing.median_cpu_ms(),
+                timing.median_cpu_ms() / py_cpu
+            );
+        }
         if !ok {
             failed.push(format!("time ratio {ratio:.2} > 0.80"));
         }
@@ -189,6 +202,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "per_frame_ms_median": timing.median_ms(),
             "per_frame_ms_mean": timing.mean_ms(),
             "encoder_ms_median": timing.median_encoder_ms(),
+            "per_frame_cpu_ms": timing.cpu_ms,
+            "per_frame_cpu_ms_median": timing.median_cpu_ms(),
             "peak_rss_mib": timing.peak_rss_mib,
         });
         std::fs::write(j, serde_json::to_string_pretty(&v)?)
