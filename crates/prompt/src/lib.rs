@@ -23,8 +23,10 @@
 //! nearest line-like structure, if any, and how far it is.
 //!
 //! The crate also holds the thin-line primitives the tracker builds on ([`ridge`], [`trace`])
-//! and small synthetic scenes for tests ([`synth`]).
+//! and small synthetic scenes for tests ([`synth`]). A tap on one sub-conductor of a bundle
+//! (500 kV lines) is moved to the bundle's centre ([`bundle`]).
 
+pub mod bundle;
 pub mod ridge;
 pub mod synth;
 pub mod trace;
@@ -76,7 +78,7 @@ impl Default for AdsorbConfig {
 }
 
 /// A tap moved onto a conductor's centre.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Adsorbed {
     /// Index of the tap in the session (click order).
     pub tap: usize,
@@ -84,8 +86,15 @@ pub struct Adsorbed {
     pub tap_px: [f64; 2],
     /// The nearest foreground pixel (P_init).
     pub init_px: [f64; 2],
-    /// The sub-pixel centre of the conductor's cross-section (P_center): the prompt.
+    /// The sub-pixel centre of the conductor's cross-section (P_center): the prompt. For a
+    /// bundle, the centre of the bundle.
     pub centre_px: [f64; 2],
+    /// A point on the line itself: `centre_px`, or for a bundle the centre of the
+    /// sub-conductor the tap landed on (where a line follower can start).
+    pub line_px: [f64; 2],
+    /// Rows of the sub-conductors relative to `centre_px` along the column (`[0.0]` for a
+    /// single conductor).
+    pub sub_offsets: Vec<f64>,
     /// Unit tangent of the conductor at the centre, `[du, dv]` with `du >= 0`.
     pub tangent: [f64; 2],
     /// Dark or bright conductor.
@@ -318,7 +327,7 @@ fn find(
                 };
                 let a = refine(luma, &m, tap, tap_px, p, cfg);
                 if a.width_px <= cfg.max_width_px {
-                    return Some(a);
+                    return Some(with_bundle(luma, a));
                 }
                 // A wide band: set aside all of its width.
                 let band = m.width[pol][p.k] as f64;
@@ -339,6 +348,19 @@ struct Excluded {
     centre: [f64; 2],
     tangent: [f64; 2],
     half_width_px: f64,
+}
+
+/// Moves an adsorbed sub-conductor to the centre of its bundle, if it is one.
+fn with_bundle(luma: &LumaImage, mut a: Adsorbed) -> Adsorbed {
+    let offsets = bundle::detect_bundle(luma, a.centre_px, a.slope(), a.polarity);
+    if offsets.len() > 1 {
+        let mean = offsets.iter().sum::<f64>() / offsets.len() as f64;
+        a.line_px = a.centre_px;
+        a.centre_px = [a.centre_px[0], a.centre_px[1] + mean];
+        a.sub_offsets = offsets.iter().map(|o| o - mean).collect();
+        a.moved_px = (a.centre_px[0] - a.tap_px[0]).hypot(a.centre_px[1] - a.tap_px[1]);
+    }
+    a
 }
 
 /// How many too-wide picks one tap may set aside before giving up.
@@ -647,6 +669,8 @@ fn refine(
         tap_px,
         init_px: init,
         centre_px: centre,
+        line_px: centre,
+        sub_offsets: vec![0.0],
         tangent,
         polarity,
         width_px,
@@ -871,6 +895,18 @@ mod tests {
             "{a:?} vs {}",
             cond.v_at(a.centre_px[0])
         );
+    }
+
+    #[test]
+    fn a_tap_on_a_bundle_lands_on_its_centre() {
+        // Four sub-conductors 5 px apart: the prompt is the bundle's centre.
+        let ls = [0.0, 5.0, 10.0, 15.0].map(|o| Line::straight(0.04, 80.0 + o, 0.9));
+        let img = draw_scene(320, 200, &ls, 0.01, 0.7, 13);
+        let a = adsorb(&img, 0, [160.0, ls[3].v_at(160.0) + 9.0], &[], &cfg()).unwrap();
+        let centre = ls[0].v_at(a.centre_px[0]) + 7.5;
+        assert!((a.centre_px[1] - centre).abs() < 0.5, "{a:?}");
+        assert_eq!(a.sub_offsets.len(), 4);
+        assert!((a.line_px[1] - ls[3].v_at(a.line_px[0])).abs() < 0.5);
     }
 
     #[test]

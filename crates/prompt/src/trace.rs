@@ -344,10 +344,11 @@ impl Follower<'_> {
     /// As [`Self::follow`] to the image's edge, but where another line crosses at a shallow
     /// angle the two are one blur for tens of columns and the follower may come out on the
     /// wrong one. Following back from where it ended tells: if that leads to another row at
-    /// the seed's column, it switched. The separation between the two traces on the seed's
-    /// side, fitted by a straight line, gives the crossing column and the angle; the trace is
-    /// kept up to where the lines merge, and resumed beyond the merge on the other side, at
-    /// the row the separation line predicts for this conductor.
+    /// the seed's column, one of the two ways switched. The separation between them on the
+    /// seed's side, fitted by a straight line, gives the crossing column and the angle; the
+    /// way that switched is the one that bends there (a conductor keeps its direction). If
+    /// it was the way out, the trace is kept up to where the lines merge and resumed beyond
+    /// the merge on the other side, at the row the separation line predicts for it.
     pub fn follow_untangled(&self, seed: [f64; 2], slope: f64, dir: i64) -> Vec<[f64; 2]> {
         let fwd = self.follow(seed, slope, dir, None);
         if fwd.len() < 60 {
@@ -400,6 +401,25 @@ impl Follower<'_> {
         }
         // Lines closer than 3 px are one blur: the merged zone's half width.
         let half_zone = (3.0 / beta.abs()).clamp(8.0, 250.0);
+        // Which way switched? A conductor keeps its direction through the crossing; the
+        // trace that changed lines bends there by the angle between them.
+        let kink = |m: &std::collections::BTreeMap<i64, f64>| -> Option<f64> {
+            let window = |from: f64, to: f64| -> Option<f64> {
+                let (lo, hi) = (from.min(to).round() as i64, from.max(to).round() as i64);
+                let pts: Vec<[f64; 2]> = m.range(lo..=hi).map(|(&u, &v)| [u as f64, v]).collect();
+                (pts.len() >= 20).then(|| ls_slope(pts.iter()))
+            };
+            let d = dir as f64;
+            let before = window(u_cross - d * (half_zone + 80.0), u_cross - d * half_zone)?;
+            let after = window(u_cross + d * half_zone, u_cross + d * (half_zone + 80.0))?;
+            Some((after - before).abs())
+        };
+        match (kink(&fm), kink(&bm)) {
+            (Some(kf), Some(kb)) if kf <= kb => return fwd,
+            (Some(_), Some(_)) => {}
+            // Cannot tell: keep what was followed.
+            _ => return fwd,
+        }
         let keep_until = u_cross - dir as f64 * half_zone;
         let mut out: Vec<[f64; 2]> = fwd
             .iter()
@@ -509,6 +529,43 @@ mod tests {
                 "{p:?} off the conductor"
             );
         }
+    }
+
+    #[test]
+    fn comes_out_of_a_shallow_crossing_on_its_own_line() {
+        // Two lines crossing at u = 300 with slopes differing by 0.06: for +-50 columns they
+        // are within 3 px, one blur, and within +-80 their bar responses overlap. The
+        // follower must not come out on the other one.
+        let a = Line::straight(0.03, 40.0, 1.2);
+        let b = Line::straight(-0.03, 40.0 + 0.06 * 300.0, 1.2);
+        let img = draw_scene(640, 120, &[a, b], 0.01, 0.7, 5);
+        let cfg = TraceConfig::default();
+        let seed = [100.0, a.v_at(100.0)];
+        let look = look_at(&img, seed, 0.03, Polarity::Dark, &cfg).unwrap();
+        let f = Follower {
+            luma: &img,
+            look: &look,
+            exclude: &[],
+            cfg: &cfg,
+        };
+        let pts = f.follow_both(seed, 0.03);
+        assert!(
+            pts.last().unwrap()[0] > 600.0,
+            "reached {}",
+            pts.last().unwrap()[0]
+        );
+        for p in &pts {
+            let tol = if (p[0] - 300.0).abs() < 80.0 {
+                2.5
+            } else {
+                1.0
+            };
+            assert!((p[1] - a.v_at(p[0])).abs() < tol, "{p:?} is off line a");
+        }
+        // Beyond the crossing it is on a, not on b.
+        let far: Vec<&[f64; 2]> = pts.iter().filter(|p| p[0] > 450.0).collect();
+        assert!(far.len() > 100);
+        assert!(far.iter().all(|p| (p[1] - b.v_at(p[0])).abs() > 4.0));
     }
 
     #[test]

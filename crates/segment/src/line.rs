@@ -32,6 +32,7 @@ use crate::memory::{FrameMemory, MemoryBank};
 use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactory};
 use gallop_capture::{Frame, LumaImage};
 use gallop_contour::fit::{Curve, CurveModel};
+use gallop_prompt::bundle::detect_bundle;
 use gallop_prompt::ridge::LineMeasure;
 use gallop_prompt::ridge::{column_response, robust_spread, Bar, Polarity};
 use gallop_prompt::trace::{look_at, look_with_width, Follower, LineLook, TraceConfig};
@@ -329,8 +330,10 @@ impl LineTracker {
         let mut contrast = 0.0f32;
         let mut width = 1.0;
         for (k, p) in positives.iter().enumerate() {
+            // Start on a line: the prompt itself when it is on one, else its adsorption (for
+            // a bundle, on the sub-conductor the adsorption found).
             let trusted = on_line(luma, k, *p, &self.cfg.adsorb).and_then(|a| {
-                look_at(luma, a.centre_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
+                look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
             });
             let (a, look) = match trusted {
                 Some(x) => x,
@@ -338,39 +341,63 @@ impl LineTracker {
                     let a = adsorb(luma, k, *p, negatives, &self.cfg.adsorb)
                         .map_err(|e| e.to_string())?;
                     let Some(look) =
-                        look_at(luma, a.centre_px, a.slope(), a.polarity, &self.cfg.trace)
+                        look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace)
                     else {
                         return Err(format!(
                             "no line contrast at ({:.1}, {:.1})",
-                            a.centre_px[0], a.centre_px[1]
+                            a.line_px[0], a.line_px[1]
                         ));
                     };
                     (a, look)
                 }
             };
+            let follow = |look: &LineLook, from: [f64; 2]| {
+                Follower {
+                    luma,
+                    look,
+                    exclude: negatives,
+                    cfg: &self.cfg.trace,
+                }
+                .follow_both(from, a.slope())
+            };
+            let mut pts = follow(&look, a.line_px);
+            // The traced line where the trace starts: on a (sub-)conductor by construction.
+            let seed_line = pts
+                .iter()
+                .copied()
+                .min_by(|x, y| {
+                    (x[0] - a.line_px[0])
+                        .abs()
+                        .total_cmp(&(y[0] - a.line_px[0]).abs())
+                })
+                .unwrap_or(a.line_px);
             // The object is the bundle the tap landed on (one sub-conductor of it): the
             // traced line is moved to the bundle's centre, and the sub-lines are remembered
             // relative to it.
-            let offsets = detect_bundle(luma, a.centre_px, a.slope(), &look);
-            let look = if offsets.len() > 1 {
-                // Follow one sub-line with a bar that fits between its neighbours.
+            let offsets = detect_bundle(luma, seed_line, a.slope(), look.polarity);
+            let mut look = look;
+            if offsets.len() > 1 {
                 let spacing = offsets
                     .windows(2)
                     .map(|w| w[1] - w[0])
                     .fold(f64::INFINITY, f64::min);
-                let sub_w = look.width_px.min((spacing - 2.0).max(1.0));
-                look_with_width(
-                    luma,
-                    a.centre_px,
-                    a.slope(),
-                    a.polarity,
-                    sub_w,
-                    &self.cfg.trace,
-                )
-                .unwrap_or(look)
-            } else {
-                look
-            };
+                let sub_w = (spacing - 2.0).max(1.0);
+                if look.width_px > sub_w {
+                    // The first look's bar spanned two sub-lines: follow one with a bar that
+                    // fits between its neighbours.
+                    if let Some(l) = look_with_width(
+                        luma,
+                        seed_line,
+                        a.slope(),
+                        a.polarity,
+                        sub_w,
+                        &self.cfg.trace,
+                    ) {
+                        look = l;
+                        pts = follow(&look, seed_line);
+                    }
+                }
+            }
             let shift = offsets.iter().sum::<f64>() / offsets.len() as f64;
             if k == 0 {
                 self.polarity = look.polarity;
@@ -379,13 +406,7 @@ impl LineTracker {
                 contrast = look.contrast;
                 width = look.width_px;
             }
-            let f = Follower {
-                luma,
-                look: &look,
-                exclude: negatives,
-                cfg: &self.cfg.trace,
-            };
-            for p in f.follow_both(a.centre_px, a.slope()) {
+            for p in pts {
                 u.push(p[0]);
                 v.push(p[1] + shift);
             }
@@ -427,11 +448,20 @@ impl LineTracker {
             self.cfg.blur_px,
             &self.sub_offsets,
         );
+        // The remembered contrast is measured with the response tracking will use, so that
+        // the first frame's threshold compares like with like.
+        let tracked = tracking_contrast(
+            luma,
+            &curve,
+            &cols,
+            tracking_bar(w, &self.sub_offsets),
+            self,
+        );
         Ok((
             Found {
                 curve,
                 cols,
-                contrast,
+                contrast: tracked.unwrap_or(contrast),
                 expected_cols: n,
             },
             w,
@@ -579,7 +609,7 @@ impl LineTracker {
 
         // The band of bar responses, rows relative to each column's rounded prediction.
         let width_mem = self.memory.width_px();
-        let bar = Bar::for_width(width_mem.max(1.0));
+        let bar = tracking_bar(width_mem, &self.sub_offsets);
         let floor = -self.memory.contrast();
         let subs: Vec<i64> = self.sub_offsets.iter().map(|o| o.round() as i64).collect();
         let o_max = subs.iter().map(|o| o.abs()).max().unwrap_or(0);
@@ -882,6 +912,65 @@ impl Segmenter for LineTracker {
     }
 }
 
+/// The bar tracking uses: matched to the conductor's width, and for a bundle with flanks
+/// that fit between its sub-lines (else each sub-line's neighbours darken its flanks and the
+/// weakest sub-line, which decides the bundle's response, would hardly respond).
+fn tracking_bar(width_px: f64, offsets: &[f64]) -> Bar {
+    let bar = Bar::for_width(width_px.max(1.0));
+    let spacing = offsets
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(f64::INFINITY, f64::min);
+    if !spacing.is_finite() {
+        return bar;
+    }
+    let room = ((spacing - 1.0) / 2.0).floor() as i64 - bar.half_inner as i64 - bar.gap as i64;
+    Bar {
+        side: room.clamp(1, bar.side as i64) as u32,
+        ..bar
+    }
+}
+
+/// Median over the traced columns of the conductor's response (the weakest sub-line's for a
+/// bundle) at the traced rows, with `bar`.
+fn tracking_contrast(
+    luma: &LumaImage,
+    curve: &Curve,
+    cols: &[(u32, f64)],
+    bar: Bar,
+    t: &LineTracker,
+) -> Option<f32> {
+    let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mut vals = Vec::new();
+    let step = (cols.len() / 200).max(1);
+    for &(u, _) in cols.iter().step_by(step) {
+        let c = curve.eval(u as f64);
+        let mut weakest = f32::INFINITY;
+        for &o in &t.sub_offsets {
+            let row = (c + o).round() as i64;
+            column_response(
+                luma,
+                u,
+                row - 1,
+                row + 1,
+                bar,
+                t.polarity,
+                &mut scratch,
+                &mut out,
+            );
+            weakest = weakest.min(out.iter().copied().fold(f32::NEG_INFINITY, f32::max));
+        }
+        if weakest.is_finite() {
+            vals.push(weakest as f64);
+        }
+    }
+    if vals.len() < 5 {
+        return None;
+    }
+    let m = gallop_contour::fit::median_in_place(&mut vals);
+    (m > 0.0).then_some(m as f32)
+}
+
 /// The prompt as it is, when it already lies on a line (the pipeline hands over adsorbed
 /// centres): its direction and polarity from the strongest line-measure response within a
 /// couple of rows of it over +-12 columns. Adsorbing an adsorbed centre again could move it to
@@ -907,6 +996,8 @@ fn on_line(luma: &LumaImage, tap: usize, p: [f64; 2], cfg: &AdsorbConfig) -> Opt
         tap_px: p,
         init_px: p,
         centre_px: p,
+        line_px: p,
+        sub_offsets: vec![0.0],
         tangent: [1.0 / n, s / n],
         polarity: Polarity::Dark,
         width_px: m.width[0][best] as f64,
@@ -914,171 +1005,6 @@ fn on_line(luma: &LumaImage, tap: usize, p: [f64; 2], cfg: &AdsorbConfig) -> Opt
         moved_px: 0.0,
     })
 }
-
-/// The rows, relative to the line through `seed`, of the parallel sub-lines of the bundle the
-/// line belongs to (`[0.0]` for a single conductor). A 500 kV phase is a bundle of two or
-/// four sub-conductors a few pixels apart; its centreline (and the truth's) is the bundle's
-/// centre, so the tracker follows the group. The luma in the columns +-40 px along the line,
-/// median per row, gives the cross-section; its darkness (brightness) peaks about as deep
-/// (half to twice) and as narrow as the seed's, each separated from the next by sky (the
-/// profile recovering half-way to the background) and by at most `BUNDLE_GAP_PX`,
-/// chained from the seed, are the sub-lines (at most four). A single thick conductor is one
-/// broad peak; a cloud band beside a conductor is wider than it.
-fn detect_bundle(luma: &LumaImage, seed: [f64; 2], slope: f64, look: &LineLook) -> Vec<f64> {
-    // The tap's tangent may be off by a little; a wrong slope smears the 81-column profile,
-    // so the slope that gives the sharpest (deepest) seed line is used.
-    let sign = look.polarity.sign() as f64;
-    let mut best: Option<(f64, Vec<f64>)> = None;
-    for k in -5..=5 {
-        let s = slope + 0.02 * k as f64;
-        let Some(prof) = bundle_profile(luma, seed, s) else {
-            continue;
-        };
-        let n = prof.len();
-        let c = n / 2;
-        let bg = 0.5 * (prof[0] + prof[n - 1]);
-        let depth = prof[c - 1..=c + 1]
-            .iter()
-            .map(|p| sign * (bg - p))
-            .fold(f64::NEG_INFINITY, f64::max);
-        if best.as_ref().is_none_or(|b| depth > b.0) {
-            best = Some((depth, prof));
-        }
-    }
-    let Some((_, prof)) = best else {
-        return vec![0.0];
-    };
-    bundle_offsets(&prof, sign)
-}
-
-/// Rows either side of the seed in the bundle cross-section.
-const BUNDLE_REACH: i64 = 24;
-
-/// The median luma per row offset (-24..=24) over the 81 columns along `slope` through `seed`.
-fn bundle_profile(luma: &LumaImage, seed: [f64; 2], slope: f64) -> Option<Vec<f64>> {
-    const HALF_COLS: i64 = 40;
-    let (w, h) = (luma.width() as i64, luma.height() as i64);
-    let n = (2 * BUNDLE_REACH + 1) as usize;
-    let mut per_row: Vec<Vec<f32>> = vec![Vec::new(); n];
-    let u0 = seed[0].round() as i64;
-    for du in -HALF_COLS..=HALF_COLS {
-        let u = u0 + du;
-        if u < 0 || u >= w {
-            continue;
-        }
-        let c = (seed[1] + slope * du as f64).round() as i64;
-        for (k, row) in per_row.iter_mut().enumerate() {
-            let v = c - BUNDLE_REACH + k as i64;
-            if v >= 0 && v < h {
-                row.push(luma.get_pixel(u as u32, v as u32).0[0]);
-            }
-        }
-    }
-    per_row
-        .iter_mut()
-        .map(|r| {
-            if r.is_empty() {
-                return None;
-            }
-            let mid = r.len() / 2;
-            Some(*r.select_nth_unstable_by(mid, f32::total_cmp).1 as f64)
-        })
-        .collect()
-}
-
-/// The sub-line offsets in a bundle cross-section `prof` (see [`detect_bundle`]).
-fn bundle_offsets(prof: &[f64], sign: f64) -> Vec<f64> {
-    let n = prof.len();
-    // Background: a line through the medians of the outer rows on each side.
-    let side = |r: std::ops::Range<usize>| {
-        let mut v: Vec<f64> = prof[r].to_vec();
-        gallop_contour::fit::median_in_place(&mut v)
-    };
-    let (b_lo, b_hi) = (side(0..6), side(n - 6..n));
-    let dark: Vec<f64> = (0..n)
-        .map(|k| sign * (b_lo + (b_hi - b_lo) * k as f64 / (n - 1) as f64 - prof[k]))
-        .collect();
-    let centre = n / 2;
-    let (k0, &d0) = dark[centre - 1..=centre + 1]
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .unwrap_or((1, &0.0));
-    let k0 = k0 + centre - 1;
-    if d0 <= 0.0 {
-        return vec![0.0];
-    }
-    let is_peak = |k: usize| k > 0 && k < n - 1 && dark[k] >= dark[k - 1] && dark[k] > dark[k + 1];
-    let sub_pixel = |k: usize| {
-        let (a, b, c) = (dark[k - 1], dark[k], dark[k + 1]);
-        let den = a - 2.0 * b + c;
-        let off = if den < 0.0 {
-            (0.5 * (a - c) / den).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        };
-        k as f64 + off
-    };
-    let seed_pos = if is_peak(k0) {
-        sub_pixel(k0)
-    } else {
-        k0 as f64
-    };
-    // Full width at half maximum of the peak at k (a sub-conductor is as narrow as the seed
-    // line; a cloud band next to it is not).
-    let fwhm = |k: usize| -> f64 {
-        let half = 0.5 * dark[k];
-        let mut lo = k;
-        while lo > 0 && dark[lo - 1] >= half {
-            lo -= 1;
-        }
-        let mut hi = k;
-        while hi + 1 < n && dark[hi + 1] >= half {
-            hi += 1;
-        }
-        (hi - lo + 1) as f64
-    };
-    let seed_fwhm = fwhm(k0);
-    let mut group = vec![seed_pos];
-    for dir in [-1i64, 1] {
-        let mut last = k0;
-        loop {
-            // Walk to the next peak, noting the lowest darkness (the sky) in between.
-            let mut k = last as i64 + dir;
-            let mut valley = dark[last];
-            let mut found = None;
-            while k > 0 && (k as usize) < n - 1 && ((k - last as i64).abs() as f64) <= BUNDLE_GAP_PX
-            {
-                let ku = k as usize;
-                valley = valley.min(dark[ku]);
-                if is_peak(ku)
-                    && dark[ku] >= 0.5 * d0
-                    && dark[ku] <= 2.0 * d0
-                    && fwhm(ku) <= 2.0 * seed_fwhm + 2.0
-                {
-                    found = Some((ku, valley));
-                    break;
-                }
-                k += dir;
-            }
-            match found {
-                Some((ku, valley)) if valley <= 0.5 * dark[ku].min(dark[last]) => {
-                    group.push(sub_pixel(ku));
-                    last = ku;
-                }
-                _ => break,
-            }
-        }
-    }
-    if group.len() > 4 {
-        return vec![0.0];
-    }
-    group.sort_by(f64::total_cmp);
-    group.iter().map(|g| g - seed_pos).collect()
-}
-
-/// Largest gap between neighbouring sub-lines of a bundle, px.
-const BUNDLE_GAP_PX: f64 = 12.0;
 
 /// RMS distance of the selected centres from the curve, px.
 fn rms_residual(curve: &Curve, cols: &[(u32, f64)]) -> f64 {
@@ -1377,6 +1303,59 @@ mod tests {
         }
         // The line is beyond the 40 px adsorption radius of the tap from frame 6 on.
         assert!(lost_single >= 5, "single-frame lost {lost_single} frames");
+    }
+
+    #[test]
+    fn a_bundle_is_tracked_as_one_conductor_centred_on_the_bundle() {
+        // A four-conductor bundle seen from the side: four thin lines 5 px apart. The tap
+        // lands on the outermost; the object is the bundle, centred between them.
+        let lines_at = |k: usize| {
+            let base = 60.0 + 1.5 * k as f64;
+            [0.0, 5.0, 10.0, 15.0].map(|o| Line::straight(0.05, base + o, 0.9))
+        };
+        let ls = lines_at(0);
+        let img = draw_scene(480, 160, &ls, 0.01, 0.7, 1);
+        let f0 = frame_from_luma(0, 0.0, &img);
+        let mut t = LineTracker::new(LineConfig::default(), 0);
+        t.init(&f0, &[pos([240.0, ls[0].v_at(240.0)])]).unwrap();
+        assert_eq!(t.sub_offsets.len(), 4, "offsets {:?}", t.sub_offsets);
+        for k in 1..8 {
+            let ls = lines_at(k);
+            let f = frame_from_luma(
+                k,
+                k as f64 / 12.5,
+                &draw_scene(480, 160, &ls, 0.01, 0.7, k as u64),
+            );
+            let out = t.track(&f).unwrap();
+            let m = t.memory().last().unwrap();
+            assert!(
+                out.present,
+                "frame {k}: offsets {:?} width {} contrast {} k {}",
+                t.sub_offsets, m.width_px, m.contrast, t.smooth_k
+            );
+            let centre = |u: f64| ls[0].v_at(u) + 7.5;
+            let cl = gallop_contour::fit_centreline(&out.mask, Some(f.luma()), &Default::default())
+                .unwrap();
+            for p in &cl.points_px {
+                assert!((p[1] - centre(p[0])).abs() < 0.5, "frame {k}: {p:?}");
+            }
+            // Every painted pixel is on one of the sub-lines.
+            let (precision, _) = tolerant_hits(&out.mask, &ls[0]);
+            let off = out
+                .mask
+                .enumerate_pixels()
+                .filter(|(u, v, p)| {
+                    p.0[0] > 0
+                        && ls
+                            .iter()
+                            .all(|l| (*v as f64 - l.v_at(*u as f64)).abs() > 1.5)
+                })
+                .count();
+            assert!(
+                off == 0 && precision > 0.2,
+                "frame {k}: {off} pixels off the sub-lines"
+            );
+        }
     }
 
     #[test]
