@@ -59,6 +59,9 @@ pub struct AdsorbConfig {
     /// Picks whose cross-section (full width at half maximum) is wider than this are not
     /// conductors (a dark cloud band, a trunk), px.
     pub max_width_px: f64,
+    /// Picks whose cross-section edges are softer than this are not conductors (cloud
+    /// bands): a conductor's edges are as sharp as the optics, about a pixel, px.
+    pub max_edge_px: f64,
 }
 
 impl Default for AdsorbConfig {
@@ -73,6 +76,7 @@ impl Default for AdsorbConfig {
             tangent_radius_px: 12.0,
             hint_radius_px: 160.0,
             max_width_px: 11.0,
+            max_edge_px: 2.5,
         }
     }
 }
@@ -102,6 +106,9 @@ pub struct Adsorbed {
     /// Full width at half maximum of the cross-section's luma profile, px (the optics' blur
     /// included).
     pub width_px: f64,
+    /// Width of the cross-section's edges (a quarter to three quarters of the way up), px:
+    /// about a pixel for a conductor, whatever its width.
+    pub edge_px: f64,
     /// Line strength at the centre, in noise standard deviations.
     pub snr: f64,
     /// Distance from the tap to the centre, px.
@@ -286,8 +293,9 @@ const FAINT_LENGTH_FACTOR: u32 = 3;
 /// The adsorbed tap, dark conductors first: overhead conductors against the sky are darker
 /// than it in almost every scene (day, snow, fog, night sky glow), while wispy clouds and lit
 /// snow make bright streaks that look like lines; a bright conductor is only looked for when
-/// no dark one is within reach. A pick wider than `max_width_px` (a dark cloud band, a
-/// trunk) is set aside like a negative tap and the next nearest is taken.
+/// no dark one is within reach. A pick wider than `max_width_px` or with edges softer than
+/// `max_edge_px` (a dark cloud band, a trunk) is set aside like a negative tap and the next
+/// nearest is taken.
 #[allow(clippy::too_many_arguments)]
 fn find(
     luma: &LumaImage,
@@ -326,7 +334,7 @@ fn find(
                     break;
                 };
                 let a = refine(luma, &m, tap, tap_px, p, cfg);
-                if a.width_px <= cfg.max_width_px {
+                if a.width_px <= cfg.max_width_px && a.edge_px <= cfg.max_edge_px {
                     return Some(with_bundle(luma, a));
                 }
                 // A wide band: set aside all of its width.
@@ -661,9 +669,14 @@ fn refine(
     let origin = [pc[0] as f64, pc[1] as f64];
     // No clear cross-section (a soft band, not a line): report it as infinitely wide so that
     // the caller sets it aside.
-    let (centre, width_px) =
-        cross_section(luma, origin, tangent, polarity, reach, m.pixel_noise, cfg)
-            .unwrap_or((origin, f64::INFINITY));
+    let cs = cross_section(luma, origin, tangent, polarity, reach, m.pixel_noise, cfg).unwrap_or(
+        CrossSection {
+            centre: origin,
+            width_px: f64::INFINITY,
+            edge_px: f64::INFINITY,
+        },
+    );
+    let (centre, width_px) = (cs.centre, cs.width_px);
     Adsorbed {
         tap,
         tap_px,
@@ -674,6 +687,7 @@ fn refine(
         tangent,
         polarity,
         width_px,
+        edge_px: cs.edge_px,
         snr: m.snr[pol][core] as f64,
         moved_px: (centre[0] - tap_px[0]).hypot(centre[1] - tap_px[1]),
     }
@@ -693,7 +707,7 @@ fn cross_section(
     reach: f64,
     pixel_noise: f32,
     cfg: &AdsorbConfig,
-) -> Option<([f64; 2], f64)> {
+) -> Option<CrossSection> {
     let normal = [-tangent[1], tangent[0]];
     let step = 0.25;
     let span = reach + 4.0;
@@ -770,27 +784,41 @@ fn cross_section(
     if rise < 3.0 * noise {
         return None;
     }
-    // Half-maximum crossing on each side, relative to that side's background.
-    let cross = |dir: i64, foot: usize| -> f64 {
-        let half = 0.5 * (d_peak + d[foot]);
+    // Crossing of the level `frac` (0..1 between that side's background and the peak) on
+    // each side.
+    let cross = |dir: i64, foot: usize, frac: f64| -> f64 {
+        let level = d[foot] + frac * (d_peak - d[foot]);
         let mut i = i_peak as i64;
         while i != foot as i64 {
             let j = i + dir;
             let (di, dj) = (d[i as usize], d[j as usize]);
-            if dj < half {
-                let f = (di - half) / (di - dj).max(1e-12);
+            if dj < level {
+                let f = (di - level) / (di - dj).max(1e-12);
                 return (i as f64 + dir as f64 * f - mid as f64) * step;
             }
             i = j;
         }
         (foot as f64 - mid as f64) * step
     };
-    let (lo, hi) = (cross(-1, f_lo), cross(1, f_hi));
+    let (lo, hi) = (cross(-1, f_lo, 0.5), cross(1, f_hi, 0.5));
+    // Edge width: from a quarter to three quarters of the way up, the wider side. The optics
+    // make a conductor's edges about a pixel wide whatever its width; a cloud band's are soft.
+    let edge = |dir: i64, foot: usize| (cross(dir, foot, 0.25) - cross(dir, foot, 0.75)).abs();
+    let edge_px = edge(-1, f_lo).max(edge(1, f_hi));
     let s_mid = 0.5 * (lo + hi);
-    Some((
-        [origin[0] + s_mid * normal[0], origin[1] + s_mid * normal[1]],
-        hi - lo,
-    ))
+    Some(CrossSection {
+        centre: [origin[0] + s_mid * normal[0], origin[1] + s_mid * normal[1]],
+        width_px: hi - lo,
+        edge_px,
+    })
+}
+
+/// A measured cross-section.
+#[derive(Debug, Clone, Copy)]
+struct CrossSection {
+    centre: [f64; 2],
+    width_px: f64,
+    edge_px: f64,
 }
 
 /// Whether two adsorbed taps lie on the same conductor: nearly the same point and direction,

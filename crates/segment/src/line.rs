@@ -973,7 +973,7 @@ fn tracking_contrast(
 
 /// The prompt as it is, when it already lies on a line (the pipeline hands over adsorbed
 /// centres): its direction and polarity from the strongest line-measure response within a
-/// couple of rows of it over +-12 columns. Adsorbing an adsorbed centre again could move it to
+/// row of it over +-12 columns. Adsorbing an adsorbed centre again could move it to
 /// a stronger line nearby, so the full adsorption is only the fallback for a raw tap (and
 /// for a prompt the follower then finds no line at).
 fn on_line(luma: &LumaImage, tap: usize, p: [f64; 2], cfg: &AdsorbConfig) -> Option<Adsorbed> {
@@ -982,7 +982,7 @@ fn on_line(luma: &LumaImage, tap: usize, p: [f64; 2], cfg: &AdsorbConfig) -> Opt
     let m = LineMeasure::compute_for(luma, p, 12, &cfg.measure, &[Polarity::Dark]);
     let (pu, pv) = (p[0].round() as i64, p[1].round() as i64);
     let best = (-12..=12)
-        .flat_map(|du| (-2..=2).map(move |dv| (du, dv)))
+        .flat_map(|du| (-1..=1).map(move |dv| (du, dv)))
         .filter_map(|(du, dv)| m.index(pu + du, pv + dv))
         .max_by(|&a, &b| m.snr[0][a].total_cmp(&m.snr[0][b]))?;
     // The prompt is trusted to be on a conductor: a lower bar than for finding one.
@@ -1001,6 +1001,8 @@ fn on_line(luma: &LumaImage, tap: usize, p: [f64; 2], cfg: &AdsorbConfig) -> Opt
         tangent: [1.0 / n, s / n],
         polarity: Polarity::Dark,
         width_px: m.width[0][best] as f64,
+        // Not measured: the prompt is taken as it is.
+        edge_px: 0.0,
         snr: m.snr[0][best] as f64,
         moved_px: 0.0,
     })

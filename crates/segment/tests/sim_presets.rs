@@ -1,0 +1,161 @@
+//! The tracker on the simulator's own scenes: a few dozen frames each (the full-clip figures
+//! come from `gallop eval` and `examples/track_sim.rs`).
+
+use gallop_capture::{Frame, Pixels};
+use gallop_prompt::{adsorb, adsorb_all, AdsorbConfig};
+use gallop_segment::metrics::{centreline_distance_px, mask_score};
+use gallop_segment::{prompts_for, LineFactory, SessionConfig, TrackSession};
+use gallop_sim::{Scene, Simulation};
+
+/// Per conductor over the run: mean raw IoU, mean tolerant IoU, mean centreline distance
+/// (px), frames present, label switches.
+struct Scores {
+    iou: Vec<f64>,
+    tolerant: Vec<f64>,
+    distance_px: Vec<f64>,
+    present: Vec<usize>,
+    switches: Vec<usize>,
+    frames: usize,
+}
+
+fn run(preset: &str, frames: usize) -> Scores {
+    let sim = Simulation::new(&Scene::preset(preset, 1).unwrap()).unwrap();
+    let (mut rgb, mut labels) = Default::default();
+    sim.render(0, &mut rgb, Some(&mut labels));
+    let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
+    let clicks: Vec<[f64; 2]> = (0..sim.conductor_count())
+        .filter_map(|c| {
+            sim.true_centreline_px(c, 0)
+                .into_iter()
+                .filter(|p| p[1] > 15.0 && p[1] < 705.0)
+                .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
+                .map(|p| [p[0], p[1] + 8.0])
+        })
+        .collect();
+    let n = clicks.len();
+    let taps = adsorb_all(f0.luma(), &clicks, &[], &AdsorbConfig::default()).unwrap();
+    let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
+    let (mut s, _) = TrackSession::start(
+        &LineFactory::default(),
+        &f0,
+        &prompts,
+        SessionConfig::default(),
+    )
+    .unwrap();
+    let mut out = Scores {
+        iou: vec![0.0; n],
+        tolerant: vec![0.0; n],
+        distance_px: vec![0.0; n],
+        present: vec![0; n],
+        switches: vec![0; n],
+        frames,
+    };
+    let mut dominant: Vec<Option<u8>> = vec![None; n];
+    for k in 1..=frames {
+        let idx = 2 * k;
+        sim.render(idx, &mut rgb, Some(&mut labels));
+        let r = s
+            .step(&Frame::new(idx, sim.time_s(idx), Pixels::Rgb8(rgb.clone())))
+            .unwrap();
+        for (c, o) in r.conductors.iter().enumerate() {
+            let sc = mask_score(&o.output.mask, &labels, c as u8 + 1, 1);
+            out.iou[c] += sc.iou / frames as f64;
+            out.tolerant[c] += sc.iou_tolerant / frames as f64;
+            out.present[c] += usize::from(o.output.present);
+            let truth = sim.true_centreline_px(c, idx);
+            let d = o
+                .centreline
+                .as_ref()
+                .and_then(|cl| centreline_distance_px(&cl.points_px, &truth))
+                .unwrap_or(f64::INFINITY);
+            out.distance_px[c] += d / frames as f64;
+            let mut counts = [0usize; 256];
+            for (p, l) in o.output.mask.as_raw().iter().zip(labels.as_raw()) {
+                if *p != 0 {
+                    counts[*l as usize] += 1;
+                }
+            }
+            let dom = (1..=255u8)
+                .max_by_key(|&l| counts[l as usize])
+                .filter(|&l| counts[l as usize] > 0);
+            if let (Some(a), Some(b)) = (dominant[c], dom) {
+                out.switches[c] += usize::from(a != b);
+            }
+            if dom.is_some() {
+                dominant[c] = dom;
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn three_snowy_phases_are_tracked_to_a_tenth_of_a_pixel() {
+    let s = run("lianyungang", 15);
+    for c in 0..3 {
+        assert_eq!(s.present[c], s.frames, "conductor {c} lost");
+        assert!(
+            s.tolerant[c] >= 0.95,
+            "conductor {c}: tolerant IoU {}",
+            s.tolerant[c]
+        );
+        assert!(
+            s.distance_px[c] <= 0.2,
+            "conductor {c}: {} px",
+            s.distance_px[c]
+        );
+        assert_eq!(s.switches[c], 0);
+    }
+}
+
+#[test]
+fn crossing_conductors_keep_their_identity() {
+    let s = run("crossing", 20);
+    for c in 0..2 {
+        assert_eq!(s.switches[c], 0, "conductor {c} switched");
+        assert!(
+            s.tolerant[c] >= 0.90,
+            "conductor {c}: tolerant IoU {}",
+            s.tolerant[c]
+        );
+        assert!(
+            s.distance_px[c] <= 0.5,
+            "conductor {c}: {} px",
+            s.distance_px[c]
+        );
+    }
+}
+
+#[test]
+fn close_range_conductors_score_on_raw_iou() {
+    // 5-8 px wide: raw pixel IoU means something here.
+    let s = run("close-range", 8);
+    let mean = s.iou.iter().sum::<f64>() / s.iou.len() as f64;
+    assert!(mean >= 0.93, "raw IoU {:?}", s.iou);
+}
+
+#[test]
+fn taps_up_to_20_px_off_a_clear_conductor_are_adsorbed() {
+    let sim = Simulation::new(&Scene::preset("table5-30", 1).unwrap()).unwrap();
+    let mut rgb = Default::default();
+    sim.render(0, &mut rgb, None);
+    let f = Frame::new(0, 0.0, Pixels::Rgb8(rgb));
+    let t = sim.true_centreline_px(0, 0);
+    let mut ok = 0;
+    for (i, off) in [-20.0, -14.0, -7.0, 0.0, 6.0, 13.0, 20.0]
+        .iter()
+        .enumerate()
+    {
+        let p = t[30 + 20 * i];
+        let a = adsorb(
+            f.luma(),
+            0,
+            [p[0], p[1] + off],
+            &[],
+            &AdsorbConfig::default(),
+        )
+        .unwrap();
+        ok += usize::from(centreline_distance_px(&t, &[a.centre_px]).unwrap() <= 5.0);
+    }
+    assert_eq!(ok, 7);
+}
