@@ -809,33 +809,3 @@ fn pt_and_safetensors_checkpoints_load_the_same_tensors() {
         );
     assert_eq!(d, 0.0);
 }
-
-#[test]
-#[ignore = "diagnostic: per-frame errors of the end-to-end runs"]
-fn per_frame_errors() {
-    for (name, mode, prefix) in [
-        ("tiny_layout", Mode::Official, ""),
-        ("tiny_layout", Mode::Streaming, "stream."),
-        ("multi_object", Mode::Official, ""),
-        ("multi_object", Mode::Streaming, "stream."),
-    ] {
-        let f = Fixture::load(name);
-        let outs = predict::run(&f.model, &f.frames, &f.prompts(), mode, |_, _| {}).unwrap();
-        for o in &outs {
-            let want = f.g(&format!("{prefix}obj{}", o.obj));
-            let ws = f
-                .g(&format!("{prefix}score{}", o.obj))
-                .to_vec1::<f32>()
-                .unwrap();
-            for t in 0..want.dim(0).unwrap() {
-                let e = max_abs(&o.masks.get(t).unwrap(), &want.get(t).unwrap());
-                println!(
-                    "{name} {prefix}obj{} t={t}: max|err| {e:.2e}  max|logit| {:.1}  score err {:.2e}",
-                    o.obj,
-                    max_val(&want.get(t).unwrap()),
-                    (o.scores[t] - ws[t]).abs()
-                );
-            }
-        }
-    }
-}
