@@ -182,13 +182,13 @@ impl FrameSource {
                 }
                 Backend::Video {
                     path,
+                    child,
                     stdout,
                     frame_bytes,
-                    ..
                 } => {
                     let mut buf = vec![0u8; *frame_bytes];
                     match read_full(stdout, &mut buf) {
-                        Ok(false) => return None,
+                        Ok(false) => return video_end(path, child),
                         Ok(true) => {}
                         Err(e) => return Some(Err(CaptureError::io(path, e))),
                     }
@@ -228,6 +228,29 @@ impl Drop for FrameSource {
     }
 }
 
+/// At the end of the decoded stream: `None` when ffmpeg finished cleanly, else its complaint.
+fn video_end(path: &Path, child: &mut Child) -> Option<Result<Frame, CaptureError>> {
+    let status = child.wait().ok()?;
+    if status.success() {
+        return None;
+    }
+    let mut msg = String::new();
+    if let Some(mut err) = child.stderr.take() {
+        let _ = err.read_to_string(&mut msg);
+    }
+    let msg = msg
+        .lines()
+        .last()
+        .unwrap_or("no message")
+        .trim()
+        .to_string();
+    Some(Err(CaptureError::invalid(
+        path,
+        None,
+        format!("ffmpeg could not decode the video ({status}): {msg}"),
+    )))
+}
+
 /// Fills `buf`; `Ok(false)` at a clean end of stream before any byte.
 fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<bool> {
     let mut got = 0;
@@ -262,7 +285,7 @@ fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureEr
             "-",
         ])
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| {
             CaptureError::invalid(
@@ -341,6 +364,57 @@ mod tests {
             .unwrap()
             .unwrap_err();
         assert!(e.to_string().contains("8x4"), "{e}");
+    }
+
+    /// Encodes the PNG frames of `dir` into `video.mp4` (lossless, so values survive) and
+    /// removes `frames/`.
+    fn encode_video(dir: &Path) {
+        let status = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-framerate", "25", "-i"])
+            .arg(dir.join("frames/%06d.png"))
+            .args(["-c:v", "libx264rgb", "-qp", "0", "-pix_fmt", "rgb24"])
+            .arg(dir.join(names::VIDEO))
+            .status()
+            .expect("ffmpeg must be installed for the video tests (scripts/test installs it)");
+        assert!(status.success());
+        std::fs::remove_dir_all(dir.join(names::FRAMES)).unwrap();
+    }
+
+    #[test]
+    fn streams_a_video_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut meta = write_capture(dir.path(), 6);
+        meta.camera.width = 16;
+        meta.camera.height = 8;
+        for i in 0..6 {
+            image::RgbImage::from_fn(16, 8, |x, _| image::Rgb([(i * 40) as u8, x as u8 * 10, 7]))
+                .save(frame_path(dir.path(), i))
+                .unwrap();
+        }
+        encode_video(dir.path());
+        let src = FrameSource::open(dir.path(), &meta).unwrap();
+        assert_eq!(src.len_hint(), None);
+        let frames: Vec<Frame> = src.keep(|i| i != 1).map(|f| f.unwrap()).collect();
+        assert_eq!(
+            frames.iter().map(|f| f.index).collect::<Vec<_>>(),
+            vec![0, 2, 3, 4, 5]
+        );
+        let px = frames[1].rgb8().get_pixel(3, 2).0;
+        assert_eq!(px, [80, 30, 7]);
+        assert!((frames[4].t_s - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_broken_video_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let meta = write_capture(dir.path(), 1);
+        std::fs::remove_dir_all(dir.path().join(names::FRAMES)).unwrap();
+        std::fs::write(dir.path().join(names::VIDEO), b"not a video").unwrap();
+        let mut src = FrameSource::open(dir.path(), &meta).unwrap();
+        // ffmpeg rejects the file: its complaint comes back, naming the file.
+        let e = src.next().unwrap().unwrap_err().to_string();
+        assert!(e.contains("video.mp4") && e.contains("ffmpeg"), "{e}");
+        assert!(src.next().is_none());
     }
 
     #[test]
