@@ -243,7 +243,7 @@ struct Point {
     len: f64,
 }
 
-/// The centreline of `mask`, or `None` when the mask is not usable (see [`fit`] for why).
+/// The centreline of `mask`, or `None` when the mask is not usable (see [`fit()`] for why).
 /// `luma` is the frame's luma plane (`Frame::luma()`), used for the sub-pixel centre.
 pub fn fit_centreline(
     mask: &GrayImage,
@@ -263,7 +263,7 @@ pub fn fit(
     fit_columns(cols, luma, cfg)
 }
 
-/// As [`fit`], for a mask already split into column runs (the occlusion stage has them).
+/// As [`fit()`], for a mask already split into column runs (the occlusion stage has them).
 pub fn fit_columns(
     cols: MaskColumns,
     luma: Option<&LumaImage>,

@@ -7,6 +7,7 @@
 //! - [`session`]: stages 2 and 3 for all conductors of one frame (trackers, occlusion and
 //!   crossing correction, contour fits).
 
+pub mod eval;
 pub mod run;
 pub mod sinks;
 // Moving here from gallop-segment (the track helper replaces this line with `pub mod session;`).

@@ -40,7 +40,7 @@ impl FrameSink for OverlaySink {
     fn frame(&mut self, frame: &Frame, result: &FrameResult) -> Result<(), PipelineError> {
         let k = self.seen;
         self.seen += 1;
-        if k % self.every != 0 {
+        if !k.is_multiple_of(self.every) {
             return Ok(());
         }
         let items: Vec<OverlayItem> = result

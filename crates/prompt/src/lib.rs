@@ -4,18 +4,26 @@
 //! A finger on a tablet lands within a few to twenty pixels of a conductor that is itself one
 //! or two pixels wide. [`adsorb`] moves the tap onto the conductor's centre line:
 //!
-//! 1. **foreground** in a circle of radius R = 40 px around the tap: a multi-scale Hessian
-//!    line measure ([`ridge::LineMeasure`], signal-to-noise per scale, blobs suppressed) above
-//!    a threshold, split into 8-connected components; components shorter than a minimum
-//!    length (snow flakes, noise) are dropped. Negative taps remove the straight structure
-//!    they mark (pixels along its local direction, not the whole component, so a branch
-//!    touching the conductor can be refused without losing the conductor);
-//! 2. **P_init**: the foreground pixel nearest to the tap;
-//! 3. **tangent** by principal component analysis of the foreground pixels around P_init
-//!    (weighted by line strength), and the normal perpendicular to it;
-//! 4. **P_center**: the line strength is scanned both ways along the normal from its peak,
-//!    and the midpoint of the half-maximum crossings (interpolated, so sub-pixel) is the
-//!    centre. For a symmetric cross-section this is the centre line exactly.
+//! 1. **foreground** in a circle of radius R = 40 px around the tap: an oriented, multi-width
+//!    line measure ([`ridge::LineMeasure`]: a bar detector averaged along digital lines of
+//!    every slope up to 1, as signal-to-noise against the frame's robustly estimated pixel
+//!    noise) above a threshold, split into 8-connected components; components shorter than a
+//!    minimum length (snow flakes, noise) are dropped. Dark conductors are looked for first,
+//!    bright ones only when none is near; a faint line (night) gets a second look with a
+//!    three times longer segment. Negative taps remove the straight structure they mark (a
+//!    strip along its direction, not the whole component, so a branch touching the
+//!    conductor can be refused without losing the conductor);
+//! 2. **P_init**: the foreground pixel nearest to the tap among those on a crest of the
+//!    measure (the line's centre, not the edge of its response);
+//! 3. **tangent** by principal component analysis of the crest pixels around P_init
+//!    (weighted by line strength, keeping those of a similar direction, so a crossing line
+//!    does not join in), and the normal perpendicular to it;
+//! 4. **P_center**: the luma profile along the normal (the median over 41 px along the
+//!    tangent, so snow flakes do not move it) is walked both ways from its peak to each
+//!    side's background; the midpoint of the half-maximum crossings (interpolated, so
+//!    sub-pixel) is the centre. For a symmetric cross-section this is the centre line
+//!    exactly. A pick wider than 11 px, or with edges softer than the optics allow (a cloud
+//!    band), is set aside and the next nearest taken.
 //!
 //! [`adsorb_all`] does this for every tap of a session and refuses taps outside the image and
 //! two taps on one conductor ([`same_conductor`], which follows the line from one adsorbed
@@ -313,8 +321,13 @@ fn find(
         half_length: measure.half_length * FAINT_LENGTH_FACTOR,
         ..measure.clone()
     };
+    // And where snow hides the line here and there, a shorter segment sees the clear bits.
+    let short = MeasureConfig {
+        half_length: (measure.half_length * 3 / 5).max(4),
+        ..measure.clone()
+    };
     for (pol, polarity) in [(0usize, Polarity::Dark), (1usize, Polarity::Bright)] {
-        for mc in [measure, &long] {
+        for mc in [measure, &long, &short] {
             let m = LineMeasure::compute_for(luma, tap_px, half, mc, &[polarity]);
             // The structures the negative taps mark, as lines (centre and tangent).
             let mut excluded: Vec<Excluded> = negatives

@@ -1,16 +1,21 @@
 //! The weight-free default backend (`--segmenter line`): a thin-conductor tracker.
 //!
-//! **Init** (frame 0, from the adsorbed tap): the prompt is re-adsorbed to get the local
-//! direction and polarity, the conductor's look (width, contrast, noise) is measured, and the
-//! conductor is followed both ways across the image ([`gallop_prompt::trace`]). A robust
-//! smooth curve through the followed centres is the first centreline; it is the global anchor
-//! of the memory ([`crate::memory`]).
+//! **Init** (frame 0, from the adsorbed tap): the prompt is taken as it is when it lies on a
+//! line (it is an adsorbed centre; re-adsorbing could move it to a stronger line nearby), else
+//! adsorbed; the conductor's look (width, contrast, noise, and how many columns to average
+//! for the line to stand out of the noise) is measured, and the conductor is followed both
+//! ways across the image ([`gallop_prompt::trace`], which also comes out of shallow crossings
+//! on the right line). A bundle (a 500 kV phase: two or four sub-conductors a few pixels
+//! apart) is recognised in the cross-section and tracked as one object centred on the
+//! bundle ([`gallop_prompt::bundle`]). A robust smooth curve through the followed centres is
+//! the first centreline; it is the global anchor of the memory ([`crate::memory`]).
 //!
 //! **Track** (every analysed frame): the memory predicts the centreline; only a band of
 //! +-r rows around the prediction is read (r from the recent prediction error: a few pixels
 //! when galloping is smooth, wider after shake or loss), so the cost is O(width x r), not
-//! O(frame). In the band, each column's bar response matched to the remembered width is
-//! averaged along the predicted direction over a few columns (low light), local maxima
+//! O(frame). In the band, each column's bar response matched to the remembered width (for a
+//! bundle: the weakest of its sub-lines', so a position one sub-line off does not match) is
+//! averaged along the predicted direction over a few columns (more at night), local maxima
 //! above a threshold (a share of the remembered contrast and a multiple of this frame's
 //! noise) become candidates, weighted by a Gaussian prior around the prediction (so a
 //! crossing conductor in the band loses). A robust smooth curve through the best candidates,
@@ -22,8 +27,11 @@
 //! where it has been seen (the memory's mean and spread) until it is found again, with a
 //! stricter support, which counts as a re-acquisition.
 //!
-//! **Mask**: the centreline painted with the remembered width in the supported columns (and
-//! across gaps of a few columns), touching only those pixels of the zeroed frame-size mask.
+//! **Mask**: the centreline painted by the simulator's label rule (pixels within max(w/2,
+//! 0.5) px of the centreline, w the de-blurred width; each sub-line of a bundle) in the
+//! supported columns and across gaps of up to `bridge_gap_cols` (snow flakes), touching only
+//! those pixels of the zeroed frame-size mask. Longer gaps (occluders) are left to the
+//! occlusion stage, which bridges the centreline but not the visible mask.
 //!
 //! With `memory: false` the tracker is the single-frame baseline of the paper's Table 3: every
 //! frame is handled like frame 0 from the original taps, with nothing carried over.
@@ -332,9 +340,22 @@ impl LineTracker {
         for (k, p) in positives.iter().enumerate() {
             // Start on a line: the prompt itself when it is on one, else its adsorption (for
             // a bundle, on the sub-conductor the adsorption found).
-            let trusted = on_line(luma, k, *p, &self.cfg.adsorb).and_then(|a| {
-                look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
-            });
+            let follow_from = |a: &Adsorbed, look: &LineLook| {
+                Follower {
+                    luma,
+                    look,
+                    exclude: negatives,
+                    cfg: &self.cfg.trace,
+                }
+                .follow_both(a.line_px, a.slope())
+            };
+            // A trusted prompt must lead somewhere: a short trace means it was not on the
+            // line after all (between the sub-conductors of a bundle, say); adsorb it then.
+            let trusted = on_line(luma, k, *p, &self.cfg.adsorb)
+                .and_then(|a| {
+                    look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
+                })
+                .filter(|(a, l)| follow_from(a, l).len() >= MIN_TRUSTED_TRACE);
             let (a, look) = match trusted {
                 Some(x) => x,
                 None => {
@@ -970,6 +991,9 @@ fn tracking_contrast(
     let m = gallop_contour::fit::median_in_place(&mut vals);
     (m > 0.0).then_some(m as f32)
 }
+
+/// Columns a trace from a trusted prompt must reach for the prompt to be kept as it is.
+const MIN_TRUSTED_TRACE: usize = 60;
 
 /// The prompt as it is, when it already lies on a line (the pipeline hands over adsorbed
 /// centres): its direction and polarity from the strongest line-measure response within a

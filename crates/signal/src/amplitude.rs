@@ -76,6 +76,64 @@ impl AmplitudeScan {
             .collect()
     }
 
+    /// The scan with each window's along-span profile replaced by a least-squares polynomial
+    /// in x (Legendre, `degree`, stations normalised to [-1, 1]) fitted to it.
+    ///
+    /// Why: each station's window amplitude carries the noise of its own centreline points,
+    /// and the maximum over a few hundred noisy stations reads high by two to three of their
+    /// standard deviations. Galloping mode shapes are smooth along the span (a half sine per
+    /// loop, and only part of a loop is in view), so a low-order fit keeps the shape and
+    /// averages the noise across stations before the maximum is taken. Windows with too few
+    /// stations for the fit are kept as they are.
+    pub fn smoothed(&self, x_m: &[f64], degree: usize) -> AmplitudeScan {
+        let xs: Vec<f64> = self.stations.iter().map(|&k| x_m[k]).collect();
+        let (lo, hi) = (
+            xs.iter().copied().fold(f64::INFINITY, f64::min),
+            xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        );
+        let norm = |x: f64| {
+            if hi > lo {
+                2.0 * (x - lo) / (hi - lo) - 1.0
+            } else {
+                0.0
+            }
+        };
+        let basis: Vec<Vec<f64>> = xs
+            .iter()
+            .map(|x| crate::model::legendre(norm(*x), degree))
+            .collect();
+        let mut per_window = self.per_window.clone();
+        // `w` indexes the inner (window) dimension of the station-major table.
+        #[allow(clippy::needless_range_loop)]
+        for w in 0..self.windows.len() {
+            let rows: Vec<usize> = (0..xs.len())
+                .filter(|&i| self.per_window[i][w].is_some())
+                .collect();
+            if rows.len() < degree + 3 {
+                continue;
+            }
+            let a = DMatrix::from_fn(rows.len(), degree + 1, |r, c| basis[rows[r]][c]);
+            let y = DVector::from_iterator(
+                rows.len(),
+                rows.iter()
+                    .map(|&i| self.per_window[i][w].expect("filtered")),
+            );
+            let Some(chol) = (a.transpose() * &a).cholesky() else {
+                continue;
+            };
+            let coef = chol.solve(&(a.transpose() * y));
+            for i in 0..xs.len() {
+                let v: f64 = basis[i].iter().zip(coef.iter()).map(|(b, c)| b * c).sum();
+                per_window[i][w] = Some(v);
+            }
+        }
+        AmplitudeScan {
+            windows: self.windows.clone(),
+            per_window,
+            stations: self.stations.clone(),
+        }
+    }
+
     /// The overall maximum: `(amplitude, index into stations, window)`.
     pub fn maximum(&self) -> Option<(f64, usize, usize)> {
         self.station_maxima()
@@ -319,6 +377,40 @@ mod tests {
         assert!(last > first * 1.5, "{first} -> {last}");
         // The last window is centred 3 s before the end: amplitude there 2 (1 + 0.05 * 27).
         assert!((last - 2.0 * (1.0 + 0.05 * 27.0)).abs() < 0.15, "{last}");
+    }
+
+    #[test]
+    fn smoothing_along_the_span_removes_the_maximum_bias() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let noise = Normal::new(0.0, 0.02).unwrap();
+        let k = 200;
+        // A half-sine mode, 2.0 m at its peak (x = 0), seen over ±30 m of a 300 m span.
+        let xs: Vec<f64> = (0..k)
+            .map(|i| -30.0 + 60.0 * i as f64 / (k - 1) as f64)
+            .collect();
+        let mut d = displacement(
+            12.5,
+            250,
+            |kk, t| {
+                let shape = (std::f64::consts::PI * (xs[kk] + 150.0) / 300.0).sin();
+                shape * (2.0 * std::f64::consts::PI * 0.5 * t).sin() + noise.sample(&mut rng)
+            },
+            k,
+        );
+        d.stations_x_m = xs.clone();
+        let opts = AmplitudeOptions::default();
+        let w = windows(250, 12.5, &|_| 0.5, &opts);
+        let all: Vec<usize> = (0..k).collect();
+        let raw = scan(&d, &all, &w, &opts);
+        let (a_raw, _, _) = raw.maximum().unwrap();
+        let (a_s, i, _) = raw.smoothed(&d.stations_x_m, 4).maximum().unwrap();
+        assert!(a_raw - 2.0 > 0.01, "raw maximum reads high: {a_raw}");
+        assert!((a_s - 2.0).abs() < 0.006, "smoothed {a_s}");
+        assert!(
+            xs[raw.stations[i]].abs() < 8.0,
+            "peak station {}",
+            xs[raw.stations[i]]
+        );
     }
 
     #[test]

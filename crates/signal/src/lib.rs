@@ -30,6 +30,7 @@
 pub mod adf;
 pub mod amplitude;
 mod measure;
+pub mod model;
 pub mod quantity;
 mod result;
 pub mod series;

@@ -3,18 +3,20 @@
 
 use crate::adf::adfuller;
 use crate::amplitude::{self, AmplitudeOptions, AmplitudeScan};
+use crate::model::{self, HarmonicModel};
 use crate::quantity::{NotMeasurable, Quantity, Reason};
 use crate::result::*;
 use crate::series::{self, Displacement, StaticShape, TimeGrid};
 use crate::spacing;
 use crate::spectrum::{self, Peak, PeakError};
-use crate::uncertainty::{basic_interval, EffectiveSigmas, FirstOrder, NoiseModel};
+use crate::uncertainty::{basic_interval, EffectiveSigmas, FirstOrder, McSummary, NoiseModel};
 use gallop_geometry::{
     ClipGeometry, ClipInput, GeometryConfig, GeometryError, Perturbation, SpanPoint, SpanSource,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// Settings of stage 4b (and the geometry it runs first).
 #[derive(Debug, Clone, PartialEq)]
@@ -47,7 +49,8 @@ pub struct MeasureConfig {
     pub pairs: Option<Vec<[usize; 2]>>,
     /// The sensors' noise.
     pub noise: NoiseModel,
-    /// Monte-Carlo replicates (at least 20).
+    /// Monte-Carlo replicates: at least 20, or 0 for first-order intervals only (much faster;
+    /// the frequency interval is then the Cramér-Rao bound of a tone in the residual noise).
     pub monte_carlo: usize,
     /// Stations per conductor in each Monte-Carlo replicate (a subset, for speed; it always
     /// holds the nominal amplitude station).
@@ -155,11 +158,11 @@ impl MeasureConfig {
         if self.drift_windows < 2 {
             return Err(bad("drift_windows", self.drift_windows, "need at least 2"));
         }
-        if self.monte_carlo < 20 {
+        if (1..20).contains(&self.monte_carlo) {
             return Err(bad(
                 "monte_carlo",
                 self.monte_carlo,
-                "need at least 20 replicates for a 95 % interval",
+                "need at least 20 replicates for a 95 % interval (or 0 for first-order intervals)",
             ));
         }
         if self.mc_stations < 4 {
@@ -180,6 +183,11 @@ impl MeasureConfig {
         Ok(())
     }
 }
+
+/// Narrowest half-width of a metre interval: the report's precision, 1 mm.
+const FLOOR_M: f64 = 1e-3;
+/// Narrowest half-width of a frequency interval, Hz.
+const FLOOR_HZ: f64 = 1e-5;
 
 /// Stations whose series are used for the frequency: the most-moving ones.
 const REFERENCE_STATIONS: usize = 8;
@@ -218,13 +226,71 @@ impl FreqInfo {
     }
 }
 
+/// How a station's series is smoothed into its noise-free stand-in.
+#[derive(Debug, Clone)]
+enum Smoother {
+    /// The harmonic model (see [`crate::model`]), when the frequency is known.
+    Model(Arc<HarmonicModel>),
+    /// A zero-phase low-pass, when it is not.
+    LowPass { cutoff_hz: f64 },
+}
+
+impl Smoother {
+    fn for_conductor(
+        freq: &Result<FreqInfo, NotMeasurable>,
+        grid: &TimeGrid,
+        harmonics: usize,
+    ) -> Smoother {
+        let fs = grid.fs_hz;
+        if let Ok(fi) = freq {
+            let cycles = fi.peak.frequency_hz * grid.duration_s();
+            // Slow changes (growth, modulation) need more polynomial terms in longer clips.
+            let degree = ((cycles / 8.0).round() as usize).clamp(3, 10);
+            // Harmonics above Nyquist cannot be fitted.
+            let h = (1..=harmonics)
+                .take_while(|h| *h as f64 * fi.peak.frequency_hz < 0.45 * fs)
+                .count()
+                .max(1);
+            let ph = model::phases(grid.len, fs, &|t| fi.at(t, 1.0));
+            if let Some(m) = HarmonicModel::new(&ph, h, degree) {
+                return Smoother::Model(Arc::new(m));
+            }
+        }
+        Smoother::LowPass {
+            cutoff_hz: cutoff(freq, harmonics, fs),
+        }
+    }
+
+    fn apply(&self, z: &[f64], fs: f64) -> Vec<f64> {
+        match self {
+            Smoother::Model(m) => m.fit(z),
+            Smoother::LowPass { cutoff_hz } => series::lowpass(z, fs, *cutoff_hz),
+        }
+    }
+
+    /// Share of white noise the smoothed series keeps.
+    fn kept(&self, n: usize, fs: f64) -> f64 {
+        match self {
+            Smoother::Model(m) => m.parameters() as f64 / n.max(1) as f64,
+            // The taper passes about 1.125 x the cutoff.
+            Smoother::LowPass { cutoff_hz } => 2.0 * 1.125 * cutoff_hz / fs,
+        }
+        .min(0.9)
+    }
+}
+
+/// Degree of the along-span smoothing of the amplitude profile.
+fn profile_degree(stations: usize) -> usize {
+    (stations / 10).clamp(1, 4)
+}
+
 /// Nominal analysis of one conductor with a usable series.
 #[derive(Debug, Clone)]
 struct Data {
     disp: Displacement,
     ref_idx: Vec<usize>,
     freq: Result<FreqInfo, NotMeasurable>,
-    cutoff_hz: f64,
+    smoother: Smoother,
     smooth: Vec<Vec<f64>>,
     amp: Option<(AmplitudeScan, f64, usize, usize)>,
     /// Monte-Carlo station subset (indices into `disp`'s stations).
@@ -426,15 +492,16 @@ impl Conductor {
             .collect();
         let freq = analyse_frequency(&disp, &ref_idx, cfg);
         let fs = grid.fs_hz;
-        let cutoff_hz = cutoff(&freq, cfg.amplitude.harmonics, fs);
+        let smoother = Smoother::for_conductor(&freq, grid, cfg.amplitude.harmonics);
         let smooth: Vec<Vec<f64>> = disp
             .motion_m
             .iter()
-            .map(|m| series::lowpass(m, fs, cutoff_hz))
+            .map(|m| smoother.apply(m, fs))
             .collect();
         let all: Vec<usize> = (0..stations.len()).collect();
         let amp = freq.as_ref().ok().and_then(|fi| {
-            let scan = scan_amplitude(&disp, &all, fi, 1.0, &cfg.amplitude);
+            let scan = scan_amplitude(&disp, &all, fi, 1.0, &cfg.amplitude)
+                .smoothed(&disp.stations_x_m, profile_degree(all.len()));
             scan.maximum().map(|(a, k, w)| (scan, a, k, w))
         });
         // The replicates' station subset: evenly spaced, plus the amplitude and reference
@@ -454,7 +521,7 @@ impl Conductor {
                 disp,
                 ref_idx,
                 freq,
-                cutoff_hz,
+                smoother,
                 smooth,
                 amp,
                 subset,
@@ -472,9 +539,9 @@ struct Sub {
     residual: Vec<Vec<f64>>,
     /// Time indices eligible for resampling (not gaps at the first reference station).
     pool: Vec<usize>,
-    /// Factor restoring the in-band share of white noise removed by the low-pass.
+    /// Factor restoring the share of white noise the smoother keeps out of the residuals.
     scale: f64,
-    cutoff_hz: f64,
+    smoother: Smoother,
     freq: Option<FreqInfo>,
 }
 
@@ -500,16 +567,14 @@ impl Sub {
         if pool.is_empty() {
             pool = (0..d.disp.grid.len).collect();
         }
-        // The taper passes about 1.125 x the cutoff; that share of white noise stays in the
-        // model, so the residual holds the rest.
-        let kept = (2.0 * 1.125 * d.cutoff_hz / fs).min(0.9);
+        let kept = d.smoother.kept(d.disp.grid.len, fs);
         Sub {
             stations_x: d.subset.iter().map(|&k| d.disp.stations_x_m[k]).collect(),
             refs: d.ref_idx.iter().map(|&k| pos(k)).collect(),
             residual,
             pool,
             scale: 1.0 / (1.0 - kept).sqrt(),
-            cutoff_hz: d.cutoff_hz,
+            smoother: d.smoother.clone(),
             freq: d.freq.as_ref().ok().cloned(),
         }
     }
@@ -525,9 +590,12 @@ struct RepConductor {
 
 /// How a run treats the series' noise.
 enum Noise<'a> {
-    /// Keep the measured series as they are (reference and sensitivity runs).
+    /// Keep the measured series as they are (sensitivity runs).
     AsMeasured,
-    /// Replace the noise by resampled residuals.
+    /// Use the smooth model alone: the bootstrap's "truth", which the replicates' values
+    /// are compared with.
+    ModelOnly,
+    /// The smooth model plus resampled residuals: a replicate.
     Resample(&'a mut ChaCha8Rng),
 }
 
@@ -560,21 +628,29 @@ fn run_conductor(
         cfg.static_shape,
     );
     let fs = grid.fs_hz;
-    if let Noise::Resample(rng) = noise {
-        let idx: Vec<usize> = (0..grid.len)
-            .map(|_| sub.pool[rng.random_range(0..sub.pool.len())])
-            .collect();
-        for (k, m) in d.motion_m.iter_mut().enumerate() {
-            let smooth = series::lowpass(m, fs, sub.cutoff_hz);
-            for (j, v) in m.iter_mut().enumerate() {
-                *v = smooth[j] + sub.scale * sub.residual[k][idx[j]];
+    match noise {
+        Noise::AsMeasured => {}
+        Noise::ModelOnly => {
+            for m in d.motion_m.iter_mut() {
+                *m = sub.smoother.apply(m, fs);
+            }
+        }
+        Noise::Resample(rng) => {
+            let idx: Vec<usize> = (0..grid.len)
+                .map(|_| sub.pool[rng.random_range(0..sub.pool.len())])
+                .collect();
+            for (k, m) in d.motion_m.iter_mut().enumerate() {
+                let smooth = sub.smoother.apply(m, fs);
+                for (j, v) in m.iter_mut().enumerate() {
+                    *v = smooth[j] + sub.scale * sub.residual[k][idx[j]];
+                }
             }
         }
     }
     let smooth: Vec<Vec<f64>> = d
         .motion_m
         .iter()
-        .map(|m| series::lowpass(m, fs, sub.cutoff_hz))
+        .map(|m| sub.smoother.apply(m, fs))
         .collect();
     let (frequency_hz, amplitude_m) = match &sub.freq {
         None => (None, None),
@@ -589,6 +665,7 @@ fn run_conductor(
             let a = f.and_then(|f| {
                 let all: Vec<usize> = (0..sub.stations_x.len()).collect();
                 scan_amplitude(&d, &all, fi, f / fi.peak.frequency_hz, &cfg.amplitude)
+                    .smoothed(&d.stations_x_m, profile_degree(all.len()))
                     .maximum()
                     .map(|m| m.0)
             });
@@ -610,7 +687,18 @@ struct Run {
     spacing: Vec<Option<f64>>,
 }
 
-fn run(geo: &ClipGeometry, ctx: &Ctx, mut rng: Option<ChaCha8Rng>, fixed_frequency: bool) -> Run {
+/// Which kind of run.
+enum RunKind {
+    /// A Monte-Carlo replicate with its own random stream.
+    Replicate(Box<ChaCha8Rng>),
+    /// The smooth models alone (the replicates' reference).
+    Reference,
+    /// The measured series under a sensor perturbation, frequency held (sensitivities).
+    Sensitivity,
+}
+
+fn run(geo: &ClipGeometry, ctx: &Ctx, mut kind: RunKind) -> Run {
+    let fixed_frequency = matches!(kind, RunKind::Sensitivity);
     let cfg = ctx.cfg;
     let reps: Vec<Option<RepConductor>> = ctx
         .subs
@@ -618,9 +706,10 @@ fn run(geo: &ClipGeometry, ctx: &Ctx, mut rng: Option<ChaCha8Rng>, fixed_frequen
         .enumerate()
         .map(|(c, s)| {
             s.as_ref().map(|_| {
-                let noise = match rng.as_mut() {
-                    Some(r) => Noise::Resample(r),
-                    None => Noise::AsMeasured,
+                let noise = match &mut kind {
+                    RunKind::Replicate(r) => Noise::Resample(r.as_mut()),
+                    RunKind::Reference => Noise::ModelOnly,
+                    RunKind::Sensitivity => Noise::AsMeasured,
                 };
                 run_conductor(geo, ctx, c, noise, fixed_frequency)
             })
@@ -678,6 +767,7 @@ fn effective_sigmas(geo: &ClipGeometry, noise: &NoiseModel, frames: usize) -> Ef
         range_m,
         pitch_deg,
         azimuth_deg,
+        clock_ppm: noise.clock_ppm,
     }
 }
 
@@ -702,9 +792,25 @@ fn lost_spans(mapped: &[Option<Vec<SpanPoint>>], times: &[f64]) -> Vec<[f64; 2]>
 
 /// Measures amplitude, frequency, stationarity and spacing of every conductor of a clip,
 /// with 95 % intervals. The pipeline calls this once per clip.
+///
+/// When the sensors leave no metric scale (no range reading in the clip, a range <= 0, a
+/// pitch beyond ±89°) the frequencies and the stationarity are still measured from the motion
+/// in pixels, and amplitudes and spacings are not measurable with that reason; every other
+/// geometry failure is an error.
 pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, MeasureError> {
     cfg.validate(input.centrelines.len())?;
-    let geo = ClipGeometry::solve(input, &cfg.geometry)?;
+    let geo = match ClipGeometry::solve(input, &cfg.geometry) {
+        Ok(g) => g,
+        Err(e) => {
+            let code = match e {
+                GeometryError::NoRangeSamples { .. } => Reason::NoRangeSamples,
+                GeometryError::RangeNotPositive { .. } => Reason::RangeNotPositive,
+                GeometryError::PitchOutOfRange { .. } => Reason::PitchOutOfRange,
+                _ => return Err(e.into()),
+            };
+            return scale_free(input, cfg, code, e.to_string());
+        }
+    };
     let times = input.frame_times_s;
     let grid = TimeGrid::for_frames(times)
         .filter(|g| g.len >= 16)
@@ -754,7 +860,14 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
                 azimuth_offset_rad: draw.azimuth_rad,
             };
             match geo.perturbed(&p) {
-                Ok(g) => run(&g, &ctx, Some(rng), false),
+                Ok(g) => {
+                    let mut out = run(&g, &ctx, RunKind::Replicate(Box::new(rng)));
+                    // A frame clock off by ε scales every frequency by 1 + ε.
+                    for f in out.frequency.iter_mut().flatten() {
+                        *f *= 1.0 + draw.clock;
+                    }
+                    out
+                }
                 Err(_) => Run {
                     frequency: vec![None; n_cond],
                     amplitude: vec![None; n_cond],
@@ -765,17 +878,22 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
         .collect();
     // The same estimator on the measured data (the replicates' reference) and the
     // first-order sensitivities.
-    let reference = run(&geo, &ctx, None, false);
+    let none = || Run {
+        frequency: vec![None; n_cond],
+        amplitude: vec![None; n_cond],
+        spacing: vec![None; pairs.len()],
+    };
+    let reference = if cfg.monte_carlo > 0 {
+        run(&geo, &ctx, RunKind::Reference)
+    } else {
+        none()
+    };
     let h_range = 1.0;
     let h_pitch = 1e-3;
     let sens = |p: Perturbation| -> Run {
         match geo.perturbed(&p) {
-            Ok(g) => run(&g, &ctx, None, true),
-            Err(_) => Run {
-                frequency: vec![None; n_cond],
-                amplitude: vec![None; n_cond],
-                spacing: vec![None; pairs.len()],
-            },
+            Ok(g) => run(&g, &ctx, RunKind::Sensitivity),
+            Err(_) => none(),
         }
     };
     let [rp, rm, pp, pm] = [
@@ -802,16 +920,34 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
         _ => 0.0,
     };
 
-    let collect = |get: &dyn Fn(&Run) -> Option<f64>| -> (Vec<f64>, usize) {
+    // The 95 % interval of one quantity: Monte Carlo when it ran, else ±1.96 σ first order.
+    let interval = |est: f64,
+                    reference: Option<f64>,
+                    get: &dyn Fn(&Run) -> Option<f64>,
+                    floor: f64,
+                    sigma_first: f64|
+     -> Result<([f64; 2], Option<McSummary>), String> {
+        if cfg.monte_carlo == 0 {
+            let h = (1.96 * sigma_first).max(floor);
+            return Ok(([est - h, est + h], None));
+        }
         let v: Vec<f64> = replicates.iter().filter_map(get).collect();
         let failed = replicates.len() - v.len();
-        (v, failed)
+        basic_interval(est, reference.unwrap_or(est), &v, failed, floor)
+            .map(|(ci, mc)| (ci, Some(mc)))
+            .ok_or_else(|| {
+                format!(
+                    "only {} of {} Monte-Carlo replicates gave a value",
+                    v.len(),
+                    replicates.len()
+                )
+            })
     };
 
     let mut pixel_jitter_px = Vec::with_capacity(n_cond);
     let mut results = Vec::with_capacity(n_cond);
     for (c, cond) in conductors.iter().enumerate() {
-        let plane = geo.report().planes[c].clone();
+        let plane = Some(geo.report().planes[c].clone());
         let track = TrackSummary {
             frames: times.len(),
             mapped: cond.mapped_count,
@@ -872,19 +1008,24 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
             Err(nm) => Quantity::NotMeasurable(nm.clone()),
             Ok(fi) => {
                 let f0 = fi.peak.frequency_hz;
-                let (v, failed) = collect(&|r| r.frequency[c]);
-                let fref = reference.frequency[c].unwrap_or(f0);
-                match basic_interval(f0, fref, &v, failed) {
-                    None => Quantity::not(
-                        Reason::NoDominantPeak,
-                        format!(
-                            "only {} of {} Monte-Carlo replicates found the peak",
-                            v.len(),
-                            replicates.len()
-                        ),
-                    ),
-                    Some((ci, mc)) => {
-                        let series = &d.disp.motion_m[k_amp];
+                let series = &d.disp.motion_m[k_amp];
+                // Cramér-Rao bound of a tone's frequency in white noise (one station), for
+                // the first-order interval: σ_f = √12 σ / (a N^1.5) · fs / 2π.
+                let tone = spectrum::tone_amplitude(series, &spectrum::hann(series.len()), fs, f0)
+                    .max(1e-12);
+                let n = series.len() as f64;
+                let crlb =
+                    12f64.sqrt() * res_sigma_m / (tone * n.powf(1.5)) * fs / std::f64::consts::TAU;
+                let sigma_f = crlb.hypot(f0 * cfg.noise.clock_ppm * 1e-6);
+                match interval(
+                    f0,
+                    reference.frequency[c],
+                    &|r| r.frequency[c],
+                    FLOOR_HZ,
+                    sigma_f,
+                ) {
+                    Err(why) => Quantity::not(Reason::NoDominantPeak, why),
+                    Ok((ci, mc)) => {
                         let (sf, sa) = spectrum::amplitude_spectrum(
                             series,
                             fs,
@@ -936,14 +1077,17 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
                 "every sliding window has too many tracking gaps",
             ),
             (Ok(_), Some((scan, a, k, w))) => {
-                let (v, failed) = collect(&|r| r.amplitude[c]);
-                let aref = reference.amplitude[c].unwrap_or(*a);
-                match basic_interval(*a, aref, &v, failed) {
-                    None => Quantity::not(
-                        Reason::NoDominantPeak,
-                        format!("only {} of {} Monte-Carlo replicates gave an amplitude", v.len(), replicates.len()),
-                    ),
-                    Some((ci, mc)) => {
+                let first_order = FirstOrder::new(
+                    deriv(rp.amplitude[c], rm.amplitude[c], h_range),
+                    deriv(pp.amplitude[c], pm.amplitude[c], h_pitch),
+                    scale_px.unwrap_or(0.0),
+                    sigmas.range_m,
+                    sigmas.pitch_deg,
+                    sigma_px,
+                );
+                match interval(*a, reference.amplitude[c], &|r| r.amplitude[c], FLOOR_M, first_order.total) {
+                    Err(why) => Quantity::not(Reason::NoDominantPeak, why),
+                    Ok((ci, mc)) => {
                         let maxima = scan.station_maxima();
                         let profile = maxima
                             .iter()
@@ -966,14 +1110,6 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
                                 })
                             })
                             .collect();
-                        let first_order = FirstOrder::new(
-                            deriv(rp.amplitude[c], rm.amplitude[c], h_range),
-                            deriv(pp.amplitude[c], pm.amplitude[c], h_pitch),
-                            scale_px.unwrap_or(0.0),
-                            sigmas.range_m,
-                            sigmas.pitch_deg,
-                            sigma_px,
-                        );
                         Quantity::Measured(Amplitude {
                             amplitude_m: *a,
                             ci95_m: [ci[0].max(0.0), ci[1]],
@@ -1074,36 +1210,33 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
                             ),
                             ),
                             Some(m) => {
-                                let (v, failed) = collect(&|r| r.spacing[i]);
-                                let sref = reference.spacing[i].unwrap_or(m.spacing_m);
-                                match basic_interval(m.spacing_m, sref, &v, failed) {
-                                    None => Quantity::not(
-                                        Reason::MostlyLost,
-                                        format!(
-                                            "only {} of {} Monte-Carlo replicates gave a spacing",
-                                            v.len(),
-                                            replicates.len()
-                                        ),
-                                    ),
-                                    Some((ci, mc)) => {
-                                        let scale = pixel_scale_for_pair(&results, a, b);
-                                        let sigma_px = cfg
-                                            .noise
-                                            .pixel_sigma_px
-                                            .or_else(|| {
-                                                pixel_jitter_px[a]
-                                                    .zip(pixel_jitter_px[b])
-                                                    .map(|(x, y)| x.max(y))
-                                            })
-                                            .unwrap_or(0.0);
-                                        let first_order = FirstOrder::new(
-                                            deriv(rp.spacing[i], rm.spacing[i], h_range),
-                                            deriv(pp.spacing[i], pm.spacing[i], h_pitch),
-                                            std::f64::consts::SQRT_2 * scale,
-                                            sigmas.range_m,
-                                            sigmas.pitch_deg,
-                                            sigma_px,
-                                        );
+                                let scale = pixel_scale_for_pair(&results, a, b);
+                                let sigma_px = cfg
+                                    .noise
+                                    .pixel_sigma_px
+                                    .or_else(|| {
+                                        pixel_jitter_px[a]
+                                            .zip(pixel_jitter_px[b])
+                                            .map(|(x, y)| x.max(y))
+                                    })
+                                    .unwrap_or(0.0);
+                                let first_order = FirstOrder::new(
+                                    deriv(rp.spacing[i], rm.spacing[i], h_range),
+                                    deriv(pp.spacing[i], pm.spacing[i], h_pitch),
+                                    std::f64::consts::SQRT_2 * scale,
+                                    sigmas.range_m,
+                                    sigmas.pitch_deg,
+                                    sigma_px,
+                                );
+                                match interval(
+                                    m.spacing_m,
+                                    reference.spacing[i],
+                                    &|r| r.spacing[i],
+                                    FLOOR_M,
+                                    first_order.total,
+                                ) {
+                                    Err(why) => Quantity::not(Reason::MostlyLost, why),
+                                    Ok((ci, mc)) => {
                                         let first =
                                             conductors[a].mapped.iter().position(|m| m.is_some());
                                         let px = first.and_then(|f| {
@@ -1142,7 +1275,7 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
 
     Ok(Measurement {
         mapping: geo.mapping(),
-        geometry: geo.report().clone(),
+        geometry: Some(geo.report().clone()),
         analysis_fps: fs,
         duration_s: grid.duration_s(),
         conductors: results,
@@ -1153,7 +1286,11 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
             pixel_jitter_px,
             replicates: cfg.monte_carlo,
             seed: cfg.seed,
-            method: "Monte Carlo over the sensor noise model (range, pitch, azimuth re-solved exactly) and resampled fit residuals; basic bootstrap 95 % intervals".into(),
+            method: if cfg.monte_carlo > 0 {
+                "Monte Carlo over the sensor noise model (range, pitch, azimuth re-solved exactly) and resampled fit residuals; basic bootstrap 95 % intervals".into()
+            } else {
+                "first order only (Monte Carlo off): ±1.96 σ of the paper's §5.2 budget; frequency: Cramér-Rao bound of a tone in the residual noise".into()
+            },
         },
         warnings,
     })
@@ -1169,4 +1306,188 @@ fn pixel_scale_for_pair(results: &[ConductorResult], a: usize, b: usize) -> f64 
         })
     };
     scale(a).or(scale(b)).unwrap_or(0.0)
+}
+
+/// Frequencies and stationarity from the undistorted pixel motion, when no metric scale
+/// exists (see [`measure`]). The frequency interval is the Cramér-Rao one (no sensor model
+/// applies); amplitudes and spacings are not measurable for `code`.
+fn scale_free(
+    input: &ClipInput,
+    cfg: &MeasureConfig,
+    code: Reason,
+    why: String,
+) -> Result<Measurement, MeasureError> {
+    if let Err(e) = input.intrinsics.validate() {
+        return Err(GeometryError::Intrinsics(e).into());
+    }
+    let times = input.frame_times_s;
+    let grid = TimeGrid::for_frames(times)
+        .filter(|g| g.len >= 16)
+        .ok_or(MeasureError::TooFewFrames(times.len()))?;
+    let fs = grid.fs_hz;
+    let n_cond = input.centrelines.len();
+    for (c, t) in input.centrelines.iter().enumerate() {
+        if t.len() != times.len() {
+            return Err(GeometryError::FrameCountMismatch {
+                conductor: c,
+                got: t.len(),
+                expected: times.len(),
+            }
+            .into());
+        }
+    }
+    let why = format!("no metric scale: {why}");
+    let mut warnings = vec![format!(
+        "{why}; frequencies and stationarity are measured from the motion in pixels, amplitudes and spacings are not measurable"
+    )];
+    let mut results = Vec::with_capacity(n_cond);
+    for c in 0..n_cond {
+        // Undistorted pixels as (x, z): the frequency does not depend on the scale.
+        let mapped: Vec<Option<Vec<SpanPoint>>> = input.centrelines[c]
+            .iter()
+            .map(|p| {
+                p.as_ref().filter(|p| p.len() >= 2).map(|p| {
+                    p.iter()
+                        .map(|q| {
+                            let u = input.intrinsics.undistort_pixel(*q);
+                            SpanPoint {
+                                x_m: u[0],
+                                z_m: -u[1],
+                            }
+                        })
+                        .collect()
+                })
+            })
+            .collect();
+        let cond = Conductor::analyse(mapped, times, &grid, cfg);
+        let track = TrackSummary {
+            frames: times.len(),
+            mapped: cond.mapped_count,
+            mapped_fraction: cond.mapped_count as f64 / times.len() as f64,
+            lost_s: lost_spans(&cond.mapped, times),
+        };
+        let not = |q: &str| Quantity::not(code, format!("{q}: {why}"));
+        let (frequency, stationarity) = match &cond.data {
+            Err(nm) => (
+                Quantity::NotMeasurable(nm.clone()),
+                Quantity::NotMeasurable(nm.clone()),
+            ),
+            Ok(d) => {
+                let k = d.ref_idx[0];
+                let series = &d.disp.motion_m[k];
+                let frequency = match &d.freq {
+                    Err(nm) => Quantity::NotMeasurable(nm.clone()),
+                    Ok(fi) => {
+                        let f0 = fi.peak.frequency_hz;
+                        let res: Vec<f64> = series
+                            .iter()
+                            .zip(&d.smooth[k])
+                            .map(|(a, b)| a - b)
+                            .collect();
+                        let tone =
+                            spectrum::tone_amplitude(series, &spectrum::hann(series.len()), fs, f0)
+                                .max(1e-12);
+                        let n = series.len() as f64;
+                        let crlb = 12f64.sqrt() * variance(&res).sqrt() / (tone * n.powf(1.5)) * fs
+                            / std::f64::consts::TAU;
+                        let sigma_f = crlb.hypot(f0 * cfg.noise.clock_ppm * 1e-6);
+                        let h = (1.96 * sigma_f).max(FLOOR_HZ);
+                        Quantity::Measured(Frequency {
+                            frequency_hz: f0,
+                            ci95_hz: [f0 - h, f0 + h],
+                            bin_width_hz: fs / grid.len as f64,
+                            cycles: f0 * grid.duration_s(),
+                            prominence: fi.peak.prominence,
+                            nyquist_hz: fs / 2.0,
+                            harmonics: Vec::new(),
+                            spectrum: SpectrumSeries {
+                                station_x_m: 0.0,
+                                frequency_hz: Vec::new(),
+                                amplitude_m: Vec::new(),
+                            },
+                            monte_carlo: None,
+                        })
+                    }
+                };
+                let stationarity = match &d.freq {
+                    Err(nm) if nm.code == Reason::TooFewCycles => {
+                        Quantity::NotMeasurable(nm.clone())
+                    }
+                    _ => match adfuller(series) {
+                        Err(e) => Quantity::not(Reason::SeriesTooShort, format!("ADF test: {e}")),
+                        Ok(adf) => {
+                            let stationary = adf.p_value <= cfg.adf_alpha;
+                            let windows = match &d.freq {
+                                Ok(fi) if !stationary || cfg.always_drift_windows => {
+                                    fi.windows.clone()
+                                }
+                                _ => Vec::new(),
+                            };
+                            Quantity::Measured(Stationarity {
+                                adf,
+                                station_x_m: 0.0,
+                                stationary,
+                                alpha: cfg.adf_alpha,
+                                windows,
+                            })
+                        }
+                    },
+                };
+                (frequency, stationarity)
+            }
+        };
+        results.push(ConductorResult {
+            conductor: c,
+            plane: None,
+            track,
+            stations: None,
+            amplitude: not("amplitude"),
+            frequency,
+            stationarity,
+            displacement: None,
+        });
+    }
+    let pairs: Vec<[usize; 2]> = cfg
+        .pairs
+        .clone()
+        .unwrap_or_else(|| (1..n_cond).map(|c| [c - 1, c]).collect());
+    let pair_results = pairs
+        .iter()
+        .map(|&[a, b]| PairResult {
+            a,
+            b,
+            spacing: Quantity::not(code, format!("spacing: {why}")),
+        })
+        .collect();
+    if fs / 2.0 < cfg.band_hz[1] {
+        warnings.push(format!(
+            "the analysis rate {fs:.2} fps resolves frequencies only up to {:.2} Hz (Nyquist)",
+            fs / 2.0
+        ));
+    }
+    Ok(Measurement {
+        mapping: cfg.geometry.mapping,
+        geometry: None,
+        analysis_fps: fs,
+        duration_s: grid.duration_s(),
+        conductors: results,
+        pairs: pair_results,
+        uncertainty: UncertaintyReport {
+            noise: cfg.noise,
+            effective: EffectiveSigmas {
+                range_reading_m: 0.0,
+                range_reading_source: "none: no usable range".into(),
+                range_readings: 0,
+                range_m: 0.0,
+                pitch_deg: 0.0,
+                azimuth_deg: 0.0,
+                clock_ppm: cfg.noise.clock_ppm,
+            },
+            pixel_jitter_px: vec![None; n_cond],
+            replicates: 0,
+            seed: cfg.seed,
+            method: "no metric scale: frequency intervals from the Cramér-Rao bound of a tone in the residual noise".into(),
+        },
+        warnings,
+    })
 }

@@ -24,6 +24,12 @@ pub enum Reason {
     NeedsFrequency,
     /// The series does not vary at all.
     ConstantSeries,
+    /// No laser range reading falls within the clip: nothing fixes the metric scale.
+    NoRangeSamples,
+    /// A laser range reading is zero or negative.
+    RangeNotPositive,
+    /// The gimbal pitch is beyond ±89°: the span plane is seen edge-on.
+    PitchOutOfRange,
 }
 
 impl Reason {
@@ -38,6 +44,9 @@ impl Reason {
             Reason::SeriesTooShort => "series_too_short",
             Reason::NeedsFrequency => "needs_frequency",
             Reason::ConstantSeries => "constant_series",
+            Reason::NoRangeSamples => "no_range_samples",
+            Reason::RangeNotPositive => "range_not_positive",
+            Reason::PitchOutOfRange => "pitch_out_of_range",
         }
     }
 }

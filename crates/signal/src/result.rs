@@ -18,8 +18,10 @@ use serde::{Deserialize, Serialize};
 pub struct Measurement {
     /// The pixel-to-metre mapping used.
     pub mapping: Mapping,
-    /// What the geometry stage decided (span direction, range, planes, vanishing point, IPM).
-    pub geometry: GeometryReport,
+    /// What the geometry stage decided (span direction, range, planes, vanishing point, IPM);
+    /// `None` when the sensors left no metric scale (then only frequencies and stationarity are
+    /// measured, from the motion in pixels).
+    pub geometry: Option<GeometryReport>,
     /// Rate of the uniform time base, Hz.
     pub analysis_fps: f64,
     /// Length of the analysed clip, seconds.
@@ -48,8 +50,8 @@ pub struct Station {
 pub struct ConductorResult {
     /// Index in the input.
     pub conductor: usize,
-    /// Its plane (measured or assumed).
-    pub plane: PlaneReport,
+    /// Its plane (measured or assumed); `None` without a metric scale.
+    pub plane: Option<PlaneReport>,
     /// Tracking coverage.
     pub track: TrackSummary,
     /// The station grid the series were built on (absent when there is none).
@@ -94,7 +96,8 @@ pub struct StationGrid {
 pub struct Amplitude {
     /// Largest peak-to-trough vertical motion over the stations and the clip's windows, metres.
     pub amplitude_m: f64,
-    /// 95 % interval, metres (Monte Carlo, basic bootstrap).
+    /// 95 % interval, metres (Monte Carlo, basic bootstrap; ±1.96 σ of the first-order budget
+    /// when the Monte Carlo is off).
     pub ci95_m: [f64; 2],
     /// Where along the span it occurs.
     pub station: Station,
@@ -108,8 +111,9 @@ pub struct Amplitude {
     pub envelope: Vec<EnvelopePoint>,
     /// The paper's first-order budget (§5.2).
     pub first_order: FirstOrder,
-    /// The Monte-Carlo distribution behind the interval.
-    pub monte_carlo: McSummary,
+    /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
+    /// switched off and the interval is the first-order one).
+    pub monte_carlo: Option<McSummary>,
 }
 
 /// Amplitude at one station.
@@ -147,10 +151,12 @@ pub struct Frequency {
     pub nyquist_hz: f64,
     /// Harmonics of the fundamental at the amplitude station.
     pub harmonics: Vec<Harmonic>,
-    /// The amplitude spectrum at the amplitude station, for the plot.
+    /// The amplitude spectrum at the amplitude station, for the plot (empty without a metric
+    /// scale, as are the harmonics: their amplitudes would have no unit).
     pub spectrum: SpectrumSeries,
-    /// The Monte-Carlo distribution behind the interval.
-    pub monte_carlo: McSummary,
+    /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
+    /// switched off and the interval is the first-order one).
+    pub monte_carlo: Option<McSummary>,
 }
 
 /// An amplitude spectrum.
@@ -235,8 +241,9 @@ pub struct Spacing {
     pub basis: String,
     /// The paper's first-order budget.
     pub first_order: FirstOrder,
-    /// The Monte-Carlo distribution behind the interval.
-    pub monte_carlo: McSummary,
+    /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
+    /// switched off and the interval is the first-order one).
+    pub monte_carlo: Option<McSummary>,
 }
 
 /// How the intervals were made.

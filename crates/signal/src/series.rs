@@ -284,16 +284,47 @@ pub fn detrend(x: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// Zero-phase low-pass: mirror-extended FFT, bins above `cutoff_hz` removed with a raised
-/// cosine taper up to `1.25 cutoff_hz` (the mirror avoids a jump at the ends, the taper
-/// avoids ringing).
+/// Zero-phase low-pass: FFT of the series extended by odd reflection at both ends
+/// (`2 x̄_0 - x_k` before the start with `x̄_0` the start of a quadratic fitted to the
+/// first samples, likewise after the end: value and slope stay continuous,
+/// so the filter does not ring at the clip's ends as it would after a plain mirror, which
+/// leaves a kink), bins above `cutoff_hz` removed with a raised-cosine taper up to
+/// `1.25 cutoff_hz`.
 pub fn lowpass(x: &[f64], fs_hz: f64, cutoff_hz: f64) -> Vec<f64> {
     let n = x.len();
     if n < 4 || cutoff_hz >= fs_hz / 2.0 {
         return x.to_vec();
     }
-    let m = 2 * n;
-    let mut buf: Vec<f64> = x.iter().copied().chain(x.iter().rev().copied()).collect();
+    let pad = n / 2;
+    let m = (n + 2 * pad).next_multiple_of(2);
+    // Reflect about a quadratic fitted to the samples at each end, not about the end sample
+    // itself, whose noise would otherwise shift the whole extension (a line would be biased
+    // by the waveform's curvature there).
+    let span = ((fs_hz / cutoff_hz).ceil() as usize).clamp(5, n);
+    let line_end = |seg: &[f64]| -> f64 {
+        let k = seg.len();
+        let a = nalgebra::DMatrix::from_fn(k, 3, |j, c| {
+            let t = j as f64 / (k - 1) as f64 - 1.0;
+            t.powi(c as i32)
+        });
+        let y = nalgebra::DVector::from_column_slice(seg);
+        match (a.transpose() * &a).cholesky() {
+            // The fit's value at t = 0, the segment's last sample.
+            Some(ch) => ch.solve(&(a.transpose() * y))[0],
+            None => seg[k - 1],
+        }
+    };
+    let rev: Vec<f64> = x[..span].iter().rev().copied().collect();
+    let first = line_end(&rev);
+    let last = line_end(&x[n - span..]);
+    let mut buf = Vec::with_capacity(m);
+    for k in (1..=pad).rev() {
+        buf.push(2.0 * first - x[k.min(n - 1)]);
+    }
+    buf.extend_from_slice(x);
+    for k in 1..=(m - n - pad) {
+        buf.push(2.0 * last - x[(n - 1).saturating_sub(k)]);
+    }
     let fwd = forward_plan(m);
     let inv = inverse_plan(m);
     let mut spec = fwd.make_output_vec();
@@ -320,8 +351,7 @@ pub fn lowpass(x: &[f64], fs_hz: f64, cutoff_hz: f64) -> Vec<f64> {
     let mut out = inv.make_output_vec();
     inv.process(&mut spec, &mut out)
         .expect("sizes from the plan");
-    out.truncate(n);
-    out
+    out[pad..pad + n].to_vec()
 }
 
 #[cfg(test)]
@@ -411,10 +441,14 @@ mod tests {
             })
             .collect();
         let y = lowpass(&x, fs, 2.0);
-        for (j, yj) in y.iter().enumerate().take(480).skip(20) {
+        // Up to the ends: the odd extension keeps the filter from ringing there; within a
+        // few samples of the ends the strong 6 Hz tone still leaks through the reflection
+        // (this filter is only the fallback when no galloping frequency is known).
+        for (j, yj) in y.iter().enumerate() {
             let t = j as f64 / fs;
             let want = (2.0 * std::f64::consts::PI * 0.5 * t).sin();
-            assert!((yj - want).abs() < 0.01, "{j}: {yj} vs {want}");
+            let tol = if (25..475).contains(&j) { 0.01 } else { 0.15 };
+            assert!((yj - want).abs() < tol, "{j}: {yj} vs {want}");
         }
         let d = detrend(&(0..10).map(|j| 3.0 + 2.0 * j as f64).collect::<Vec<_>>());
         assert!(d.iter().all(|v| v.abs() < 1e-12));

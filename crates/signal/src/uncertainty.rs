@@ -42,8 +42,12 @@ pub struct NoiseModel {
     /// Standard deviation of `span_azimuth_deg` from the site survey, degrees.
     pub span_azimuth_sigma_deg: f64,
     /// Centreline jitter in pixels; `None`: taken from the residuals of the displacement
-    /// series about their low-pass model (the default, and what the Monte Carlo resamples).
+    /// series about their smooth model (the default, and what the Monte Carlo resamples).
     pub pixel_sigma_px: Option<f64>,
+    /// Accuracy of the camera's frame clock, parts per million (standard deviation): frame
+    /// times are `index / fps`, and a crystal running fast by ε makes every frequency read
+    /// high by the same fraction. Typical crystals hold ±20-100 ppm.
+    pub clock_ppm: f64,
 }
 
 impl Default for NoiseModel {
@@ -57,6 +61,7 @@ impl Default for NoiseModel {
             angle_bias_sigma_deg: 0.05,
             span_azimuth_sigma_deg: 0.2,
             pixel_sigma_px: None,
+            clock_ppm: 50.0,
         }
     }
 }
@@ -72,6 +77,7 @@ impl NoiseModel {
             ("angle_bias_sigma_deg", self.angle_bias_sigma_deg),
             ("span_azimuth_sigma_deg", self.span_azimuth_sigma_deg),
             ("pixel_sigma_px", opt(self.pixel_sigma_px)),
+            ("clock_ppm", self.clock_ppm),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("noise.{name} = {v} must be a finite number >= 0"));
@@ -97,6 +103,8 @@ pub struct EffectiveSigmas {
     pub pitch_deg: f64,
     /// Uncertainty of the azimuth relative to the span, degrees.
     pub azimuth_deg: f64,
+    /// Relative uncertainty of the frame clock (a frequency scale), parts per million.
+    pub clock_ppm: f64,
 }
 
 /// One replicate's sensor error, radians and metres.
@@ -108,6 +116,8 @@ pub struct SensorDraw {
     pub pitch_rad: f64,
     /// Azimuth error, radians.
     pub azimuth_rad: f64,
+    /// Relative frame-clock error (frequencies scale by `1 + clock`).
+    pub clock: f64,
 }
 
 impl EffectiveSigmas {
@@ -118,6 +128,7 @@ impl EffectiveSigmas {
             range_m: self.range_m * n(),
             pitch_rad: self.pitch_deg.to_radians() * n(),
             azimuth_rad: self.azimuth_deg.to_radians() * n(),
+            clock: self.clock_ppm * 1e-6 * n(),
         }
     }
 }
@@ -137,13 +148,18 @@ pub struct McSummary {
 }
 
 /// The basic bootstrap 95 % interval around `estimate` from replicate values and the
-/// estimator's value on the measured data with the replicates' station subset
-/// (`reference`). Returns the interval and the summary; `None` with fewer than 10 values.
+/// estimator's value in the bootstrap world (`reference`: the same estimator on the smooth
+/// models the replicates were drawn around). The interval is never narrower than
+/// `estimate ± floor` (the precision the value is reported to: a quantity pinned by an
+/// assumption, e.g. a spacing equal to an assumed plane offset, would otherwise get a
+/// zero-width interval). Returns the interval and the summary; `None` with fewer than 10
+/// values.
 pub fn basic_interval(
     estimate: f64,
     reference: f64,
     replicates: &[f64],
     failed: usize,
+    floor: f64,
 ) -> Option<([f64; 2], McSummary)> {
     if replicates.len() < 10 {
         return None;
@@ -163,7 +179,7 @@ pub fn basic_interval(
     let mean = v.iter().sum::<f64>() / n;
     let sigma = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     Some((
-        [lo.min(estimate), hi.max(estimate)],
+        [lo.min(estimate - floor), hi.max(estimate + floor)],
         McSummary {
             replicates: v.len(),
             failed,
@@ -233,11 +249,14 @@ mod tests {
                 10.0 + z
             })
             .collect::<Vec<f64>>();
-        let (ci, s) = basic_interval(10.5, 10.0, &reps, 3).unwrap();
+        let (ci, s) = basic_interval(10.5, 10.0, &reps, 3, 0.001).unwrap();
         assert!((ci[0] - (10.5 - 1.96)).abs() < 0.1, "{ci:?}");
         assert!((ci[1] - (10.5 + 1.96)).abs() < 0.1, "{ci:?}");
         assert!((s.sigma - 1.0).abs() < 0.05 && s.failed == 3);
-        assert!(basic_interval(1.0, 1.0, &reps[..5], 0).is_none());
+        assert!(basic_interval(1.0, 1.0, &reps[..5], 0, 0.0).is_none());
+        // A degenerate distribution still gets the floor.
+        let (ci, _) = basic_interval(5.0, 5.0, &[5.0; 50], 0, 0.001).unwrap();
+        assert_eq!(ci, [4.999, 5.001]);
     }
 
     #[test]

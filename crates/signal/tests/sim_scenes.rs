@@ -110,7 +110,20 @@ fn pixel_mapping_reads_low_by_the_cosine_and_ipm_elt_corrects_it() {
         &config(&clip, Mapping::Pixel, planes.clone()),
     )
     .unwrap();
-    let ipm = measure(&clip.input(), &config(&clip, Mapping::IpmElt, planes)).unwrap();
+    // First-order intervals only (the fast mode): no Monte Carlo behind them.
+    let mut fast = config(&clip, Mapping::IpmElt, planes);
+    fast.monte_carlo = 0;
+    let ipm = measure(&clip.input(), &fast).unwrap();
+    let a = ipm.conductors[1].amplitude.value().unwrap();
+    assert!(a.monte_carlo.is_none() && a.ci95_m[0] < a.amplitude_m && a.amplitude_m < a.ci95_m[1]);
+    assert!((a.ci95_m[1] - a.amplitude_m - 1.96 * a.first_order.total).abs() < 1e-9);
+    assert!(a.first_order.range > 0.0 && a.first_order.pixel > 0.0);
+    let f = ipm.conductors[1].frequency.value().unwrap();
+    assert!(
+        f.monte_carlo.is_none()
+            && f.ci95_hz[1] > f.frequency_hz
+            && f.ci95_hz[1] - f.frequency_hz < 0.01
+    );
     let want = 2.0 * 45f64.to_radians().cos();
     assert!(
         (amplitude(&px, 1) - want).abs() < 0.05 * want,
@@ -122,7 +135,7 @@ fn pixel_mapping_reads_low_by_the_cosine_and_ipm_elt_corrects_it() {
         "ipm-elt {}",
         amplitude(&ipm, 1)
     );
-    let rep = ipm.geometry.ipm.as_ref().unwrap();
+    let rep = ipm.geometry.as_ref().unwrap().ipm.as_ref().unwrap();
     assert_eq!(rep.sections, 16);
 }
 
@@ -141,7 +154,7 @@ fn vanishing_point_replaces_the_span_azimuth() {
         ),
     )
     .unwrap();
-    let span = &m.geometry.span;
+    let span = &m.geometry.as_ref().unwrap().span;
     assert_eq!(span.source, SpanSource::VanishingPoint);
     let err = span.azimuth_deg - scene.sensors.span_azimuth_deg;
     let sigma = span.sigma_deg.unwrap();
@@ -347,31 +360,70 @@ fn dropped_frames_and_determinism() {
 }
 
 #[test]
-fn bad_sensor_logs_stop_the_clip_with_a_clear_error() {
+fn without_a_metric_scale_only_the_frequency_is_measured() {
     let scene = common::three_phases(30.0, 0.0, 0.0, false, 9);
-    let (_, mut clip) = common::clip(&scene, 2, 0.0, 9);
+    let (sim, mut clip) = common::clip(&scene, 2, 0.0, 9);
+    let truth = sim.truth();
     clip.sensors
         .pitch_deg
         .value
         .iter_mut()
         .for_each(|p| *p = 89.6);
-    let e = measure(
+    let m = measure(
         &clip.input(),
         &config(&clip, Mapping::SpanPlane, Vec::new()),
     )
-    .unwrap_err();
-    assert!(e.to_string().contains("pitch_deg = 89.6"), "{e}");
+    .unwrap();
+    let a = m.conductors[1].amplitude.reason().unwrap();
+    assert_eq!(a.code, Reason::PitchOutOfRange);
+    assert!(a.reason.contains("pitch_deg = 89.6"), "{}", a.reason);
+    let f = m.conductors[1]
+        .frequency
+        .value()
+        .expect("frequency needs no scale");
+    assert!((f.frequency_hz - truth.conductors[1].frequency_hz).abs() < 0.01);
+    assert!(f.ci95_hz[0] < f.frequency_hz && f.frequency_hz < f.ci95_hz[1]);
+    assert!(m.conductors[1].stationarity.is_measured());
+    assert_eq!(
+        m.pairs[0].spacing.reason().unwrap().code,
+        Reason::PitchOutOfRange
+    );
+    assert!(m.geometry.is_none());
+
     let (_, mut clip) = common::clip(&scene, 2, 0.0, 9);
     clip.sensors.range_m.t_s = vec![1000.0];
     clip.sensors.range_m.value = vec![150.0];
-    let e = measure(
+    let m = measure(
         &clip.input(),
         &config(&clip, Mapping::SpanPlane, Vec::new()),
     )
-    .unwrap_err();
-    assert!(e.to_string().contains("no range_m reading"), "{e}");
+    .unwrap();
+    let a = m.conductors[0].amplitude.reason().unwrap();
+    assert_eq!(a.code, Reason::NoRangeSamples);
+    assert!(a.reason.contains("no range_m reading"), "{}", a.reason);
+    clip.sensors.range_m.t_s = vec![1.0];
+    clip.sensors.range_m.value = vec![-3.0];
+    let m = measure(
+        &clip.input(),
+        &config(&clip, Mapping::SpanPlane, Vec::new()),
+    )
+    .unwrap();
+    assert_eq!(
+        m.conductors[2].amplitude.reason().unwrap().code,
+        Reason::RangeNotPositive
+    );
+    let json = serde_json::to_string(&m).unwrap();
+    assert!(json.contains("\"code\":\"range_not_positive\""), "{json}");
+
+    // Settings and inconsistent input are still errors.
     let mut cfg = config(&clip, Mapping::SpanPlane, Vec::new());
     cfg.monte_carlo = 5;
     let e = measure(&clip.input(), &cfg).unwrap_err();
     assert!(e.to_string().contains("monte_carlo = 5"), "{e}");
+    let cfg = config(&clip, Mapping::SpanPlane, vec![PlaneSpec::Laser]);
+    let e = measure(&clip.input(), &cfg).unwrap_err();
+    assert!(
+        e.to_string().contains("1 plane specs for 3 conductors"),
+        "{e}"
+    );
 }

@@ -1,0 +1,258 @@
+//! Where an evaluated clip comes from: a preset rendered in memory (only the analysed frames,
+//! nothing written to disk), or a simulator capture folder (`truth.json`, `masks/` and the
+//! frames through the capture reader). Both give the same things: the truth, the scene, the
+//! capture metadata and sensors, and the analysed frames with their label masks, so both are
+//! scored by one path.
+
+use super::EvalError;
+use crate::run::analysed;
+use gallop_capture::frames::mask_path;
+use gallop_capture::truth::Truth;
+use gallop_capture::{names, Capture, CaptureMeta, Frame, Pixels, SensorTrack, Sensors};
+use gallop_sim::{Scene, Simulation};
+use image::GrayImage;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// An evaluated clip.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum ClipSpec {
+    /// A simulator preset rendered in memory.
+    Preset {
+        /// Preset name.
+        name: String,
+        /// Scene seed.
+        seed: u64,
+        /// Clip length in video frames (`None`: the preset's).
+        frames: Option<usize>,
+    },
+    /// A capture folder written by `gallop simulate` (with `truth.json`).
+    Capture {
+        /// The folder.
+        dir: PathBuf,
+    },
+}
+
+impl ClipSpec {
+    /// A short name for tables: the preset (or folder) name.
+    pub fn name(&self) -> String {
+        match self {
+            ClipSpec::Preset { name, .. } => name.clone(),
+            ClipSpec::Capture { dir } => dir.display().to_string(),
+        }
+    }
+}
+
+impl std::fmt::Display for ClipSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ClipSpec::Preset { name, seed, .. } => write!(f, "{name} (seed {seed})"),
+            ClipSpec::Capture { dir } => write!(f, "{}", dir.display()),
+        }
+    }
+}
+
+/// Analysed frames with their label masks, in order.
+pub type FrameStream<'a> =
+    Box<dyn Iterator<Item = Result<(Frame, Option<GrayImage>), EvalError>> + 'a>;
+
+enum Feed {
+    Sim(Box<Simulation>),
+    Disk { capture: Box<Capture>, masks: bool },
+}
+
+/// An opened clip: truth, scene, metadata, sensors, and a way to stream its frames.
+pub struct OpenClip {
+    /// What was opened.
+    pub spec: ClipSpec,
+    /// The exact answers.
+    pub truth: Truth,
+    /// The scene (from the preset, or read back from `truth.json`).
+    pub scene: Scene,
+    /// `capture.json`'s content.
+    pub meta: CaptureMeta,
+    /// The sensor log.
+    pub sensors: Sensors,
+    feed: Feed,
+}
+
+impl std::fmt::Debug for OpenClip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OpenClip")
+            .field("spec", &self.spec)
+            .finish()
+    }
+}
+
+/// The sensor log of a simulation as `Sensors::read` would give it from `sensors.csv`.
+pub fn sensors_of(rows: &[gallop_capture::sensors::SensorRow]) -> Sensors {
+    let mut s = Sensors {
+        range_m: SensorTrack::default(),
+        pitch_deg: SensorTrack::default(),
+        yaw_deg: SensorTrack::default(),
+    };
+    for r in rows {
+        for (track, v) in [
+            (&mut s.range_m, r.range_m),
+            (&mut s.pitch_deg, r.pitch_deg),
+            (&mut s.yaw_deg, r.yaw_deg),
+        ] {
+            if let Some(v) = v {
+                track.t_s.push(r.t_s);
+                track.value.push(v);
+            }
+        }
+    }
+    s
+}
+
+impl OpenClip {
+    /// Opens a clip: builds the simulation (a preset) or reads and checks the capture folder.
+    pub fn open(spec: &ClipSpec) -> Result<Self, EvalError> {
+        match spec {
+            ClipSpec::Preset { name, seed, frames } => {
+                let scene = Scene::compose(Some(name), None, Some(*seed), *frames, &[])?;
+                let sim = Simulation::new(&scene)?;
+                Ok(OpenClip {
+                    spec: spec.clone(),
+                    truth: sim.truth(),
+                    meta: sim.meta(),
+                    sensors: sensors_of(&sim.sensor_rows()),
+                    scene,
+                    feed: Feed::Sim(Box::new(sim)),
+                })
+            }
+            ClipSpec::Capture { dir } => {
+                let capture = Capture::open(dir)?;
+                let truth_path = dir.join(names::TRUTH);
+                if !truth_path.is_file() {
+                    return Err(EvalError::Invalid(format!(
+                        "{}: no {} (gallop eval scores simulator captures; write one with `gallop simulate`)",
+                        dir.display(),
+                        names::TRUTH
+                    )));
+                }
+                let truth = Truth::read(&truth_path)?;
+                let scene =
+                    Scene::from_value(truth.scene.clone(), &truth_path.display().to_string())?;
+                if (truth.fps - capture.meta.fps).abs() > 1e-9 {
+                    return Err(EvalError::Invalid(format!(
+                        "{}: fps = {} but capture.json says {}",
+                        truth_path.display(),
+                        truth.fps,
+                        capture.meta.fps
+                    )));
+                }
+                if truth.frames.len() != truth.frame_count
+                    || truth.frames.iter().enumerate().any(|(k, f)| f.index != k)
+                {
+                    return Err(EvalError::Invalid(format!(
+                        "{}: frames must hold frame_count = {} entries indexed 0, 1, ...",
+                        truth_path.display(),
+                        truth.frame_count
+                    )));
+                }
+                let masks = dir.join(names::MASKS).is_dir();
+                Ok(OpenClip {
+                    spec: spec.clone(),
+                    meta: capture.meta.clone(),
+                    sensors: capture.sensors.clone(),
+                    truth,
+                    scene,
+                    feed: Feed::Disk {
+                        capture: Box::new(capture),
+                        masks,
+                    },
+                })
+            }
+        }
+    }
+
+    /// Whether label masks come with the frames (a capture written with `--no-masks` has
+    /// none: mask scores are then not available, centreline and parameter scores are).
+    pub fn has_masks(&self) -> bool {
+        match &self.feed {
+            Feed::Sim(_) => true,
+            Feed::Disk { masks, .. } => *masks,
+        }
+    }
+
+    /// Streams the frames analysed at `analysis_fps`, each with its label mask. A preset
+    /// renders only those frames, one at a time.
+    pub fn frames(&self, analysis_fps: f64) -> Result<FrameStream<'_>, EvalError> {
+        let fps = self.meta.fps;
+        let afps = analysis_fps.min(fps);
+        match &self.feed {
+            Feed::Sim(sim) => {
+                let n = sim.frame_count();
+                Ok(Box::new(
+                    (0..n)
+                        .filter(move |&i| analysed(i, fps, afps))
+                        .map(move |i| {
+                            let mut rgb = image::RgbImage::new(0, 0);
+                            let mut labels = GrayImage::new(0, 0);
+                            sim.render(i, &mut rgb, Some(&mut labels));
+                            Ok((
+                                Frame::new(i, sim.time_s(i), Pixels::Rgb8(rgb)),
+                                Some(labels),
+                            ))
+                        }),
+                ))
+            }
+            Feed::Disk { capture, masks } => {
+                let source = capture.frames()?.keep(move |i| analysed(i, fps, afps));
+                let dir = capture.dir.clone();
+                let masks = *masks;
+                let frame_count = self.truth.frame_count;
+                Ok(Box::new(source.map(move |f| {
+                    let f = f?;
+                    if f.index >= frame_count {
+                        return Err(EvalError::Invalid(format!(
+                            "{}: frame {} is beyond truth.json's frame_count = {frame_count}",
+                            dir.display(),
+                            f.index
+                        )));
+                    }
+                    let labels = if masks {
+                        Some(read_mask(&dir, f.index, (f.width(), f.height()))?)
+                    } else {
+                        None
+                    };
+                    Ok((f, labels))
+                })))
+            }
+        }
+    }
+}
+
+fn read_mask(dir: &Path, index: usize, size: (u32, u32)) -> Result<GrayImage, EvalError> {
+    let path = mask_path(dir, index);
+    let img = image::open(&path).map_err(|e| {
+        EvalError::Invalid(format!(
+            "{}: cannot read the label mask: {e}",
+            path.display()
+        ))
+    })?;
+    let img = match img {
+        image::DynamicImage::ImageLuma8(m) => m,
+        other => {
+            return Err(EvalError::Invalid(format!(
+                "{}: a label mask is 8-bit grey (pixel = conductor id + 1), this one is {:?}",
+                path.display(),
+                other.color()
+            )))
+        }
+    };
+    if img.dimensions() != size {
+        return Err(EvalError::Invalid(format!(
+            "{}: {}x{} but the frames are {}x{}",
+            path.display(),
+            img.width(),
+            img.height(),
+            size.0,
+            size.1
+        )));
+    }
+    Ok(img)
+}
