@@ -43,6 +43,94 @@ pub fn detect_bundle(luma: &LumaImage, seed: [f64; 2], slope: f64, polarity: Pol
     bundle_offsets(&prof, sign)
 }
 
+/// A bundle found around its centre (see [`bundle_around`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CentredBundle {
+    /// A point on the sub-conductor nearest to the centre (where a line follower can start).
+    pub line_px: [f64; 2],
+    /// Slope dv/du of the bundle (the one that gives the sharpest cross-section).
+    pub slope: f64,
+    /// Rows of the sub-lines relative to `line_px` (as [`detect_bundle`] gives them).
+    pub sub_offsets: Vec<f64>,
+}
+
+/// The bundle whose centre is `centre`, if it is one: the prompt handed to a tracker is the
+/// adsorbed bundle centre, which lies in the sky between the sub-conductors, so neither a
+/// line measure nor an adsorption at that point finds the bundle (the nearest line-like
+/// structure may be a blowing snow streak). The cross-section through `centre` is formed for
+/// slopes -1..1 (the one with the deepest line within half a bundle of the centre is the
+/// bundle's direction), the sub-line nearest to the centre is taken as the seed of
+/// [`detect_bundle`], and the bundle it gives must have its centre within
+/// `CENTRE_TOL_PX` of `centre`. `None` for a single conductor (its sub-lines are itself), or
+/// when nothing there is a bundle centred on the point.
+pub fn bundle_around(
+    luma: &LumaImage,
+    centre: [f64; 2],
+    polarity: Polarity,
+) -> Option<CentredBundle> {
+    const CENTRE_TOL_PX: f64 = 1.5;
+    let sign = polarity.sign() as f64;
+    let c = BUNDLE_REACH as usize;
+    let near = (BUNDLE_GAP_PX as usize).min(c - 2);
+    let mut best: Option<(f64, f64, Vec<f64>)> = None;
+    for k in -50..=50 {
+        let s = 0.02 * k as f64;
+        let Some(prof) = bundle_profile(luma, centre, s) else {
+            continue;
+        };
+        let dark = darkness(&prof, sign);
+        let depth = dark[c - near..=c + near]
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        if best.as_ref().is_none_or(|b| depth > b.0) {
+            best = Some((depth, s, dark));
+        }
+    }
+    let (depth, slope, dark) = best?;
+    if depth <= 0.0 {
+        return None;
+    }
+    // The nearest clear peak to the centre (at least half as deep as the deepest).
+    let seed = (c - near..=c + near)
+        .filter(|&k| dark[k] >= 0.5 * depth && dark[k] >= dark[k - 1] && dark[k] > dark[k + 1])
+        .min_by_key(|&k| k.abs_diff(c))?;
+    let (a, b, cc) = (dark[seed - 1], dark[seed], dark[seed + 1]);
+    let den = a - 2.0 * b + cc;
+    let off = if den < 0.0 {
+        (0.5 * (a - cc) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    let dv = seed as f64 + off - c as f64;
+    let line_px = [centre[0], centre[1] + dv];
+    let offsets = detect_bundle(luma, line_px, slope, polarity);
+    if offsets.len() < 2 {
+        return None;
+    }
+    let mean = offsets.iter().sum::<f64>() / offsets.len() as f64;
+    ((dv + mean).abs() <= CENTRE_TOL_PX).then_some(CentredBundle {
+        line_px,
+        slope,
+        sub_offsets: offsets,
+    })
+}
+
+/// Darkness (brightness for a bright line) of a cross-section above its background, a line
+/// through the medians of the outer six rows on each side.
+fn darkness(prof: &[f64], sign: f64) -> Vec<f64> {
+    let n = prof.len();
+    let side = |r: std::ops::Range<usize>| {
+        let mut v: Vec<f64> = prof[r].to_vec();
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    let (b_lo, b_hi) = (side(0..6), side(n - 6..n));
+    (0..n)
+        .map(|k| sign * (b_lo + (b_hi - b_lo) * k as f64 / (n - 1) as f64 - prof[k]))
+        .collect()
+}
+
 /// Rows either side of the seed in the bundle cross-section.
 const BUNDLE_REACH: i64 = 24;
 
@@ -81,16 +169,7 @@ fn bundle_profile(luma: &LumaImage, seed: [f64; 2], slope: f64) -> Option<Vec<f6
 /// The sub-line offsets in a bundle cross-section `prof` (see [`detect_bundle`]).
 fn bundle_offsets(prof: &[f64], sign: f64) -> Vec<f64> {
     let n = prof.len();
-    // Background: a line through the medians of the outer rows on each side.
-    let side = |r: std::ops::Range<usize>| {
-        let mut v: Vec<f64> = prof[r].to_vec();
-        let mid = v.len() / 2;
-        *v.select_nth_unstable_by(mid, f64::total_cmp).1
-    };
-    let (b_lo, b_hi) = (side(0..6), side(n - 6..n));
-    let dark: Vec<f64> = (0..n)
-        .map(|k| sign * (b_lo + (b_hi - b_lo) * k as f64 / (n - 1) as f64 - prof[k]))
-        .collect();
+    let dark = darkness(prof, sign);
     let centre = n / 2;
     let (k0, &d0) = dark[centre - 1..=centre + 1]
         .iter()
@@ -172,3 +251,33 @@ fn bundle_offsets(prof: &[f64], sign: f64) -> Vec<f64> {
 
 /// Largest gap between neighbouring sub-lines of a bundle, px.
 pub const BUNDLE_GAP_PX: f64 = 12.0;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{draw_scene, Line};
+
+    #[test]
+    fn a_bundle_is_found_around_its_centre_and_a_single_line_is_not_one() {
+        let ls = [0.0, 4.5, 11.0, 16.0].map(|o| Line::straight(0.1, 60.0 + o, 1.0));
+        let img = draw_scene(320, 160, &ls, 0.01, 0.7, 3);
+        let centre = ls.iter().map(|l| l.v_at(160.0)).sum::<f64>() / 4.0;
+        let b = bundle_around(&img, [160.0, centre], Polarity::Dark).unwrap();
+        assert!((b.slope - 0.1).abs() <= 0.021, "{b:?}");
+        assert_eq!(b.sub_offsets.len(), 4, "{b:?}");
+        for (o, l) in b.sub_offsets.iter().zip(&ls) {
+            assert!((b.line_px[1] + o - l.v_at(160.0)).abs() < 0.3, "{b:?}");
+        }
+        // On a single conductor the nearest line is the conductor itself: no bundle.
+        let one = draw_scene(320, 160, &[ls[0]], 0.01, 0.7, 3);
+        assert_eq!(
+            bundle_around(&one, [160.0, ls[0].v_at(160.0)], Polarity::Dark),
+            None
+        );
+        // Nor is a point beside a bundle its centre.
+        assert_eq!(
+            bundle_around(&img, [160.0, ls[1].v_at(160.0)], Polarity::Dark),
+            None
+        );
+    }
+}

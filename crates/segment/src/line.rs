@@ -40,7 +40,7 @@ use crate::memory::{FrameMemory, MemoryBank};
 use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactory};
 use gallop_capture::{Frame, LumaImage};
 use gallop_contour::fit::{Curve, CurveModel};
-use gallop_prompt::bundle::detect_bundle;
+use gallop_prompt::bundle::{bundle_around, detect_bundle};
 use gallop_prompt::ridge::LineMeasure;
 use gallop_prompt::ridge::{column_response, robust_spread, Bar, Polarity};
 use gallop_prompt::trace::{look_at, look_with_width, Follower, LineLook, TraceConfig};
@@ -351,11 +351,32 @@ impl LineTracker {
             };
             // A trusted prompt must lead somewhere: a short trace means it was not on the
             // line after all (between the sub-conductors of a bundle, say); adsorb it then.
-            let trusted = on_line(luma, k, *p, &self.cfg.adsorb)
-                .and_then(|a| {
-                    look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
+            // A prompt at a bundle's centre (the adsorbed prompt of a 500 kV phase) lies in
+            // the sky between its sub-conductors: start on the sub-line nearest to it, with a
+            // bar that fits between its neighbours.
+            let centred = bundle_around(luma, *p, Polarity::Dark)
+                .and_then(|b| {
+                    let a = on_point(k, *p, b.line_px, b.slope);
+                    let spacing = min_spacing(&b.sub_offsets);
+                    look_with_width(
+                        luma,
+                        a.line_px,
+                        a.slope(),
+                        a.polarity,
+                        (spacing - 2.0).max(1.0),
+                        &self.cfg.trace,
+                    )
+                    .map(|l| (a, l))
                 })
                 .filter(|(a, l)| follow_from(a, l).len() >= MIN_TRUSTED_TRACE);
+            let trusted = centred.or_else(|| {
+                on_line(luma, k, *p, &self.cfg.adsorb)
+                    .and_then(|a| {
+                        look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace)
+                            .map(|l| (a, l))
+                    })
+                    .filter(|(a, l)| follow_from(a, l).len() >= MIN_TRUSTED_TRACE)
+            });
             let (a, look) = match trusted {
                 Some(x) => x,
                 None => {
@@ -398,11 +419,7 @@ impl LineTracker {
             let offsets = detect_bundle(luma, seed_line, a.slope(), look.polarity);
             let mut look = look;
             if offsets.len() > 1 {
-                let spacing = offsets
-                    .windows(2)
-                    .map(|w| w[1] - w[0])
-                    .fold(f64::INFINITY, f64::min);
-                let sub_w = (spacing - 2.0).max(1.0);
+                let sub_w = (min_spacing(&offsets) - 2.0).max(1.0);
                 if look.width_px > sub_w {
                     // The first look's bar spanned two sub-lines: follow one with a bar that
                     // fits between its neighbours.
@@ -1032,6 +1049,34 @@ fn on_line(luma: &LumaImage, tap: usize, p: [f64; 2], cfg: &AdsorbConfig) -> Opt
     })
 }
 
+/// A prompt at `centre` that starts on the line point `line_px` of slope `slope` (dark).
+fn on_point(tap: usize, centre: [f64; 2], line_px: [f64; 2], slope: f64) -> Adsorbed {
+    let n = (1.0 + slope * slope).sqrt();
+    Adsorbed {
+        tap,
+        tap_px: centre,
+        init_px: centre,
+        centre_px: centre,
+        line_px,
+        sub_offsets: vec![0.0],
+        tangent: [1.0 / n, slope / n],
+        polarity: Polarity::Dark,
+        width_px: 1.0,
+        // Not measured: the prompt is taken as it is.
+        edge_px: 0.0,
+        snr: 0.0,
+        moved_px: 0.0,
+    }
+}
+
+/// Smallest gap between neighbouring sub-lines (infinite for a single conductor), px.
+fn min_spacing(offsets: &[f64]) -> f64 {
+    offsets
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// RMS distance of the selected centres from the curve, px.
 fn rms_residual(curve: &Curve, cols: &[(u32, f64)]) -> f64 {
     if cols.is_empty() {
@@ -1381,6 +1426,60 @@ mod tests {
                 off == 0 && precision > 0.2,
                 "frame {k}: {off} pixels off the sub-lines"
             );
+        }
+    }
+
+    #[test]
+    fn a_prompt_at_a_bundle_centre_starts_on_its_sub_lines() {
+        // The adsorbed prompt of a bundle is its centre, in the sky between the sub-lines
+        // (here unevenly spaced, as a square bundle seen obliquely), with a steep snow streak
+        // close by that a fresh adsorption would take (a 500 kV field clip, suqian).
+        let lines_at = |k: usize| {
+            let base = 60.0 + 1.5 * k as f64;
+            [0.0, 4.9, 11.2, 16.1].map(|o| Line::straight(0.05, base + o, 1.2))
+        };
+        let centre = |ls: &[Line; 4], u: f64| ls.iter().map(|l| l.v_at(u)).sum::<f64>() / 4.0;
+        let ls = lines_at(0);
+        let mut streak = Line::straight(-6.0, 0.0, 1.5);
+        streak.poly[0] = centre(&ls, 240.0) - 2.5 + 6.0 * 238.5;
+        streak.u_range = [237.0, 240.0];
+        let img = draw_scene(
+            480,
+            160,
+            &[ls[0], ls[1], ls[2], ls[3], streak],
+            0.01,
+            0.7,
+            4,
+        );
+        let f0 = frame_from_luma(0, 0.0, &img);
+        let mut t = LineTracker::new(LineConfig::default(), 0);
+        t.init(&f0, &[pos([240.0, centre(&ls, 240.0)])]).unwrap();
+        assert_eq!(t.sub_offsets.len(), 4, "offsets {:?}", t.sub_offsets);
+        for k in 1..6 {
+            let ls = lines_at(k);
+            let f = frame_from_luma(
+                k,
+                k as f64 / 12.5,
+                &draw_scene(480, 160, &ls, 0.01, 0.7, 10 + k as u64),
+            );
+            let out = t.track(&f).unwrap();
+            assert!(out.present, "frame {k} lost");
+            // The tracked curve is the bundle's centre...
+            let m = t.memory().last().unwrap();
+            let worst = (20..460)
+                .map(|u| (m.curve.eval(u as f64) - centre(&ls, u as f64)).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 0.2, "frame {k}: {worst} px off the bundle centre");
+            // ...and so is the mask's centreline (all four sub-lines painted).
+            let cl = gallop_contour::fit_centreline(&out.mask, Some(f.luma()), &Default::default())
+                .unwrap();
+            let mut d: Vec<f64> = cl
+                .points_px
+                .iter()
+                .map(|p| (p[1] - centre(&ls, p[0])).abs())
+                .collect();
+            let median = gallop_contour::fit::median_in_place(&mut d);
+            assert!(median < 0.3, "frame {k}: mask centreline {median} px off");
         }
     }
 

@@ -159,3 +159,19 @@ fn taps_up_to_20_px_off_a_clear_conductor_are_adsorbed() {
     }
     assert_eq!(ok, 7);
 }
+
+#[test]
+fn a_four_bundle_phase_is_tracked_from_its_centre() {
+    // suqian: 500 kV four-bundles in strong wind and blowing snow; the prompt is the bundle's
+    // centre, between its sub-conductors.
+    let s = run("suqian", 10);
+    for c in 0..2 {
+        assert_eq!(s.present[c], s.frames, "conductor {c} lost");
+        assert!(
+            s.distance_px[c] <= 0.5,
+            "conductor {c}: {} px",
+            s.distance_px[c]
+        );
+        assert_eq!(s.switches[c], 0);
+    }
+}
