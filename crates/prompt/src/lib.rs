@@ -342,13 +342,25 @@ fn find(
                     })
                 })
                 .collect();
+            // The first pick that looks like a conductor across but cannot be followed
+            // along (a branch, a cloud's texture): taken only if nothing longer is near.
+            let mut short: Option<Adsorbed> = None;
             for _ in 0..MAX_WIDE_REJECTIONS {
                 let Some(p) = pick(&m, pol, tap_px, &excluded, radius, cfg) else {
                     break;
                 };
                 let a = refine(luma, &m, tap, tap_px, p, cfg);
                 if a.width_px <= cfg.max_width_px && a.edge_px <= cfg.max_edge_px {
-                    return Some(with_bundle(luma, a));
+                    if followed_cols(luma, &a) >= MIN_FOLLOWED_COLS {
+                        return Some(with_bundle(luma, a));
+                    }
+                    excluded.push(Excluded {
+                        centre: a.centre_px,
+                        tangent: a.tangent,
+                        half_width_px: cfg.negative_halfwidth_px,
+                    });
+                    short.get_or_insert(a);
+                    continue;
                 }
                 // A wide band: set aside all of its width.
                 let band = m.width[pol][p.k] as f64;
@@ -358,9 +370,43 @@ fn find(
                     half_width_px: cfg.negative_halfwidth_px.max(0.5 * band + 3.0),
                 });
             }
+            if let Some(a) = short {
+                return Some(with_bundle(luma, a));
+            }
         }
     }
     None
+}
+
+/// A conductor crosses the frame: followed from a pick, it goes on for hundreds of columns,
+/// where a tree branch, a cloud's texture or a streak of snow nearer to the tap ends within
+/// a few dozen. A pick that cannot be followed this far is passed over for the next nearest.
+const MIN_FOLLOWED_COLS: usize = 120;
+
+/// Columns the line through an adsorbed point can be followed over (both ways, gaps bridged
+/// as the tracker bridges them), counting up to a little past `MIN_FOLLOWED_COLS`.
+fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
+    if a.slope().abs() > 1.5 {
+        // The column follower does not apply to a steep line; no conductor runs so steeply.
+        return 0;
+    }
+    let cfg = TraceConfig::default();
+    let Some(look) = look_at(luma, a.centre_px, a.slope(), a.polarity, &cfg) else {
+        return 0;
+    };
+    let f = Follower {
+        luma,
+        look: &look,
+        exclude: &[],
+        cfg: &cfg,
+    };
+    let u0 = a.centre_px[0].round() as i64;
+    let mut n = 1;
+    for dir in [-1i64, 1] {
+        let target = u0 + dir * MIN_FOLLOWED_COLS as i64;
+        n += f.follow(a.centre_px, a.slope(), dir, Some(target)).len();
+    }
+    n
 }
 
 /// A structure set aside: the strip of `half_width_px` along `tangent` through `centre`.
@@ -773,9 +819,14 @@ fn cross_section(
     // Walk on while the profile keeps falling, through wiggles smaller than twice the noise,
     // and no further than the line's reach.
     let max_walk = ((reach + 2.0) / step) as i64;
+    // Nor past where the edge has flattened out: beyond a conductor's edge (as steep as the
+    // optics) a gentle gradient of the sky (a cloud darkening towards the horizon) would
+    // otherwise be walked down too and taken for a soft edge.
+    let px = (1.0 / step) as i64;
     let foot = |dir: i64| -> usize {
         let mut lowest = i_peak;
         let mut i = i_peak as i64;
+        let mut steepest = 0.0f64;
         for _ in 0..max_walk {
             let j = i + dir;
             if j < 0 || j >= m as i64 {
@@ -784,6 +835,14 @@ fn cross_section(
             let dj = d[j as usize];
             if dj > d[lowest] + 2.0 * noise {
                 break;
+            }
+            let back = j - dir * px;
+            if back >= 0 && (back as usize) < m {
+                let fall = d[back as usize] - dj;
+                steepest = steepest.max(fall);
+                if steepest >= 6.0 * noise && fall < FLAT_EDGE * steepest {
+                    break;
+                }
             }
             if dj < d[lowest] {
                 lowest = j as usize;
@@ -825,6 +884,9 @@ fn cross_section(
         edge_px,
     })
 }
+
+/// Fall per pixel, as a share of the steepest seen, below which an edge has ended.
+const FLAT_EDGE: f64 = 0.25;
 
 /// A measured cross-section.
 #[derive(Debug, Clone, Copy)]
@@ -964,14 +1026,25 @@ mod tests {
     }
 
     #[test]
-    fn a_negative_tap_corrects_a_branch_pick_in_one_round() {
+    fn a_short_branch_is_passed_over_and_a_negative_tap_corrects_a_wire_pick() {
+        // A branch nearer to the tap than the conductor ends within a few dozen columns: the
+        // conductor, which crosses the frame, is taken.
         let cond = Line::straight(0.0, 100.0, 1.0);
         let mut branch = Line::straight(1.2, 70.0 - 1.2 * 100.0, 2.0);
         branch.u_range = [75.0, 130.0];
         let img = draw_scene(240, 200, &[cond, branch], 0.01, 0.7, 8);
         let tap = [103.0, 85.0];
+        let a = adsorb(&img, 0, tap, &[], &cfg()).unwrap();
+        assert!((a.centre_px[1] - 100.0).abs() < 0.5, "{a:?}");
+        // A stay wire across the frame, through the tap, is a line like the conductor: it is
+        // taken, and one negative tap on it gives the conductor.
+        let wire = Line::straight(0.5, 85.0 - 0.5 * 103.0, 1.0);
+        let img = draw_scene(240, 200, &[cond, wire], 0.01, 0.7, 8);
         let wrong = adsorb(&img, 0, tap, &[], &cfg()).unwrap();
-        assert!((wrong.centre_px[1] - branch.v_at(wrong.centre_px[0])).abs() < 1.0);
+        assert!(
+            (wrong.centre_px[1] - wire.v_at(wrong.centre_px[0])).abs() < 1.0,
+            "{wrong:?}"
+        );
         let right = adsorb(&img, 0, tap, &[wrong.centre_px], &cfg()).unwrap();
         assert!(
             (right.centre_px[1] - 100.0).abs() < 0.5,

@@ -175,3 +175,27 @@ fn a_four_bundle_phase_is_tracked_from_its_centre() {
         assert_eq!(s.switches[c], 0);
     }
 }
+
+#[test]
+fn taps_beside_clutter_find_their_own_conductor() {
+    // Taps of `gallop eval` that went astray: beside lianyungang's lowest phase the sky
+    // darkens towards a cloud bank (the conductor read as a soft band and was set aside), and
+    // 9.6 px off rapid-deformation's A a cloud's texture lies nearer to the tap than A does
+    // (and B is 16 px away).
+    for (preset, tap, conductor) in [
+        ("lianyungang", [746.8, 660.0], 2),
+        ("rapid-deformation", [1021.56, 413.75], 0),
+    ] {
+        let sim = Simulation::new(&Scene::preset(preset, 1).unwrap()).unwrap();
+        let mut rgb = Default::default();
+        sim.render(0, &mut rgb, None);
+        let f = Frame::new(0, 0.0, Pixels::Rgb8(rgb));
+        let a = adsorb(f.luma(), 0, tap, &[], &AdsorbConfig::default()).unwrap();
+        let d =
+            centreline_distance_px(&sim.true_centreline_px(conductor, 0), &[a.centre_px]).unwrap();
+        assert!(
+            d < 1.0,
+            "{preset}: {a:?} is {d} px off conductor {conductor}"
+        );
+    }
+}
