@@ -5,10 +5,12 @@
 //! - [`run`]: a measurement fed frame by frame ([`run::Run`]), and [`run::measure_capture`]
 //!   which drives it from a capture folder into [`run::FrameSink`]s.
 //! - [`session`]: stages 2 and 3 for all conductors of one frame (trackers, occlusion and
-//!   crossing correction, contour fits).
+//!   crossing correction, contour fits); it lives in gallop-segment, where the trackers and
+//!   the occlusion stage are, and is re-exported here as part of the core.
+//! - [`sinks`]: what sees each frame's result as it happens (overlay frames) and the report.
+//! - [`eval`]: `gallop eval`, the same [`run::Run`] scored against the simulator's truth.
 
 pub mod eval;
 pub mod run;
 pub mod sinks;
-// Moving here from gallop-segment (the track helper replaces this line with `pub mod session;`).
 pub use gallop_segment::session;

@@ -49,8 +49,11 @@ pub const PARAM_PRESETS: &[&str] = &[
     "lianyungang",
     "suqian",
 ];
-/// The ablation's presets: the paper's benchmark condition and a three-phase field scene.
-pub const ABLATION_PRESETS: &[&str] = &["table5-30", "huaian"];
+/// The ablation's presets: the paper's benchmark condition, a three-phase field scene, and the
+/// two conditions where memory, Z-score rejection and K have something to do (an occluder over
+/// 30 % of a phase; a shaking tripod that moves the whole image between frames). On the clean
+/// scenes alone every setting scores the same and the defaults would not be chosen by data.
+pub const ABLATION_PRESETS: &[&str] = &["table5-30", "huaian", "occlusion-30", "tripod-shake"];
 /// Largest miss of the taps of the main tables, px (uniform 0..this, seeded per clip).
 pub const DEFAULT_TAP_MISS_PX: f64 = 10.0;
 
