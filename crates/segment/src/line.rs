@@ -822,33 +822,73 @@ impl LineTracker {
         // The robust curve only guides the re-selection: a few hundred columns suffice.
         let thin = (best_u.len() / 400).max(1);
         let tu: Vec<f64> = best_u.iter().step_by(thin).copied().collect();
+        // Two guides for the re-selection. The flexible one is a curve through the best
+        // candidates. The smooth one is the prediction moved by a low-order displacement:
+        // between two analysed frames a conductor's shape changes by low-order modes along
+        // the span, while a neighbour that came into the band (a crossing sweeping along the
+        // image) is a displacement of tens of pixels over a stretch of columns, which the
+        // robust polynomial leaves out but the flexible curve may follow (a detour onto the
+        // neighbour, an ID switch). Where the view compresses a loop of a short span into a
+        // few columns (rapid deformation), the polynomial cannot follow the conductor
+        // itself and holds fewer candidates; the flexible guide is then taken.
         let tv: Vec<f64> = best_v.iter().step_by(thin).copied().collect();
         let Some((curve0, _)) = self.cfg.fit.fit_robust(&tu, &tv, fit_range, 3.0, 0.5, 6) else {
             self.lost_for += 1;
             return SegmentOutput::absent(w, h);
         };
-        // Re-select per column the candidate nearest to the robust curve.
+        let td: Vec<f64> = best_u
+            .iter()
+            .zip(&best_v)
+            .step_by(thin)
+            .map(|(&u, &v)| v - self.pred[(u as u32 - ua) as usize])
+            .collect();
+        let disp = GUIDE_DISPLACEMENT
+            .fit_robust(&tu, &td, fit_range, 3.0, 0.5, 6)
+            .map(|d| d.0);
+        // Re-select per column the candidate nearest to a guide.
         let tol = self.cfg.inlier_px.max(0.5 * width_mem);
-        let mut su = Vec::with_capacity(n_cols);
-        let mut sv = Vec::with_capacity(n_cols);
-        let mut strengths = Vec::with_capacity(n_cols);
-        for i in 0..n_cols {
-            let u = ua as f64 + i as f64;
-            let target = curve0.eval(u);
-            let mut pick: Option<Cand> = None;
-            for c in self.cands[i].iter().flatten() {
-                if (c.v - target).abs() <= tol
-                    && pick.is_none_or(|p| (c.v - target).abs() < (p.v - target).abs())
-                {
-                    pick = Some(*c);
+        let select = |guide: &dyn Fn(usize) -> f64| {
+            let mut sel: Vec<(f64, Cand)> = Vec::with_capacity(n_cols);
+            for i in 0..n_cols {
+                let target = guide(i);
+                let mut pick: Option<Cand> = None;
+                for c in self.cands[i].iter().flatten() {
+                    if (c.v - target).abs() <= tol
+                        && pick.is_none_or(|p| (c.v - target).abs() < (p.v - target).abs())
+                    {
+                        pick = Some(*c);
+                    }
+                }
+                if let Some(c) = pick {
+                    sel.push((ua as f64 + i as f64, c));
                 }
             }
-            if let Some(c) = pick {
-                su.push(u);
-                sv.push(c.v);
-                strengths.push(c.strength as f64);
+            sel
+        };
+        let flexible = |i: usize| curve0.eval(ua as f64 + i as f64);
+        let guide = |i: usize| {
+            let f = flexible(i);
+            let Some(d) = &disp else {
+                return f;
+            };
+            let s = self.pred[i] + d.eval(ua as f64 + i as f64);
+            // Where the two part ways and the smooth one is on a line, the flexible one has
+            // taken a detour.
+            if (f - s).abs() > DETOUR_PX
+                && self.cands[i]
+                    .iter()
+                    .flatten()
+                    .any(|c| (c.v - s).abs() <= tol)
+            {
+                s
+            } else {
+                f
             }
-        }
+        };
+        let chosen = select(&guide);
+        let su: Vec<f64> = chosen.iter().map(|c| c.0).collect();
+        let sv: Vec<f64> = chosen.iter().map(|c| c.1.v).collect();
+        let mut strengths: Vec<f64> = chosen.iter().map(|c| c.1.strength as f64).collect();
         let support = su.len() as f64 / expected as f64;
         if support < need || su.len() < 8 {
             self.lost_for += 1;
@@ -1008,6 +1048,13 @@ fn tracking_contrast(
     let m = gallop_contour::fit::median_in_place(&mut vals);
     (m > 0.0).then_some(m as f32)
 }
+
+/// The model of the frame-to-frame displacement from the prediction that guides the
+/// re-selection of candidates.
+const GUIDE_DISPLACEMENT: CurveModel = CurveModel::Polynomial { order: 3 };
+
+/// Where the flexible guide is this far from the smooth one, px, it is a detour.
+const DETOUR_PX: f64 = 4.0;
 
 /// Columns a trace from a trusted prompt must reach for the prompt to be kept as it is.
 const MIN_TRUSTED_TRACE: usize = 60;

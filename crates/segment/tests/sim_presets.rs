@@ -19,19 +19,27 @@ struct Scores {
 }
 
 fn run(preset: &str, frames: usize) -> Scores {
+    run_from(preset, frames, None)
+}
+
+/// As [`run`], from the given taps (default: each conductor's centre column, 8 px below).
+fn run_from(preset: &str, frames: usize, taps: Option<&[[f64; 2]]>) -> Scores {
     let sim = Simulation::new(&Scene::preset(preset, 1).unwrap()).unwrap();
     let (mut rgb, mut labels) = Default::default();
     sim.render(0, &mut rgb, Some(&mut labels));
     let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
-    let clicks: Vec<[f64; 2]> = (0..sim.conductor_count())
-        .filter_map(|c| {
-            sim.true_centreline_px(c, 0)
-                .into_iter()
-                .filter(|p| p[1] > 15.0 && p[1] < 705.0)
-                .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
-                .map(|p| [p[0], p[1] + 8.0])
-        })
-        .collect();
+    let clicks: Vec<[f64; 2]> = match taps {
+        Some(t) => t.to_vec(),
+        None => (0..sim.conductor_count())
+            .filter_map(|c| {
+                sim.true_centreline_px(c, 0)
+                    .into_iter()
+                    .filter(|p| p[1] > 15.0 && p[1] < 705.0)
+                    .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
+                    .map(|p| [p[0], p[1] + 8.0])
+            })
+            .collect(),
+    };
     let n = clicks.len();
     let taps = adsorb_all(f0.luma(), &clicks, &[], &AdsorbConfig::default()).unwrap();
     let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
@@ -120,6 +128,23 @@ fn crossing_conductors_keep_their_identity() {
         );
         assert!(
             s.distance_px[c] <= 0.5,
+            "conductor {c}: {} px",
+            s.distance_px[c]
+        );
+    }
+}
+
+#[test]
+fn a_crossing_sweeping_along_the_image_does_not_pull_the_far_conductor_over() {
+    // `gallop eval`'s taps, at the left: the two conductors gallop out of phase, so their
+    // crossing sweeps across hundreds of columns, and the far one's curve used to make a
+    // detour onto the near one there (tolerant IoU 0.74, 4 ID switches per 500 frames).
+    let s = run_from("crossing", 40, Some(&[[256.85, 318.42], [259.19, 366.08]]));
+    for c in 0..2 {
+        assert_eq!(s.present[c], s.frames, "conductor {c} lost");
+        assert_eq!(s.switches[c], 0, "conductor {c} switched");
+        assert!(
+            s.distance_px[c] <= 0.2,
             "conductor {c}: {} px",
             s.distance_px[c]
         );
