@@ -213,6 +213,10 @@ pub struct LineTracker {
     smooth_k: u32,
     /// Rows of the sub-conductors relative to the tracked centre (`[0]` for a single one).
     sub_offsets: Vec<f64>,
+    /// Column where `sub_offsets` were measured, and their relative growth per column: a
+    /// bundle's sub-lines spread as the span comes nearer to the camera.
+    sub_u0: f64,
+    sub_growth_per_px: f64,
     memory: MemoryBank,
     pred_err_px: f64,
     lost_for: usize,
@@ -240,6 +244,8 @@ impl LineTracker {
             polarity: Polarity::Dark,
             smooth_k: 2,
             sub_offsets: vec![0.0],
+            sub_u0: 0.0,
+            sub_growth_per_px: 0.0,
             memory: MemoryBank::new(n),
             pred_err_px: 0.0,
             lost_for: 0,
@@ -252,6 +258,17 @@ impl LineTracker {
             col_out: Vec::new(),
             cands: Vec::new(),
         }
+    }
+
+    /// The spread of the bundle's sub-lines at column `u` relative to `sub_offsets`.
+    fn sub_scale(&self, u: f64) -> f64 {
+        sub_scale(self.sub_u0, self.sub_growth_per_px, u)
+    }
+
+    /// The sub-line offsets where they are closest together in `[u_a, u_b]`.
+    fn sub_offsets_tightest(&self, u_a: f64, u_b: f64) -> Vec<f64> {
+        let s = self.sub_scale(u_a).min(self.sub_scale(u_b));
+        self.sub_offsets.iter().map(|o| o * s).collect()
     }
 
     /// How many times the conductor was found again after being lost.
@@ -437,16 +454,23 @@ impl LineTracker {
                 }
             }
             let shift = offsets.iter().sum::<f64>() / offsets.len() as f64;
+            let growth = if offsets.len() > 1 {
+                bundle_growth(luma, &pts, seed_line[0], &offsets, look.polarity)
+            } else {
+                0.0
+            };
             if k == 0 {
                 self.polarity = look.polarity;
                 self.smooth_k = look.smooth_cols;
                 self.sub_offsets = offsets.iter().map(|o| o - shift).collect();
+                self.sub_u0 = seed_line[0];
+                self.sub_growth_per_px = growth;
                 contrast = look.contrast;
                 width = look.width_px;
             }
             for p in pts {
                 u.push(p[0]);
-                v.push(p[1] + shift);
+                v.push(p[1] + shift * sub_scale(seed_line[0], growth, p[0]));
             }
             if offsets.len() > 1 {
                 // Further prompts may have landed on other sub-lines; the first one decides.
@@ -477,6 +501,7 @@ impl LineTracker {
             }
         }
         let n = cols.len();
+        let tight = self.sub_offsets_tightest(range[0], range[1]);
         let w = measure_width(
             luma,
             &curve,
@@ -484,17 +509,14 @@ impl LineTracker {
             self.polarity,
             width,
             self.cfg.blur_px,
-            &self.sub_offsets,
+            SubRows {
+                offsets: &self.sub_offsets,
+                scale: &|u| self.sub_scale(u),
+            },
         );
         // The remembered contrast is measured with the response tracking will use, so that
         // the first frame's threshold compares like with like.
-        let tracked = tracking_contrast(
-            luma,
-            &curve,
-            &cols,
-            tracking_bar(w, &self.sub_offsets),
-            self,
-        );
+        let tracked = tracking_contrast(luma, &curve, &cols, tracking_bar(w, &tight), self);
         Ok((
             Found {
                 curve,
@@ -574,7 +596,10 @@ impl LineTracker {
             &found.cols,
             width_px,
             self.cfg.bridge_gap_cols,
-            &self.sub_offsets,
+            SubRows {
+                offsets: &self.sub_offsets,
+                scale: &|u| self.sub_scale(u),
+            },
         );
         let resid = rms_residual(&found.curve, &found.cols);
         let confidence = (support.clamp(0.0, 1.0) / (1.0 + resid)) as f32;
@@ -647,10 +672,16 @@ impl LineTracker {
 
         // The band of bar responses, rows relative to each column's rounded prediction.
         let width_mem = self.memory.width_px();
-        let bar = tracking_bar(width_mem, &self.sub_offsets);
+        let bar = tracking_bar(width_mem, &self.sub_offsets_tightest(ua as f64, ub as f64));
         let floor = -self.memory.contrast();
-        let subs: Vec<i64> = self.sub_offsets.iter().map(|o| o.round() as i64).collect();
-        let o_max = subs.iter().map(|o| o.abs()).max().unwrap_or(0);
+        let widest = self.sub_scale(ua as f64).max(self.sub_scale(ub as f64));
+        let o_max = self
+            .sub_offsets
+            .iter()
+            .map(|o| (o.abs() * widest).round() as i64)
+            .max()
+            .unwrap_or(0);
+        let mut subs: Vec<i64> = Vec::with_capacity(self.sub_offsets.len());
         self.band.clear();
         self.band.resize(n_cols * rows, 0.0);
         let mut expected = 0usize;
@@ -667,6 +698,13 @@ impl LineTracker {
             if u >= range[0] && u <= range[1] && c >= 0 && c < hh {
                 expected += 1;
             }
+            let scale = self.sub_scale(u);
+            subs.clear();
+            subs.extend(
+                self.sub_offsets
+                    .iter()
+                    .map(|o| ((o * scale).round() as i64).clamp(-o_max, o_max)),
+            );
             column_response(
                 luma,
                 ua + i as u32,
@@ -929,7 +967,10 @@ impl LineTracker {
             self.polarity,
             width_mem,
             self.cfg.blur_px,
-            &self.sub_offsets,
+            SubRows {
+                offsets: &self.sub_offsets,
+                scale: &|u| self.sub_scale(u),
+            },
         );
         let found = Found {
             curve,
@@ -1024,8 +1065,9 @@ fn tracking_contrast(
     for &(u, _) in cols.iter().step_by(step) {
         let c = curve.eval(u as f64);
         let mut weakest = f32::INFINITY;
+        let scale = t.sub_scale(u as f64);
         for &o in &t.sub_offsets {
-            let row = (c + o).round() as i64;
+            let row = (c + o * scale).round() as i64;
             column_response(
                 luma,
                 u,
@@ -1116,6 +1158,59 @@ fn on_point(tap: usize, centre: [f64; 2], line_px: [f64; 2], slope: f64) -> Adso
     }
 }
 
+/// A bundle's sub-line rows relative to its centre (`[0.0]` for a single conductor) and
+/// their relative spread by column.
+#[derive(Clone, Copy)]
+struct SubRows<'a> {
+    offsets: &'a [f64],
+    scale: &'a dyn Fn(f64) -> f64,
+}
+
+/// Relative spread of a bundle's sub-lines at column `u`, from their spread at `u0` and its
+/// growth per column (kept within half to twice).
+fn sub_scale(u0: f64, growth_per_px: f64, u: f64) -> f64 {
+    (1.0 + growth_per_px * (u - u0)).clamp(0.5, 2.0)
+}
+
+/// How the spread of a bundle's sub-lines (`offsets`, measured at column `u0`) grows along
+/// the traced line `pts`, per column relative to it: a bundle's imaged spread is inversely
+/// proportional to its distance, which changes along the span (a square bundle seen
+/// obliquely spans 17.5 px at one side of suqian's frame and 14 at the other, so fixed
+/// offsets put the outer sub-lines 2 px off there). The bundle is measured again at points
+/// along the trace; the median of the relative growth per column over those that find the
+/// same number of sub-lines at least 150 columns away is taken (0 when fewer than three do).
+fn bundle_growth(
+    luma: &LumaImage,
+    pts: &[[f64; 2]],
+    u0: f64,
+    offsets: &[f64],
+    polarity: Polarity,
+) -> f64 {
+    let spread0 = offsets[offsets.len() - 1] - offsets[0];
+    if pts.len() < 40 || spread0 <= 0.0 {
+        return 0.0;
+    }
+    let mut rates = Vec::new();
+    for q in 0..=12 {
+        let i = (q * (pts.len() - 1)) / 12;
+        let p = pts[i];
+        if (p[0] - u0).abs() < 150.0 {
+            continue;
+        }
+        let (a, b) = (pts[i.saturating_sub(15)], pts[(i + 15).min(pts.len() - 1)]);
+        let slope = (b[1] - a[1]) / (b[0] - a[0]).max(1.0);
+        let o = detect_bundle(luma, p, slope, polarity);
+        if o.len() == offsets.len() {
+            let spread = o[o.len() - 1] - o[0];
+            rates.push((spread / spread0 - 1.0) / (p[0] - u0));
+        }
+    }
+    if rates.len() < 3 {
+        return 0.0;
+    }
+    gallop_contour::fit::median_in_place(&mut rates)
+}
+
 /// Smallest gap between neighbouring sub-lines (infinite for a single conductor), px.
 fn min_spacing(offsets: &[f64]) -> f64 {
     offsets
@@ -1147,14 +1242,17 @@ fn measure_width(
     polarity: Polarity,
     prior: f64,
     blur_px: f64,
-    offsets: &[f64],
+    subs: SubRows,
 ) -> f64 {
+    let SubRows { offsets, scale } = subs;
     let h = luma.height() as i64;
-    // One sub-line of a bundle is measured, with its neighbours kept out of the window.
-    let spacing = offsets
-        .windows(2)
-        .map(|w| (w[1] - w[0]).abs())
-        .fold(f64::INFINITY, f64::min);
+    // One sub-line of a bundle is measured, with its neighbours kept out of the window
+    // (where they are closest together).
+    let tightest = match (cols.first(), cols.last()) {
+        (Some(a), Some(b)) => scale(a.0 as f64).min(scale(b.0 as f64)),
+        _ => 1.0,
+    };
+    let spacing = min_spacing(offsets) * tightest;
     let cap = if spacing.is_finite() {
         ((spacing / 2.0).floor() as i64).max(3)
     } else {
@@ -1168,7 +1266,7 @@ fn measure_width(
     let mut eqs = Vec::new();
     let step = (cols.len() / 64).max(1);
     for &(u, _) in cols.iter().step_by(step) {
-        let c = (curve.eval(u as f64) + off).round() as i64;
+        let c = (curve.eval(u as f64) + off * scale(u as f64)).round() as i64;
         if c - reach < 0 || c + reach >= h {
             continue;
         }
@@ -1239,8 +1337,9 @@ fn paint(
     cols: &[(u32, f64)],
     width_px: f64,
     bridge: u32,
-    offsets: &[f64],
+    subs: SubRows,
 ) -> GrayImage {
+    let SubRows { offsets, scale } = subs;
     let mut mask = GrayImage::new(w, h);
     let half_perp = (0.5 * width_px).max(0.5);
     let buf: &mut [u8] = &mut mask;
@@ -1248,8 +1347,9 @@ fn paint(
         let centre = curve.eval(u as f64);
         let s = curve.slope(u as f64);
         let half = half_perp * (1.0 + s * s).sqrt();
+        let k = scale(u as f64);
         for &o in offsets {
-            let c = centre + o;
+            let c = centre + o * k;
             let lo = (c - half).ceil().max(0.0) as i64;
             let hi = ((c + half).floor() as i64).min(h as i64 - 1);
             for v in lo..=hi {
@@ -1531,6 +1631,48 @@ mod tests {
     }
 
     #[test]
+    fn a_bundle_whose_spread_changes_along_the_image_is_painted_on_its_sub_lines() {
+        // A square bundle seen obliquely: its sub-lines spread by a quarter more at one side
+        // of the frame than at the other (the span is nearer there).
+        let (u0, growth) = (320.0, 0.0004);
+        let lines_at = |k: usize| {
+            [-8.0, -3.0, 3.0, 8.0].map(|o: f64| {
+                let mut l = Line::straight(0.05 + o * growth, 0.0, 1.2);
+                l.poly[0] = 80.0 + 1.5 * k as f64 + o * (1.0 - growth * u0);
+                l
+            })
+        };
+        let ls = lines_at(0);
+        let img = draw_scene(640, 180, &ls, 0.01, 0.7, 21);
+        let f0 = frame_from_luma(0, 0.0, &img);
+        let mut t = LineTracker::new(LineConfig::default(), 0);
+        t.init(&f0, &[pos([u0, ls[0].v_at(u0)])]).unwrap();
+        assert_eq!(t.sub_offsets.len(), 4, "offsets {:?}", t.sub_offsets);
+        for k in 1..5 {
+            let ls = lines_at(k);
+            let f = frame_from_luma(
+                k,
+                k as f64 / 12.5,
+                &draw_scene(640, 180, &ls, 0.01, 0.7, 30 + k as u64),
+            );
+            let out = t.track(&f).unwrap();
+            assert!(out.present, "frame {k} lost");
+            // Every painted pixel is on a sub-line, at both ends of the frame too.
+            let off = out
+                .mask
+                .enumerate_pixels()
+                .filter(|(u, v, p)| {
+                    p.0[0] > 0
+                        && ls
+                            .iter()
+                            .all(|l| (*v as f64 - l.v_at(*u as f64)).abs() > 1.2)
+                })
+                .count();
+            assert_eq!(off, 0, "frame {k}: growth {}", t.sub_growth_per_px);
+        }
+    }
+
+    #[test]
     fn widths_are_deblurred() {
         // eq of a box of width w through a blur s, and back.
         for (w, s) in [(0.5, 0.75), (2.0, 0.75), (6.0, 0.75), (3.0, 1.2)] {
@@ -1548,7 +1690,18 @@ mod tests {
         let curve = CurveModel::Polynomial { order: 1 }
             .fit(&u, &v, &vec![1.0; u.len()], [10.0, 189.0])
             .unwrap();
-        let w = measure_width(&img, &curve, &cols, Polarity::Dark, 3.0, 0.75, &[0.0]);
+        let w = measure_width(
+            &img,
+            &curve,
+            &cols,
+            Polarity::Dark,
+            3.0,
+            0.75,
+            SubRows {
+                offsets: &[0.0],
+                scale: &|_| 1.0,
+            },
+        );
         assert!((w - 5.0).abs() < 0.25, "measured {w}");
     }
 
