@@ -16,9 +16,13 @@ Steps:
     weights and times `propagate_in_video` frame by frame (time between successive yields; frame 0,
     whose decode happens in add_new_points_or_box, is reported apart) -> python.json;
  3. Rust: `gallop bench sam2 --config .. --checkpoint .. --frames .. --prompts .. --threads K
-    --json rust.json --python-json python.json` under `/usr/bin/time -v`; if that command is not
-    available it falls back to timing `gallop sam2 predict` (whole run / T, includes loading);
- 4. prints both per-frame times, the ratio Rust / PyTorch (target <= 0.8) and the peak RSS of each.
+    --json rust.json --python-json python.json` under `/usr/bin/time -v`; only if that binary has no
+    `bench sam2` subcommand (an old build) it falls back to timing `gallop sam2 predict` (whole
+    run / T, includes loading). A `gallop bench sam2` that ran but whose checks failed (ratio above
+    0.8, memory not flat) is reported as such, with its timings;
+ 4. prints both per-frame times, the ratio Rust / PyTorch (target <= 0.8), the peak RSS of each and
+    the Rust per-stage breakdown; exits with status 1 when the target is missed or a Rust check
+    failed.
 Both halves run with the same thread count (torch.set_num_threads / --threads, plus
 OMP_NUM_THREADS, MKL_NUM_THREADS and RAYON_NUM_THREADS in the environment).
 """
@@ -198,6 +202,7 @@ def main():
     py_json.write_text(json.dumps(py, indent=1) + "\n")
 
     rows = [("PyTorch (official)", py["per_frame_ms_median"], py["per_frame_ms_mean"], py_rss, "")]
+    rust_failures = []
     if not args.python_only:
         gallop = find_gallop(args.gallop)
         if gallop is None:
@@ -207,7 +212,8 @@ def main():
                 file=sys.stderr,
             )
         else:
-            rows.append(run_rust(gallop, args, env, py_json))
+            row, rust_failures = run_rust(gallop, args, env, py_json)
+            rows.append(row)
 
     print(
         f"\nSAM2 per-frame time, sam2.1 tiny architecture at {args.image_size} px, random weights, "
@@ -216,10 +222,18 @@ def main():
     print(f"{'implementation':<24} {'median ms':>10} {'mean ms':>10} {'peak RSS MiB':>13}  note")
     for name, med, mean, rss, note in rows:
         print(f"{name:<24} {med:>10.1f} {mean:>10.1f} {rss:>13.0f}  {note}")
+    missed = False
     if len(rows) == 2:
         ratio = rows[1][1] / rows[0][1]
-        verdict = "meets" if ratio <= 0.8 else "MISSES"
+        missed = ratio > 0.8
+        verdict = "MISSES" if missed else "meets"
         print(f"ratio Rust / PyTorch (median per frame) = {ratio:.3f}  ({verdict} the <= 0.8 target)")
+        rust_json = args.work / "rust.json"
+        if rust_json.exists() and "stages_ms" in json.loads(rust_json.read_text()):
+            r = json.loads(rust_json.read_text())
+            print(f"Rust per-frame ms: {[round(x, 1) for x in r['per_frame_ms']]}")
+            print("Rust stages (median wall ms per frame): " + ", ".join(
+                f"{k} {statistics.median(v):.0f}" for k, v in r["stages_ms"].items() if v))
     print(
         f"PyTorch per-frame ms: {[round(x, 1) for x in py['per_frame_ms']]}; frame 0 (init_state + "
         f"prompt + memory) {py['first_frame_ms']:.0f} ms; torch {py['torch']}"
@@ -238,6 +252,10 @@ def main():
             f"WARNING: the machine was busy (load > {args.threads} threads): wall times are inflated; "
             "rerun when idle, the ratio is only fair if both halves saw the same load"
         )
+    for f in rust_failures:
+        print(f"FAILED (gallop bench sam2): {f}")
+    if missed or rust_failures:
+        sys.exit(1)
 
 
 def run_rust(gallop, args, env, py_json):
@@ -265,12 +283,24 @@ def run_rust(gallop, args, env, py_json):
         "--python-json",
         str(py_json),
     ]
+    if rust_json.exists():
+        rust_json.unlink()  # so a stale file is never read as this run's result
     rc, wall, rss, out = run_timed(cmd, env)
-    if rc == 0 and rust_json.exists():
+    print(out, end="" if out.endswith("\n") else "\n")
+    if rust_json.exists():
+        # The benchmark ran (it writes the JSON before its checks): a non-zero exit is a failed
+        # check (ratio, memory flatness), reported as a failure with the timings it measured.
         r = json.loads(rust_json.read_text())
-        return ("Rust (gallop bench)", r["per_frame_ms_median"], r["per_frame_ms_mean"], rss, "")
+        failures = []
+        if rc != 0:
+            m = re.search(r"benchmark checks failed: (.*)", out)
+            failures.append(m.group(1).strip() if m else f"exit status {rc}")
+        row = ("Rust (gallop bench)", r["per_frame_ms_median"], r["per_frame_ms_mean"], rss, "")
+        return row, failures
+    if rc == 0 or not re.search(r"unrecognized subcommand|unexpected argument", out):
+        sys.exit(f"`{' '.join(cmd[:3])}` failed (rc {rc}) without writing {rust_json}:\n{out[-4000:]}")
     print(
-        f"`{' '.join(cmd[:3])}` failed (rc {rc}); falling back to `gallop sam2 predict`:\n{out[-2000:]}",
+        f"`{' '.join(cmd[:3])}` is not in this gallop build (rc {rc}); falling back to `gallop sam2 predict`",
         file=sys.stderr,
     )
     cmd = [str(gallop), "sam2", "predict", *common, "--out", str(w / "rust_out.npz")]
@@ -278,7 +308,7 @@ def run_rust(gallop, args, env, py_json):
     if rc != 0:
         sys.exit(f"`gallop sam2 predict` failed (rc {rc}):\n{out[-4000:]}")
     per = 1000 * wall / args.frames
-    return ("Rust (gallop predict)", per, per, rss, "whole run / T, includes loading")
+    return ("Rust (gallop predict)", per, per, rss, "whole run / T, includes loading"), []
 
 
 if __name__ == "__main__":

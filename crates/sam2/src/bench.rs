@@ -10,7 +10,7 @@
 use crate::config::Sam2Config;
 use crate::load::random_var_builder;
 use crate::predict::PromptEntry;
-use crate::sam2_base::{PointInputs, Sam2Base};
+use crate::sam2_base::{PointInputs, Sam2Base, StageTimes};
 use crate::video_predictor::{ObjectTracker, TrackerOptions};
 use crate::Result;
 use candle_core::{Device, Tensor};
@@ -93,6 +93,11 @@ pub struct Timing {
     pub encoder_ms: Vec<f64>,
     /// Process CPU time per frame (all threads), ms.
     pub cpu_ms: Vec<f64>,
+    /// Per frame, the tracking step's stages summed over the objects.
+    pub stages: Vec<StageTimes>,
+    /// Per frame, tracking time outside those stages (hole filling, storing the memory in
+    /// bfloat16, pruning the bank), ms.
+    pub tracker_other_ms: Vec<f64>,
     /// Peak resident memory at the end, MiB.
     pub peak_rss_mib: Option<f64>,
 }
@@ -128,6 +133,23 @@ impl Timing {
     pub fn median_cpu_ms(&self) -> f64 {
         median(&self.cpu_ms)
     }
+    /// Per-stage medians over the timed frames, ms: (stage name, values per frame).
+    pub fn stage_breakdown(&self) -> Vec<(&'static str, Vec<f64>)> {
+        let col = |f: fn(&StageTimes) -> f64| self.stages.iter().map(f).collect::<Vec<_>>();
+        vec![
+            ("image encoder", self.encoder_ms.clone()),
+            ("memory bank", col(|s| s.memory_bank_ms)),
+            ("memory attention", col(|s| s.memory_attention_ms)),
+            ("mask decoder", col(|s| s.mask_decoder_ms)),
+            ("memory encoder", col(|s| s.memory_encoder_ms)),
+            ("tracker other", self.tracker_other_ms.clone()),
+        ]
+    }
+}
+
+/// Median of a list (NaN when empty).
+pub fn median_of(v: &[f64]) -> f64 {
+    median(v)
 }
 
 /// Synthetic clip: `frames` normalised frames `[T, 3, S, S]` and one positive click on
@@ -189,6 +211,8 @@ pub fn time_clip(
     let mut per_frame_ms = Vec::new();
     let mut encoder_ms = Vec::new();
     let mut cpu_ms = Vec::new();
+    let mut stages = Vec::new();
+    let mut tracker_other_ms = Vec::new();
     let mut timed = 0;
     for t in start..t_len {
         let all_cond = cond.iter().all(|c| c.contains(&t));
@@ -196,10 +220,17 @@ pub fn time_clip(
         let t0 = Instant::now();
         let feats = model.forward_image(&frames.get(t)?.unsqueeze(0)?)?;
         let t1 = Instant::now();
+        let mut st = StageTimes::default();
         for tr in trackers.iter_mut() {
-            let r = tr.track(t, &feats)?;
+            let (r, detail) = tr.track_detailed(t, &feats)?;
             // Read a value back: candle is eager on the CPU, and this syncs a GPU.
             let _ = r.pred_masks.sum_all()?.to_scalar::<f32>()?;
+            if let Some(d) = detail {
+                st.memory_bank_ms += d.stage_ms.memory_bank_ms;
+                st.memory_attention_ms += d.stage_ms.memory_attention_ms;
+                st.mask_decoder_ms += d.stage_ms.mask_decoder_ms;
+                st.memory_encoder_ms += d.stage_ms.memory_encoder_ms;
+            }
         }
         let t2 = Instant::now();
         let c2 = cpu_time_ms();
@@ -210,6 +241,8 @@ pub fn time_clip(
         if timed > warmup {
             per_frame_ms.push((t2 - t0).as_secs_f64() * 1e3);
             encoder_ms.push((t1 - t0).as_secs_f64() * 1e3);
+            tracker_other_ms.push(((t2 - t1).as_secs_f64() * 1e3 - st.total_ms()).max(0.0));
+            stages.push(st);
             if let (Some(a), Some(b)) = (c0, c2) {
                 cpu_ms.push(b - a);
             }
@@ -221,6 +254,8 @@ pub fn time_clip(
         per_frame_ms,
         encoder_ms,
         cpu_ms,
+        stages,
+        tracker_other_ms,
         peak_rss_mib: rss_mib().map(|(_, p)| p),
     })
 }

@@ -61,7 +61,9 @@ pub fn erf_f32(x: f32) -> f32 {
     let a = x.abs();
     let t = 1.0 / (P * a + 1.0);
     let r = (((A5 * t + A4) * t + A3) * t + A2) * t + A1;
-    let y = 1.0 - r * t * exp_f32(-x * x);
+    // exp(-x^2) capped below at exp(-80): beyond |x| = 3.9 the f32 result is exactly +-1
+    // either way, and the cap keeps `r t exp` out of the subnormal range (slow on x86).
+    let y = 1.0 - r * t * exp_f32((-x * x).max(-80.0));
     if x < 0.0 {
         -y
     } else {
@@ -147,6 +149,16 @@ impl CustomOp1 for ScaledSoftmax {
     }
 }
 
+// Scores more than 69 below the row maximum (exp < 1e-30) give probability 0 instead of
+// exp(d) / sum. Their true values are below 1e-30 (the sum is >= 1), so no probability and no
+// output of `P x V` changes by a representable amount (f32 epsilon is 1.2e-7). Kept, they
+// reach the subnormal range (< 1.2e-38) in exp, in the division and in the products of the
+// following matmul, and on x86 every arithmetic operation with a subnormal operand or result
+// takes a microcode assist (~100x slower). Peaked attention over a long memory bank (trained
+// or perturbed weights, 28k keys at 1024 px) has millions of such scores per frame: they made
+// a tracked frame cost 160-470 s of CPU instead of ~10, growing with every memory frame.
+const SOFTMAX_CUTOFF: f32 = -69.0;
+
 // One row of `softmax(x * scale)`. The reductions run in LANES independent accumulators so
 // they vectorise (a single running max or sum is a serial dependency kept in order).
 fn softmax_row(o: &mut [f32], s: &[f32], scale: f32) {
@@ -172,7 +184,8 @@ fn softmax_row(o: &mut [f32], s: &[f32], scale: f32) {
         m = if v > m { v } else { m };
     }
     for v in o.iter_mut() {
-        *v = exp_f32(*v - m);
+        let d = *v - m;
+        *v = if d < SOFTMAX_CUTOFF { 0.0 } else { exp_f32(d) };
     }
     let mut s8 = [0f32; LANES];
     for c in o[..split].chunks_exact(LANES) {
@@ -281,6 +294,34 @@ mod tests {
             .to_vec1::<f32>()
             .unwrap();
         assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5));
+    }
+
+    #[test]
+    fn softmax_of_a_peaked_row_has_no_subnormal_probabilities() {
+        // Scores 0 .. -400 after scaling: exp underflows past the subnormal range.
+        let row: Vec<f32> = (0..4000).map(|i| -0.1 * i as f32).collect();
+        let x = Tensor::new(row.as_slice(), &candle_core::Device::Cpu).unwrap();
+        let x = x.reshape((1, 4000)).unwrap();
+        let got = scaled_softmax_last_dim(&x, 1.0)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert!(got.iter().all(|&p| p == 0.0 || p >= f32::MIN_POSITIVE));
+        // Exact probabilities (f64): the cut ones are below 1e-30, the rest agree to f32 rounding.
+        let z: f64 = row.iter().map(|&v| (v as f64).exp()).sum();
+        for (&g, &v) in got.iter().zip(&row) {
+            let want = (v as f64).exp() / z;
+            assert!(
+                (g as f64 - want).abs() <= 1e-30 + 1e-6 * want,
+                "{v}: {g} vs {want}"
+            );
+        }
+        assert!(
+            got[689] > 0.0 && got[691] == 0.0,
+            "cut at 69 below the maximum"
+        );
     }
 
     #[test]

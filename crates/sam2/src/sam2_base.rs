@@ -117,6 +117,37 @@ pub struct MemoryInputs {
     pub num_obj_ptr_tokens: usize,
 }
 
+/// Wall time of each stage of one tracking step, ms (`gallop bench sam2` reports them).
+///
+/// On the CPU candle runs every op before returning, so these are the stages' own times; on a
+/// GPU, work queued by one stage may finish in the next.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Assembling the memory bank's tokens (`gather_memory`: spatial memories back to f32,
+    /// position encodings, object pointers and their temporal encoding).
+    pub memory_bank_ms: f64,
+    /// Memory attention over the bank.
+    pub memory_attention_ms: f64,
+    /// Prompt encoder, mask decoder, mask upsampling and the object pointer.
+    pub mask_decoder_ms: f64,
+    /// Memory encoder (the new frame's memory features).
+    pub memory_encoder_ms: f64,
+}
+
+impl StageTimes {
+    /// Sum of the stages, ms.
+    pub fn total_ms(&self) -> f64 {
+        self.memory_bank_ms
+            + self.memory_attention_ms
+            + self.mask_decoder_ms
+            + self.memory_encoder_ms
+    }
+}
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
 /// What one tracking step produces.
 #[derive(Debug, Clone)]
 pub struct TrackOutput {
@@ -132,6 +163,8 @@ pub struct TrackOutput {
     pub maskmem_features: Option<Tensor>,
     /// The memory encoder's intermediates, when it ran.
     pub memory_encoder: Option<MemoryEncoderOutput>,
+    /// Time spent in each stage.
+    pub stage_ms: StageTimes,
 }
 
 impl TrackOutput {
@@ -584,6 +617,28 @@ impl Sam2Base {
         bank: &MemoryBank,
         num_frames: Option<usize>,
     ) -> Result<(Tensor, Option<MemoryInputs>, Vec<Tensor>)> {
+        let mut times = StageTimes::default();
+        self.prepare_memory_conditioned_features_timed(
+            frame_idx,
+            is_init_cond_frame,
+            feats,
+            bank,
+            num_frames,
+            &mut times,
+        )
+    }
+
+    // As above, recording the bank assembly and attention times in `times`.
+    fn prepare_memory_conditioned_features_timed(
+        &self,
+        frame_idx: usize,
+        is_init_cond_frame: bool,
+        feats: &FrameFeatures,
+        bank: &MemoryBank,
+        num_frames: Option<usize>,
+        times: &mut StageTimes,
+    ) -> Result<(Tensor, Option<MemoryInputs>, Vec<Tensor>)> {
+        let t_bank = std::time::Instant::now();
         let cfg = &self.cfg;
         let x = &feats.vision_feats;
         let (b, c, h, w) = x.dims4()?;
@@ -621,6 +676,8 @@ impl Sam2Base {
                 }
             }
         };
+        times.memory_bank_ms += ms_since(t_bank);
+        let t_attn = std::time::Instant::now();
         let curr = x.flatten_from(2)?.transpose(1, 2)?.contiguous()?;
         let curr_pos = feats
             .vision_pos
@@ -635,6 +692,7 @@ impl Sam2Base {
             inputs.num_obj_ptr_tokens,
         )?;
         let pix = out.transpose(1, 2)?.reshape((b, c, h, w))?;
+        times.memory_attention_ms += ms_since(t_attn);
         Ok((pix, Some(inputs), layers))
     }
 
@@ -686,17 +744,22 @@ impl Sam2Base {
         run_mem_encoder: bool,
         prev_sam_mask_logits: Option<&Tensor>,
     ) -> Result<TrackOutput> {
-        let (pix, memory_inputs, memory_layers) = self.prepare_memory_conditioned_features(
+        let mut stage_ms = StageTimes::default();
+        let (pix, memory_inputs, memory_layers) = self.prepare_memory_conditioned_features_timed(
             frame_idx,
             is_init_cond_frame,
             feats,
             bank,
             num_frames,
+            &mut stage_ms,
         )?;
+        let t_dec = std::time::Instant::now();
         let multimask = self.use_multimask(is_init_cond_frame, point_inputs);
         let hr = feats.high_res.as_ref().map(|(a, b)| (a, b));
         let sam =
             self.forward_sam_heads(&pix, point_inputs, prev_sam_mask_logits, hr, multimask)?;
+        stage_ms.mask_decoder_ms = ms_since(t_dec);
+        let t_enc = std::time::Instant::now();
         let (maskmem_features, memory_encoder) = if run_mem_encoder && self.cfg.num_maskmem > 0 {
             let (f, o) = self.encode_new_memory(
                 feats,
@@ -708,6 +771,7 @@ impl Sam2Base {
         } else {
             (None, None)
         };
+        stage_ms.memory_encoder_ms = ms_since(t_enc);
         Ok(TrackOutput {
             sam,
             pix_feat_with_mem: pix,
@@ -715,6 +779,7 @@ impl Sam2Base {
             memory_layers,
             maskmem_features,
             memory_encoder,
+            stage_ms,
         })
     }
 

@@ -173,6 +173,33 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .peak_rss_mib
             .map_or("n/a".into(), |m| format!("{m:.0}"))
     );
+    // Where the time goes: per stage, the median and every timed frame (growth over the
+    // frames shows a cost that scales with the filling memory bank).
+    let breakdown = timing.stage_breakdown();
+    let frame_sum = timing.median_ms();
+    print!(
+        "\n{:<18} {:>10} {:>7}",
+        "stage (wall ms)", "median", "share"
+    );
+    for i in 0..timing.frames {
+        print!(" {:>9}", format!("#{}", i + 1));
+    }
+    println!();
+    for (name, vals) in &breakdown {
+        let m = bench::median_of(vals);
+        print!(
+            "{name:<18} {m:>10.1} {:>6.0}%",
+            if frame_sum > 0.0 {
+                100.0 * m / frame_sum
+            } else {
+                0.0
+            }
+        );
+        for v in vals {
+            print!(" {v:>9.1}");
+        }
+        println!();
+    }
     if let Some(p) = &args.python_json {
         let (py, torch) = python_median(p)?;
         let ratio = timing.median_ms() / py;
@@ -205,6 +232,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "per_frame_cpu_ms": timing.cpu_ms,
             "per_frame_cpu_ms_median": timing.median_cpu_ms(),
             "peak_rss_mib": timing.peak_rss_mib,
+            "stages_ms": breakdown
+                .iter()
+                .map(|(n, v)| (n.to_string(), serde_json::json!(v)))
+                .collect::<serde_json::Map<_, _>>(),
         });
         std::fs::write(j, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("writing {}", j.display()))?;
