@@ -383,8 +383,14 @@ fn find(
 /// a few dozen. A pick that cannot be followed this far is passed over for the next nearest.
 const MIN_FOLLOWED_COLS: usize = 120;
 
-/// Columns the line through an adsorbed point can be followed over (both ways, gaps bridged
-/// as the tracker bridges them), counting up to a little past `MIN_FOLLOWED_COLS`.
+/// ...and over those columns a conductor is one smooth curve: a parabola fits the followed
+/// centres to a few tenths of a pixel (under a pixel through a tree crown in front of it),
+/// where a follower hopping from branch to branch strays by several, px.
+const MAX_FOLLOWED_RMS_PX: f64 = 1.5;
+
+/// Columns the line through an adsorbed point can be followed over as one smooth curve
+/// (both ways, gaps bridged as the tracker bridges them), counting up to a little past
+/// `MIN_FOLLOWED_COLS`; 0 when the followed centres are not one smooth curve.
 fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
     if a.slope().abs() > 1.5 {
         // The column follower does not apply to a steep line; no conductor runs so steeply.
@@ -401,12 +407,66 @@ fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
         cfg: &cfg,
     };
     let u0 = a.centre_px[0].round() as i64;
-    let mut n = 1;
+    let mut pts = vec![a.centre_px];
     for dir in [-1i64, 1] {
         let target = u0 + dir * MIN_FOLLOWED_COLS as i64;
-        n += f.follow(a.centre_px, a.slope(), dir, Some(target)).len();
+        pts.extend(f.follow(a.centre_px, a.slope(), dir, Some(target)));
     }
-    n
+    if quadratic_rms_px(&pts) > MAX_FOLLOWED_RMS_PX {
+        // Not one smooth line: the follower hopped along the branches of a tree crown.
+        return 0;
+    }
+    pts.len()
+}
+
+/// RMS residual of the least-squares parabola v(u) through `pts`, px.
+fn quadratic_rms_px(pts: &[[f64; 2]]) -> f64 {
+    let n = pts.len() as f64;
+    if pts.len() < 4 {
+        return f64::INFINITY;
+    }
+    let mu = pts.iter().map(|p| p[0]).sum::<f64>() / n;
+    // Normal equations of v = c0 + c1 x + c2 x^2 (x = u - mean, scaled), solved by Cramer's
+    // rule: a 3x3 system is not worth a linear-algebra dependency.
+    let sc = pts.iter().map(|p| (p[0] - mu).abs()).fold(1.0, f64::max);
+    let (mut s, mut t) = ([0.0f64; 5], [0.0f64; 3]);
+    for p in pts {
+        let x = (p[0] - mu) / sc;
+        let mut xk = 1.0;
+        for (k, sk) in s.iter_mut().enumerate() {
+            *sk += xk;
+            if k < 3 {
+                t[k] += xk * p[1];
+            }
+            xk *= x;
+        }
+    }
+    let m = [[s[0], s[1], s[2]], [s[1], s[2], s[3]], [s[2], s[3], s[4]]];
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&m);
+    if d.abs() < 1e-12 {
+        return f64::INFINITY;
+    }
+    let mut c = [0.0; 3];
+    for (j, cj) in c.iter_mut().enumerate() {
+        let mut mj = m;
+        for (r, row) in mj.iter_mut().enumerate() {
+            row[j] = t[r];
+        }
+        *cj = det(&mj) / d;
+    }
+    let ss: f64 = pts
+        .iter()
+        .map(|p| {
+            let x = (p[0] - mu) / sc;
+            (p[1] - (c[0] + c[1] * x + c[2] * x * x)).powi(2)
+        })
+        .sum();
+    (ss / n).sqrt()
 }
 
 /// A structure set aside: the strip of `half_width_px` along `tangent` through `centre`.

@@ -206,10 +206,13 @@ fn taps_beside_clutter_find_their_own_conductor() {
     // Taps of `gallop eval` that went astray: beside lianyungang's lowest phase the sky
     // darkens towards a cloud bank (the conductor read as a soft band and was set aside), and
     // 9.6 px off rapid-deformation's A a cloud's texture lies nearer to the tap than A does
-    // (and B is 16 px away).
+    // (and B is 16 px away), and above close-range's lowest phase a tree crown's branches,
+    // which a follower can hop along for a few hundred columns (but not as one smooth curve).
     for (preset, tap, conductor) in [
         ("lianyungang", [746.8, 660.0], 2),
         ("rapid-deformation", [1021.56, 413.75], 0),
+        ("close-range", [660.7, 528.3], 2),
+        ("close-range-snow", [781.6, 579.4], 2),
     ] {
         let sim = Simulation::new(&Scene::preset(preset, 1).unwrap()).unwrap();
         let mut rgb = Default::default();
