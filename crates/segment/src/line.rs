@@ -217,6 +217,10 @@ pub struct LineTracker {
     /// bundle's sub-lines spread as the span comes nearer to the camera.
     sub_u0: f64,
     sub_growth_per_px: f64,
+    /// Column at which the remembered width holds, and its relative growth per column (the
+    /// imaged width, like a bundle's spread, is inversely proportional to the distance).
+    width_u0: f64,
+    width_growth_per_px: f64,
     memory: MemoryBank,
     pred_err_px: f64,
     lost_for: usize,
@@ -246,6 +250,8 @@ impl LineTracker {
             sub_offsets: vec![0.0],
             sub_u0: 0.0,
             sub_growth_per_px: 0.0,
+            width_u0: 0.0,
+            width_growth_per_px: 0.0,
             memory: MemoryBank::new(n),
             pred_err_px: 0.0,
             lost_for: 0,
@@ -263,6 +269,11 @@ impl LineTracker {
     /// The spread of the bundle's sub-lines at column `u` relative to `sub_offsets`.
     fn sub_scale(&self, u: f64) -> f64 {
         sub_scale(self.sub_u0, self.sub_growth_per_px, u)
+    }
+
+    /// The imaged width at column `u` relative to the remembered one.
+    fn width_scale(&self, u: f64) -> f64 {
+        sub_scale(self.width_u0, self.width_growth_per_px, u)
     }
 
     /// The sub-line offsets where they are closest together in `[u_a, u_b]`.
@@ -502,7 +513,7 @@ impl LineTracker {
         }
         let n = cols.len();
         let tight = self.sub_offsets_tightest(range[0], range[1]);
-        let w = measure_width(
+        let (w, growth, u_mid) = measure_width(
             luma,
             &curve,
             &cols,
@@ -512,8 +523,11 @@ impl LineTracker {
             SubRows {
                 offsets: &self.sub_offsets,
                 scale: &|u| self.sub_scale(u),
+                width_scale: &|_| 1.0,
             },
         );
+        self.width_u0 = u_mid;
+        self.width_growth_per_px = growth;
         // The remembered contrast is measured with the response tracking will use, so that
         // the first frame's threshold compares like with like.
         let tracked = tracking_contrast(luma, &curve, &cols, tracking_bar(w, &tight), self);
@@ -599,6 +613,7 @@ impl LineTracker {
             SubRows {
                 offsets: &self.sub_offsets,
                 scale: &|u| self.sub_scale(u),
+                width_scale: &|u| self.width_scale(u),
             },
         );
         let resid = rms_residual(&found.curve, &found.cols);
@@ -960,7 +975,7 @@ impl LineTracker {
         }
         self.lost_for = 0;
         let cols: Vec<(u32, f64)> = su.iter().zip(&sv).map(|(&u, &v)| (u as u32, v)).collect();
-        let width = measure_width(
+        let (width, _, _) = measure_width(
             luma,
             &curve,
             &cols,
@@ -970,6 +985,7 @@ impl LineTracker {
             SubRows {
                 offsets: &self.sub_offsets,
                 scale: &|u| self.sub_scale(u),
+                width_scale: &|_| 1.0,
             },
         );
         let found = Found {
@@ -1164,6 +1180,8 @@ fn on_point(tap: usize, centre: [f64; 2], line_px: [f64; 2], slope: f64) -> Adso
 struct SubRows<'a> {
     offsets: &'a [f64],
     scale: &'a dyn Fn(f64) -> f64,
+    /// The conductor's imaged width by column relative to the remembered one.
+    width_scale: &'a dyn Fn(f64) -> f64,
 }
 
 /// Relative spread of a bundle's sub-lines at column `u`, from their spread at `u0` and its
@@ -1234,7 +1252,9 @@ fn rms_residual(curve: &Curve, cols: &[(u32, f64)]) -> f64 {
 /// The conductor's physical width across its direction, px: the equivalent width
 /// (integrated contrast over peak contrast) of its luma profile along a column, median over a
 /// sample of the supported columns, brought to the normal (divided by sqrt(1 + slope^2)) and
-/// de-blurred. Returns `prior` when it cannot be measured.
+/// de-blurred; with its relative growth per column ([`width_growth`]) and the mean column
+/// of the sample (where the median holds). Returns `prior` (and no growth) when it cannot be
+/// measured.
 fn measure_width(
     luma: &LumaImage,
     curve: &Curve,
@@ -1243,8 +1263,8 @@ fn measure_width(
     prior: f64,
     blur_px: f64,
     subs: SubRows,
-) -> f64 {
-    let SubRows { offsets, scale } = subs;
+) -> (f64, f64, f64) {
+    let SubRows { offsets, scale, .. } = subs;
     let h = luma.height() as i64;
     // One sub-line of a bundle is measured, with its neighbours kept out of the window
     // (where they are closest together).
@@ -1264,6 +1284,7 @@ fn measure_width(
     let off = offsets.first().copied().unwrap_or(0.0);
     let sign = polarity.sign();
     let mut eqs = Vec::new();
+    let mut us = Vec::new();
     let step = (cols.len() / 64).max(1);
     for &(u, _) in cols.iter().step_by(step) {
         let c = (curve.eval(u as f64) + off * scale(u as f64)).round() as i64;
@@ -1284,17 +1305,57 @@ fn measure_width(
         if peak > 0.0 {
             let slope = curve.slope(u as f64);
             eqs.push((sum / peak) as f64 / (1.0 + slope * slope).sqrt());
+            us.push(u as f64);
         }
     }
+    let u_mid = if us.is_empty() {
+        0.0
+    } else {
+        us.iter().sum::<f64>() / us.len() as f64
+    };
     if eqs.len() < 3 {
-        return prior;
+        return (prior, 0.0, u_mid);
     }
+    let growth = width_growth(&us, &eqs, blur_px);
     let eq = gallop_contour::fit::median_in_place(&mut eqs);
     if eq.is_finite() {
-        deblurred_width(eq, blur_px).clamp(0.0, 24.0)
+        (deblurred_width(eq, blur_px).clamp(0.0, 24.0), growth, u_mid)
     } else {
-        prior
+        (prior, 0.0, u_mid)
     }
+}
+
+/// Relative growth per column of the imaged width from per-column equivalent widths `eqs`
+/// at columns `us` (in column order): the median de-blurred width of each quarter of the
+/// columns, a least-squares line through the four, its slope over its mean. The imaged width
+/// is inversely proportional to the distance, which changes along the span: at close range a
+/// conductor 6.5 px wide at one side of the frame is 5.3 px at the other, and one width for
+/// all columns costs the raw IoU several per cent. 0 when the columns span under 300 px or
+/// the width cannot be measured in every quarter.
+fn width_growth(us: &[f64], eqs: &[f64], blur_px: f64) -> f64 {
+    let n = us.len();
+    if n < 16 || us[n - 1] - us[0] < 300.0 {
+        return 0.0;
+    }
+    let mut pts = Vec::with_capacity(4);
+    for q in 0..4 {
+        let (a, b) = (q * n / 4, (q + 1) * n / 4);
+        let mut w: Vec<f64> = eqs[a..b].to_vec();
+        let wq = deblurred_width(gallop_contour::fit::median_in_place(&mut w), blur_px);
+        if !(wq.is_finite() && wq > 0.0) {
+            return 0.0;
+        }
+        let uq = us[a..b].iter().sum::<f64>() / (b - a) as f64;
+        pts.push((uq, wq));
+    }
+    let mu = pts.iter().map(|p| p.0).sum::<f64>() / 4.0;
+    let mw = pts.iter().map(|p| p.1).sum::<f64>() / 4.0;
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mu).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mu) * (p.1 - mw)).sum();
+    if sxx <= 0.0 || mw <= 0.0 {
+        return 0.0;
+    }
+    sxy / sxx / mw
 }
 
 /// Width `w` of a bar whose profile blurred by a Gaussian of standard deviation `blur_px` has
@@ -1339,13 +1400,17 @@ fn paint(
     bridge: u32,
     subs: SubRows,
 ) -> GrayImage {
-    let SubRows { offsets, scale } = subs;
+    let SubRows {
+        offsets,
+        scale,
+        width_scale,
+    } = subs;
     let mut mask = GrayImage::new(w, h);
-    let half_perp = (0.5 * width_px).max(0.5);
     let buf: &mut [u8] = &mut mask;
     let mut draw = |u: u32| {
         let centre = curve.eval(u as f64);
         let s = curve.slope(u as f64);
+        let half_perp = (0.5 * width_px * width_scale(u as f64)).max(0.5);
         let half = half_perp * (1.0 + s * s).sqrt();
         let k = scale(u as f64);
         for &o in offsets {
@@ -1690,7 +1755,7 @@ mod tests {
         let curve = CurveModel::Polynomial { order: 1 }
             .fit(&u, &v, &vec![1.0; u.len()], [10.0, 189.0])
             .unwrap();
-        let w = measure_width(
+        let (w, growth, _) = measure_width(
             &img,
             &curve,
             &cols,
@@ -1700,7 +1765,12 @@ mod tests {
             SubRows {
                 offsets: &[0.0],
                 scale: &|_| 1.0,
+                width_scale: &|_| 1.0,
             },
+        );
+        assert!(
+            growth.abs() < 2e-4,
+            "a straight line of one width: growth {growth}"
         );
         assert!((w - 5.0).abs() < 0.25, "measured {w}");
     }

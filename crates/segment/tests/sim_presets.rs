@@ -153,10 +153,14 @@ fn a_crossing_sweeping_along_the_image_does_not_pull_the_far_conductor_over() {
 
 #[test]
 fn close_range_conductors_score_on_raw_iou() {
-    // 5-8 px wide: raw pixel IoU means something here.
-    let s = run("close-range", 8);
-    let mean = s.iou.iter().sum::<f64>() / s.iou.len() as f64;
-    assert!(mean >= 0.93, "raw IoU {:?}", s.iou);
+    // 5-8 px wide, and a quarter wider at one side of the frame than at the other (the span
+    // comes nearer): raw pixel IoU means something here, in falling snow too.
+    for (preset, floor) in [("close-range", 0.95), ("close-range-snow", 0.92)] {
+        let s = run(preset, 8);
+        for (c, iou) in s.iou.iter().enumerate() {
+            assert!(*iou >= floor, "{preset} conductor {c}: raw IoU {:?}", s.iou);
+        }
+    }
 }
 
 #[test]
