@@ -7,7 +7,11 @@
 //! ways across the image ([`gallop_prompt::trace`], which also comes out of shallow crossings
 //! on the right line). A bundle (a 500 kV phase: two or four sub-conductors a few pixels
 //! apart) is recognised in the cross-section and tracked as one object centred on the
-//! bundle ([`gallop_prompt::bundle`]). A robust smooth curve through the followed centres is
+//! bundle ([`gallop_prompt::bundle`]); a prompt at the bundle's centre, in the sky between
+//! the sub-lines, starts on the nearest sub-line ([`gallop_prompt::bundle::bundle_around`]).
+//! The sub-lines' spread and the conductor's imaged width are measured along the trace and
+//! modelled as growing linearly along the image (both are inversely proportional to the
+//! distance, which changes along the span). A robust smooth curve through the followed centres is
 //! the first centreline; it is the global anchor of the memory ([`crate::memory`]).
 //!
 //! **Track** (every analysed frame): the memory predicts the centreline; only a band of
@@ -20,7 +24,10 @@
 //! noise) become candidates, weighted by a Gaussian prior around the prediction (so a
 //! crossing conductor in the band loses). A robust smooth curve through the best candidates,
 //! a re-selection of the candidate nearest to it in each column, and a final fit give the
-//! centreline; the share of expected columns that hold the conductor is its support.
+//! centreline; where that curve parts from the prediction moved by a smooth (cubic)
+//! displacement and the latter lies on a line, the latter guides the re-selection (a
+//! neighbour whose crossing sweeps along the image would otherwise pull the curve over).
+//! The share of expected columns that hold the conductor is its support.
 //!
 //! **Presence**: support below `min_support` means the conductor is not visible (occluded,
 //! out of view): `present = false`, the memory is not updated, and the search widens around
