@@ -744,7 +744,8 @@ fn draw(args: &Args, stats: &[RowStats]) -> Result<()> {
                 .map(|s| (s.elevation_deg, s.amplitude[i].mean_abs()))
                 .collect(),
             color: PALETTE[i],
-            markers: false,
+            // ipm-elt as points: where it agrees with span-plane its line would hide under it.
+            markers: i == 1,
         });
     }
     for (i, (name, f)) in [
