@@ -204,6 +204,26 @@ impl Sensors {
         Ok(s)
     }
 
+    /// The tracks of rows sorted by time, as [`Sensors::parse`] reads them back from what
+    /// [`Sensors::write`] writes (empty cells skipped), without the file's checks: for logs made
+    /// in memory (the simulator's) that never go through a file.
+    pub fn from_rows(rows: &[SensorRow]) -> Self {
+        let mut s = Sensors::default();
+        for r in rows {
+            for (track, v) in [
+                (&mut s.range_m, r.range_m),
+                (&mut s.pitch_deg, r.pitch_deg),
+                (&mut s.yaw_deg, r.yaw_deg),
+            ] {
+                if let Some(v) = v {
+                    track.t_s.push(r.t_s);
+                    track.value.push(v);
+                }
+            }
+        }
+        s
+    }
+
     /// Writes `sensors.csv` from rows sorted by time.
     pub fn write(path: &Path, rows: &[SensorRow]) -> Result<(), CaptureError> {
         use std::fmt::Write;
@@ -267,6 +287,36 @@ impl Sensors {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rows_in_memory_equal_the_written_file_read_back() {
+        let rows = [
+            SensorRow {
+                t_s: 0.0,
+                range_m: Some(100.25),
+                pitch_deg: Some(30.0),
+                yaw_deg: Some(10.0),
+            },
+            SensorRow {
+                t_s: 0.04,
+                range_m: None,
+                pitch_deg: Some(30.5),
+                yaw_deg: Some(10.1),
+            },
+            SensorRow {
+                t_s: 0.1,
+                range_m: Some(101.5),
+                pitch_deg: None,
+                yaw_deg: Some(10.2),
+            },
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sensors.csv");
+        Sensors::write(&path, &rows).unwrap();
+        let read = Sensors::read(&path).unwrap();
+        assert_eq!(Sensors::from_rows(&rows), read);
+        assert_eq!(read.range_m.t_s, vec![0.0, 0.1]);
+    }
 
     #[test]
     fn interpolates_each_column_on_its_own() {

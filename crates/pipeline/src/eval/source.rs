@@ -8,7 +8,7 @@ use super::EvalError;
 use crate::run::analysed;
 use gallop_capture::frames::mask_path;
 use gallop_capture::truth::Truth;
-use gallop_capture::{names, Capture, CaptureMeta, Frame, Pixels, SensorTrack, Sensors};
+use gallop_capture::{names, Capture, CaptureMeta, Frame, Pixels, Sensors};
 use gallop_sim::{Scene, Simulation};
 use image::GrayImage;
 use serde::Serialize;
@@ -85,28 +85,6 @@ impl std::fmt::Debug for OpenClip {
     }
 }
 
-/// The sensor log of a simulation as `Sensors::read` would give it from `sensors.csv`.
-pub fn sensors_of(rows: &[gallop_capture::sensors::SensorRow]) -> Sensors {
-    let mut s = Sensors {
-        range_m: SensorTrack::default(),
-        pitch_deg: SensorTrack::default(),
-        yaw_deg: SensorTrack::default(),
-    };
-    for r in rows {
-        for (track, v) in [
-            (&mut s.range_m, r.range_m),
-            (&mut s.pitch_deg, r.pitch_deg),
-            (&mut s.yaw_deg, r.yaw_deg),
-        ] {
-            if let Some(v) = v {
-                track.t_s.push(r.t_s);
-                track.value.push(v);
-            }
-        }
-    }
-    s
-}
-
 impl OpenClip {
     /// Opens a clip: builds the simulation (a preset) or reads and checks the capture folder.
     pub fn open(spec: &ClipSpec) -> Result<Self, EvalError> {
@@ -118,7 +96,7 @@ impl OpenClip {
                     spec: spec.clone(),
                     truth: sim.truth(),
                     meta: sim.meta(),
-                    sensors: sensors_of(&sim.sensor_rows()),
+                    sensors: Sensors::from_rows(&sim.sensor_rows()),
                     scene,
                     feed: Feed::Sim(Box::new(sim)),
                 })

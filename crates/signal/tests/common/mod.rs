@@ -2,7 +2,7 @@
 //! the contour stage's output, optionally with pixel noise) and the noisy sensor log.
 
 use gallop_camera::Intrinsics;
-use gallop_capture::{SensorTrack, Sensors};
+use gallop_capture::Sensors;
 use gallop_geometry::{CentrelineTracks, ClipInput};
 use gallop_sim::{Scene, Simulation};
 use rand::SeedableRng;
@@ -50,27 +50,6 @@ pub fn resample_u(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
     out
 }
 
-pub fn sensors_of(sim: &Simulation) -> Sensors {
-    let mut s = Sensors {
-        range_m: SensorTrack::default(),
-        pitch_deg: SensorTrack::default(),
-        yaw_deg: SensorTrack::default(),
-    };
-    for r in sim.sensor_rows() {
-        for (track, v) in [
-            (&mut s.range_m, r.range_m),
-            (&mut s.pitch_deg, r.pitch_deg),
-            (&mut s.yaw_deg, r.yaw_deg),
-        ] {
-            if let Some(v) = v {
-                track.t_s.push(r.t_s);
-                track.value.push(v);
-            }
-        }
-    }
-    s
-}
-
 /// A clip from a scene: every `every`-th frame, truth centrelines with `noise_px` Gaussian
 /// noise on v.
 pub fn clip(scene: &Scene, every: usize, noise_px: f64, seed: u64) -> (Simulation, Clip) {
@@ -103,7 +82,7 @@ pub fn clip(scene: &Scene, every: usize, noise_px: f64, seed: u64) -> (Simulatio
         times,
         tracks,
         intrinsics: *sim.intrinsics(),
-        sensors: sensors_of(&sim),
+        sensors: Sensors::from_rows(&sim.sensor_rows()),
         span_azimuth_deg: meta.span_azimuth_deg,
     };
     (sim, clip)

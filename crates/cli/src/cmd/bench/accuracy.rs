@@ -227,23 +227,6 @@ fn resample_u(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
     out
 }
 
-fn sensors_of(sim: &Simulation) -> Sensors {
-    let mut s = Sensors::default();
-    for r in sim.sensor_rows() {
-        for (track, v) in [
-            (&mut s.range_m, r.range_m),
-            (&mut s.pitch_deg, r.pitch_deg),
-            (&mut s.yaw_deg, r.yaw_deg),
-        ] {
-            if let Some(v) = v {
-                track.t_s.push(r.t_s);
-                track.value.push(v);
-            }
-        }
-    }
-    s
-}
-
 /// One seed of one row: truth and what each mapping measured.
 struct Outcome {
     /// Per mapping (in [`Mapping::ALL`] order), per conductor: measured amplitude.
@@ -284,7 +267,7 @@ fn run_seed(row: &Row, seed: u64, args: &Args) -> Result<Outcome> {
                 .collect()
         })
         .collect();
-    let sensors = sensors_of(&sim);
+    let sensors = Sensors::from_rows(&sim.sensor_rows());
     let meta = sim.meta();
     let input = ClipInput {
         frame_times_s: &times,
