@@ -1458,6 +1458,18 @@ mod tests {
     }
 
     /// Mask IoU with a 1-px tolerance against the band of `line` (half width `half`).
+    /// Mask pixels farther than `tol_px` (rows) from every one of `lines`.
+    fn pixels_off_lines(mask: &GrayImage, lines: &[Line], tol_px: f64) -> usize {
+        mask.enumerate_pixels()
+            .filter(|(u, v, p)| {
+                p.0[0] > 0
+                    && lines
+                        .iter()
+                        .all(|l| (*v as f64 - l.v_at(*u as f64)).abs() > tol_px)
+            })
+            .count()
+    }
+
     fn tolerant_hits(mask: &GrayImage, line: &Line) -> (f64, f64) {
         let (mut inside, mut total) = (0usize, 0usize);
         for (u, v, p) in mask.enumerate_pixels() {
@@ -1631,16 +1643,7 @@ mod tests {
             }
             // Every painted pixel is on one of the sub-lines.
             let (precision, _) = tolerant_hits(&out.mask, &ls[0]);
-            let off = out
-                .mask
-                .enumerate_pixels()
-                .filter(|(u, v, p)| {
-                    p.0[0] > 0
-                        && ls
-                            .iter()
-                            .all(|l| (*v as f64 - l.v_at(*u as f64)).abs() > 1.5)
-                })
-                .count();
+            let off = pixels_off_lines(&out.mask, &ls, 1.5);
             assert!(
                 off == 0 && precision > 0.2,
                 "frame {k}: {off} pixels off the sub-lines"
@@ -1730,16 +1733,7 @@ mod tests {
             let out = t.track(&f).unwrap();
             assert!(out.present, "frame {k} lost");
             // Every painted pixel is on a sub-line, at both ends of the frame too.
-            let off = out
-                .mask
-                .enumerate_pixels()
-                .filter(|(u, v, p)| {
-                    p.0[0] > 0
-                        && ls
-                            .iter()
-                            .all(|l| (*v as f64 - l.v_at(*u as f64)).abs() > 1.2)
-                })
-                .count();
+            let off = pixels_off_lines(&out.mask, &ls, 1.2);
             assert_eq!(off, 0, "frame {k}: growth {}", t.sub_growth_per_px);
         }
     }
