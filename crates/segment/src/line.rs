@@ -403,16 +403,25 @@ impl LineTracker {
                     )
                     .map(|l| (a, l))
                 })
-                .filter(|(a, l)| follow_from(a, l).len() >= MIN_TRUSTED_TRACE);
+                .map(|(a, l)| {
+                    let trace = follow_from(&a, &l);
+                    (a, l, trace)
+                })
+                .filter(|(_, _, trace)| trace.len() >= MIN_TRUSTED_TRACE);
             let trusted = centred.or_else(|| {
                 on_line(luma, k, *p, &self.cfg.adsorb)
                     .and_then(|a| {
                         look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace)
                             .map(|l| (a, l))
                     })
-                    .filter(|(a, l)| follow_from(a, l).len() >= MIN_TRUSTED_TRACE)
+                    .map(|(a, l)| {
+                        let trace = follow_from(&a, &l);
+                        (a, l, trace)
+                    })
+                    .filter(|(_, _, trace)| trace.len() >= MIN_TRUSTED_TRACE)
             });
-            let (a, look) = match trusted {
+            // The trace that decided a trusted prompt is the trace: it is not followed twice.
+            let (a, look, trace) = match trusted {
                 Some(x) => x,
                 None => {
                     let a = adsorb(luma, k, *p, negatives, &self.cfg.adsorb)
@@ -425,7 +434,8 @@ impl LineTracker {
                             a.line_px[0], a.line_px[1]
                         ));
                     };
-                    (a, look)
+                    let trace = follow_from(&a, &look);
+                    (a, look, trace)
                 }
             };
             let follow = |look: &LineLook, from: [f64; 2]| {
@@ -437,7 +447,7 @@ impl LineTracker {
                 }
                 .follow_both(from, a.slope())
             };
-            let mut pts = follow(&look, a.line_px);
+            let mut pts = trace;
             // The traced line where the trace starts: on a (sub-)conductor by construction.
             let seed_line = pts
                 .iter()
