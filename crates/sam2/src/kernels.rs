@@ -157,7 +157,7 @@ impl CustomOp1 for ScaledSoftmax {
 // takes a microcode assist (~100x slower). Peaked attention over a long memory bank (trained
 // or perturbed weights, 28k keys at 1024 px) has millions of such scores per frame: they made
 // a tracked frame cost 160-470 s of CPU instead of ~10, growing with every memory frame.
-const SOFTMAX_CUTOFF: f32 = -69.0;
+pub(crate) const SOFTMAX_CUTOFF: f32 = -69.0;
 
 // One row of `softmax(x * scale)`. The reductions run in LANES independent accumulators so
 // they vectorise (a single running max or sum is a serial dependency kept in order).

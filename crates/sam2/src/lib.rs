@@ -31,6 +31,10 @@
 pub mod backbone_utils;
 pub mod bench;
 pub mod config;
+// The one module with `unsafe`: gemm's tile products take raw pointers and strides, and the
+// AVX-512 build of the softmax step is called after run-time feature detection.
+#[allow(unsafe_code)]
+pub mod flash_attention;
 pub mod hieradet;
 pub mod image_encoder;
 pub mod interpolate;

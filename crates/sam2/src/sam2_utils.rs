@@ -260,6 +260,9 @@ pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
     let (b, h, nq, d) = q.dims4()?;
     let nk = k.dim(2)?;
     let scale = 1.0 / (d as f64).sqrt();
+    if crate::flash_attention::supported(q) {
+        return crate::flash_attention::flash_attention(q, k, v, scale);
+    }
     // A transposed view of contiguous keys, not a transposed copy: gemm packs the right-hand
     // side into its own blocks anyway, and the strided copy of a 28k-key bank cost ~10 % of
     // the attention (a no-op `contiguous` for memory attention, one copy for Hiera's views).

@@ -117,7 +117,17 @@ impl RoPEAttention {
         let a = &self.attn;
         let q = a.separate_heads(&a.q_proj.forward(q)?)?;
         let k = a.separate_heads(&a.k_proj.forward(k)?)?;
-        let v = a.separate_heads(&a.v_proj.forward(v)?)?;
+        // Memory cross-attention reads 64-wide memory tokens projected to 256-wide values. The
+        // rows of the attention matrix P sum to 1, so P (M Wv^T + bv) = (P M) Wv^T + bv: with one
+        // head, attending over the raw memory and projecting the Nq outputs afterwards is the
+        // same product with the largest matmul (Nq x Nk x width) 4x narrower.
+        let project_after =
+            a.num_heads == 1 && v.dim(2)? < a.internal_dim && crate::flash_attention::supported(v);
+        let v = if project_after {
+            v.unsqueeze(1)?
+        } else {
+            a.separate_heads(&a.v_proj.forward(v)?)?
+        };
         let nq = q.dim(2)?;
         // The reference takes w = h = sqrt(N) and rebuilds the table when N changes.
         let rebuilt;
@@ -145,8 +155,13 @@ impl RoPEAttention {
             let kr = rope.apply(&k.narrow(2, 0, num_k_rope)?)?;
             Tensor::cat(&[kr, k.narrow(2, num_k_rope, nk - num_k_rope)?], 2)?
         };
-        let o = sdpa(&q, &k, &v)?;
-        a.out_proj.forward(&a.recombine_heads(&o)?)
+        let o = a.recombine_heads(&sdpa(&q, &k, &v)?)?;
+        let o = if project_after {
+            a.v_proj.forward(&o)?
+        } else {
+            o
+        };
+        a.out_proj.forward(&o)
     }
 }
 
