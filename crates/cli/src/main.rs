@@ -2,6 +2,7 @@
 //! subcommand lives in its own module under `cmd/`.
 
 mod cmd;
+mod malloc;
 
 use clap::{Parser, Subcommand};
 
@@ -30,6 +31,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    malloc::keep_freed_memory_mapped();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a),
