@@ -189,12 +189,6 @@ const FLOOR_M: f64 = 1e-3;
 /// Narrowest half-width of a frequency interval, Hz.
 const FLOOR_HZ: f64 = 1e-5;
 
-/// Largest minor/major axis ratio assumed for the unobserved across-span part of a galloping
-/// orbit when two phases lie side by side (field orbits are mostly vertical; the simulator's
-/// field presets use 0.1, the range is 0-0.5). It widens only the spacing intervals of
-/// side-by-side pairs, where that motion changes the distance and no single view can see it.
-const UNOBSERVED_AXIS_RATIO: f64 = 0.3;
-
 /// Stations whose series are used for the frequency: the most-moving ones.
 const REFERENCE_STATIONS: usize = 8;
 
@@ -1246,21 +1240,22 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
                                         // Side-by-side phases: their across-span motion moves
                                         // along the camera's rays and is not observed, yet it
                                         // changes the distance between the planes. Bound it by
-                                        // an orbit of axis ratio UNOBSERVED_AXIS_RATIO on each
+                                        // an orbit of the noise model's axis ratio on each
                                         // conductor's measured vertical amplitude, projected on
                                         // the direction between the two (|Δy| / spacing).
-                                        let ci = if off.abs() > 1e-6 {
+                                        let ratio = cfg.noise.unobserved_orbit_axis_ratio;
+                                        let ci = if off.abs() > 1e-6 && ratio > 0.0 {
                                             let half = |c: usize| {
                                                 results[c]
                                                     .amplitude
                                                     .value()
                                                     .map_or(0.0, |x| 0.5 * x.amplitude_m)
                                             };
-                                            let e = UNOBSERVED_AXIS_RATIO
+                                            let e = ratio
                                                 * (half(a) + half(b))
                                                 * (off.abs() / m.spacing_m.max(off.abs()));
                                             warnings.push(format!(
-                                                "spacing {a}-{b}: the phases lie side by side ({:.2} m between their planes, {}); their across-span motion is not seen by one camera, so the interval allows ±{:.2} m for it (orbits up to axis ratio {UNOBSERVED_AXIS_RATIO})",
+                                                "spacing {a}-{b}: the phases lie side by side ({:.2} m between their planes, {}); their across-span motion is not seen by one camera, so the interval allows ±{:.2} m for it (orbits up to axis ratio {ratio}, noise.unobserved_orbit_axis_ratio)",
                                                 off.abs(),
                                                 geo.report().planes[b].basis,
                                                 e

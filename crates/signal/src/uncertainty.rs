@@ -48,6 +48,13 @@ pub struct NoiseModel {
     /// times are `index / fps`, and a crystal running fast by ε makes every frequency read
     /// high by the same fraction. Typical crystals hold ±20-100 ppm.
     pub clock_ppm: f64,
+    /// Largest minor/major axis ratio assumed for the across-span part of a galloping orbit,
+    /// which one camera looking across the span cannot see. It widens the spacing intervals of
+    /// phases that lie side by side (where that motion changes their distance) by this ratio
+    /// times their half amplitudes, projected on the direction between them. Field orbits are
+    /// mostly vertical (the simulator's field presets use 0.1; the range is 0-0.5); 0
+    /// asserts purely vertical motion.
+    pub unobserved_orbit_axis_ratio: f64,
 }
 
 impl Default for NoiseModel {
@@ -62,6 +69,7 @@ impl Default for NoiseModel {
             span_azimuth_sigma_deg: 0.2,
             pixel_sigma_px: None,
             clock_ppm: 50.0,
+            unobserved_orbit_axis_ratio: 0.3,
         }
     }
 }
@@ -78,10 +86,20 @@ impl NoiseModel {
             ("span_azimuth_sigma_deg", self.span_azimuth_sigma_deg),
             ("pixel_sigma_px", opt(self.pixel_sigma_px)),
             ("clock_ppm", self.clock_ppm),
+            (
+                "unobserved_orbit_axis_ratio",
+                self.unobserved_orbit_axis_ratio,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("noise.{name} = {v} must be a finite number >= 0"));
             }
+        }
+        if self.unobserved_orbit_axis_ratio > 1.0 {
+            return Err(format!(
+                "noise.unobserved_orbit_axis_ratio = {} must be <= 1 (minor over major axis)",
+                self.unobserved_orbit_axis_ratio
+            ));
         }
         Ok(())
     }
@@ -283,5 +301,13 @@ mod tests {
         m.validate().unwrap();
         m.angle_bias_sigma_deg = -1.0;
         assert!(m.validate().unwrap_err().contains("angle_bias_sigma_deg"));
+        let m = NoiseModel {
+            unobserved_orbit_axis_ratio: 1.5,
+            ..Default::default()
+        };
+        assert!(m
+            .validate()
+            .unwrap_err()
+            .contains("unobserved_orbit_axis_ratio = 1.5"));
     }
 }

@@ -196,6 +196,34 @@ fn horizontal_phases_use_the_stated_plane_offsets() {
         );
         assert!((s.plane_offset_m - 5.0).abs() < 1e-6);
     }
+    // Side by side, the across-span motion no camera sees widens each spacing interval by the
+    // noise model's bound (axis ratio x half amplitudes, projected on the offset direction),
+    // with a warning naming the assumption; an axis ratio of 0 (purely vertical motion) does not.
+    let mut vertical_cfg = config(
+        &clip,
+        Mapping::SpanPlane,
+        PlaneSpec::horizontal_arrangement(3, 1, 5.0),
+    );
+    vertical_cfg.noise.unobserved_orbit_axis_ratio = 0.0;
+    let vertical = measure(&clip.input(), &vertical_cfg).unwrap();
+    let ratio = NoiseModel::default().unobserved_orbit_axis_ratio;
+    for (p, q) in right.pairs.iter().zip(&vertical.pairs) {
+        let (s, s0) = (p.spacing.value().unwrap(), q.spacing.value().unwrap());
+        let half = |c: usize| 0.5 * amplitude(&right, c);
+        let bound = ratio * (half(p.a) + half(p.b)) * 5.0 / s.min_spacing_m.max(5.0);
+        let widened = (s.ci95_m[1] - s.ci95_m[0]) - (s0.ci95_m[1] - s0.ci95_m[0]);
+        assert!(bound > 0.1, "{bound}");
+        assert!(
+            (widened - 2.0 * bound).abs() < 1e-9,
+            "{widened} vs 2 x {bound}"
+        );
+    }
+    let names = |m: &Measurement| {
+        m.warnings
+            .iter()
+            .any(|w| w.contains("noise.unobserved_orbit_axis_ratio"))
+    };
+    assert!(names(&right) && !names(&vertical));
     for c in 0..3 {
         assert!(
             (amplitude(&right, c) - truth.conductors[c].amplitude_m).abs() < 0.06,

@@ -295,6 +295,7 @@ fn run_seed(row: &Row, seed: u64, args: &Args) -> Result<Outcome> {
         // A camera crystal's tolerance; the simulator's clock is exact, so the frequency
         // intervals are conservative here.
         clock_ppm: 50.0,
+        unobserved_orbit_axis_ratio: NoiseModel::default().unobserved_orbit_axis_ratio,
     };
     let run = |mapping: Mapping, replicates: usize| -> Result<Measurement> {
         let cfg = MeasureConfig {
