@@ -163,7 +163,14 @@ fn attend_block(
                 gemm::Parallelism::None,
             );
         }
-        softmax_update(s, n, row_max, row_sum, acc, dv);
+        softmax_update(&mut Tile {
+            scores: s,
+            n,
+            row_max,
+            row_sum,
+            acc,
+            dv,
+        });
         // SAFETY: `s` is rows x n, values k0..k0+n of `v` are n x dv, `acc` is rows x dv.
         unsafe {
             gemm::gemm(
@@ -202,55 +209,45 @@ fn attend_block(
     }
 }
 
-// Online-softmax step on one score tile (`rows x n`, already scaled): turns the scores into
-// unnormalised probabilities against the updated row maxima, adds them to the row sums, and
-// rescales the accumulated outputs of earlier chunks to the new maxima. Dispatched to an
-// AVX-512 build of the same code where the CPU has it (the crate is compiled for baseline
-// x86-64, whose SSE2 would run the `exp` polynomial at a quarter of the width).
-fn softmax_update(
-    s: &mut [f32],
+// One score tile (`rows x n`, already scaled) with the running state of its rows.
+struct Tile<'a> {
+    scores: &'a mut [f32],
     n: usize,
-    row_max: &mut [f32],
-    row_sum: &mut [f32],
-    acc: &mut [f32],
+    row_max: &'a mut [f32],
+    row_sum: &'a mut [f32],
+    acc: &'a mut [f32],
     dv: usize,
-) {
+}
+
+// Online-softmax step on one tile: turns the scores into unnormalised probabilities against
+// the updated row maxima, adds them to the row sums, and rescales the accumulated outputs of
+// earlier chunks to the new maxima. Dispatched to an AVX-512 build of the same code where the
+// CPU has it (the crate is compiled for baseline x86-64, whose SSE2 would run the `exp`
+// polynomial at a quarter of the width).
+fn softmax_update(t: &mut Tile) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
     {
         // SAFETY: the features were detected at run time.
-        unsafe { softmax_update_avx512(s, n, row_max, row_sum, acc, dv) };
+        unsafe { softmax_update_avx512(t) };
         return;
     }
-    softmax_update_generic(s, n, row_max, row_sum, acc, dv);
+    softmax_update_generic(t);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn softmax_update_avx512(
-    s: &mut [f32],
-    n: usize,
-    row_max: &mut [f32],
-    row_sum: &mut [f32],
-    acc: &mut [f32],
-    dv: usize,
-) {
-    softmax_update_generic(s, n, row_max, row_sum, acc, dv);
+unsafe fn softmax_update_avx512(t: &mut Tile) {
+    softmax_update_generic(t);
 }
 
 const LANES: usize = 16;
 
 #[inline(always)]
-fn softmax_update_generic(
-    s: &mut [f32],
-    n: usize,
-    row_max: &mut [f32],
-    row_sum: &mut [f32],
-    acc: &mut [f32],
-    dv: usize,
-) {
-    for (r, row) in s.chunks_exact_mut(n).enumerate() {
-        let old = row_max[r];
+fn softmax_update_generic(t: &mut Tile) {
+    let (n, dv) = (t.n, t.dv);
+    for (r, row) in t.scores.chunks_exact_mut(n).enumerate() {
+        let old = t.row_max[r];
         let new = old.max(tile_max(row));
         // Rescale factor of what earlier chunks accumulated; 0 when it is below the cut (those
         // contributions are < 1e-30 of the new maximum's, see SOFTMAX_CUTOFF).
@@ -260,7 +257,7 @@ fn softmax_update_generic(
         } else {
             exp_f32(diff)
         };
-        row_max[r] = new;
+        t.row_max[r] = new;
         let mut sums = [0f32; LANES];
         let split = n - n % LANES;
         for c in row[..split].chunks_exact_mut(LANES) {
@@ -276,9 +273,9 @@ fn softmax_update_generic(
             *x = if e < SOFTMAX_CUTOFF { 0.0 } else { exp_f32(e) };
             tail += *x;
         }
-        row_sum[r] = row_sum[r] * corr + sums.iter().sum::<f32>() + tail;
+        t.row_sum[r] = t.row_sum[r] * corr + sums.iter().sum::<f32>() + tail;
         if corr != 1.0 {
-            for a in acc[r * dv..(r + 1) * dv].iter_mut() {
+            for a in t.acc[r * dv..(r + 1) * dv].iter_mut() {
                 let x = *a * corr;
                 // Flush what the rescale pushes under the normal range (slow on x86, and below
                 // 1e-38 of an output that is a weighted mean of the values).
@@ -331,6 +328,7 @@ pub fn supported(q: &Tensor) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sam2_utils::max_abs_diff;
     use candle_core::Device;
 
     fn unfused(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Tensor {
@@ -338,17 +336,6 @@ mod tests {
         candle_nn::ops::softmax_last_dim(&s)
             .unwrap()
             .matmul(v)
-            .unwrap()
-    }
-
-    fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
             .unwrap()
     }
 
@@ -362,7 +349,7 @@ mod tests {
         let v = Tensor::randn(0f32, 1.0, (2, 2, 1100, 8), &dev).unwrap();
         let got = flash_attention(&q, &k, &v, 0.3).unwrap();
         assert_eq!(got.dims(), &[2, 2, 300, 8]);
-        let d = max_abs(&got, &unfused(&q, &k, &v, 0.3));
+        let d = max_abs_diff(&got, &unfused(&q, &k, &v, 0.3)).unwrap();
         assert!(d < 2e-6, "{d}");
     }
 
@@ -380,7 +367,7 @@ mod tests {
             .unwrap();
         let v = Tensor::randn(0f32, 1.0, (1, 1, nk, 3), &dev).unwrap();
         let got = flash_attention(&q, &k, &v, 1.0).unwrap();
-        let d = max_abs(&got, &unfused(&q, &k, &v, 1.0));
+        let d = max_abs_diff(&got, &unfused(&q, &k, &v, 1.0)).unwrap();
         assert!(d < 1e-5, "{d}");
         assert!(got
             .flatten_all()

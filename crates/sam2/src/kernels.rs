@@ -214,6 +214,7 @@ pub fn scaled_softmax_last_dim(x: &Tensor, scale: f64) -> candle_core::Result<Te
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sam2_utils::max_abs_diff;
 
     #[test]
     fn exp_is_within_two_ulp_of_libm() {
@@ -278,14 +279,7 @@ mod tests {
         let x = Tensor::randn(0f32, 3.0, (7, 33), &dev).unwrap();
         let got = scaled_softmax_last_dim(&x, 0.25).unwrap();
         let want = candle_nn::ops::softmax_last_dim(&(&x * 0.25).unwrap()).unwrap();
-        let d = (got - want)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = max_abs_diff(&got, &want).unwrap();
         assert!(d < 1e-6, "{d}");
         let sums = scaled_softmax_last_dim(&x, 1.0)
             .unwrap()
@@ -328,14 +322,7 @@ mod tests {
     fn gelu_matches_candle_exact_gelu() {
         let dev = candle_core::Device::Cpu;
         let x = Tensor::randn(0f32, 4.0, 10_000, &dev).unwrap();
-        let d = (gelu(&x).unwrap() - x.gelu_erf().unwrap())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = max_abs_diff(&gelu(&x).unwrap(), &x.gelu_erf().unwrap()).unwrap();
         assert!(d < 2e-6, "{d}");
     }
 }

@@ -313,6 +313,7 @@ impl MemoryEncoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sam2_utils::max_abs_diff;
 
     #[test]
     fn depthwise_conv_equals_candle_grouped_conv() {
@@ -327,14 +328,7 @@ mod tests {
             ..Default::default()
         };
         let want = Conv2d::new(w, Some(b), cfg).forward(&x).unwrap();
-        let d = (got - want)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = max_abs_diff(&got, &want).unwrap();
         assert!(d < 1e-5, "{d}");
     }
 }

@@ -294,6 +294,14 @@ pub fn round_to_bf16(x: &Tensor) -> candle_core::Result<Tensor> {
     x.to_dtype(DType::BF16)?.to_dtype(DType::F32)
 }
 
+/// Largest absolute difference between two tensors of the same element count (compared
+/// flattened, in f32): the measure of every parity check against the reference.
+pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
+    let a = a.to_dtype(DType::F32)?.flatten_all()?;
+    let b = b.to_dtype(DType::F32)?.flatten_all()?;
+    (a - b)?.abs()?.max_all()?.to_scalar::<f32>()
+}
+
 /// Reads a scalar from a one-element tensor.
 pub fn scalar(x: &Tensor) -> candle_core::Result<f32> {
     x.flatten_all()?
@@ -358,14 +366,7 @@ mod tests {
         let s = (q.matmul(&k.t().unwrap()).unwrap() / (8f64).sqrt()).unwrap();
         let p = candle_nn::ops::softmax_last_dim(&s).unwrap();
         let want = p.matmul(&v).unwrap();
-        let diff = (full - want)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = max_abs_diff(&full, &want).unwrap();
         assert!(diff < 1e-6, "{diff}");
     }
 

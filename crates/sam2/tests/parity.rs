@@ -15,6 +15,7 @@ use candle_core::{DType, Device, Module, Tensor};
 use gallop_sam2::load::{expected_keys, Checkpoint};
 use gallop_sam2::predict::{self, Mode};
 use gallop_sam2::sam2_base::{FrameFeatures, PointInputs};
+use gallop_sam2::sam2_utils::max_abs_diff;
 use gallop_sam2::video_predictor::{ObjectTracker, TrackerOptions};
 use gallop_sam2::{Sam2Base, Sam2Config};
 use std::collections::HashMap;
@@ -86,16 +87,7 @@ fn max_abs(got: &Tensor, want: &Tensor) -> f32 {
         got.dims(),
         want.dims()
     );
-    let a = got.to_dtype(DType::F32).unwrap().flatten_all().unwrap();
-    let b = want.flatten_all().unwrap();
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    max_abs_diff(got, want).unwrap()
 }
 
 fn max_val(t: &Tensor) -> f32 {
@@ -316,28 +308,22 @@ fn prompt_encoder_decoder_and_memory_encoder_match_on_the_prompted_frame() {
         let feats = golden_features(&f, 0);
         for obj in objects(name) {
             let k = |s: &str| format!("f0.obj{obj}.{s}");
+            let against =
+                |key: &str, got: &Tensor| check(&format!("{name} {}", k(key)), got, &f.g(&k(key)));
             let pts = first_prompt(&f, obj);
             let (sparse, dense) = m
                 .sam_prompt_encoder
                 .forward(Some((&pts.coords, &pts.labels)), None, None)
                 .unwrap();
-            check(
-                &format!("{name} {}", k("sparse")),
-                &sparse,
-                &f.g(&k("sparse")),
-            );
-            check(&format!("{name} {}", k("dense")), &dense, &f.g(&k("dense")));
+            against("sparse", &sparse);
+            against("dense", &dense);
             // Decoder from the reference's conditioned features.
             let pix = f.g(&k("pix_feat_with_mem")).unsqueeze(0).unwrap();
             let want_pix = feats
                 .vision_feats
                 .broadcast_add(&m.no_mem_embed.reshape((1, (), 1, 1)).unwrap())
                 .unwrap();
-            check(
-                &format!("{name} {}", k("pix_feat_with_mem")),
-                &want_pix,
-                &f.g(&k("pix_feat_with_mem")),
-            );
+            against("pix_feat_with_mem", &want_pix);
             let multimask = m.use_multimask(true, Some(&pts));
             assert_eq!(
                 multimask,
@@ -354,87 +340,23 @@ fn prompt_encoder_decoder_and_memory_encoder_match_on_the_prompted_frame() {
                 .unwrap();
             let d = &sam.decoder;
             for (i, (q, kk)) in d.raw.layers.iter().enumerate() {
-                check(
-                    &format!("{name} {}", k(&format!("dec.layer.{i}.queries"))),
-                    q,
-                    &f.g(&k(&format!("dec.layer.{i}.queries"))),
-                );
-                check(
-                    &format!("{name} {}", k(&format!("dec.layer.{i}.keys"))),
-                    kk,
-                    &f.g(&k(&format!("dec.layer.{i}.keys"))),
-                );
+                against(&format!("dec.layer.{i}.queries"), q);
+                against(&format!("dec.layer.{i}.keys"), kk);
             }
-            check(
-                &format!("{name} {}", k("dec.hs")),
-                &d.raw.hs,
-                &f.g(&k("dec.hs")),
-            );
-            check(
-                &format!("{name} {}", k("dec.src")),
-                &d.raw.src,
-                &f.g(&k("dec.src")),
-            );
-            check(
-                &format!("{name} {}", k("dec.upscaled")),
-                &d.raw.upscaled,
-                &f.g(&k("dec.upscaled")),
-            );
-            check(
-                &format!("{name} {}", k("dec.all_masks")),
-                &d.raw.masks,
-                &f.g(&k("dec.all_masks")),
-            );
-            check(
-                &format!("{name} {}", k("dec.all_iou")),
-                &d.raw.iou_pred,
-                &f.g(&k("dec.all_iou")),
-            );
-            check(
-                &format!("{name} {}", k("dec.masks")),
-                &d.masks,
-                &f.g(&k("dec.masks")),
-            );
-            check(
-                &format!("{name} {}", k("dec.iou")),
-                &d.iou_pred,
-                &f.g(&k("dec.iou")),
-            );
-            check(
-                &format!("{name} {}", k("dec.tokens")),
-                &d.sam_tokens_out,
-                &f.g(&k("dec.tokens")),
-            );
-            check(
-                &format!("{name} {}", k("dec.score")),
-                &d.object_score_logits,
-                &f.g(&k("dec.score")),
-            );
-            check(
-                &format!("{name} {}", k("lowres_multimasks")),
-                &sam.low_res_multimasks,
-                &f.g(&k("lowres_multimasks")),
-            );
-            check(
-                &format!("{name} {}", k("ious")),
-                &sam.ious,
-                &f.g(&k("ious")),
-            );
-            check(
-                &format!("{name} {}", k("lowres")),
-                &sam.low_res_masks,
-                &f.g(&k("lowres")),
-            );
-            check(
-                &format!("{name} {}", k("hires")),
-                &sam.high_res_masks,
-                &f.g(&k("hires")),
-            );
-            check(
-                &format!("{name} {}", k("obj_ptr")),
-                &sam.obj_ptr,
-                &f.g(&k("obj_ptr")),
-            );
+            against("dec.hs", &d.raw.hs);
+            against("dec.src", &d.raw.src);
+            against("dec.upscaled", &d.raw.upscaled);
+            against("dec.all_masks", &d.raw.masks);
+            against("dec.all_iou", &d.raw.iou_pred);
+            against("dec.masks", &d.masks);
+            against("dec.iou", &d.iou_pred);
+            against("dec.tokens", &d.sam_tokens_out);
+            against("dec.score", &d.object_score_logits);
+            against("lowres_multimasks", &sam.low_res_multimasks);
+            against("ious", &sam.ious);
+            against("lowres", &sam.low_res_masks);
+            against("hires", &sam.high_res_masks);
+            against("obj_ptr", &sam.obj_ptr);
             // Memory encoder from the reference's high-res mask (prompted frame: from points).
             let hires = f
                 .g(&k("hires"))
@@ -447,36 +369,12 @@ fn prompt_encoder_decoder_and_memory_encoder_match_on_the_prompted_frame() {
                 .to_vec1::<f32>()
                 .unwrap()[0];
             let (features, enc) = m.encode_new_memory(&feats, &hires, score, true).unwrap();
-            check(
-                &format!("{name} {}", k("mem.mask_ds")),
-                &enc.mask_ds,
-                &f.g(&k("mem.mask_ds")),
-            );
-            check(
-                &format!("{name} {}", k("mem.pix_proj")),
-                &enc.pix_proj,
-                &f.g(&k("mem.pix_proj")),
-            );
-            check(
-                &format!("{name} {}", k("mem.fused")),
-                &enc.fused,
-                &f.g(&k("mem.fused")),
-            );
-            check(
-                &format!("{name} {}", k("mem.out")),
-                &enc.vision_features,
-                &f.g(&k("mem.out")),
-            );
-            check(
-                &format!("{name} {}", k("mem.pos")),
-                &enc.vision_pos_enc,
-                &f.g(&k("mem.pos")),
-            );
-            check(
-                &format!("{name} {}", k("mem.features")),
-                &features,
-                &f.g(&k("mem.features")),
-            );
+            against("mem.mask_ds", &enc.mask_ds);
+            against("mem.pix_proj", &enc.pix_proj);
+            against("mem.fused", &enc.fused);
+            against("mem.out", &enc.vision_features);
+            against("mem.pos", &enc.vision_pos_enc);
+            against("mem.features", &features);
         }
     }
 }
@@ -488,6 +386,8 @@ fn memory_attention_matches_with_the_reference_memory() {
         let m = &f.model;
         for obj in objects(name) {
             let k = |s: &str| format!("f1.obj{obj}.{s}");
+            let against =
+                |key: &str, got: &Tensor| check(&format!("{name} {}", k(key)), got, &f.g(&k(key)));
             let curr = f.g(&k("memattn.curr")).unsqueeze(0).unwrap();
             let curr_pos = f.g(&k("memattn.curr_pos")).unsqueeze(0).unwrap();
             let memory = f.g(&k("memattn.memory")).unsqueeze(0).unwrap();
@@ -503,11 +403,7 @@ fn memory_attention_matches_with_the_reference_memory() {
                 .forward(&curr, &memory, &curr_pos, &memory_pos, nptr)
                 .unwrap();
             for (i, l) in layers.iter().enumerate() {
-                check(
-                    &format!("{name} {}", k(&format!("memattn.layer.{i}"))),
-                    l,
-                    &f.g(&k(&format!("memattn.layer.{i}"))),
-                );
+                against(&format!("memattn.layer.{i}"), l);
             }
             let (_, c, h, w) = f
                 .g(&k("pix_feat_with_mem"))
@@ -516,11 +412,7 @@ fn memory_attention_matches_with_the_reference_memory() {
                 .dims4()
                 .unwrap();
             let pix = out.transpose(1, 2).unwrap().reshape((1, c, h, w)).unwrap();
-            check(
-                &format!("{name} {}", k("pix_feat_with_mem")),
-                &pix,
-                &f.g(&k("pix_feat_with_mem")),
-            );
+            against("pix_feat_with_mem", &pix);
         }
     }
 }
@@ -566,6 +458,8 @@ fn tracking_step_matches_on_the_first_tracked_frame() {
             let (r1, detail) = tr.track_detailed(1, &f1).unwrap();
             let d = detail.unwrap();
             let k = |s: &str| format!("f1.obj{obj}.{s}");
+            let against =
+                |key: &str, got: &Tensor| check(&format!("{name} {}", k(key)), got, &f.g(&k(key)));
             let mi = d.memory_inputs.as_ref().unwrap();
             let nptr = f
                 .g(&k("memattn.num_obj_ptr_tokens"))
@@ -583,11 +477,7 @@ fn tracking_step_matches_on_the_first_tracked_frame() {
                 &mi.memory,
                 &f.g(&k("memattn.memory")),
             );
-            check(
-                &format!("{name} {}", k("memattn.memory_pos")),
-                &mi.memory_pos,
-                &f.g(&k("memattn.memory_pos")),
-            );
+            against("memattn.memory_pos", &mi.memory_pos);
             // Downstream of the stored (bf16) memory: in tiny_layout one memory value of frame 0
             // sits on a bf16 rounding boundary and rounds one step apart (see
             // `stored_memory_differs_from_the_reference_by_at_most_one_bf16_step`); with the
