@@ -37,8 +37,14 @@
 //! **Mask**: the centreline painted by the simulator's label rule (pixels within max(w/2,
 //! 0.5) px of the centreline, w the de-blurred width; each sub-line of a bundle) in the
 //! supported columns and across gaps of up to `bridge_gap_cols` (snow flakes), touching only
-//! those pixels of the zeroed frame-size mask. Longer gaps (occluders) are left to the
-//! occlusion stage, which bridges the centreline but not the visible mask.
+//! those pixels of the zeroed frame-size mask, and on to the image border where the line
+//! leaves the frame just beyond its last supported column. Longer gaps (occluders) are left
+//! to the occlusion stage, which bridges the centreline but not the visible mask. A single
+//! conductor at least 3 px wide (close range) has its width measured from its two edges in
+//! each of up to 160 columns per frame, and painted from a robust quadratic in the column
+//! through the samples of every remembered frame (the width profile): at close range the
+//! width changes by a quarter across the frame, not linearly, and the raw IoU of a 4-8 px
+//! line is decided by where its edges are painted.
 //!
 //! With `memory: false` the tracker is the single-frame baseline of the paper's Table 3: every
 //! frame is handled like frame 0 from the original taps, with nothing carried over.
@@ -205,6 +211,8 @@ struct Found {
     cols: Vec<(u32, f64)>,
     contrast: f32,
     expected_cols: usize,
+    /// This frame's width samples (`[u_px, width_px]`; empty when only the median is measured).
+    width_samples: Vec<[f64; 2]>,
 }
 
 /// The line tracker for one conductor.
@@ -228,6 +236,11 @@ pub struct LineTracker {
     /// imaged width, like a bundle's spread, is inversely proportional to the distance).
     width_u0: f64,
     width_growth_per_px: f64,
+    /// Set at init for a single conductor at least [`EDGE_MIN_WIDTH_PX`] wide: its width is
+    /// measured from its edges, column by column, and painted from the width profile.
+    half_depth: Option<HalfDepthTable>,
+    /// The width along the image, fitted to the memory's width samples.
+    width_profile: Option<WidthProfile>,
     memory: MemoryBank,
     pred_err_px: f64,
     lost_for: usize,
@@ -259,6 +272,8 @@ impl LineTracker {
             sub_growth_per_px: 0.0,
             width_u0: 0.0,
             width_growth_per_px: 0.0,
+            half_depth: None,
+            width_profile: None,
             memory: MemoryBank::new(n),
             pred_err_px: 0.0,
             lost_for: 0,
@@ -281,6 +296,15 @@ impl LineTracker {
     /// The imaged width at column `u` relative to the remembered one.
     fn width_scale(&self, u: f64) -> f64 {
         sub_scale(self.width_u0, self.width_growth_per_px, u)
+    }
+
+    /// The conductor's width at column `u`, px: from the width profile where there is one,
+    /// else `width_px` (the remembered median) grown along the image.
+    fn width_at(&self, u: f64, width_px: f64) -> f64 {
+        match &self.width_profile {
+            Some(p) => p.at(u),
+            None => width_px * self.width_scale(u),
+        }
     }
 
     /// The sub-line offsets where they are closest together in `[u_a, u_b]`.
@@ -530,21 +554,61 @@ impl LineTracker {
         }
         let n = cols.len();
         let tight = self.sub_offsets_tightest(range[0], range[1]);
-        let (w, growth, u_mid) = measure_width(
+        let sub_offsets = self.sub_offsets.clone();
+        let (sub_u0, sub_growth) = (self.sub_u0, self.sub_growth_per_px);
+        let sub_scale_at = move |u| sub_scale(sub_u0, sub_growth, u);
+        let subs = SubRows {
+            offsets: &sub_offsets,
+            scale: &sub_scale_at,
+            width_at: &|_| width,
+        };
+        let eq = measure_width(
             luma,
             &curve,
             &cols,
             self.polarity,
             width,
             self.cfg.blur_px,
-            SubRows {
-                offsets: &self.sub_offsets,
-                scale: &|u| self.sub_scale(u),
-                width_scale: &|_| 1.0,
-            },
+            subs,
+            None,
         );
-        self.width_u0 = u_mid;
-        self.width_growth_per_px = growth;
+        let mut w = eq.width_px;
+        self.width_u0 = eq.u_mid;
+        self.width_growth_per_px = eq.growth_per_px;
+        // A wide single conductor (close range) is measured again from its edges, column by
+        // column: raw IoU on a 4-8 px line is decided by where its edges are painted.
+        let mut width_samples = Vec::new();
+        self.width_profile = None;
+        if self.sub_offsets.len() == 1 && w >= EDGE_MIN_WIDTH_PX {
+            let blur = self.cfg.blur_px;
+            let table = self
+                .half_depth
+                .take()
+                .filter(|t| t.blur_px == blur)
+                .unwrap_or_else(|| HalfDepthTable::new(blur));
+            let eq_w = w;
+            let edges = measure_width(
+                luma,
+                &curve,
+                &cols,
+                self.polarity,
+                w,
+                blur,
+                SubRows {
+                    width_at: &|_| eq_w,
+                    ..subs
+                },
+                Some(&table),
+            );
+            if edges.samples.len() >= MIN_WIDTH_SAMPLES {
+                w = edges.width_px;
+                self.width_profile = WidthProfile::fit(edges.samples.iter());
+                width_samples = edges.samples;
+            }
+            self.half_depth = Some(table);
+        } else {
+            self.half_depth = None;
+        }
         // The remembered contrast is measured with the response tracking will use, so that
         // the first frame's threshold compares like with like.
         let tracked = tracking_contrast(luma, &curve, &cols, tracking_bar(w, &tight), self);
@@ -554,6 +618,7 @@ impl LineTracker {
                 cols,
                 contrast: tracked.unwrap_or(contrast),
                 expected_cols: n,
+                width_samples,
             },
             w,
         ))
@@ -568,6 +633,7 @@ impl LineTracker {
             curve: found.curve.clone(),
             u_range: [first, last],
             width_px,
+            width_samples: found.width_samples.clone(),
             contrast: found.contrast,
             support: found.cols.len() as f64 / found.expected_cols.max(1) as f64,
         };
@@ -625,12 +691,11 @@ impl LineTracker {
             frame.height(),
             &found.curve,
             &found.cols,
-            width_px,
             self.cfg.bridge_gap_cols,
             SubRows {
                 offsets: &self.sub_offsets,
                 scale: &|u| self.sub_scale(u),
-                width_scale: &|u| self.width_scale(u),
+                width_at: &|u| self.width_at(u, width_px),
             },
         );
         let resid = rms_residual(&found.curve, &found.cols);
@@ -992,7 +1057,7 @@ impl LineTracker {
         }
         self.lost_for = 0;
         let cols: Vec<(u32, f64)> = su.iter().zip(&sv).map(|(&u, &v)| (u as u32, v)).collect();
-        let (width, _, _) = measure_width(
+        let measured = measure_width(
             luma,
             &curve,
             &cols,
@@ -1002,16 +1067,29 @@ impl LineTracker {
             SubRows {
                 offsets: &self.sub_offsets,
                 scale: &|u| self.sub_scale(u),
-                width_scale: &|_| 1.0,
+                width_at: &|u| self.width_at(u, width_mem),
             },
+            self.half_depth.as_ref(),
         );
+        // Too few edge samples (most of the conductor behind snow): this frame adds nothing
+        // to the width; the remembered one stands.
+        let (width, width_samples) = match &self.half_depth {
+            Some(_) if measured.samples.len() < MIN_WIDTH_SAMPLES => (width_mem, Vec::new()),
+            _ => (measured.width_px, measured.samples),
+        };
         let found = Found {
             curve,
             cols,
             contrast,
             expected_cols: expected,
+            width_samples,
         };
         self.remember(frame, &found, width, false);
+        if self.half_depth.is_some() {
+            if let Some(p) = WidthProfile::fit(self.memory.width_samples()) {
+                self.width_profile = Some(p);
+            }
+        }
         let width_out = self.memory.width_px();
         self.output(frame, &found, width_out, support)
     }
@@ -1124,6 +1202,17 @@ fn tracking_contrast(
     (m > 0.0).then_some(m as f32)
 }
 
+/// A single conductor at least this wide (px, at init) has its width measured from its
+/// edges and painted from the width profile ([`WidthProfile`]); thinner lines keep the
+/// equivalent width, whose integral is steadier where the edges are blurred into each other.
+const EDGE_MIN_WIDTH_PX: f64 = 3.0;
+
+/// Edge width samples taken per frame, at most.
+const WIDTH_SAMPLES_PER_FRAME: usize = 160;
+
+/// Fewest edge width samples for a frame's width, or the memory's profile, to count.
+const MIN_WIDTH_SAMPLES: usize = 12;
+
 /// The model of the frame-to-frame displacement from the prediction that guides the
 /// re-selection of candidates.
 const GUIDE_DISPLACEMENT: CurveModel = CurveModel::Polynomial { order: 3 };
@@ -1197,8 +1286,8 @@ fn on_point(tap: usize, centre: [f64; 2], line_px: [f64; 2], slope: f64) -> Adso
 struct SubRows<'a> {
     offsets: &'a [f64],
     scale: &'a dyn Fn(f64) -> f64,
-    /// The conductor's imaged width by column relative to the remembered one.
-    width_scale: &'a dyn Fn(f64) -> f64,
+    /// The conductor's imaged width by column, px.
+    width_at: &'a dyn Fn(f64) -> f64,
 }
 
 /// Relative spread of a bundle's sub-lines at column `u`, from their spread at `u0` and its
@@ -1266,12 +1355,27 @@ fn rms_residual(curve: &Curve, cols: &[(u32, f64)]) -> f64 {
     (ss / cols.len() as f64).sqrt()
 }
 
-/// The conductor's physical width across its direction, px: the equivalent width
-/// (integrated contrast over peak contrast) of its luma profile along a column, median over a
-/// sample of the supported columns, brought to the normal (divided by sqrt(1 + slope^2)) and
-/// de-blurred; with its relative growth per column ([`width_growth`]) and the mean column
-/// of the sample (where the median holds). Returns `prior` (and no growth) when it cannot be
-/// measured.
+/// A conductor's width as measured on one frame.
+#[derive(Debug, Clone, PartialEq)]
+struct WidthMeasure {
+    /// Median width, px.
+    width_px: f64,
+    /// Its relative growth per column ([`width_growth`]; 0 from edges).
+    growth_per_px: f64,
+    /// Mean column of the sample (where the median holds).
+    u_mid: f64,
+    /// Per sampled column `[u_px, width_px]`, from edges only.
+    samples: Vec<[f64; 2]>,
+}
+
+/// The conductor's physical width across its direction, px, median over a sample of the
+/// supported columns. Without `edges`: the equivalent width (integrated contrast over peak
+/// contrast) of its luma profile along a column, brought to the normal (divided by
+/// sqrt(1 + slope^2)) and de-blurred, with its relative growth per column. With `edges`
+/// (a single conductor): from the two edges in each column ([`column_edge_width`]), each
+/// column's de-blurred width kept as a sample. Returns `prior` (and no growth) when it
+/// cannot be measured.
+#[allow(clippy::too_many_arguments)]
 fn measure_width(
     luma: &LumaImage,
     curve: &Curve,
@@ -1280,7 +1384,11 @@ fn measure_width(
     prior: f64,
     blur_px: f64,
     subs: SubRows,
-) -> (f64, f64, f64) {
+    edges: Option<&HalfDepthTable>,
+) -> WidthMeasure {
+    if let Some(table) = edges {
+        return measure_edge_widths(luma, curve, cols, polarity, prior, table, subs.width_at);
+    }
     let SubRows { offsets, scale, .. } = subs;
     let h = luma.height() as i64;
     // One sub-line of a bundle is measured, with its neighbours kept out of the window
@@ -1330,16 +1438,282 @@ fn measure_width(
     } else {
         us.iter().sum::<f64>() / us.len() as f64
     };
+    let unmeasured = WidthMeasure {
+        width_px: prior,
+        growth_per_px: 0.0,
+        u_mid,
+        samples: Vec::new(),
+    };
     if eqs.len() < 3 {
-        return (prior, 0.0, u_mid);
+        return unmeasured;
     }
     let growth = width_growth(&us, &eqs, blur_px);
     let eq = gallop_contour::fit::median_in_place(&mut eqs);
     if eq.is_finite() {
-        (deblurred_width(eq, blur_px).clamp(0.0, 24.0), growth, u_mid)
+        WidthMeasure {
+            width_px: deblurred_width(eq, blur_px).clamp(0.0, 24.0),
+            growth_per_px: growth,
+            ..unmeasured
+        }
     } else {
-        (prior, 0.0, u_mid)
+        unmeasured
     }
+}
+
+/// [`measure_width`] from edges: up to [`WIDTH_SAMPLES_PER_FRAME`] columns evenly spread
+/// over the supported ones, each measured across its own expected width (`width_at`, which
+/// only places the core and background rows).
+fn measure_edge_widths(
+    luma: &LumaImage,
+    curve: &Curve,
+    cols: &[(u32, f64)],
+    polarity: Polarity,
+    prior: f64,
+    table: &HalfDepthTable,
+    width_at: &dyn Fn(f64) -> f64,
+) -> WidthMeasure {
+    let sign = polarity.sign();
+    let step = (cols.len() / WIDTH_SAMPLES_PER_FRAME).max(1);
+    let mut samples = Vec::with_capacity(cols.len() / step + 1);
+    for &(u, _) in cols.iter().step_by(step) {
+        let uf = u as f64;
+        let n = (1.0 + curve.slope(uf).powi(2)).sqrt();
+        // Along a column a line sloped by s is sqrt(1 + s^2) wider, its blur too.
+        let half_col = 0.5 * width_at(uf).max(1.0) * n;
+        if let Some(hd) =
+            column_edge_width(luma, u, curve.eval(uf), half_col, table.blur_px * n, sign)
+        {
+            let w = table.width(hd / n);
+            if w.is_finite() && w > 0.0 {
+                samples.push([uf, w]);
+            }
+        }
+    }
+    let u_mid = if samples.is_empty() {
+        0.0
+    } else {
+        samples.iter().map(|s| s[0]).sum::<f64>() / samples.len() as f64
+    };
+    let mut ws: Vec<f64> = samples.iter().map(|s| s[1]).collect();
+    let width_px = if ws.len() >= 3 {
+        gallop_contour::fit::median_in_place(&mut ws)
+    } else {
+        prior
+    };
+    WidthMeasure {
+        width_px,
+        growth_per_px: 0.0,
+        u_mid,
+        samples,
+    }
+}
+
+/// The width of a conductor along the image: a robust low-order polynomial in the column
+/// through width samples pooled over the memory (a few hundred to a thousand), held
+/// constant beyond the sampled columns. The imaged width is inversely proportional to the
+/// distance along the line of sight, which changes along the span; seen obliquely at close
+/// range a conductor 5 px wide at one side of the frame is 3.8 px at the other, not on a
+/// straight line (and where the camera faces the span's nearest point the width peaks inside
+/// the frame), so one width grown linearly misplaces the edges by up to half a pixel. A
+/// quadratic follows it to a few hundredths of a pixel. Tukey's biweight leaves out columns
+/// whose edges a lattice member or a snow flake moved.
+#[derive(Debug, Clone)]
+struct WidthProfile {
+    curve: Curve,
+    u_lo: f64,
+    u_hi: f64,
+}
+
+impl WidthProfile {
+    /// The profile through `samples` (`[u_px, width_px]`); `None` with fewer than
+    /// [`MIN_WIDTH_SAMPLES`]. The order falls with the sampled extent (a quadratic over a
+    /// short stretch would follow noise): 0 under 150 px, 1 under 400 px, else 2.
+    fn fit<'a>(samples: impl Iterator<Item = &'a [f64; 2]>) -> Option<Self> {
+        let (mut u, mut w) = (Vec::new(), Vec::new());
+        for s in samples {
+            u.push(s[0]);
+            w.push(s[1]);
+        }
+        if u.len() < MIN_WIDTH_SAMPLES {
+            return None;
+        }
+        let (u_lo, u_hi) = u
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let extent = u_hi - u_lo;
+        let order = if extent < 150.0 {
+            0
+        } else if extent < 400.0 {
+            1
+        } else {
+            2
+        };
+        let (curve, _) = CurveModel::Polynomial { order }.fit_robust(
+            &u,
+            &w,
+            [u_lo, u_hi.max(u_lo + 1.0)],
+            3.0,
+            0.05,
+            6,
+        )?;
+        Some(WidthProfile { curve, u_lo, u_hi })
+    }
+
+    /// The width at column `u`, px.
+    fn at(&self, u: f64) -> f64 {
+        self.curve
+            .eval(u.clamp(self.u_lo, self.u_hi))
+            .clamp(0.0, 24.0)
+    }
+}
+
+/// The half-depth widths ([`column_edge_width`], along the normal) of bars 0 to 30 px wide
+/// blurred by `blur_px`, every 0.02 px, to turn a measured one into a width by
+/// interpolation (each [`half_depth_width`] costs a hundred erf evaluations).
+#[derive(Debug, Clone)]
+struct HalfDepthTable {
+    blur_px: f64,
+    /// Half-depth width of a bar `k x STEP` wide.
+    half_depth_px: Vec<f64>,
+}
+
+impl HalfDepthTable {
+    const STEP: f64 = 0.02;
+
+    fn new(blur_px: f64) -> Self {
+        let n = (30.0 / Self::STEP) as usize;
+        let half_depth_px = (0..=n)
+            .map(|k| half_depth_width(k as f64 * Self::STEP, blur_px))
+            .collect();
+        HalfDepthTable {
+            blur_px,
+            half_depth_px,
+        }
+    }
+
+    /// The bar width whose half-depth width is `half_depth_px` (0 below a vanishing bar's).
+    fn width(&self, half_depth_px: f64) -> f64 {
+        let t = &self.half_depth_px;
+        let i = t.partition_point(|&h| h < half_depth_px);
+        if i == 0 {
+            return 0.0;
+        }
+        if i >= t.len() {
+            // Beyond 30 px the blur no longer matters.
+            return half_depth_px;
+        }
+        let f = (half_depth_px - t[i - 1]) / (t[i] - t[i - 1]).max(1e-12);
+        (i as f64 - 1.0 + f) * Self::STEP
+    }
+}
+
+/// The conductor's width across one column from its two edges, px along the column: each
+/// edge is where the luma crosses half-way between the conductor's core (the mean of the
+/// rows within `half_px - 2 blur` of the centre `c`, at least the nearest one) and that
+/// side's background (the median of four rows just beyond the blurred edge). Unlike the
+/// equivalent width (integrated contrast over peak), only the rows at the edges decide: a
+/// dark lattice member or a snow flake a few rows off, which the integral would add to the
+/// conductor, changes neither crossing. The result is the half-depth width, the blurred
+/// profile's counterpart of a full width at half maximum ([`HalfDepthTable::width`]
+/// removes the blur). `None` when either side does not cross (the core is no darker than
+/// its background, or a flake covers an edge).
+fn column_edge_width(
+    luma: &LumaImage,
+    u: u32,
+    c: f64,
+    half_px: f64,
+    blur_px: f64,
+    sign: f32,
+) -> Option<f64> {
+    let h = luma.height() as i64;
+    let at = |v: i64| -> Option<f32> {
+        (0..h)
+            .contains(&v)
+            .then(|| luma.get_pixel(u, v as u32).0[0])
+    };
+    let out = (half_px + 2.5 * blur_px).ceil() as i64;
+    let bg = |dir: i64| -> Option<f32> {
+        let c0 = if dir < 0 {
+            (c - out as f64).floor() as i64
+        } else {
+            (c + out as f64).ceil() as i64
+        };
+        let mut s = Vec::with_capacity(4);
+        for k in 0..4 {
+            s.push(at(c0 + dir * k)?);
+        }
+        s.sort_by(f32::total_cmp);
+        Some(0.5 * (s[1] + s[2]))
+    };
+    let (bg_a, bg_b) = (bg(-1)?, bg(1)?);
+    let core_r = (half_px - 2.0 * blur_px).max(0.0);
+    let (mut sum, mut n) = (0.0f32, 0usize);
+    for v in (c - core_r).ceil() as i64..=(c + core_r).floor() as i64 {
+        sum += at(v)?;
+        n += 1;
+    }
+    let core = if n > 0 {
+        sum / n as f32
+    } else {
+        // Narrower than the blur: the core value at the centre, between its two rows.
+        let v0 = c.floor() as i64;
+        let f = (c - v0 as f64) as f32;
+        at(v0)? * (1.0 - f) + at(v0 + 1)? * f
+    };
+    // Walks from the centre row outward to where the luma crosses the level.
+    let edge = |dir: i64, bgv: f32| -> Option<f64> {
+        if sign * (bgv - core) <= 0.0 {
+            return None;
+        }
+        let level = 0.5 * (bgv + core);
+        // Depth below the level: positive inside the conductor.
+        let d = |v: i64| at(v).map(|x| sign * (level - x));
+        let mut v = c.round() as i64;
+        let mut dv = d(v)?;
+        if dv <= 0.0 {
+            return None;
+        }
+        for _ in 0..out + 2 {
+            let nv = v + dir;
+            let dn = d(nv)?;
+            if dn <= 0.0 {
+                let f = (dv / (dv - dn)) as f64;
+                return Some(v as f64 + dir as f64 * f);
+            }
+            v = nv;
+            dv = dn;
+        }
+        None
+    };
+    let (ea, eb) = (edge(-1, bg_a)?, edge(1, bg_b)?);
+    Some(eb - ea)
+}
+
+/// The half-depth width of a bar `w_px` wide blurred by a Gaussian of standard deviation
+/// `blur_px`: the distance between the two points where its profile is half as deep as at
+/// its centre. The profile of a box of width w is `C/2 [erf((d + w/2) k) - erf((d - w/2) k)]`,
+/// k = 1 / (sqrt 2 s); its half-depth points lie at +-w/2 once w is a few s (3 px wide: 3.09
+/// px, 4 px: 4.01 with s = 0.75), and at +-1.18 s, the Gaussian's half maximum, as w goes to
+/// 0. The point is found by bisection.
+fn half_depth_width(w_px: f64, blur_px: f64) -> f64 {
+    // At w = 0 the profile vanishes; its shape is the limit of a very thin bar's.
+    let w_px = w_px.max(1e-6);
+    let k = 1.0 / (std::f64::consts::SQRT_2 * blur_px.max(1e-3));
+    let erf = statrs::function::erf::erf;
+    let profile = |d: f64| erf((d + 0.5 * w_px) * k) - erf((d - 0.5 * w_px) * k);
+    let target = 0.5 * profile(0.0);
+    let (mut lo, mut hi) = (0.0, 0.5 * w_px + 6.0 / k);
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if profile(mid) > target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo + hi
 }
 
 /// Relative growth per column of the imaged width from per-column equivalent widths `eqs`
@@ -1407,34 +1781,46 @@ fn deblurred_width(eq_px: f64, blur_px: f64) -> f64 {
 /// The mask: the pixels whose centre lies within max(width / 2, 0.5) px of the centreline
 /// (the simulator's label rule: a line thinner than a pixel still gets a one-pixel trace), in
 /// the supported columns and across gaps of at most `bridge` columns. Only those pixels are
-/// written.
+/// written. Where the support ends within `bridge` columns of a side of the image, or with
+/// the line within its own width (at least 4 px) of the top or bottom border and leaving the
+/// image within `4 bridge` columns, the mask goes on along the centreline to the border: a
+/// conductor cut by the border has too little of its cross-section and flanks in the frame
+/// for the bar response, so the columns before it leaves would otherwise be missed (at close
+/// range, a 7 px conductor leaving over the top at a slope of 0.17 is 40 columns of pixels).
 fn paint(
     w: u32,
     h: u32,
     curve: &Curve,
     cols: &[(u32, f64)],
-    width_px: f64,
     bridge: u32,
     subs: SubRows,
 ) -> GrayImage {
     let SubRows {
         offsets,
         scale,
-        width_scale,
+        width_at,
     } = subs;
     let mut mask = GrayImage::new(w, h);
     let buf: &mut [u8] = &mut mask;
-    let mut draw = |u: u32| {
-        let centre = curve.eval(u as f64);
-        let s = curve.slope(u as f64);
-        let half_perp = (0.5 * width_px * width_scale(u as f64)).max(0.5);
+    // The rows of each (sub-)line in column `u` (unclipped) for a centreline through `centre`
+    // there with slope `s`.
+    let rows_at = |u: u32, centre: f64, s: f64, out: &mut Vec<(i64, i64)>| {
+        out.clear();
+        let half_perp = (0.5 * width_at(u as f64)).max(0.5);
         let half = half_perp * (1.0 + s * s).sqrt();
         let k = scale(u as f64);
         for &o in offsets {
             let c = centre + o * k;
-            let lo = (c - half).ceil().max(0.0) as i64;
-            let hi = ((c + half).floor() as i64).min(h as i64 - 1);
-            for v in lo..=hi {
+            out.push(((c - half).ceil() as i64, (c + half).floor() as i64));
+        }
+    };
+    let rows = |u: u32, out: &mut Vec<(i64, i64)>| {
+        rows_at(u, curve.eval(u as f64), curve.slope(u as f64), out)
+    };
+    let mut scratch = Vec::with_capacity(offsets.len());
+    let mut draw_rows = |u: u32, scratch: &[(i64, i64)]| {
+        for &(lo, hi) in scratch {
+            for v in lo.max(0)..=hi.min(h as i64 - 1) {
                 buf[(v as usize) * w as usize + u as usize] = 255;
             }
         }
@@ -1444,12 +1830,69 @@ fn paint(
         if let Some(p) = prev {
             if u > p + 1 && u - p - 1 <= bridge {
                 for g in p + 1..u {
-                    draw(g);
+                    rows(g, &mut scratch);
+                    draw_rows(g, &scratch);
                 }
             }
         }
-        draw(u);
+        rows(u, &mut scratch);
+        draw_rows(u, &scratch);
         prev = Some(u);
+    }
+    let (Some(first), Some(last)) = (cols.first(), cols.last()) else {
+        return mask;
+    };
+    let mut probe = Vec::with_capacity(offsets.len());
+    let hh = h as i64;
+    for (end, dir) in [(first.0 as i64, -1i64), (last.0 as i64, 1)] {
+        rows(end as u32, &mut probe);
+        let near = (width_at(end as f64).ceil() as i64).max(4);
+        let by_border = probe
+            .iter()
+            .any(|&(lo, hi)| lo <= near || hi >= hh - 1 - near);
+        // Beyond the end the line goes on straight, through two points 16 and 48 columns
+        // inside it: the last centres are pulled towards the border (the rows beyond it read
+        // as the edge row), and the curve's end tangent with them.
+        let (lo_u, hi_u) = (first.0 as i64, last.0 as i64);
+        let ua = (end - dir * 16).clamp(lo_u, hi_u);
+        let ub = (end - dir * 48).clamp(lo_u, hi_u);
+        let tail = |u: i64| -> (f64, f64) {
+            if (ua - ub).abs() < 16 {
+                return (curve.eval(u as f64), curve.slope(u as f64));
+            }
+            let (ca, cb) = (curve.eval(ua as f64), curve.eval(ub as f64));
+            let s = (ca - cb) / (ua - ub) as f64;
+            (ca + s * (u - ua) as f64, s)
+        };
+        // Columns from the end to where the line has left the image, if it does so soon.
+        let mut reach = None;
+        for k in 1..=4 * bridge as i64 {
+            let u = end + dir * k;
+            if u < 0 || u >= w as i64 {
+                reach = (k <= bridge as i64 || by_border).then_some(k - 1);
+                break;
+            }
+            if !by_border {
+                continue;
+            }
+            let (c, s) = tail(u);
+            rows_at(u as u32, c, s, &mut probe);
+            if probe.iter().all(|&(lo, hi)| hi < 0 || lo > hh - 1) {
+                reach = Some(k - 1);
+                break;
+            }
+        }
+        for k in 1..=reach.unwrap_or(0) {
+            let u = end + dir * k;
+            if by_border {
+                let (c, s) = tail(u);
+                rows_at(u as u32, c, s, &mut scratch);
+                draw_rows(u as u32, &scratch);
+            } else {
+                rows(u as u32, &mut scratch);
+                draw_rows(u as u32, &scratch);
+            }
+        }
     }
     mask
 }
@@ -1766,7 +2209,11 @@ mod tests {
         let curve = CurveModel::Polynomial { order: 1 }
             .fit(&u, &v, &vec![1.0; u.len()], [10.0, 189.0])
             .unwrap();
-        let (w, growth, _) = measure_width(
+        let WidthMeasure {
+            width_px: w,
+            growth_per_px: growth,
+            ..
+        } = measure_width(
             &img,
             &curve,
             &cols,
@@ -1776,14 +2223,151 @@ mod tests {
             SubRows {
                 offsets: &[0.0],
                 scale: &|_| 1.0,
-                width_scale: &|_| 1.0,
+                width_at: &|_| 3.0,
             },
+            None,
         );
         assert!(
             growth.abs() < 2e-4,
             "a straight line of one width: growth {growth}"
         );
         assert!((w - 5.0).abs() < 0.25, "measured {w}");
+    }
+
+    /// A conductor whose width changes along the image (6 px at the left, 4 px at the right,
+    /// on a parabola), drawn as 10-column pieces, with bright snow flakes on it and a dark
+    /// line (a lattice member) running close beside it over 60 columns; and the truth mask
+    /// by the simulator's rule.
+    fn tapering_scene(seed: u64) -> (LumaImage, GrayImage) {
+        let (w, h) = (640u32, 160u32);
+        let width = |u: f64| 4.0 + 2.0 * (1.0 - u / 640.0).powi(2);
+        let mut lines: Vec<Line> = (0..64)
+            .map(|k| {
+                let mut l = Line::straight(0.05, 60.0, width(10.0 * k as f64 + 5.0));
+                l.u_range = [10.0 * k as f64 - 0.5, 10.0 * k as f64 + 9.5];
+                l
+            })
+            .collect();
+        // A lattice member behind it, crossing steeply at column 320.
+        let mut member = Line::straight(3.0, 76.0 - 3.0 * 320.0, 3.0);
+        member.u_range = [300.0, 340.0];
+        lines.push(member);
+        let mut img = draw_scene(w, h, &lines, 0.01, 0.7, seed);
+        for k in 0..6 {
+            let u = 50.0 + 97.0 * k as f64 + seed as f64;
+            gallop_prompt::synth::blob(&mut img, [u, lines[0].v_at(u) + 1.0], 2.5, 0.3);
+        }
+        let truth = GrayImage::from_fn(w, h, |u, v| {
+            let d = (v as f64 - lines[0].v_at(u as f64)).abs() / (1.0f64 + 0.05 * 0.05).sqrt();
+            image::Luma([if d <= (0.5 * width(u as f64)).max(0.5) {
+                255
+            } else {
+                0
+            }])
+        });
+        (img, truth)
+    }
+
+    fn raw_iou(mask: &GrayImage, truth: &GrayImage) -> f64 {
+        let (mut inter, mut union) = (0usize, 0usize);
+        for (a, b) in mask.as_raw().iter().zip(truth.as_raw()) {
+            inter += usize::from(*a > 0 && *b > 0);
+            union += usize::from(*a > 0 || *b > 0);
+        }
+        inter as f64 / union.max(1) as f64
+    }
+
+    #[test]
+    fn a_wide_conductor_is_painted_with_its_width_along_the_image() {
+        let mut t = LineTracker::new(LineConfig::default(), 0);
+        for k in 0..8 {
+            let (img, truth) = tapering_scene(k);
+            let f = frame_from_luma(k as usize, k as f64 / 12.5, &img);
+            let out = if k == 0 {
+                t.init(&f, &[pos([320.0, 76.0])]).unwrap()
+            } else {
+                t.track(&f).unwrap()
+            };
+            assert!(t.half_depth.is_some(), "measured from its edges");
+            let iou = raw_iou(&out.mask, &truth);
+            // A 4-6 px line: one width grown linearly, or edges moved by the flakes and the
+            // member, cost several per cent; the memory's profile leaves quantisation only.
+            assert!(iou > 0.97, "frame {k}: raw IoU {iou}");
+            if k >= 2 {
+                let p = t.width_profile.as_ref().unwrap();
+                for u in [20.0, 320.0, 620.0] {
+                    let want = 4.0 + 2.0 * (1.0 - u / 640.0f64).powi(2);
+                    assert!(
+                        (p.at(u) - want).abs() < 0.12,
+                        "frame {k}, u {u}: {}",
+                        p.at(u)
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn half_depth_widths_are_deblurred() {
+        // The blur widens a 3 px bar's half-depth width by a tenth of a pixel, a 4 px one's
+        // by a hundredth; the table takes it out.
+        assert!((half_depth_width(3.0, 0.75) - 3.09).abs() < 0.01);
+        assert!((half_depth_width(4.0, 0.75) - 4.01).abs() < 0.01);
+        let t = HalfDepthTable::new(0.75);
+        for w in [0.6, 1.5, 3.0, 5.37, 12.0] {
+            assert!(
+                (t.width(half_depth_width(w, 0.75)) - w).abs() < 0.01,
+                "w {w}"
+            );
+        }
+        assert_eq!(t.width(1.0), 0.0, "narrower than the blur itself");
+    }
+
+    #[test]
+    fn a_conductor_leaving_over_the_top_is_painted_to_the_border() {
+        // 6 px wide, rising to the top border at column 200; a second one ends in the frame
+        // (at a tower, say) and is not painted beyond its end.
+        let rising = Line::straight(-0.2, 40.0, 6.0);
+        let mut ending = Line::straight(0.0, 100.0, 6.0);
+        ending.u_range = [-1.0, 300.0];
+        let mut t = [
+            LineTracker::new(LineConfig::default(), 0),
+            LineTracker::new(LineConfig::default(), 1),
+        ];
+        for k in 0..4 {
+            let img = draw_scene(400, 140, &[rising, ending], 0.01, 0.7, k);
+            let f = frame_from_luma(k as usize, k as f64 / 12.5, &img);
+            let outs: Vec<SegmentOutput> = if k == 0 {
+                vec![
+                    t[0].init(&f, &[pos([60.0, rising.v_at(60.0)])]).unwrap(),
+                    t[1].init(&f, &[pos([150.0, 100.0])]).unwrap(),
+                ]
+            } else {
+                t.iter_mut().map(|x| x.track(&f).unwrap()).collect()
+            };
+            // Where the rising line's band still reaches into the frame (to column 215),
+            // its pixels are painted.
+            let (mut want, mut got) = (0, 0);
+            for u in 170..=215u32 {
+                for v in 0..140u32 {
+                    let d = (v as f64 - rising.v_at(u as f64)).abs() / (1.04f64).sqrt();
+                    if d <= 3.0 {
+                        want += 1;
+                        got += usize::from(outs[0].mask.get_pixel(u, v).0[0] > 0);
+                    }
+                }
+            }
+            let last = t[0].memory().last().unwrap().u_range;
+            assert!(
+                got as f64 >= 0.9 * want as f64,
+                "frame {k}: {got} of {want}, support {last:?}"
+            );
+            let beyond = (305..400u32)
+                .flat_map(|u| (0..140u32).map(move |v| (u, v)))
+                .filter(|&(u, v)| outs[1].mask.get_pixel(u, v).0[0] > 0)
+                .count();
+            assert_eq!(beyond, 0, "frame {k}: painted past the end");
+        }
     }
 
     #[test]

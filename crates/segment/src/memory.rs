@@ -9,7 +9,10 @@
 //! Memory serves two purposes:
 //! - **appearance**: the expected width and contrast are medians over the anchor(s) and the
 //!   recent frames, so a snow-covered frame or a momentary crossing does not redefine what
-//!   the conductor looks like, yet a slow change (clouds, dusk) is followed;
+//!   the conductor looks like, yet a slow change (clouds, dusk) is followed; the width
+//!   samples of all remembered frames are pooled into the width profile along the image
+//!   (the imaged width at a column hardly changes from frame to frame: the camera stands
+//!   still and the conductor's distance changes by a few per cent as it gallops);
 //! - **motion**: the centreline of the next frame is predicted per column by a least-squares
 //!   polynomial in time (quadratic over the last four frames; linear or constant with fewer)
 //!   through the remembered centrelines. Galloping is smooth at the analysis rate (0.1-3 Hz
@@ -32,6 +35,10 @@ pub struct FrameMemory {
     pub u_range: [f64; 2],
     /// Vertical extent of the conductor across a column, px.
     pub width_px: f64,
+    /// The width measured at sampled columns, `[u_px, width_px]` (empty where only the
+    /// median `width_px` is measured): pooled over the memory, they give the width profile
+    /// along the image that the mask is painted with.
+    pub width_samples: Vec<[f64; 2]>,
     /// Bar-response contrast of the conductor (luma units).
     pub contrast: f32,
     /// Fraction of the expected columns that held the conductor.
@@ -108,6 +115,11 @@ impl MemoryBank {
     /// Expected width: median over anchors and recent frames.
     pub fn width_px(&self) -> f64 {
         median(self.all().map(|m| m.width_px).collect())
+    }
+
+    /// Every remembered frame's width samples (anchors, then recent frames).
+    pub fn width_samples(&self) -> impl Iterator<Item = &[f64; 2]> {
+        self.all().flat_map(|m| m.width_samples.iter())
     }
 
     /// Expected contrast: median over anchors and recent frames.
@@ -239,6 +251,7 @@ mod tests {
             curve,
             u_range: [0.0, 100.0],
             width_px: 2.0,
+            width_samples: Vec::new(),
             contrast: 0.2,
             support: 1.0,
         }

@@ -1,0 +1,225 @@
+//! Where the line tracker's mask pixels differ from the simulator's labels (a development
+//! tool for the raw-IoU figures of `gallop eval`).
+//!
+//! ```text
+//! cargo run --release -p gallop-segment --example mask_errors -- PRESET [FRAMES] [SEED]
+//! ```
+//!
+//! Taps as `track_sim track` (centre column, 8 px below), tracks FRAMES analysed frames at
+//! 12.5 fps and prints per conductor the mean raw IoU and its error pixels by kind: false
+//! positives in columns without any truth pixel ("extra columns") or beside the truth run
+//! (above / below it), false negatives in columns without any predicted pixel ("missed
+//! columns") or beside the predicted run; the histogram of (predicted - truth) run length per
+//! column and the mean signed offset of the run centres; and, per tenth of the image width,
+//! the mean truth and predicted run length and the truth pixels in missed columns. With
+//! `MASK_ERRORS_DUMP=K`, video frame K and an overlay (truth only red, predicted only blue,
+//! both green) are written to the temporary folder and its missed column ranges printed.
+
+use gallop_capture::{Frame, Pixels};
+use gallop_prompt::{adsorb_all, AdsorbConfig};
+use gallop_segment::metrics::mask_score;
+use gallop_segment::{prompts_for, LineFactory, SessionConfig, TrackSession};
+use gallop_sim::{Scene, Simulation};
+use image::GrayImage;
+
+#[derive(Default, Clone)]
+struct Tally {
+    iou: f64,
+    frames: usize,
+    fp_cols: usize,
+    fp_above: usize,
+    fp_below: usize,
+    fn_cols: usize,
+    fn_above: usize,
+    fn_below: usize,
+    truth_px: usize,
+    /// Histogram of predicted - truth run length, -3..=3.
+    dlen: [usize; 7],
+    offset_sum: f64,
+    offset_n: usize,
+    /// Per tenth of the width: (truth length sum, predicted length sum, columns, missed truth px).
+    fifth: [(f64, f64, usize, usize); 10],
+    /// Columns whose truth run has a hole (another label or an occluder inside it).
+    holes: usize,
+}
+
+/// Rows `[first, last]` and count of `value` pixels in column `u`.
+fn run(img: &GrayImage, u: u32, pred: bool, value: u8) -> Option<(u32, u32, u32)> {
+    let mut first = None;
+    let mut last = 0;
+    let mut n = 0;
+    for v in 0..img.height() {
+        let p = img.get_pixel(u, v).0[0];
+        let hit = if pred { p != 0 } else { p == value };
+        if hit {
+            first.get_or_insert(v);
+            last = v;
+            n += 1;
+        }
+    }
+    first.map(|f| (f, last, n))
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let name = args.get(1).map_or("close-range-snow", String::as_str);
+    let n_frames: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(60);
+    let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let sim = Simulation::new(&Scene::preset(name, seed).expect("preset")).expect("scene");
+    let (mut rgb, mut labels) = Default::default();
+    sim.render(0, &mut rgb, Some(&mut labels));
+    let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
+    let mut clicks = Vec::new();
+    let mut ids = Vec::new();
+    for c in 0..sim.conductor_count() {
+        if let Some(p) = sim
+            .true_centreline_px(c, 0)
+            .into_iter()
+            .filter(|p| p[1] > 15.0 && p[1] < 705.0)
+            .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
+        {
+            clicks.push([p[0], p[1] + 8.0]);
+            ids.push(c);
+        }
+    }
+    let taps = adsorb_all(f0.luma(), &clicks, &[], &AdsorbConfig::default()).expect("taps");
+    let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
+    let (mut s, _) = TrackSession::start(
+        &LineFactory::default(),
+        &f0,
+        &prompts,
+        SessionConfig::default(),
+    )
+    .expect("init");
+    let mut t = vec![Tally::default(); ids.len()];
+    let w = labels.width();
+    for k in 1..=n_frames {
+        let fi = 2 * k;
+        if fi >= sim.frame_count() {
+            break;
+        }
+        sim.render(fi, &mut rgb, Some(&mut labels));
+        let r = s
+            .step(&Frame::new(fi, sim.time_s(fi), Pixels::Rgb8(rgb.clone())))
+            .expect("track");
+        if std::env::var("MASK_ERRORS_DUMP")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            == Some(fi)
+        {
+            // Development aid: the frame with truth-only pixels red, predicted-only blue, both green.
+            let mut img = rgb.clone();
+            img.save(std::env::temp_dir().join("mask_errors_frame.png"))
+                .expect("save");
+            for (j, &c) in ids.iter().enumerate() {
+                let m = &r.conductors[j].output.mask;
+                for (u, v, p) in img.enumerate_pixels_mut() {
+                    let t = labels.get_pixel(u, v).0[0] == (c + 1) as u8;
+                    let q = m.get_pixel(u, v).0[0] != 0;
+                    match (t, q) {
+                        (true, true) => p.0 = [0, 200, 0],
+                        (true, false) => p.0 = [255, 0, 0],
+                        (false, true) => p.0 = [0, 0, 255],
+                        _ => {}
+                    }
+                }
+            }
+            img.save(std::env::temp_dir().join("mask_errors_overlay.png"))
+                .expect("save");
+            for (j, &c) in ids.iter().enumerate() {
+                let m = &r.conductors[j].output.mask;
+                let missed: Vec<u32> = (0..labels.width())
+                    .filter(|&u| {
+                        run(&labels, u, false, (c + 1) as u8).is_some()
+                            && run(m, u, true, 0).is_none()
+                    })
+                    .collect();
+                let mut ranges: Vec<(u32, u32)> = Vec::new();
+                for u in missed {
+                    match ranges.last_mut() {
+                        Some(r) if r.1 + 1 == u => r.1 = u,
+                        _ => ranges.push((u, u)),
+                    }
+                }
+                println!("frame {fi} conductor {c}: missed columns {ranges:?}");
+            }
+        }
+        for (j, &c) in ids.iter().enumerate() {
+            let o = &r.conductors[j];
+            let empty = GrayImage::new(labels.width(), labels.height());
+            let mask = if o.output.present {
+                &o.output.mask
+            } else {
+                &empty
+            };
+            let label = (c + 1) as u8;
+            let tj = &mut t[j];
+            tj.iou += mask_score(mask, &labels, label, 0).iou;
+            tj.frames += 1;
+            for u in 0..labels.width() {
+                let tr = run(&labels, u, false, label);
+                let pr = run(mask, u, true, 0);
+                match (tr, pr) {
+                    (None, None) => {}
+                    (None, Some(p)) => tj.fp_cols += p.2 as usize,
+                    (Some(q), None) => {
+                        tj.fifth[((u as usize * 10) / w as usize).min(9)].3 += q.2 as usize;
+                        tj.fn_cols += q.2 as usize;
+                        tj.truth_px += q.2 as usize;
+                    }
+                    (Some(q), Some(p)) => {
+                        tj.truth_px += q.2 as usize;
+                        if q.1 - q.0 + 1 != q.2 {
+                            tj.holes += 1;
+                        }
+                        tj.fp_above += q.0.saturating_sub(p.0) as usize;
+                        tj.fp_below += p.1.saturating_sub(q.1) as usize;
+                        tj.fn_above += p.0.saturating_sub(q.0) as usize;
+                        tj.fn_below += q.1.saturating_sub(p.1) as usize;
+                        let d = p.2 as i64 - q.2 as i64;
+                        tj.dlen[(d.clamp(-3, 3) + 3) as usize] += 1;
+                        tj.offset_sum += 0.5 * (p.0 + p.1) as f64 - 0.5 * (q.0 + q.1) as f64;
+                        tj.offset_n += 1;
+                        let f = ((u as usize * 10) / w as usize).min(9);
+                        tj.fifth[f].0 += q.2 as f64;
+                        tj.fifth[f].1 += p.2 as f64;
+                        tj.fifth[f].2 += 1;
+                    }
+                }
+            }
+        }
+    }
+    println!("{name} seed {seed}: {n_frames} analysed frames");
+    for (j, &c) in ids.iter().enumerate() {
+        let tj = &t[j];
+        let pc = |x: usize| 100.0 * x as f64 / tj.truth_px.max(1) as f64;
+        println!(
+            "conductor {c}: raw IoU {:.3}; errors as % of truth px: FP extra cols {:.2}, above {:.2}, below {:.2}; FN missed cols {:.2}, above {:.2}, below {:.2}; holes {}",
+            tj.iou / tj.frames.max(1) as f64,
+            pc(tj.fp_cols),
+            pc(tj.fp_above),
+            pc(tj.fp_below),
+            pc(tj.fn_cols),
+            pc(tj.fn_above),
+            pc(tj.fn_below),
+            tj.holes
+        );
+        println!(
+            "  run length pred - truth (-3..3): {:?}; mean centre offset {:+.3} px",
+            tj.dlen,
+            tj.offset_sum / tj.offset_n.max(1) as f64
+        );
+        let fifths: Vec<String> = tj
+            .fifth
+            .iter()
+            .map(|f| {
+                let n = f.2.max(1) as f64;
+                format!("{:.2}/{:.2} ({})", f.0 / n, f.1 / n, f.3)
+            })
+            .collect();
+        println!(
+            "  truth/pred run length (missed px) by tenth of width: {}",
+            fifths.join("  ")
+        );
+    }
+}
