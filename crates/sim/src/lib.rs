@@ -324,6 +324,19 @@ impl Simulation {
         self.true_centreline(conductor, frame).points_px
     }
 
+    /// [`Self::true_centreline_px`] in the form the contour stage delivers centrelines: `n`
+    /// (>= 2) points uniform in u from the first visible column to the last. `None` when
+    /// fewer than 10 points are visible, where the contour stage reports no centreline either.
+    pub fn true_centreline_resampled_px(
+        &self,
+        conductor: usize,
+        frame: usize,
+        n: usize,
+    ) -> Option<Vec<[f64; 2]>> {
+        let p = self.true_centreline_px(conductor, frame);
+        (p.len() >= 10 && n >= 2).then(|| resample_u(&p, n))
+    }
+
     /// The laser target at rest, world metres.
     pub fn laser_target_m(&self) -> Point3<f64> {
         self.target_m
@@ -435,4 +448,25 @@ fn visible_range(
     let p1 = camera.project(&point(x1))?;
     let len_px = (p1[0] - p0[0]).hypot(p1[1] - p0[1]);
     (len_px >= 40.0 && x1 > x0).then_some([x0, x1])
+}
+
+/// `n` points uniform in u along a polyline ordered by u, linear between its points.
+fn resample_u(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let (u0, u1) = (pts[0][0], pts[pts.len() - 1][0]);
+    let mut out = Vec::with_capacity(n);
+    let mut i = 1;
+    for k in 0..n {
+        let u = u0 + (u1 - u0) * k as f64 / (n - 1) as f64;
+        while i < pts.len() - 1 && pts[i][0] < u {
+            i += 1;
+        }
+        let (a, b) = (pts[i - 1], pts[i]);
+        let w = if b[0] > a[0] {
+            (u - a[0]) / (b[0] - a[0])
+        } else {
+            0.0
+        };
+        out.push([u, a[1] + w * (b[1] - a[1])]);
+    }
+    out
 }

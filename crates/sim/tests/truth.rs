@@ -293,3 +293,23 @@ fn a_clip_shorter_than_a_period_sees_less_than_the_full_amplitude() {
     assert!(t.conductors[0].amplitude_m < 2.0);
     assert!(t.spacings[0].min_spacing_m >= full.truth().spacings[0].min_spacing_m - 0.01);
 }
+
+#[test]
+fn resampled_centrelines_are_uniform_in_u_and_stay_on_the_polyline() {
+    let sim = Simulation::new(&Scene::preset("huaian", 1).unwrap()).unwrap();
+    let p = sim.true_centreline_px(0, 3);
+    let r = sim.true_centreline_resampled_px(0, 3, 200).unwrap();
+    assert_eq!(r.len(), 200);
+    assert_eq!(r[0], p[0]);
+    assert!((r[199][0] - p[p.len() - 1][0]).abs() < 1e-9);
+    assert!((r[199][1] - p[p.len() - 1][1]).abs() < 1e-9);
+    let du = (r[199][0] - r[0][0]) / 199.0;
+    for (k, q) in r.iter().enumerate() {
+        assert!((q[0] - (r[0][0] + du * k as f64)).abs() < 1e-9);
+        // Between the two polyline points that bracket it.
+        let i = p.iter().position(|a| a[0] >= q[0]).unwrap().max(1);
+        let (lo, hi) = (p[i - 1][1].min(p[i][1]), p[i - 1][1].max(p[i][1]));
+        assert!(q[1] >= lo - 1e-9 && q[1] <= hi + 1e-9, "point {k}");
+    }
+    assert!(sim.true_centreline_resampled_px(0, 3, 1).is_none());
+}

@@ -29,27 +29,6 @@ impl Clip {
     }
 }
 
-/// `n` points uniform in u along a polyline ordered by u.
-pub fn resample_u(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
-    let (u0, u1) = (pts[0][0], pts[pts.len() - 1][0]);
-    let mut out = Vec::with_capacity(n);
-    let mut i = 1;
-    for k in 0..n {
-        let u = u0 + (u1 - u0) * k as f64 / (n - 1) as f64;
-        while i < pts.len() - 1 && pts[i][0] < u {
-            i += 1;
-        }
-        let (a, b) = (pts[i - 1], pts[i]);
-        let w = if b[0] > a[0] {
-            (u - a[0]) / (b[0] - a[0])
-        } else {
-            0.0
-        };
-        out.push([u, a[1] + w * (b[1] - a[1])]);
-    }
-    out
-}
-
 /// A clip from a scene: every `every`-th frame, truth centrelines with `noise_px` Gaussian
 /// noise on v.
 pub fn clip(scene: &Scene, every: usize, noise_px: f64, seed: u64) -> (Simulation, Clip) {
@@ -63,9 +42,7 @@ pub fn clip(scene: &Scene, every: usize, noise_px: f64, seed: u64) -> (Simulatio
             frames
                 .iter()
                 .map(|&f| {
-                    let p = sim.true_centreline_px(c, f);
-                    (p.len() >= 10).then(|| {
-                        let mut r = resample_u(&p, 200);
+                    sim.true_centreline_resampled_px(c, f, 200).map(|mut r| {
                         if noise_px > 0.0 {
                             for q in &mut r {
                                 q[1] += noise.sample(&mut rng);
