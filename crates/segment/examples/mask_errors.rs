@@ -41,6 +41,21 @@ struct Tally {
     fifth: [(f64, f64, usize, usize); 10],
     /// Columns whose truth run has a hole (another label or an occluder inside it).
     holes: usize,
+    /// Per probe column ([`PROBE_COLS`]): (truth row, fitted centreline row) per frame.
+    motion: [Vec<(f64, f64)>; 3],
+    /// At the truth's amplitude station: its row as imaged (tripod shake included), as a
+    /// still camera would image it, and the fitted centreline's row at the imaged column.
+    station: Vec<[f64; 3]>,
+}
+
+/// Columns at which the fitted centreline's motion is compared with the truth's.
+const PROBE_COLS: [f64; 3] = [320.0, 640.0, 960.0];
+
+/// Row of polyline `line` (ordered by u) at column `u`.
+fn v_at(line: &[[f64; 2]], u: f64) -> Option<f64> {
+    line.windows(2)
+        .find(|w| w[0][0] <= u && w[1][0] > u)
+        .map(|w| w[0][1] + (u - w[0][0]) / (w[1][0] - w[0][0]) * (w[1][1] - w[0][1]))
 }
 
 /// Rows `[first, last]` and count of `value` pixels in column `u`.
@@ -92,6 +107,12 @@ fn main() {
     )
     .expect("init");
     let mut t = vec![Tally::default(); ids.len()];
+    let stations: Vec<f64> = sim
+        .truth()
+        .conductors
+        .iter()
+        .map(|c| c.amplitude_station_x_m)
+        .collect();
     let w = labels.width();
     for k in 1..=n_frames {
         let fi = 2 * k;
@@ -154,6 +175,24 @@ fn main() {
             };
             let label = (c + 1) as u8;
             let tj = &mut t[j];
+            let mut truth_line = sim.true_centreline_px(c, fi);
+            truth_line.sort_by(|a, b| a[0].total_cmp(&b[0]));
+            let p = sim.conductor_world(c, sim.time_s(fi), stations[c]);
+            let mut still = sim.camera_at(fi);
+            still.pose = sim.gimbal_pose();
+            if let (Some(a), Some(b)) = (sim.camera_at(fi).project(&p), still.project(&p)) {
+                if let Some(fv) = o.centreline.as_ref().and_then(|cl| cl.v_at(a[0])) {
+                    tj.station.push([a[1], b[1], fv]);
+                }
+            }
+            for (m, &u) in tj.motion.iter_mut().zip(&PROBE_COLS) {
+                if let (Some(tv), Some(fv)) = (
+                    v_at(&truth_line, u),
+                    o.centreline.as_ref().and_then(|cl| cl.v_at(u)),
+                ) {
+                    m.push((tv, fv));
+                }
+            }
             tj.iou += mask_score(mask, &labels, label, 0).iou;
             tj.frames += 1;
             for u in 0..labels.width() {
@@ -221,5 +260,68 @@ fn main() {
             "  truth/pred run length (missed px) by tenth of width: {}",
             fifths.join("  ")
         );
+        if tj.station.len() > 10 {
+            let p2p = |k: usize| {
+                let (lo, hi) = tj
+                    .station
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                        (a.min(x[k]), b.max(x[k]))
+                    });
+                hi - lo
+            };
+            let rms = |a: usize, b: usize| {
+                (tj.station
+                    .iter()
+                    .map(|x| (x[a] - x[b]).powi(2))
+                    .sum::<f64>()
+                    / tj.station.len() as f64)
+                    .sqrt()
+            };
+            println!(
+                "  amplitude station: p2p imaged {:.2} px, still camera {:.2} px, fitted {:.2} px; rms shake {:.3} px, rms fitted - imaged {:.3} px",
+                p2p(0),
+                p2p(1),
+                p2p(2),
+                rms(0, 1),
+                rms(2, 0)
+            );
+        }
+        // The fitted centreline's motion against the truth's: a gain off 1 scales the
+        // measured amplitude, scatter inflates its peak-to-trough.
+        for (m, u) in tj.motion.iter().zip(PROBE_COLS) {
+            if m.len() < 10 {
+                continue;
+            }
+            let n = m.len() as f64;
+            let mt = m.iter().map(|x| x.0).sum::<f64>() / n;
+            let me = m.iter().map(|x| x.1 - x.0).sum::<f64>() / n;
+            let sxx: f64 = m.iter().map(|x| (x.0 - mt).powi(2)).sum();
+            let sxy: f64 = m.iter().map(|x| (x.0 - mt) * (x.1 - x.0 - me)).sum();
+            let gain = sxy / sxx.max(1e-12);
+            let resid = (m
+                .iter()
+                .map(|x| (x.1 - x.0 - me - gain * (x.0 - mt)).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt();
+            let p2p = |f: &dyn Fn(&(f64, f64)) -> f64| {
+                let (lo, hi) = m
+                    .iter()
+                    .map(f)
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                        (a.min(x), b.max(x))
+                    });
+                hi - lo
+            };
+            println!(
+                "  column {u}: truth p2p {:.2} px, fitted p2p {:.2} px, error {:+.3} px + {:+.4} x motion, scatter {:.3} px",
+                p2p(&|x| x.0),
+                p2p(&|x| x.1),
+                me,
+                gain,
+                resid
+            );
+        }
     }
 }

@@ -41,7 +41,7 @@
 //! leaves the frame just beyond its last supported column. Longer gaps (occluders) are left
 //! to the occlusion stage, which bridges the centreline but not the visible mask. A single
 //! conductor at least 3 px wide (close range) has its width measured from its two edges in
-//! each of up to 160 columns per frame, and painted from a robust quadratic in the column
+//! each of up to 64 columns per frame, and painted from a robust quadratic in the column
 //! through the samples of every remembered frame (the width profile): at close range the
 //! width changes by a quarter across the frame, not linearly, and the raw IoU of a 4-8 px
 //! line is decided by where its edges are painted.
@@ -1208,7 +1208,10 @@ fn tracking_contrast(
 const EDGE_MIN_WIDTH_PX: f64 = 3.0;
 
 /// Edge width samples taken per frame, at most.
-const WIDTH_SAMPLES_PER_FRAME: usize = 160;
+const WIDTH_SAMPLES_PER_FRAME: usize = 64;
+
+/// Most width samples the profile is fitted to (the memory's are thinned evenly).
+const MAX_PROFILE_SAMPLES: usize = 256;
 
 /// Fewest edge width samples for a frame's width, or the memory's profile, to count.
 const MIN_WIDTH_SAMPLES: usize = 12;
@@ -1529,14 +1532,14 @@ impl WidthProfile {
     /// [`MIN_WIDTH_SAMPLES`]. The order falls with the sampled extent (a quadratic over a
     /// short stretch would follow noise): 0 under 150 px, 1 under 400 px, else 2.
     fn fit<'a>(samples: impl Iterator<Item = &'a [f64; 2]>) -> Option<Self> {
-        let (mut u, mut w) = (Vec::new(), Vec::new());
-        for s in samples {
-            u.push(s[0]);
-            w.push(s[1]);
-        }
-        if u.len() < MIN_WIDTH_SAMPLES {
+        let all: Vec<&[f64; 2]> = samples.collect();
+        if all.len() < MIN_WIDTH_SAMPLES {
             return None;
         }
+        // A few hundred samples pin a quadratic to a hundredth of a pixel; more only cost
+        // time (the fit runs every frame).
+        let stride = all.len().div_ceil(MAX_PROFILE_SAMPLES);
+        let (u, w): (Vec<f64>, Vec<f64>) = all.iter().step_by(stride).map(|s| (s[0], s[1])).unzip();
         let (u_lo, u_hi) = u
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
@@ -1556,7 +1559,7 @@ impl WidthProfile {
             [u_lo, u_hi.max(u_lo + 1.0)],
             3.0,
             0.05,
-            6,
+            4,
         )?;
         Some(WidthProfile { curve, u_lo, u_hi })
     }
