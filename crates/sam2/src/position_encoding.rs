@@ -7,8 +7,10 @@
 //! built once at load and reused for every frame.
 
 use crate::config::PositionEmbeddingSineConfig;
-use candle_core::{Device, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Device, Layout, Shape, Tensor};
 use candle_nn::VarBuilder;
+use rayon::prelude::*;
+use std::sync::Arc;
 
 /// `PositionEmbeddingSine`.
 #[derive(Debug, Clone)]
@@ -157,6 +159,9 @@ pub struct AxialRope {
     pub n: usize,
     /// Channels per head.
     pub dim: usize,
+    // The same tables, `[N, dim/2]`, for the CPU kernel.
+    cos_host: Arc<[f32]>,
+    sin_host: Arc<[f32]>,
 }
 
 impl AxialRope {
@@ -188,10 +193,12 @@ impl AxialRope {
             }
         }
         Ok(AxialRope {
-            cos: Tensor::from_vec(cos, (n, 2 * q, 1), dev)?,
-            sin: Tensor::from_vec(sin, (n, 2 * q, 1), dev)?,
+            cos: Tensor::from_slice(&cos, (n, 2 * q, 1), dev)?,
+            sin: Tensor::from_slice(&sin, (n, 2 * q, 1), dev)?,
             n,
             dim,
+            cos_host: cos.into(),
+            sin_host: sin.into(),
         })
     }
 
@@ -206,6 +213,15 @@ impl AxialRope {
                 self.dim
             );
         }
+        if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+            return x.contiguous()?.apply_op1_no_bwd(&RopeKernel { rope: self });
+        }
+        self.apply_by_tensor_ops(x)
+    }
+
+    // The rotation as tensor operations (other devices; the reference for the CPU kernel).
+    fn apply_by_tensor_ops(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let (b, h, l, d) = x.dims4()?;
         let r = l / self.n;
         let xr = x.reshape((b * h * r, self.n, d / 2, 2))?;
         let a = xr.narrow(3, 0, 1)?;
@@ -218,9 +234,73 @@ impl AxialRope {
     }
 }
 
+// The rotation in one pass over contiguous f32 rows. Why by hand: the tensor form above runs as
+// strided views, four broadcast products, two sums and a concatenation, each a pass over the
+// keys; for memory attention's 28k rotated keys per layer that was a visible share of the frame.
+// The arithmetic per pair is the same (`a c - b s`, `a s + b c`, no fused multiply-add), so
+// results are identical.
+struct RopeKernel<'a> {
+    rope: &'a AxialRope,
+}
+
+impl CustomOp1 for RopeKernel<'_> {
+    fn name(&self) -> &'static str {
+        "sam2-axial-rope"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let CpuStorage::F32(data) = storage else {
+            candle_core::bail!("RoPE kernel expects f32");
+        };
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("RoPE kernel expects a contiguous tensor");
+        };
+        let x = &data[start..end];
+        let (d, n) = (self.rope.dim, self.rope.n);
+        let half = d / 2;
+        let (cos, sin) = (&*self.rope.cos_host, &*self.rope.sin_host);
+        let mut out = vec![0f32; x.len()];
+        const ROWS: usize = 64;
+        out.par_chunks_mut(ROWS * d)
+            .zip(x.par_chunks(ROWS * d))
+            .enumerate()
+            .for_each(|(chunk, (o, x))| {
+                for (j, (o, x)) in o.chunks_exact_mut(d).zip(x.chunks_exact(d)).enumerate() {
+                    let p = (chunk * ROWS + j) % n;
+                    let (c, s) = (&cos[p * half..][..half], &sin[p * half..][..half]);
+                    for i in 0..half {
+                        let (a, b) = (x[2 * i], x[2 * i + 1]);
+                        o[2 * i] = a * c[i] - b * s[i];
+                        o[2 * i + 1] = a * s[i] + b * c[i];
+                    }
+                }
+            });
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cpu_kernel_equals_the_tensor_form_bit_for_bit() {
+        let dev = Device::Cpu;
+        let rope = AxialRope::new(16, 4, 3, 10000.0, &dev).unwrap();
+        // Two heads, the table repeated three times along the tokens (memory keys).
+        let x = Tensor::randn(0f32, 2.0, (1, 2, 36, 16), &dev).unwrap();
+        let got = rope.apply(&x).unwrap().flatten_all().unwrap();
+        let want = rope.apply_by_tensor_ops(&x).unwrap().flatten_all().unwrap();
+        assert_eq!(
+            got.to_vec1::<f32>().unwrap(),
+            want.to_vec1::<f32>().unwrap()
+        );
+        assert!(rope.apply(&x.narrow(2, 0, 35).unwrap()).is_err());
+    }
 
     #[test]
     fn rope_preserves_norms_and_rotates_by_position() {
