@@ -21,10 +21,11 @@ use crate::kernels::{exp_f32, SOFTMAX_CUTOFF};
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
-// Queries per task and keys per chunk: a 128 x 512 score tile (256 KB), a 512-key chunk of a
-// 256-wide head (512 KB) and the accumulator stay in a core's L2 (2 MB on the machines here),
-// and 128 rows make the packing of each key chunk by gemm negligible next to its products.
-const BLOCK_Q: usize = 128;
+// Queries per task and keys per chunk: a 512 x 512 score tile (1 MB), a 512-key chunk of a
+// 256-wide head (512 KB) and the accumulator stay in a core's L2 (2 MB on the machines here).
+// gemm packs every key chunk again for each query block, so taller blocks pack less: 512 rows
+// ran memory attention's shapes at 270-280 GFLOP/s on 2 cores against 233-250 with 128.
+const BLOCK_Q: usize = 512;
 const BLOCK_K: usize = 512;
 
 struct Flash {

@@ -35,6 +35,9 @@ pub mod config;
 // AVX-512 build of the softmax step is called after run-time feature detection.
 #[allow(unsafe_code)]
 pub mod flash_attention;
+// gemm's raw-pointer API again, and a buffer filled in parallel before its length is set.
+#[allow(unsafe_code)]
+pub mod fused_linear;
 pub mod hieradet;
 pub mod image_encoder;
 pub mod interpolate;

@@ -100,7 +100,7 @@ impl MemoryAttentionLayer {
         let t2 = self.norm3.forward(&tgt)?;
         let t2 = self
             .linear2
-            .forward(&self.activation.apply(&self.linear1.forward(&t2)?)?)?;
+            .forward(&self.linear1.forward_act(&t2, self.activation)?)?;
         tgt + t2
     }
 }

@@ -39,13 +39,39 @@ impl Module for Linear {
         let in_dim = *dims.last().expect("linear input has a last dimension");
         let n: usize = dims[..dims.len() - 1].iter().product();
         let x2 = x.contiguous()?.reshape((n, in_dim))?;
+        let mut out_dims = dims;
+        *out_dims.last_mut().expect("non-empty") = self.out_dim();
+        self.forward_2d(&x2, None)?.reshape(out_dims)
+    }
+}
+
+impl Linear {
+    // `[N, in]` -> `act([N, out])`: fused on the CPU (see `fused_linear`), else candle's ops.
+    fn forward_2d(&self, x2: &Tensor, act: Option<Activation>) -> candle_core::Result<Tensor> {
+        if let Some(b) = self.bias.as_ref() {
+            if crate::fused_linear::supported(x2, &self.weight, Some(b)) {
+                return crate::fused_linear::linear(x2, &self.weight, b, act);
+            }
+        }
         let mut y = x2.matmul(&self.weight.t()?)?;
         if let Some(b) = &self.bias {
             y = y.broadcast_add(b)?;
         }
+        match act {
+            Some(a) => a.apply(&y),
+            None => Ok(y),
+        }
+    }
+
+    /// `act(self(x))` with the activation fused into the layer where it can be.
+    pub fn forward_act(&self, x: &Tensor, act: Activation) -> candle_core::Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let in_dim = *dims.last().expect("linear input has a last dimension");
+        let n: usize = dims[..dims.len() - 1].iter().product();
+        let x2 = x.contiguous()?.reshape((n, in_dim))?;
         let mut out_dims = dims;
         *out_dims.last_mut().expect("non-empty") = self.out_dim();
-        y.reshape(out_dims)
+        self.forward_2d(&x2, Some(act))?.reshape(out_dims)
     }
 }
 
@@ -183,10 +209,11 @@ impl Module for Mlp {
         let mut x = x.clone();
         let n = self.layers.len();
         for (i, l) in self.layers.iter().enumerate() {
-            x = l.forward(&x)?;
-            if i + 1 < n {
-                x = self.act.apply(&x)?;
-            }
+            x = if i + 1 < n {
+                l.forward_act(&x, self.act)?
+            } else {
+                l.forward(&x)?
+            };
         }
         if self.sigmoid_output {
             x = candle_nn::ops::sigmoid(&x)?;
