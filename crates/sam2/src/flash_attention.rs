@@ -32,17 +32,63 @@ struct Flash {
     scale: f32,
 }
 
-fn contiguous<'a>(
-    storage: &'a CpuStorage,
-    layout: &Layout,
-    what: &str,
-) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(data) = storage else {
-        candle_core::bail!("flash attention expects f32 {what}");
-    };
-    match layout.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("flash attention expects contiguous {what}"),
+// A `[B, H, N, D]` operand whose rows (the last dimension) are contiguous, in any other
+// layout: the transposed views of a packed `qkv` projection are read in place, not copied.
+struct Operand<'a> {
+    data: &'a [f32],
+    offset: usize,
+    stride_b: usize,
+    stride_h: usize,
+    stride_n: usize,
+    dims: (usize, usize, usize, usize),
+}
+
+impl<'a> Operand<'a> {
+    fn new(storage: &'a CpuStorage, layout: &Layout, what: &str) -> candle_core::Result<Self> {
+        let CpuStorage::F32(data) = storage else {
+            candle_core::bail!("flash attention expects f32 {what}");
+        };
+        let dims = layout.shape().dims4()?;
+        let st = layout.stride();
+        if dims.3 > 1 && st[3] != 1 {
+            candle_core::bail!("flash attention expects {what} with contiguous rows");
+        }
+        let op = Operand {
+            data,
+            offset: layout.start_offset(),
+            stride_b: st[0],
+            stride_h: st[1],
+            stride_n: st[2],
+            dims,
+        };
+        let (b, h, n, d) = dims;
+        let last = op.offset
+            + b.saturating_sub(1) * op.stride_b
+            + h.saturating_sub(1) * op.stride_h
+            + n.saturating_sub(1) * op.stride_n
+            + d;
+        if b * h * n * d > 0 && last > data.len() {
+            candle_core::bail!("flash attention: {what} layout runs past its storage");
+        }
+        Ok(op)
+    }
+
+    // Rows `n0..n0 + rows` of head (b, h), from the first element of row n0 to the last of the
+    // last row (rows `stride_n` apart).
+    fn rows(&self, b: usize, h: usize, n0: usize, rows: usize) -> &'a [f32] {
+        let start = self.offset + b * self.stride_b + h * self.stride_h + n0 * self.stride_n;
+        &self.data[start..start + (rows - 1) * self.stride_n + self.dims.3]
+    }
+}
+
+// The output buffer, written by the tasks at disjoint rows.
+struct OutPtr(*mut f32);
+// SAFETY: every task writes only the rows of its own (batch, head, query block).
+unsafe impl Sync for OutPtr {}
+
+impl OutPtr {
+    fn at(&self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
     }
 }
 
@@ -52,6 +98,7 @@ struct Scratch {
     acc: Vec<f32>,
     row_max: Vec<f32>,
     row_sum: Vec<f32>,
+    out: Vec<f32>,
 }
 
 impl Scratch {
@@ -61,6 +108,7 @@ impl Scratch {
             acc: vec![0.0; BLOCK_Q * dv],
             row_max: vec![0.0; BLOCK_Q],
             row_sum: vec![0.0; BLOCK_Q],
+            out: vec![0.0; BLOCK_Q * dv],
         }
     }
 }
@@ -79,13 +127,13 @@ impl CustomOp3 for Flash {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let q = contiguous(s1, l1, "queries")?;
-        let k = contiguous(s2, l2, "keys")?;
-        let v = contiguous(s3, l3, "values")?;
-        let (b, h, nq, d) = l1.shape().dims4()?;
-        let (bk, hk, nk, dk) = l2.shape().dims4()?;
-        let (bv, hv, nv, dv) = l3.shape().dims4()?;
-        if (bk, hk, dk) != (b, h, d) || (bv, hv, nv) != (b, h, nk) || nk == 0 {
+        let q = Operand::new(s1, l1, "queries")?;
+        let k = Operand::new(s2, l2, "keys")?;
+        let v = Operand::new(s3, l3, "values")?;
+        let (b, h, nq, d) = q.dims;
+        let (bk, hk, nk, dk) = k.dims;
+        let (bv, hv, nv, dv) = v.dims;
+        if (bk, hk, dk) != (b, h, d) || (bv, hv, nv) != (b, h, nk) || nk == 0 || d == 0 || dv == 0 {
             candle_core::bail!(
                 "flash attention shapes: q {:?}, k {:?}, v {:?}",
                 l1.shape(),
@@ -93,42 +141,59 @@ impl CustomOp3 for Flash {
                 l3.shape()
             );
         }
-        let mut out = vec![0f32; b * h * nq * dv];
-        let mut tasks = Vec::new();
-        for (bh, head_out) in out.chunks_mut((nq * dv).max(1)).enumerate() {
-            for (blk, o) in head_out.chunks_mut(BLOCK_Q * dv).enumerate() {
-                tasks.push((bh, blk * BLOCK_Q, o));
-            }
-        }
+        // Written as [B, Nq, H, dv] (returned as its [B, H, Nq, dv] transpose), the order in
+        // which every caller recombines the heads, so that needs no copy either.
+        let mut out = vec![0f32; b * nq * h * dv];
+        let out_ptr = OutPtr(out.as_mut_ptr());
+        let tasks: Vec<(usize, usize, usize)> = (0..b)
+            .flat_map(|bi| (0..h).map(move |hi| (bi, hi)))
+            .flat_map(|(bi, hi)| (0..nq).step_by(BLOCK_Q).map(move |q0| (bi, hi, q0)))
+            .collect();
         let scale = self.scale;
         tasks.into_par_iter().for_each_init(
             || Scratch::new(dv),
-            |scr, (bh, q0, o)| {
-                let rows = o.len() / dv;
-                let qb = &q[(bh * nq + q0) * d..(bh * nq + q0 + rows) * d];
-                let kh = &k[bh * nk * d..(bh + 1) * nk * d];
-                let vh = &v[bh * nk * dv..(bh + 1) * nk * dv];
-                attend_block(qb, kh, vh, rows, d, dv, scale, scr, o);
+            |scr, (bi, hi, q0)| {
+                let rows = BLOCK_Q.min(nq - q0);
+                let operands = Operands {
+                    q: q.rows(bi, hi, q0, rows),
+                    q_stride: q.stride_n,
+                    k: k.rows(bi, hi, 0, nk),
+                    k_stride: k.stride_n,
+                    v: v.rows(bi, hi, 0, nk),
+                    v_stride: v.stride_n,
+                    nk,
+                    d,
+                    dv,
+                };
+                attend_block(&operands, rows, scale, scr);
+                for (r, o) in scr.out[..rows * dv].chunks_exact(dv).enumerate() {
+                    let at = ((bi * nq + q0 + r) * h + hi) * dv;
+                    // SAFETY: `at..at + dv` is inside `out` (bi < b, q0 + r < nq, hi < h) and
+                    // belongs to this task alone; `out` outlives the parallel loop.
+                    unsafe { std::ptr::copy_nonoverlapping(o.as_ptr(), out_ptr.at(at), dv) };
+                }
             },
         );
-        Ok((CpuStorage::F32(out), Shape::from((b, h, nq, dv))))
+        Ok((CpuStorage::F32(out), Shape::from((b, nq, h, dv))))
     }
 }
 
-// One block of `rows` queries against all keys; writes `rows x dv` outputs.
-#[allow(clippy::too_many_arguments)]
-fn attend_block(
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    rows: usize,
+// One head's operands: rows `*_stride` apart.
+struct Operands<'a> {
+    q: &'a [f32],
+    q_stride: usize,
+    k: &'a [f32],
+    k_stride: usize,
+    v: &'a [f32],
+    v_stride: usize,
+    nk: usize,
     d: usize,
     dv: usize,
-    scale: f32,
-    scr: &mut Scratch,
-    out: &mut [f32],
-) {
-    let nk = k.len() / d;
+}
+
+// One block of `rows` queries against all keys; writes `rows x dv` outputs to `scr.out`.
+fn attend_block(o: &Operands, rows: usize, scale: f32, scr: &mut Scratch) {
+    let (nk, d, dv) = (o.nk, o.d, o.dv);
     let acc = &mut scr.acc[..rows * dv];
     acc.fill(0.0);
     let row_max = &mut scr.row_max[..rows];
@@ -139,8 +204,9 @@ fn attend_block(
     while k0 < nk {
         let n = BLOCK_K.min(nk - k0);
         let s = &mut scr.scores[..rows * n];
-        // SAFETY: every pointer/stride pair addresses a slice checked above: `q` is rows x d,
-        // keys k0..k0+n of `k` (n x d, read as its transpose), `s` is rows x n; all row-major.
+        // SAFETY: `o.q` holds `rows` rows of d values `q_stride` apart, `o.k` holds nk rows of
+        // d values `k_stride` apart (keys k0..k0+n read as the columns of K^T), and `s` is
+        // rows x n row-major: every access is inside those slices.
         unsafe {
             gemm::gemm(
                 rows,
@@ -150,11 +216,11 @@ fn attend_block(
                 1,
                 n as isize,
                 false,
-                q.as_ptr(),
+                o.q.as_ptr(),
                 1,
-                d as isize,
-                k[k0 * d..].as_ptr(),
-                d as isize,
+                o.q_stride as isize,
+                o.k[k0 * o.k_stride..].as_ptr(),
+                o.k_stride as isize,
                 1,
                 0.0,
                 scale,
@@ -172,7 +238,8 @@ fn attend_block(
             acc,
             dv,
         });
-        // SAFETY: `s` is rows x n, values k0..k0+n of `v` are n x dv, `acc` is rows x dv.
+        // SAFETY: `s` is rows x n, values k0..k0+n of `o.v` are n rows of dv values
+        // `v_stride` apart, `acc` is rows x dv.
         unsafe {
             gemm::gemm(
                 rows,
@@ -185,9 +252,9 @@ fn attend_block(
                 s.as_ptr(),
                 1,
                 n as isize,
-                v[k0 * dv..].as_ptr(),
+                o.v[k0 * o.v_stride..].as_ptr(),
                 1,
-                dv as isize,
+                o.v_stride as isize,
                 1.0,
                 1.0,
                 false,
@@ -198,14 +265,14 @@ fn attend_block(
         }
         k0 += n;
     }
-    for ((o, a), &l) in out
+    for ((out, a), &l) in scr.out[..rows * dv]
         .chunks_exact_mut(dv)
         .zip(acc.chunks_exact(dv))
         .zip(row_sum.iter())
     {
         let inv = 1.0 / l;
-        for (o, &a) in o.iter_mut().zip(a) {
-            *o = a * inv;
+        for (out, &a) in out.iter_mut().zip(a) {
+            *out = a * inv;
         }
     }
 }
@@ -304,21 +371,31 @@ fn tile_max(row: &[f32]) -> f32 {
     best
 }
 
-/// `softmax(q k^T * scale) v` on contiguous-able `[B, H, N, d]` f32 CPU tensors (`v` may have
-/// another last dimension than `q` and `k`). Returns `[B, H, Nq, dv]`.
+/// `softmax(q k^T * scale) v` on `[B, H, N, d]` f32 CPU tensors (`v` may have another last
+/// dimension than `q` and `k`; any layout whose rows are contiguous is read in place).
+/// Returns `[B, H, Nq, dv]`, laid out as the transpose of a contiguous `[B, Nq, H, dv]`.
 pub fn flash_attention(
     q: &Tensor,
     k: &Tensor,
     v: &Tensor,
     scale: f64,
 ) -> candle_core::Result<Tensor> {
-    q.contiguous()?.apply_op3_no_bwd(
-        &k.contiguous()?,
-        &v.contiguous()?,
-        &Flash {
-            scale: scale as f32,
-        },
-    )
+    let rows_contiguous = |t: &Tensor| -> candle_core::Result<Tensor> {
+        if t.dim(3)? <= 1 || t.stride()[3] == 1 {
+            Ok(t.clone())
+        } else {
+            t.contiguous()
+        }
+    };
+    rows_contiguous(q)?
+        .apply_op3_no_bwd(
+            &rows_contiguous(k)?,
+            &rows_contiguous(v)?,
+            &Flash {
+                scale: scale as f32,
+            },
+        )?
+        .transpose(1, 2)
 }
 
 /// Whether [`flash_attention`] can run on these tensors (CPU, f32).
@@ -352,6 +429,19 @@ mod tests {
         assert_eq!(got.dims(), &[2, 2, 300, 8]);
         let d = max_abs_diff(&got, &unfused(&q, &k, &v, 0.3)).unwrap();
         assert!(d < 2e-6, "{d}");
+        // The same operands as transposed views of [B, N, H, d] buffers (Hiera's packed qkv)
+        // are read in place and give the same numbers.
+        let view = |t: &Tensor| {
+            t.transpose(1, 2)
+                .unwrap()
+                .contiguous()
+                .unwrap()
+                .transpose(1, 2)
+        };
+        let (qv, kv, vv) = (view(&q).unwrap(), view(&k).unwrap(), view(&v).unwrap());
+        assert!(!qv.is_contiguous());
+        let strided = flash_attention(&qv, &kv, &vv, 0.3).unwrap();
+        assert_eq!(max_abs_diff(&strided, &got).unwrap(), 0.0);
     }
 
     #[test]
