@@ -9,20 +9,7 @@ use crate::sam2_utils::{sdpa, Activation, LayerNorm, Linear, Mlp};
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
-/// `MaxPool2d(kernel=stride, stride, ceil_mode=False)` on a channels-last `[B, H, W, C]` map,
-/// by reshaping (no permutes: the reference's `do_pool` permutes to BCHW and back).
-pub fn max_pool_bhwc(x: &Tensor, (sh, sw): (usize, usize)) -> candle_core::Result<Tensor> {
-    let (b, h, w, c) = x.dims4()?;
-    let (oh, ow) = (h / sh, w / sw);
-    let mut x = x.clone();
-    if oh * sh != h || ow * sw != w {
-        x = x
-            .narrow(1, 0, oh * sh)?
-            .narrow(2, 0, ow * sw)?
-            .contiguous()?;
-    }
-    x.reshape((b, oh, sh, ow, sw, c))?.max(4)?.max(2)
-}
+pub use crate::kernels::max_pool_bhwc;
 
 /// `MultiScaleAttention`.
 #[derive(Debug, Clone)]
@@ -298,7 +285,7 @@ impl Hiera {
         for (i, blk) in self.blocks.iter().enumerate() {
             x = blk.forward(&x)?;
             if self.stage_ends.contains(&i) {
-                outputs.push(x.permute((0, 3, 1, 2))?.contiguous()?);
+                outputs.push(crate::kernels::bhwc_to_bchw(&x)?);
             }
         }
         Ok(outputs)

@@ -211,6 +211,129 @@ pub fn scaled_softmax_last_dim(x: &Tensor, scale: f64) -> candle_core::Result<Te
     }
 }
 
+// Layout kernels for Hiera. Why by hand: candle runs a permute + `contiguous` and a reshape
+// + `max` reduction as serial strided loops; on the first stage's 65 536 x 96 maps they took
+// 75 ms (stage outputs) and 67 ms (query pooling) of a ~1.9 s image encoding.
+
+struct BhwcToBchw;
+
+impl CustomOp1 for BhwcToBchw {
+    fn name(&self) -> &'static str {
+        "sam2-bhwc-to-bchw"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let src = contiguous_f32(storage, layout)?;
+        let (b, h, w, c) = layout.shape().dims4()?;
+        let hw = h * w;
+        let mut out = vec![0f32; src.len()];
+        // Blocks of 16 channels: each pixel's 16 values are one cache line of the input, and the
+        // block's 16 output planes are written in order.
+        const CB: usize = 16;
+        for (o, x) in out
+            .chunks_mut((c * hw).max(1))
+            .zip(src.chunks((c * hw).max(1)))
+            .take(b)
+        {
+            o.par_chunks_mut(CB * hw.max(1))
+                .enumerate()
+                .for_each(|(blk, planes)| {
+                    let c0 = blk * CB;
+                    let nc = planes.len() / hw.max(1);
+                    for p in 0..hw {
+                        let px = &x[p * c + c0..p * c + c0 + nc];
+                        for (cc, &v) in px.iter().enumerate() {
+                            planes[cc * hw + p] = v;
+                        }
+                    }
+                });
+        }
+        Ok((CpuStorage::F32(out), Shape::from((b, c, h, w))))
+    }
+}
+
+/// `x.permute((0, 3, 1, 2)).contiguous()` for a `[B, H, W, C]` tensor.
+pub fn bhwc_to_bchw(x: &Tensor) -> candle_core::Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        x.contiguous()?.apply_op1_no_bwd(&BhwcToBchw)
+    } else {
+        x.permute((0, 3, 1, 2))?.contiguous()
+    }
+}
+
+struct MaxPoolBhwc {
+    sh: usize,
+    sw: usize,
+}
+
+impl CustomOp1 for MaxPoolBhwc {
+    fn name(&self) -> &'static str {
+        "sam2-max-pool-bhwc"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let src = contiguous_f32(storage, layout)?;
+        let (b, h, w, c) = layout.shape().dims4()?;
+        let (sh, sw) = (self.sh, self.sw);
+        let (oh, ow) = (h / sh, w / sw);
+        let mut out = vec![0f32; b * oh * ow * c];
+        // One output row (b, oy) per task; rows and columns past a whole window are dropped,
+        // as `nn.MaxPool2d` without padding does.
+        out.par_chunks_mut((ow * c).max(1))
+            .enumerate()
+            .for_each(|(row, o)| {
+                let (bi, oy) = (row / oh.max(1), row % oh.max(1));
+                for ox in 0..ow {
+                    let dst = &mut o[ox * c..(ox + 1) * c];
+                    for sy in 0..sh {
+                        for sx in 0..sw {
+                            let y = oy * sh + sy;
+                            let xx = ox * sw + sx;
+                            let s = &src[((bi * h + y) * w + xx) * c..][..c];
+                            if sy == 0 && sx == 0 {
+                                dst.copy_from_slice(s);
+                            } else {
+                                for (d, &v) in dst.iter_mut().zip(s) {
+                                    *d = if v > *d { v } else { *d };
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        Ok((CpuStorage::F32(out), Shape::from((b, oh, ow, c))))
+    }
+}
+
+/// Max pooling with kernel = stride `(sh, sw)` over the H and W of a `[B, H, W, C]` tensor
+/// (Hiera's `do_pool` with `nn.MaxPool2d`), on the CPU with the kernel above.
+pub fn max_pool_bhwc(x: &Tensor, (sh, sw): (usize, usize)) -> candle_core::Result<Tensor> {
+    let (b, h, w, c) = x.dims4()?;
+    let (oh, ow) = (h / sh.max(1), w / sw.max(1));
+    if sh == 0 || sw == 0 || oh == 0 || ow == 0 {
+        candle_core::bail!("max pool {sh}x{sw} of a {h}x{w} map");
+    }
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        return x.contiguous()?.apply_op1_no_bwd(&MaxPoolBhwc { sh, sw });
+    }
+    let mut x = x.clone();
+    if oh * sh != h || ow * sw != w {
+        x = x
+            .narrow(1, 0, oh * sh)?
+            .narrow(2, 0, ow * sw)?
+            .contiguous()?;
+    }
+    x.reshape((b, oh, sh, ow, sw, c))?.max(4)?.max(2)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -324,5 +447,33 @@ mod tests {
         let x = Tensor::randn(0f32, 4.0, 10_000, &dev).unwrap();
         let d = max_abs_diff(&gelu(&x).unwrap(), &x.gelu_erf().unwrap()).unwrap();
         assert!(d < 2e-6, "{d}");
+    }
+
+    #[test]
+    fn layout_kernels_equal_the_tensor_ops() {
+        let dev = candle_core::Device::Cpu;
+        // 20 channels: one whole block of 16 and a partial one; 7 x 9 with a ragged pool.
+        let x = Tensor::randn(0f32, 1.0, (2, 7, 9, 20), &dev).unwrap();
+        let want = x.permute((0, 3, 1, 2)).unwrap().contiguous().unwrap();
+        let got = bhwc_to_bchw(&x).unwrap();
+        assert_eq!(got.dims(), want.dims());
+        assert_eq!(max_abs_diff(&got, &want).unwrap(), 0.0);
+        let want = x
+            .narrow(1, 0, 6)
+            .unwrap()
+            .narrow(2, 0, 8)
+            .unwrap()
+            .contiguous()
+            .unwrap()
+            .reshape((2, 3, 2, 4, 2, 20))
+            .unwrap()
+            .max(4)
+            .unwrap()
+            .max(2)
+            .unwrap();
+        let got = max_pool_bhwc(&x, (2, 2)).unwrap();
+        assert_eq!(got.dims(), &[2, 3, 4, 20]);
+        assert_eq!(max_abs_diff(&got, &want).unwrap(), 0.0);
+        assert!(max_pool_bhwc(&x, (8, 2)).is_err());
     }
 }
