@@ -4,7 +4,7 @@ use crate::config::{FpnNeckConfig, ImageEncoderConfig};
 use crate::hieradet::Hiera;
 use crate::interpolate::{interpolate, Mode};
 use crate::position_encoding::PositionEmbeddingSine;
-use candle_core::{Module, Tensor};
+use candle_core::Tensor;
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 
 /// `FpnNeck`: 1x1 lateral convs, top-down upsampling on the configured levels, a sine position
@@ -66,7 +66,7 @@ impl FpnNeck {
         let mut out: Vec<Option<Tensor>> = vec![None; n + 1];
         let mut prev: Option<Tensor> = None;
         for i in (0..=n).rev() {
-            let lateral = lateral_conv(&self.convs[n - i], &xs[i])?;
+            let lateral = crate::sam2_utils::conv2d(&self.convs[n - i], &xs[i])?;
             let feat = match (&prev, self.fpn_top_down_levels.contains(&i)) {
                 (Some(p), true) => {
                     let (_, _, h, w) = p.dims4()?;
@@ -101,30 +101,6 @@ impl FpnNeck {
         }
         Ok((feats, pos))
     }
-}
-
-// A lateral conv; the 1x1 ones (every official config) as one matmul `W [Co, C] x X [C, HW]`
-// per image: candle's CPU conv2d goes through an im2col copy of the input first, which made
-// the neck ~110 ms of a 1024-px frame for ~5 GFLOP.
-fn lateral_conv(conv: &Conv2d, x: &Tensor) -> candle_core::Result<Tensor> {
-    let w = conv.weight();
-    let (co, ci, kh, kw) = w.dims4()?;
-    let cfg = conv.config();
-    if (kh, kw) != (1, 1) || cfg.padding != 0 || cfg.stride != 1 || cfg.groups != 1 {
-        return conv.forward(x);
-    }
-    let (b, c, h, wd) = x.dims4()?;
-    if c != ci {
-        candle_core::bail!("lateral conv expects {ci} channels, got {c}");
-    }
-    let y = w
-        .reshape((co, ci))?
-        .broadcast_matmul(&x.contiguous()?.reshape((b, c, h * wd))?)?;
-    let y = match conv.bias() {
-        Some(bias) => y.broadcast_add(&bias.reshape((1, co, 1))?)?,
-        None => y,
-    };
-    y.reshape((b, co, h, wd))
 }
 
 /// What the image encoder returns (`vision_features`, `vision_pos_enc`, `backbone_fpn`).

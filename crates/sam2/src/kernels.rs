@@ -265,6 +265,13 @@ pub fn bhwc_to_bchw(x: &Tensor) -> candle_core::Result<Tensor> {
     }
 }
 
+/// `x.permute((0, 2, 3, 1)).contiguous()` for a `[B, C, H, W]` tensor (the same transpose of
+/// each image's `[C, HW]` matrix, done by [`bhwc_to_bchw`] on a `[B, C, 1, HW]` view).
+pub fn bchw_to_bhwc(x: &Tensor) -> candle_core::Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    bhwc_to_bchw(&x.reshape((b, c, 1, h * w))?)?.reshape((b, h, w, c))
+}
+
 struct MaxPoolBhwc {
     sh: usize,
     sw: usize,
@@ -458,6 +465,9 @@ mod tests {
         let got = bhwc_to_bchw(&x).unwrap();
         assert_eq!(got.dims(), want.dims());
         assert_eq!(max_abs_diff(&got, &want).unwrap(), 0.0);
+        let back = bchw_to_bhwc(&got).unwrap();
+        assert_eq!(back.dims(), x.dims());
+        assert_eq!(max_abs_diff(&back, &x).unwrap(), 0.0);
         let want = x
             .narrow(1, 0, 6)
             .unwrap()

@@ -81,7 +81,7 @@ impl Module for MaskDownSampler {
         for (c, n) in &self.layers {
             x = Activation::Gelu.apply(&n.forward(&c.forward(&x)?)?)?;
         }
-        self.out.forward(&x)
+        crate::sam2_utils::conv2d(&self.out, &x)
     }
 }
 
@@ -198,15 +198,13 @@ impl Module for CXBlock {
             )
             .forward(input)?
         };
-        let x = self.norm.forward(&x)?.permute((0, 2, 3, 1))?;
-        let x = self.pwconv1.forward(&x)?;
-        let x = Activation::Gelu.apply(&x)?;
+        let x = crate::kernels::bchw_to_bhwc(&self.norm.forward(&x)?)?;
+        let x = self.pwconv1.forward_act(&x, Activation::Gelu)?;
         let mut x = self.pwconv2.forward(&x)?;
         if let Some(g) = &self.gamma {
             x = x.broadcast_mul(g)?;
         }
-        let x = x.permute((0, 3, 1, 2))?;
-        input + x
+        input + crate::kernels::bhwc_to_bchw(&x)?
     }
 }
 
@@ -282,17 +280,17 @@ impl MemoryEncoder {
             candle_nn::ops::sigmoid(masks)?
         };
         let mask_ds = self.mask_downsampler.forward(&masks)?;
-        let pix_proj = self.pix_feat_proj.forward(pix_feat)?;
+        let pix_proj = crate::sam2_utils::conv2d(&self.pix_feat_proj, pix_feat)?;
         let mut x = (&pix_proj + &mask_ds)?;
         if let Some(p) = &self.fuser_proj {
-            x = p.forward(&x)?;
+            x = crate::sam2_utils::conv2d(p, &x)?;
         }
         for l in &self.fuser_layers {
             x = l.forward(&x)?;
         }
         let fused = x.clone();
         if let Some(o) = &self.out_proj {
-            x = o.forward(&x)?;
+            x = crate::sam2_utils::conv2d(o, &x)?;
         }
         let (_, _, h, w) = x.dims4()?;
         let pos = if self.pos.dim(2)? == h && self.pos.dim(3)? == w {

@@ -4,7 +4,7 @@
 //! attention.
 
 use candle_core::{DType, Module, Tensor};
-use candle_nn::VarBuilder;
+use candle_nn::{Conv2d, VarBuilder};
 
 /// `nn.Linear` applied over the last dimension of a tensor of any rank.
 ///
@@ -130,9 +130,9 @@ impl Module for LayerNorm2d {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         // Channels-last, the fused row kernel, back: two copies, but one pass for the
         // statistics instead of five broadcast passes over the whole map.
-        let xl = x.permute((0, 2, 3, 1))?.contiguous()?;
+        let xl = crate::kernels::bchw_to_bhwc(x)?;
         let y = candle_nn::ops::layer_norm(&xl, &self.weight, &self.bias, self.eps as f32)?;
-        y.permute((0, 3, 1, 2))?.contiguous()
+        crate::kernels::bhwc_to_bchw(&y)
     }
 }
 
@@ -313,6 +313,30 @@ pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
         start += n;
     }
     Tensor::cat(&outs, 2)
+}
+
+/// `conv.forward(x)`, with 1x1 stride-1 convs (FPN laterals, memory-encoder projections) run as
+/// one matmul `W [Co, C] x X [C, HW]` per image: candle's CPU conv2d goes through an im2col
+/// copy of the input first, which made the FPN neck ~110 ms of a 1024-px frame for ~5 GFLOP.
+pub fn conv2d(conv: &Conv2d, x: &Tensor) -> candle_core::Result<Tensor> {
+    let w = conv.weight();
+    let (co, ci, kh, kw) = w.dims4()?;
+    let cfg = conv.config();
+    if (kh, kw) != (1, 1) || cfg.padding != 0 || cfg.stride != 1 || cfg.groups != 1 {
+        return conv.forward(x);
+    }
+    let (b, c, h, wd) = x.dims4()?;
+    if c != ci {
+        candle_core::bail!("1x1 conv expects {ci} channels, got {c}");
+    }
+    let y = w
+        .reshape((co, ci))?
+        .broadcast_matmul(&x.contiguous()?.reshape((b, c, h * wd))?)?;
+    let y = match conv.bias() {
+        Some(bias) => y.broadcast_add(&bias.reshape((1, co, 1))?)?,
+        None => y,
+    };
+    y.reshape((b, co, h, wd))
 }
 
 /// Rounds f32 values to bfloat16 and back (round to nearest even), as `tensor.to(torch.bfloat16)`
