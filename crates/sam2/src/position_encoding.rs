@@ -205,18 +205,36 @@ impl AxialRope {
     /// Rotates `x` (`[B, H, L, dim]`) where `L = r * N`: the same table repeated `r` times
     /// along the tokens (`repeat_freqs_k` of the reference; r = 1 for queries).
     pub fn apply(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        self.apply_except_last(x, 0)
+    }
+
+    /// [`Self::apply`] to all but the last `exclude` tokens of each head, which pass unchanged
+    /// (memory attention's object-pointer tokens, `num_k_exclude_rope`).
+    pub fn apply_except_last(&self, x: &Tensor, exclude: usize) -> candle_core::Result<Tensor> {
         let (b, h, l, d) = x.dims4()?;
-        if d != self.dim || l % self.n != 0 {
+        let rotate = l.saturating_sub(exclude);
+        if d != self.dim || exclude > l || rotate % self.n != 0 {
             candle_core::bail!(
-                "RoPE on [{b}, {h}, {l}, {d}]: tables are for {} tokens of dim {}",
+                "RoPE on [{b}, {h}, {l}, {d}] (last {exclude} excluded): tables are for {} tokens of dim {}",
                 self.n,
                 self.dim
             );
         }
         if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-            return x.contiguous()?.apply_op1_no_bwd(&RopeKernel { rope: self });
+            return x.contiguous()?.apply_op1_no_bwd(&RopeKernel {
+                rope: self,
+                tokens: l,
+                rotate,
+            });
         }
-        self.apply_by_tensor_ops(x)
+        if rotate == 0 {
+            return Ok(x.clone());
+        }
+        if exclude == 0 {
+            return self.apply_by_tensor_ops(x);
+        }
+        let rotated = self.apply_by_tensor_ops(&x.narrow(2, 0, rotate)?)?;
+        Tensor::cat(&[rotated, x.narrow(2, rotate, exclude)?], 2)
     }
 
     // The rotation as tensor operations (other devices; the reference for the CPU kernel).
@@ -241,6 +259,9 @@ impl AxialRope {
 // results are identical.
 struct RopeKernel<'a> {
     rope: &'a AxialRope,
+    // Tokens per head, and how many of them (from the first) are rotated.
+    tokens: usize,
+    rotate: usize,
 }
 
 impl CustomOp1 for RopeKernel<'_> {
@@ -270,7 +291,12 @@ impl CustomOp1 for RopeKernel<'_> {
             .enumerate()
             .for_each(|(chunk, (o, x))| {
                 for (j, (o, x)) in o.chunks_exact_mut(d).zip(x.chunks_exact(d)).enumerate() {
-                    let p = (chunk * ROWS + j) % n;
+                    let t = (chunk * ROWS + j) % self.tokens.max(1);
+                    if t >= self.rotate {
+                        o.copy_from_slice(x);
+                        continue;
+                    }
+                    let p = t % n;
                     let (c, s) = (&cos[p * half..][..half], &sin[p * half..][..half]);
                     for i in 0..half {
                         let (a, b) = (x[2 * i], x[2 * i + 1]);
@@ -300,6 +326,23 @@ mod tests {
             want.to_vec1::<f32>().unwrap()
         );
         assert!(rope.apply(&x.narrow(2, 0, 35).unwrap()).is_err());
+        // Object-pointer tokens at the end of each head pass unchanged.
+        let x = Tensor::randn(0f32, 2.0, (1, 2, 40, 16), &dev).unwrap();
+        let got = rope.apply_except_last(&x, 4).unwrap();
+        let want = Tensor::cat(
+            &[
+                rope.apply_by_tensor_ops(&x.narrow(2, 0, 36).unwrap())
+                    .unwrap(),
+                x.narrow(2, 36, 4).unwrap(),
+            ],
+            2,
+        )
+        .unwrap();
+        assert_eq!(
+            got.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            want.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        );
+        assert!(rope.apply_except_last(&x, 5).is_err());
     }
 
     #[test]

@@ -146,15 +146,7 @@ impl RoPEAttention {
             candle_core::bail!("RoPE attention: {nk} keys for {nq} queries needs rope_k_repeat");
         }
         let q = rope.apply(&q)?;
-        let num_k_rope = nk - num_k_exclude_rope.min(nk);
-        let k = if num_k_rope == 0 {
-            k
-        } else if num_k_rope == nk {
-            rope.apply(&k)?
-        } else {
-            let kr = rope.apply(&k.narrow(2, 0, num_k_rope)?)?;
-            Tensor::cat(&[kr, k.narrow(2, num_k_rope, nk - num_k_rope)?], 2)?
-        };
+        let k = rope.apply_except_last(&k, num_k_exclude_rope.min(nk))?;
         let o = a.recombine_heads(&sdpa(&q, &k, &v)?)?;
         let o = if project_after {
             a.v_proj.forward(&o)?
