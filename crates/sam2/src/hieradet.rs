@@ -31,16 +31,20 @@ impl MultiScaleAttention {
         let (b, h, w, _) = x.dims4()?;
         let hd = self.dim_out / self.num_heads;
         // [B, HW, 3, heads, hd]
-        let qkv = self
-            .qkv
-            .forward(x)?
-            .reshape((b, h * w, 3, self.num_heads, hd))?;
+        let qkv_flat = self.qkv.forward(x)?;
+        let qkv = qkv_flat.reshape((b, h * w, 3, self.num_heads, hd))?;
         let mut q = qkv.narrow(2, 0, 1)?.squeeze(2)?;
         let k = qkv.narrow(2, 1, 1)?.squeeze(2)?;
         let v = qkv.narrow(2, 2, 1)?.squeeze(2)?;
         let (mut h, mut w) = (h, w);
         if let Some(stride) = self.q_pool {
-            let qp = max_pool_bhwc(&q.reshape((b, h, w, self.dim_out))?, stride)?;
+            // The queries as a strided [B, H, W, dim] view of the packed projection: the
+            // pooling reads it in place.
+            let q_map =
+                qkv_flat
+                    .reshape((b, h, w, 3 * self.dim_out))?
+                    .narrow(3, 0, self.dim_out)?;
+            let qp = max_pool_bhwc(&q_map, stride)?;
             (h, w) = (qp.dim(1)?, qp.dim(2)?);
             q = qp.reshape((b, h * w, self.num_heads, hd))?;
         }

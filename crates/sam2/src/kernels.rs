@@ -287,8 +287,22 @@ impl CustomOp1 for MaxPoolBhwc {
         storage: &CpuStorage,
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let src = contiguous_f32(storage, layout)?;
+        let CpuStorage::F32(data) = storage else {
+            candle_core::bail!("max pool expects f32 data");
+        };
         let (b, h, w, c) = layout.shape().dims4()?;
+        // Any layout whose channels are contiguous per pixel (a channel slice of a wider map
+        // is read in place).
+        let st = layout.stride();
+        if c > 1 && st[3] != 1 {
+            candle_core::bail!("max pool expects contiguous channels");
+        }
+        let (sb, sy_, sx_) = (st[0], st[1], st[2]);
+        let base = layout.start_offset();
+        let last = base + (b - 1) * sb + (h - 1) * sy_ + (w - 1) * sx_ + c;
+        if last > data.len() {
+            candle_core::bail!("max pool: layout runs past its storage");
+        }
         let (sh, sw) = (self.sh, self.sw);
         let (oh, ow) = (h / sh, w / sw);
         let mut out = vec![0f32; b * oh * ow * c];
@@ -302,9 +316,8 @@ impl CustomOp1 for MaxPoolBhwc {
                     let dst = &mut o[ox * c..(ox + 1) * c];
                     for sy in 0..sh {
                         for sx in 0..sw {
-                            let y = oy * sh + sy;
-                            let xx = ox * sw + sx;
-                            let s = &src[((bi * h + y) * w + xx) * c..][..c];
+                            let at = base + bi * sb + (oy * sh + sy) * sy_ + (ox * sw + sx) * sx_;
+                            let s = &data[at..at + c];
                             if sy == 0 && sx == 0 {
                                 dst.copy_from_slice(s);
                             } else {
@@ -329,7 +342,12 @@ pub fn max_pool_bhwc(x: &Tensor, (sh, sw): (usize, usize)) -> candle_core::Resul
         candle_core::bail!("max pool {sh}x{sw} of a {h}x{w} map");
     }
     if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-        return x.contiguous()?.apply_op1_no_bwd(&MaxPoolBhwc { sh, sw });
+        let x = if c <= 1 || x.stride()[3] == 1 {
+            x.clone()
+        } else {
+            x.contiguous()?
+        };
+        return x.apply_op1_no_bwd(&MaxPoolBhwc { sh, sw });
     }
     let mut x = x.clone();
     if oh * sh != h || ow * sw != w {
@@ -483,6 +501,12 @@ mod tests {
             .unwrap();
         let got = max_pool_bhwc(&x, (2, 2)).unwrap();
         assert_eq!(got.dims(), &[2, 3, 4, 20]);
+        assert_eq!(max_abs_diff(&got, &want).unwrap(), 0.0);
+        // A channel slice of a wider map (Hiera's queries inside the packed qkv), read in place.
+        let wide = Tensor::cat(&[&x, &x.affine(2.0, 1.0).unwrap()], 3).unwrap();
+        let slice = wide.narrow(3, 0, 20).unwrap();
+        assert!(!slice.is_contiguous());
+        let got = max_pool_bhwc(&slice, (2, 2)).unwrap();
         assert_eq!(max_abs_diff(&got, &want).unwrap(), 0.0);
         assert!(max_pool_bhwc(&x, (8, 2)).is_err());
     }
