@@ -102,13 +102,16 @@ struct Scratch {
 }
 
 impl Scratch {
-    fn new(dv: usize) -> Self {
+    // Sized to the call's blocks, not the largest ones: rayon runs the initialiser once per
+    // split of the task list, and Hiera's windowed attention (64 x 64 per window) would
+    // otherwise allocate and zero a 1 MB score tile each time.
+    fn new(rows: usize, keys: usize, dv: usize) -> Self {
         Scratch {
-            scores: vec![0.0; BLOCK_Q * BLOCK_K],
-            acc: vec![0.0; BLOCK_Q * dv],
-            row_max: vec![0.0; BLOCK_Q],
-            row_sum: vec![0.0; BLOCK_Q],
-            out: vec![0.0; BLOCK_Q * dv],
+            scores: vec![0.0; rows * keys],
+            acc: vec![0.0; rows * dv],
+            row_max: vec![0.0; rows],
+            row_sum: vec![0.0; rows],
+            out: vec![0.0; rows * dv],
         }
     }
 }
@@ -151,7 +154,7 @@ impl CustomOp3 for Flash {
             .collect();
         let scale = self.scale;
         tasks.into_par_iter().for_each_init(
-            || Scratch::new(dv),
+            || Scratch::new(BLOCK_Q.min(nq), BLOCK_K.min(nk), dv),
             |scr, (bi, hi, q0)| {
                 let rows = BLOCK_Q.min(nq - q0);
                 let operands = Operands {
