@@ -95,13 +95,7 @@ impl CustomOp1 for WindowShuffle {
         storage: &CpuStorage,
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let CpuStorage::F32(data) = storage else {
-            candle_core::bail!("window shuffle expects f32");
-        };
-        let Some((start, end)) = layout.contiguous_offsets() else {
-            candle_core::bail!("window shuffle expects a contiguous tensor");
-        };
-        let src = &data[start..end];
+        let src = crate::kernels::contiguous_f32(storage, layout)?;
         let ws = self.ws;
         let ((h, w), (hp, wp)) = (self.hw, self.padded);
         let (nh, nw) = (hp / ws, wp / ws);

@@ -11,13 +11,13 @@
 //! use), single-threaded per tile, with rayon over query blocks; only the softmax bookkeeping
 //! between the two products is written here.
 //!
-//! Numerics: the same `exp` (Cephes) and the same cut of probabilities more than 69 below the
-//! row maximum as [`crate::kernels::scaled_softmax_last_dim`] (see there for why: subnormals);
+//! Numerics: `exp` is [`crate::kernels::exp_f32`] (Cephes), and probabilities more than 69
+//! below the row maximum are cut to 0 (see `SOFTMAX_CUTOFF` for why: subnormals);
 //! the normalisation by the row sum is applied once at the end instead of to every
 //! probability, and sums are formed in another order, so results agree with the unfused form to
 //! f32 rounding (a few ulp), not bit for bit.
 
-use crate::kernels::{exp_f32, SOFTMAX_CUTOFF};
+use crate::kernels::exp_f32;
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -27,6 +27,16 @@ use rayon::prelude::*;
 // ran memory attention's shapes at 270-280 GFLOP/s on 2 cores against 233-250 with 128.
 const BLOCK_Q: usize = 512;
 const BLOCK_K: usize = 512;
+
+// Scores more than 69 below the row maximum (exp < 1e-30) give probability 0 instead of
+// exp(d) / sum. Their true values are below 1e-30 (the sum is >= 1), so no probability and no
+// output of `P x V` changes by a representable amount (f32 epsilon is 1.2e-7). Kept, they
+// reach the subnormal range (< 1.2e-38) in exp, in the division and in the products of the
+// following matmul, and on x86 every arithmetic operation with a subnormal operand or result
+// takes a microcode assist (~100x slower). Peaked attention over a long memory bank (trained
+// or perturbed weights, 28k keys at 1024 px) has millions of such scores per frame: they made
+// a tracked frame cost 160-470 s of CPU instead of ~10, growing with every memory frame.
+const SOFTMAX_CUTOFF: f32 = -69.0;
 
 struct Flash {
     scale: f32,
@@ -470,6 +480,35 @@ mod tests {
             .unwrap()
             .iter()
             .all(|x| x.is_finite()));
+    }
+
+    #[test]
+    fn a_peaked_row_loses_nothing_to_the_subnormal_cut() {
+        // Scores 0 .. -400 after scaling: exp underflows past the subnormal range. Those
+        // probabilities are cut to 0 and the output still equals exact (f64) attention.
+        let dev = Device::Cpu;
+        let nk = 4000;
+        let kv: Vec<f32> = (0..nk).map(|i| -0.1 * i as f32).collect();
+        let vv: Vec<f32> = (0..nk).map(|i| (i * 37 % 11) as f32 - 5.0).collect();
+        let k = Tensor::from_slice(&kv, (1, 1, nk, 1), &dev).unwrap();
+        let v = Tensor::from_slice(&vv, (1, 1, nk, 1), &dev).unwrap();
+        let q = Tensor::new(&[1f32], &dev)
+            .unwrap()
+            .reshape((1, 1, 1, 1))
+            .unwrap();
+        let got = flash_attention(&q, &k, &v, 1.0)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()[0] as f64;
+        let w: Vec<f64> = kv.iter().map(|&s| (s as f64).exp()).collect();
+        let want =
+            w.iter().zip(&vv).map(|(w, &v)| w * v as f64).sum::<f64>() / w.iter().sum::<f64>();
+        assert!(
+            (got - want).abs() <= 1e-6 * want.abs().max(1.0),
+            "{got} vs {want}"
+        );
     }
 
     #[test]

@@ -12,26 +12,13 @@
 //! of its k-blocks that is `bias + sum`, as candle computes it; for longer rows the bias
 //! enters the sum earlier, a difference of an ulp or so.
 
+use crate::kernels::contiguous_f32;
 use crate::sam2_utils::Activation;
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 struct FusedLinear {
     act: Option<Activation>,
-}
-
-fn contiguous<'a>(
-    storage: &'a CpuStorage,
-    layout: &Layout,
-    what: &str,
-) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(data) = storage else {
-        candle_core::bail!("fused linear expects f32 {what}");
-    };
-    match layout.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("fused linear expects a contiguous {what}"),
-    }
 }
 
 // Output rows per parallel task of the bias fill and the activation.
@@ -51,9 +38,9 @@ impl CustomOp3 for FusedLinear {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = contiguous(s1, l1, "input")?;
-        let w = contiguous(s2, l2, "weight")?;
-        let b = contiguous(s3, l3, "bias")?;
+        let x = contiguous_f32(s1, l1)?;
+        let w = contiguous_f32(s2, l2)?;
+        let b = contiguous_f32(s3, l3)?;
         let (n, k) = l1.shape().dims2()?;
         let (m, kw) = l2.shape().dims2()?;
         if kw != k || b.len() != m {
@@ -117,7 +104,7 @@ impl CustomOp3 for FusedLinear {
 // Exact GELU in place, with an AVX-512 build of the loop where the CPU has it: the crate is
 // compiled for baseline x86-64, whose SSE2 would run the erf and exp polynomials at a quarter
 // of the width.
-fn gelu_in_place(v: &mut [f32]) {
+pub(crate) fn gelu_in_place(v: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
     {

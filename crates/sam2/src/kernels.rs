@@ -1,18 +1,19 @@
-//! CPU kernels for the element-wise work that dominates SAM2 outside the matmuls: GELU and the
-//! attention softmax.
+//! CPU kernels for the element-wise work of SAM2 outside the matmuls: `exp`, `erf` and GELU
+//! (used by the fused linear layers and the attention softmax of `flash_attention`), and
+//! layout kernels for Hiera.
 //!
 //! Why hand-written: candle's `gelu_erf` calls a scalar `erf` (~20 ns per element) and its
 //! softmax a scalar `exp`; per 1024-px frame the tiny model pushes ~10^8 elements through GELU
 //! and ~7.5 x 10^8 attention scores through softmax, which made them the largest costs after
-//! the matmuls. These loops are branch-free f32 arithmetic the compiler vectorises with the
-//! baseline SIMD of the target, and they run in parallel over rows (rayon).
+//! the matmuls. These are branch-free f32 arithmetic the compiler vectorises (with AVX-512
+//! where the callers dispatch to it), run in parallel over rows (rayon).
 //!
 //! They follow what PyTorch's CPU kernels compute, not just the mathematical function:
 //! * GELU: PyTorch's vectorised `GeluKernel` evaluates `x * 0.5 * (1 + erf(x / sqrt 2))` with
 //!   `Vectorized<float>::erf`, which is the Abramowitz–Stegun 7.1.26 rational approximation
 //!   (max abs error 1.5e-7) around a 1-ulp `exp`; the same formula is used here.
-//! * softmax: `softmax(x * scale)` per row: scale, subtract the row maximum, `exp`, divide by
-//!   the sum, as the attention kernels do. `exp` is the Cephes single-precision polynomial
+//! * softmax (in `flash_attention`): scale, subtract the row maximum, `exp`, divide by the
+//!   sum, as the attention kernels do. `exp` is the Cephes single-precision polynomial
 //!   (about 1 ulp on the range used), with round-to-nearest by the 1.5 * 2^23 trick so no
 //!   libm call blocks vectorisation.
 
@@ -77,7 +78,12 @@ pub fn gelu_f32(x: f32) -> f32 {
     x * 0.5 * (1.0 + erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
-fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout) -> candle_core::Result<&'a [f32]> {
+/// The f32 values of a contiguous CPU tensor, as a custom op receives it (every CPU kernel of
+/// this crate reads its contiguous inputs through here).
+pub(crate) fn contiguous_f32<'a>(
+    storage: &'a CpuStorage,
+    layout: &Layout,
+) -> candle_core::Result<&'a [f32]> {
     let CpuStorage::F32(data) = storage else {
         candle_core::bail!("kernel expects f32 data");
     };
@@ -88,7 +94,6 @@ fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout) -> candle_core::
 }
 
 const CHUNK: usize = 1 << 14;
-const LANES: usize = 8;
 
 struct Gelu;
 
@@ -102,15 +107,9 @@ impl CustomOp1 for Gelu {
         storage: &CpuStorage,
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let src = contiguous_f32(storage, layout)?;
-        let mut out = vec![0f32; src.len()];
+        let mut out = contiguous_f32(storage, layout)?.to_vec();
         out.par_chunks_mut(CHUNK)
-            .zip(src.par_chunks(CHUNK))
-            .for_each(|(o, s)| {
-                for (o, &x) in o.iter_mut().zip(s) {
-                    *o = gelu_f32(x);
-                }
-            });
+            .for_each(crate::fused_linear::gelu_in_place);
         Ok((CpuStorage::F32(out), layout.shape().clone()))
     }
 }
@@ -121,93 +120,6 @@ pub fn gelu(x: &Tensor) -> candle_core::Result<Tensor> {
         x.contiguous()?.apply_op1_no_bwd(&Gelu)
     } else {
         x.gelu_erf()
-    }
-}
-
-struct ScaledSoftmax {
-    scale: f32,
-}
-
-impl CustomOp1 for ScaledSoftmax {
-    fn name(&self) -> &'static str {
-        "sam2-scaled-softmax"
-    }
-
-    fn cpu_fwd(
-        &self,
-        storage: &CpuStorage,
-        layout: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let src = contiguous_f32(storage, layout)?;
-        let n = layout.shape().dims().last().copied().unwrap_or(1).max(1);
-        let scale = self.scale;
-        let mut out = vec![0f32; src.len()];
-        out.par_chunks_mut(n)
-            .zip(src.par_chunks(n))
-            .for_each(|(o, s)| softmax_row(o, s, scale));
-        Ok((CpuStorage::F32(out), layout.shape().clone()))
-    }
-}
-
-// Scores more than 69 below the row maximum (exp < 1e-30) give probability 0 instead of
-// exp(d) / sum. Their true values are below 1e-30 (the sum is >= 1), so no probability and no
-// output of `P x V` changes by a representable amount (f32 epsilon is 1.2e-7). Kept, they
-// reach the subnormal range (< 1.2e-38) in exp, in the division and in the products of the
-// following matmul, and on x86 every arithmetic operation with a subnormal operand or result
-// takes a microcode assist (~100x slower). Peaked attention over a long memory bank (trained
-// or perturbed weights, 28k keys at 1024 px) has millions of such scores per frame: they made
-// a tracked frame cost 160-470 s of CPU instead of ~10, growing with every memory frame.
-pub(crate) const SOFTMAX_CUTOFF: f32 = -69.0;
-
-// One row of `softmax(x * scale)`. The reductions run in LANES independent accumulators so
-// they vectorise (a single running max or sum is a serial dependency kept in order).
-fn softmax_row(o: &mut [f32], s: &[f32], scale: f32) {
-    let n = s.len();
-    let split = n - n % LANES;
-    let mut m8 = [f32::NEG_INFINITY; LANES];
-    for (oc, sc) in o[..split]
-        .chunks_exact_mut(LANES)
-        .zip(s[..split].chunks_exact(LANES))
-    {
-        for k in 0..LANES {
-            let v = sc[k] * scale;
-            oc[k] = v;
-            m8[k] = if v > m8[k] { v } else { m8[k] };
-        }
-    }
-    let mut m = m8
-        .iter()
-        .fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
-    for (ov, &x) in o[split..].iter_mut().zip(&s[split..]) {
-        let v = x * scale;
-        *ov = v;
-        m = if v > m { v } else { m };
-    }
-    for v in o.iter_mut() {
-        let d = *v - m;
-        *v = if d < SOFTMAX_CUTOFF { 0.0 } else { exp_f32(d) };
-    }
-    let mut s8 = [0f32; LANES];
-    for c in o[..split].chunks_exact(LANES) {
-        for k in 0..LANES {
-            s8[k] += c[k];
-        }
-    }
-    let sum = s8.iter().sum::<f32>() + o[split..].iter().sum::<f32>();
-    let inv = 1.0 / sum;
-    for v in o.iter_mut() {
-        *v *= inv;
-    }
-}
-
-/// `softmax(x * scale)` over the last dimension.
-pub fn scaled_softmax_last_dim(x: &Tensor, scale: f64) -> candle_core::Result<Tensor> {
-    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-        x.contiguous()?.apply_op1_no_bwd(&ScaledSoftmax {
-            scale: scale as f32,
-        })
-    } else {
-        candle_nn::ops::softmax_last_dim(&(x * scale)?)
     }
 }
 
@@ -419,51 +331,6 @@ mod tests {
             let erfc = (-a * a).exp() / (std::f64::consts::PI.sqrt() * (a + f));
             (1.0 - erfc).copysign(x)
         }
-    }
-
-    #[test]
-    fn softmax_matches_candle() {
-        let dev = candle_core::Device::Cpu;
-        let x = Tensor::randn(0f32, 3.0, (7, 33), &dev).unwrap();
-        let got = scaled_softmax_last_dim(&x, 0.25).unwrap();
-        let want = candle_nn::ops::softmax_last_dim(&(&x * 0.25).unwrap()).unwrap();
-        let d = max_abs_diff(&got, &want).unwrap();
-        assert!(d < 1e-6, "{d}");
-        let sums = scaled_softmax_last_dim(&x, 1.0)
-            .unwrap()
-            .sum(1)
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5));
-    }
-
-    #[test]
-    fn softmax_of_a_peaked_row_has_no_subnormal_probabilities() {
-        // Scores 0 .. -400 after scaling: exp underflows past the subnormal range.
-        let row: Vec<f32> = (0..4000).map(|i| -0.1 * i as f32).collect();
-        let x = Tensor::new(row.as_slice(), &candle_core::Device::Cpu).unwrap();
-        let x = x.reshape((1, 4000)).unwrap();
-        let got = scaled_softmax_last_dim(&x, 1.0)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        assert!(got.iter().all(|&p| p == 0.0 || p >= f32::MIN_POSITIVE));
-        // Exact probabilities (f64): the cut ones are below 1e-30, the rest agree to f32 rounding.
-        let z: f64 = row.iter().map(|&v| (v as f64).exp()).sum();
-        for (&g, &v) in got.iter().zip(&row) {
-            let want = (v as f64).exp() / z;
-            assert!(
-                (g as f64 - want).abs() <= 1e-30 + 1e-6 * want,
-                "{v}: {g} vs {want}"
-            );
-        }
-        assert!(
-            got[689] > 0.0 && got[691] == 0.0,
-            "cut at 69 below the maximum"
-        );
     }
 
     #[test]

@@ -274,13 +274,7 @@ impl CustomOp1 for RopeKernel<'_> {
         storage: &CpuStorage,
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let CpuStorage::F32(data) = storage else {
-            candle_core::bail!("RoPE kernel expects f32");
-        };
-        let Some((start, end)) = layout.contiguous_offsets() else {
-            candle_core::bail!("RoPE kernel expects a contiguous tensor");
-        };
-        let x = &data[start..end];
+        let x = crate::kernels::contiguous_f32(storage, layout)?;
         let (d, n) = (self.rope.dim, self.rope.n);
         let half = d / 2;
         let (cos, sin) = (&*self.rope.cos_host, &*self.rope.sin_host);

@@ -299,7 +299,7 @@ pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
     let chunk = (ATTN_CHUNK_ELEMS / per_row.max(1)).max(1);
     if chunk >= nq {
         let s = q.contiguous()?.matmul(&kt)?;
-        let p = crate::kernels::scaled_softmax_last_dim(&s, scale)?;
+        let p = candle_nn::ops::softmax_last_dim(&(s * scale)?)?;
         return p.matmul(&v);
     }
     let mut outs = Vec::with_capacity(nq.div_ceil(chunk));
@@ -308,7 +308,7 @@ pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
         let n = chunk.min(nq - start);
         let qc = q.narrow(2, start, n)?.contiguous()?;
         let s = qc.matmul(&kt)?;
-        let p = crate::kernels::scaled_softmax_last_dim(&s, scale)?;
+        let p = candle_nn::ops::softmax_last_dim(&(s * scale)?)?;
         outs.push(p.matmul(&v)?);
         start += n;
     }
