@@ -300,26 +300,11 @@ struct Tile<'a> {
     dv: usize,
 }
 
-// Online-softmax step on one tile: turns the scores into unnormalised probabilities against
-// the updated row maxima, adds them to the row sums, and rescales the accumulated outputs of
-// earlier chunks to the new maxima. Dispatched to an AVX-512 build of the same code where the
-// CPU has it (the crate is compiled for baseline x86-64, whose SSE2 would run the `exp`
-// polynomial at a quarter of the width).
-fn softmax_update(t: &mut Tile) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
-    {
-        // SAFETY: the features were detected at run time.
-        unsafe { softmax_update_avx512(t) };
-        return;
-    }
-    softmax_update_generic(t);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn softmax_update_avx512(t: &mut Tile) {
-    softmax_update_generic(t);
+avx512_dispatch! {
+    // Online-softmax step on one tile: turns the scores into unnormalised probabilities against
+    // the updated row maxima, adds them to the row sums, and rescales the accumulated outputs
+    // of earlier chunks to the new maxima.
+    fn softmax_update(t: &mut Tile) => softmax_update_generic
 }
 
 const LANES: usize = 16;

@@ -101,24 +101,9 @@ impl CustomOp3 for FusedLinear {
     }
 }
 
-// Exact GELU in place, with an AVX-512 build of the loop where the CPU has it: the crate is
-// compiled for baseline x86-64, whose SSE2 would run the erf and exp polynomials at a quarter
-// of the width.
-pub(crate) fn gelu_in_place(v: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
-    {
-        // SAFETY: the features were detected at run time.
-        unsafe { gelu_avx512(v) };
-        return;
-    }
-    gelu_generic(v);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn gelu_avx512(v: &mut [f32]) {
-    gelu_generic(v);
+avx512_dispatch! {
+    // Exact GELU in place (also the GELU op of `kernels`).
+    pub(crate) fn gelu_in_place(v: &mut [f32]) => gelu_generic
 }
 
 #[inline(always)]

@@ -28,14 +28,42 @@
 //! [`segmenter::Sam2Factory`] plugs it into gallop's `Segmenter` trait with one image encoding per
 //! frame shared by all objects.
 
+/// Defines `$vis fn $name($arg: $ty, ..)` calling the `#[inline(always)]` function `$generic`
+/// through an AVX-512 build of it where the CPU has that (detected at run time), else as is.
+/// Why: the crate is compiled for baseline x86-64, whose SSE2 runs the `exp`/`erf` polynomials
+/// of the softmax and GELU loops at a quarter of the width. Expands to `unsafe` code, so it is
+/// used only in the modules that allow it.
+macro_rules! avx512_dispatch {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),*) => $generic:ident) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+                unsafe fn wide($($arg: $ty),*) {
+                    $generic($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the features were detected at run time.
+                    unsafe { wide($($arg),*) };
+                    return;
+                }
+            }
+            $generic($($arg),*)
+        }
+    };
+}
+
 pub mod backbone_utils;
 pub mod bench;
 pub mod config;
-// The one module with `unsafe`: gemm's tile products take raw pointers and strides, and the
-// AVX-512 build of the softmax step is called after run-time feature detection.
+// `unsafe` is allowed in these two modules only: gemm's products take raw pointers and strides,
+// and `avx512_dispatch!` calls AVX-512 builds after run-time feature detection.
 #[allow(unsafe_code)]
 pub mod flash_attention;
-// gemm's raw-pointer API again, and a buffer filled in parallel before its length is set.
+// (Also: an output buffer filled in parallel before its length is set.)
 #[allow(unsafe_code)]
 pub mod fused_linear;
 pub mod hieradet;
