@@ -35,17 +35,29 @@ impl Linear {
 
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let in_dim = *dims.last().expect("linear input has a last dimension");
-        let n: usize = dims[..dims.len() - 1].iter().product();
-        let x2 = x.contiguous()?.reshape((n, in_dim))?;
-        let mut out_dims = dims;
-        *out_dims.last_mut().expect("non-empty") = self.out_dim();
-        self.forward_2d(&x2, None)?.reshape(out_dims)
+        self.forward_nd(x, None)
     }
 }
 
 impl Linear {
+    /// `act(self(x))` with the activation fused into the layer where it can be.
+    pub fn forward_act(&self, x: &Tensor, act: Activation) -> candle_core::Result<Tensor> {
+        self.forward_nd(x, Some(act))
+    }
+
+    // `[.., in]` -> `act([.., out])` through the 2-D form.
+    fn forward_nd(&self, x: &Tensor, act: Option<Activation>) -> candle_core::Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let Some(&in_dim) = dims.last() else {
+            candle_core::bail!("linear input has no last dimension");
+        };
+        let n: usize = dims[..dims.len() - 1].iter().product();
+        let x2 = x.contiguous()?.reshape((n, in_dim))?;
+        let mut out_dims = dims;
+        *out_dims.last_mut().expect("non-empty: checked above") = self.out_dim();
+        self.forward_2d(&x2, act)?.reshape(out_dims)
+    }
+
     // `[N, in]` -> `act([N, out])`: fused on the CPU (see `fused_linear`), else candle's ops.
     fn forward_2d(&self, x2: &Tensor, act: Option<Activation>) -> candle_core::Result<Tensor> {
         if let Some(b) = self.bias.as_ref() {
@@ -61,17 +73,6 @@ impl Linear {
             Some(a) => a.apply(&y),
             None => Ok(y),
         }
-    }
-
-    /// `act(self(x))` with the activation fused into the layer where it can be.
-    pub fn forward_act(&self, x: &Tensor, act: Activation) -> candle_core::Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let in_dim = *dims.last().expect("linear input has a last dimension");
-        let n: usize = dims[..dims.len() - 1].iter().product();
-        let x2 = x.contiguous()?.reshape((n, in_dim))?;
-        let mut out_dims = dims;
-        *out_dims.last_mut().expect("non-empty") = self.out_dim();
-        self.forward_2d(&x2, Some(act))?.reshape(out_dims)
     }
 }
 
