@@ -102,7 +102,7 @@ impl CustomOp1 for WindowShuffle {
         let c = layout.shape().dims()[3];
         if self.to_windows {
             let b = layout.shape().dims()[0];
-            let mut out = vec![0f32; b * nh * nw * ws * ws * c];
+            let mut out = crate::kernels::zeros_par(b * nh * nw * ws * ws * c);
             // One window per task; rows and columns past the image stay zero (the padding).
             out.par_chunks_mut((ws * ws * c).max(1))
                 .enumerate()
@@ -122,7 +122,7 @@ impl CustomOp1 for WindowShuffle {
             Ok((CpuStorage::F32(out), Shape::from((b * nh * nw, ws, ws, c))))
         } else {
             let b = layout.shape().dims()[0] / (nh * nw);
-            let mut out = vec![0f32; b * h * w * c];
+            let mut out = crate::kernels::zeros_par(b * h * w * c);
             // One output row per task, gathered from the windows it crosses.
             out.par_chunks_mut((w * c).max(1))
                 .enumerate()

@@ -156,7 +156,7 @@ impl CustomOp3 for Flash {
         }
         // Written as [B, Nq, H, dv] (returned as its [B, H, Nq, dv] transpose), the order in
         // which every caller recombines the heads, so that needs no copy either.
-        let mut out = vec![0f32; b * nq * h * dv];
+        let mut out = crate::kernels::zeros_par(b * nq * h * dv);
         let out_ptr = OutPtr(out.as_mut_ptr());
         let tasks: Vec<(usize, usize, usize)> = (0..b)
             .flat_map(|bi| (0..h).map(move |hi| (bi, hi)))

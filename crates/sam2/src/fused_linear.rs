@@ -21,9 +21,6 @@ struct FusedLinear {
     act: Option<Activation>,
 }
 
-// Output rows per parallel task of the bias fill and the activation.
-const ROWS: usize = 64;
-
 impl CustomOp3 for FusedLinear {
     fn name(&self) -> &'static str {
         "sam2-fused-linear"
@@ -39,66 +36,167 @@ impl CustomOp3 for FusedLinear {
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = contiguous_f32(s1, l1)?;
-        let w = contiguous_f32(s2, l2)?;
+        let wt = contiguous_f32(s2, l2)?;
         let b = contiguous_f32(s3, l3)?;
         let (n, k) = l1.shape().dims2()?;
-        let (m, kw) = l2.shape().dims2()?;
+        let (kw, m) = l2.shape().dims2()?;
         if kw != k || b.len() != m {
             candle_core::bail!(
-                "fused linear shapes: x {:?}, weight {:?}, bias {:?}",
+                "fused linear shapes: x {:?}, transposed weight {:?}, bias {:?}",
                 l1.shape(),
                 l2.shape(),
                 l3.shape()
             );
         }
-        let mut out: Vec<f32> = Vec::with_capacity(n * m);
-        out.spare_capacity_mut()[..n * m]
-            .par_chunks_mut(ROWS * m.max(1))
-            .for_each(|rows| {
-                for row in rows.chunks_exact_mut(m.max(1)) {
-                    for (o, &bias) in row.iter_mut().zip(b) {
-                        o.write(bias);
-                    }
-                }
-            });
-        // SAFETY: the loop above wrote all n * m elements (every chunk is whole rows of m).
-        unsafe { out.set_len(n * m) };
-        if n > 0 && m > 0 && k > 0 {
-            // SAFETY: x is n x k, w is m x k (read as its transpose k x m: row stride 1,
-            // column stride k) and out is n x m, all row-major and in bounds.
-            unsafe {
-                gemm::gemm(
-                    n,
-                    m,
-                    k,
-                    out.as_mut_ptr(),
-                    1,
-                    m as isize,
-                    true,
-                    x.as_ptr(),
-                    1,
-                    k as isize,
-                    w.as_ptr(),
-                    k as isize,
-                    1,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::Rayon(rayon::current_num_threads()),
-                );
-            }
-        }
-        match self.act {
-            None => {}
-            Some(Activation::Relu) => out
-                .par_chunks_mut(ROWS * m.max(1))
-                .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(0.0))),
-            Some(Activation::Gelu) => out.par_chunks_mut(ROWS * m.max(1)).for_each(gelu_in_place),
-        }
+        let out = linear_rows(x, wt, b, (n, k, m), self.act);
         Ok((CpuStorage::F32(out), Shape::from((n, m))))
     }
+}
+
+// One gemm over all rows with gemm's own threading (it blocks the operands for the caches),
+// the bias fill before it and the activation after it in parallel. (Row blocks as rayon
+// tasks, each with a single-threaded gemm, kept the rows in cache between the three steps
+// but re-read the whole weight per block: slower on all but the smallest weights.)
+fn linear_rows(
+    x: &[f32],
+    wt: &[f32],
+    b: &[f32],
+    (n, k, m): (usize, usize, usize),
+    act: Option<Activation>,
+) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::with_capacity(n * m);
+    out.spare_capacity_mut()[..n * m]
+        .par_chunks_mut(64 * m.max(1))
+        .for_each(|rows| {
+            for row in rows.chunks_exact_mut(m.max(1)) {
+                for (o, &bias) in row.iter_mut().zip(b) {
+                    o.write(bias);
+                }
+            }
+        });
+    // SAFETY: the loop above wrote all n * m elements (every chunk is whole rows of m).
+    unsafe { out.set_len(n * m) };
+    if n > 0 && m > 0 && k > 0 {
+        // SAFETY: x is n x k, wt is k x m and out is n x m, all row-major and in bounds.
+        unsafe {
+            gemm::gemm(
+                n,
+                m,
+                k,
+                out.as_mut_ptr(),
+                1,
+                m as isize,
+                true,
+                x.as_ptr(),
+                1,
+                k as isize,
+                wt.as_ptr(),
+                1,
+                m as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::Rayon(rayon::current_num_threads()),
+            );
+        }
+    }
+    match act {
+        None => {}
+        Some(Activation::Relu) => out
+            .par_chunks_mut(64 * m.max(1))
+            .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(0.0))),
+        Some(Activation::Gelu) => out.par_chunks_mut(64 * m.max(1)).for_each(gelu_in_place),
+    }
+    out
+}
+
+struct FusedConv1x1;
+
+impl CustomOp3 for FusedConv1x1 {
+    fn name(&self) -> &'static str {
+        "sam2-fused-conv1x1"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous_f32(s1, l1)?;
+        let w = contiguous_f32(s2, l2)?;
+        let b = contiguous_f32(s3, l3)?;
+        let (bn, c, h, wd) = l1.shape().dims4()?;
+        let (co, cw) = l2.shape().dims2()?;
+        if cw != c || b.len() != co {
+            candle_core::bail!(
+                "fused 1x1 conv shapes: x {:?}, weight {:?}, bias {:?}",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        let hw = h * wd;
+        let mut out: Vec<f32> = Vec::with_capacity(bn * co * hw);
+        out.spare_capacity_mut()[..bn * co * hw]
+            .par_chunks_mut(hw.max(1))
+            .enumerate()
+            .for_each(|(i, plane)| {
+                let bias = b[i % co.max(1)];
+                plane.iter_mut().for_each(|o| {
+                    o.write(bias);
+                });
+            });
+        // SAFETY: the loop above wrote every plane, and the planes cover bn * co * hw.
+        unsafe { out.set_len(bn * co * hw) };
+        if hw > 0 && co > 0 && c > 0 {
+            for (o, xi) in out.chunks_exact_mut(co * hw).zip(x.chunks_exact(c * hw)) {
+                // SAFETY: per image, W is co x c, X is c x hw and the output co x hw, all
+                // row-major and in bounds.
+                unsafe {
+                    gemm::gemm(
+                        co,
+                        hw,
+                        c,
+                        o.as_mut_ptr(),
+                        1,
+                        hw as isize,
+                        true,
+                        w.as_ptr(),
+                        1,
+                        c as isize,
+                        xi.as_ptr(),
+                        1,
+                        hw as isize,
+                        1.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::Rayon(rayon::current_num_threads()),
+                    );
+                }
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((bn, co, h, wd))))
+    }
+}
+
+/// A 1x1 stride-1 convolution `W [Co, C] x X [C, HW] + b` per image of a `[B, C, H, W]` input
+/// (CPU, f32; see [`supported`]), in the same bias-first form as [`linear`]: candle's conv
+/// goes through an im2col copy of the input and a separate bias pass.
+pub fn conv1x1(x: &Tensor, weight: &Tensor, bias: &Tensor) -> candle_core::Result<Tensor> {
+    let (co, c) = (weight.dim(0)?, weight.dim(1)?);
+    x.contiguous()?.apply_op3_no_bwd(
+        &weight.reshape((co, c))?.contiguous()?,
+        &bias.contiguous()?,
+        &FusedConv1x1,
+    )
 }
 
 avx512_dispatch! {
@@ -114,20 +212,22 @@ fn gelu_generic(v: &mut [f32]) {
 }
 
 /// Whether [`linear`] runs fused here (CPU, f32 input, weight and bias).
-pub fn supported(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> bool {
+pub fn supported(x: &Tensor, weight_t: &Tensor, bias: Option<&Tensor>) -> bool {
     let f32_cpu = |t: &Tensor| t.device().is_cpu() && t.dtype() == candle_core::DType::F32;
-    f32_cpu(x) && f32_cpu(weight) && bias.is_some_and(f32_cpu)
+    f32_cpu(x) && f32_cpu(weight_t) && bias.is_some_and(f32_cpu)
 }
 
-/// `act(x W^T + b)` for `x` `[N, in]`, `weight` `[out, in]`, `bias` `[out]` (see [`supported`]).
+/// `act(x W^T + b)` for `x` `[N, in]`, the transposed weight `weight_t = W^T` `[in, out]` and
+/// `bias` `[out]` (see [`supported`]). The weight is taken transposed because gemm reads a
+/// contiguous `[in, out]` matrix in place, where `[out, in]` had to be repacked on every call.
 pub fn linear(
     x: &Tensor,
-    weight: &Tensor,
+    weight_t: &Tensor,
     bias: &Tensor,
     act: Option<Activation>,
 ) -> candle_core::Result<Tensor> {
     x.contiguous()?.apply_op3_no_bwd(
-        &weight.contiguous()?,
+        &weight_t.contiguous()?,
         &bias.contiguous()?,
         &FusedLinear { act },
     )
@@ -156,7 +256,8 @@ mod tests {
                 None => plain.clone(),
                 Some(a) => a.apply(&plain).unwrap(),
             };
-            let got = linear(&x, &w, &b, act).unwrap();
+            let wt = w.t().unwrap().contiguous().unwrap();
+            let got = linear(&x, &wt, &b, act).unwrap();
             assert_eq!(got.dims(), &[203, 37]);
             let d = max_abs_diff(&got, &want).unwrap();
             assert!(d < 2e-5, "{act:?}: {d}");
@@ -164,10 +265,36 @@ mod tests {
     }
 
     #[test]
+    fn conv1x1_equals_the_matmul_form() {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (2, 700, 5, 7), &dev).unwrap();
+        let w = Tensor::randn(0f32, 0.05, (37, 700, 1, 1), &dev).unwrap();
+        let b = Tensor::randn(0f32, 1.0, 37, &dev).unwrap();
+        let want = w
+            .reshape((37, 700))
+            .unwrap()
+            .broadcast_matmul(&x.reshape((2, 700, 35)).unwrap())
+            .unwrap()
+            .broadcast_add(&b.reshape((1, 37, 1)).unwrap())
+            .unwrap()
+            .reshape((2, 37, 5, 7))
+            .unwrap();
+        let got = conv1x1(&x, &w, &b).unwrap();
+        assert_eq!(got.dims(), &[2, 37, 5, 7]);
+        let d = max_abs_diff(&got, &want).unwrap();
+        assert!(d < 2e-5, "{d}");
+        let wrong = Tensor::zeros((37, 699, 1, 1), candle_core::DType::F32, &dev).unwrap();
+        assert!(conv1x1(&x, &wrong, &b).is_err());
+    }
+
+    #[test]
     fn mismatched_shapes_are_an_error() {
         let dev = Device::Cpu;
         let x = Tensor::zeros((4, 8), candle_core::DType::F32, &dev).unwrap();
-        let w = Tensor::zeros((3, 7), candle_core::DType::F32, &dev).unwrap();
+        let w = Tensor::zeros((7, 3), candle_core::DType::F32, &dev).unwrap();
+        let b = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
+        assert!(linear(&x, &w, &b, None).is_err());
+        let w = Tensor::zeros((8, 4), candle_core::DType::F32, &dev).unwrap();
         let b = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
         assert!(linear(&x, &w, &b, None).is_err());
     }

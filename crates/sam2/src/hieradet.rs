@@ -158,9 +158,9 @@ impl MultiScaleBlock {
         if self.window_size > 0 {
             y = window_unpartition(&y, window_size, pad_hw, (h, w))?;
         }
-        let x = (shortcut + y)?;
+        let x = crate::kernels::add(&shortcut, &y)?;
         let m = self.mlp.forward(&self.norm2.forward(&x)?)?;
-        x + m
+        crate::kernels::add(&x, &m)
     }
 }
 

@@ -73,32 +73,28 @@ fn resize_planes(
     ty: &Taps,
     tx: &Taps,
 ) -> Vec<f32> {
-    let mut out = vec![0f32; planes * oh * ow];
-    for p in 0..planes {
+    // One output row per task (a mask upsampled to 1024 px is one plane).
+    crate::kernels::par_build(planes * oh * ow, ow, |r, dst| {
+        let (p, oy) = (r / oh, r % oh);
         let src = &data[p * h * w..(p + 1) * h * w];
-        let dst = &mut out[p * oh * ow..(p + 1) * oh * ow];
-        for oy in 0..oh {
-            let (iy, wy) = (&ty.idx[oy], &ty.w[oy]);
-            for ox in 0..ow {
-                let (ix, wx) = (&tx.idx[ox], &tx.w[ox]);
-                // Sequential sums in PyTorch's order: first tap, then += the others.
-                let row = |r: usize| {
-                    let base = &src[iy[r] * w..iy[r] * w + w];
-                    let mut acc = base[ix[0]] * wx[0];
-                    for (&i, &wj) in ix.iter().zip(wx.iter()).take(tx.n).skip(1) {
-                        acc += base[i] * wj;
-                    }
-                    acc
-                };
-                let mut acc = row(0) * wy[0];
-                for (r, &wr) in wy.iter().enumerate().take(ty.n).skip(1) {
-                    acc += row(r) * wr;
+        let (iy, wy) = (&ty.idx[oy], &ty.w[oy]);
+        for ((ix, wx), out) in tx.idx.iter().zip(&tx.w).zip(dst.iter_mut()) {
+            // Sequential sums in PyTorch's order: first tap, then += the others.
+            let row = |r: usize| {
+                let base = &src[iy[r] * w..iy[r] * w + w];
+                let mut acc = base[ix[0]] * wx[0];
+                for (&i, &wj) in ix.iter().zip(wx.iter()).take(tx.n).skip(1) {
+                    acc += base[i] * wj;
                 }
-                dst[oy * ow + ox] = acc;
+                acc
+            };
+            let mut acc = row(0) * wy[0];
+            for (r, &wr) in wy.iter().enumerate().take(ty.n).skip(1) {
+                acc += row(r) * wr;
             }
+            *out = acc;
         }
-    }
-    out
+    })
 }
 
 /// Interpolation mode.

@@ -17,7 +17,7 @@
 //!   (about 1 ulp on the range used), with round-to-nearest by the 1.5 * 2^23 trick so no
 //!   libm call blocks vectorisation.
 
-use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 /// `exp(x)` for f32 in about 1 ulp (Cephes `expf`), saturating below -87.3 (to ~1e-38) and above
@@ -95,6 +95,182 @@ pub(crate) fn contiguous_f32<'a>(
 
 const CHUNK: usize = 1 << 14;
 
+/// A zeroed `len`-float buffer, zeroed in parallel: `vec![0.0; len]` zeroes on the calling
+/// thread while the pool waits, and the kernels' outputs are 10-100 MB at 1024 px.
+pub(crate) fn zeros_par(len: usize) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    out.spare_capacity_mut()[..len]
+        .par_chunks_mut(CHUNK)
+        .for_each(|c| {
+            c.iter_mut().for_each(|v| {
+                v.write(0.0);
+            })
+        });
+    // SAFETY: every element of the first `len` was written just above.
+    unsafe { out.set_len(len) };
+    out
+}
+
+/// A `len`-float buffer whose chunks of `chunk` floats (the last may be shorter) are written
+/// in parallel by `f(chunk_index, chunk)`, which must write every element of its chunk.
+/// Each chunk is zeroed by its own task first, in cache just before `f` writes it.
+pub(crate) fn par_build(
+    len: usize,
+    chunk: usize,
+    f: impl Fn(usize, &mut [f32]) + Sync + Send,
+) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    out.spare_capacity_mut()[..len]
+        .par_chunks_mut(chunk.max(1))
+        .enumerate()
+        .for_each(|(i, c)| {
+            c.iter_mut().for_each(|v| {
+                v.write(0.0);
+            });
+            // SAFETY: all of `c` was initialised just above.
+            let c = unsafe { &mut *(c as *mut [std::mem::MaybeUninit<f32>] as *mut [f32]) };
+            f(i, c);
+        });
+    // SAFETY: the chunks cover the first `len` elements and each was initialised.
+    unsafe { out.set_len(len) };
+    out
+}
+
+struct LayerNormRows {
+    eps: f32,
+}
+
+// Rows per task of the layer norm.
+const LN_ROWS: usize = 64;
+
+impl CustomOp3 for LayerNormRows {
+    fn name(&self) -> &'static str {
+        "sam2-layer-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous_f32(s1, l1)?;
+        let w = contiguous_f32(s2, l2)?;
+        let b = contiguous_f32(s3, l3)?;
+        let d = l1.shape().dims().last().copied().unwrap_or(0);
+        if d == 0 || w.len() != d || b.len() != d {
+            candle_core::bail!(
+                "layer norm shapes: x {:?}, weight {:?}, bias {:?}",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        let eps = self.eps;
+        let out = par_build(x.len(), LN_ROWS * d, |i, o| {
+            let x = &x[i * LN_ROWS * d..i * LN_ROWS * d + o.len()];
+            layer_norm_block(x, o, w, b, eps);
+        });
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+avx512_dispatch! {
+    // Rows of `w.len()` values: `(x - mean) / sqrt(var + eps) * w + b`, the variance taken
+    // about the mean (two passes, as PyTorch's CPU kernel: no cancellation in E[x^2] - mean^2).
+    fn layer_norm_block(x: &[f32], out: &mut [f32], w: &[f32], b: &[f32], eps: f32) => layer_norm_generic
+}
+
+#[inline(always)]
+fn layer_norm_generic(x: &[f32], out: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
+    let d = w.len();
+    for (xr, or) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+        let mean = lane_sum(xr, |v| v) / d as f32;
+        let var = lane_sum(xr, |v| (v - mean) * (v - mean)) / d as f32;
+        let inv = 1.0 / (var + eps).sqrt();
+        for (((o, &v), &wv), &bv) in or.iter_mut().zip(xr).zip(w).zip(b) {
+            *o = (v - mean) * inv * wv + bv;
+        }
+    }
+}
+
+// A sum in 16 interleaved partial sums (one vector register), so that it vectorises.
+#[inline(always)]
+fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0f32; 16];
+    let mut chunks = x.chunks_exact(16);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += f(v);
+        }
+    }
+    let tail: f32 = chunks.remainder().iter().map(|&v| f(v)).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// Layer norm over the last dimension of a contiguous f32 CPU tensor, `weight` and `bias` of
+/// that length (in parallel over rows; candle's kernel zeroes its output serially first).
+pub fn layer_norm(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    eps: f32,
+) -> candle_core::Result<Tensor> {
+    x.contiguous()?.apply_op3_no_bwd(
+        &weight.contiguous()?,
+        &bias.contiguous()?,
+        &LayerNormRows { eps },
+    )
+}
+
+struct AddSame;
+
+impl CustomOp2 for AddSame {
+    fn name(&self) -> &'static str {
+        "sam2-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let a = contiguous_f32(s1, l1)?;
+        let b = contiguous_f32(s2, l2)?;
+        if l1.shape() != l2.shape() {
+            candle_core::bail!("add shapes: {:?} and {:?}", l1.shape(), l2.shape());
+        }
+        let mut out: Vec<f32> = Vec::with_capacity(a.len());
+        out.spare_capacity_mut()[..a.len()]
+            .par_chunks_mut(CHUNK)
+            .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+            .for_each(|(o, (a, b))| {
+                for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                    o.write(a + b);
+                }
+            });
+        // SAFETY: the chunks cover all of `a.len()` elements and each was written.
+        unsafe { out.set_len(a.len()) };
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// `a + b` for two f32 tensors of one shape; on the CPU in parallel chunks written once
+/// (residual connections over 25 MB maps), elsewhere candle's add.
+pub fn add(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    let cpu_f32 = |t: &Tensor| t.device().is_cpu() && t.dtype() == candle_core::DType::F32;
+    if cpu_f32(a) && cpu_f32(b) && a.shape() == b.shape() {
+        a.contiguous()?.apply_op2_no_bwd(&b.contiguous()?, &AddSame)
+    } else {
+        a + b
+    }
+}
+
 struct Gelu;
 
 impl CustomOp1 for Gelu {
@@ -142,7 +318,7 @@ impl CustomOp1 for BhwcToBchw {
         let src = contiguous_f32(storage, layout)?;
         let (b, h, w, c) = layout.shape().dims4()?;
         let hw = h * w;
-        let mut out = vec![0f32; src.len()];
+        let mut out = zeros_par(src.len());
         // Blocks of 16 channels: each pixel's 16 values are one cache line of the input, and the
         // block's 16 output planes are written in order.
         const CB: usize = 16;
@@ -217,7 +393,7 @@ impl CustomOp1 for MaxPoolBhwc {
         }
         let (sh, sw) = (self.sh, self.sw);
         let (oh, ow) = (h / sh, w / sw);
-        let mut out = vec![0f32; b * oh * ow * c];
+        let mut out = zeros_par(b * oh * ow * c);
         // One output row (b, oy) per task; rows and columns past a whole window are dropped,
         // as `nn.MaxPool2d` without padding does.
         out.par_chunks_mut((ow * c).max(1))
@@ -275,6 +451,60 @@ pub fn max_pool_bhwc(x: &Tensor, (sh, sw): (usize, usize)) -> candle_core::Resul
 mod tests {
     use super::*;
     use crate::sam2_utils::max_abs_diff;
+
+    #[test]
+    fn layer_norm_equals_the_two_pass_formula() {
+        let dev = candle_core::Device::Cpu;
+        // Rows not a multiple of the task size, a width not a multiple of 16, and an offset
+        // large next to the spread (where E[x^2] - mean^2 would cancel).
+        let x = (Tensor::randn(0f32, 1.0, (3, 67, 37), &dev).unwrap() + 300.0).unwrap();
+        let w = Tensor::randn(1f32, 0.1, 37, &dev).unwrap();
+        let b = Tensor::randn(0f32, 0.1, 37, &dev).unwrap();
+        let mean = x.mean_keepdim(2).unwrap();
+        let xc = x.broadcast_sub(&mean).unwrap();
+        let var = xc.sqr().unwrap().mean_keepdim(2).unwrap();
+        let want = xc
+            .broadcast_div(&(var + 1e-6).unwrap().sqrt().unwrap())
+            .unwrap()
+            .broadcast_mul(&w)
+            .unwrap()
+            .broadcast_add(&b)
+            .unwrap();
+        let got = layer_norm(&x, &w, &b, 1e-6).unwrap();
+        assert_eq!(got.dims(), &[3, 67, 37]);
+        let d = max_abs_diff(&got, &want).unwrap();
+        assert!(d < 2e-4, "{d}");
+        let short = Tensor::zeros(36, candle_core::DType::F32, &dev).unwrap();
+        assert!(layer_norm(&x, &short, &b, 1e-6).is_err());
+    }
+
+    #[test]
+    fn add_equals_candle_add_and_checks_shapes() {
+        let dev = candle_core::Device::Cpu;
+        let a = Tensor::randn(0f32, 1.0, (5, CHUNK + 3), &dev).unwrap();
+        let b = Tensor::randn(0f32, 1.0, (5, CHUNK + 3), &dev).unwrap();
+        let want = (&a + &b).unwrap();
+        assert_eq!(max_abs_diff(&add(&a, &b).unwrap(), &want).unwrap(), 0.0);
+        // A transposed view is made contiguous first.
+        let at = a.t().unwrap();
+        let bt = b.t().unwrap();
+        let want = (&at + &bt).unwrap();
+        assert_eq!(max_abs_diff(&add(&at, &bt).unwrap(), &want).unwrap(), 0.0);
+        // Shapes that differ fall back to candle's broadcasting rules (an error here).
+        assert!(add(&a, &b.narrow(1, 0, 3).unwrap()).is_err());
+    }
+
+    #[test]
+    fn par_build_writes_every_chunk_once() {
+        let v = par_build(10_001, 100, |i, c| {
+            for (j, x) in c.iter_mut().enumerate() {
+                *x = (i * 100 + j) as f32;
+            }
+        });
+        assert_eq!(v.len(), 10_001);
+        assert!(v.iter().enumerate().all(|(i, &x)| x == i as f32));
+        assert!(zeros_par(CHUNK * 3 + 1).iter().all(|&x| x == 0.0));
+    }
 
     #[test]
     fn exp_is_within_two_ulp_of_libm() {

@@ -69,6 +69,8 @@ pub mod fused_linear;
 pub mod hieradet;
 pub mod image_encoder;
 pub mod interpolate;
+// (Also: output buffers filled in parallel before their length is set.)
+#[allow(unsafe_code)]
 pub mod kernels;
 pub mod load;
 pub mod mask_decoder;

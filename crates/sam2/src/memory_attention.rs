@@ -71,37 +71,61 @@ impl MemoryAttentionLayer {
         query_pos: &Tensor,
         num_k_exclude_rope: usize,
     ) -> candle_core::Result<Tensor> {
+        let memory_with_pos = if self.pos_enc_at_cross_attn_keys {
+            Some(crate::kernels::add(memory, pos)?)
+        } else {
+            None
+        };
+        self.forward_with_keys(
+            tgt,
+            memory,
+            memory_with_pos.as_ref(),
+            query_pos,
+            num_k_exclude_rope,
+        )
+    }
+
+    // `forward` with `memory + pos` given (`Some` exactly when `pos_enc_at_cross_attn_keys`),
+    // so that the layers of one call share it.
+    fn forward_with_keys(
+        &self,
+        tgt: &Tensor,
+        memory: &Tensor,
+        memory_with_pos: Option<&Tensor>,
+        query_pos: &Tensor,
+        num_k_exclude_rope: usize,
+    ) -> candle_core::Result<Tensor> {
         // Self-attention.
         let t2 = self.norm1.forward(tgt)?;
         let qk = if self.pos_enc_at_attn {
-            (&t2 + query_pos)?
+            crate::kernels::add(&t2, query_pos)?
         } else {
             t2.clone()
         };
         let t2 = self.self_attn.forward(&qk, &qk, &t2, 0)?;
-        let tgt = (tgt + t2)?;
+        let tgt = crate::kernels::add(tgt, &t2)?;
         // Cross-attention to the memory.
         let t2 = self.norm2.forward(&tgt)?;
         let q = if self.pos_enc_at_cross_attn_queries {
-            (&t2 + query_pos)?
+            crate::kernels::add(&t2, query_pos)?
         } else {
             t2
         };
-        let k = if self.pos_enc_at_cross_attn_keys {
-            (memory + pos)?
-        } else {
-            memory.clone()
+        let k = match (self.pos_enc_at_cross_attn_keys, memory_with_pos) {
+            (true, Some(k)) => k.clone(),
+            (true, None) => candle_core::bail!("memory attention layer: keys need memory + pos"),
+            (false, _) => memory.clone(),
         };
         let t2 = self
             .cross_attn_image
             .forward(&q, &k, memory, num_k_exclude_rope)?;
-        let tgt = (tgt + t2)?;
+        let tgt = crate::kernels::add(&tgt, &t2)?;
         // MLP.
         let t2 = self.norm3.forward(&tgt)?;
         let t2 = self
             .linear2
             .forward(&self.linear1.forward_act(&t2, self.activation)?)?;
-        tgt + t2
+        crate::kernels::add(&tgt, &t2)
     }
 }
 
@@ -149,8 +173,18 @@ impl MemoryAttention {
             curr.clone()
         };
         let mut per_layer = Vec::with_capacity(self.layers.len());
+        // `memory + memory_pos` once for all layers that take it as keys.
+        let memory_with_pos = if self.layers.iter().any(|l| l.pos_enc_at_cross_attn_keys) {
+            Some(crate::kernels::add(memory, memory_pos)?)
+        } else {
+            None
+        };
         for layer in &self.layers {
-            output = layer.forward(&output, memory, memory_pos, curr_pos, num_obj_ptr_tokens)?;
+            let keys = memory_with_pos
+                .as_ref()
+                .filter(|_| layer.pos_enc_at_cross_attn_keys);
+            output =
+                layer.forward_with_keys(&output, memory, keys, curr_pos, num_obj_ptr_tokens)?;
             per_layer.push(output.clone());
         }
         Ok((self.norm.forward(&output)?, per_layer))

@@ -110,34 +110,32 @@ pub fn depthwise_conv2d(
     let xs = x.flatten_all()?.to_vec1::<f32>()?;
     let ws = weight.flatten_all()?.to_vec1::<f32>()?;
     let bs = bias.to_vec1::<f32>()?;
-    let mut out = vec![0f32; b * c * oh * ow];
-    for bi in 0..b {
-        for ch in 0..c {
-            let src = &xs[(bi * c + ch) * h * w..(bi * c + ch + 1) * h * w];
-            let kw = &ws[ch * k * k..(ch + 1) * k * k];
-            let dst = &mut out[(bi * c + ch) * oh * ow..(bi * c + ch + 1) * oh * ow];
-            dst.iter_mut().for_each(|v| *v = bs[ch]);
-            for ky in 0..k {
-                for kx in 0..k {
-                    let wv = kw[ky * k + kx];
-                    for oy in 0..oh {
-                        let iy = oy as isize + ky as isize - padding as isize;
-                        if iy < 0 || iy >= h as isize {
-                            continue;
-                        }
-                        let row = &src[iy as usize * w..(iy as usize + 1) * w];
-                        let drow = &mut dst[oy * ow..(oy + 1) * ow];
-                        // Output columns whose input column ox + kx - padding is inside.
-                        let lo = padding.saturating_sub(kx);
-                        let hi = (w + padding).saturating_sub(kx).min(ow);
-                        for ox in lo..hi {
-                            drow[ox] += wv * row[ox + kx - padding];
-                        }
+    // One (image, channel) plane per task.
+    let out = crate::kernels::par_build(b * c * oh * ow, oh * ow, |plane, dst| {
+        let ch = plane % c;
+        let src = &xs[plane * h * w..(plane + 1) * h * w];
+        let kw = &ws[ch * k * k..(ch + 1) * k * k];
+        dst.iter_mut().for_each(|v| *v = bs[ch]);
+        for ky in 0..k {
+            for kx in 0..k {
+                let wv = kw[ky * k + kx];
+                for oy in 0..oh {
+                    let iy = oy as isize + ky as isize - padding as isize;
+                    if iy < 0 || iy >= h as isize {
+                        continue;
+                    }
+                    let row = &src[iy as usize * w..(iy as usize + 1) * w];
+                    let drow = &mut dst[oy * ow..(oy + 1) * ow];
+                    // Output columns whose input column ox + kx - padding is inside.
+                    let lo = padding.saturating_sub(kx);
+                    let hi = (w + padding).saturating_sub(kx).min(ow);
+                    for ox in lo..hi {
+                        drow[ox] += wv * row[ox + kx - padding];
                     }
                 }
             }
         }
-    }
+    });
     Tensor::from_vec(out, (b, c, oh, ow), x.device())
 }
 

@@ -278,7 +278,7 @@ impl CustomOp1 for RopeKernel<'_> {
         let (d, n) = (self.rope.dim, self.rope.n);
         let half = d / 2;
         let (cos, sin) = (&*self.rope.cos_host, &*self.rope.sin_host);
-        let mut out = vec![0f32; x.len()];
+        let mut out = crate::kernels::zeros_par(x.len());
         const ROWS: usize = 64;
         out.par_chunks_mut(ROWS * d)
             .zip(x.par_chunks(ROWS * d))

@@ -350,8 +350,8 @@ impl Sam2Base {
         let n = out.backbone_fpn.len();
         let high_res = match &self.sam_mask_decoder.conv_s {
             Some((c0, c1)) if self.cfg.use_high_res_features_in_sam => Some((
-                c0.forward(&out.backbone_fpn[n - 3])?,
-                c1.forward(&out.backbone_fpn[n - 2])?,
+                crate::sam2_utils::conv2d(c0, &out.backbone_fpn[n - 3])?,
+                crate::sam2_utils::conv2d(c1, &out.backbone_fpn[n - 2])?,
             )),
             _ => None,
         };

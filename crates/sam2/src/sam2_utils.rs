@@ -12,18 +12,23 @@ use candle_nn::{Conv2d, VarBuilder};
 /// rank > 2); flattening the leading dimensions into one matmul avoids that.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    /// `weight`, `[out, in]`.
+    /// `weight`, `[out, in]`: a transposed view of `weight_t`.
     pub weight: Tensor,
     /// `bias`, `[out]`.
     pub bias: Option<Tensor>,
+    // The weight stored transposed, `[in, out]` contiguous: the matmul reads it in place
+    // (the `[out, in]` layout of the checkpoint was repacked by gemm on every call).
+    weight_t: Tensor,
 }
 
 impl Linear {
     /// Loads `weight` and `bias` under `vb`.
     pub fn new(in_dim: usize, out_dim: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        let weight_t = vb.get((out_dim, in_dim), "weight")?.t()?.contiguous()?;
         Ok(Linear {
-            weight: vb.get((out_dim, in_dim), "weight")?,
+            weight: weight_t.t()?,
             bias: Some(vb.get(out_dim, "bias")?),
+            weight_t,
         })
     }
 
@@ -61,11 +66,11 @@ impl Linear {
     // `[N, in]` -> `act([N, out])`: fused on the CPU (see `fused_linear`), else candle's ops.
     fn forward_2d(&self, x2: &Tensor, act: Option<Activation>) -> candle_core::Result<Tensor> {
         if let Some(b) = self.bias.as_ref() {
-            if crate::fused_linear::supported(x2, &self.weight, Some(b)) {
-                return crate::fused_linear::linear(x2, &self.weight, b, act);
+            if crate::fused_linear::supported(x2, &self.weight_t, Some(b)) {
+                return crate::fused_linear::linear(x2, &self.weight_t, b, act);
             }
         }
-        let mut y = x2.matmul(&self.weight.t()?)?;
+        let mut y = x2.matmul(&self.weight_t)?;
         if let Some(b) = &self.bias {
             y = y.broadcast_add(b)?;
         }
@@ -100,6 +105,9 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        if x.device().is_cpu() && x.dtype() == DType::F32 {
+            return crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32);
+        }
         // candle's fused kernel (one pass per row, f32 accumulation like PyTorch's).
         candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps as f32)
     }
@@ -132,7 +140,11 @@ impl Module for LayerNorm2d {
         // Channels-last, the fused row kernel, back: two copies, but one pass for the
         // statistics instead of five broadcast passes over the whole map.
         let xl = crate::kernels::bchw_to_bhwc(x)?;
-        let y = candle_nn::ops::layer_norm(&xl, &self.weight, &self.bias, self.eps as f32)?;
+        let y = if xl.device().is_cpu() && xl.dtype() == DType::F32 {
+            crate::kernels::layer_norm(&xl, &self.weight, &self.bias, self.eps as f32)?
+        } else {
+            candle_nn::ops::layer_norm(&xl, &self.weight, &self.bias, self.eps as f32)?
+        };
         crate::kernels::bhwc_to_bchw(&y)
     }
 }
@@ -329,6 +341,11 @@ pub fn conv2d(conv: &Conv2d, x: &Tensor) -> candle_core::Result<Tensor> {
     let (b, c, h, wd) = x.dims4()?;
     if c != ci {
         candle_core::bail!("1x1 conv expects {ci} channels, got {c}");
+    }
+    if let Some(bias) = conv.bias() {
+        if crate::fused_linear::supported(x, w, Some(bias)) {
+            return crate::fused_linear::conv1x1(x, w, bias);
+        }
     }
     let y = w
         .reshape((co, ci))?
