@@ -17,7 +17,7 @@
 //! probability, and sums are formed in another order, so results agree with the unfused form to
 //! f32 rounding (a few ulp), not bit for bit.
 
-use crate::kernels::exp_f32;
+use crate::kernels::exp_f32_with;
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -310,7 +310,7 @@ avx512_dispatch! {
 const LANES: usize = 16;
 
 #[inline(always)]
-fn softmax_update_generic(t: &mut Tile) {
+fn softmax_update_generic<const FMA: bool>(t: &mut Tile) {
     let (n, dv) = (t.n, t.dv);
     for (r, row) in t.scores.chunks_exact_mut(n).enumerate() {
         let old = t.row_max[r];
@@ -321,7 +321,7 @@ fn softmax_update_generic(t: &mut Tile) {
         let corr = if diff < SOFTMAX_CUTOFF {
             0.0
         } else {
-            exp_f32(diff)
+            exp_f32_with::<FMA>(diff)
         };
         t.row_max[r] = new;
         let mut sums = [0f32; LANES];
@@ -329,14 +329,22 @@ fn softmax_update_generic(t: &mut Tile) {
         for c in row[..split].chunks_exact_mut(LANES) {
             for (x, sum) in c.iter_mut().zip(sums.iter_mut()) {
                 let e = *x - new;
-                *x = if e < SOFTMAX_CUTOFF { 0.0 } else { exp_f32(e) };
+                *x = if e < SOFTMAX_CUTOFF {
+                    0.0
+                } else {
+                    exp_f32_with::<FMA>(e)
+                };
                 *sum += *x;
             }
         }
         let mut tail = 0f32;
         for x in row[split..].iter_mut() {
             let e = *x - new;
-            *x = if e < SOFTMAX_CUTOFF { 0.0 } else { exp_f32(e) };
+            *x = if e < SOFTMAX_CUTOFF {
+                0.0
+            } else {
+                exp_f32_with::<FMA>(e)
+            };
             tail += *x;
         }
         t.row_sum[r] = t.row_sum[r] * corr + sums.iter().sum::<f32>() + tail;

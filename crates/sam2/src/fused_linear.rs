@@ -205,9 +205,9 @@ avx512_dispatch! {
 }
 
 #[inline(always)]
-fn gelu_generic(v: &mut [f32]) {
+fn gelu_generic<const FMA: bool>(v: &mut [f32]) {
     for x in v.iter_mut() {
-        *x = crate::kernels::gelu_f32(*x);
+        *x = crate::kernels::gelu_f32_with::<FMA>(*x);
     }
 }
 

@@ -20,10 +20,27 @@
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
+/// `a * b + c`, as one fused multiply-add when `FMA` (only inside the `avx512_dispatch!`
+/// builds, which enable the instruction; elsewhere `mul_add` would be a libm call per element).
+#[inline(always)]
+pub(crate) fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
 /// `exp(x)` for f32 in about 1 ulp (Cephes `expf`), saturating below -87.3 (to ~1e-38) and above
 /// 88.
 #[inline(always)]
 pub fn exp_f32(x: f32) -> f32 {
+    exp_f32_with::<false>(x)
+}
+
+/// [`exp_f32`] with its polynomial in fused multiply-adds when `FMA` (see [`madd`]).
+#[inline(always)]
+pub(crate) fn exp_f32_with<const FMA: bool>(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const C1: f32 = 0.693_359_4;
     const C2: f32 = -2.121_944_4e-4;
@@ -32,15 +49,15 @@ pub fn exp_f32(x: f32) -> f32 {
                                      // handling does not).
     #[allow(clippy::manual_clamp)]
     let x = x.max(-87.3).min(88.0);
-    let n = (x * LOG2E + MAGIC) - MAGIC;
-    let r = x - n * C1 - n * C2;
+    let n = madd::<FMA>(x, LOG2E, MAGIC) - MAGIC;
+    let r = madd::<FMA>(-n, C2, madd::<FMA>(-n, C1, x));
     let mut p = 1.987_569_1e-4_f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 0.5; // Cephes: 5.0000001201e-1, which rounds to 0.5 in f32
-    let e = p * r * r + r + 1.0;
+    p = madd::<FMA>(p, r, 1.398_199_9e-3);
+    p = madd::<FMA>(p, r, 8.333_452e-3);
+    p = madd::<FMA>(p, r, 4.166_579_6e-2);
+    p = madd::<FMA>(p, r, 1.666_666_5e-1);
+    p = madd::<FMA>(p, r, 0.5); // Cephes: 5.0000001201e-1, which rounds to 0.5 in f32
+    let e = madd::<FMA>(p * r, r, r) + 1.0;
     // 2^n from its exponent bits, n + 127 in 1..=254 after the clamp. The integer n + 127 is
     // read from the mantissa of (n + 127) + 2^23 instead of a float-to-int conversion, which
     // keeps the whole function in plain SIMD lanes.
@@ -53,6 +70,12 @@ pub fn exp_f32(x: f32) -> f32 {
 /// `erf(x)` as PyTorch's vectorised CPU path computes it (Abramowitz–Stegun 7.1.26).
 #[inline(always)]
 pub fn erf_f32(x: f32) -> f32 {
+    erf_f32_with::<false>(x)
+}
+
+/// [`erf_f32`] in fused multiply-adds when `FMA` (see [`madd`]).
+#[inline(always)]
+pub(crate) fn erf_f32_with<const FMA: bool>(x: f32) -> f32 {
     const P: f32 = 0.327_591_1;
     const A1: f32 = 0.254_829_6;
     const A2: f32 = -0.284_496_74;
@@ -60,11 +83,15 @@ pub fn erf_f32(x: f32) -> f32 {
     const A4: f32 = -1.453_152;
     const A5: f32 = 1.061_405_4;
     let a = x.abs();
-    let t = 1.0 / (P * a + 1.0);
-    let r = (((A5 * t + A4) * t + A3) * t + A2) * t + A1;
+    let t = 1.0 / madd::<FMA>(P, a, 1.0);
+    let r = madd::<FMA>(
+        madd::<FMA>(madd::<FMA>(madd::<FMA>(A5, t, A4), t, A3), t, A2),
+        t,
+        A1,
+    );
     // exp(-x^2) capped below at exp(-80): beyond |x| = 3.9 the f32 result is exactly +-1
     // either way, and the cap keeps `r t exp` out of the subnormal range (slow on x86).
-    let y = 1.0 - r * t * exp_f32((-x * x).max(-80.0));
+    let y = 1.0 - r * t * exp_f32_with::<FMA>((-x * x).max(-80.0));
     if x < 0.0 {
         -y
     } else {
@@ -75,7 +102,13 @@ pub fn erf_f32(x: f32) -> f32 {
 /// Exact-erf GELU, `x * 0.5 * (1 + erf(x / sqrt 2))`.
 #[inline(always)]
 pub fn gelu_f32(x: f32) -> f32 {
-    x * 0.5 * (1.0 + erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+    gelu_f32_with::<false>(x)
+}
+
+/// [`gelu_f32`] in fused multiply-adds when `FMA` (see [`madd`]).
+#[inline(always)]
+pub(crate) fn gelu_f32_with<const FMA: bool>(x: f32) -> f32 {
+    x * 0.5 * (1.0 + erf_f32_with::<FMA>(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
 /// The f32 values of a contiguous CPU tensor, as a custom op receives it (every CPU kernel of
@@ -185,14 +218,14 @@ avx512_dispatch! {
 }
 
 #[inline(always)]
-fn layer_norm_generic(x: &[f32], out: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
+fn layer_norm_generic<const FMA: bool>(x: &[f32], out: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
     let d = w.len();
     for (xr, or) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
         let mean = lane_sum(xr, |v| v) / d as f32;
         let var = lane_sum(xr, |v| (v - mean) * (v - mean)) / d as f32;
         let inv = 1.0 / (var + eps).sqrt();
         for (((o, &v), &wv), &bv) in or.iter_mut().zip(xr).zip(w).zip(b) {
-            *o = (v - mean) * inv * wv + bv;
+            *o = madd::<FMA>((v - mean) * inv, wv, bv);
         }
     }
 }
@@ -513,6 +546,9 @@ mod tests {
         while x < 80.0 {
             let (a, b) = (exp_f32(x), x.exp());
             worst = worst.max(((a - b) / b).abs());
+            // The fused form of the dispatched kernels.
+            let a = exp_f32_with::<true>(x);
+            worst = worst.max(((a - b) / b).abs());
             x += 0.0137;
         }
         assert!(worst < 2.5e-7, "relative error {worst}");
@@ -526,11 +562,13 @@ mod tests {
         let mut x = -5.0f64;
         while x < 5.0 {
             let exact = libm_erf(x);
-            let got = erf_f32(x as f32) as f64;
-            assert!(
-                (got - exact).abs() < 4e-7,
-                "erf({x}) = {got}, exact {exact}"
-            );
+            for got in [erf_f32(x as f32), erf_f32_with::<true>(x as f32)] {
+                let got = got as f64;
+                assert!(
+                    (got - exact).abs() < 4e-7,
+                    "erf({x}) = {got}, exact {exact}"
+                );
+            }
             x += 0.01;
         }
     }

@@ -28,11 +28,14 @@
 //! [`segmenter::Sam2Factory`] plugs it into gallop's `Segmenter` trait with one image encoding per
 //! frame shared by all objects.
 
-/// Defines `$vis fn $name($arg: $ty, ..)` calling the `#[inline(always)]` function `$generic`
-/// through an AVX-512 build of it where the CPU has that (detected at run time), else as is.
+/// Defines `$vis fn $name($arg: $ty, ..)` calling the `#[inline(always)]` function
+/// `$generic::<FMA>` through an AVX-512 (else AVX2) build of it with fused multiply-add where
+/// the CPU has those (detected at run time, `FMA = true`), else as is (`FMA = false`).
 /// Why: the crate is compiled for baseline x86-64, whose SSE2 runs the `exp`/`erf` polynomials
-/// of the softmax and GELU loops at a quarter of the width. Expands to `unsafe` code, so it is
-/// used only in the modules that allow it.
+/// of the softmax and GELU loops at a quarter of the width and without FMA (Rust does not
+/// contract `a * b + c`, and `mul_add` without the instruction is a libm call, hence the
+/// parameter: see `kernels::madd`). Expands to `unsafe` code, so it is used only in the
+/// modules that allow it.
 macro_rules! avx512_dispatch {
     ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),*) => $generic:ident) => {
         $(#[$meta])*
@@ -41,17 +44,25 @@ macro_rules! avx512_dispatch {
             {
                 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
                 unsafe fn wide($($arg: $ty),*) {
-                    $generic($($arg),*)
+                    $generic::<true>($($arg),*)
                 }
-                if std::arch::is_x86_feature_detected!("avx512f")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $generic::<true>($($arg),*)
+                }
+                let fma = std::arch::is_x86_feature_detected!("fma");
+                if fma && std::arch::is_x86_feature_detected!("avx512f") {
                     // SAFETY: the features were detected at run time.
                     unsafe { wide($($arg),*) };
                     return;
                 }
+                if fma && std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the features were detected at run time.
+                    unsafe { avx2($($arg),*) };
+                    return;
+                }
             }
-            $generic($($arg),*)
+            $generic::<false>($($arg),*)
         }
     };
 }
