@@ -9,6 +9,12 @@
 //! ~12 % less CPU per frame, for ~100 MB more peak RSS (`gallop bench sam2`, measured on the
 //! 2-core dev machine). The heap still does not grow with clip length: it is reused, frame
 //! after frame, at the peak of one frame.
+//!
+//! Blocks above that ceiling (Hiera's first-stage qkv and MLP outputs are 75-150 MB at 1024 px)
+//! were still mapped fresh for every frame; their page faults made the 151 MB qkv projection of
+//! the second block take 98-259 ms instead of 41-50 ms (same build, `GLIBC_TUNABLES` with
+//! `mmap_max=0`, instrumented timings). So `mmap` is not used at all: every block comes from
+//! the heap and stays mapped for the next frame.
 
 /// Applies the policy above; a no-op where the C library is not glibc.
 pub fn keep_freed_memory_mapped() {
@@ -18,6 +24,7 @@ pub fn keep_freed_memory_mapped() {
     #[allow(unsafe_code)]
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_MMAP_MAX, 0);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
         // Grow the heap in large steps: fewer, larger `brk` extensions.
         libc::mallopt(libc::M_TOP_PAD, 256 << 20);
