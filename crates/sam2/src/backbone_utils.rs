@@ -150,34 +150,163 @@ impl CustomOp1 for WindowShuffle {
 pub struct PatchEmbed {
     /// `proj`.
     pub proj: Conv2d,
+    // `proj.weight` as `[C * 7 * 7, Co]`: on the CPU the conv runs as im2col patches times
+    // this matrix, which gives channels-last rows directly.
+    weight_t: Tensor,
 }
+
+const PATCH: usize = 7;
+const PATCH_STRIDE: usize = 4;
+const PATCH_PAD: usize = 3;
 
 impl PatchEmbed {
     /// Loads `proj.weight` / `proj.bias` under `vb`.
     pub fn new(in_chans: usize, embed_dim: usize, vb: VarBuilder) -> candle_core::Result<Self> {
         let cfg = Conv2dConfig {
-            padding: 3,
-            stride: 4,
+            padding: PATCH_PAD,
+            stride: PATCH_STRIDE,
             ..Default::default()
         };
         let vb = vb.pp("proj");
-        let w = vb.get((embed_dim, in_chans, 7, 7), "weight")?;
+        let w = vb.get((embed_dim, in_chans, PATCH, PATCH), "weight")?;
         let b = vb.get(embed_dim, "bias")?;
+        let weight_t = w
+            .reshape((embed_dim, in_chans * PATCH * PATCH))?
+            .t()?
+            .contiguous()?;
         Ok(PatchEmbed {
             proj: Conv2d::new(w, Some(b), cfg),
+            weight_t,
         })
     }
 }
 
 impl Module for PatchEmbed {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        crate::kernels::bchw_to_bhwc(&self.proj.forward(x)?)
+        let bias = self.proj.bias();
+        match bias {
+            Some(b) if crate::fused_linear::supported(x, &self.weight_t, Some(b)) => {
+                let (bn, _, h, w) = x.dims4()?;
+                let cols = im2col(x, PATCH, PATCH_STRIDE, PATCH_PAD)?;
+                let (oh, ow) = (
+                    (h + 2 * PATCH_PAD - PATCH) / PATCH_STRIDE + 1,
+                    (w + 2 * PATCH_PAD - PATCH) / PATCH_STRIDE + 1,
+                );
+                let co = self.weight_t.dim(1)?;
+                crate::fused_linear::linear(&cols, &self.weight_t, b, None)?
+                    .reshape((bn, oh, ow, co))
+            }
+            _ => crate::kernels::bchw_to_bhwc(&self.proj.forward(x)?),
+        }
     }
+}
+
+/// The `k x k` patches (stride `stride`, zero padding `pad`) of a `[B, C, H, W]` f32 CPU tensor
+/// as rows `[B * OH * OW, C * k * k]`, in the order of a flattened `[Co, C, k, k]` conv weight.
+/// Why by hand: candle's conv2d makes the same matrix but returns BCHW, which Hiera then
+/// transposes; with these rows one matmul gives the channels-last map. One output row of
+/// patches per task.
+pub fn im2col(x: &Tensor, k: usize, stride: usize, pad: usize) -> candle_core::Result<Tensor> {
+    im2col_any(x, k, stride, pad, false)
+}
+
+/// [`im2col`] of a channels-last `[B, H, W, C]` map (same patch order, so the same weight).
+pub fn im2col_channels_last(
+    x: &Tensor,
+    k: usize,
+    stride: usize,
+    pad: usize,
+) -> candle_core::Result<Tensor> {
+    im2col_any(x, k, stride, pad, true)
+}
+
+fn im2col_any(
+    x: &Tensor,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    channels_last: bool,
+) -> candle_core::Result<Tensor> {
+    let (b, c, h, w) = if channels_last {
+        let (b, h, w, c) = x.dims4()?;
+        (b, c, h, w)
+    } else {
+        x.dims4()?
+    };
+    if k == 0 || stride == 0 || h + 2 * pad < k || w + 2 * pad < k {
+        candle_core::bail!("im2col: {k}x{k} patches, stride {stride}, pad {pad} of a {h}x{w} map");
+    }
+    let (oh, ow) = (
+        (h + 2 * pad - k) / stride + 1,
+        (w + 2 * pad - k) / stride + 1,
+    );
+    let x = x.contiguous()?;
+    let (storage, layout) = x.storage_and_layout();
+    let candle_core::Storage::Cpu(cpu) = &*storage else {
+        candle_core::bail!("im2col runs on the CPU");
+    };
+    let src = crate::kernels::contiguous_f32(cpu, layout)?;
+    let kk = c * k * k;
+    let cols = crate::kernels::par_build(b * oh * ow * kk, ow * kk, |row, dst| {
+        let (bi, oy) = (row / oh, row % oh);
+        for (ox, patch) in dst.chunks_exact_mut(kk).enumerate() {
+            for ci in 0..c {
+                // Element (iy, ix) of channel ci of image bi.
+                let at = |iy: usize, ix: usize| {
+                    if channels_last {
+                        ((bi * h + iy) * w + ix) * c + ci
+                    } else {
+                        ((bi * c + ci) * h + iy) * w + ix
+                    }
+                };
+                for ky in 0..k {
+                    // Rows and columns in the padding stay 0 (par_build zeroes each chunk).
+                    let Some(iy) = (oy * stride + ky).checked_sub(pad).filter(|&y| y < h) else {
+                        continue;
+                    };
+                    let out = &mut patch[(ci * k + ky) * k..(ci * k + ky + 1) * k];
+                    for (kx, o) in out.iter_mut().enumerate() {
+                        if let Some(ix) = (ox * stride + kx).checked_sub(pad).filter(|&v| v < w) {
+                            *o = src[at(iy, ix)];
+                        }
+                    }
+                }
+            }
+        }
+    });
+    drop(storage);
+    Tensor::from_vec(cols, (b * oh * ow, kk), x.device())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn patch_embed_equals_candle_conv() {
+        let dev = candle_core::Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (2, 3, 30, 26), &dev).unwrap();
+        let w = Tensor::randn(0f32, 0.1, (8, 3, 7, 7), &dev).unwrap();
+        let b = Tensor::randn(0f32, 0.1, 8, &dev).unwrap();
+        let mut ts = std::collections::HashMap::new();
+        ts.insert("proj.weight".to_string(), w.clone());
+        ts.insert("proj.bias".to_string(), b.clone());
+        let vb = VarBuilder::from_tensors(ts, candle_core::DType::F32, &dev);
+        let pe = PatchEmbed::new(3, 8, vb).unwrap();
+        let cfg = Conv2dConfig {
+            padding: 3,
+            stride: 4,
+            ..Default::default()
+        };
+        let want = crate::kernels::bchw_to_bhwc(&Conv2d::new(w, Some(b), cfg).forward(&x).unwrap())
+            .unwrap();
+        let got = pe.forward(&x).unwrap();
+        assert_eq!(got.dims(), want.dims());
+        let d = crate::sam2_utils::max_abs_diff(&got, &want).unwrap();
+        assert!(d < 1e-5, "{d}");
+        assert!(im2col(&x, 7, 4, 0).is_ok());
+        assert!(im2col(&x.narrow(2, 0, 4).unwrap(), 7, 4, 1).is_err());
+    }
 
     #[test]
     fn partition_roundtrip_with_padding() {

@@ -33,6 +33,21 @@ pub struct MaskDownSampler {
     pub layers: Vec<(Conv2d, LayerNorm2d)>,
     /// The final 1x1 conv `encoder.{3n}`.
     pub out: Conv2d,
+    // Every conv's weight as `[C * k * k, Co]` (the out conv's last): on the CPU the layers
+    // run channels-last as im2col rows times these, with the norms on rows and no transposes.
+    weights_t: Vec<Tensor>,
+    kernel_size: usize,
+    stride: usize,
+    padding: usize,
+}
+
+// `[Co, C, k, k]` -> `[C * k * k, Co]`.
+fn conv_weight_t(conv: &Conv2d) -> candle_core::Result<Tensor> {
+    let w = conv.weight();
+    let co = w.dim(0)?;
+    w.reshape((co, w.elem_count() / co.max(1)))?
+        .t()?
+        .contiguous()
 }
 
 impl MaskDownSampler {
@@ -71,12 +86,63 @@ impl MaskDownSampler {
             0,
             vb.pp(format!("{}", 3 * num_layers)),
         )?;
-        Ok(MaskDownSampler { layers, out })
+        let weights_t = layers
+            .iter()
+            .map(|(c, _)| c)
+            .chain(std::iter::once(&out))
+            .map(conv_weight_t)
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(MaskDownSampler {
+            layers,
+            out,
+            weights_t,
+            kernel_size: c.kernel_size,
+            stride: c.stride,
+            padding: c.padding,
+        })
+    }
+
+    // The CPU form: channels-last from the first conv to the last (a 1-channel mask is the
+    // same in both layouts), BCHW once at the end.
+    fn forward_channels_last(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        let mut x = x.reshape((b, h, w, c))?;
+        for ((conv, norm), wt) in self.layers.iter().zip(&self.weights_t) {
+            let bias = conv.bias().ok_or_else(|| {
+                candle_core::Error::Msg("mask downsampler conv without bias".into())
+            })?;
+            let cols = crate::backbone_utils::im2col_channels_last(
+                &x,
+                self.kernel_size,
+                self.stride,
+                self.padding,
+            )?;
+            let (_, h, w, _) = x.dims4()?;
+            let oh = (h + 2 * self.padding - self.kernel_size) / self.stride + 1;
+            let ow = (w + 2 * self.padding - self.kernel_size) / self.stride + 1;
+            let y = crate::fused_linear::linear(&cols, wt, bias, None)?;
+            let y = crate::kernels::gelu(&norm.forward_channels_last(&y)?)?;
+            x = y.reshape((b, oh, ow, wt.dim(1)?))?;
+        }
+        let out_t = self
+            .weights_t
+            .last()
+            .ok_or_else(|| candle_core::Error::Msg("mask downsampler without out conv".into()))?;
+        let bias = self.out.bias().ok_or_else(|| {
+            candle_core::Error::Msg("mask downsampler out conv without bias".into())
+        })?;
+        let (_, h, w, c) = x.dims4()?;
+        let y = crate::fused_linear::linear(&x.reshape((b * h * w, c))?, out_t, bias, None)?;
+        crate::kernels::bhwc_to_bchw(&y.reshape((b, h, w, out_t.dim(1)?))?)
     }
 }
 
 impl Module for MaskDownSampler {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let cpu = x.device().is_cpu() && x.dtype() == candle_core::DType::F32;
+        if cpu && self.out.weight().dim(2)? == 1 {
+            return self.forward_channels_last(x);
+        }
         let mut x = x.clone();
         for (c, n) in &self.layers {
             x = Activation::Gelu.apply(&n.forward(&c.forward(&x)?)?)?;
@@ -196,13 +262,16 @@ impl Module for CXBlock {
             )
             .forward(input)?
         };
-        let x = crate::kernels::bchw_to_bhwc(&self.norm.forward(&x)?)?;
+        // Channels-last once: the norm runs on its rows, the pointwise convs are linears.
+        let x = self
+            .norm
+            .forward_channels_last(&crate::kernels::bchw_to_bhwc(&x)?)?;
         let x = self.pwconv1.forward_act(&x, Activation::Gelu)?;
         let mut x = self.pwconv2.forward(&x)?;
         if let Some(g) = &self.gamma {
             x = x.broadcast_mul(g)?;
         }
-        input + crate::kernels::bhwc_to_bchw(&x)?
+        crate::kernels::add(input, &crate::kernels::bhwc_to_bchw(&x)?)
     }
 }
 
@@ -310,6 +379,50 @@ impl MemoryEncoder {
 mod tests {
     use super::*;
     use crate::sam2_utils::max_abs_diff;
+
+    #[test]
+    fn channels_last_mask_downsampler_equals_the_conv_form() {
+        let dev = Device::Cpu;
+        let c = crate::config::MaskDownSamplerConfig {
+            embed_dim: 24,
+            kernel_size: 3,
+            stride: 2,
+            padding: 1,
+            total_stride: 4,
+            ..Default::default()
+        };
+        // Random weights under the official key names (encoder.0, .1, .3, .4, .6).
+        let mut ts = std::collections::HashMap::new();
+        let mut put = |name: &str, shape: &[usize], std: f32| {
+            let t = Tensor::randn(0f32, std, shape, &dev).unwrap();
+            ts.insert(format!("encoder.{name}"), t);
+        };
+        put("0.weight", &[4, 1, 3, 3], 0.5);
+        put("0.bias", &[4], 0.1);
+        put("1.weight", &[4], 1.0);
+        put("1.bias", &[4], 0.1);
+        put("3.weight", &[16, 4, 3, 3], 0.2);
+        put("3.bias", &[16], 0.1);
+        put("4.weight", &[16], 1.0);
+        put("4.bias", &[16], 0.1);
+        put("6.weight", &[24, 16, 1, 1], 0.2);
+        put("6.bias", &[24], 0.1);
+        let vb = VarBuilder::from_tensors(ts, candle_core::DType::F32, &dev);
+        let ds = MaskDownSampler::new(&c, vb).unwrap();
+        let x = Tensor::randn(0f32, 1.0, (1, 1, 36, 28), &dev).unwrap();
+        let got = ds.forward(&x).unwrap();
+        // The reference form, layer by layer with candle's conv.
+        let mut want = x.clone();
+        for (conv, norm) in &ds.layers {
+            want = Activation::Gelu
+                .apply(&norm.forward(&conv.forward(&want).unwrap()).unwrap())
+                .unwrap();
+        }
+        let want = ds.out.forward(&want).unwrap();
+        assert_eq!(got.dims(), &[1, 24, 9, 7]);
+        let d = max_abs_diff(&got, &want).unwrap();
+        assert!(d < 1e-5, "{d}");
+    }
 
     #[test]
     fn depthwise_conv_equals_candle_grouped_conv() {

@@ -135,6 +135,17 @@ impl LayerNorm2d {
     }
 }
 
+impl LayerNorm2d {
+    /// The same normalisation of a channels-last `[B, H, W, C]` map (or `[N, C]` rows).
+    pub fn forward_channels_last(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        if x.device().is_cpu() && x.dtype() == DType::F32 {
+            crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
+        } else {
+            candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps as f32)
+        }
+    }
+}
+
 impl Module for LayerNorm2d {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         // Channels-last, the fused row kernel, back: two copies, but one pass for the
