@@ -38,6 +38,26 @@ impl Module for ConvTranspose2x2 {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let (b, cin, h, w) = x.dims4()?;
         let c = self.cout;
+        if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+            // The per-pixel products as rows, then the pixel shuffle and the bias in one
+            // parallel pass (candle's permute + contiguous is a serial strided copy).
+            let rows = crate::kernels::bchw_to_bhwc(x)?.reshape((b * h * w, cin))?;
+            let y = rows.matmul(&self.weight)?.contiguous()?; // [b h w, c * 4]
+            let yv = y.flatten_all()?.to_vec1::<f32>()?;
+            let bias = self.bias.to_vec1::<f32>()?;
+            let (oh, ow) = (2 * h, 2 * w);
+            // One output row (image, channel, oy) per task.
+            let out = crate::kernels::par_build(b * c * oh * ow, ow, |r, dst| {
+                let (bi, ch, oy) = (r / (c * oh), (r / oh) % c, r % oh);
+                let (iy, dy) = (oy / 2, oy % 2);
+                for (ox, o) in dst.iter_mut().enumerate() {
+                    let (ix, dx) = (ox / 2, ox % 2);
+                    let pix = (bi * h + iy) * w + ix;
+                    *o = yv[pix * c * 4 + ch * 4 + dy * 2 + dx] + bias[ch];
+                }
+            });
+            return Tensor::from_vec(out, (b, c, oh, ow), x.device());
+        }
         let mut outs = Vec::with_capacity(b);
         for i in 0..b {
             let xi = x.get(i)?.reshape((cin, h * w))?.t()?;
@@ -245,7 +265,7 @@ impl MaskDecoder {
         let (hs, src_out, layers) = self.transformer.forward(&src, image_pe, &tokens)?;
         let iou_token_out = hs.narrow(1, s, 1)?.squeeze(1)?;
         let mask_tokens_out = hs.narrow(1, s + 1, self.num_mask_tokens)?;
-        let src_img = src_out.transpose(1, 2)?.reshape((b, c, h, w))?;
+        let src_img = crate::kernels::bhwc_to_bchw(&src_out.reshape((b, h, w, c))?)?;
         let g = Activation::Gelu;
         let upscaled = match high_res_features {
             None => {
@@ -355,5 +375,35 @@ impl MaskDecoder {
         } else {
             (all_masks.narrow(1, best, 1)?, all_iou.narrow(1, best, 1)?)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sam2_utils::max_abs_diff;
+    use candle_core::Device;
+
+    #[test]
+    fn conv_transpose_2x2_equals_candle_transposed_conv() {
+        let dev = Device::Cpu;
+        let (cin, cout) = (6, 5);
+        let w = Tensor::randn(0f32, 0.3, (cin, cout, 2, 2), &dev).unwrap();
+        let b = Tensor::randn(0f32, 0.3, cout, &dev).unwrap();
+        let mut ts = std::collections::HashMap::new();
+        ts.insert("weight".to_string(), w.clone());
+        ts.insert("bias".to_string(), b.clone());
+        let vb = VarBuilder::from_tensors(ts, candle_core::DType::F32, &dev);
+        let ct = ConvTranspose2x2::new(cin, cout, vb).unwrap();
+        let x = Tensor::randn(0f32, 1.0, (2, cin, 3, 4), &dev).unwrap();
+        let want = x
+            .conv_transpose2d(&w, 0, 0, 2, 1)
+            .unwrap()
+            .broadcast_add(&b.reshape((1, cout, 1, 1)).unwrap())
+            .unwrap();
+        let got = ct.forward(&x).unwrap();
+        assert_eq!(got.dims(), &[2, cout, 6, 8]);
+        let d = max_abs_diff(&got, &want).unwrap();
+        assert!(d < 1e-5, "{d}");
     }
 }

@@ -299,11 +299,13 @@ impl TwoWayTransformer {
         image_pe: &Tensor,
         point_embedding: &Tensor,
     ) -> candle_core::Result<TwoWayOutput> {
-        let image_embedding = image_embedding
-            .flatten_from(2)?
-            .transpose(1, 2)?
-            .contiguous()?;
-        let image_pe = image_pe.flatten_from(2)?.transpose(1, 2)?.contiguous()?;
+        // [B, C, H, W] -> [B, HW, C] (the parallel channels-last copy).
+        let tokens = |t: &Tensor| -> candle_core::Result<Tensor> {
+            let (b, c, h, w) = t.dims4()?;
+            crate::kernels::bchw_to_bhwc(t)?.reshape((b, h * w, c))
+        };
+        let image_embedding = tokens(image_embedding)?;
+        let image_pe = tokens(image_pe)?;
         let mut queries = point_embedding.clone();
         let mut keys = image_embedding;
         let mut per_layer = Vec::with_capacity(self.layers.len());
