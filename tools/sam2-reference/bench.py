@@ -16,13 +16,17 @@ Steps:
     weights and times `propagate_in_video` frame by frame (time between successive yields; frame 0,
     whose decode happens in add_new_points_or_box, is reported apart) -> python.json;
  3. Rust: `gallop bench sam2 --config .. --checkpoint .. --frames .. --prompts .. --threads K
-    --json rust.json --python-json python.json` under `/usr/bin/time -v`; only if that binary has no
-    `bench sam2` subcommand (an old build) it falls back to timing `gallop sam2 predict` (whole
-    run / T, includes loading). A `gallop bench sam2` that ran but whose checks failed (ratio above
-    0.8, memory not flat) is reported as such, with its timings;
- 4. prints both per-frame times, the ratio Rust / PyTorch (target <= 0.8), the peak RSS of each and
-    the Rust per-stage breakdown; exits with status 1 when the target is missed or a Rust check
-    failed.
+    --warmup 1 --json rust.json` under `/usr/bin/time -v` (its memory-flatness run in the first
+    round only); only if that binary has no `bench sam2` subcommand (an old build) it falls back
+    to timing `gallop sam2 predict` (whole run / T, includes loading). A `gallop bench sam2` that
+    ran but whose checks failed (memory not flat) is reported as such, with its timings;
+ 2-3 are repeated --rounds times (default 2), alternating, because this machine's speed drifts
+    by 10-20 % over minutes: one PyTorch half followed by one Rust half compared two different
+    machine states. Both halves drop the first tracked frame (warm-up) and are compared over the
+    same frames 2..T-1, pooled over the rounds;
+ 4. prints both per-frame times, the ratio Rust / PyTorch of the pooled medians (target <= 0.8),
+    each round's ratio, the CPU-time ratio, the peak RSS of each and the Rust per-stage
+    breakdown; exits with status 1 when the target is missed or a Rust check failed.
 Both halves run with the same thread count (torch.set_num_threads / --threads, plus
 OMP_NUM_THREADS, MKL_NUM_THREADS and RAYON_NUM_THREADS in the environment).
 """
@@ -46,6 +50,8 @@ sys.path.insert(0, str(HERE))
 import make_fixtures as mf  # noqa: E402
 
 BENCH_SEED = 7
+# Tracked frames dropped as warm-up, in both halves.
+WARMUP = 1
 
 
 def prepare(work, image_size, frames, threads):
@@ -168,6 +174,13 @@ def main():
     ap.add_argument(
         "--gallop", help="path of the gallop binary (default: $CARGO_TARGET_DIR or target/, release)"
     )
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=2,
+        help="alternating PyTorch/Rust rounds pooled into the ratio (default %(default)s): the "
+        "machine's speed drifts over minutes, and alternating cancels the drift",
+    )
     ap.add_argument("--python-only", action="store_true")
     ap.add_argument("--worker-python", metavar="OUT_JSON", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -181,43 +194,45 @@ def main():
     for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "RAYON_NUM_THREADS"):
         env[k] = str(args.threads)
     prepare(args.work, args.image_size, args.frames, args.threads)
-    py_json = args.work / "python.json"
-    rc, wall, py_rss, out = run_timed(
-        [
-            sys.executable,
-            __file__,
-            "--work",
-            str(args.work),
-            "--threads",
-            str(args.threads),
-            "--worker-python",
-            str(py_json),
-        ],
-        env,
-    )
-    if rc != 0:
-        sys.exit(f"PyTorch half failed (rc {rc}):\n{out[-4000:]}")
-    py = json.loads(py_json.read_text())
-    py["peak_rss_mib"] = py_rss
-    py_json.write_text(json.dumps(py, indent=1) + "\n")
-
-    rows = [("PyTorch (official)", py["per_frame_ms_median"], py["per_frame_ms_mean"], py_rss, "")]
-    rust_failures = []
-    if not args.python_only:
-        gallop = find_gallop(args.gallop)
-        if gallop is None:
-            print(
-                "gallop release binary not found (cargo build --release -p gallop, or --gallop PATH); "
-                "printing the PyTorch half only",
-                file=sys.stderr,
-            )
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
+    gallop = None if args.python_only else find_gallop(args.gallop)
+    if not args.python_only and gallop is None:
+        print(
+            "gallop release binary not found (cargo build --release -p gallop, or --gallop PATH); "
+            "printing the PyTorch half only",
+            file=sys.stderr,
+        )
+    py_rounds, rust_rounds, rust_failures, rust_row = [], [], [], None
+    py_rss = rust_rss = 0.0
+    for rnd in range(args.rounds):
+        py, rss = run_python(args, env)
+        py_rss = max(py_rss, rss)
+        py_rounds.append(py)
+        if gallop is not None:
+            # The memory-flatness run (200 frames) only once: it does not depend on the round.
+            row, failures, r = run_rust(gallop, args, env, flat=(rnd == 0))
+            rust_failures += failures
+            rust_row, rust_rss = row, max(rust_rss, row[3])
+            if r is not None:
+                rust_rounds.append(r)
+    # Both halves drop their first tracked frame (warm-up: lazy initialisation, first-touch
+    # allocations) and are compared over the same frames 2..T-1, pooled over the rounds.
+    py_ms = [x for py in py_rounds for x in py["per_frame_ms"][WARMUP:]]
+    py_cpu = [x for py in py_rounds for x in py["per_frame_cpu_ms"][WARMUP:]]
+    py = py_rounds[-1]
+    rows = [("PyTorch (official)", statistics.median(py_ms), statistics.fmean(py_ms), py_rss, "")]
+    if rust_row is not None:
+        if rust_rounds:
+            rust_ms = [x for r in rust_rounds for x in r["per_frame_ms"]]
+            rows.append((rust_row[0], statistics.median(rust_ms), statistics.fmean(rust_ms), rust_rss, ""))
         else:
-            row, rust_failures = run_rust(gallop, args, env, py_json)
-            rows.append(row)
+            rows.append(rust_row)
 
     print(
         f"\nSAM2 per-frame time, sam2.1 tiny architecture at {args.image_size} px, random weights, "
-        f"{args.frames} frames (frames 1..{args.frames - 1} timed), {args.threads} threads"
+        f"{args.frames} frames (frames {1 + WARMUP}..{args.frames - 1} timed in both, frame 1 a "
+        f"warm-up), {args.threads} threads, {args.rounds} alternating round(s) pooled"
     )
     print(f"{'implementation':<24} {'median ms':>10} {'mean ms':>10} {'peak RSS MiB':>13}  note")
     for name, med, mean, rss, note in rows:
@@ -228,14 +243,25 @@ def main():
         missed = ratio > 0.8
         verdict = "MISSES" if missed else "meets"
         print(f"ratio Rust / PyTorch (median per frame) = {ratio:.3f}  ({verdict} the <= 0.8 target)")
-        rust_json = args.work / "rust.json"
-        if rust_json.exists() and "stages_ms" in json.loads(rust_json.read_text()):
-            r = json.loads(rust_json.read_text())
-            print(f"Rust per-frame ms: {[round(x, 1) for x in r['per_frame_ms']]}")
-            print("Rust stages (median wall ms per frame): " + ", ".join(
-                f"{k} {statistics.median(v):.0f}" for k, v in r["stages_ms"].items() if v))
+        for i, (p_r, r_r) in enumerate(zip(py_rounds, rust_rounds)):
+            pm = statistics.median(p_r["per_frame_ms"][WARMUP:])
+            rm = statistics.median(r_r["per_frame_ms"])
+            print(f"  round {i + 1}: PyTorch {pm:.0f} ms, Rust {rm:.0f} ms, ratio {rm / pm:.3f}")
+        if rust_rounds:
+            r_cpu = [x for r in rust_rounds for x in r.get("per_frame_cpu_ms", [])]
+            if r_cpu and py_cpu:
+                print(
+                    f"CPU time per frame (all threads, median): PyTorch {statistics.median(py_cpu):.0f} ms, "
+                    f"Rust {statistics.median(r_cpu):.0f} ms, ratio "
+                    f"{statistics.median(r_cpu) / statistics.median(py_cpu):.3f}"
+                )
+            r = rust_rounds[-1]
+            print(f"Rust per-frame ms (last round): {[round(x, 1) for x in r['per_frame_ms']]}")
+            if "stages_ms" in r:
+                print("Rust stages (median wall ms per frame, last round): " + ", ".join(
+                    f"{k} {statistics.median(v):.0f}" for k, v in r["stages_ms"].items() if v))
     print(
-        f"PyTorch per-frame ms: {[round(x, 1) for x in py['per_frame_ms']]}; frame 0 (init_state + "
+        f"PyTorch per-frame ms (last round, frames 1..): {[round(x, 1) for x in py['per_frame_ms']]}; frame 0 (init_state + "
         f"prompt + memory) {py['first_frame_ms']:.0f} ms; torch {py['torch']}"
     )
     if py.get("per_frame_ms_median_steady") is not None:
@@ -258,7 +284,32 @@ def main():
         sys.exit(1)
 
 
-def run_rust(gallop, args, env, py_json):
+def run_python(args, env):
+    """One PyTorch round in a child process; returns (timings, peak RSS MiB)."""
+    py_json = args.work / "python.json"
+    rc, wall, py_rss, out = run_timed(
+        [
+            sys.executable,
+            __file__,
+            "--work",
+            str(args.work),
+            "--threads",
+            str(args.threads),
+            "--worker-python",
+            str(py_json),
+        ],
+        env,
+    )
+    if rc != 0:
+        sys.exit(f"PyTorch half failed (rc {rc}):\n{out[-4000:]}")
+    py = json.loads(py_json.read_text())
+    py["peak_rss_mib"] = py_rss
+    py_json.write_text(json.dumps(py, indent=1) + "\n")
+    return py, py_rss
+
+
+def run_rust(gallop, args, env, flat):
+    """One Rust round; returns (table row, failed checks, timings or None)."""
     w = args.work
     rust_json = w / "rust.json"
     common = [
@@ -278,11 +329,13 @@ def run_rust(gallop, args, env, py_json):
         *common,
         "--threads",
         str(args.threads),
+        "--warmup",
+        str(WARMUP),
         "--json",
         str(rust_json),
-        "--python-json",
-        str(py_json),
     ]
+    if not flat:
+        cmd += ["--flat-frames", "0"]
     if rust_json.exists():
         rust_json.unlink()  # so a stale file is never read as this run's result
     rc, wall, rss, out = run_timed(cmd, env)
@@ -296,7 +349,7 @@ def run_rust(gallop, args, env, py_json):
             m = re.search(r"benchmark checks failed: (.*)", out)
             failures.append(m.group(1).strip() if m else f"exit status {rc}")
         row = ("Rust (gallop bench)", r["per_frame_ms_median"], r["per_frame_ms_mean"], rss, "")
-        return row, failures
+        return row, failures, r
     if rc == 0 or not re.search(r"unrecognized subcommand|unexpected argument", out):
         sys.exit(f"`{' '.join(cmd[:3])}` failed (rc {rc}) without writing {rust_json}:\n{out[-4000:]}")
     print(
@@ -308,7 +361,7 @@ def run_rust(gallop, args, env, py_json):
     if rc != 0:
         sys.exit(f"`gallop sam2 predict` failed (rc {rc}):\n{out[-4000:]}")
     per = 1000 * wall / args.frames
-    return ("Rust (gallop predict)", per, per, rss, "whole run / T, includes loading"), []
+    return ("Rust (gallop predict)", per, per, rss, "whole run / T, includes loading"), [], None
 
 
 if __name__ == "__main__":
