@@ -1,5 +1,7 @@
 //! `nn.Linear` (and the activation after it) on the CPU in one call: the output rows start as
-//! the bias, `gemm` adds `x W^T` to them, and GELU or ReLU runs in place on the result.
+//! the bias, `gemm` adds `x W^T` to them, and GELU or ReLU runs in place on the result. The
+//! weight comes transposed (`[in, out]`, see `sam2_utils::Linear`), which gemm reads in place;
+//! 1x1 convolutions (`conv1x1`) are the same bias-first product per image.
 //!
 //! Why hand-written: candle's form is a matmul into a fresh tensor, a broadcast bias add into a
 //! second one and the activation into a third. SAM2's linears write ~10^8 outputs per 1024-px
