@@ -14,7 +14,7 @@
 //! of its k-blocks that is `bias + sum`, as candle computes it; for longer rows the bias
 //! enters the sum earlier, a difference of an ulp or so.
 
-use crate::kernels::contiguous_f32;
+use crate::kernels::contiguous_f32_3;
 use crate::sam2_utils::Activation;
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
@@ -37,9 +37,7 @@ impl CustomOp3 for FusedLinear {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(s1, l1)?;
-        let wt = contiguous_f32(s2, l2)?;
-        let b = contiguous_f32(s3, l3)?;
+        let (x, wt, b) = contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
         let (n, k) = l1.shape().dims2()?;
         let (kw, m) = l2.shape().dims2()?;
         if kw != k || b.len() != m {
@@ -130,9 +128,7 @@ impl CustomOp3 for FusedConv1x1 {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(s1, l1)?;
-        let w = contiguous_f32(s2, l2)?;
-        let b = contiguous_f32(s3, l3)?;
+        let (x, w, b) = contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
         let (bn, c, h, wd) = l1.shape().dims4()?;
         let (co, cw) = l2.shape().dims2()?;
         if cw != c || b.len() != co {

@@ -126,6 +126,19 @@ pub(crate) fn contiguous_f32<'a>(
     }
 }
 
+/// The three contiguous f32 inputs of a `CustomOp3` (input, weight, bias in every kernel here).
+pub(crate) fn contiguous_f32_3<'a>(
+    (s1, l1): (&'a CpuStorage, &Layout),
+    (s2, l2): (&'a CpuStorage, &Layout),
+    (s3, l3): (&'a CpuStorage, &Layout),
+) -> candle_core::Result<(&'a [f32], &'a [f32], &'a [f32])> {
+    Ok((
+        contiguous_f32(s1, l1)?,
+        contiguous_f32(s2, l2)?,
+        contiguous_f32(s3, l3)?,
+    ))
+}
+
 const CHUNK: usize = 1 << 14;
 
 /// A zeroed `len`-float buffer, zeroed in parallel: `vec![0.0; len]` zeroes on the calling
@@ -190,9 +203,7 @@ impl CustomOp3 for LayerNormRows {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(s1, l1)?;
-        let w = contiguous_f32(s2, l2)?;
-        let b = contiguous_f32(s3, l3)?;
+        let (x, w, b) = contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
         let d = l1.shape().dims().last().copied().unwrap_or(0);
         if d == 0 || w.len() != d || b.len() != d {
             candle_core::bail!(
