@@ -52,8 +52,9 @@ pub struct Args {
     /// Input size of the memory-flatness run.
     #[arg(long, default_value_t = 256)]
     flat_size: usize,
-    /// PyTorch timings JSON (`per_frame_ms_median` or `per_frame_ms`) from
-    /// tools/sam2-reference/bench.py, for the ratio check.
+    /// PyTorch timings JSON from tools/sam2-reference/bench.py, for the ratio check: its
+    /// `per_frame_ms` with the same `--warmup` frames dropped (the same frames as timed here),
+    /// else its `per_frame_ms_median`.
     #[arg(long)]
     python_json: Option<PathBuf>,
     /// Write the Rust timings as JSON here.
@@ -66,23 +67,25 @@ fn python_cpu_median(path: &PathBuf) -> Option<f64> {
     v.get("per_frame_cpu_ms_median")?.as_f64()
 }
 
-fn python_median(path: &PathBuf) -> anyhow::Result<(f64, Option<String>)> {
+fn python_median(path: &PathBuf, warmup: usize) -> anyhow::Result<(f64, Option<String>)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let v: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let torch = v.get("torch").and_then(|t| t.as_str()).map(str::to_string);
-    if let Some(m) = v.get("per_frame_ms_median").and_then(|m| m.as_f64()) {
-        return Ok((m, torch));
-    }
     let list: Vec<f64> = v
         .get("per_frame_ms")
         .and_then(|l| l.as_array())
-        .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+        .map(|a| a.iter().filter_map(|x| x.as_f64()).skip(warmup).collect())
         .unwrap_or_default();
+    if list.is_empty() {
+        if let Some(m) = v.get("per_frame_ms_median").and_then(|m| m.as_f64()) {
+            return Ok((m, torch));
+        }
+    }
     anyhow::ensure!(
         !list.is_empty(),
-        "{}: neither per_frame_ms_median nor a non-empty per_frame_ms",
+        "{}: neither per_frame_ms (more than --warmup {warmup} frames) nor per_frame_ms_median",
         path.display()
     );
     let mut s = list;
@@ -201,7 +204,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!();
     }
     if let Some(p) = &args.python_json {
-        let (py, torch) = python_median(p)?;
+        let (py, torch) = python_median(p, args.warmup)?;
         let ratio = timing.median_ms() / py;
         let ok = ratio <= 0.8;
         println!(
@@ -295,4 +298,41 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         failed.join("; ")
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn json_file(name: &str, text: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!(
+            "gallop-bench-sam2-{}-{name}.json",
+            std::process::id()
+        ));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn python_median_drops_the_same_warmup_frames() {
+        // Frame 1 (the smallest memory bank) is dropped as in the Rust timing.
+        let p = json_file(
+            "list",
+            r#"{"per_frame_ms": [1.0, 2.0, 3.0, 10.0], "per_frame_ms_median": 2.5, "torch": "2.15"}"#,
+        );
+        let (m, torch) = python_median(&p, 1).unwrap();
+        assert_eq!(m, 3.0);
+        assert_eq!(torch.as_deref(), Some("2.15"));
+        assert_eq!(python_median(&p, 0).unwrap().0, 2.5);
+        // Only a median: taken as it is.
+        let q = json_file("median", r#"{"per_frame_ms_median": 7.0}"#);
+        assert_eq!(python_median(&q, 1).unwrap().0, 7.0);
+        // Nothing usable: an error naming the file.
+        let r = json_file("none", r#"{"per_frame_ms": [4.0]}"#);
+        let e = python_median(&r, 1).unwrap_err().to_string();
+        assert!(e.contains("none.json"), "{e}");
+        for f in [p, q, r] {
+            let _ = std::fs::remove_file(f);
+        }
+    }
 }
