@@ -26,6 +26,10 @@ pub struct Checkpoint {
 enum Store {
     Map(HashMap<String, Tensor>),
     Pth(candle_core::pickle::PthTensors),
+    // A memory-mapped safetensors file: each tensor is copied out once when the model reads
+    // it, and the file never becomes one big heap buffer (the binary's allocator keeps freed
+    // heap memory for reuse, so a read-in 900 MB large checkpoint would stay resident).
+    Mmap(candle_core::safetensors::MmapedSafetensors),
 }
 
 impl std::fmt::Debug for Checkpoint {
@@ -98,21 +102,26 @@ impl Checkpoint {
     }
 
     fn open_safetensors(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| ckpt_err(path, format!("cannot read: {e}")))?;
-        let map = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| {
-            ckpt_err(
-                path,
-                format!("not a valid safetensors file (truncated or corrupt?): {e}"),
-            )
-        })?;
-        let shapes = map
-            .iter()
-            .map(|(k, v)| (k.clone(), v.dims().to_vec()))
+        // SAFETY: the map is read only while the model loads (the checkpoint is dropped after
+        // `build`); a file changed underneath by another process during that time is the same
+        // hazard as for any reader of it, and its header and offsets were validated here.
+        #[allow(unsafe_code)]
+        let st =
+            unsafe { candle_core::safetensors::MmapedSafetensors::new(path) }.map_err(|e| {
+                ckpt_err(
+                    path,
+                    format!("not a valid safetensors file (truncated or corrupt?): {e}"),
+                )
+            })?;
+        let shapes = st
+            .tensors()
+            .into_iter()
+            .map(|(k, v)| (k, v.shape().to_vec()))
             .collect();
         Ok(Checkpoint {
             path: path.to_path_buf(),
             shapes,
-            store: Store::Map(map),
+            store: Store::Mmap(st),
         })
     }
 
@@ -186,6 +195,10 @@ impl Checkpoint {
         let t = match &self.store {
             Store::Map(m) => m.get(name).cloned(),
             Store::Pth(p) => p.get(name)?,
+            Store::Mmap(m) => match m.get(name) {
+                Ok(_) => Some(m.load(name, &Device::Cpu)?),
+                Err(_) => None,
+            },
         };
         t.ok_or_else(|| candle_core::Error::Msg(format!("missing key {name}")))
     }
