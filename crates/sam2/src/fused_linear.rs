@@ -64,18 +64,12 @@ fn linear_rows(
     (n, k, m): (usize, usize, usize),
     act: Option<Activation>,
 ) -> Vec<f32> {
-    let mut out: Vec<f32> = Vec::with_capacity(n * m);
-    out.spare_capacity_mut()[..n * m]
-        .par_chunks_mut(64 * m.max(1))
-        .for_each(|rows| {
-            for row in rows.chunks_exact_mut(m.max(1)) {
-                for (o, &bias) in row.iter_mut().zip(b) {
-                    o.write(bias);
-                }
-            }
-        });
-    // SAFETY: the loop above wrote all n * m elements (every chunk is whole rows of m).
-    unsafe { out.set_len(n * m) };
+    // Rows starting as the bias, 64 per task.
+    let mut out = crate::kernels::par_build(n * m, 64 * m.max(1), |_, rows| {
+        for row in rows.chunks_exact_mut(m.max(1)) {
+            row.copy_from_slice(b);
+        }
+    });
     if n > 0 && m > 0 && k > 0 {
         // SAFETY: x is n x k, wt is k x m and out is n x m, all row-major and in bounds.
         unsafe {
@@ -140,18 +134,10 @@ impl CustomOp3 for FusedConv1x1 {
             );
         }
         let hw = h * wd;
-        let mut out: Vec<f32> = Vec::with_capacity(bn * co * hw);
-        out.spare_capacity_mut()[..bn * co * hw]
-            .par_chunks_mut(hw.max(1))
-            .enumerate()
-            .for_each(|(i, plane)| {
-                let bias = b[i % co.max(1)];
-                plane.iter_mut().for_each(|o| {
-                    o.write(bias);
-                });
-            });
-        // SAFETY: the loop above wrote every plane, and the planes cover bn * co * hw.
-        unsafe { out.set_len(bn * co * hw) };
+        // One (image, channel) plane per task, starting as that channel's bias.
+        let mut out = crate::kernels::par_build(bn * co * hw, hw, |i, plane| {
+            plane.fill(b[i % co.max(1)]);
+        });
         if hw > 0 && co > 0 && c > 0 {
             for (o, xi) in out.chunks_exact_mut(co * hw).zip(x.chunks_exact(c * hw)) {
                 // SAFETY: per image, W is co x c, X is c x hw and the output co x hw, all

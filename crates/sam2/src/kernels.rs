@@ -144,17 +144,7 @@ const CHUNK: usize = 1 << 14;
 /// A zeroed `len`-float buffer, zeroed in parallel: `vec![0.0; len]` zeroes on the calling
 /// thread while the pool waits, and the kernels' outputs are 10-100 MB at 1024 px.
 pub(crate) fn zeros_par(len: usize) -> Vec<f32> {
-    let mut out: Vec<f32> = Vec::with_capacity(len);
-    out.spare_capacity_mut()[..len]
-        .par_chunks_mut(CHUNK)
-        .for_each(|c| {
-            c.iter_mut().for_each(|v| {
-                v.write(0.0);
-            })
-        });
-    // SAFETY: every element of the first `len` was written just above.
-    unsafe { out.set_len(len) };
-    out
+    par_build(len, CHUNK, |_, _| {})
 }
 
 /// A `len`-float buffer whose chunks of `chunk` floats (the last may be shorter) are written
@@ -289,17 +279,12 @@ impl CustomOp2 for AddSame {
         if l1.shape() != l2.shape() {
             candle_core::bail!("add shapes: {:?} and {:?}", l1.shape(), l2.shape());
         }
-        let mut out: Vec<f32> = Vec::with_capacity(a.len());
-        out.spare_capacity_mut()[..a.len()]
-            .par_chunks_mut(CHUNK)
-            .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
-            .for_each(|(o, (a, b))| {
-                for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-                    o.write(a + b);
-                }
-            });
-        // SAFETY: the chunks cover all of `a.len()` elements and each was written.
-        unsafe { out.set_len(a.len()) };
+        let out = par_build(a.len(), CHUNK, |i, o| {
+            let (a, b) = (&a[i * CHUNK..], &b[i * CHUNK..]);
+            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                *o = a + b;
+            }
+        });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 }

@@ -70,17 +70,17 @@ macro_rules! avx512_dispatch {
 pub mod backbone_utils;
 pub mod bench;
 pub mod config;
-// `unsafe` is allowed in these two modules only: gemm's products take raw pointers and strides,
-// and `avx512_dispatch!` calls AVX-512 builds after run-time feature detection.
+// `unsafe` is allowed in these three modules only (and for the checkpoint memory map in
+// `load`): gemm's products take raw pointers and strides, `avx512_dispatch!` calls AVX-512
+// builds after run-time feature detection, and `kernels::par_build` (the one place) fills an
+// output buffer in parallel before setting its length.
 #[allow(unsafe_code)]
 pub mod flash_attention;
-// (Also: an output buffer filled in parallel before its length is set.)
 #[allow(unsafe_code)]
 pub mod fused_linear;
 pub mod hieradet;
 pub mod image_encoder;
 pub mod interpolate;
-// (Also: output buffers filled in parallel before their length is set.)
 #[allow(unsafe_code)]
 pub mod kernels;
 pub mod load;
