@@ -126,6 +126,17 @@ pub(crate) fn contiguous_f32<'a>(
     }
 }
 
+/// `f` over the f32 values of a CPU tensor (made contiguous first), read in place: outside a
+/// custom op this saves the copy `to_vec1` makes.
+pub(crate) fn with_cpu_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> candle_core::Result<R> {
+    let t = t.contiguous()?;
+    let (storage, layout) = t.storage_and_layout();
+    let candle_core::Storage::Cpu(cpu) = &*storage else {
+        candle_core::bail!("kernel expects a CPU tensor");
+    };
+    Ok(f(contiguous_f32(cpu, layout)?))
+}
+
 /// The three contiguous f32 inputs of a `CustomOp3` (input, weight, bias in every kernel here).
 pub(crate) fn contiguous_f32_3<'a>(
     (s1, l1): (&'a CpuStorage, &Layout),

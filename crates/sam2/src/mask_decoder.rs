@@ -42,20 +42,21 @@ impl Module for ConvTranspose2x2 {
             // The per-pixel products as rows, then the pixel shuffle and the bias in one
             // parallel pass (candle's permute + contiguous is a serial strided copy).
             let rows = crate::kernels::bchw_to_bhwc(x)?.reshape((b * h * w, cin))?;
-            let y = rows.matmul(&self.weight)?.contiguous()?; // [b h w, c * 4]
-            let yv = y.flatten_all()?.to_vec1::<f32>()?;
+            let y = rows.matmul(&self.weight)?; // [b h w, c * 4]
             let bias = self.bias.to_vec1::<f32>()?;
             let (oh, ow) = (2 * h, 2 * w);
-            // One output row (image, channel, oy) per task.
-            let out = crate::kernels::par_build(b * c * oh * ow, ow, |r, dst| {
-                let (bi, ch, oy) = (r / (c * oh), (r / oh) % c, r % oh);
-                let (iy, dy) = (oy / 2, oy % 2);
-                for (ox, o) in dst.iter_mut().enumerate() {
-                    let (ix, dx) = (ox / 2, ox % 2);
-                    let pix = (bi * h + iy) * w + ix;
-                    *o = yv[pix * c * 4 + ch * 4 + dy * 2 + dx] + bias[ch];
-                }
-            });
+            // One output row (image, channel, oy) per task, reading the product in place.
+            let out = crate::kernels::with_cpu_f32(&y, |yv| {
+                crate::kernels::par_build(b * c * oh * ow, ow, |r, dst| {
+                    let (bi, ch, oy) = (r / (c * oh), (r / oh) % c, r % oh);
+                    let (iy, dy) = (oy / 2, oy % 2);
+                    for (ox, o) in dst.iter_mut().enumerate() {
+                        let (ix, dx) = (ox / 2, ox % 2);
+                        let pix = (bi * h + iy) * w + ix;
+                        *o = yv[pix * c * 4 + ch * 4 + dy * 2 + dx] + bias[ch];
+                    }
+                })
+            })?;
             return Tensor::from_vec(out, (b, c, oh, ow), x.device());
         }
         let mut outs = Vec::with_capacity(b);
