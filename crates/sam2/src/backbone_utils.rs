@@ -186,14 +186,11 @@ impl Module for PatchEmbed {
         let bias = self.proj.bias();
         match bias {
             Some(b) if crate::fused_linear::supported(x, &self.weight_t, Some(b)) => {
-                let (bn, _, h, w) = x.dims4()?;
                 let cols = im2col(x, PATCH, PATCH_STRIDE, PATCH_PAD)?;
-                let (oh, ow) = (
-                    (h + 2 * PATCH_PAD - PATCH) / PATCH_STRIDE + 1,
-                    (w + 2 * PATCH_PAD - PATCH) / PATCH_STRIDE + 1,
-                );
+                let (bn, oh, ow, kk) = cols.dims4()?;
                 let co = self.weight_t.dim(1)?;
-                crate::fused_linear::linear(&cols, &self.weight_t, b, None)?
+                let rows = cols.reshape((bn * oh * ow, kk))?;
+                crate::fused_linear::linear(&rows, &self.weight_t, b, None)?
                     .reshape((bn, oh, ow, co))
             }
             _ => crate::kernels::bchw_to_bhwc(&self.proj.forward(x)?),
@@ -202,7 +199,7 @@ impl Module for PatchEmbed {
 }
 
 /// The `k x k` patches (stride `stride`, zero padding `pad`) of a `[B, C, H, W]` f32 CPU tensor
-/// as rows `[B * OH * OW, C * k * k]`, in the order of a flattened `[Co, C, k, k]` conv weight.
+/// as `[B, OH, OW, C * k * k]`, in the order of a flattened `[Co, C, k, k]` conv weight.
 /// Why by hand: candle's conv2d makes the same matrix but returns BCHW, which Hiera then
 /// transposes; with these rows one matmul gives the channels-last map. One output row of
 /// patches per task.
@@ -240,42 +237,61 @@ fn im2col_any(
         (h + 2 * pad - k) / stride + 1,
         (w + 2 * pad - k) / stride + 1,
     );
-    let x = x.contiguous()?;
-    let (storage, layout) = x.storage_and_layout();
-    let candle_core::Storage::Cpu(cpu) = &*storage else {
-        candle_core::bail!("im2col runs on the CPU");
-    };
-    let src = crate::kernels::contiguous_f32(cpu, layout)?;
     let kk = c * k * k;
-    let cols = crate::kernels::par_build(b * oh * ow * kk, ow * kk, |row, dst| {
-        let (bi, oy) = (row / oh, row % oh);
-        for (ox, patch) in dst.chunks_exact_mut(kk).enumerate() {
-            for ci in 0..c {
-                // Element (iy, ix) of channel ci of image bi.
-                let at = |iy: usize, ix: usize| {
-                    if channels_last {
-                        ((bi * h + iy) * w + ix) * c + ci
-                    } else {
-                        ((bi * c + ci) * h + iy) * w + ix
-                    }
-                };
-                for ky in 0..k {
-                    // Rows and columns in the padding stay 0 (par_build zeroes each chunk).
-                    let Some(iy) = (oy * stride + ky).checked_sub(pad).filter(|&y| y < h) else {
-                        continue;
-                    };
-                    let out = &mut patch[(ci * k + ky) * k..(ci * k + ky + 1) * k];
-                    for (kx, o) in out.iter_mut().enumerate() {
-                        if let Some(ix) = (ox * stride + kx).checked_sub(pad).filter(|&v| v < w) {
-                            *o = src[at(iy, ix)];
-                        }
-                    }
+    // Element strides of (image, channel, row, column) in the input's layout.
+    let strides = if channels_last {
+        (h * w * c, 1, w * c, c)
+    } else {
+        (c * h * w, h * w, w, 1)
+    };
+    let g = PatchGeometry {
+        c,
+        hw: (h, w),
+        ohw: (oh, ow),
+        k,
+        stride,
+        pad,
+        strides,
+    };
+    let cols = crate::kernels::with_cpu_f32(x, |src| {
+        crate::kernels::par_build(b * oh * ow * kk, ow * kk, |row, dst| {
+            patch_row(src, &g, row, dst)
+        })
+    })?;
+    Tensor::from_vec(cols, (b, oh, ow, kk), x.device())
+}
+
+struct PatchGeometry {
+    c: usize,
+    hw: (usize, usize),
+    ohw: (usize, usize),
+    k: usize,
+    stride: usize,
+    pad: usize,
+    strides: (usize, usize, usize, usize),
+}
+
+// The patches of output row `row` (image row / oh, output row % oh) into `dst` (zeroed: the
+// padding stays 0).
+fn patch_row(src: &[f32], g: &PatchGeometry, row: usize, dst: &mut [f32]) {
+    let ((h, w), (oh, _), k) = (g.hw, g.ohw, g.k);
+    let (sb, sc, sy, sx) = g.strides;
+    let (bi, oy) = (row / oh, row % oh);
+    let inside =
+        |o: usize, kk: usize, n: usize| (o * g.stride + kk).checked_sub(g.pad).filter(|&v| v < n);
+    for (ox, patch) in dst.chunks_exact_mut(g.c * k * k).enumerate() {
+        for (ci, ky) in (0..g.c).flat_map(|ci| (0..k).map(move |ky| (ci, ky))) {
+            let Some(iy) = inside(oy, ky, h) else {
+                continue;
+            };
+            let out = &mut patch[(ci * k + ky) * k..(ci * k + ky + 1) * k];
+            for (kx, o) in out.iter_mut().enumerate() {
+                if let Some(ix) = inside(ox, kx, w) {
+                    *o = src[bi * sb + ci * sc + iy * sy + ix * sx];
                 }
             }
         }
-    });
-    drop(storage);
-    Tensor::from_vec(cols, (b * oh * ow, kk), x.device())
+    }
 }
 
 #[cfg(test)]

@@ -117,10 +117,8 @@ impl MaskDownSampler {
                 self.stride,
                 self.padding,
             )?;
-            let (_, h, w, _) = x.dims4()?;
-            let oh = (h + 2 * self.padding - self.kernel_size) / self.stride + 1;
-            let ow = (w + 2 * self.padding - self.kernel_size) / self.stride + 1;
-            let y = crate::fused_linear::linear(&cols, wt, bias, None)?;
+            let (_, oh, ow, kk) = cols.dims4()?;
+            let y = crate::fused_linear::linear(&cols.reshape((b * oh * ow, kk))?, wt, bias, None)?;
             let y = crate::kernels::gelu(&norm.forward_channels_last(&y)?)?;
             x = y.reshape((b, oh, ow, wt.dim(1)?))?;
         }
