@@ -12,8 +12,6 @@ use candle_nn::{Conv2d, VarBuilder};
 /// rank > 2); flattening the leading dimensions into one matmul avoids that.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    /// `weight`, `[out, in]`: a transposed view of `weight_t`.
-    pub weight: Tensor,
     /// `bias`, `[out]`.
     pub bias: Option<Tensor>,
     // The weight stored transposed, `[in, out]` contiguous: the matmul reads it in place
@@ -26,15 +24,19 @@ impl Linear {
     pub fn new(in_dim: usize, out_dim: usize, vb: VarBuilder) -> candle_core::Result<Self> {
         let weight_t = vb.get((out_dim, in_dim), "weight")?.t()?.contiguous()?;
         Ok(Linear {
-            weight: weight_t.t()?,
             bias: Some(vb.get(out_dim, "bias")?),
             weight_t,
         })
     }
 
+    /// `weight`, `[out, in]` (a transposed view of what is stored).
+    pub fn weight(&self) -> candle_core::Result<Tensor> {
+        self.weight_t.t()
+    }
+
     /// Output channels.
     pub fn out_dim(&self) -> usize {
-        self.weight.dim(0).unwrap_or(0)
+        self.weight_t.dim(1).unwrap_or(0)
     }
 }
 
