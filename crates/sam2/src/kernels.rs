@@ -256,14 +256,18 @@ fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
-/// Layer norm over the last dimension of a contiguous f32 CPU tensor, `weight` and `bias` of
-/// that length (in parallel over rows; candle's kernel zeroes its output serially first).
+/// Layer norm over the last dimension, `weight` and `bias` of that length: on the CPU (f32)
+/// with the kernel above, in parallel over rows (candle's kernel zeroes its output serially
+/// first), elsewhere candle's fused kernel.
 pub fn layer_norm(
     x: &Tensor,
     weight: &Tensor,
     bias: &Tensor,
     eps: f32,
 ) -> candle_core::Result<Tensor> {
+    if !(x.device().is_cpu() && x.dtype() == candle_core::DType::F32) {
+        return candle_nn::ops::layer_norm(&x.contiguous()?, weight, bias, eps);
+    }
     x.contiguous()?.apply_op3_no_bwd(
         &weight.contiguous()?,
         &bias.contiguous()?,

@@ -107,11 +107,7 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        if x.device().is_cpu() && x.dtype() == DType::F32 {
-            return crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32);
-        }
-        // candle's fused kernel (one pass per row, f32 accumulation like PyTorch's).
-        candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps as f32)
+        crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
     }
 }
 
@@ -140,11 +136,7 @@ impl LayerNorm2d {
 impl LayerNorm2d {
     /// The same normalisation of a channels-last `[B, H, W, C]` map (or `[N, C]` rows).
     pub fn forward_channels_last(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        if x.device().is_cpu() && x.dtype() == DType::F32 {
-            crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
-        } else {
-            candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps as f32)
-        }
+        crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
     }
 }
 
@@ -153,12 +145,7 @@ impl Module for LayerNorm2d {
         // Channels-last, the fused row kernel, back: two copies, but one pass for the
         // statistics instead of five broadcast passes over the whole map.
         let xl = crate::kernels::bchw_to_bhwc(x)?;
-        let y = if xl.device().is_cpu() && xl.dtype() == DType::F32 {
-            crate::kernels::layer_norm(&xl, &self.weight, &self.bias, self.eps as f32)?
-        } else {
-            candle_nn::ops::layer_norm(&xl, &self.weight, &self.bias, self.eps as f32)?
-        };
-        crate::kernels::bhwc_to_bchw(&y)
+        crate::kernels::bhwc_to_bchw(&self.forward_channels_last(&xl)?)
     }
 }
 
