@@ -217,6 +217,146 @@ pub fn linear(
     )
 }
 
+// Rows per task of `mlp`: the hidden block (512 x 384 floats in Hiera's first stage, 1.5 MB
+// at its widest, 512 x 3072 in the last) stays in the core's cache between the two products.
+const MLP_ROWS: usize = 512;
+
+struct FusedMlp {
+    b1: Vec<f32>,
+    act: Activation,
+    b2: Vec<f32>,
+}
+
+impl CustomOp3 for FusedMlp {
+    fn name(&self) -> &'static str {
+        "sam2-fused-mlp"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (x, w1t, w2t) = contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
+        let (n, k) = l1.shape().dims2()?;
+        let (k1, h) = l2.shape().dims2()?;
+        let (h2, m) = l3.shape().dims2()?;
+        if k1 != k || h2 != h || self.b1.len() != h || self.b2.len() != m {
+            candle_core::bail!(
+                "fused mlp shapes: x {:?}, transposed weights {:?} {:?}, biases {} {}",
+                l1.shape(),
+                l2.shape(),
+                l3.shape(),
+                self.b1.len(),
+                self.b2.len()
+            );
+        }
+        let out = self.rows(x, w1t, w2t, (n, k, h, m));
+        Ok((CpuStorage::F32(out), Shape::from((n, m))))
+    }
+}
+
+impl FusedMlp {
+    // `x` is n x k, `w1t` k x h, `w2t` h x m; returns n x m.
+    fn rows(
+        &self,
+        x: &[f32],
+        w1t: &[f32],
+        w2t: &[f32],
+        (n, k, h, m): (usize, usize, usize, usize),
+    ) -> Vec<f32> {
+        // Enough blocks for every thread even on short inputs (Hiera's last stage has 1024
+        // rows), in whole vectors.
+        let threads = rayon::current_num_threads().max(1);
+        let block = MLP_ROWS
+            .min(n.div_ceil(threads).next_multiple_of(16))
+            .max(1);
+        crate::kernels::par_build(n * m, block * m.max(1), |i, out| {
+            let rows = out.len() / m.max(1);
+            let x = &x[i * block * k..(i * block + rows) * k];
+            let mut hidden = Vec::with_capacity(rows * h);
+            for _ in 0..rows {
+                hidden.extend_from_slice(&self.b1);
+            }
+            // SAFETY: x is rows x k, w1t is k x h and hidden is rows x h, all row-major and
+            // in bounds.
+            unsafe { gemm_rows(&mut hidden, x, w1t, (rows, k, h)) };
+            match self.act {
+                Activation::Relu => hidden.iter_mut().for_each(|v| *v = v.max(0.0)),
+                Activation::Gelu => gelu_in_place(&mut hidden),
+            }
+            for row in out.chunks_exact_mut(m.max(1)) {
+                row.copy_from_slice(&self.b2);
+            }
+            // SAFETY: hidden is rows x h, w2t is h x m and out is rows x m.
+            unsafe { gemm_rows(out, &hidden, w2t, (rows, h, m)) };
+        })
+    }
+}
+
+// `out += x w` for row-major `x` (n x k), `w` (k x m) and `out` (n x m), on this thread.
+//
+// # Safety
+// The slices must hold at least those many elements.
+unsafe fn gemm_rows(out: &mut [f32], x: &[f32], w: &[f32], (n, k, m): (usize, usize, usize)) {
+    debug_assert!(out.len() >= n * m && x.len() >= n * k && w.len() >= k * m);
+    if n == 0 || k == 0 || m == 0 {
+        return;
+    }
+    // SAFETY: the caller's bounds; gemm reads x and w and writes out inside them.
+    unsafe {
+        gemm::gemm(
+            n,
+            m,
+            k,
+            out.as_mut_ptr(),
+            1,
+            m as isize,
+            true,
+            x.as_ptr(),
+            1,
+            k as isize,
+            w.as_ptr(),
+            1,
+            m as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// `act(x W1^T + b1) W2^T + b2`, a two-layer MLP, with both weights transposed as for
+/// [`linear`] (see [`supported`] for each layer). Rows run in blocks of 512 as rayon tasks,
+/// each through both products on one thread, so the hidden layer never leaves the cache:
+/// Hiera's first-stage MLP is a 65 536 x 384 hidden layer (100 MB) that the layer-by-layer
+/// form writes, activates and reads back through memory (57 -> 42 ms on the dev machine; its
+/// weights are small enough that each block packing them again costs little). The sums are
+/// the same as [`linear`]'s, term for term.
+pub fn mlp(
+    x: &Tensor,
+    (w1t, b1): (&Tensor, &Tensor),
+    act: Activation,
+    (w2t, b2): (&Tensor, &Tensor),
+) -> candle_core::Result<Tensor> {
+    x.contiguous()?.apply_op3_no_bwd(
+        &w1t.contiguous()?,
+        &w2t.contiguous()?,
+        &FusedMlp {
+            b1: b1.to_vec1()?,
+            act,
+            b2: b2.to_vec1()?,
+        },
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -246,6 +386,27 @@ mod tests {
             let d = max_abs_diff(&got, &want).unwrap();
             assert!(d < 2e-5, "{act:?}: {d}");
         }
+    }
+
+    #[test]
+    fn mlp_equals_its_two_linears() {
+        let dev = Device::Cpu;
+        // More rows than one block and not a multiple of it; an inner dimension longer than
+        // one k-block in the second layer.
+        let x = Tensor::randn(0f32, 1.0, (1203, 24), &dev).unwrap();
+        let w1t = Tensor::randn(0f32, 0.2, (24, 600), &dev).unwrap();
+        let b1 = Tensor::randn(0f32, 1.0, 600, &dev).unwrap();
+        let w2t = Tensor::randn(0f32, 0.05, (600, 40), &dev).unwrap();
+        let b2 = Tensor::randn(0f32, 1.0, 40, &dev).unwrap();
+        for act in [Activation::Relu, Activation::Gelu] {
+            let hidden = linear(&x, &w1t, &b1, Some(act)).unwrap();
+            let want = linear(&hidden, &w2t, &b2, None).unwrap();
+            let got = mlp(&x, (&w1t, &b1), act, (&w2t, &b2)).unwrap();
+            assert_eq!(got.dims(), &[1203, 40]);
+            assert_eq!(max_abs_diff(&got, &want).unwrap(), 0.0, "{act:?}");
+        }
+        let wrong = Tensor::zeros(39, candle_core::DType::F32, &dev).unwrap();
+        assert!(mlp(&x, (&w1t, &b1), Activation::Relu, (&w2t, &wrong)).is_err());
     }
 
     #[test]
