@@ -62,10 +62,27 @@ impl FpnNeck {
 
     /// Features and position encodings per level, highest resolution first.
     pub fn forward(&self, xs: &[Tensor]) -> candle_core::Result<(Vec<Tensor>, Vec<Tensor>)> {
+        self.forward_from(xs, 0)
+    }
+
+    /// [`FpnNeck::forward`] for levels `first..` only (top-down features flow towards the
+    /// higher resolutions, so the levels below `first` feed none of these).
+    pub fn forward_from(
+        &self,
+        xs: &[Tensor],
+        first: usize,
+    ) -> candle_core::Result<(Vec<Tensor>, Vec<Tensor>)> {
         let n = self.convs.len() - 1;
+        if xs.len() != n + 1 || first > n {
+            candle_core::bail!(
+                "FPN neck: {} trunk levels for {} convs, from level {first}",
+                xs.len(),
+                n + 1
+            );
+        }
         let mut out: Vec<Option<Tensor>> = vec![None; n + 1];
         let mut prev: Option<Tensor> = None;
-        for i in (0..=n).rev() {
+        for i in (first..=n).rev() {
             let lateral = crate::sam2_utils::conv2d(&self.convs[n - i], &xs[i])?;
             let feat = match (&prev, self.fpn_top_down_levels.contains(&i)) {
                 (Some(p), true) => {
@@ -89,10 +106,11 @@ impl FpnNeck {
         }
         let feats: Vec<Tensor> = out
             .into_iter()
-            .map(|t| t.expect("every level set"))
+            .skip(first)
+            .map(|t| t.expect("every level from `first` set"))
             .collect();
         let mut pos = Vec::with_capacity(feats.len());
-        for (l, f) in feats.iter().enumerate() {
+        for (l, f) in (first..).zip(feats.iter()) {
             let (_, _, h, w) = f.dims4()?;
             match self.pos.get(l) {
                 Some(p) if p.dim(2)? == h && p.dim(3)? == w => pos.push(p.clone()),
@@ -146,15 +164,92 @@ impl ImageEncoder {
 
     /// Runs trunk and neck on a normalised `[B, 3, S, S]` batch.
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<ImageEncoderOutput> {
-        let trunk = self.trunk.forward(x)?;
-        let (mut feats, mut pos) = self.neck.forward(&trunk)?;
+        Ok(self.forward_from(x, 0)?.0)
+    }
+
+    /// [`ImageEncoder::forward`] with the neck run from level `first` only: the returned
+    /// output holds levels `first..` (after `scalp`), and the trunk features of levels
+    /// `..first` come back instead of their neck features, for a caller that projects them
+    /// itself (see [`compose_lateral`]).
+    pub fn forward_from(
+        &self,
+        x: &Tensor,
+        first: usize,
+    ) -> candle_core::Result<(ImageEncoderOutput, Vec<Tensor>)> {
+        let mut trunk = self.trunk.forward(x)?;
+        let (mut feats, mut pos) = self.neck.forward_from(&trunk, first)?;
         for _ in 0..self.scalp {
             feats.pop();
             pos.pop();
         }
-        Ok(ImageEncoderOutput {
-            backbone_fpn: feats,
-            vision_pos_enc: pos,
-        })
+        trunk.truncate(first);
+        Ok((
+            ImageEncoderOutput {
+                backbone_fpn: feats,
+                vision_pos_enc: pos,
+            },
+            trunk,
+        ))
     }
+}
+
+/// `head(neck level)` as one 1x1 convolution of the trunk features of that level, where the
+/// neck's level is its lateral 1x1 conv alone (no top-down features, see
+/// `fpn_top_down_levels`) and `head` is a 1x1 conv too: `Wh (Wl x + bl) + bh` is
+/// `(Wh Wl) x + (Wh bl + bh)`. The product is formed in f64 once at load.
+///
+/// Why: the mask decoder's `conv_s0` / `conv_s1` read only the two highest-resolution neck
+/// levels, which nothing else uses; composed, the 96 -> 256 -> 32 projection of the
+/// 256 x 256 level becomes 96 -> 32 (5.6 of the ~270 GFLOP of a 1024-px frame saved, and the
+/// 64 MB level-0 map is never written). The result differs from the two convs by f32
+/// rounding only.
+pub fn compose_lateral(
+    neck: &FpnNeck,
+    level: usize,
+    head: &Conv2d,
+) -> candle_core::Result<Option<Conv2d>> {
+    let n = neck.convs.len();
+    if level >= n || neck.fpn_top_down_levels.contains(&level) {
+        return Ok(None);
+    }
+    let lateral = &neck.convs[n - 1 - level];
+    let one_by_one = |c: &Conv2d| -> candle_core::Result<bool> {
+        let cfg = c.config();
+        let (_, _, kh, kw) = c.weight().dims4()?;
+        Ok((kh, kw) == (1, 1)
+            && cfg.padding == 0
+            && cfg.stride == 1
+            && cfg.dilation == 1
+            && cfg.groups == 1
+            && c.bias().is_some())
+    };
+    if !one_by_one(lateral)? || !one_by_one(head)? {
+        return Ok(None);
+    }
+    let f64_2d = |t: &Tensor| -> candle_core::Result<Tensor> {
+        let (o, i, _, _) = t.dims4()?;
+        t.reshape((o, i))?.to_dtype(candle_core::DType::F64)
+    };
+    let (wl, wh) = (f64_2d(lateral.weight())?, f64_2d(head.weight())?);
+    if wh.dim(1)? != wl.dim(0)? {
+        candle_core::bail!(
+            "neck level {level} has {} channels, its head reads {}",
+            wl.dim(0)?,
+            wh.dim(1)?
+        );
+    }
+    let bias = |c: &Conv2d| -> candle_core::Result<Tensor> {
+        c.bias()
+            .expect("checked by one_by_one")
+            .to_dtype(candle_core::DType::F64)
+    };
+    let w = wh.matmul(&wl)?;
+    let b = (wh.matmul(&bias(lateral)?.unsqueeze(1)?)?.squeeze(1)? + bias(head)?)?;
+    let dtype = head.weight().dtype();
+    let (co, ci) = w.dims2()?;
+    Ok(Some(Conv2d::new(
+        w.reshape((co, ci, 1, 1))?.to_dtype(dtype)?,
+        Some(b.to_dtype(dtype)?),
+        Conv2dConfig::default(),
+    )))
 }

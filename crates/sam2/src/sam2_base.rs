@@ -215,6 +215,10 @@ pub struct Sam2Base {
     pub no_obj_embed_spatial: Option<Tensor>,
     /// The memory position encoding flattened to `[1, hw, M]` (same for every frame).
     pub maskmem_pos_flat: Tensor,
+    /// `conv_s0` and `conv_s1` composed with the neck's lateral convs of levels 0 and 1
+    /// (see `image_encoder::compose_lateral`), where the config allows it: `forward_image`
+    /// then skips those two neck levels.
+    pub high_res_direct: Option<(Conv2d, Conv2d)>,
 }
 
 impl Sam2Base {
@@ -296,6 +300,7 @@ impl Sam2Base {
                 act: Activation::Relu,
             })
         };
+        let high_res_direct = Self::compose_high_res(cfg, &image_encoder, &sam_mask_decoder)?;
         let maskmem_pos_flat = memory_encoder
             .pos
             .flatten_from(2)?
@@ -329,7 +334,34 @@ impl Sam2Base {
             sam_prompt_encoder,
             sam_mask_decoder,
             maskmem_pos_flat,
+            high_res_direct,
         })
+    }
+
+    // The decoder's high-resolution projections composed with the neck levels they read:
+    // those must be levels 0 and 1 (three levels left after `scalp`, as in every SAM2
+    // config) and plain laterals.
+    fn compose_high_res(
+        cfg: &Sam2Config,
+        image_encoder: &ImageEncoder,
+        decoder: &MaskDecoder,
+    ) -> candle_core::Result<Option<(Conv2d, Conv2d)>> {
+        let Some((s0, s1)) = &decoder.conv_s else {
+            return Ok(None);
+        };
+        let neck = &image_encoder.neck;
+        if !cfg.use_high_res_features_in_sam
+            || neck.convs.len().checked_sub(image_encoder.scalp) != Some(3)
+        {
+            return Ok(None);
+        }
+        use crate::image_encoder::compose_lateral;
+        Ok(
+            match (compose_lateral(neck, 0, s0)?, compose_lateral(neck, 1, s1)?) {
+                (Some(c0), Some(c1)) => Some((c0, c1)),
+                _ => None,
+            },
+        )
     }
 
     /// The device the weights live on.
@@ -346,7 +378,26 @@ impl Sam2Base {
                 "image tensor is {dims:?}, the model needs [1, 3, {s}, {s}]"
             )));
         }
-        let out = self.image_encoder.forward(&img.to_dtype(DType::F32)?)?;
+        let img = img.to_dtype(DType::F32)?;
+        if let Some((c0, c1)) = &self.high_res_direct {
+            let (out, trunk) = self.image_encoder.forward_from(&img, 2)?;
+            let (Some(vision_feats), Some(vision_pos)) =
+                (out.backbone_fpn.last(), out.vision_pos_enc.last())
+            else {
+                return Err(
+                    candle_core::Error::Msg("image encoder returned no level".into()).into(),
+                );
+            };
+            return Ok(FrameFeatures {
+                vision_feats: vision_feats.clone(),
+                vision_pos: vision_pos.clone(),
+                high_res: Some((
+                    crate::sam2_utils::conv2d(c0, &trunk[0])?,
+                    crate::sam2_utils::conv2d(c1, &trunk[1])?,
+                )),
+            });
+        }
+        let out = self.image_encoder.forward(&img)?;
         let n = out.backbone_fpn.len();
         let high_res = match &self.sam_mask_decoder.conv_s {
             Some((c0, c1)) if self.cfg.use_high_res_features_in_sam => Some((

@@ -247,6 +247,9 @@ fn image_encoder_matches_module_by_module() {
                     &f.g(&format!("pos.{l}")),
                 );
             }
+            // Through conv_s0 / conv_s1 composed with the neck laterals (every official
+            // config allows it), which the trunk-to-decoder path then uses.
+            assert!(f.model.high_res_direct.is_some(), "{name}");
             let feats = f.model.forward_image(&f.frame(t)).unwrap();
             let (s0, s1) = feats.high_res.as_ref().unwrap();
             check(
