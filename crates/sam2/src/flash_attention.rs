@@ -409,6 +409,163 @@ pub fn supported(q: &Tensor) -> bool {
     q.device().is_cpu() && q.dtype() == candle_core::DType::F32
 }
 
+// Rows of windows per task of `window_attention`: the group's qkv projection (512 x 3C)
+// stays in the core's cache through the attention and the output projection.
+const WINDOW_ROWS: usize = 512;
+
+struct WindowAttention {
+    qkv_b: Vec<f32>,
+    proj_b: Vec<f32>,
+    heads: usize,
+    q_pool: usize,
+}
+
+impl CustomOp3 for WindowAttention {
+    fn name(&self) -> &'static str {
+        "sam2-window-attention"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (x, qkv_t, proj_t) = crate::kernels::contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
+        let (nw, ws, ws2, c) = l1.shape().dims4()?;
+        let (c1, d3) = l2.shape().dims2()?;
+        let (d, d2) = l3.shape().dims2()?;
+        let (heads, s) = (self.heads, self.q_pool);
+        if ws != ws2
+            || c1 != c
+            || d3 != 3 * d
+            || d2 != d
+            || self.qkv_b.len() != d3
+            || self.proj_b.len() != d
+            || heads == 0
+            || !d.is_multiple_of(heads)
+            || s == 0
+            || !ws.is_multiple_of(s)
+        {
+            candle_core::bail!(
+                "window attention shapes: windows {:?}, qkv {:?}, proj {:?}, {heads} heads, q pool {s}",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        let (t, wq) = (ws * ws, ws / s);
+        let tq = wq * wq;
+        let hd = d / heads;
+        let scale = (1.0 / (hd as f64).sqrt()) as f32;
+        // Windows per task: about WINDOW_ROWS rows, and at least four tasks per thread.
+        let threads = rayon::current_num_threads().max(1);
+        let group = (WINDOW_ROWS / t.max(1)).min(nw / (4 * threads)).max(1);
+        let out = crate::kernels::par_build(nw * tq * d, group * tq * d, |g, out| {
+            let wins = out.len() / (tq * d).max(1);
+            let x = &x[g * group * t * c..(g * group + wins) * t * c];
+            let mut qkv = Vec::with_capacity(wins * t * d3);
+            for _ in 0..wins * t {
+                qkv.extend_from_slice(&self.qkv_b);
+            }
+            // SAFETY: x is (wins t) x c, qkv_t is c x 3d and qkv is (wins t) x 3d.
+            unsafe { crate::fused_linear::gemm_rows(&mut qkv, x, qkv_t, (wins * t, c, d3)) };
+            // Query pooling as `max_pool_bhwc` does it, window by window: the first pixel of
+            // each s x s cell, then the larger of it and each next one.
+            let pooled;
+            let (q, q_stride) = if s > 1 {
+                let mut p = vec![0f32; wins * tq * d];
+                for (cell, dst) in p.chunks_exact_mut(d).enumerate() {
+                    let (win, oy, ox) = (cell / tq, cell % tq / wq, cell % wq);
+                    for sy in 0..s {
+                        for sx in 0..s {
+                            let row = win * t + (oy * s + sy) * ws + ox * s + sx;
+                            let src = &qkv[row * d3..row * d3 + d];
+                            if sy == 0 && sx == 0 {
+                                dst.copy_from_slice(src);
+                            } else {
+                                for (o, &v) in dst.iter_mut().zip(src) {
+                                    *o = if v > *o { v } else { *o };
+                                }
+                            }
+                        }
+                    }
+                }
+                pooled = p;
+                (&pooled[..], d)
+            } else {
+                (&qkv[..], d3)
+            };
+            let mut attn = vec![0f32; wins * tq * d];
+            let mut scr = Scratch::new(BLOCK_Q.min(tq), BLOCK_K.min(t), hd);
+            for win in 0..wins {
+                for h in 0..heads {
+                    for q0 in (0..tq).step_by(BLOCK_Q) {
+                        let rows = BLOCK_Q.min(tq - q0);
+                        let kv = &qkv[win * t * d3..(win + 1) * t * d3];
+                        let operands = Operands {
+                            q: &q[(win * tq + q0) * q_stride + h * hd..],
+                            q_stride,
+                            k: &kv[d + h * hd..],
+                            k_stride: d3,
+                            v: &kv[2 * d + h * hd..],
+                            v_stride: d3,
+                            nk: t,
+                            d: hd,
+                            dv: hd,
+                        };
+                        attend_block(&operands, rows, scale, &mut scr);
+                        for (r, o) in scr.out[..rows * hd].chunks_exact(hd).enumerate() {
+                            let at = (win * tq + q0 + r) * d + h * hd;
+                            attn[at..at + hd].copy_from_slice(o);
+                        }
+                    }
+                }
+            }
+            for row in out.chunks_exact_mut(d.max(1)) {
+                row.copy_from_slice(&self.proj_b);
+            }
+            // SAFETY: attn is (wins tq) x d, proj_t is d x d and out is (wins tq) x d.
+            unsafe { crate::fused_linear::gemm_rows(out, &attn, proj_t, (wins * tq, d, d)) };
+        });
+        Ok((CpuStorage::F32(out), Shape::from((nw, wq, wq, d))))
+    }
+}
+
+/// Hiera's windowed attention layer (`MultiScaleAttention` on window-partitioned input) in
+/// one pass over groups of windows: `[nW, ws, ws, C]` windows, the `qkv` projection
+/// (`qkv_t` `[C, 3D]`, transposed as `sam2_utils::Linear` keeps it, and `qkv_b`), `heads`
+/// heads, queries max-pooled `q_pool x q_pool` within each window, and the output projection
+/// (`proj_t` `[D, D]`, `proj_b`). Returns `[nW, ws/q_pool, ws/q_pool, D]` (CPU, f32: see
+/// [`supported`]).
+///
+/// Why fused: a task takes ~512 rows of windows through the qkv product, the pooling, the
+/// per-window attention and the output projection on one thread, so the qkv rows (3 x the
+/// layer's width) are used while in cache. Layer by layer, Hiera's first two stages wrote
+/// and re-read 75-150 MB qkv tensors per block at 1024 px. The attention is the kernel of
+/// [`flash_attention`]; the products are the same `gemm` sums per row.
+pub fn window_attention(
+    x: &Tensor,
+    (qkv_t, qkv_b): (&Tensor, &Tensor),
+    heads: usize,
+    q_pool: usize,
+    (proj_t, proj_b): (&Tensor, &Tensor),
+) -> candle_core::Result<Tensor> {
+    x.contiguous()?.apply_op3_no_bwd(
+        &qkv_t.contiguous()?,
+        &proj_t.contiguous()?,
+        &WindowAttention {
+            qkv_b: qkv_b.to_vec1()?,
+            proj_b: proj_b.to_vec1()?,
+            heads,
+            q_pool,
+        },
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

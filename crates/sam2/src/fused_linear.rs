@@ -302,7 +302,12 @@ impl FusedMlp {
 //
 // # Safety
 // The slices must hold at least those many elements.
-unsafe fn gemm_rows(out: &mut [f32], x: &[f32], w: &[f32], (n, k, m): (usize, usize, usize)) {
+pub(crate) unsafe fn gemm_rows(
+    out: &mut [f32],
+    x: &[f32],
+    w: &[f32],
+    (n, k, m): (usize, usize, usize),
+) {
     debug_assert!(out.len() >= n * m && x.len() >= n * k && w.len() >= k * m);
     if n == 0 || k == 0 || m == 0 {
         return;

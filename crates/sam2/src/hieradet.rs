@@ -125,6 +125,21 @@ impl MultiScaleBlock {
         })
     }
 
+    // The query-pool stride with which windowed attention runs through
+    // `flash_attention::window_attention` (1 without pooling), or `None` for the layer-by-layer
+    // form: global attention, non-CPU or non-f32 tensors, and pooling that is not square or
+    // does not tile the window.
+    fn fused_window_pool(&self, windows: &Tensor) -> Option<usize> {
+        let pool = match self.attn.q_pool {
+            None => 1,
+            Some((sh, sw)) if sh == sw && sh > 0 && self.window_size.is_multiple_of(sh) => sh,
+            Some(_) => return None,
+        };
+        let cpu =
+            |l: &Linear| crate::fused_linear::supported(windows, l.weight_t(), l.bias.as_ref());
+        (self.window_size > 0 && cpu(&self.attn.qkv) && cpu(&self.attn.proj)).then_some(pool)
+    }
+
     /// `[B, H, W, dim]` -> `[B, H', W', dim_out]`.
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let mut shortcut = x.clone();
@@ -145,7 +160,24 @@ impl MultiScaleBlock {
         } else {
             xn
         };
-        let mut y = self.attn.forward(&xa)?;
+        let mut y = match self.fused_window_pool(&xa) {
+            Some(pool) => {
+                let a = &self.attn;
+                let bias = |l: &Linear| {
+                    l.bias
+                        .clone()
+                        .ok_or_else(|| candle_core::Error::Msg("Hiera linear without bias".into()))
+                };
+                crate::flash_attention::window_attention(
+                    &xa,
+                    (a.qkv.weight_t(), &bias(&a.qkv)?),
+                    a.num_heads,
+                    pool,
+                    (a.proj.weight_t(), &bias(&a.proj)?),
+                )?
+            }
+            None => self.attn.forward(&xa)?,
+        };
         if let Some(s) = self.q_stride {
             window_size = self.window_size / s.0;
             (h, w) = (shortcut.dim(1)?, shortcut.dim(2)?);
@@ -293,5 +325,85 @@ impl Hiera {
             }
         }
         Ok(outputs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sam2_utils::max_abs_diff;
+
+    fn attention(
+        dim: usize,
+        dim_out: usize,
+        heads: usize,
+        q_pool: Option<(usize, usize)>,
+    ) -> MultiScaleAttention {
+        let dev = candle_core::Device::Cpu;
+        let mut ts = std::collections::HashMap::new();
+        let mut put = |name: &str, shape: (usize, usize)| {
+            ts.insert(
+                format!("{name}.weight"),
+                Tensor::randn(0f32, 0.2, shape, &dev).unwrap(),
+            );
+            ts.insert(
+                format!("{name}.bias"),
+                Tensor::randn(0f32, 0.2, shape.0, &dev).unwrap(),
+            );
+        };
+        put("qkv", (3 * dim_out, dim));
+        put("proj", (dim_out, dim_out));
+        let vb = VarBuilder::from_tensors(ts, candle_core::DType::F32, &dev);
+        MultiScaleAttention {
+            dim_out,
+            num_heads: heads,
+            q_pool,
+            qkv: Linear::new(dim, 3 * dim_out, vb.pp("qkv")).unwrap(),
+            proj: Linear::new(dim_out, dim_out, vb.pp("proj")).unwrap(),
+        }
+    }
+
+    #[test]
+    fn fused_window_attention_equals_the_layer_by_layer_form() {
+        let dev = candle_core::Device::Cpu;
+        // Window counts that split unevenly into groups; pooled (stage transition) and not;
+        // one and several heads.
+        for (nw, ws, dim, dim_out, heads, pool) in [
+            (37, 8, 12, 12, 1, None),
+            (29, 4, 12, 24, 2, Some((2, 2))),
+            (6, 14, 16, 16, 4, None),
+            (5, 14, 16, 32, 2, Some((2, 2))),
+        ] {
+            let a = attention(dim, dim_out, heads, pool);
+            let x = Tensor::randn(0f32, 1.0, (nw, ws, ws, dim), &dev).unwrap();
+            let want = a.forward(&x).unwrap();
+            let bias = |l: &Linear| l.bias.clone().unwrap();
+            let got = crate::flash_attention::window_attention(
+                &x,
+                (a.qkv.weight_t(), &bias(&a.qkv)),
+                heads,
+                pool.map_or(1, |p| p.0),
+                (a.proj.weight_t(), &bias(&a.proj)),
+            )
+            .unwrap();
+            assert_eq!(got.dims(), want.dims());
+            let d = max_abs_diff(&got, &want).unwrap();
+            assert!(
+                d < 1e-5,
+                "{nw} windows of {ws}, {heads} heads, pool {pool:?}: {d}"
+            );
+        }
+        // A window the pooling does not tile is an error, not a wrong answer.
+        let a = attention(8, 8, 1, None);
+        let x = Tensor::randn(0f32, 1.0, (2, 5, 5, 8), &dev).unwrap();
+        let bias = |l: &Linear| l.bias.clone().unwrap();
+        assert!(crate::flash_attention::window_attention(
+            &x,
+            (a.qkv.weight_t(), &bias(&a.qkv)),
+            1,
+            2,
+            (a.proj.weight_t(), &bias(&a.proj)),
+        )
+        .is_err());
     }
 }

@@ -34,6 +34,11 @@ impl Linear {
         self.weight_t.t()
     }
 
+    /// The stored transposed weight, `[in, out]` contiguous (what the CPU kernels read).
+    pub fn weight_t(&self) -> &Tensor {
+        &self.weight_t
+    }
+
     /// Output channels.
     pub fn out_dim(&self) -> usize {
         self.weight_t.dim(1).unwrap_or(0)
