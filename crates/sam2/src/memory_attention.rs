@@ -122,9 +122,7 @@ impl MemoryAttentionLayer {
         let tgt = crate::kernels::add(&tgt, &t2)?;
         // MLP.
         let t2 = self.norm3.forward(&tgt)?;
-        let t2 = self
-            .linear2
-            .forward(&self.linear1.forward_act(&t2, self.activation)?)?;
+        let t2 = crate::sam2_utils::two_layers(&t2, &self.linear1, self.activation, &self.linear2)?;
         crate::kernels::add(&tgt, &t2)
     }
 }

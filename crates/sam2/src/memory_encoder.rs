@@ -264,8 +264,8 @@ impl Module for CXBlock {
         let x = self
             .norm
             .forward_channels_last(&crate::kernels::bchw_to_bhwc(&x)?)?;
-        let x = self.pwconv1.forward_act(&x, Activation::Gelu)?;
-        let mut x = self.pwconv2.forward(&x)?;
+        let mut x =
+            crate::sam2_utils::two_layers(&x, &self.pwconv1, Activation::Gelu, &self.pwconv2)?;
         if let Some(g) = &self.gamma {
             x = x.broadcast_mul(g)?;
         }

@@ -223,31 +223,54 @@ impl Mlp {
 }
 
 impl Mlp {
-    // Both layers of a two-layer MLP in one pass over row blocks (see `fused_linear::mlp`),
-    // where the CPU kernels run; `None` otherwise.
+    // Both layers of a two-layer MLP in one pass (see `two_layers`); `None` where that
+    // does not apply.
     fn forward_fused(&self, x: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        let [l1, l2] = &self.layers[..] else {
-            return Ok(None);
-        };
-        let (Some(b1), Some(b2)) = (&l1.bias, &l2.bias) else {
-            return Ok(None);
-        };
-        let dims = x.dims().to_vec();
-        let Some(&in_dim) = dims.last() else {
-            return Ok(None);
-        };
-        let n: usize = dims[..dims.len() - 1].iter().product();
-        let x2 = x.contiguous()?.reshape((n, in_dim))?;
-        if !crate::fused_linear::supported(&x2, &l1.weight_t, Some(b1))
-            || !crate::fused_linear::supported(&x2, &l2.weight_t, Some(b2))
-        {
-            return Ok(None);
+        match &self.layers[..] {
+            [l1, l2] => two_layers_fused(x, l1, self.act, l2),
+            _ => Ok(None),
         }
-        let y = crate::fused_linear::mlp(&x2, (&l1.weight_t, b1), self.act, (&l2.weight_t, b2))?;
-        let mut out_dims = dims;
-        *out_dims.last_mut().expect("non-empty: checked above") = l2.out_dim();
-        Ok(Some(y.reshape(out_dims)?))
     }
+}
+
+/// `second(act(first(x)))` on `[.., in]` tensors: both linears in one pass over row blocks
+/// (`fused_linear::mlp`) where the CPU kernels run, layer by layer elsewhere.
+pub fn two_layers(
+    x: &Tensor,
+    first: &Linear,
+    act: Activation,
+    second: &Linear,
+) -> candle_core::Result<Tensor> {
+    match two_layers_fused(x, first, act, second)? {
+        Some(y) => Ok(y),
+        None => second.forward(&first.forward_act(x, act)?),
+    }
+}
+
+fn two_layers_fused(
+    x: &Tensor,
+    l1: &Linear,
+    act: Activation,
+    l2: &Linear,
+) -> candle_core::Result<Option<Tensor>> {
+    let (Some(b1), Some(b2)) = (&l1.bias, &l2.bias) else {
+        return Ok(None);
+    };
+    let dims = x.dims().to_vec();
+    let Some(&in_dim) = dims.last() else {
+        return Ok(None);
+    };
+    let n: usize = dims[..dims.len() - 1].iter().product();
+    let x2 = x.contiguous()?.reshape((n, in_dim))?;
+    if !crate::fused_linear::supported(&x2, &l1.weight_t, Some(b1))
+        || !crate::fused_linear::supported(&x2, &l2.weight_t, Some(b2))
+    {
+        return Ok(None);
+    }
+    let y = crate::fused_linear::mlp(&x2, (&l1.weight_t, b1), act, (&l2.weight_t, b2))?;
+    let mut out_dims = dims;
+    *out_dims.last_mut().expect("non-empty: checked above") = l2.out_dim();
+    Ok(Some(y.reshape(out_dims)?))
 }
 
 impl Module for Mlp {
