@@ -171,35 +171,36 @@ pub fn depthwise_conv2d(
     }
     let oh = h + 2 * padding + 1 - k;
     let ow = w + 2 * padding + 1 - k;
-    let xs = x.flatten_all()?.to_vec1::<f32>()?;
     let ws = weight.flatten_all()?.to_vec1::<f32>()?;
     let bs = bias.to_vec1::<f32>()?;
-    // One (image, channel) plane per task.
-    let out = crate::kernels::par_build(b * c * oh * ow, oh * ow, |plane, dst| {
-        let ch = plane % c;
-        let src = &xs[plane * h * w..(plane + 1) * h * w];
-        let kw = &ws[ch * k * k..(ch + 1) * k * k];
-        dst.iter_mut().for_each(|v| *v = bs[ch]);
-        for ky in 0..k {
-            for kx in 0..k {
-                let wv = kw[ky * k + kx];
-                for oy in 0..oh {
-                    let iy = oy as isize + ky as isize - padding as isize;
-                    if iy < 0 || iy >= h as isize {
-                        continue;
-                    }
-                    let row = &src[iy as usize * w..(iy as usize + 1) * w];
-                    let drow = &mut dst[oy * ow..(oy + 1) * ow];
-                    // Output columns whose input column ox + kx - padding is inside.
-                    let lo = padding.saturating_sub(kx);
-                    let hi = (w + padding).saturating_sub(kx).min(ow);
-                    for ox in lo..hi {
-                        drow[ox] += wv * row[ox + kx - padding];
+    // One (image, channel) plane per task; the input is read in place.
+    let out = crate::kernels::with_cpu_f32(x, |xs| {
+        crate::kernels::par_build(b * c * oh * ow, oh * ow, |plane, dst| {
+            let ch = plane % c;
+            let src = &xs[plane * h * w..(plane + 1) * h * w];
+            let kw = &ws[ch * k * k..(ch + 1) * k * k];
+            dst.iter_mut().for_each(|v| *v = bs[ch]);
+            for ky in 0..k {
+                for kx in 0..k {
+                    let wv = kw[ky * k + kx];
+                    for oy in 0..oh {
+                        let iy = oy as isize + ky as isize - padding as isize;
+                        if iy < 0 || iy >= h as isize {
+                            continue;
+                        }
+                        let row = &src[iy as usize * w..(iy as usize + 1) * w];
+                        let drow = &mut dst[oy * ow..(oy + 1) * ow];
+                        // Output columns whose input column ox + kx - padding is inside.
+                        let lo = padding.saturating_sub(kx);
+                        let hi = (w + padding).saturating_sub(kx).min(ow);
+                        for ox in lo..hi {
+                            drow[ox] += wv * row[ox + kx - padding];
+                        }
                     }
                 }
             }
-        }
-    });
+        })
+    })?;
     Tensor::from_vec(out, (b, c, oh, ow), x.device())
 }
 
