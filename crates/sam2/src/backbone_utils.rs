@@ -301,9 +301,9 @@ mod tests {
     #[test]
     fn patch_embed_equals_candle_conv() {
         let dev = candle_core::Device::Cpu;
-        let x = Tensor::randn(0f32, 1.0, (2, 3, 30, 26), &dev).unwrap();
-        let w = Tensor::randn(0f32, 0.1, (8, 3, 7, 7), &dev).unwrap();
-        let b = Tensor::randn(0f32, 0.1, 8, &dev).unwrap();
+        let x = crate::test_util::randn(101, 0f32, 1.0, (2, 3, 30, 26), &dev).unwrap();
+        let w = crate::test_util::randn(102, 0f32, 0.1, (8, 3, 7, 7), &dev).unwrap();
+        let b = crate::test_util::randn(103, 0f32, 0.1, 8, &dev).unwrap();
         let mut ts = std::collections::HashMap::new();
         ts.insert("proj.weight".to_string(), w.clone());
         ts.insert("proj.bias".to_string(), b.clone());

@@ -585,13 +585,15 @@ mod tests {
         let dev = Device::Cpu;
         // Query and key counts that are not multiples of the blocks, several chunks, a value
         // width unlike the key width, two batches of two heads.
-        let q = Tensor::randn(0f32, 1.0, (2, 2, 300, 24), &dev).unwrap();
-        let k = Tensor::randn(0f32, 1.0, (2, 2, 1100, 24), &dev).unwrap();
-        let v = Tensor::randn(0f32, 1.0, (2, 2, 1100, 8), &dev).unwrap();
+        let q = crate::test_util::randn(201, 0f32, 1.0, (2, 2, 300, 24), &dev).unwrap();
+        let k = crate::test_util::randn(202, 0f32, 1.0, (2, 2, 1100, 24), &dev).unwrap();
+        let v = crate::test_util::randn(203, 0f32, 1.0, (2, 2, 1100, 8), &dev).unwrap();
         let got = flash_attention(&q, &k, &v, 0.3).unwrap();
         assert_eq!(got.dims(), &[2, 2, 300, 8]);
+        // Sums of 1100 terms formed in another order: a few 1e-6 on outputs of order 1 (2e-6
+        // was exceeded by some unseeded draws); a block-edge bug would be off by far more.
         let d = max_abs_diff(&got, &unfused(&q, &k, &v, 0.3)).unwrap();
-        assert!(d < 2e-6, "{d}");
+        assert!(d < 1e-5, "{d}");
         // The same operands as transposed views of [B, N, H, d] buffers (Hiera's packed qkv)
         // are read in place and give the same numbers.
         let view = |t: &Tensor| {
@@ -619,7 +621,7 @@ mod tests {
             .unwrap()
             .reshape((1, 1, 3, 1))
             .unwrap();
-        let v = Tensor::randn(0f32, 1.0, (1, 1, nk, 3), &dev).unwrap();
+        let v = crate::test_util::randn(204, 0f32, 1.0, (1, 1, nk, 3), &dev).unwrap();
         let got = flash_attention(&q, &k, &v, 1.0).unwrap();
         let d = max_abs_diff(&got, &unfused(&q, &k, &v, 1.0)).unwrap();
         assert!(d < 1e-5, "{d}");

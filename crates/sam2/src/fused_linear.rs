@@ -372,9 +372,9 @@ mod tests {
     fn equals_matmul_bias_and_activation() {
         let dev = Device::Cpu;
         // Rows not a multiple of the task size, an inner dimension longer than one k-block.
-        let x = Tensor::randn(0f32, 1.0, (203, 700), &dev).unwrap();
-        let w = Tensor::randn(0f32, 0.05, (37, 700), &dev).unwrap();
-        let b = Tensor::randn(0f32, 1.0, 37, &dev).unwrap();
+        let x = crate::test_util::randn(301, 0f32, 1.0, (203, 700), &dev).unwrap();
+        let w = crate::test_util::randn(302, 0f32, 0.05, (37, 700), &dev).unwrap();
+        let b = crate::test_util::randn(303, 0f32, 1.0, 37, &dev).unwrap();
         let plain = x
             .matmul(&w.t().unwrap())
             .unwrap()
@@ -398,11 +398,11 @@ mod tests {
         let dev = Device::Cpu;
         // More rows than one block and not a multiple of it; an inner dimension longer than
         // one k-block in the second layer.
-        let x = Tensor::randn(0f32, 1.0, (1203, 24), &dev).unwrap();
-        let w1t = Tensor::randn(0f32, 0.2, (24, 600), &dev).unwrap();
-        let b1 = Tensor::randn(0f32, 1.0, 600, &dev).unwrap();
-        let w2t = Tensor::randn(0f32, 0.05, (600, 40), &dev).unwrap();
-        let b2 = Tensor::randn(0f32, 1.0, 40, &dev).unwrap();
+        let x = crate::test_util::randn(304, 0f32, 1.0, (1203, 24), &dev).unwrap();
+        let w1t = crate::test_util::randn(305, 0f32, 0.2, (24, 600), &dev).unwrap();
+        let b1 = crate::test_util::randn(306, 0f32, 1.0, 600, &dev).unwrap();
+        let w2t = crate::test_util::randn(307, 0f32, 0.05, (600, 40), &dev).unwrap();
+        let b2 = crate::test_util::randn(308, 0f32, 1.0, 40, &dev).unwrap();
         for act in [Activation::Relu, Activation::Gelu] {
             let hidden = linear(&x, &w1t, &b1, Some(act)).unwrap();
             let want = linear(&hidden, &w2t, &b2, None).unwrap();
@@ -417,9 +417,9 @@ mod tests {
     #[test]
     fn conv1x1_equals_the_matmul_form() {
         let dev = Device::Cpu;
-        let x = Tensor::randn(0f32, 1.0, (2, 700, 5, 7), &dev).unwrap();
-        let w = Tensor::randn(0f32, 0.05, (37, 700, 1, 1), &dev).unwrap();
-        let b = Tensor::randn(0f32, 1.0, 37, &dev).unwrap();
+        let x = crate::test_util::randn(309, 0f32, 1.0, (2, 700, 5, 7), &dev).unwrap();
+        let w = crate::test_util::randn(310, 0f32, 0.05, (37, 700, 1, 1), &dev).unwrap();
+        let b = crate::test_util::randn(311, 0f32, 1.0, 37, &dev).unwrap();
         let want = w
             .reshape((37, 700))
             .unwrap()

@@ -344,11 +344,11 @@ mod tests {
         let mut put = |name: &str, shape: (usize, usize)| {
             ts.insert(
                 format!("{name}.weight"),
-                Tensor::randn(0f32, 0.2, shape, &dev).unwrap(),
+                crate::test_util::randn(401, 0f32, 0.2, shape, &dev).unwrap(),
             );
             ts.insert(
                 format!("{name}.bias"),
-                Tensor::randn(0f32, 0.2, shape.0, &dev).unwrap(),
+                crate::test_util::randn(402, 0f32, 0.2, shape.0, &dev).unwrap(),
             );
         };
         put("qkv", (3 * dim_out, dim));
@@ -375,7 +375,7 @@ mod tests {
             (5, 14, 16, 32, 2, Some((2, 2))),
         ] {
             let a = attention(dim, dim_out, heads, pool);
-            let x = Tensor::randn(0f32, 1.0, (nw, ws, ws, dim), &dev).unwrap();
+            let x = crate::test_util::randn(403, 0f32, 1.0, (nw, ws, ws, dim), &dev).unwrap();
             let want = a.forward(&x).unwrap();
             let bias = |l: &Linear| l.bias.clone().unwrap();
             let got = crate::flash_attention::window_attention(
@@ -395,7 +395,7 @@ mod tests {
         }
         // A window the pooling does not tile is an error, not a wrong answer.
         let a = attention(8, 8, 1, None);
-        let x = Tensor::randn(0f32, 1.0, (2, 5, 5, 8), &dev).unwrap();
+        let x = crate::test_util::randn(404, 0f32, 1.0, (2, 5, 5, 8), &dev).unwrap();
         let bias = |l: &Linear| l.bias.clone().unwrap();
         assert!(crate::flash_attention::window_attention(
             &x,

@@ -501,9 +501,10 @@ mod tests {
         let dev = candle_core::Device::Cpu;
         // Rows not a multiple of the task size, a width not a multiple of 16, and an offset
         // large next to the spread (where E[x^2] - mean^2 would cancel).
-        let x = (Tensor::randn(0f32, 1.0, (3, 67, 37), &dev).unwrap() + 300.0).unwrap();
-        let w = Tensor::randn(1f32, 0.1, 37, &dev).unwrap();
-        let b = Tensor::randn(0f32, 0.1, 37, &dev).unwrap();
+        let x =
+            (crate::test_util::randn(501, 0f32, 1.0, (3, 67, 37), &dev).unwrap() + 300.0).unwrap();
+        let w = crate::test_util::randn(502, 1f32, 0.1, 37, &dev).unwrap();
+        let b = crate::test_util::randn(503, 0f32, 0.1, 37, &dev).unwrap();
         let mean = x.mean_keepdim(2).unwrap();
         let xc = x.broadcast_sub(&mean).unwrap();
         let var = xc.sqr().unwrap().mean_keepdim(2).unwrap();
@@ -525,8 +526,8 @@ mod tests {
     #[test]
     fn add_equals_candle_add_and_checks_shapes() {
         let dev = candle_core::Device::Cpu;
-        let a = Tensor::randn(0f32, 1.0, (5, CHUNK + 3), &dev).unwrap();
-        let b = Tensor::randn(0f32, 1.0, (5, CHUNK + 3), &dev).unwrap();
+        let a = crate::test_util::randn(504, 0f32, 1.0, (5, CHUNK + 3), &dev).unwrap();
+        let b = crate::test_util::randn(505, 0f32, 1.0, (5, CHUNK + 3), &dev).unwrap();
         let want = (&a + &b).unwrap();
         assert_eq!(max_abs_diff(&add(&a, &b).unwrap(), &want).unwrap(), 0.0);
         // A transposed view is made contiguous first.
@@ -615,7 +616,7 @@ mod tests {
     #[test]
     fn gelu_matches_candle_exact_gelu() {
         let dev = candle_core::Device::Cpu;
-        let x = Tensor::randn(0f32, 4.0, 10_000, &dev).unwrap();
+        let x = crate::test_util::randn(506, 0f32, 4.0, 10_000, &dev).unwrap();
         let d = max_abs_diff(&gelu(&x).unwrap(), &x.gelu_erf().unwrap()).unwrap();
         assert!(d < 2e-6, "{d}");
     }
@@ -624,7 +625,7 @@ mod tests {
     fn layout_kernels_equal_the_tensor_ops() {
         let dev = candle_core::Device::Cpu;
         // 20 channels: one whole block of 16 and a partial one; 7 x 9 with a ragged pool.
-        let x = Tensor::randn(0f32, 1.0, (2, 7, 9, 20), &dev).unwrap();
+        let x = crate::test_util::randn(507, 0f32, 1.0, (2, 7, 9, 20), &dev).unwrap();
         let want = x.permute((0, 3, 1, 2)).unwrap().contiguous().unwrap();
         let got = bhwc_to_bchw(&x).unwrap();
         assert_eq!(got.dims(), want.dims());

@@ -93,6 +93,8 @@ pub mod prompt_encoder;
 pub mod sam2_base;
 pub mod sam2_utils;
 pub mod segmenter;
+#[cfg(test)]
+pub(crate) mod test_util;
 pub mod transformer;
 pub mod video_predictor;
 

@@ -389,14 +389,14 @@ mod tests {
     fn conv_transpose_2x2_equals_candle_transposed_conv() {
         let dev = Device::Cpu;
         let (cin, cout) = (6, 5);
-        let w = Tensor::randn(0f32, 0.3, (cin, cout, 2, 2), &dev).unwrap();
-        let b = Tensor::randn(0f32, 0.3, cout, &dev).unwrap();
+        let w = crate::test_util::randn(601, 0f32, 0.3, (cin, cout, 2, 2), &dev).unwrap();
+        let b = crate::test_util::randn(602, 0f32, 0.3, cout, &dev).unwrap();
         let mut ts = std::collections::HashMap::new();
         ts.insert("weight".to_string(), w.clone());
         ts.insert("bias".to_string(), b.clone());
         let vb = VarBuilder::from_tensors(ts, candle_core::DType::F32, &dev);
         let ct = ConvTranspose2x2::new(cin, cout, vb).unwrap();
-        let x = Tensor::randn(0f32, 1.0, (2, cin, 3, 4), &dev).unwrap();
+        let x = crate::test_util::randn(603, 0f32, 1.0, (2, cin, 3, 4), &dev).unwrap();
         let want = x
             .conv_transpose2d(&w, 0, 0, 2, 1)
             .unwrap()

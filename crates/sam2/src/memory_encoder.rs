@@ -393,7 +393,7 @@ mod tests {
         // Random weights under the official key names (encoder.0, .1, .3, .4, .6).
         let mut ts = std::collections::HashMap::new();
         let mut put = |name: &str, shape: &[usize], std: f32| {
-            let t = Tensor::randn(0f32, std, shape, &dev).unwrap();
+            let t = crate::test_util::randn(701, 0f32, std, shape, &dev).unwrap();
             ts.insert(format!("encoder.{name}"), t);
         };
         put("0.weight", &[4, 1, 3, 3], 0.5);
@@ -408,7 +408,7 @@ mod tests {
         put("6.bias", &[24], 0.1);
         let vb = VarBuilder::from_tensors(ts, candle_core::DType::F32, &dev);
         let ds = MaskDownSampler::new(&c, vb).unwrap();
-        let x = Tensor::randn(0f32, 1.0, (1, 1, 36, 28), &dev).unwrap();
+        let x = crate::test_util::randn(702, 0f32, 1.0, (1, 1, 36, 28), &dev).unwrap();
         let got = ds.forward(&x).unwrap();
         // The reference form, layer by layer with candle's conv.
         let mut want = x.clone();
@@ -426,9 +426,9 @@ mod tests {
     #[test]
     fn depthwise_conv_equals_candle_grouped_conv() {
         let dev = Device::Cpu;
-        let x = Tensor::randn(0f32, 1.0, (1, 5, 9, 11), &dev).unwrap();
-        let w = Tensor::randn(0f32, 1.0, (5, 1, 7, 7), &dev).unwrap();
-        let b = Tensor::randn(0f32, 1.0, 5, &dev).unwrap();
+        let x = crate::test_util::randn(703, 0f32, 1.0, (1, 5, 9, 11), &dev).unwrap();
+        let w = crate::test_util::randn(704, 0f32, 1.0, (5, 1, 7, 7), &dev).unwrap();
+        let b = crate::test_util::randn(705, 0f32, 1.0, 5, &dev).unwrap();
         let got = depthwise_conv2d(&x, &w, &b, 3).unwrap();
         let cfg = Conv2dConfig {
             padding: 3,

@@ -312,7 +312,7 @@ mod tests {
         let dev = Device::Cpu;
         let rope = AxialRope::new(16, 4, 3, 10000.0, &dev).unwrap();
         // Two heads, the table repeated three times along the tokens (memory keys).
-        let x = Tensor::randn(0f32, 2.0, (1, 2, 36, 16), &dev).unwrap();
+        let x = crate::test_util::randn(801, 0f32, 2.0, (1, 2, 36, 16), &dev).unwrap();
         let got = rope.apply(&x).unwrap().flatten_all().unwrap();
         let want = rope.apply_by_tensor_ops(&x).unwrap().flatten_all().unwrap();
         assert_eq!(
@@ -321,7 +321,7 @@ mod tests {
         );
         assert!(rope.apply(&x.narrow(2, 0, 35).unwrap()).is_err());
         // Object-pointer tokens at the end of each head pass unchanged.
-        let x = Tensor::randn(0f32, 2.0, (1, 2, 40, 16), &dev).unwrap();
+        let x = crate::test_util::randn(802, 0f32, 2.0, (1, 2, 40, 16), &dev).unwrap();
         let got = rope.apply_except_last(&x, 4).unwrap();
         let want = Tensor::cat(
             &[

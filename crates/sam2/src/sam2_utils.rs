@@ -490,9 +490,9 @@ mod tests {
     #[test]
     fn chunked_attention_equals_full_attention() {
         let dev = candle_core::Device::Cpu;
-        let q = Tensor::randn(0f32, 1.0, (1, 2, 300, 8), &dev).unwrap();
-        let k = Tensor::randn(0f32, 1.0, (1, 2, 50, 8), &dev).unwrap();
-        let v = Tensor::randn(0f32, 1.0, (1, 2, 50, 8), &dev).unwrap();
+        let q = crate::test_util::randn(901, 0f32, 1.0, (1, 2, 300, 8), &dev).unwrap();
+        let k = crate::test_util::randn(902, 0f32, 1.0, (1, 2, 50, 8), &dev).unwrap();
+        let v = crate::test_util::randn(903, 0f32, 1.0, (1, 2, 50, 8), &dev).unwrap();
         let full = sdpa(&q, &k, &v).unwrap();
         // Reference by hand.
         let s = (q.matmul(&k.t().unwrap()).unwrap() / (8f64).sqrt()).unwrap();
