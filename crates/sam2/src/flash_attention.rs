@@ -472,7 +472,15 @@ impl CustomOp3 for WindowAttention {
                 qkv.extend_from_slice(&self.qkv_b);
             }
             // SAFETY: x is (wins t) x c, qkv_t is c x 3d and qkv is (wins t) x 3d.
-            unsafe { crate::fused_linear::gemm_rows(&mut qkv, x, qkv_t, (wins * t, c, d3)) };
+            unsafe {
+                crate::fused_linear::gemm_rows(
+                    &mut qkv,
+                    x,
+                    qkv_t,
+                    (wins * t, c, d3),
+                    gemm::Parallelism::None,
+                )
+            };
             // Query pooling as `max_pool_bhwc` does it, window by window: the first pixel of
             // each s x s cell, then the larger of it and each next one.
             let pooled;
@@ -529,7 +537,15 @@ impl CustomOp3 for WindowAttention {
                 row.copy_from_slice(&self.proj_b);
             }
             // SAFETY: attn is (wins tq) x d, proj_t is d x d and out is (wins tq) x d.
-            unsafe { crate::fused_linear::gemm_rows(out, &attn, proj_t, (wins * tq, d, d)) };
+            unsafe {
+                crate::fused_linear::gemm_rows(
+                    out,
+                    &attn,
+                    proj_t,
+                    (wins * tq, d, d),
+                    gemm::Parallelism::None,
+                )
+            };
         });
         Ok((CpuStorage::F32(out), Shape::from((nw, wq, wq, d))))
     }

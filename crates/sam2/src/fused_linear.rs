@@ -70,32 +70,16 @@ fn linear_rows(
             row.copy_from_slice(b);
         }
     });
-    if n > 0 && m > 0 && k > 0 {
-        // SAFETY: x is n x k, wt is k x m and out is n x m, all row-major and in bounds.
-        unsafe {
-            gemm::gemm(
-                n,
-                m,
-                k,
-                out.as_mut_ptr(),
-                1,
-                m as isize,
-                true,
-                x.as_ptr(),
-                1,
-                k as isize,
-                wt.as_ptr(),
-                1,
-                m as isize,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::Rayon(rayon::current_num_threads()),
-            );
-        }
-    }
+    // SAFETY: x is n x k, wt is k x m and out is n x m, all row-major and in bounds.
+    unsafe {
+        gemm_rows(
+            &mut out,
+            x,
+            wt,
+            (n, k, m),
+            gemm::Parallelism::Rayon(rayon::current_num_threads()),
+        )
+    };
     match act {
         None => {}
         Some(Activation::Relu) => out
@@ -284,7 +268,7 @@ impl FusedMlp {
             }
             // SAFETY: x is rows x k, w1t is k x h and hidden is rows x h, all row-major and
             // in bounds.
-            unsafe { gemm_rows(&mut hidden, x, w1t, (rows, k, h)) };
+            unsafe { gemm_rows(&mut hidden, x, w1t, (rows, k, h), gemm::Parallelism::None) };
             match self.act {
                 Activation::Relu => hidden.iter_mut().for_each(|v| *v = v.max(0.0)),
                 Activation::Gelu => gelu_in_place(&mut hidden),
@@ -293,12 +277,13 @@ impl FusedMlp {
                 row.copy_from_slice(&self.b2);
             }
             // SAFETY: hidden is rows x h, w2t is h x m and out is rows x m.
-            unsafe { gemm_rows(out, &hidden, w2t, (rows, h, m)) };
+            unsafe { gemm_rows(out, &hidden, w2t, (rows, h, m), gemm::Parallelism::None) };
         })
     }
 }
 
-// `out += x w` for row-major `x` (n x k), `w` (k x m) and `out` (n x m), on this thread.
+// `out += x w` for row-major `x` (n x k), `w` (k x m) and `out` (n x m), with gemm's
+// `parallelism` (`None` inside a task that is itself one of many in parallel).
 //
 // # Safety
 // The slices must hold at least those many elements.
@@ -307,6 +292,7 @@ pub(crate) unsafe fn gemm_rows(
     x: &[f32],
     w: &[f32],
     (n, k, m): (usize, usize, usize),
+    parallelism: gemm::Parallelism,
 ) {
     debug_assert!(out.len() >= n * m && x.len() >= n * k && w.len() >= k * m);
     if n == 0 || k == 0 || m == 0 {
@@ -333,7 +319,7 @@ pub(crate) unsafe fn gemm_rows(
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            parallelism,
         );
     }
 }
@@ -342,9 +328,9 @@ pub(crate) unsafe fn gemm_rows(
 /// [`linear`] (see [`supported`] for each layer). Rows run in blocks of 512 as rayon tasks,
 /// each through both products on one thread, so the hidden layer never leaves the cache:
 /// Hiera's first-stage MLP is a 65 536 x 384 hidden layer (100 MB) that the layer-by-layer
-/// form writes, activates and reads back through memory (57 -> 42 ms on the dev machine; its
-/// weights are small enough that each block packing them again costs little). The sums are
-/// the same as [`linear`]'s, term for term.
+/// form writes, activates and reads back through memory (57 -> 42 and 49 -> 40 ms in two
+/// runs on the dev machine; its weights are small enough that each block packing them again
+/// costs little). The sums are the same as [`linear`]'s, term for term.
 pub fn mlp(
     x: &Tensor,
     (w1t, b1): (&Tensor, &Tensor),
