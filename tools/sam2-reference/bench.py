@@ -20,10 +20,11 @@ Steps:
     round only); only if that binary has no `bench sam2` subcommand (an old build) it falls back
     to timing `gallop sam2 predict` (whole run / T, includes loading). A `gallop bench sam2` that
     ran but whose checks failed (memory not flat) is reported as such, with its timings;
- 2-3 are repeated --rounds times (default 2), alternating, because this machine's speed drifts
-    by 10-20 % over minutes: one PyTorch half followed by one Rust half compared two different
-    machine states. Both halves drop the first tracked frame (warm-up) and are compared over the
-    same frames 2..T-1, pooled over the rounds;
+ 2-3 are repeated --rounds times (default 5, ~10 min at 10 frames), alternating, because this
+    machine's speed drifts by 10-20 % over minutes: one PyTorch half followed by one Rust half
+    compared two different machine states, and with 2-3 rounds a slow spell in one Rust round
+    moved the pooled median by ~5 %. Both halves drop the first tracked frame (warm-up) and are
+    compared over the same frames 2..T-1, pooled over the rounds;
  4. prints both per-frame times, the ratio Rust / PyTorch of the pooled medians (target <= 0.8),
     each round's ratio, the CPU-time ratio, the peak RSS of each and the Rust per-stage
     breakdown; exits with status 1 when the target is missed or a Rust check failed.
@@ -177,7 +178,7 @@ def main():
     ap.add_argument(
         "--rounds",
         type=int,
-        default=2,
+        default=5,
         help="alternating PyTorch/Rust rounds pooled into the ratio (default %(default)s): the "
         "machine's speed drifts over minutes, and alternating cancels the drift",
     )
