@@ -467,20 +467,8 @@ impl CustomOp3 for WindowAttention {
         let out = crate::kernels::par_build(nw * tq * d, group * tq * d, |g, out| {
             let wins = out.len() / (tq * d).max(1);
             let x = &x[g * group * t * c..(g * group + wins) * t * c];
-            let mut qkv = Vec::with_capacity(wins * t * d3);
-            for _ in 0..wins * t {
-                qkv.extend_from_slice(&self.qkv_b);
-            }
-            // SAFETY: x is (wins t) x c, qkv_t is c x 3d and qkv is (wins t) x 3d.
-            unsafe {
-                crate::fused_linear::gemm_rows(
-                    &mut qkv,
-                    x,
-                    qkv_t,
-                    (wins * t, c, d3),
-                    gemm::Parallelism::None,
-                )
-            };
+            let mut qkv = vec![0f32; wins * t * d3];
+            crate::fused_linear::linear_block(&mut qkv, x, qkv_t, &self.qkv_b, (wins * t, c, d3));
             // Query pooling as `max_pool_bhwc` does it, window by window: the first pixel of
             // each s x s cell, then the larger of it and each next one.
             let pooled;
@@ -533,19 +521,7 @@ impl CustomOp3 for WindowAttention {
                     }
                 }
             }
-            for row in out.chunks_exact_mut(d.max(1)) {
-                row.copy_from_slice(&self.proj_b);
-            }
-            // SAFETY: attn is (wins tq) x d, proj_t is d x d and out is (wins tq) x d.
-            unsafe {
-                crate::fused_linear::gemm_rows(
-                    out,
-                    &attn,
-                    proj_t,
-                    (wins * tq, d, d),
-                    gemm::Parallelism::None,
-                )
-            };
+            crate::fused_linear::linear_block(out, &attn, proj_t, &self.proj_b, (wins * tq, d, d));
         });
         Ok((CpuStorage::F32(out), Shape::from((nw, wq, wq, d))))
     }

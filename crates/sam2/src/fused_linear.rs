@@ -70,16 +70,13 @@ fn linear_rows(
             row.copy_from_slice(b);
         }
     });
-    // SAFETY: x is n x k, wt is k x m and out is n x m, all row-major and in bounds.
-    unsafe {
-        gemm_rows(
-            &mut out,
-            x,
-            wt,
-            (n, k, m),
-            gemm::Parallelism::Rayon(rayon::current_num_threads()),
-        )
-    };
+    gemm_rows(
+        &mut out,
+        x,
+        wt,
+        (n, k, m),
+        gemm::Parallelism::Rayon(rayon::current_num_threads()),
+    );
     match act {
         None => {}
         Some(Activation::Relu) => out
@@ -122,34 +119,18 @@ impl CustomOp3 for FusedConv1x1 {
         let mut out = crate::kernels::par_build(bn * co * hw, hw, |i, plane| {
             plane.fill(b[i % co.max(1)]);
         });
-        if hw > 0 && co > 0 && c > 0 {
-            for (o, xi) in out.chunks_exact_mut(co * hw).zip(x.chunks_exact(c * hw)) {
-                // SAFETY: per image, W is co x c, X is c x hw and the output co x hw, all
-                // row-major and in bounds.
-                unsafe {
-                    gemm::gemm(
-                        co,
-                        hw,
-                        c,
-                        o.as_mut_ptr(),
-                        1,
-                        hw as isize,
-                        true,
-                        w.as_ptr(),
-                        1,
-                        c as isize,
-                        xi.as_ptr(),
-                        1,
-                        hw as isize,
-                        1.0,
-                        1.0,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::Rayon(rayon::current_num_threads()),
-                    );
-                }
-            }
+        // Per image, W (co x c) times X (c x hw) onto the co x hw planes.
+        for (o, xi) in out
+            .chunks_exact_mut((co * hw).max(1))
+            .zip(x.chunks_exact((c * hw).max(1)))
+        {
+            gemm_rows(
+                o,
+                w,
+                xi,
+                (co, c, hw),
+                gemm::Parallelism::Rayon(rayon::current_num_threads()),
+            );
         }
         Ok((CpuStorage::F32(out), Shape::from((bn, co, h, wd))))
     }
@@ -262,43 +243,38 @@ impl FusedMlp {
         crate::kernels::par_build(n * m, block * m.max(1), |i, out| {
             let rows = out.len() / m.max(1);
             let x = &x[i * block * k..(i * block + rows) * k];
-            let mut hidden = Vec::with_capacity(rows * h);
-            for _ in 0..rows {
-                hidden.extend_from_slice(&self.b1);
-            }
-            // SAFETY: x is rows x k, w1t is k x h and hidden is rows x h, all row-major and
-            // in bounds.
-            unsafe { gemm_rows(&mut hidden, x, w1t, (rows, k, h), gemm::Parallelism::None) };
+            let mut hidden = vec![0f32; rows * h];
+            linear_block(&mut hidden, x, w1t, &self.b1, (rows, k, h));
             match self.act {
                 Activation::Relu => hidden.iter_mut().for_each(|v| *v = v.max(0.0)),
                 Activation::Gelu => gelu_in_place(&mut hidden),
             }
-            for row in out.chunks_exact_mut(m.max(1)) {
-                row.copy_from_slice(&self.b2);
-            }
-            // SAFETY: hidden is rows x h, w2t is h x m and out is rows x m.
-            unsafe { gemm_rows(out, &hidden, w2t, (rows, h, m), gemm::Parallelism::None) };
+            linear_block(out, &hidden, w2t, &self.b2, (rows, h, m));
         })
     }
 }
 
 // `out += x w` for row-major `x` (n x k), `w` (k x m) and `out` (n x m), with gemm's
-// `parallelism` (`None` inside a task that is itself one of many in parallel).
-//
-// # Safety
-// The slices must hold at least those many elements.
-pub(crate) unsafe fn gemm_rows(
+// `parallelism` (`None` inside a task that is itself one of many in parallel). Panics if a
+// slice is shorter than its matrix (a bug in the caller, not bad input).
+pub(crate) fn gemm_rows(
     out: &mut [f32],
     x: &[f32],
     w: &[f32],
     (n, k, m): (usize, usize, usize),
     parallelism: gemm::Parallelism,
 ) {
-    debug_assert!(out.len() >= n * m && x.len() >= n * k && w.len() >= k * m);
+    assert!(
+        out.len() >= n * m && x.len() >= n * k && w.len() >= k * m,
+        "gemm_rows: slices of {}, {}, {} floats for {n} x {k} x {m}",
+        out.len(),
+        x.len(),
+        w.len()
+    );
     if n == 0 || k == 0 || m == 0 {
         return;
     }
-    // SAFETY: the caller's bounds; gemm reads x and w and writes out inside them.
+    // SAFETY: checked above: x is n x k, w is k x m and out n x m, row-major, in bounds.
     unsafe {
         gemm::gemm(
             n,
@@ -322,6 +298,21 @@ pub(crate) unsafe fn gemm_rows(
             parallelism,
         );
     }
+}
+
+// `out = b + x w` for `n` rows on this thread: the rows start as the bias `b` (m values) and
+// gemm adds `x w` (shapes as for `gemm_rows`): one linear layer inside a parallel task.
+pub(crate) fn linear_block(
+    out: &mut [f32],
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    (n, k, m): (usize, usize, usize),
+) {
+    for row in out.chunks_exact_mut(m.max(1)).take(n) {
+        row.copy_from_slice(b);
+    }
+    gemm_rows(out, x, w, (n, k, m), gemm::Parallelism::None);
 }
 
 /// `act(x W1^T + b1) W2^T + b2`, a two-layer MLP, with both weights transposed as for
