@@ -59,15 +59,7 @@ impl Linear {
 
     // `[.., in]` -> `act([.., out])` through the 2-D form.
     fn forward_nd(&self, x: &Tensor, act: Option<Activation>) -> candle_core::Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let Some(&in_dim) = dims.last() else {
-            candle_core::bail!("linear input has no last dimension");
-        };
-        let n: usize = dims[..dims.len() - 1].iter().product();
-        let x2 = x.contiguous()?.reshape((n, in_dim))?;
-        let mut out_dims = dims;
-        *out_dims.last_mut().expect("non-empty: checked above") = self.out_dim();
-        self.forward_2d(&x2, act)?.reshape(out_dims)
+        on_rows(x, self.out_dim(), |x2| self.forward_2d(x2, act))
     }
 
     // `[N, in]` -> `act([N, out])`: fused on the CPU (see `fused_linear`), else candle's ops.
@@ -222,17 +214,6 @@ impl Mlp {
     }
 }
 
-impl Mlp {
-    // Both layers of a two-layer MLP in one pass (see `two_layers`); `None` where that
-    // does not apply.
-    fn forward_fused(&self, x: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        match &self.layers[..] {
-            [l1, l2] => two_layers_fused(x, l1, self.act, l2),
-            _ => Ok(None),
-        }
-    }
-}
-
 /// `second(act(first(x)))` on `[.., in]` tensors: both linears in one pass over row blocks
 /// (`fused_linear::mlp`) where the CPU kernels run, layer by layer elsewhere.
 pub fn two_layers(
@@ -241,55 +222,49 @@ pub fn two_layers(
     act: Activation,
     second: &Linear,
 ) -> candle_core::Result<Tensor> {
-    match two_layers_fused(x, first, act, second)? {
-        Some(y) => Ok(y),
-        None => second.forward(&first.forward_act(x, act)?),
-    }
+    on_rows(x, second.out_dim(), |x2| {
+        match (&first.bias, &second.bias) {
+            (Some(b1), Some(b2))
+                if crate::fused_linear::supported(x2, &first.weight_t, Some(b1))
+                    && crate::fused_linear::supported(x2, &second.weight_t, Some(b2)) =>
+            {
+                crate::fused_linear::mlp(x2, (&first.weight_t, b1), act, (&second.weight_t, b2))
+            }
+            _ => second.forward_2d(&first.forward_2d(x2, Some(act))?, None),
+        }
+    })
 }
 
-fn two_layers_fused(
+// `f` on `x` `[.., in]` flattened to `[N, in]` rows, its `[N, out_dim]` result reshaped back
+// to `[.., out_dim]`.
+fn on_rows(
     x: &Tensor,
-    l1: &Linear,
-    act: Activation,
-    l2: &Linear,
-) -> candle_core::Result<Option<Tensor>> {
-    let (Some(b1), Some(b2)) = (&l1.bias, &l2.bias) else {
-        return Ok(None);
+    out_dim: usize,
+    f: impl FnOnce(&Tensor) -> candle_core::Result<Tensor>,
+) -> candle_core::Result<Tensor> {
+    let mut dims = x.dims().to_vec();
+    let Some(last) = dims.last_mut() else {
+        candle_core::bail!("linear input has no last dimension");
     };
-    let dims = x.dims().to_vec();
-    let Some(&in_dim) = dims.last() else {
-        return Ok(None);
-    };
+    let in_dim = std::mem::replace(last, out_dim);
     let n: usize = dims[..dims.len() - 1].iter().product();
-    let x2 = x.contiguous()?.reshape((n, in_dim))?;
-    if !crate::fused_linear::supported(&x2, &l1.weight_t, Some(b1))
-        || !crate::fused_linear::supported(&x2, &l2.weight_t, Some(b2))
-    {
-        return Ok(None);
-    }
-    let y = crate::fused_linear::mlp(&x2, (&l1.weight_t, b1), act, (&l2.weight_t, b2))?;
-    let mut out_dims = dims;
-    *out_dims.last_mut().expect("non-empty: checked above") = l2.out_dim();
-    Ok(Some(y.reshape(out_dims)?))
+    f(&x.contiguous()?.reshape((n, in_dim))?)?.reshape(dims)
 }
 
 impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        if let Some(y) = self.forward_fused(x)? {
-            return if self.sigmoid_output {
-                candle_nn::ops::sigmoid(&y)
-            } else {
-                Ok(y)
-            };
-        }
         let mut x = x.clone();
         let n = self.layers.len();
-        for (i, l) in self.layers.iter().enumerate() {
-            x = if i + 1 < n {
-                l.forward_act(&x, self.act)?
-            } else {
-                l.forward(&x)?
-            };
+        if let [first, second] = &self.layers[..] {
+            x = two_layers(&x, first, self.act, second)?;
+        } else {
+            for (i, l) in self.layers.iter().enumerate() {
+                x = if i + 1 < n {
+                    l.forward_act(&x, self.act)?
+                } else {
+                    l.forward(&x)?
+                };
+            }
         }
         if self.sigmoid_output {
             x = candle_nn::ops::sigmoid(&x)?;
