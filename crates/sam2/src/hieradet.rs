@@ -27,6 +27,31 @@ pub struct MultiScaleAttention {
 }
 
 impl MultiScaleAttention {
+    // `forward` on `[nW, ws, ws, dim]` windows: in one pass per group of windows
+    // (`flash_attention::window_attention`) on CPU f32 tensors with square pooling that tiles
+    // the window, layer by layer otherwise.
+    fn forward_windows(&self, windows: &Tensor, ws: usize) -> candle_core::Result<Tensor> {
+        let pool = match self.q_pool {
+            None => Some(1),
+            Some((sh, sw)) if sh == sw && sh > 0 && ws.is_multiple_of(sh) => Some(sh),
+            Some(_) => None,
+        };
+        let cpu =
+            |l: &Linear| crate::fused_linear::supported(windows, l.weight_t(), l.bias.as_ref());
+        match (pool, &self.qkv.bias, &self.proj.bias) {
+            (Some(pool), Some(qkv_b), Some(proj_b)) if cpu(&self.qkv) && cpu(&self.proj) => {
+                crate::flash_attention::window_attention(
+                    windows,
+                    (self.qkv.weight_t(), qkv_b),
+                    self.num_heads,
+                    pool,
+                    (self.proj.weight_t(), proj_b),
+                )
+            }
+            _ => self.forward(windows),
+        }
+    }
+
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let (b, h, w, _) = x.dims4()?;
         let hd = self.dim_out / self.num_heads;
@@ -125,21 +150,6 @@ impl MultiScaleBlock {
         })
     }
 
-    // The query-pool stride with which windowed attention runs through
-    // `flash_attention::window_attention` (1 without pooling), or `None` for the layer-by-layer
-    // form: global attention, non-CPU or non-f32 tensors, and pooling that is not square or
-    // does not tile the window.
-    fn fused_window_pool(&self, windows: &Tensor) -> Option<usize> {
-        let pool = match self.attn.q_pool {
-            None => 1,
-            Some((sh, sw)) if sh == sw && sh > 0 && self.window_size.is_multiple_of(sh) => sh,
-            Some(_) => return None,
-        };
-        let cpu =
-            |l: &Linear| crate::fused_linear::supported(windows, l.weight_t(), l.bias.as_ref());
-        (self.window_size > 0 && cpu(&self.attn.qkv) && cpu(&self.attn.proj)).then_some(pool)
-    }
-
     /// `[B, H, W, dim]` -> `[B, H', W', dim_out]`.
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let mut shortcut = x.clone();
@@ -160,23 +170,10 @@ impl MultiScaleBlock {
         } else {
             xn
         };
-        let mut y = match self.fused_window_pool(&xa) {
-            Some(pool) => {
-                let a = &self.attn;
-                let bias = |l: &Linear| {
-                    l.bias
-                        .clone()
-                        .ok_or_else(|| candle_core::Error::Msg("Hiera linear without bias".into()))
-                };
-                crate::flash_attention::window_attention(
-                    &xa,
-                    (a.qkv.weight_t(), &bias(&a.qkv)?),
-                    a.num_heads,
-                    pool,
-                    (a.proj.weight_t(), &bias(&a.proj)?),
-                )?
-            }
-            None => self.attn.forward(&xa)?,
+        let mut y = if window_size > 0 {
+            self.attn.forward_windows(&xa, window_size)?
+        } else {
+            self.attn.forward(&xa)?
         };
         if let Some(s) = self.q_stride {
             window_size = self.window_size / s.0;
