@@ -469,26 +469,16 @@ impl CustomOp3 for WindowAttention {
             let x = &x[g * group * t * c..(g * group + wins) * t * c];
             let mut qkv = vec![0f32; wins * t * d3];
             crate::fused_linear::linear_block(&mut qkv, x, qkv_t, &self.qkv_b, (wins * t, c, d3));
-            // Query pooling as `max_pool_bhwc` does it, window by window: the first pixel of
-            // each s x s cell, then the larger of it and each next one.
+            // Query pooling as `max_pool_bhwc` does it, window by window.
             let pooled;
             let (q, q_stride) = if s > 1 {
                 let mut p = vec![0f32; wins * tq * d];
                 for (cell, dst) in p.chunks_exact_mut(d).enumerate() {
                     let (win, oy, ox) = (cell / tq, cell % tq / wq, cell % wq);
-                    for sy in 0..s {
-                        for sx in 0..s {
-                            let row = win * t + (oy * s + sy) * ws + ox * s + sx;
-                            let src = &qkv[row * d3..row * d3 + d];
-                            if sy == 0 && sx == 0 {
-                                dst.copy_from_slice(src);
-                            } else {
-                                for (o, &v) in dst.iter_mut().zip(src) {
-                                    *o = if v > *o { v } else { *o };
-                                }
-                            }
-                        }
-                    }
+                    crate::kernels::max_pool_cell(dst, (s, s), |sy, sx| {
+                        let row = win * t + (oy * s + sy) * ws + ox * s + sx;
+                        &qkv[row * d3..row * d3 + d]
+                    });
                 }
                 pooled = p;
                 (&pooled[..], d)

@@ -445,23 +445,35 @@ impl CustomOp1 for MaxPoolBhwc {
             .for_each(|(row, o)| {
                 let (bi, oy) = (row / oh.max(1), row % oh.max(1));
                 for ox in 0..ow {
-                    let dst = &mut o[ox * c..(ox + 1) * c];
-                    for sy in 0..sh {
-                        for sx in 0..sw {
-                            let at = base + bi * sb + (oy * sh + sy) * sy_ + (ox * sw + sx) * sx_;
-                            let s = &data[at..at + c];
-                            if sy == 0 && sx == 0 {
-                                dst.copy_from_slice(s);
-                            } else {
-                                for (d, &v) in dst.iter_mut().zip(s) {
-                                    *d = if v > *d { v } else { *d };
-                                }
-                            }
-                        }
-                    }
+                    max_pool_cell(&mut o[ox * c..(ox + 1) * c], (sh, sw), |sy, sx| {
+                        let at = base + bi * sb + (oy * sh + sy) * sy_ + (ox * sw + sx) * sx_;
+                        &data[at..at + c]
+                    });
                 }
             });
         Ok((CpuStorage::F32(out), Shape::from((b, oh, ow, c))))
+    }
+}
+
+/// `dst` = the channel-wise maximum over the `sh x sw` pixels `pixel(sy, sx)` of one pooling
+/// cell: the first pixel, then the larger of it and each next one in row order (also the
+/// query pooling inside `flash_attention::window_attention`).
+pub(crate) fn max_pool_cell<'a>(
+    dst: &mut [f32],
+    (sh, sw): (usize, usize),
+    pixel: impl Fn(usize, usize) -> &'a [f32],
+) {
+    for sy in 0..sh {
+        for sx in 0..sw {
+            let s = pixel(sy, sx);
+            if sy == 0 && sx == 0 {
+                dst.copy_from_slice(s);
+            } else {
+                for (d, &v) in dst.iter_mut().zip(s) {
+                    *d = if v > *d { v } else { *d };
+                }
+            }
+        }
     }
 }
 
