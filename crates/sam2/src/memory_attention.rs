@@ -62,32 +62,11 @@ impl MemoryAttentionLayer {
         })
     }
 
-    /// One layer on batch-first `[B, N, C]` / `[B, M, C_mem]` tensors.
+    /// One layer on batch-first `[B, N, C]` / `[B, M, C_mem]` tensors. The reference's `pos`
+    /// enters only through the cross-attention keys, so it is taken as `memory_with_pos`:
+    /// `Some(memory + pos)` where `pos_enc_at_cross_attn_keys` (formed once by
+    /// [`MemoryAttention::forward`] for all its layers), else `None` (the keys are the memory).
     pub fn forward(
-        &self,
-        tgt: &Tensor,
-        memory: &Tensor,
-        pos: &Tensor,
-        query_pos: &Tensor,
-        num_k_exclude_rope: usize,
-    ) -> candle_core::Result<Tensor> {
-        let memory_with_pos = if self.pos_enc_at_cross_attn_keys {
-            Some(crate::kernels::add(memory, pos)?)
-        } else {
-            None
-        };
-        self.forward_with_keys(
-            tgt,
-            memory,
-            memory_with_pos.as_ref(),
-            query_pos,
-            num_k_exclude_rope,
-        )
-    }
-
-    // `forward` with `memory + pos` given (`Some` exactly when `pos_enc_at_cross_attn_keys`),
-    // so that the layers of one call share it.
-    fn forward_with_keys(
         &self,
         tgt: &Tensor,
         memory: &Tensor,
@@ -111,14 +90,10 @@ impl MemoryAttentionLayer {
         } else {
             t2
         };
-        let k = match (self.pos_enc_at_cross_attn_keys, memory_with_pos) {
-            (true, Some(k)) => k.clone(),
-            (true, None) => candle_core::bail!("memory attention layer: keys need memory + pos"),
-            (false, _) => memory.clone(),
-        };
+        let keys = memory_with_pos.unwrap_or(memory);
         let t2 = self
             .cross_attn_image
-            .forward(&q, &k, memory, num_k_exclude_rope)?;
+            .forward(&q, keys, memory, num_k_exclude_rope)?;
         let tgt = crate::kernels::add(&tgt, &t2)?;
         // MLP.
         let t2 = self.norm3.forward(&tgt)?;
@@ -181,8 +156,7 @@ impl MemoryAttention {
             let keys = memory_with_pos
                 .as_ref()
                 .filter(|_| layer.pos_enc_at_cross_attn_keys);
-            output =
-                layer.forward_with_keys(&output, memory, keys, curr_pos, num_obj_ptr_tokens)?;
+            output = layer.forward(&output, memory, keys, curr_pos, num_obj_ptr_tokens)?;
             per_layer.push(output.clone());
         }
         Ok((self.norm.forward(&output)?, per_layer))
