@@ -467,8 +467,15 @@ impl CustomOp3 for WindowAttention {
         let out = crate::kernels::par_build(nw * tq * d, group * tq * d, |g, out| {
             let wins = out.len() / (tq * d).max(1);
             let x = &x[g * group * t * c..(g * group + wins) * t * c];
-            let mut qkv = vec![0f32; wins * t * d3];
-            crate::fused_linear::linear_block(&mut qkv, x, qkv_t, &self.qkv_b, (wins * t, c, d3));
+            // Bias rows (no zeroing pass first), then the product.
+            let mut qkv = self.qkv_b.repeat(wins * t);
+            crate::fused_linear::gemm_rows(
+                &mut qkv,
+                x,
+                qkv_t,
+                (wins * t, c, d3),
+                gemm::Parallelism::None,
+            );
             // Query pooling as `max_pool_bhwc` does it, window by window.
             let pooled;
             let (q, q_stride) = if s > 1 {

@@ -243,8 +243,8 @@ impl FusedMlp {
         crate::kernels::par_build(n * m, block * m.max(1), |i, out| {
             let rows = out.len() / m.max(1);
             let x = &x[i * block * k..(i * block + rows) * k];
-            let mut hidden = vec![0f32; rows * h];
-            linear_block(&mut hidden, x, w1t, &self.b1, (rows, k, h));
+            let mut hidden = self.b1.repeat(rows);
+            gemm_rows(&mut hidden, x, w1t, (rows, k, h), gemm::Parallelism::None);
             match self.act {
                 Activation::Relu => hidden.iter_mut().for_each(|v| *v = v.max(0.0)),
                 Activation::Gelu => gelu_in_place(&mut hidden),
@@ -301,7 +301,8 @@ pub(crate) fn gemm_rows(
 }
 
 // `out = b + x w` for `n` rows on this thread: the rows start as the bias `b` (m values) and
-// gemm adds `x w` (shapes as for `gemm_rows`): one linear layer inside a parallel task.
+// gemm adds `x w` (shapes as for `gemm_rows`): one linear layer inside a parallel task, into
+// a given output slice (a fresh buffer starts as `b.repeat(n)` instead, with no zeroing pass).
 pub(crate) fn linear_block(
     out: &mut [f32],
     x: &[f32],
