@@ -14,3 +14,12 @@ pub mod eval;
 pub mod run;
 pub mod sinks;
 pub use gallop_segment::session;
+
+pub use run::{
+    analysed, measure_capture, FrameSink, Outcome, PipelineError, Run, RunConfig, Taps, Tracking,
+    DEFAULT_ANALYSIS_FPS,
+};
+pub use session::{
+    prompts_for, ConductorFrame, FrameResult, SessionConfig, StageTiming, TrackSession,
+};
+pub use sinks::{report_of, OverlaySink};

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context};
 use clap::ValueEnum;
 use gallop_geometry::{Mapping, PlaneSpec};
-use gallop_pipeline::run::{RunConfig, DEFAULT_ANALYSIS_FPS};
+use gallop_pipeline::{RunConfig, DEFAULT_ANALYSIS_FPS};
 use gallop_segment::line::{LineConfig, LineFactory};
 use gallop_segment::SegmenterFactory;
 use serde::Serialize;

@@ -7,7 +7,7 @@ use gallop_pipeline::eval::tables::{
     ABLATION_PRESETS, CONDITIONS, DEFAULT_TAP_MISS_PX, METHOD_PRESETS, PARAM_PRESETS,
 };
 use gallop_pipeline::eval::{evaluate, EvalOptions, EvalRequest, MakeFactory};
-use gallop_pipeline::run::{RunConfig, DEFAULT_ANALYSIS_FPS};
+use gallop_pipeline::{RunConfig, DEFAULT_ANALYSIS_FPS};
 use gallop_segment::SegmenterFactory;
 use std::path::PathBuf;
 use std::sync::Arc;

@@ -3,8 +3,8 @@
 use super::common::{frame_bar, parse_point, PipelineArgs};
 use anyhow::{bail, Context};
 use gallop_capture::Capture;
-use gallop_pipeline::run::{measure_capture, FrameSink, Taps};
-use gallop_pipeline::sinks::{report_of, OverlaySink};
+use gallop_pipeline::{measure_capture, FrameSink, Taps};
+use gallop_pipeline::{report_of, OverlaySink};
 use gallop_report::report::{AlarmThresholds, Report};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
