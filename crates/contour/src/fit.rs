@@ -1,587 +1,468 @@
-//! Smooth curves `v = f(u)` fitted by (robust) least squares.
-//!
-//! Conductors in gallop's images run across the frame (the camera looks at the span from the
-//! side, with at most +-45 deg of yaw), so a centreline is a function of the image column `u`.
-//! Two models are offered:
-//! - [`CurveModel::Polynomial`]: the paper's "global high-order polynomial" (§3.5 step 4), in a
-//!   Chebyshev basis on the normalised column so that orders up to ~10 stay well conditioned;
-//! - [`CurveModel::Spline`]: a penalised uniform cubic B-spline (P-spline, Eilers & Marx 1996).
-//!   A galloping conductor in two or three loops seen in perspective needs a polynomial of order
-//!   ten or more to be followed to a tenth of a pixel, and such a polynomial swings wildly across
-//!   an occluded gap; the P-spline follows the loops locally and bridges gaps with the smoothest
-//!   (minimum second difference) curve. It is the default.
-//!
-//! Both reduce to a small weighted linear least-squares problem solved through its normal
-//! equations (a few hundred to a few thousand samples, at most ~40 unknowns), so a fit costs
-//! tens of microseconds — cheap enough to run several robust iterations per conductor per frame.
+//! The three-level scheme of the crate doc: clean-up, skeleton points, grouped local fits,
+//! Z-score rejection of groups, the global fit and the resampling.
 
-use nalgebra::{DMatrix, DVector};
+use crate::subpixel;
+use crate::{Centreline, ContourConfig, ContourFailure, ZScore};
+use gallop_capture::LumaImage;
+use gallop_imgproc::columns::MaskColumns;
+use gallop_imgproc::curve::CurveModel;
+use gallop_imgproc::stats::{median_in_place, robust_sigma};
+use image::GrayImage;
 
-/// Which smooth curve family to fit.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum CurveModel {
-    /// A polynomial of the given order (degree) in `u`.
-    Polynomial {
-        /// Degree; 1 = straight line.
-        order: usize,
-    },
-    /// A uniform cubic B-spline with `intervals` equal knot intervals and a second-difference
-    /// penalty `smoothing` (relative to the data weight, so it does not depend on the number of
-    /// samples; 1e-3 bridges gaps without flattening the curve).
-    Spline {
-        /// Number of knot intervals over the fitted range.
-        intervals: usize,
-        /// Relative weight of the roughness penalty.
-        smoothing: f64,
-    },
+/// A skeleton point: column, centre row, and the run's length.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    u: f64,
+    v: f64,
+    len: f64,
 }
 
-impl CurveModel {
-    /// Number of unknown coefficients.
-    pub fn n_coeffs(&self) -> usize {
-        match *self {
-            CurveModel::Polynomial { order } => order + 1,
-            CurveModel::Spline { intervals, .. } => intervals.max(1) + 3,
-        }
-    }
+/// The centreline of `mask`, or `None` when the mask is not usable (see [`fit()`] for why).
+/// `luma` is the frame's luma plane (`Frame::luma()`), used for the sub-pixel centre.
+pub fn fit_centreline(
+    mask: &GrayImage,
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Option<Centreline> {
+    fit(mask, luma, cfg).ok()
+}
 
-    /// The fewest samples the model needs for a determined fit without the penalty.
-    pub fn min_samples(&self) -> usize {
-        match *self {
-            CurveModel::Polynomial { order } => order + 2,
-            // The penalty makes the spline solvable with few samples; require a handful so the
-            // curve is supported by data at all.
-            CurveModel::Spline { .. } => 6,
-        }
-    }
+/// The centreline of `mask`, or the reason there is none.
+pub fn fit(
+    mask: &GrayImage,
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Result<Centreline, ContourFailure> {
+    let cols = MaskColumns::from_mask(mask);
+    fit_columns(cols, luma, cfg)
+}
 
-    /// Weighted least-squares fit of `v = f(u)` over the column range `range_u` (the curve is
-    /// parameterised on that range and extrapolated beyond it). Returns `None` when there are too
-    /// few samples with positive weight, the range is empty, or the system is singular.
-    pub fn fit(&self, u: &[f64], v: &[f64], w: &[f64], range_u: [f64; 2]) -> Option<Curve> {
-        debug_assert_eq!(u.len(), v.len());
-        debug_assert_eq!(u.len(), w.len());
-        let design = Design::new(*self, u, range_u)?;
-        let coeffs = design.solve(v, w, self.min_samples())?;
-        Some(Curve {
-            basis: design.basis,
-            coeffs,
-        })
-    }
+/// As [`fit()`], for a mask already split into column runs (the occlusion stage has them).
+pub fn fit_columns(
+    cols: MaskColumns,
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Result<Centreline, ContourFailure> {
+    fit_columns_with_prior(cols, &[], luma, cfg)
+}
 
-    /// Iteratively reweighted fit with Tukey's biweight: samples further than `z_threshold`
-    /// robust standard deviations (1.4826 x MAD, at least `min_sigma_px`) from the curve get no
-    /// weight. Stops after `iterations` reweightings or when the curve moves by less than a
-    /// hundredth of a pixel. Returns the curve and the inlier flags of the last iteration.
-    pub fn fit_robust(
-        &self,
-        u: &[f64],
-        v: &[f64],
-        range_u: [f64; 2],
-        z_threshold: f64,
-        min_sigma_px: f64,
-        iterations: usize,
-    ) -> Option<(Curve, Vec<bool>)> {
-        let design = Design::new(*self, u, range_u)?;
-        let n = u.len();
-        let mut w = vec![1.0; n];
-        let mut coeffs = design.solve(v, &w, self.min_samples())?;
-        let mut resid = vec![0.0; n];
-        let mut fitted = vec![0.0; n];
-        design.eval_into(&coeffs, &mut fitted);
-        for _ in 0..iterations {
-            for i in 0..n {
-                resid[i] = v[i] - fitted[i];
-            }
-            let sigma = robust_sigma(&resid).max(min_sigma_px);
-            let c = z_threshold * sigma;
-            for i in 0..n {
-                let r = resid[i] / c;
-                w[i] = if r.abs() < 1.0 {
-                    let t = 1.0 - r * r;
-                    t * t
-                } else {
-                    0.0
-                };
-            }
-            let Some(next) = design.solve(v, &w, self.min_samples()) else {
-                break;
+/// As [`fit_columns`], with extra centre points `prior_px` (`[u, v]`, increasing u) where
+/// the conductor is hidden: the occlusion stage's curve prior across an occluded span. They
+/// join the skeleton points as they are (no sub-pixel step: there is no conductor to see
+/// there) and go through the same grouping and rejection.
+pub fn fit_columns_with_prior(
+    mut cols: MaskColumns,
+    prior_px: &[[f64; 2]],
+    luma: Option<&LumaImage>,
+    cfg: &ContourConfig,
+) -> Result<Centreline, ContourFailure> {
+    cfg.validate().map_err(ContourFailure::Config)?;
+    if cols.n_runs() == 0 && prior_px.is_empty() {
+        return Err(ContourFailure::EmptyMask);
+    }
+    // Specks first (so that closing does not glue them on), then the closing across the
+    // conductor, which also joins the sub-conductors of a bundle into one run per column: the
+    // centreline of a bundle is its centre.
+    cols.remove_small_components(cfg.min_component_px, cfg.min_component_frac);
+    cols.close_vertical(cfg.close_gap_px);
+
+    // Skeleton points, one per run.
+    let polarity = match (cfg.subpixel, luma) {
+        (true, Some(l)) => subpixel::polarity(&cols, l),
+        _ => None,
+    };
+    let mut pts: Vec<Point> = Vec::with_capacity(cols.n_runs());
+    for u in 0..cols.width() {
+        for r in cols.column(u) {
+            let v = match (polarity, luma) {
+                (Some(sign), Some(l)) => subpixel::centre(l, u, *r, sign),
+                _ => r.mid(),
             };
-            coeffs = next;
-            let mut moved: f64 = 0.0;
-            for (i, f) in fitted.iter_mut().enumerate() {
-                let nf = design.eval_at(i, &coeffs);
-                moved = moved.max((nf - *f).abs());
-                *f = nf;
-            }
-            if moved < 0.01 {
-                break;
-            }
+            pts.push(Point {
+                u: u as f64,
+                v,
+                len: r.len() as f64,
+            });
         }
-        for i in 0..n {
-            resid[i] = v[i] - fitted[i];
-        }
-        let sigma = robust_sigma(&resid).max(min_sigma_px);
-        let inliers = resid
-            .iter()
-            .map(|r| r.abs() <= z_threshold * sigma)
-            .collect();
-        Some((
-            Curve {
-                basis: design.basis,
-                coeffs,
-            },
-            inliers,
-        ))
     }
-}
+    let prior_columns = prior_px.len();
+    if !prior_px.is_empty() {
+        pts.extend(
+            prior_px
+                .iter()
+                .filter(|p| p[0].is_finite() && p[1].is_finite())
+                .map(|p| Point {
+                    u: p[0],
+                    v: p[1],
+                    len: 0.0,
+                }),
+        );
+        pts.sort_by(|a, b| a.u.total_cmp(&b.u));
+    }
+    let columns = count_columns(&pts);
+    if columns < cfg.min_columns {
+        return Err(ContourFailure::TooFewColumns {
+            columns,
+            needed: cfg.min_columns,
+        });
+    }
+    let u_lo = pts.first().map(|p| p.u).unwrap_or(0.0);
+    let u_hi = pts.last().map(|p| p.u).unwrap_or(0.0);
+    let range = [u_lo, u_hi.max(u_lo + 1.0)];
 
-/// The basis rows of a set of samples, computed once and reused by every iteration of a
-/// robust fit (the rows do not change, only the weights).
-struct Design {
-    basis: Basis,
-    /// Row width (4 for a spline, order + 1 for a polynomial).
-    stride: usize,
-    /// First coefficient of each sample's row.
-    start: Vec<u32>,
-    /// Row values, `stride` per sample.
-    vals: Vec<f64>,
-}
-
-impl Design {
-    fn new(model: CurveModel, u: &[f64], range_u: [f64; 2]) -> Option<Self> {
-        let [u_min, u_max] = range_u;
-        if u_max - u_min <= 1e-9 || u_max.is_nan() || u_min.is_nan() {
-            return None;
-        }
-        let basis = Basis::new(model, u_min, u_max);
-        let stride = match model {
-            CurveModel::Polynomial { order } => order + 1,
-            CurveModel::Spline { .. } => 4,
-        };
-        if basis.n() > MAX_COEFFS {
-            return None;
-        }
-        let mut start = Vec::with_capacity(u.len());
-        let mut vals = Vec::with_capacity(u.len() * stride);
-        let mut row = [0.0f64; MAX_COEFFS];
-        for &x in u {
-            let (s, len) = basis.row(x, &mut row);
-            start.push(s as u32);
-            vals.extend_from_slice(&row[..len]);
-        }
-        Some(Design {
-            basis,
-            stride,
-            start,
-            vals,
+    // Below this scatter a point is never an outlier: mask centres are quantised to half a
+    // pixel (a uniform error of sd 0.29 px); sub-pixel centres are good to a few hundredths.
+    let sigma_floor = if polarity.is_some() { 0.1 } else { 0.3 };
+    let n_all = pts.len();
+    let mut groups_rejected = 0;
+    if cfg.z_rejection {
+        groups_rejected = reject_groups(&mut pts, range, sigma_floor, cfg);
+    }
+    let (u, v): (Vec<f64>, Vec<f64>) = pts.iter().map(|p| (p.u, p.v)).unzip();
+    let (curve, keep) = if cfg.z_rejection {
+        // The robust iterations on a few hundred points, then the inliers among all points
+        // (by the robust curve and its scatter) in one last least-squares fit: the same
+        // result as iterating on all of them, at a fraction of the cost.
+        let thin = (u.len() / 400).max(1);
+        let tu: Vec<f64> = u.iter().step_by(thin).copied().collect();
+        let tv: Vec<f64> = v.iter().step_by(thin).copied().collect();
+        let (rough, _) = cfg
+            .global
+            .fit_robust(&tu, &tv, range, cfg.z_threshold, sigma_floor, 8)
+            .ok_or(ContourFailure::FitFailed)?;
+        let resid: Vec<f64> = u.iter().zip(&v).map(|(&a, &b)| b - rough.eval(a)).collect();
+        let limit = cfg.z_threshold * robust_sigma(&resid).max(sigma_floor);
+        let keep: Vec<bool> = resid.iter().map(|r| r.abs() <= limit).collect();
+        let w: Vec<f64> = keep.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
+        let c = cfg
+            .global
+            .fit(&u, &v, &w, range)
+            .ok_or(ContourFailure::FitFailed)?;
+        (c, keep)
+    } else {
+        let w = vec![1.0; u.len()];
+        let c = cfg
+            .global
+            .fit(&u, &v, &w, range)
+            .ok_or(ContourFailure::FitFailed)?;
+        (c, vec![true; u.len()])
+    };
+    let kept: Vec<Point> = pts
+        .iter()
+        .zip(&keep)
+        .filter(|(_, &k)| k)
+        .map(|(p, _)| *p)
+        .collect();
+    let support_columns = count_columns(&kept);
+    if support_columns < cfg.min_columns {
+        return Err(ContourFailure::TooFewColumns {
+            columns: support_columns,
+            needed: cfg.min_columns,
+        });
+    }
+    let ss: f64 = kept.iter().map(|p| (p.v - curve.eval(p.u)).powi(2)).sum();
+    let residual_px = (ss / kept.len() as f64).sqrt();
+    if residual_px > cfg.max_residual_px {
+        return Err(ContourFailure::ResidualTooLarge {
+            residual_px,
+            limit_px: cfg.max_residual_px,
+        });
+    }
+    let a = kept.first().map(|p| p.u).unwrap_or(u_lo);
+    let b = kept.last().map(|p| p.u).unwrap_or(u_hi);
+    let n_out = cfg.points;
+    let points_px = (0..n_out)
+        .map(|i| {
+            let uu = a + (b - a) * i as f64 / (n_out - 1) as f64;
+            [uu, curve.eval(uu)]
         })
-    }
+        .collect();
+    let mut lens: Vec<f64> = kept.iter().filter(|p| p.len > 0.0).map(|p| p.len).collect();
+    let width_px = median_in_place(&mut lens);
+    Ok(Centreline {
+        points_px,
+        residual_px,
+        u_range_px: [a, b],
+        support_columns,
+        coverage: support_columns as f64 / (b - a + 1.0),
+        prior_columns,
+        groups_rejected,
+        points_rejected: n_all - kept.len(),
+        width_px,
+        curve,
+    })
+}
 
-    #[inline]
-    fn eval_at(&self, i: usize, coeffs: &[f64]) -> f64 {
-        let s = self.start[i] as usize;
-        let r = &self.vals[i * self.stride..(i + 1) * self.stride];
-        r.iter()
-            .zip(&coeffs[s..s + self.stride])
-            .map(|(a, b)| a * b)
-            .sum()
-    }
-
-    fn eval_into(&self, coeffs: &[f64], out: &mut [f64]) {
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = self.eval_at(i, coeffs);
+fn count_columns(pts: &[Point]) -> usize {
+    let mut n = 0;
+    let mut last = f64::NAN;
+    for p in pts {
+        if p.u != last {
+            n += 1;
+            last = p.u;
         }
     }
+    n
+}
 
-    /// Weighted normal equations (plus the spline's roughness penalty), solved by Cholesky.
-    fn solve(&self, v: &[f64], w: &[f64], min_samples: usize) -> Option<Vec<f64>> {
-        let used = w.iter().filter(|&&x| x > 0.0).count();
-        if used < min_samples {
-            return None;
+/// Local fits per group, point rejection inside each group, then Z-score rejection of whole
+/// groups on residual, curvature and offset from a robust global fit. Returns the number of
+/// groups removed; `pts` keeps the survivors.
+fn reject_groups(
+    pts: &mut Vec<Point>,
+    range: [f64; 2],
+    sigma_floor: f64,
+    cfg: &ContourConfig,
+) -> usize {
+    let k = cfg.groups;
+    let [a, b] = range;
+    let width = (b - a + 1.0) / k as f64;
+    let group_of = |u: f64| (((u - a) / width).floor().max(0.0) as usize).min(k - 1);
+    let local = CurveModel::Polynomial {
+        order: cfg.local_order,
+    };
+    // The robust global reference for the offset index. A few hundred points describe a
+    // smooth curve as well as a thousand; thinning them keeps this fit cheap.
+    let thin = (pts.len() / 400).max(1);
+    let (u_all, v_all): (Vec<f64>, Vec<f64>) = pts.iter().step_by(thin).map(|p| (p.u, p.v)).unzip();
+    let reference = cfg
+        .global
+        .fit_robust(&u_all, &v_all, range, cfg.z_threshold, sigma_floor, 8)
+        .map(|(c, _)| c);
+
+    #[derive(Clone, Copy)]
+    struct Stat {
+        resid: f64,
+        curv: f64,
+        offset: f64,
+    }
+    let mut keep_pt = vec![true; pts.len()];
+    let mut stats: Vec<Option<Stat>> = vec![None; k];
+    let mut start = 0;
+    while start < pts.len() {
+        let g = group_of(pts[start].u);
+        let mut end = start;
+        while end < pts.len() && group_of(pts[end].u) == g {
+            end += 1;
         }
-        let m = self.basis.n();
-        let k = self.stride;
-        // Flat row-major buffer; each sample adds the upper triangle of its outer product.
-        let mut ata = vec![0.0f64; m * m];
-        let mut atb = vec![0.0f64; m];
-        let mut w_sum = 0.0;
-        for (i, (&wi, &vi)) in w.iter().zip(v).enumerate() {
-            if wi <= 0.0 {
-                continue;
-            }
-            w_sum += wi;
-            let start = self.start[i] as usize;
-            let row = &self.vals[i * k..(i + 1) * k];
-            for a in 0..k {
-                let ra = row[a] * wi;
-                atb[start + a] += ra * vi;
-                let base = (start + a) * m + start;
-                for b in a..k {
-                    ata[base + b] += ra * row[b];
-                }
-            }
-        }
-        for a in 0..m {
-            for b in 0..a {
-                ata[a * m + b] = ata[b * m + a];
-            }
-        }
-        if let CurveModel::Spline { smoothing, .. } = self.basis.model {
-            // Second-difference penalty D'D, scaled to the data weight per coefficient.
-            let lambda = smoothing.max(0.0) * w_sum / m as f64;
-            let d = [1.0, -2.0, 1.0];
-            for c in 0..m.saturating_sub(2) {
-                for a in 0..3 {
-                    for b in 0..3 {
-                        ata[(c + a) * m + c + b] += lambda * d[a] * d[b];
+        let slice = &pts[start..end];
+        if slice.len() >= cfg.local_order + 4 {
+            let u: Vec<f64> = slice.iter().map(|p| p.u).collect();
+            let v: Vec<f64> = slice.iter().map(|p| p.v).collect();
+            let lo = u[0];
+            let hi = u[u.len() - 1].max(lo + 1.0);
+            if let Some((c, inl)) =
+                local.fit_robust(&u, &v, [lo, hi], cfg.z_threshold, sigma_floor, 4)
+            {
+                let mut ss = 0.0;
+                let mut n = 0;
+                for (i, &ok) in inl.iter().enumerate() {
+                    keep_pt[start + i] = ok;
+                    if ok {
+                        ss += (v[i] - c.eval(u[i])).powi(2);
+                        n += 1;
                     }
                 }
-            }
-        }
-        // A whisper of ridge keeps the system positive definite when a spline interval has no
-        // data and the smoothing is zero; it is far below any data term.
-        let ridge = 1e-9 * (w_sum / m as f64).max(1e-12);
-        for a in 0..m {
-            ata[a * m + a] += ridge;
-        }
-        let chol = DMatrix::from_row_slice(m, m, &ata).cholesky()?;
-        let c = chol.solve(&DVector::from_vec(atb));
-        if c.iter().any(|x| !x.is_finite()) {
-            return None;
-        }
-        Some(c.iter().copied().collect())
-    }
-}
-
-/// A fitted curve `v = f(u)`.
-#[derive(Debug, Clone)]
-pub struct Curve {
-    basis: Basis,
-    coeffs: Vec<f64>,
-}
-
-impl Curve {
-    /// The curve at column `u` (continued along the end tangent outside the fitted range).
-    #[inline]
-    pub fn eval(&self, u: f64) -> f64 {
-        self.eval_deriv(u, 0)
-    }
-
-    /// The slope `dv/du` at column `u`.
-    #[inline]
-    pub fn slope(&self, u: f64) -> f64 {
-        self.eval_deriv(u, 1)
-    }
-
-    /// The second derivative `d2v/du2` at column `u`.
-    #[inline]
-    pub fn second_derivative(&self, u: f64) -> f64 {
-        self.eval_deriv(u, 2)
-    }
-
-    fn eval_deriv(&self, u: f64, deriv: usize) -> f64 {
-        // Beyond the fitted range the curve continues straight along its end tangent: a
-        // cubic or a high-order polynomial extrapolated far swings away, and predictions
-        // beyond a conductor's seen extent (where it is being re-found) need to stay sane.
-        let (a, b) = (self.basis.u_min, self.basis.u_max);
-        if u < a || u > b {
-            let e = if u < a { a } else { b };
-            return match deriv {
-                0 => self.eval_inner(e, 0) + self.eval_inner(e, 1) * (u - e),
-                1 => self.eval_inner(e, 1),
-                _ => 0.0,
-            };
-        }
-        self.eval_inner(u, deriv)
-    }
-
-    fn eval_inner(&self, u: f64, deriv: usize) -> f64 {
-        let mut row = [0.0; MAX_COEFFS];
-        let (start, len) = self.basis.deriv_row(u, deriv, &mut row);
-        let c = &self.coeffs[start..start + len];
-        row[..len].iter().zip(c).map(|(a, b)| a * b).sum()
-    }
-
-    /// The signed curvature `v'' / (1 + v'^2)^(3/2)` at `u`, in 1/px.
-    pub fn curvature(&self, u: f64) -> f64 {
-        let s = self.slope(u);
-        self.second_derivative(u) / (1.0 + s * s).powf(1.5)
-    }
-
-    /// The column range the curve was parameterised on.
-    pub fn range_u(&self) -> [f64; 2] {
-        [self.basis.u_min, self.basis.u_max]
-    }
-}
-
-/// The most coefficients a model may have (polynomial order 20, spline 60 intervals).
-pub const MAX_COEFFS: usize = 64;
-
-/// 1.4826 x the median absolute deviation from the median: the standard deviation of Gaussian
-/// data, unmoved by up to half the samples being outliers. Zero for fewer than two samples.
-pub fn robust_sigma(x: &[f64]) -> f64 {
-    if x.len() < 2 {
-        return 0.0;
-    }
-    let mut s: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
-    if s.len() < 2 {
-        return 0.0;
-    }
-    let med = median_in_place(&mut s);
-    for v in s.iter_mut() {
-        *v = (*v - med).abs();
-    }
-    1.4826 * median_in_place(&mut s)
-}
-
-/// Median of a slice (reorders it). NaN-free input expected; 0 for an empty slice.
-pub fn median_in_place(x: &mut [f64]) -> f64 {
-    if x.is_empty() {
-        return 0.0;
-    }
-    let n = x.len();
-    let mid = n / 2;
-    x.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-    let hi = x[mid];
-    if n % 2 == 1 {
-        hi
-    } else {
-        let lo = x[..mid].iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        0.5 * (lo + hi)
-    }
-}
-
-#[derive(Debug, Clone)]
-struct Basis {
-    model: CurveModel,
-    u_min: f64,
-    u_max: f64,
-}
-
-impl Basis {
-    fn new(model: CurveModel, u_min: f64, u_max: f64) -> Self {
-        Basis {
-            model,
-            u_min,
-            u_max,
-        }
-    }
-
-    fn n(&self) -> usize {
-        self.model.n_coeffs()
-    }
-
-    /// Normalised parameter: t in [-1, 1] over the range (polynomial).
-    fn t_poly(&self, u: f64) -> f64 {
-        2.0 * (u - self.u_min) / (self.u_max - self.u_min) - 1.0
-    }
-
-    /// Spline interval index and local parameter in [0, 1] (beyond the ends: extrapolated).
-    fn spline_local(&self, u: f64, intervals: usize) -> (usize, f64, f64) {
-        let h = (self.u_max - self.u_min) / intervals as f64;
-        let x = (u - self.u_min) / h;
-        let j = (x.floor().max(0.0) as usize).min(intervals - 1);
-        (j, x - j as f64, h)
-    }
-
-    /// Basis values at `u`: writes the non-zero entries into `out` and returns where they start
-    /// in the coefficient vector and how many there are.
-    fn row(&self, u: f64, out: &mut [f64]) -> (usize, usize) {
-        self.deriv_row(u, 0, out)
-    }
-
-    fn deriv_row(&self, u: f64, deriv: usize, out: &mut [f64]) -> (usize, usize) {
-        match self.model {
-            CurveModel::Polynomial { order } => {
-                let t = self.t_poly(u);
-                let dt_du = 2.0 / (self.u_max - self.u_min);
-                chebyshev(t, order, deriv, out);
-                let scale = dt_du.powi(deriv as i32);
-                for v in out.iter_mut().take(order + 1) {
-                    *v *= scale;
-                }
-                (0, order + 1)
-            }
-            CurveModel::Spline { intervals, .. } => {
-                let intervals = intervals.max(1);
-                let (j, t, h) = self.spline_local(u, intervals);
-                let (t2, t3) = (t * t, t * t * t);
-                let vals = match deriv {
-                    0 => [
-                        (1.0 - t).powi(3) / 6.0,
-                        (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
-                        (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
-                        t3 / 6.0,
-                    ],
-                    1 => [
-                        -(1.0 - t).powi(2) / 2.0 / h,
-                        (3.0 * t2 - 4.0 * t) / 2.0 / h,
-                        (-3.0 * t2 + 2.0 * t + 1.0) / 2.0 / h,
-                        t2 / 2.0 / h,
-                    ],
-                    _ => [
-                        (1.0 - t) / (h * h),
-                        (3.0 * t - 2.0) / (h * h),
-                        (-3.0 * t + 1.0) / (h * h),
-                        t / (h * h),
-                    ],
+                let mid = 0.5 * (lo + hi);
+                let offset = match &reference {
+                    Some(r) => {
+                        let mut d: Vec<f64> = u.iter().map(|&x| c.eval(x) - r.eval(x)).collect();
+                        median_in_place(&mut d).abs()
+                    }
+                    None => 0.0,
                 };
-                out[..4].copy_from_slice(&vals);
-                (j, 4)
+                stats[g] = Some(Stat {
+                    resid: (ss / n.max(1) as f64).sqrt(),
+                    curv: c.curvature(mid),
+                    offset,
+                });
+            }
+        }
+        start = end;
+    }
+    // Z-scores across the groups that have statistics. Floors keep a perfect mask (MAD = 0)
+    // from turning noise-level differences into huge scores.
+    let valid: Vec<(usize, Stat)> = stats
+        .iter()
+        .enumerate()
+        .filter_map(|(g, s)| s.map(|s| (g, s)))
+        .collect();
+    let mut bad = vec![false; k];
+    if valid.len() >= 3 {
+        let score = |xs: Vec<f64>, floor: f64| -> Vec<f64> {
+            let (centre, spread) = match cfg.z_score {
+                ZScore::Robust => {
+                    let mut c = xs.clone();
+                    (median_in_place(&mut c), robust_sigma(&xs))
+                }
+                ZScore::Classic => {
+                    let n = xs.len() as f64;
+                    let m = xs.iter().sum::<f64>() / n;
+                    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+                    (m, var.sqrt())
+                }
+            };
+            let s = spread.max(floor);
+            xs.iter().map(|x| (x - centre) / s).collect()
+        };
+        let zr = score(valid.iter().map(|(_, s)| s.resid).collect(), 0.1);
+        let zc = score(valid.iter().map(|(_, s)| s.curv).collect(), 2e-4);
+        let zo = score(valid.iter().map(|(_, s)| s.offset).collect(), 0.3);
+        for (i, (g, _)) in valid.iter().enumerate() {
+            // A low residual or offset is good news; only the high side is an anomaly.
+            if zr[i] > cfg.z_threshold || zc[i].abs() > cfg.z_threshold || zo[i] > cfg.z_threshold {
+                bad[*g] = true;
             }
         }
     }
-}
-
-/// Chebyshev polynomials T_0..T_order at t (deriv 0), or their first / second derivatives.
-fn chebyshev(t: f64, order: usize, deriv: usize, out: &mut [f64]) {
-    // T_k and its derivatives by the three-term recurrence T_{k+1} = 2t T_k - T_{k-1},
-    // differentiated: T'_{k+1} = 2 T_k + 2t T'_k - T'_{k-1}, T''_{k+1} = 4 T'_k + 2t T''_k - T''_{k-1}.
-    let n = order + 1;
-    let (mut t0, mut t1) = (1.0, t);
-    let (mut d0, mut d1) = (0.0, 1.0);
-    let (mut s0, mut s1) = (0.0, 0.0);
-    for (k, slot) in out.iter_mut().enumerate().take(n) {
-        let val = match k {
-            0 => [1.0, 0.0, 0.0],
-            1 => [t, 1.0, 0.0],
-            _ => {
-                let t2 = 2.0 * t * t1 - t0;
-                let d2 = 2.0 * t1 + 2.0 * t * d1 - d0;
-                let s2 = 4.0 * d1 + 2.0 * t * s1 - s0;
-                t0 = t1;
-                t1 = t2;
-                d0 = d1;
-                d1 = d2;
-                s0 = s1;
-                s1 = s2;
-                [t2, d2, s2]
-            }
-        };
-        *slot = val[deriv.min(2)];
-    }
+    let mut i = 0;
+    pts.retain(|p| {
+        let ok = keep_pt[i] && !bad[group_of(p.u)];
+        i += 1;
+        ok
+    });
+    bad.iter().filter(|&&x| x).count()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ContourConfig;
+    use image::Luma;
 
-    fn samples(f: impl Fn(f64) -> f64, n: usize) -> (Vec<f64>, Vec<f64>) {
-        let u: Vec<f64> = (0..n).map(|i| i as f64).collect();
-        let v = u.iter().map(|&x| f(x)).collect();
-        (u, v)
-    }
-
-    #[test]
-    fn polynomial_reproduces_a_cubic_and_its_derivatives() {
-        let f = |x: f64| 300.0 + 0.1 * x - 2e-4 * x * x + 1e-7 * x * x * x;
-        let (u, v) = samples(f, 1000);
-        let w = vec![1.0; u.len()];
-        let c = CurveModel::Polynomial { order: 3 }
-            .fit(&u, &v, &w, [0.0, 999.0])
-            .unwrap();
-        for x in [0.0, 123.4, 500.0, 999.0] {
-            assert!((c.eval(x) - f(x)).abs() < 1e-6, "value at {x}");
-            let slope = 0.1 - 4e-4 * x + 3e-7 * x * x;
-            assert!((c.slope(x) - slope).abs() < 1e-8, "slope at {x}");
-            let second = -4e-4 + 6e-7 * x;
-            assert!((c.second_derivative(x) - second).abs() < 1e-9);
-        }
-    }
-
-    #[test]
-    fn spline_follows_three_loops_to_a_tenth_of_a_pixel() {
-        // A three-loop galloping shape of 40 px on a sag parabola across 1280 columns.
-        let f = |x: f64| {
-            let s = x / 1279.0;
-            400.0 + 80.0 * s * (1.0 - s) + 20.0 * (3.0 * std::f64::consts::PI * s).sin()
-        };
-        let (u, v) = samples(f, 1280);
-        let w = vec![1.0; u.len()];
-        let model = CurveModel::Spline {
-            intervals: 12,
-            smoothing: 1e-3,
-        };
-        let c = model.fit(&u, &v, &w, [0.0, 1279.0]).unwrap();
-        let worst = u
-            .iter()
-            .map(|&x| (c.eval(x) - f(x)).abs())
-            .fold(0.0, f64::max);
-        assert!(worst < 0.1, "worst spline error {worst} px");
-        // The same order-6 polynomial cannot: that is why the spline is the default.
-        let p = CurveModel::Polynomial { order: 6 }
-            .fit(&u, &v, &w, [0.0, 1279.0])
-            .unwrap();
-        let worst_p = u
-            .iter()
-            .map(|&x| (p.eval(x) - f(x)).abs())
-            .fold(0.0, f64::max);
-        assert!(worst_p > 5.0 * worst, "poly {worst_p} vs spline {worst}");
-    }
-
-    #[test]
-    fn spline_bridges_a_gap_smoothly() {
-        let f = |x: f64| 200.0 + 0.05 * x + 1e-4 * (x - 640.0).powi(2);
-        let (u, v) = samples(f, 1280);
-        // A third of the columns occluded, as an occluder would.
-        let w: Vec<f64> = u
-            .iter()
-            .map(|&x| {
-                if (400.0..800.0).contains(&x) {
-                    0.0
-                } else {
-                    1.0
+    /// A mask of the band |v - f(u)| <= half_px over the columns in `cols`.
+    fn band(
+        w: u32,
+        h: u32,
+        f: impl Fn(f64) -> f64,
+        half_px: f64,
+        cols: std::ops::Range<u32>,
+    ) -> GrayImage {
+        let mut m = GrayImage::new(w, h);
+        for u in cols {
+            let c = f(u as f64);
+            for v in 0..h {
+                if (v as f64 - c).abs() <= half_px {
+                    m.put_pixel(u, v, Luma([255]));
                 }
-            })
-            .collect();
-        let model = CurveModel::Spline {
-            intervals: 12,
-            smoothing: 1e-3,
-        };
-        let c = model.fit(&u, &v, &w, [0.0, 1279.0]).unwrap();
-        let worst = (400..800)
-            .map(|x| (c.eval(x as f64) - f(x as f64)).abs())
-            .fold(0.0, f64::max);
-        assert!(worst < 1.0, "bridge error {worst} px");
-    }
-
-    #[test]
-    fn robust_fit_ignores_an_attached_branch() {
-        let f = |x: f64| 300.0 + 0.02 * x;
-        let (u, mut v) = samples(f, 600);
-        for (i, vi) in v.iter_mut().enumerate().skip(200).take(60) {
-            *vi += 15.0 + 0.3 * (i - 200) as f64; // a branch leaving the conductor
+            }
         }
-        let model = CurveModel::Spline {
-            intervals: 10,
-            smoothing: 1e-3,
+        m
+    }
+
+    #[test]
+    fn clean_band_gives_its_centre() {
+        let f = |u: f64| 100.0 + 0.05 * u + 3e-4 * (u - 200.0).powi(2) / 4.0;
+        let m = band(400, 200, f, 1.6, 0..400);
+        let c = fit_centreline(&m, None, &ContourConfig::default()).unwrap();
+        assert_eq!(c.points_px.len(), 200);
+        assert!(c.points_px.windows(2).all(|p| p[1][0] > p[0][0]));
+        // Mask quantisation alone: centres are within half a pixel.
+        for p in &c.points_px {
+            assert!((p[1] - f(p[0])).abs() < 0.5, "{p:?} vs {}", f(p[0]));
+        }
+        assert_eq!(c.groups_rejected, 0);
+        assert!((c.coverage - 1.0).abs() < 1e-9);
+        assert!(c.residual_px < 0.5);
+        assert_eq!(c.width_px, 3.0);
+    }
+
+    #[test]
+    fn an_attached_branch_is_rejected_and_a_speck_removed() {
+        let f = |u: f64| 80.0 + 0.02 * u;
+        let mut m = band(600, 160, f, 1.0, 0..600);
+        // A branch leaving the conductor between columns 300 and 340.
+        for u in 300..340u32 {
+            let v = (f(u as f64) + 3.0 + 0.6 * (u - 300) as f64).round() as u32;
+            for dv in 0..2 {
+                m.put_pixel(u, v + dv, Luma([255]));
+            }
+        }
+        m.put_pixel(100, 150, Luma([255]));
+        let c = fit_centreline(&m, None, &ContourConfig::default()).unwrap();
+        for p in &c.points_px {
+            assert!((p[1] - f(p[0])).abs() < 0.6, "{p:?}");
+        }
+        assert!(c.points_rejected >= 30);
+    }
+
+    #[test]
+    fn z_rejection_matters_for_a_branch() {
+        // The ablation row "without Z-score rejection" is worse on the same mask.
+        let f = |u: f64| 80.0 + 0.02 * u;
+        let mut m = band(600, 200, f, 1.0, 0..600);
+        for u in 300..360u32 {
+            let v = (f(u as f64) + 3.0 + 1.0 * (u - 300) as f64).round() as u32;
+            m.put_pixel(u, v, Luma([255]));
+        }
+        let err = |cfg: &ContourConfig| {
+            let c = fit_centreline(&m, None, cfg).unwrap();
+            c.points_px
+                .iter()
+                .map(|p| (p[1] - f(p[0])).abs())
+                .fold(0.0, f64::max)
         };
-        let (c, inl) = model
-            .fit_robust(&u, &v, [0.0, 599.0], 3.0, 0.1, 10)
-            .unwrap();
-        assert!((c.eval(230.0) - f(230.0)).abs() < 0.2);
-        assert!(!inl[230] && inl[100]);
+        let with = err(&ContourConfig::default());
+        let without = err(&ContourConfig {
+            z_rejection: false,
+            max_residual_px: 100.0,
+            ..ContourConfig::default()
+        });
+        assert!(
+            with < 0.6 && without > 2.0 * with,
+            "with {with}, without {without}"
+        );
     }
 
     #[test]
-    fn too_few_samples_or_empty_range_give_none() {
-        let model = CurveModel::Polynomial { order: 3 };
-        assert!(model
-            .fit(&[1.0, 2.0], &[1.0, 2.0], &[1.0, 1.0], [0.0, 3.0])
-            .is_none());
-        assert!(model
-            .fit(&[1.0; 10], &[1.0; 10], &[1.0; 10], [1.0, 1.0])
-            .is_none());
+    fn occluded_third_is_bridged() {
+        let f = |u: f64| 150.0 + 20.0 * (u / 640.0 * std::f64::consts::PI).sin();
+        let mut m = band(640, 300, f, 1.2, 0..640);
+        for u in 200..413 {
+            for v in 0..300 {
+                m.put_pixel(u, v, Luma([0]));
+            }
+        }
+        let c = fit_centreline(&m, None, &ContourConfig::default()).unwrap();
+        let worst = c
+            .points_px
+            .iter()
+            .map(|p| (p[1] - f(p[0])).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 3.0, "worst {worst} px across a 33 % occlusion");
+        assert!(c.coverage < 0.7);
+        // With the occlusion stage's prior across the gap, the bridge is exact.
+        let prior: Vec<[f64; 2]> = (200..413).map(|u| [u as f64, f(u as f64)]).collect();
+        let cols = MaskColumns::from_mask(&m);
+        let c = fit_columns_with_prior(cols, &prior, None, &ContourConfig::default()).unwrap();
+        let worst = c
+            .points_px
+            .iter()
+            .map(|p| (p[1] - f(p[0])).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.5, "worst {worst} px with the prior");
+        assert_eq!(c.prior_columns, 213);
     }
 
     #[test]
-    fn robust_sigma_of_gaussianish_data() {
-        let x: Vec<f64> = (0..1001).map(|i| (i as f64 - 500.0) / 500.0).collect();
-        // Uniform on [-1, 1]: MAD = 0.5, so 1.4826 x 0.5.
-        assert!((robust_sigma(&x) - 0.7413).abs() < 0.01);
-        let mut y = vec![3.0, 1.0, 2.0, 4.0];
-        assert_eq!(median_in_place(&mut y), 2.5);
+    fn unusable_masks_say_why() {
+        let cfg = ContourConfig::default();
+        let empty = GrayImage::new(50, 50);
+        assert_eq!(
+            fit(&empty, None, &cfg).unwrap_err(),
+            ContourFailure::EmptyMask
+        );
+        let short = band(50, 50, |_| 20.0, 1.0, 0..10);
+        assert!(matches!(
+            fit(&short, None, &cfg),
+            Err(ContourFailure::TooFewColumns { columns: 10, .. })
+        ));
+        let bad = ContourConfig {
+            groups: 1,
+            ..ContourConfig::default()
+        };
+        assert!(
+            matches!(fit(&short, None, &bad), Err(ContourFailure::Config(m)) if m.contains("groups"))
+        );
     }
 }

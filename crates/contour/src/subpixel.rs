@@ -13,8 +13,8 @@
 //! profile along a column is the normal profile stretched by sqrt(1 + s^2) and stays
 //! symmetric about the centre line, so its centroid lies on the centreline at that column.
 
-use crate::columns::{MaskColumns, Run};
 use gallop_capture::LumaImage;
+use gallop_imgproc::columns::{MaskColumns, Run};
 
 /// Rows added on each side of the mask run for the centroid window.
 pub const PAD_PX: i64 = 2;
@@ -38,8 +38,8 @@ pub fn polarity(cols: &MaskColumns, luma: &LumaImage) -> Option<f64> {
     if diffs.len() < 3 {
         return None;
     }
-    let sigma = crate::fit::robust_sigma(&diffs);
-    let med = crate::fit::median_in_place(&mut diffs);
+    let sigma = gallop_imgproc::stats::robust_sigma(&diffs);
+    let med = gallop_imgproc::stats::median_in_place(&mut diffs);
     // The contrast must stand out of its own scatter, else the centroid would chase noise.
     (med.abs() > 0.5 * sigma / (diffs.len() as f64).sqrt().max(1.0) && med.abs() > 1e-3)
         .then_some(med.signum())

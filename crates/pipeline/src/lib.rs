@@ -2,24 +2,26 @@
 //! geometry -> signal -> sinks. `gallop measure`, `gallop demo`, `gallop eval` and the
 //! benchmarks all run through it; there is no second pipeline.
 //!
-//! - [`run`]: a measurement fed frame by frame ([`run::Run`]), and [`run::measure_capture`]
-//!   which drives it from a capture folder into [`run::FrameSink`]s.
-//! - [`session`]: stages 2 and 3 for all conductors of one frame (trackers, occlusion and
-//!   crossing correction, contour fits); it lives in gallop-segment, where the trackers and
-//!   the occlusion stage are, and is re-exported here as part of the core.
-//! - [`sinks`]: what sees each frame's result as it happens (overlay frames) and the report.
-//! - [`eval`]: `gallop eval`, the same [`run::Run`] scored against the simulator's truth.
+//! - [`Run`] (module `run`): one measurement fed frame by frame; one frame's path from the
+//!   taps to centrelines is followed there, stage by stage ([`TrackSession`] holds stages 2-3
+//!   for all conductors), and [`Run::finish`] runs stage 4;
+//! - [`measure_capture`]: drives a `Run` from a capture folder into [`FrameSink`]s;
+//! - [`OverlaySink`] and [`report_of`]: what sees each frame's result as it happens, and the
+//!   step from a run's outcome to `report.json`.
+//! - `eval`: `gallop eval`, the same [`Run`] scored against the simulator's truth.
 
 pub mod eval;
-pub mod run;
-pub mod sinks;
-pub use gallop_segment::session;
+mod run;
+mod sinks;
+
+/// The path the evaluation code still uses for stages 2-3.
+mod session {
+    pub use crate::run::FrameResult;
+}
 
 pub use run::{
-    analysed, measure_capture, FrameSink, Outcome, PipelineError, Run, RunConfig, Taps, Tracking,
+    analysed, measure_capture, prompts_for, ConductorFrame, FrameResult, FrameSink, Outcome,
+    PipelineError, Run, RunConfig, SessionConfig, StageTiming, Taps, TrackSession, Tracking,
     DEFAULT_ANALYSIS_FPS,
-};
-pub use session::{
-    prompts_for, ConductorFrame, FrameResult, SessionConfig, StageTiming, TrackSession,
 };
 pub use sinks::{report_of, OverlaySink};

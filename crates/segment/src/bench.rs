@@ -233,7 +233,7 @@ pub fn measure_throughput(
 mod tests {
     use super::*;
     use crate::{prompts_for, LineFactory};
-    use gallop_prompt::synth::{draw_scene, frame_from_luma, Line};
+    use gallop_imgproc::synth::{draw_scene, frame_from_luma, Line};
     use gallop_prompt::{adsorb_all, AdsorbConfig};
 
     #[test]

@@ -195,7 +195,7 @@ impl Segmenter for HoughSegmenter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use gallop_prompt::synth::{draw_scene, frame_from_luma, Line};
+    use gallop_imgproc::synth::{draw_scene, frame_from_luma, Line};
 
     #[test]
     fn finds_a_straight_line_and_misses_the_sag() {

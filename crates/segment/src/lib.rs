@@ -10,24 +10,27 @@
 //! per-object instances stay independent in their memory but do not repeat that work.
 //!
 //! Occlusion and crossing correction runs after any backend, on all conductors' masks of a
-//! frame together (module `occlusion`, the paper's `HoughCorrection`).
+//! frame together ([`OcclusionStage`], the paper's `HoughCorrection`). The streaming core
+//! (`gallop-pipeline`) runs the trackers, this stage and the contour fit for every frame.
+//!
+//! Modules: `line` (the default weight-free tracker, [`LineTracker`]), `memory` (its
+//! streaming memory bank: the anchor frame and the last N frames), `hough` (the Canny + Hough
+//! baseline of the paper's Table 3), `occlusion`, `log` (each conductor's presence history).
+//! The thin-line operations they use (line measure, tracing, bundles, curve fits) are in
+//! `gallop-imgproc`.
 
-pub mod bench;
-pub mod hough;
-pub mod line;
-pub mod log;
-pub mod memory;
-pub mod metrics;
-pub mod occlusion;
-pub mod session;
+#![deny(missing_docs)]
+
+mod hough;
+mod line;
+mod log;
+mod memory;
+mod occlusion;
 
 pub use hough::{HoughConfig, HoughFactory, HoughSegmenter};
 pub use line::{LineConfig, LineFactory, LineTracker};
 pub use log::TrackLog;
 pub use occlusion::{Corrected, OcclusionConfig, OcclusionReport, OcclusionStage};
-pub use session::{
-    prompts_for, ConductorFrame, FrameResult, SessionConfig, StageTiming, TrackSession,
-};
 
 use gallop_capture::Frame;
 use image::GrayImage;

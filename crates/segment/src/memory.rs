@@ -19,7 +19,7 @@
 //!   sampled at 10-15 fps), so this predicts to a fraction of a pixel, and the search band
 //!   can stay narrow, which is both fast and keeps other conductors out.
 
-use gallop_contour::fit::Curve;
+use gallop_imgproc::curve::Curve;
 use std::collections::VecDeque;
 
 /// One remembered frame.
@@ -232,13 +232,13 @@ fn median(mut x: Vec<f64>) -> f64 {
     if x.is_empty() {
         return 0.0;
     }
-    gallop_contour::fit::median_in_place(&mut x)
+    gallop_imgproc::stats::median_in_place(&mut x)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use gallop_contour::fit::CurveModel;
+    use gallop_imgproc::curve::CurveModel;
 
     fn flat(v: f64, t_s: f64) -> FrameMemory {
         let u = [0.0, 50.0, 100.0];

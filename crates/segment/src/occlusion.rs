@@ -28,8 +28,9 @@
 
 use crate::SegmentOutput;
 use gallop_capture::Frame;
-use gallop_contour::columns::{MaskColumns, Run};
-use gallop_contour::fit::{median_in_place, Curve, CurveModel};
+use gallop_imgproc::columns::{MaskColumns, Run};
+use gallop_imgproc::curve::{Curve, CurveModel};
+use gallop_imgproc::stats::median_in_place;
 use std::collections::VecDeque;
 
 /// Settings of the occlusion / crossing stage.
@@ -591,7 +592,7 @@ fn paint_points(mask: &mut image::GrayImage, pts: &[[f64; 2]], half: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use gallop_prompt::synth::{draw_scene, frame_from_luma};
+    use gallop_imgproc::synth::{draw_scene, frame_from_luma};
     use image::GrayImage;
 
     fn band_mask(

@@ -4,8 +4,8 @@ use anyhow::{bail, Context};
 use clap::ValueEnum;
 use gallop_geometry::{Mapping, PlaneSpec};
 use gallop_pipeline::{RunConfig, DEFAULT_ANALYSIS_FPS};
-use gallop_segment::line::{LineConfig, LineFactory};
 use gallop_segment::SegmenterFactory;
+use gallop_segment::{LineConfig, LineFactory};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

@@ -509,25 +509,6 @@ fn max_filter(x: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {
     out
 }
 
-/// 1.4826 x MAD of a sample (the Gaussian sigma of its bulk).
-pub fn robust_spread(x: &[f32]) -> f32 {
-    if x.len() < 2 {
-        return 0.0;
-    }
-    let mut s: Vec<f32> = x.iter().copied().filter(|v| v.is_finite()).collect();
-    if s.len() < 2 {
-        return 0.0;
-    }
-    let mid = s.len() / 2;
-    s.select_nth_unstable_by(mid, f32::total_cmp);
-    let med = s[mid];
-    for v in s.iter_mut() {
-        *v = (*v - med).abs();
-    }
-    s.select_nth_unstable_by(mid, f32::total_cmp);
-    1.4826 * s[mid]
-}
-
 /// Bilinear sample of luma at a sub-pixel position (edges clamped).
 pub fn luma_at(luma: &LumaImage, u: f64, v: f64) -> f32 {
     let (w, h) = (luma.width() as i64, luma.height() as i64);

@@ -1,0 +1,498 @@
+//! Line-centre adsorption (paper §3.3): a point near a thin line moves onto its centre.
+//!
+//! A finger on a tablet lands within a few to twenty pixels of a conductor that is itself one
+//! or two pixels wide. [`adsorb`] moves the tap onto the conductor's centre line:
+//!
+//! 1. **foreground** in a circle of radius R = 40 px around the tap: an oriented, multi-width
+//!    line measure ([`crate::ridge::LineMeasure`]: a bar detector averaged along digital lines of
+//!    every slope up to 1, as signal-to-noise against the frame's robustly estimated pixel
+//!    noise) above a threshold, split into 8-connected components; components shorter than a
+//!    minimum length (snow flakes, noise) are dropped. Dark conductors are looked for first,
+//!    bright ones only when none is near; a faint line (night) gets a second look with a
+//!    three times longer segment. Negative taps remove the straight structure they mark (a
+//!    strip along its direction, not the whole component, so a branch touching the
+//!    conductor can be refused without losing the conductor);
+//! 2. **P_init**: the foreground pixel nearest to the tap among those on a crest of the
+//!    measure (the line's centre, not the edge of its response);
+//! 3. **tangent** by principal component analysis of the crest pixels around P_init
+//!    (weighted by line strength, keeping those of a similar direction, so a crossing line
+//!    does not join in), and the normal perpendicular to it;
+//! 4. **P_center**: the luma profile along the normal (the median over 41 px along the
+//!    tangent, so snow flakes do not move it) is walked both ways from its peak to each
+//!    side's background; the midpoint of the half-maximum crossings (interpolated, so
+//!    sub-pixel) is the centre. For a symmetric cross-section this is the centre line
+//!    exactly. A pick wider than 11 px, or with edges softer than the optics allow (a cloud
+//!    band), is set aside and the next nearest taken.
+//!
+//! Stage 1 (`gallop-prompt`) runs this for each operator tap; the line tracker runs it when a
+//! prompt it is handed does not lie on a line.
+
+mod pick;
+mod section;
+#[cfg(test)]
+mod tests;
+
+use crate::ridge::{LineMeasure, MeasureConfig, Polarity};
+use crate::trace::{look_at, Follower, TraceConfig};
+use crate::{bundle, LumaImage};
+use pick::pick;
+use section::refine;
+
+/// Settings of line-centre adsorption; [`Default`] gives the paper's R = 40 px.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct AdsorbConfig {
+    /// Search radius around the tap, px (paper: 40).
+    pub radius_px: f64,
+    /// The oriented line measure (widths, slopes, averaging length).
+    pub measure: MeasureConfig,
+    /// Foreground threshold on the line measure, in noise standard deviations.
+    pub foreground_snr: f32,
+    /// Components whose extent along their main axis is shorter than this are not lines.
+    pub min_length_px: f64,
+    /// Half width of the strip a negative tap removes, px.
+    pub negative_halfwidth_px: f64,
+    /// Angle within which a pixel's direction must match a negative tap's structure to be
+    /// removed with it, degrees.
+    pub negative_angle_deg: f64,
+    /// Radius of the neighbourhood of P_init used for the tangent, px.
+    pub tangent_radius_px: f64,
+    /// When no conductor is within R, how far to look for the nearest candidate, px.
+    pub hint_radius_px: f64,
+    /// Picks whose cross-section (full width at half maximum) is wider than this are not
+    /// conductors (a dark cloud band, a trunk), px.
+    pub max_width_px: f64,
+    /// Picks whose cross-section edges are softer than this are not conductors (cloud
+    /// bands): a conductor's edges are as sharp as the optics, about a pixel, px.
+    pub max_edge_px: f64,
+}
+
+impl Default for AdsorbConfig {
+    fn default() -> Self {
+        AdsorbConfig {
+            radius_px: 40.0,
+            measure: MeasureConfig::default(),
+            foreground_snr: 5.0,
+            min_length_px: 20.0,
+            negative_halfwidth_px: 4.0,
+            negative_angle_deg: 25.0,
+            tangent_radius_px: 12.0,
+            hint_radius_px: 160.0,
+            max_width_px: 11.0,
+            max_edge_px: 2.5,
+        }
+    }
+}
+
+/// A tap moved onto a conductor's centre.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Adsorbed {
+    /// Index of the tap in the session (click order).
+    pub tap: usize,
+    /// Where the operator tapped, `[u_px, v_px]`.
+    pub tap_px: [f64; 2],
+    /// The nearest foreground pixel (P_init).
+    pub init_px: [f64; 2],
+    /// The sub-pixel centre of the conductor's cross-section (P_center): the prompt. For a
+    /// bundle, the centre of the bundle.
+    pub centre_px: [f64; 2],
+    /// A point on the line itself: `centre_px`, or for a bundle the centre of the
+    /// sub-conductor the tap landed on (where a line follower can start).
+    pub line_px: [f64; 2],
+    /// Rows of the sub-conductors relative to `centre_px` along the column (`[0.0]` for a
+    /// single conductor).
+    pub sub_offsets: Vec<f64>,
+    /// Unit tangent of the conductor at the centre, `[du, dv]` with `du >= 0`.
+    pub tangent: [f64; 2],
+    /// Dark or bright conductor.
+    pub polarity: Polarity,
+    /// Full width at half maximum of the cross-section's luma profile, px (the optics' blur
+    /// included).
+    pub width_px: f64,
+    /// Width of the cross-section's edges (a quarter to three quarters of the way up), px:
+    /// about a pixel for a conductor, whatever its width.
+    pub edge_px: f64,
+    /// Line strength at the centre, in noise standard deviations.
+    pub snr: f64,
+    /// Distance from the tap to the centre, px.
+    pub moved_px: f64,
+}
+
+impl Adsorbed {
+    /// Slope dv/du of the tangent (large for a steep conductor).
+    pub fn slope(&self) -> f64 {
+        self.tangent[1] / self.tangent[0].max(1e-9)
+    }
+}
+
+/// Why one tap could not be adsorbed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AdsorbError {
+    /// The tap is not a finite number.
+    #[error("tap {tap}: coordinates ({u_px}, {v_px}) are not finite numbers")]
+    NotFinite {
+        /// Tap index.
+        tap: usize,
+        /// Column.
+        u_px: f64,
+        /// Row.
+        v_px: f64,
+    },
+    /// The tap lies outside the image.
+    #[error(
+        "tap {tap} at ({u_px:.1}, {v_px:.1}) is outside the {width}x{height} image \
+         (u must be in 0..{width}, v in 0..{height})"
+    )]
+    OutsideImage {
+        /// Tap index.
+        tap: usize,
+        /// Column.
+        u_px: f64,
+        /// Row.
+        v_px: f64,
+        /// Image width.
+        width: u32,
+        /// Image height.
+        height: u32,
+    },
+    /// No conductor within the search radius.
+    #[error(
+        "tap {tap} at ({u_px:.1}, {v_px:.1}): no conductor within {radius_px:.0} px{}",
+        hint(nearest)
+    )]
+    NoConductor {
+        /// Tap index.
+        tap: usize,
+        /// Column.
+        u_px: f64,
+        /// Row.
+        v_px: f64,
+        /// The search radius.
+        radius_px: f64,
+        /// The nearest line-like structure further out, and its distance, if there is one.
+        nearest: Option<([f64; 2], f64)>,
+    },
+    /// A setting is invalid.
+    #[error("invalid adsorption settings: {0}")]
+    Config(String),
+}
+
+fn hint(nearest: &Option<([f64; 2], f64)>) -> String {
+    match nearest {
+        Some((p, d)) => format!(
+            "; the nearest line-like structure is at ({:.1}, {:.1}), {:.0} px away: tap closer to the conductor",
+            p[0], p[1], d
+        ),
+        None => "; nothing line-like was found nearby either: check the frame (is a conductor visible?)".into(),
+    }
+}
+
+impl AdsorbConfig {
+    /// Checks the settings, naming the field at fault.
+    pub fn validate(&self) -> Result<(), AdsorbError> {
+        let bad = |m: String| Err(AdsorbError::Config(m));
+        if !(self.radius_px.is_finite() && self.radius_px >= 3.0 && self.radius_px <= 400.0) {
+            return bad(format!("radius_px = {} (must be 3..=400)", self.radius_px));
+        }
+        let m = &self.measure;
+        if m.widths_px.is_empty() || m.widths_px.iter().any(|w| !(*w > 0.0 && *w <= 24.0)) {
+            return bad(format!(
+                "measure.widths_px = {:?} (need at least one, each in (0, 24])",
+                m.widths_px
+            ));
+        }
+        if !(m.max_slope.is_finite() && (0.0..=4.0).contains(&m.max_slope)) {
+            return bad(format!(
+                "measure.max_slope = {} (must be 0..=4)",
+                m.max_slope
+            ));
+        }
+        if !(1..=100).contains(&m.half_length) {
+            return bad(format!(
+                "measure.half_length = {} (must be 1..=100)",
+                m.half_length
+            ));
+        }
+        if !(self.foreground_snr.is_finite() && self.foreground_snr > 0.0) {
+            return bad(format!(
+                "foreground_snr = {} (must be > 0)",
+                self.foreground_snr
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Moves tap `tap_px` (index `tap` in the session) onto the nearest conductor centre in
+/// `luma`, avoiding the structures marked by `negatives`.
+pub fn adsorb(
+    luma: &LumaImage,
+    tap: usize,
+    tap_px: [f64; 2],
+    negatives: &[[f64; 2]],
+    cfg: &AdsorbConfig,
+) -> Result<Adsorbed, AdsorbError> {
+    cfg.validate()?;
+    check_inside(luma, tap, tap_px)?;
+    // A margin beyond R so that the cross-section of a line at the edge of the circle is whole.
+    let half = (cfg.radius_px + 8.0).ceil() as u32;
+    if let Some(a) = find(
+        luma,
+        tap,
+        tap_px,
+        negatives,
+        half,
+        cfg.radius_px,
+        &cfg.measure,
+        cfg,
+    ) {
+        return Ok(a);
+    }
+    // Nothing within R: look further (coarser, it is only a hint) to say where to tap.
+    let coarse = MeasureConfig {
+        widths_px: vec![1.0, 3.5, 9.0],
+        half_length: cfg.measure.half_length.min(12),
+        ..cfg.measure.clone()
+    };
+    let hint_half = cfg.hint_radius_px.ceil() as u32;
+    let nearest = find(
+        luma,
+        tap,
+        tap_px,
+        negatives,
+        hint_half,
+        cfg.hint_radius_px,
+        &coarse,
+        cfg,
+    )
+    .map(|a| (a.centre_px, a.moved_px));
+    Err(AdsorbError::NoConductor {
+        tap,
+        u_px: tap_px[0],
+        v_px: tap_px[1],
+        radius_px: cfg.radius_px,
+        nearest,
+    })
+}
+
+/// How much longer the segment of the faint-line retry is.
+const FAINT_LENGTH_FACTOR: u32 = 3;
+
+/// The adsorbed tap, dark conductors first: overhead conductors against the sky are darker
+/// than it in almost every scene (day, snow, fog, night sky glow), while wispy clouds and lit
+/// snow make bright streaks that look like lines; a bright conductor is only looked for when
+/// no dark one is within reach. A pick wider than `max_width_px` or with edges softer than
+/// `max_edge_px` (a dark cloud band, a trunk) is set aside like a negative tap and the next
+/// nearest is taken.
+#[allow(clippy::too_many_arguments)]
+fn find(
+    luma: &LumaImage,
+    tap: usize,
+    tap_px: [f64; 2],
+    negatives: &[[f64; 2]],
+    half: u32,
+    radius: f64,
+    measure: &MeasureConfig,
+    cfg: &AdsorbConfig,
+) -> Option<Adsorbed> {
+    // A faint line (night, fog) needs a longer segment to stand out of the noise; it is
+    // tried only when the usual one finds nothing, since it also sees more of the clutter.
+    let long = MeasureConfig {
+        half_length: measure.half_length * FAINT_LENGTH_FACTOR,
+        ..measure.clone()
+    };
+    // And where snow hides the line here and there, a shorter segment sees the clear bits.
+    let short = MeasureConfig {
+        half_length: (measure.half_length * 3 / 5).max(4),
+        ..measure.clone()
+    };
+    for (pol, polarity) in [(0usize, Polarity::Dark), (1usize, Polarity::Bright)] {
+        for mc in [measure, &long, &short] {
+            let m = LineMeasure::compute_for(luma, tap_px, half, mc, &[polarity]);
+            // The structures the negative taps mark, as lines (centre and tangent).
+            let mut excluded: Vec<Excluded> = negatives
+                .iter()
+                .filter_map(|&n| {
+                    let p = pick(&m, pol, n, &[], 2.0 * cfg.tangent_radius_px, cfg)?;
+                    let a = refine(luma, &m, tap, n, p, cfg);
+                    Some(Excluded {
+                        centre: a.centre_px,
+                        tangent: a.tangent,
+                        half_width_px: cfg.negative_halfwidth_px,
+                    })
+                })
+                .collect();
+            // The first pick that looks like a conductor across but cannot be followed
+            // along (a branch, a cloud's texture): taken only if nothing longer is near.
+            let mut short: Option<Adsorbed> = None;
+            for _ in 0..MAX_WIDE_REJECTIONS {
+                let Some(p) = pick(&m, pol, tap_px, &excluded, radius, cfg) else {
+                    break;
+                };
+                let a = refine(luma, &m, tap, tap_px, p, cfg);
+                if a.width_px <= cfg.max_width_px && a.edge_px <= cfg.max_edge_px {
+                    if followed_cols(luma, &a) >= MIN_FOLLOWED_COLS {
+                        return Some(with_bundle(luma, a));
+                    }
+                    excluded.push(Excluded {
+                        centre: a.centre_px,
+                        tangent: a.tangent,
+                        half_width_px: cfg.negative_halfwidth_px,
+                    });
+                    short.get_or_insert(a);
+                    continue;
+                }
+                // A wide band: set aside all of its width.
+                let band = m.width[pol][p.k] as f64;
+                excluded.push(Excluded {
+                    centre: a.centre_px,
+                    tangent: a.tangent,
+                    half_width_px: cfg.negative_halfwidth_px.max(0.5 * band + 3.0),
+                });
+            }
+            if let Some(a) = short {
+                return Some(with_bundle(luma, a));
+            }
+        }
+    }
+    None
+}
+
+/// A conductor crosses the frame: followed from a pick, it goes on for hundreds of columns,
+/// where a tree branch, a cloud's texture or a streak of snow nearer to the tap ends within
+/// a few dozen. A pick that cannot be followed this far is passed over for the next nearest.
+const MIN_FOLLOWED_COLS: usize = 120;
+
+/// ...and over those columns a conductor is one smooth curve: a parabola fits the followed
+/// centres to a few tenths of a pixel (under a pixel through a tree crown in front of it),
+/// where a follower hopping from branch to branch strays by several, px.
+const MAX_FOLLOWED_RMS_PX: f64 = 1.5;
+
+/// Columns the line through an adsorbed point can be followed over as one smooth curve
+/// (both ways, gaps bridged as the tracker bridges them), counting up to a little past
+/// `MIN_FOLLOWED_COLS`; 0 when the followed centres are not one smooth curve.
+fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
+    if a.slope().abs() > 1.5 {
+        // The column follower does not apply to a steep line; no conductor runs so steeply.
+        return 0;
+    }
+    let cfg = TraceConfig::default();
+    let Some(look) = look_at(luma, a.centre_px, a.slope(), a.polarity, &cfg) else {
+        return 0;
+    };
+    let f = Follower {
+        luma,
+        look: &look,
+        exclude: &[],
+        cfg: &cfg,
+    };
+    let u0 = a.centre_px[0].round() as i64;
+    let mut pts = vec![a.centre_px];
+    for dir in [-1i64, 1] {
+        let target = u0 + dir * MIN_FOLLOWED_COLS as i64;
+        pts.extend(f.follow(a.centre_px, a.slope(), dir, Some(target)));
+    }
+    if quadratic_rms_px(&pts) > MAX_FOLLOWED_RMS_PX {
+        // Not one smooth line: the follower hopped along the branches of a tree crown.
+        return 0;
+    }
+    pts.len()
+}
+
+/// RMS residual of the least-squares parabola v(u) through `pts`, px.
+fn quadratic_rms_px(pts: &[[f64; 2]]) -> f64 {
+    let n = pts.len() as f64;
+    if pts.len() < 4 {
+        return f64::INFINITY;
+    }
+    let mu = pts.iter().map(|p| p[0]).sum::<f64>() / n;
+    // Normal equations of v = c0 + c1 x + c2 x^2 (x = u - mean, scaled), solved by Cramer's
+    // rule: a 3x3 system is not worth a linear-algebra dependency.
+    let sc = pts.iter().map(|p| (p[0] - mu).abs()).fold(1.0, f64::max);
+    let (mut s, mut t) = ([0.0f64; 5], [0.0f64; 3]);
+    for p in pts {
+        let x = (p[0] - mu) / sc;
+        let mut xk = 1.0;
+        for (k, sk) in s.iter_mut().enumerate() {
+            *sk += xk;
+            if k < 3 {
+                t[k] += xk * p[1];
+            }
+            xk *= x;
+        }
+    }
+    let m = [[s[0], s[1], s[2]], [s[1], s[2], s[3]], [s[2], s[3], s[4]]];
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&m);
+    if d.abs() < 1e-12 {
+        return f64::INFINITY;
+    }
+    let mut c = [0.0; 3];
+    for (j, cj) in c.iter_mut().enumerate() {
+        let mut mj = m;
+        for (r, row) in mj.iter_mut().enumerate() {
+            row[j] = t[r];
+        }
+        *cj = det(&mj) / d;
+    }
+    let ss: f64 = pts
+        .iter()
+        .map(|p| {
+            let x = (p[0] - mu) / sc;
+            (p[1] - (c[0] + c[1] * x + c[2] * x * x)).powi(2)
+        })
+        .sum();
+    (ss / n).sqrt()
+}
+
+/// A structure set aside: the strip of `half_width_px` along `tangent` through `centre`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Excluded {
+    pub(super) centre: [f64; 2],
+    pub(super) tangent: [f64; 2],
+    pub(super) half_width_px: f64,
+}
+
+/// Moves an adsorbed sub-conductor to the centre of its bundle, if it is one.
+fn with_bundle(luma: &LumaImage, mut a: Adsorbed) -> Adsorbed {
+    let offsets = bundle::detect_bundle(luma, a.centre_px, a.slope(), a.polarity);
+    if offsets.len() > 1 {
+        let mean = offsets.iter().sum::<f64>() / offsets.len() as f64;
+        a.line_px = a.centre_px;
+        a.centre_px = [a.centre_px[0], a.centre_px[1] + mean];
+        a.sub_offsets = offsets.iter().map(|o| o - mean).collect();
+        a.moved_px = (a.centre_px[0] - a.tap_px[0]).hypot(a.centre_px[1] - a.tap_px[1]);
+    }
+    a
+}
+
+/// How many too-wide picks one tap may set aside before giving up.
+const MAX_WIDE_REJECTIONS: usize = 6;
+
+/// Refuses a tap that is not a finite point inside the image (pixel-centre convention: pixel
+/// 0 covers -0.5..0.5).
+pub fn check_inside(luma: &LumaImage, tap: usize, p: [f64; 2]) -> Result<(), AdsorbError> {
+    if !(p[0].is_finite() && p[1].is_finite()) {
+        return Err(AdsorbError::NotFinite {
+            tap,
+            u_px: p[0],
+            v_px: p[1],
+        });
+    }
+    let (w, h) = luma.dimensions();
+    // Pixel-centre convention: pixel 0 covers -0.5..0.5.
+    if p[0] < -0.5 || p[1] < -0.5 || p[0] > w as f64 - 0.5 || p[1] > h as f64 - 0.5 {
+        return Err(AdsorbError::OutsideImage {
+            tap,
+            u_px: p[0],
+            v_px: p[1],
+            width: w,
+            height: h,
+        });
+    }
+    Ok(())
+}

@@ -1,0 +1,235 @@
+//! P_center: the tangent by PCA and the cross-section along the normal, walked to its
+//! half-maximum crossings.
+
+use super::pick::{pca, Pick};
+use super::{AdsorbConfig, Adsorbed};
+use crate::ridge::{self, LineMeasure, Polarity};
+use crate::LumaImage;
+
+/// Tangent by PCA around P_init, then the half-maximum cross-section along the normal.
+pub(super) fn refine(
+    luma: &LumaImage,
+    m: &LineMeasure,
+    tap: usize,
+    tap_px: [f64; 2],
+    p: Pick,
+    cfg: &AdsorbConfig,
+) -> Adsorbed {
+    let pi = m.pixel(p.k);
+    let init = [pi[0] as f64, pi[1] as f64];
+    let pol = p.pol;
+    // P_init lies on a ridge (see `is_ridge`); a pixel either side may hold the peak.
+    let w0 = m.width[pol][p.k] as f64;
+    let reach = 4.0 + 1.5 * w0;
+    let mut core = p.k;
+    for dv in -1..=1 {
+        if let Some(k) = m.index(pi[0], pi[1] + dv) {
+            if m.strength[pol][k] > m.strength[pol][core] {
+                core = k;
+            }
+        }
+    }
+    let pc = m.pixel(core);
+    let peak_strength = m.strength[pol][core] as f64;
+    let slope_core = m.slope[pol][core] as f64;
+    // Tangent by PCA of the ridge core around it: strength above half the peak and a
+    // direction close to the core's (so a crossing line does not join in).
+    let r = cfg.tangent_radius_px;
+    let rr = r.ceil() as i64;
+    let mut pts = Vec::new();
+    let mut ws = Vec::new();
+    for dv in -rr..=rr {
+        for du in -rr..=rr {
+            if ((du * du + dv * dv) as f64) > r * r {
+                continue;
+            }
+            if let Some(k) = m.index(pc[0] + du, pc[1] + dv) {
+                let st = m.strength[pol][k] as f64;
+                if st >= 0.5 * peak_strength && (m.slope[pol][k] as f64 - slope_core).abs() <= 0.2 {
+                    pts.push([(pc[0] + du) as f64, (pc[1] + dv) as f64]);
+                    ws.push(st);
+                }
+            }
+        }
+    }
+    let tangent = if pts.len() >= 5 {
+        pca(&pts, Some(&ws)).0
+    } else {
+        let a = slope_core.atan();
+        [a.cos(), a.sin()]
+    };
+    let polarity = if pol == 0 {
+        Polarity::Dark
+    } else {
+        Polarity::Bright
+    };
+    let origin = [pc[0] as f64, pc[1] as f64];
+    // No clear cross-section (a soft band, not a line): report it as infinitely wide so that
+    // the caller sets it aside.
+    let cs = cross_section(luma, origin, tangent, polarity, reach, m.pixel_noise, cfg).unwrap_or(
+        CrossSection {
+            centre: origin,
+            width_px: f64::INFINITY,
+            edge_px: f64::INFINITY,
+        },
+    );
+    let (centre, width_px) = (cs.centre, cs.width_px);
+    Adsorbed {
+        tap,
+        tap_px,
+        init_px: init,
+        centre_px: centre,
+        line_px: centre,
+        sub_offsets: vec![0.0],
+        tangent,
+        polarity,
+        width_px,
+        edge_px: cs.edge_px,
+        snr: m.snr[pol][core] as f64,
+        moved_px: (centre[0] - tap_px[0]).hypot(centre[1] - tap_px[1]),
+    }
+}
+
+/// The conductor's cross-section through `origin` along the normal of `tangent`: the luma
+/// profile (the median along the tangent over the measure's segment length), its peak near
+/// the origin, each side's background where the profile stops falling away from it; the
+/// midpoint of the half-maximum crossings (linearly interpolated, so sub-pixel) is the
+/// centre, their distance the width. A blurred conductor's profile is symmetric about its
+/// centre line, so the midpoint is exact up to noise.
+pub(super) fn cross_section(
+    luma: &LumaImage,
+    origin: [f64; 2],
+    tangent: [f64; 2],
+    polarity: Polarity,
+    reach: f64,
+    pixel_noise: f32,
+    cfg: &AdsorbConfig,
+) -> Option<CrossSection> {
+    let normal = [-tangent[1], tangent[0]];
+    let step = 0.25;
+    let span = reach + 4.0;
+    let n = (span / step) as i64;
+    let k_len = cfg.measure.half_length as i64;
+    let sign = polarity.sign() as f64;
+    // The median along the tangent, not the mean: snow flakes in front of the conductor are
+    // bright outliers that would drag the profile (and its half-maximum crossings) about.
+    let mut along = Vec::with_capacity((2 * k_len + 1) as usize);
+    let prof: Vec<f64> = (-n..=n)
+        .map(|i| {
+            let s = i as f64 * step;
+            along.clear();
+            for k in -k_len..=k_len {
+                let t = k as f64;
+                let u = origin[0] + s * normal[0] + t * tangent[0];
+                let v = origin[1] + s * normal[1] + t * tangent[1];
+                along.push(ridge::luma_at(luma, u, v) as f64);
+            }
+            let mid = along.len() / 2;
+            along.select_nth_unstable_by(mid, f64::total_cmp);
+            along[mid]
+        })
+        .collect();
+    let m = prof.len();
+    // The line as a peak: d = darkness (or brightness) relative to nothing yet, lightly
+    // smoothed (3 samples, 0.75 px) so that noise does not end the walks below too early.
+    let raw_d: Vec<f64> = prof.iter().map(|&x| -sign * x).collect();
+    let d: Vec<f64> = (0..m)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(m - 1));
+            raw_d[a..=b].iter().sum::<f64>() / (b - a + 1) as f64
+        })
+        .collect();
+    let mid = m / 2;
+    // The origin is the crest of the line measure: on the line, or (where a wide bar won,
+    // covering the line and some clutter) within half that bar of it. A neighbouring dark
+    // band further out must not take over.
+    let lim = (((2.0 + 0.5 * (reach - 4.0) / 1.5) / step) as usize).min(mid);
+    let (i_peak, &d_peak) = d[mid - lim..=mid + lim]
+        .iter()
+        .enumerate()
+        .max_by(|x, y| x.1.total_cmp(y.1))?;
+    let i_peak = i_peak + mid - lim;
+    // Each side's background is where the profile stops falling away from the peak: the
+    // sky just beside the conductor, not a cloud band or another line further out, which a
+    // background fitted to the profile's ends would mix in.
+    // The profile's noise (a median of n has 1.25x the noise of a mean of n).
+    let noise = 1.25 * pixel_noise as f64 / ((2 * k_len + 1) as f64).sqrt();
+    // Walk on while the profile keeps falling, through wiggles smaller than twice the noise,
+    // and no further than the line's reach.
+    let max_walk = ((reach + 2.0) / step) as i64;
+    // Nor past where the edge has flattened out: beyond a conductor's edge (as steep as the
+    // optics) a gentle gradient of the sky (a cloud darkening towards the horizon) would
+    // otherwise be walked down too and taken for a soft edge.
+    let px = (1.0 / step) as i64;
+    let foot = |dir: i64| -> usize {
+        let mut lowest = i_peak;
+        let mut i = i_peak as i64;
+        let mut steepest = 0.0f64;
+        for _ in 0..max_walk {
+            let j = i + dir;
+            if j < 0 || j >= m as i64 {
+                break;
+            }
+            let dj = d[j as usize];
+            if dj > d[lowest] + 2.0 * noise {
+                break;
+            }
+            let back = j - dir * px;
+            if back >= 0 && (back as usize) < m {
+                let fall = d[back as usize] - dj;
+                steepest = steepest.max(fall);
+                if steepest >= 6.0 * noise && fall < FLAT_EDGE * steepest {
+                    break;
+                }
+            }
+            if dj < d[lowest] {
+                lowest = j as usize;
+            }
+            i = j;
+        }
+        lowest
+    };
+    let (f_lo, f_hi) = (foot(-1), foot(1));
+    let rise = (d_peak - d[f_lo]).min(d_peak - d[f_hi]);
+    if rise < 3.0 * noise {
+        return None;
+    }
+    // Crossing of the level `frac` (0..1 between that side's background and the peak) on
+    // each side.
+    let cross = |dir: i64, foot: usize, frac: f64| -> f64 {
+        let level = d[foot] + frac * (d_peak - d[foot]);
+        let mut i = i_peak as i64;
+        while i != foot as i64 {
+            let j = i + dir;
+            let (di, dj) = (d[i as usize], d[j as usize]);
+            if dj < level {
+                let f = (di - level) / (di - dj).max(1e-12);
+                return (i as f64 + dir as f64 * f - mid as f64) * step;
+            }
+            i = j;
+        }
+        (foot as f64 - mid as f64) * step
+    };
+    let (lo, hi) = (cross(-1, f_lo, 0.5), cross(1, f_hi, 0.5));
+    // Edge width: from a quarter to three quarters of the way up, the wider side. The optics
+    // make a conductor's edges about a pixel wide whatever its width; a cloud band's are soft.
+    let edge = |dir: i64, foot: usize| (cross(dir, foot, 0.25) - cross(dir, foot, 0.75)).abs();
+    let edge_px = edge(-1, f_lo).max(edge(1, f_hi));
+    let s_mid = 0.5 * (lo + hi);
+    Some(CrossSection {
+        centre: [origin[0] + s_mid * normal[0], origin[1] + s_mid * normal[1]],
+        width_px: hi - lo,
+        edge_px,
+    })
+}
+
+/// Fall per pixel, as a share of the steepest seen, below which an edge has ended.
+pub(super) const FLAT_EDGE: f64 = 0.25;
+
+/// A measured cross-section.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct CrossSection {
+    pub(super) centre: [f64; 2],
+    pub(super) width_px: f64,
+    pub(super) edge_px: f64,
+}

@@ -1,0 +1,127 @@
+//! Adsorption of single taps on synthetic scenes.
+
+use super::*;
+use crate::synth::{blob, draw_scene, Line};
+
+fn cfg() -> AdsorbConfig {
+    AdsorbConfig::default()
+}
+
+#[test]
+fn taps_up_to_20_px_off_land_on_the_centre() {
+    let mut cond = Line::straight(0.1, 80.0, 1.0);
+    cond.poly[2] = 1e-4;
+    let img = draw_scene(320, 200, &[cond], 0.015, 0.75, 5);
+    for (du, dv) in [
+        (0.0, 0.0),
+        (0.0, 12.0),
+        (5.0, -20.0),
+        (-3.0, 15.5),
+        (0.0, -8.0),
+    ] {
+        let u = 160.0 + du;
+        let tap = [u, cond.v_at(u) + dv];
+        let a = adsorb(&img, 0, tap, &[], &cfg()).unwrap();
+        let err = (a.centre_px[1] - cond.v_at(a.centre_px[0])).abs();
+        assert!(
+            err < 0.3,
+            "tap {tap:?}: centre {:?} is {err} px off",
+            a.centre_px
+        );
+        assert!((a.slope() - cond.slope_at(a.centre_px[0])).abs() < 0.05);
+        assert_eq!(a.polarity, Polarity::Dark);
+    }
+}
+
+#[test]
+fn a_bright_line_at_night_is_found() {
+    let mut cond = Line::straight(-0.05, 60.0, 2.0);
+    cond.contrast = -0.8; // brighter than the dark sky
+    let img = draw_scene(200, 120, &[cond], 0.02, 0.15, 6);
+    let a = adsorb(&img, 0, [100.0, 70.0], &[], &cfg()).unwrap();
+    assert_eq!(a.polarity, Polarity::Bright);
+    assert!(
+        (a.centre_px[1] - cond.v_at(a.centre_px[0])).abs() < 0.4,
+        "{a:?} vs {}",
+        cond.v_at(a.centre_px[0])
+    );
+}
+
+#[test]
+fn a_tap_on_a_bundle_lands_on_its_centre() {
+    // Four sub-conductors 5 px apart: the prompt is the bundle's centre.
+    let ls = [0.0, 5.0, 10.0, 15.0].map(|o| Line::straight(0.04, 80.0 + o, 0.9));
+    let img = draw_scene(320, 200, &ls, 0.01, 0.7, 13);
+    let a = adsorb(&img, 0, [160.0, ls[3].v_at(160.0) + 9.0], &[], &cfg()).unwrap();
+    let centre = ls[0].v_at(a.centre_px[0]) + 7.5;
+    assert!((a.centre_px[1] - centre).abs() < 0.5, "{a:?}");
+    assert_eq!(a.sub_offsets.len(), 4);
+    assert!((a.line_px[1] - ls[3].v_at(a.line_px[0])).abs() < 0.5);
+}
+
+#[test]
+fn snow_flakes_are_not_conductors() {
+    let cond = Line::straight(0.0, 100.0, 1.0);
+    let mut img = draw_scene(200, 200, &[cond], 0.01, 0.7, 7);
+    // Flakes between the tap and the conductor, nearer to the tap.
+    for (u, v) in [(100.0, 82.0), (85.0, 90.0), (113.0, 72.0), (96.0, 68.0)] {
+        blob(&mut img, [u, v], 1.5, 0.25);
+        blob(&mut img, [u + 20.0, v - 4.0], 1.0, -0.3);
+    }
+    let a = adsorb(&img, 0, [100.0, 78.0], &[], &cfg()).unwrap();
+    assert!((a.centre_px[1] - 100.0).abs() < 0.5, "{:?}", a.centre_px);
+}
+
+#[test]
+fn a_short_branch_is_passed_over_and_a_negative_tap_corrects_a_wire_pick() {
+    // A branch nearer to the tap than the conductor ends within a few dozen columns: the
+    // conductor, which crosses the frame, is taken.
+    let cond = Line::straight(0.0, 100.0, 1.0);
+    let mut branch = Line::straight(1.2, 70.0 - 1.2 * 100.0, 2.0);
+    branch.u_range = [75.0, 130.0];
+    let img = draw_scene(240, 200, &[cond, branch], 0.01, 0.7, 8);
+    let tap = [103.0, 85.0];
+    let a = adsorb(&img, 0, tap, &[], &cfg()).unwrap();
+    assert!((a.centre_px[1] - 100.0).abs() < 0.5, "{a:?}");
+    // A stay wire across the frame, through the tap, is a line like the conductor: it is
+    // taken, and one negative tap on it gives the conductor.
+    let wire = Line::straight(0.5, 85.0 - 0.5 * 103.0, 1.0);
+    let img = draw_scene(240, 200, &[cond, wire], 0.01, 0.7, 8);
+    let wrong = adsorb(&img, 0, tap, &[], &cfg()).unwrap();
+    assert!(
+        (wrong.centre_px[1] - wire.v_at(wrong.centre_px[0])).abs() < 1.0,
+        "{wrong:?}"
+    );
+    let right = adsorb(&img, 0, tap, &[wrong.centre_px], &cfg()).unwrap();
+    assert!(
+        (right.centre_px[1] - 100.0).abs() < 0.5,
+        "{wrong:?} then {right:?}"
+    );
+}
+
+#[test]
+fn far_taps_say_where_the_conductor_is() {
+    let cond = Line::straight(0.0, 150.0, 1.0);
+    let img = draw_scene(200, 200, &[cond], 0.01, 0.7, 9);
+    let err = adsorb(&img, 3, [100.0, 60.0], &[], &cfg()).unwrap_err();
+    match &err {
+        AdsorbError::NoConductor {
+            tap: 3,
+            nearest: Some((p, d)),
+            ..
+        } => {
+            assert!((p[1] - 150.0).abs() < 1.0 && (*d - 90.0).abs() < 3.0);
+        }
+        e => panic!("unexpected {e:?}"),
+    }
+    let msg = err.to_string();
+    assert!(
+        msg.contains("no conductor within 40 px") && msg.contains("px away"),
+        "{msg}"
+    );
+    let blank = draw_scene(100, 100, &[], 0.01, 0.7, 10);
+    let msg = adsorb(&blank, 0, [50.0, 50.0], &[], &cfg())
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("nothing line-like"), "{msg}");
+}

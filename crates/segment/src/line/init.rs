@@ -1,0 +1,382 @@
+//! The conductor on the init (or correction) frame, from point prompts and without memory:
+//! traces from the prompts, the bundle around them, the first curve, width and contrast.
+
+use super::*;
+
+impl LineTracker {
+    /// Finds the conductor from point prompts on one frame, without memory.
+    pub(super) fn detect(
+        &mut self,
+        luma: &LumaImage,
+        positives: &[[f64; 2]],
+        negatives: &[[f64; 2]],
+    ) -> Result<(Found, f64), String> {
+        let mut u = Vec::new();
+        let mut v = Vec::new();
+        let mut contrast = 0.0f32;
+        let mut width = 1.0;
+        for (k, p) in positives.iter().enumerate() {
+            let (a, look, trace) = self.start_trace(luma, k, p, negatives)?;
+            let follow = |look: &LineLook, from: [f64; 2]| {
+                Follower {
+                    luma,
+                    look,
+                    exclude: negatives,
+                    cfg: &self.cfg.trace,
+                }
+                .follow_both(from, a.slope())
+            };
+            let mut pts = trace;
+            // The traced line where the trace starts: on a (sub-)conductor by construction.
+            let seed_line = pts
+                .iter()
+                .copied()
+                .min_by(|x, y| {
+                    (x[0] - a.line_px[0])
+                        .abs()
+                        .total_cmp(&(y[0] - a.line_px[0]).abs())
+                })
+                .unwrap_or(a.line_px);
+            // The object is the bundle the tap landed on (one sub-conductor of it): the
+            // traced line is moved to the bundle's centre, and the sub-lines are remembered
+            // relative to it.
+            let offsets = detect_bundle(luma, seed_line, a.slope(), look.polarity);
+            let mut look = look;
+            if offsets.len() > 1 {
+                let sub_w = (min_spacing(&offsets) - 2.0).max(1.0);
+                if look.width_px > sub_w {
+                    // The first look's bar spanned two sub-lines: follow one with a bar that
+                    // fits between its neighbours.
+                    if let Some(l) = look_with_width(
+                        luma,
+                        seed_line,
+                        a.slope(),
+                        a.polarity,
+                        sub_w,
+                        &self.cfg.trace,
+                    ) {
+                        look = l;
+                        pts = follow(&look, seed_line);
+                    }
+                }
+            }
+            let shift = offsets.iter().sum::<f64>() / offsets.len() as f64;
+            let growth = if offsets.len() > 1 {
+                bundle_growth(luma, &pts, seed_line[0], &offsets, look.polarity)
+            } else {
+                0.0
+            };
+            if k == 0 {
+                self.polarity = look.polarity;
+                self.smooth_k = look.smooth_cols;
+                self.sub_offsets = offsets.iter().map(|o| o - shift).collect();
+                self.sub_u0 = seed_line[0];
+                self.sub_growth_per_px = growth;
+                contrast = look.contrast;
+                width = look.width_px;
+            }
+            for p in pts {
+                u.push(p[0]);
+                v.push(p[1] + shift * sub_scale(seed_line[0], growth, p[0]));
+            }
+            if offsets.len() > 1 {
+                // Further prompts may have landed on other sub-lines; the first one decides.
+                break;
+            }
+        }
+        self.first_found(luma, u, v, contrast, width)
+    }
+
+    /// The first trace of prompt `k` at `p`: from the prompt itself when it is a trusted
+    /// point on a line (or at a bundle's centre), else from its adsorption; with the look the
+    /// trace was followed with.
+    pub(super) fn start_trace(
+        &self,
+        luma: &LumaImage,
+        k: usize,
+        p: &[f64; 2],
+        negatives: &[[f64; 2]],
+    ) -> Result<(Adsorbed, LineLook, Points), String> {
+        // Start on a line: the prompt itself when it is on one, else its adsorption (for
+        // a bundle, on the sub-conductor the adsorption found).
+        let follow_from = |a: &Adsorbed, look: &LineLook| {
+            Follower {
+                luma,
+                look,
+                exclude: negatives,
+                cfg: &self.cfg.trace,
+            }
+            .follow_both(a.line_px, a.slope())
+        };
+        // A trusted prompt must lead somewhere: a short trace means it was not on the
+        // line after all (between the sub-conductors of a bundle, say); adsorb it then.
+        // A prompt at a bundle's centre (the adsorbed prompt of a 500 kV phase) lies in
+        // the sky between its sub-conductors: start on the sub-line nearest to it, with a
+        // bar that fits between its neighbours.
+        let centred = bundle_around(luma, *p, Polarity::Dark)
+            .and_then(|b| {
+                let a = on_point(k, *p, b.line_px, b.slope);
+                let spacing = min_spacing(&b.sub_offsets);
+                look_with_width(
+                    luma,
+                    a.line_px,
+                    a.slope(),
+                    a.polarity,
+                    (spacing - 2.0).max(1.0),
+                    &self.cfg.trace,
+                )
+                .map(|l| (a, l))
+            })
+            .map(|(a, l)| {
+                let trace = follow_from(&a, &l);
+                (a, l, trace)
+            })
+            .filter(|(_, _, trace)| trace.len() >= MIN_TRUSTED_TRACE);
+        let trusted = centred.or_else(|| {
+            on_line(luma, k, *p, &self.cfg.adsorb)
+                .and_then(|a| {
+                    look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
+                })
+                .map(|(a, l)| {
+                    let trace = follow_from(&a, &l);
+                    (a, l, trace)
+                })
+                .filter(|(_, _, trace)| trace.len() >= MIN_TRUSTED_TRACE)
+        });
+        // The trace that decided a trusted prompt is the trace: it is not followed twice.
+        Ok(match trusted {
+            Some(x) => x,
+            None => {
+                let a =
+                    adsorb(luma, k, *p, negatives, &self.cfg.adsorb).map_err(|e| e.to_string())?;
+                let Some(look) = look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace)
+                else {
+                    return Err(format!(
+                        "no line contrast at ({:.1}, {:.1})",
+                        a.line_px[0], a.line_px[1]
+                    ));
+                };
+                let trace = follow_from(&a, &look);
+                (a, look, trace)
+            }
+        })
+    }
+
+    /// The conductor on the init frame from its traced centres `u`, `v` (several traces,
+    /// unordered): the robust curve, its columns, its width (from the edges for a wide single
+    /// conductor) and the contrast tracking will compare with.
+    pub(super) fn first_found(
+        &mut self,
+        luma: &LumaImage,
+        u: Vec<f64>,
+        v: Vec<f64>,
+        contrast: f32,
+        width: f64,
+    ) -> Result<(Found, f64), String> {
+        // Merge several traces: order by column.
+        let mut idx: Vec<usize> = (0..u.len()).collect();
+        idx.sort_by(|&a, &b| u[a].total_cmp(&u[b]));
+        let u: Vec<f64> = idx.iter().map(|&i| u[i]).collect();
+        let v: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
+        if u.len() < 12 {
+            return Err(format!(
+                "the conductor could be followed over {} columns only",
+                u.len()
+            ));
+        }
+        let range = [u[0], u[u.len() - 1].max(u[0] + 1.0)];
+        let (curve, inl) = self
+            .cfg
+            .fit
+            .fit_robust(&u, &v, range, 3.0, 0.5, 6)
+            .ok_or_else(|| "the followed centres do not fit a smooth curve".to_string())?;
+        let mut cols: Vec<(u32, f64)> = Vec::with_capacity(u.len());
+        for i in 0..u.len() {
+            if inl[i] && cols.last().is_none_or(|c| c.0 != u[i] as u32) {
+                cols.push((u[i] as u32, v[i]));
+            }
+        }
+        let n = cols.len();
+        let tight = self.sub_offsets_tightest(range[0], range[1]);
+        let sub_offsets = self.sub_offsets.clone();
+        let (sub_u0, sub_growth) = (self.sub_u0, self.sub_growth_per_px);
+        let sub_scale_at = move |u| sub_scale(sub_u0, sub_growth, u);
+        let subs = SubRows {
+            offsets: &sub_offsets,
+            scale: &sub_scale_at,
+            width_at: &|_| width,
+        };
+        let eq = measure_width(
+            luma,
+            &curve,
+            &cols,
+            self.polarity,
+            width,
+            self.cfg.blur_px,
+            subs,
+            None,
+        );
+        let mut w = eq.width_px;
+        self.width_u0 = eq.u_mid;
+        self.width_growth_per_px = eq.growth_per_px;
+        // A wide single conductor (close range) is measured again from its edges, column by
+        // column: raw IoU on a 4-8 px line is decided by where its edges are painted.
+        let mut width_samples = Vec::new();
+        self.width_profile = None;
+        if self.sub_offsets.len() == 1 && w >= EDGE_MIN_WIDTH_PX {
+            let blur = self.cfg.blur_px;
+            let table = self
+                .half_depth
+                .take()
+                .filter(|t| t.blur_px == blur)
+                .unwrap_or_else(|| HalfDepthTable::new(blur));
+            let eq_w = w;
+            let edges = measure_width(
+                luma,
+                &curve,
+                &cols,
+                self.polarity,
+                w,
+                blur,
+                SubRows {
+                    width_at: &|_| eq_w,
+                    ..subs
+                },
+                Some(&table),
+            );
+            if edges.samples.len() >= MIN_WIDTH_SAMPLES {
+                w = edges.width_px;
+                self.width_profile = WidthProfile::fit(edges.samples.iter());
+                width_samples = edges.samples;
+            }
+            self.half_depth = Some(table);
+        } else {
+            self.half_depth = None;
+        }
+        // The remembered contrast is measured with the response tracking will use, so that
+        // the first frame's threshold compares like with like.
+        let tracked = tracking_contrast(luma, &curve, &cols, tracking_bar(w, &tight), self);
+        Ok((
+            Found {
+                curve,
+                cols,
+                contrast: tracked.unwrap_or(contrast),
+                expected_cols: n,
+                width_samples,
+            },
+            w,
+        ))
+    }
+}
+
+/// Columns a trace from a trusted prompt must reach for the prompt to be kept as it is.
+pub(super) const MIN_TRUSTED_TRACE: usize = 60;
+
+/// The prompt as it is, when it already lies on a line (the pipeline hands over adsorbed
+/// centres): its direction and polarity from the strongest line-measure response within a
+/// row of it over +-12 columns. Adsorbing an adsorbed centre again could move it to
+/// a stronger line nearby, so the full adsorption is only the fallback for a raw tap (and
+/// for a prompt the follower then finds no line at).
+pub(super) fn on_line(
+    luma: &LumaImage,
+    tap: usize,
+    p: [f64; 2],
+    cfg: &AdsorbConfig,
+) -> Option<Adsorbed> {
+    // Dark only: a bright conductor is rare enough to go through the full adsorption, which
+    // looks for dark lines first as the session's adsorption did.
+    let m = LineMeasure::compute_for(luma, p, 12, &cfg.measure, &[Polarity::Dark]);
+    let (pu, pv) = (p[0].round() as i64, p[1].round() as i64);
+    let best = (-12..=12)
+        .flat_map(|du| (-1..=1).map(move |dv| (du, dv)))
+        .filter_map(|(du, dv)| m.index(pu + du, pv + dv))
+        .max_by(|&a, &b| m.snr[0][a].total_cmp(&m.snr[0][b]))?;
+    // The prompt is trusted to be on a conductor: a lower bar than for finding one.
+    if m.snr[0][best] < 0.6 * cfg.foreground_snr {
+        return None;
+    }
+    let s = m.slope[0][best] as f64;
+    let n = (1.0 + s * s).sqrt();
+    Some(Adsorbed {
+        tap,
+        tap_px: p,
+        init_px: p,
+        centre_px: p,
+        line_px: p,
+        sub_offsets: vec![0.0],
+        tangent: [1.0 / n, s / n],
+        polarity: Polarity::Dark,
+        width_px: m.width[0][best] as f64,
+        // Not measured: the prompt is taken as it is.
+        edge_px: 0.0,
+        snr: m.snr[0][best] as f64,
+        moved_px: 0.0,
+    })
+}
+
+/// A prompt at `centre` that starts on the line point `line_px` of slope `slope` (dark).
+pub(super) fn on_point(tap: usize, centre: [f64; 2], line_px: [f64; 2], slope: f64) -> Adsorbed {
+    let n = (1.0 + slope * slope).sqrt();
+    Adsorbed {
+        tap,
+        tap_px: centre,
+        init_px: centre,
+        centre_px: centre,
+        line_px,
+        sub_offsets: vec![0.0],
+        tangent: [1.0 / n, slope / n],
+        polarity: Polarity::Dark,
+        width_px: 1.0,
+        // Not measured: the prompt is taken as it is.
+        edge_px: 0.0,
+        snr: 0.0,
+        moved_px: 0.0,
+    }
+}
+
+/// How the spread of a bundle's sub-lines (`offsets`, measured at column `u0`) grows along
+/// the traced line `pts`, per column relative to it: a bundle's imaged spread is inversely
+/// proportional to its distance, which changes along the span (a square bundle seen
+/// obliquely spans 17.5 px at one side of suqian's frame and 14 at the other, so fixed
+/// offsets put the outer sub-lines 2 px off there). The bundle is measured again at points
+/// along the trace; the median of the relative growth per column over those that find the
+/// same number of sub-lines at least 150 columns away is taken (0 when fewer than three do).
+pub(super) fn bundle_growth(
+    luma: &LumaImage,
+    pts: &[[f64; 2]],
+    u0: f64,
+    offsets: &[f64],
+    polarity: Polarity,
+) -> f64 {
+    let spread0 = offsets[offsets.len() - 1] - offsets[0];
+    if pts.len() < 40 || spread0 <= 0.0 {
+        return 0.0;
+    }
+    let mut rates = Vec::new();
+    for q in 0..=12 {
+        let i = (q * (pts.len() - 1)) / 12;
+        let p = pts[i];
+        if (p[0] - u0).abs() < 150.0 {
+            continue;
+        }
+        let (a, b) = (pts[i.saturating_sub(15)], pts[(i + 15).min(pts.len() - 1)]);
+        let slope = (b[1] - a[1]) / (b[0] - a[0]).max(1.0);
+        let o = detect_bundle(luma, p, slope, polarity);
+        if o.len() == offsets.len() {
+            let spread = o[o.len() - 1] - o[0];
+            rates.push((spread / spread0 - 1.0) / (p[0] - u0));
+        }
+    }
+    if rates.len() < 3 {
+        return 0.0;
+    }
+    gallop_imgproc::stats::median_in_place(&mut rates)
+}
+
+/// Smallest gap between neighbouring sub-lines (infinite for a single conductor), px.
+pub(super) fn min_spacing(offsets: &[f64]) -> f64 {
+    offsets
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(f64::INFINITY, f64::min)
+}
