@@ -77,5 +77,5 @@ pub enum ContourFailure {
     },
     /// The configuration is invalid.
     #[error("invalid contour settings: {0}")]
-    Config(String),
+    Config(gallop_imgproc::InvalidSetting),
 }

@@ -1,6 +1,7 @@
 //! The contour stage's settings; the defaults are the paper's.
 
 use gallop_imgproc::curve::CurveModel;
+use gallop_imgproc::InvalidSetting;
 
 /// How group statistics are turned into Z-scores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -70,49 +71,60 @@ impl Default for ContourConfig {
 
 impl ContourConfig {
     /// Checks the settings, naming the field at fault.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if !(2..=200).contains(&self.groups) {
-            return Err(format!(
-                "contour.groups = {} (must be 2..=200)",
-                self.groups
+            return Err(InvalidSetting::new(
+                "contour.groups",
+                self.groups,
+                "must be 2..=200",
             ));
         }
         if self.local_order > 4 {
-            return Err(format!(
-                "contour.local_order = {} (must be 0..=4)",
-                self.local_order
+            return Err(InvalidSetting::new(
+                "contour.local_order",
+                self.local_order,
+                "must be 0..=4",
             ));
         }
         if !(self.z_threshold.is_finite() && self.z_threshold > 0.0) {
-            return Err(format!(
-                "contour.z_threshold = {} (must be > 0)",
-                self.z_threshold
+            return Err(InvalidSetting::new(
+                "contour.z_threshold",
+                self.z_threshold,
+                "must be > 0",
             ));
         }
         if self.points < 2 {
-            return Err(format!("contour.points = {} (must be >= 2)", self.points));
+            return Err(InvalidSetting::new(
+                "contour.points",
+                self.points,
+                "must be >= 2",
+            ));
         }
         match self.global {
             CurveModel::Polynomial { order } if order > 20 => {
-                return Err(format!(
-                    "contour.global polynomial order = {order} (must be <= 20)"
+                return Err(InvalidSetting::new(
+                    "contour.global polynomial order",
+                    order,
+                    "must be <= 20",
                 ))
             }
             CurveModel::Spline {
                 intervals,
                 smoothing,
             } if intervals == 0 || intervals > 60 || smoothing.is_nan() || smoothing < 0.0 => {
-                return Err(format!(
-                    "contour.global spline intervals = {intervals}, smoothing = {smoothing} \
-                     (intervals 1..=60, smoothing >= 0)"
+                return Err(InvalidSetting::new(
+                    "contour.global spline intervals",
+                    format!("{intervals}, smoothing = {smoothing}"),
+                    "intervals 1..=60, smoothing >= 0",
                 ))
             }
             _ => {}
         }
         if self.max_residual_px.is_nan() || self.max_residual_px <= 0.0 {
-            return Err(format!(
-                "contour.max_residual_px = {} (must be > 0)",
-                self.max_residual_px
+            return Err(InvalidSetting::new(
+                "contour.max_residual_px",
+                self.max_residual_px,
+                "must be > 0",
             ));
         }
         Ok(())

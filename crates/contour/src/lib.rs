@@ -48,3 +48,4 @@ pub use config::{ContourConfig, ZScore};
 pub use fit::{fit, fit_centreline, fit_columns, fit_columns_with_prior};
 pub use gallop_imgproc::columns::MaskColumns;
 pub use gallop_imgproc::curve::{Curve, CurveModel};
+pub use gallop_imgproc::InvalidSetting;

@@ -29,3 +29,27 @@ pub mod synth;
 pub mod trace;
 
 pub use gallop_capture::LumaImage;
+
+/// A setting outside its valid range: which one (as the settings file names it), the value it
+/// had and the rule it breaks, so that a caller can point at the field.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field} = {value} ({rule})")]
+pub struct InvalidSetting {
+    /// The setting's name, e.g. `contour.groups`.
+    pub field: &'static str,
+    /// The value it had, as written.
+    pub value: String,
+    /// What it must be.
+    pub rule: &'static str,
+}
+
+impl InvalidSetting {
+    /// `field = value (rule)`.
+    pub fn new(field: &'static str, value: impl std::fmt::Display, rule: &'static str) -> Self {
+        InvalidSetting {
+            field,
+            value: value.to_string(),
+            rule,
+        }
+    }
+}

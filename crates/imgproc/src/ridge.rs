@@ -290,24 +290,18 @@ impl LineMeasure {
                     Polarity::Dark => 0,
                     Polarity::Bright => 1,
                 };
-                for x in 0..ew {
-                    column_response(
-                        luma,
-                        (ex0 + x as i64) as u32,
-                        ey0,
-                        ey1,
-                        bar,
-                        polarity,
-                        &mut scratch,
-                        &mut out,
-                    );
-                    for (y, r) in out.iter().enumerate() {
-                        // Each column's evidence is capped: one very dark spot (a bird, a
-                        // knot in a branch) must not pass for a line over the whole segment.
-                        // Both ways: a snow flake in front of the line must not cancel it.
-                        bars[y * ew + x] = [r.clamp(-cap, cap), r.max(-cap)];
-                    }
-                }
+                let rows = [ey0, ey1];
+                capped_bars(
+                    luma,
+                    ex0,
+                    rows,
+                    ew,
+                    (bar, polarity),
+                    cap,
+                    &mut bars,
+                    &mut scratch,
+                    &mut out,
+                );
                 for j in 0..=n_slopes {
                     let sl = if n_slopes > 0 {
                         -cfg.max_slope + 2.0 * cfg.max_slope * j as f64 / n_slopes as f64
@@ -378,18 +372,7 @@ impl LineMeasure {
         // A thin bright gap between two dark structures (or the reverse) reads as a weak line
         // of the other polarity; where the opposite polarity is much stronger nearby, drop it.
         if polarities.len() == 2 {
-            let near_max = [
-                max_filter(&snr[0], ww, wh, 3),
-                max_filter(&snr[1], ww, wh, 3),
-            ];
-            for pol in 0..2 {
-                for k in 0..n {
-                    if snr[pol][k] < GHOST_RATIO * near_max[1 - pol][k] {
-                        snr[pol][k] = 0.0;
-                        strength[pol][k] = 0.0;
-                    }
-                }
-            }
+            drop_ghosts(&mut snr, &mut strength, ww, wh);
         }
         LineMeasure {
             origin: [x0, y0],
@@ -489,6 +472,55 @@ const SLOPE_STEP_COLS: f64 = 1.5;
 
 /// A response below this fraction of the opposite polarity's nearby maximum is a ghost.
 const GHOST_RATIO: f32 = 0.6;
+/// Every extended column's bar response, as `(capped, raw)` pairs per pixel. Each column's
+/// evidence is capped: one very dark spot (a bird, a knot in a branch) must not pass for a
+/// line over the whole segment. Both ways: a snow flake in front of the line must not cancel
+/// it.
+#[allow(clippy::too_many_arguments)]
+fn capped_bars(
+    luma: &LumaImage,
+    ex0: i64,
+    [ey0, ey1]: [i64; 2],
+    ew: usize,
+    (bar, polarity): (Bar, Polarity),
+    cap: f32,
+    bars: &mut [[f32; 2]],
+    scratch: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) {
+    for x in 0..ew {
+        column_response(
+            luma,
+            (ex0 + x as i64) as u32,
+            ey0,
+            ey1,
+            bar,
+            polarity,
+            scratch,
+            out,
+        );
+        for (y, r) in out.iter().enumerate() {
+            bars[y * ew + x] = [r.clamp(-cap, cap), r.max(-cap)];
+        }
+    }
+}
+
+/// Drops the weak responses of one polarity next to a much stronger one of the other.
+fn drop_ghosts(snr: &mut [Vec<f32>; 2], strength: &mut [Vec<f32>; 2], ww: usize, wh: usize) {
+    let n = ww * wh;
+    let near_max = [
+        max_filter(&snr[0], ww, wh, 3),
+        max_filter(&snr[1], ww, wh, 3),
+    ];
+    for pol in 0..2 {
+        for k in 0..n {
+            if snr[pol][k] < GHOST_RATIO * near_max[1 - pol][k] {
+                snr[pol][k] = 0.0;
+                strength[pol][k] = 0.0;
+            }
+        }
+    }
+}
 
 /// Square max filter of half size `r` (separable: rows, then columns).
 fn max_filter(x: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {

@@ -113,6 +113,9 @@ pub enum PipelineError {
         /// The last frame pushed before it.
         after: usize,
     },
+    /// A contour-stage setting is out of range.
+    #[error("invalid contour settings: {0}")]
+    ContourSettings(gallop_contour::InvalidSetting),
     /// The run ended before any frame was pushed.
     #[error("the capture has no frames to analyse")]
     NoFrames,
@@ -450,6 +453,11 @@ impl Run {
                 taps: n,
             });
         }
+        config
+            .session
+            .contour
+            .validate()
+            .map_err(PipelineError::ContourSettings)?;
         Ok(Run {
             meta: meta.clone(),
             sensors: sensors.clone(),

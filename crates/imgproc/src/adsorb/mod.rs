@@ -174,7 +174,7 @@ pub enum AdsorbError {
     },
     /// A setting is invalid.
     #[error("invalid adsorption settings: {0}")]
-    Config(String),
+    Config(crate::InvalidSetting),
 }
 
 fn hint(nearest: &Option<([f64; 2], f64)>) -> String {
@@ -190,33 +190,41 @@ fn hint(nearest: &Option<([f64; 2], f64)>) -> String {
 impl AdsorbConfig {
     /// Checks the settings, naming the field at fault.
     pub fn validate(&self) -> Result<(), AdsorbError> {
-        let bad = |m: String| Err(AdsorbError::Config(m));
+        let bad = |m: crate::InvalidSetting| Err(AdsorbError::Config(m));
         if !(self.radius_px.is_finite() && self.radius_px >= 3.0 && self.radius_px <= 400.0) {
-            return bad(format!("radius_px = {} (must be 3..=400)", self.radius_px));
+            return bad(crate::InvalidSetting::new(
+                "radius_px",
+                self.radius_px,
+                "must be 3..=400",
+            ));
         }
         let m = &self.measure;
         if m.widths_px.is_empty() || m.widths_px.iter().any(|w| !(*w > 0.0 && *w <= 24.0)) {
-            return bad(format!(
-                "measure.widths_px = {:?} (need at least one, each in (0, 24])",
-                m.widths_px
+            return bad(crate::InvalidSetting::new(
+                "measure.widths_px",
+                format!("{:?}", m.widths_px),
+                "need at least one, each in (0, 24]",
             ));
         }
         if !(m.max_slope.is_finite() && (0.0..=4.0).contains(&m.max_slope)) {
-            return bad(format!(
-                "measure.max_slope = {} (must be 0..=4)",
-                m.max_slope
+            return bad(crate::InvalidSetting::new(
+                "measure.max_slope",
+                m.max_slope,
+                "must be 0..=4",
             ));
         }
         if !(1..=100).contains(&m.half_length) {
-            return bad(format!(
-                "measure.half_length = {} (must be 1..=100)",
-                m.half_length
+            return bad(crate::InvalidSetting::new(
+                "measure.half_length",
+                m.half_length,
+                "must be 1..=100",
             ));
         }
         if !(self.foreground_snr.is_finite() && self.foreground_snr > 0.0) {
-            return bad(format!(
-                "foreground_snr = {} (must be > 0)",
-                self.foreground_snr
+            return bad(crate::InvalidSetting::new(
+                "foreground_snr",
+                self.foreground_snr,
+                "must be > 0",
             ));
         }
         Ok(())
