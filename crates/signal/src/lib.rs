@@ -38,6 +38,6 @@ pub mod spacing;
 pub mod spectrum;
 pub mod uncertainty;
 
-pub use measure::{measure, MeasureConfig, MeasureError};
+pub use measure::{measure, MeasureConfig, MeasureError, SettingError};
 pub use quantity::{NotMeasurable, Quantity, Reason};
 pub use result::*;

@@ -76,9 +76,9 @@ impl Default for NoiseModel {
 
 impl NoiseModel {
     /// Checks that every value is finite and not negative; names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), NoiseError> {
         let opt = |v: Option<f64>| v.unwrap_or(0.0);
-        for (name, v) in [
+        for (field, value) in [
             ("range_sigma_m", opt(self.range_sigma_m)),
             ("range_bias_sigma_m", self.range_bias_sigma_m),
             ("angle_sigma_deg", self.angle_sigma_deg),
@@ -91,18 +91,33 @@ impl NoiseModel {
                 self.unobserved_orbit_axis_ratio,
             ),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("noise.{name} = {v} must be a finite number >= 0"));
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(NoiseError::NotNonNegative { field, value });
             }
         }
         if self.unobserved_orbit_axis_ratio > 1.0 {
-            return Err(format!(
-                "noise.unobserved_orbit_axis_ratio = {} must be <= 1 (minor over major axis)",
-                self.unobserved_orbit_axis_ratio
+            return Err(NoiseError::AxisRatioAboveOne(
+                self.unobserved_orbit_axis_ratio,
             ));
         }
         Ok(())
     }
+}
+
+/// A value of the [`NoiseModel`] out of range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NoiseError {
+    /// A standard deviation (or the axis ratio) is negative or not finite.
+    #[error("noise.{field} = {value} must be a finite number >= 0")]
+    NotNonNegative {
+        /// The field's name in [`NoiseModel`].
+        field: &'static str,
+        /// Its value (`None` fields read as 0).
+        value: f64,
+    },
+    /// `unobserved_orbit_axis_ratio` is above 1 (it is minor over major axis).
+    #[error("noise.unobserved_orbit_axis_ratio = {0} must be <= 1 (minor over major axis)")]
+    AxisRatioAboveOne(f64),
 }
 
 /// The standard deviations actually used for one clip (the noise model resolved against the
@@ -300,7 +315,11 @@ mod tests {
         let mut m = NoiseModel::default();
         m.validate().unwrap();
         m.angle_bias_sigma_deg = -1.0;
-        assert!(m.validate().unwrap_err().contains("angle_bias_sigma_deg"));
+        assert!(m
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("angle_bias_sigma_deg"));
         let m = NoiseModel {
             unobserved_orbit_axis_ratio: 1.5,
             ..Default::default()
@@ -308,6 +327,7 @@ mod tests {
         assert!(m
             .validate()
             .unwrap_err()
+            .to_string()
             .contains("unobserved_orbit_axis_ratio = 1.5"));
     }
 }
