@@ -1,5 +1,8 @@
 //! What can stop the geometry stage, each error naming the value at fault.
 
+use crate::planes::PlaneError;
+use crate::vanishing::VanishingPointError;
+use crate::MAX_VP_AZIMUTH_SIGMA_DEG;
 use gallop_camera::IntrinsicsError;
 
 /// Why a clip's geometry cannot be solved.
@@ -55,20 +58,48 @@ pub enum GeometryError {
     /// Every frame's gimbal attitude falls in a sensor gap.
     #[error("sensors.csv: the gimbal angles (pitch_deg, yaw_deg) have a gap over every frame of the clip")]
     NoAttitude,
-    /// The conductor plane specification is inconsistent.
+    /// The conductor plane specification is inconsistent, or a plane would not lie in front
+    /// of the camera.
     #[error("conductor planes: {0}")]
-    BadPlanes(String),
+    BadPlanes(#[from] PlaneError),
     /// A configuration value is out of range.
-    #[error("geometry option {field} = {value}: {message}")]
-    BadOption {
-        /// The option's name.
-        field: &'static str,
-        /// Its value, as text.
-        value: String,
-        /// What is wrong.
-        message: String,
-    },
-    /// The span direction was not given and the vanishing point cannot provide it.
+    #[error(transparent)]
+    BadOption(#[from] OptionError),
+    /// The span direction was not given and the vanishing point cannot provide it (or the
+    /// IPM's yaw compensation cannot use it).
     #[error("span_azimuth_deg is absent and the vanishing point cannot replace it: {0}")]
-    VanishingPoint(String),
+    VanishingPoint(VanishingPointUnusable),
+}
+
+/// A [`crate::GeometryConfig`] value out of range: the variant names the setting and holds
+/// its value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OptionError {
+    /// `elt_sections` is below 2.
+    #[error("geometry option elt_sections = {0}: needs at least 2 sections")]
+    EltSections(usize),
+    /// `vp_frames_per_conductor` is 0.
+    #[error("geometry option vp_frames_per_conductor = {0}: needs at least 1 frame")]
+    VpFramesPerConductor(usize),
+    /// `span_azimuth_deg` is not finite.
+    #[error("geometry option span_azimuth_deg = {0}: must be finite")]
+    SpanAzimuthDeg(f64),
+}
+
+/// Why the vanishing point cannot give the span direction.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VanishingPointUnusable {
+    /// It could not be estimated.
+    #[error(transparent)]
+    Estimate(#[from] VanishingPointError),
+    /// It fixes the span azimuth too loosely (one standard deviation above
+    /// [`crate::MAX_VP_AZIMUTH_SIGMA_DEG`]).
+    #[error("it fixes the span azimuth only to ±{sigma_deg:.1}° (1σ, limit {MAX_VP_AZIMUTH_SIGMA_DEG}°); the conductor lines are too alike (one conductor, or phases whose lines nearly coincide)")]
+    Imprecise {
+        /// Its standard deviation of the span azimuth, degrees.
+        sigma_deg: f64,
+    },
+    /// The camera looks along the span, so the IPM's yaw compensation is undefined.
+    #[error("the camera looks along the span; the IPM's yaw compensation is undefined")]
+    LooksAlongSpan,
 }

@@ -37,8 +37,8 @@ pub use clip::{
     RangeSummary, SpanDirection, SpanPoint, SpanSource, MAX_PITCH_DEG, MAX_VP_AZIMUTH_SIGMA_DEG,
     MAX_VP_PITCH_SIGMA_DEG,
 };
-pub use error::GeometryError;
+pub use error::{GeometryError, OptionError, VanishingPointUnusable};
 pub use homography::Homography;
 pub use mapping::Mapping;
-pub use planes::{PlaneReport, PlaneSpec};
+pub use planes::{PlaneError, PlaneReport, PlaneSpec};
 pub use vanishing::{VanishingPoint, VanishingPointError};

@@ -109,47 +109,130 @@ pub struct PlaneReport {
     pub basis: String,
 }
 
+/// Why the conductor planes cannot be placed: an inconsistent list of specs, or a plane that
+/// would not lie in front of the camera.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlaneError {
+    /// Not one spec per conductor.
+    #[error("{specs} plane specs for {conductors} conductors (give one per conductor, or none for a vertical arrangement)")]
+    SpecCount {
+        /// Specs given.
+        specs: usize,
+        /// Conductors in the clip.
+        conductors: usize,
+    },
+    /// The laser's conductor index is past the last conductor.
+    #[error("laser conductor index {laser} but only {conductors} conductors")]
+    LaserOutOfRange {
+        /// The laser's conductor index.
+        laser: usize,
+        /// Conductors in the clip.
+        conductors: usize,
+    },
+    /// The laser's conductor has another spec than [`PlaneSpec::Laser`].
+    #[error("conductor {laser} is the laser's target, so its plane must be `laser`, not {spec:?}")]
+    LaserNotLaser {
+        /// The laser's conductor index.
+        laser: usize,
+        /// The spec it was given.
+        spec: PlaneSpec,
+    },
+    /// Another conductor than the laser's is marked [`PlaneSpec::Laser`].
+    #[error("conductor {conductor} is marked `laser` but the laser aims at conductor {laser}")]
+    SecondLaser {
+        /// The conductor marked `laser`.
+        conductor: usize,
+        /// The laser's conductor index.
+        laser: usize,
+    },
+    /// A [`PlaneSpec::OffsetFromLaser`] offset is not finite.
+    #[error("conductor {conductor}: offset_m = {offset_m} must be finite")]
+    OffsetNotFinite {
+        /// The conductor.
+        conductor: usize,
+        /// Its offset, metres.
+        offset_m: f64,
+    },
+    /// A [`PlaneSpec::Range`] range is not a finite distance > 0.
+    #[error("conductor {conductor}: range_m = {range_m} must be a finite distance > 0")]
+    RangeNotPositive {
+        /// The conductor.
+        conductor: usize,
+        /// Its range, metres.
+        range_m: f64,
+    },
+    /// A [`PlaneSpec::Range`] pixel is not finite.
+    #[error("conductor {conductor}: pixel_px {pixel_px:?} must be finite")]
+    PixelNotFinite {
+        /// The conductor.
+        conductor: usize,
+        /// Its pixel.
+        pixel_px: [f64; 2],
+    },
+    /// The mean laser point lies behind the camera across the span.
+    #[error("the laser point lies {behind_m:.2} m behind the camera across the span (the optical axis points away from the span plane; check span_azimuth_deg and yaw_deg)")]
+    LaserBehindCamera {
+        /// How far behind, metres.
+        behind_m: f64,
+    },
+    /// A conductor's plane would not lie in front of the camera.
+    #[error("conductor {conductor}: its plane would lie {distance_m:.2} m from the camera, not in front of it ({})", .spec.describe())]
+    NotInFront {
+        /// The conductor.
+        conductor: usize,
+        /// The plane's distance from the camera across the span, metres (<= 0).
+        distance_m: f64,
+        /// How the plane was placed.
+        spec: PlaneSpec,
+    },
+}
+
 /// Checks a list of specs against the number of conductors; the error says what is wrong.
-pub(crate) fn check(specs: &[PlaneSpec], n: usize, laser: usize) -> Result<(), String> {
+pub(crate) fn check(specs: &[PlaneSpec], n: usize, laser: usize) -> Result<(), PlaneError> {
     if specs.len() != n {
-        return Err(format!(
-            "{} plane specs for {n} conductors (give one per conductor, or none for a vertical arrangement)",
-            specs.len()
-        ));
+        return Err(PlaneError::SpecCount {
+            specs: specs.len(),
+            conductors: n,
+        });
     }
     if laser >= n {
-        return Err(format!(
-            "laser conductor index {laser} but only {n} conductors"
-        ));
+        return Err(PlaneError::LaserOutOfRange {
+            laser,
+            conductors: n,
+        });
     }
     if specs[laser] != PlaneSpec::Laser {
-        return Err(format!(
-            "conductor {laser} is the laser's target, so its plane must be `laser`, not {:?}",
-            specs[laser]
-        ));
+        return Err(PlaneError::LaserNotLaser {
+            laser,
+            spec: specs[laser],
+        });
     }
     for (i, s) in specs.iter().enumerate() {
         match *s {
             PlaneSpec::Laser if i != laser => {
-                return Err(format!(
-                    "conductor {i} is marked `laser` but the laser aims at conductor {laser}"
-                ))
+                return Err(PlaneError::SecondLaser {
+                    conductor: i,
+                    laser,
+                })
             }
             PlaneSpec::OffsetFromLaser { offset_m } if !offset_m.is_finite() => {
-                return Err(format!(
-                    "conductor {i}: offset_m = {offset_m} must be finite"
-                ))
+                return Err(PlaneError::OffsetNotFinite {
+                    conductor: i,
+                    offset_m,
+                })
             }
             PlaneSpec::Range { range_m, pixel_px } => {
                 if !(range_m.is_finite() && range_m > 0.0) {
-                    return Err(format!(
-                        "conductor {i}: range_m = {range_m} must be a finite distance > 0"
-                    ));
+                    return Err(PlaneError::RangeNotPositive {
+                        conductor: i,
+                        range_m,
+                    });
                 }
                 if !(pixel_px[0].is_finite() && pixel_px[1].is_finite()) {
-                    return Err(format!(
-                        "conductor {i}: pixel_px {pixel_px:?} must be finite"
-                    ));
+                    return Err(PlaneError::PixelNotFinite {
+                        conductor: i,
+                        pixel_px,
+                    });
                 }
             }
             _ => {}
@@ -170,8 +253,14 @@ mod tests {
         check(&v, 3, 1).unwrap();
         let h = PlaneSpec::horizontal_arrangement(3, 0, 7.5);
         assert_eq!(h[2], PlaneSpec::OffsetFromLaser { offset_m: 15.0 });
-        assert!(check(&h, 3, 1).unwrap_err().contains("must be `laser`"));
-        assert!(check(&h, 2, 0).unwrap_err().contains("3 plane specs"));
+        assert!(check(&h, 3, 1)
+            .unwrap_err()
+            .to_string()
+            .contains("must be `laser`"));
+        assert!(check(&h, 2, 0)
+            .unwrap_err()
+            .to_string()
+            .contains("3 plane specs"));
         let bad = [
             PlaneSpec::Laser,
             PlaneSpec::Range {
@@ -179,7 +268,10 @@ mod tests {
                 pixel_px: [0.0, 0.0],
             },
         ];
-        assert!(check(&bad, 2, 0).unwrap_err().contains("range_m = -1"));
+        assert!(check(&bad, 2, 0)
+            .unwrap_err()
+            .to_string()
+            .contains("range_m = -1"));
         let json = serde_json::to_string(&h[2]).unwrap();
         assert_eq!(json, r#"{"kind":"offset_from_laser","offset_m":15.0}"#);
         assert!(h[2].describe().contains("+15.000 m"));
