@@ -1,0 +1,263 @@
+//! The recording: the camera and where it stands, what the laser is aimed at, the sensor
+//! streams, tripod shake, the look of the sky and the sensor, weather, clutter and occluders.
+
+use serde::{Deserialize, Serialize};
+
+/// The camera: sensor, lens, and placement on the ground aimed at the laser target.
+///
+/// The camera stands on a tripod on the ground on the -y side of the line, looking at the
+/// laser target point (at rest) with the given elevation; its horizontal distance follows
+/// from the elevation and the target's height, and the yaw turns the viewing direction away
+/// from the perpendicular to the span (positive: looking towards tower B).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraSpec {
+    /// Image width, pixels.
+    pub width_px: u32,
+    /// Image height, pixels.
+    pub height_px: u32,
+    /// Lens focal length, millimetres.
+    pub focal_mm: f64,
+    /// Pixel pitch, micrometres.
+    pub pixel_um: f64,
+    /// Brown-Conrady distortion `[k1, k2, p1, p2, k3]` (OpenCV).
+    pub distortion: [f64; 5],
+    /// Elevation of the optical axis above horizontal, degrees (10-70 typical).
+    pub elevation_deg: f64,
+    /// Azimuth of the optical axis relative to the perpendicular to the span, degrees
+    /// (-45..45 typical; 0 looks straight across the span towards +y).
+    pub yaw_deg: f64,
+    /// Roll of the camera about its optical axis, degrees (a levelled gimbal has 0).
+    pub roll_deg: f64,
+    /// Height of the camera centre above the ground, metres.
+    pub tripod_height_m: f64,
+}
+
+/// The laser target: a point of one conductor at rest, on the optical axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TargetSpec {
+    /// Conductor id aimed at.
+    pub conductor: usize,
+    /// Span station aimed at, metres from tower A.
+    pub station_x_m: f64,
+}
+
+/// The sensor streams written to `sensors.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorSpec {
+    /// Laser rangefinder rate, Hz.
+    pub laser_rate_hz: f64,
+    /// Laser range noise, standard deviation, metres.
+    pub range_sigma_m: f64,
+    /// Constant laser range bias, metres (accuracy class).
+    pub range_bias_m: f64,
+    /// Probability that a laser reading is missing (the beam missed the thin conductor).
+    pub range_dropout: f64,
+    /// Gimbal angle rate, Hz.
+    pub gimbal_rate_hz: f64,
+    /// Gimbal angle noise, standard deviation, arc-seconds.
+    pub angle_sigma_arcsec: f64,
+    /// Constant mounting bias of the reported pitch, degrees.
+    pub pitch_bias_deg: f64,
+    /// Constant mounting bias of the reported yaw, degrees.
+    pub yaw_bias_deg: f64,
+    /// Span direction (tower A -> tower B) in the gimbal's yaw frame, degrees: the gimbal's
+    /// zero is not world north, so its yaw readings are offset from world azimuths.
+    pub span_azimuth_deg: f64,
+    /// Write `span_azimuth_deg` into `capture.json` (the site survey knows it); when false the
+    /// pipeline must estimate it.
+    pub reveal_span_azimuth: bool,
+}
+
+/// Tripod shake: a small random rotation of the camera (whole-image motion).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShakeSpec {
+    /// RMS rotation about each of the pan and tilt axes, degrees (roll gets a third).
+    pub rms_deg: f64,
+    /// Highest frequency in the shake, Hz (it is a sum of sinusoids up to this).
+    pub bandwidth_hz: f64,
+}
+
+/// Sky, light, optics and sensor noise. Colours are linear RGB in 0..1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LookSpec {
+    /// Sky colour at the zenith.
+    pub sky_zenith_rgb: [f64; 3],
+    /// Sky colour at the horizon.
+    pub sky_horizon_rgb: [f64; 3],
+    /// Fraction of the sky covered by clouds, 0..1.
+    pub cloud_cover: f64,
+    /// Brightness of clouds relative to the sky: < 1 darker (overcast), > 1 brighter.
+    pub cloud_brightness: f64,
+    /// Colour of the conductors (and towers) as seen against the sky.
+    pub conductor_rgb: [f64; 3],
+    /// Scene exposure: 1 = daylight; small values are dusk or night (then the gain amplifies
+    /// the sensor noise).
+    pub exposure: f64,
+    /// Sensor read noise at unit gain, standard deviation in 0..1 output units.
+    pub read_noise: f64,
+    /// Photon (shot) noise factor: variance = shot_noise^2 * signal at unit gain.
+    pub shot_noise: f64,
+    /// Optical blur (lens PSF + demosaicing), Gaussian standard deviation, pixels.
+    pub psf_sigma_px: f64,
+    /// Darkening of the image corners, 0 = none.
+    pub vignetting: f64,
+}
+
+/// Snow and fog.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WeatherSpec {
+    /// Number of snowflakes in view at any time (0 = no snow).
+    pub snow_flakes: usize,
+    /// Diameter of the nearest (largest) flakes, pixels.
+    pub snow_size_px: f64,
+    /// Fall speed of the nearest flakes across the image, pixels per second.
+    pub snow_fall_px_s: f64,
+    /// Horizontal drift of the nearest flakes from wind, pixels per second (+ right).
+    pub snow_drift_px_s: f64,
+    /// Meteorological visibility in fog or falling snow, metres (0 = clear air): contrast
+    /// decays as exp(-3.912 d / visibility) with distance d.
+    pub visibility_m: f64,
+}
+
+/// Clutter that looks like lines.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClutterSpec {
+    /// Draw the two lattice towers (where they are in view).
+    pub towers: bool,
+    /// Draw a distant ridge line where the horizon is in view.
+    pub ridge: bool,
+    /// Height of the ridge above the horizon, degrees.
+    pub ridge_height_deg: f64,
+    /// Number of bare trees rising into the bottom of the image.
+    pub trees: usize,
+    /// Height of the tallest tree as a fraction of the image height.
+    pub tree_height_frac: f64,
+}
+
+/// An object that covers part of a conductor for a while (a near branch cluster).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OccluderSpec {
+    /// Conductor id it hides.
+    pub conductor: usize,
+    /// Fraction of the conductor's imaged length (its extent in image columns) it covers, 0..1.
+    pub fraction: f64,
+    /// Where along the conductor's imaged length its centre lies, 0 (left) .. 1 (right).
+    pub position: f64,
+    /// Time it starts covering, seconds.
+    pub start_s: f64,
+    /// Time it stops covering, seconds.
+    pub end_s: f64,
+}
+
+impl Default for CameraSpec {
+    /// The paper's device: 1280x720, 12 mm lens, 5.86 um pixels, at 30 deg elevation.
+    fn default() -> Self {
+        CameraSpec {
+            width_px: 1280,
+            height_px: 720,
+            focal_mm: 12.0,
+            pixel_um: 5.86,
+            distortion: [0.0; 5],
+            elevation_deg: 30.0,
+            yaw_deg: 0.0,
+            roll_deg: 0.0,
+            tripod_height_m: 1.5,
+        }
+    }
+}
+
+impl Default for TargetSpec {
+    fn default() -> Self {
+        TargetSpec {
+            conductor: 0,
+            station_x_m: 150.0,
+        }
+    }
+}
+
+impl Default for SensorSpec {
+    fn default() -> Self {
+        SensorSpec {
+            laser_rate_hz: 10.0,
+            range_sigma_m: 0.3,
+            range_bias_m: 0.0,
+            range_dropout: 0.0,
+            gimbal_rate_hz: 25.0,
+            angle_sigma_arcsec: 0.3,
+            pitch_bias_deg: 0.02,
+            yaw_bias_deg: -0.03,
+            span_azimuth_deg: 112.0,
+            reveal_span_azimuth: true,
+        }
+    }
+}
+
+impl Default for ShakeSpec {
+    fn default() -> Self {
+        ShakeSpec {
+            rms_deg: 0.0,
+            bandwidth_hz: 3.0,
+        }
+    }
+}
+
+impl Default for LookSpec {
+    fn default() -> Self {
+        LookSpec {
+            sky_zenith_rgb: [0.36, 0.52, 0.78],
+            sky_horizon_rgb: [0.78, 0.84, 0.90],
+            cloud_cover: 0.3,
+            cloud_brightness: 1.15,
+            conductor_rgb: [0.10, 0.10, 0.11],
+            exposure: 1.0,
+            read_noise: 0.004,
+            shot_noise: 0.01,
+            psf_sigma_px: 0.7,
+            vignetting: 0.15,
+        }
+    }
+}
+
+impl Default for WeatherSpec {
+    fn default() -> Self {
+        WeatherSpec {
+            snow_flakes: 0,
+            snow_size_px: 5.0,
+            snow_fall_px_s: 260.0,
+            snow_drift_px_s: 60.0,
+            visibility_m: 0.0,
+        }
+    }
+}
+
+impl Default for ClutterSpec {
+    fn default() -> Self {
+        ClutterSpec {
+            towers: true,
+            ridge: true,
+            ridge_height_deg: 4.0,
+            trees: 0,
+            tree_height_frac: 0.35,
+        }
+    }
+}
+
+impl Default for OccluderSpec {
+    fn default() -> Self {
+        OccluderSpec {
+            conductor: 0,
+            fraction: 0.2,
+            position: 0.5,
+            start_s: 4.0,
+            end_s: 12.0,
+        }
+    }
+}

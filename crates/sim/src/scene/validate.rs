@@ -1,0 +1,324 @@
+//! The static checks of a scene: every single value for range and finiteness, section by
+//! section, the first failure naming the parameter by its dotted path.
+
+use super::Scene;
+use crate::SimError;
+
+impl Scene {
+    /// Checks every single value for range and finiteness, naming the first bad parameter.
+    /// Geometric checks (camera placement, visibility) are done by `Simulation::new`.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let mut c = Checker::default();
+        check_clip(self, &mut c);
+        check_conductors(self, &mut c);
+        check_gallop(self, &mut c);
+        check_camera(self, &mut c);
+        check_sensors(self, &mut c);
+        check_look(self, &mut c);
+        check_weather(self, &mut c);
+        check_occluders(self, &mut c);
+        c.finish()
+    }
+}
+
+/// The clip and the span: frame rate, frame count, span length and ground, and at least one
+/// conductor.
+fn check_clip(scene: &Scene, c: &mut Checker) {
+    c.positive("fps", scene.fps);
+    if scene.frames == 0 {
+        c.fail("frames", 0, "a clip needs at least one frame");
+    }
+    c.positive("span.length_m", scene.span.length_m);
+    c.finite("span.ground_z_m", scene.span.ground_z_m);
+    if scene.conductors.is_empty() {
+        c.fail("conductors", "[]", "a scene needs at least one conductor");
+    }
+}
+
+/// Each conductor's attachments, sag, diameter, ice, bundle and galloping share.
+fn check_conductors(scene: &Scene, c: &mut Checker) {
+    for (i, k) in scene.conductors.iter().enumerate() {
+        let p = |f: &str| format!("conductors.{i}.{f}");
+        c.finite(&p("a_y_m"), k.a_y_m);
+        c.finite(&p("a_z_m"), k.a_z_m);
+        c.finite(&p("b_y_m"), k.b_y_m);
+        c.finite(&p("b_z_m"), k.b_z_m);
+        c.positive(&p("sag_m"), k.sag_m);
+        if k.sag_m.is_finite() && k.sag_m >= 0.25 * scene.span.length_m {
+            c.fail(
+                &p("sag_m"),
+                k.sag_m,
+                format!(
+                    "must be less than a quarter of the span ({} m)",
+                    0.25 * scene.span.length_m
+                ),
+            );
+        }
+        c.positive(&p("diameter_m"), k.diameter_m);
+        c.non_negative(&p("ice_thickness_m"), k.ice_thickness_m);
+        if ![1, 2, 4].contains(&k.bundle_count) {
+            c.fail(&p("bundle_count"), k.bundle_count, "must be 1, 2 or 4");
+        }
+        c.range(&p("bundle_spacing_m"), k.bundle_spacing_m, 0.1, 1.0);
+        c.non_negative(&p("amplitude_scale"), k.amplitude_scale);
+        c.finite(&p("phase_lag_deg"), k.phase_lag_deg);
+    }
+}
+
+/// The galloping motion: amplitude, frequency, modes and trajectory; then, when every check so
+/// far holds, that the frequency stays positive and below Nyquist and the amplitude above zero
+/// over the clip.
+fn check_gallop(scene: &Scene, c: &mut Checker) {
+    let g = &scene.gallop;
+    c.non_negative("gallop.amplitude_m", g.amplitude_m);
+    c.positive("gallop.frequency_hz", g.frequency_hz);
+    if g.modes.is_empty() || g.modes.len() > 3 {
+        c.fail(
+            "gallop.modes",
+            format!("{} modes", g.modes.len()),
+            "give 1 to 3 modes",
+        );
+    }
+    for (m, mode) in g.modes.iter().enumerate() {
+        if !(1..=3).contains(&mode.loops) {
+            c.fail(
+                &format!("gallop.modes.{m}.loops"),
+                mode.loops,
+                "must be 1, 2 or 3",
+            );
+        }
+        if !(1..=3).contains(&mode.harmonic) {
+            c.fail(
+                &format!("gallop.modes.{m}.harmonic"),
+                mode.harmonic,
+                "must be 1, 2 or 3",
+            );
+        }
+        c.non_negative(&format!("gallop.modes.{m}.weight"), mode.weight);
+        c.finite(&format!("gallop.modes.{m}.phase_deg"), mode.phase_deg);
+    }
+    if g.amplitude_m > 0.0 && g.modes.iter().all(|m| m.weight == 0.0) {
+        c.fail(
+            "gallop.modes",
+            "all weights 0",
+            "at least one mode needs a weight > 0 for a non-zero amplitude",
+        );
+    }
+    c.range("gallop.axis_ratio", g.axis_ratio, 0.0, 1.0);
+    c.range("gallop.tilt_deg", g.tilt_deg, -90.0, 90.0);
+    c.finite("gallop.drift_hz_per_s", g.drift_hz_per_s);
+    c.finite("gallop.growth_per_s", g.growth_per_s);
+    let duration_s = scene.frames.saturating_sub(1) as f64 / scene.fps;
+    if c.ok() {
+        let end_hz = g.frequency_hz + g.drift_hz_per_s * duration_s;
+        if end_hz <= 0.0 {
+            c.fail(
+                "gallop.drift_hz_per_s",
+                g.drift_hz_per_s,
+                format!("the frequency would fall to {end_hz:.3} Hz by the end of the clip"),
+            );
+        }
+        let top_harmonic = g.modes.iter().map(|m| m.harmonic).max().unwrap_or(1) as f64;
+        let top_hz = top_harmonic * g.frequency_hz.max(end_hz);
+        if top_hz >= scene.fps / 2.0 {
+            c.fail(
+                "gallop.frequency_hz",
+                g.frequency_hz,
+                format!(
+                    "its highest harmonic ({top_hz:.2} Hz) must stay below half the frame rate ({} Hz)",
+                    scene.fps / 2.0
+                ),
+            );
+        }
+        if 1.0 + g.growth_per_s * duration_s < 0.0 {
+            c.fail(
+                "gallop.growth_per_s",
+                g.growth_per_s,
+                "the amplitude would shrink below zero within the clip",
+            );
+        }
+    }
+}
+
+/// The camera and the laser target.
+fn check_camera(scene: &Scene, c: &mut Checker) {
+    let cam = &scene.camera;
+    if cam.width_px < 16 || cam.height_px < 16 {
+        c.fail(
+            "camera.width_px",
+            format!("{}x{}", cam.width_px, cam.height_px),
+            "the image must be at least 16x16 pixels",
+        );
+    }
+    c.positive("camera.focal_mm", cam.focal_mm);
+    c.positive("camera.pixel_um", cam.pixel_um);
+    for (k, d) in cam.distortion.iter().enumerate() {
+        c.finite(&format!("camera.distortion.{k}"), *d);
+    }
+    c.range("camera.elevation_deg", cam.elevation_deg, 2.0, 85.0);
+    c.range("camera.yaw_deg", cam.yaw_deg, -75.0, 75.0);
+    c.range("camera.roll_deg", cam.roll_deg, -45.0, 45.0);
+    c.non_negative("camera.tripod_height_m", cam.tripod_height_m);
+    if scene.laser_target.conductor >= scene.conductors.len() {
+        c.fail(
+            "laser_target.conductor",
+            scene.laser_target.conductor,
+            format!("there are {} conductors", scene.conductors.len()),
+        );
+    }
+    let x = scene.laser_target.station_x_m;
+    if !(x.is_finite() && x > 0.0 && x < scene.span.length_m) {
+        c.fail(
+            "laser_target.station_x_m",
+            x,
+            format!(
+                "must lie inside the span, 0 < x < {} m",
+                scene.span.length_m
+            ),
+        );
+    }
+}
+
+/// The sensor streams and the tripod shake.
+fn check_sensors(scene: &Scene, c: &mut Checker) {
+    let s = &scene.sensors;
+    c.positive("sensors.laser_rate_hz", s.laser_rate_hz);
+    c.non_negative("sensors.range_sigma_m", s.range_sigma_m);
+    c.finite("sensors.range_bias_m", s.range_bias_m);
+    c.range("sensors.range_dropout", s.range_dropout, 0.0, 0.9);
+    c.positive("sensors.gimbal_rate_hz", s.gimbal_rate_hz);
+    c.non_negative("sensors.angle_sigma_arcsec", s.angle_sigma_arcsec);
+    c.range("sensors.pitch_bias_deg", s.pitch_bias_deg, -5.0, 5.0);
+    c.range("sensors.yaw_bias_deg", s.yaw_bias_deg, -5.0, 5.0);
+    c.range(
+        "sensors.span_azimuth_deg",
+        s.span_azimuth_deg,
+        -360.0,
+        360.0,
+    );
+    c.range("shake.rms_deg", scene.shake.rms_deg, 0.0, 2.0);
+    c.positive("shake.bandwidth_hz", scene.shake.bandwidth_hz);
+}
+
+/// Sky, light, optics and sensor noise.
+fn check_look(scene: &Scene, c: &mut Checker) {
+    let l = &scene.look;
+    for (name, rgb) in [
+        ("look.sky_zenith_rgb", l.sky_zenith_rgb),
+        ("look.sky_horizon_rgb", l.sky_horizon_rgb),
+        ("look.conductor_rgb", l.conductor_rgb),
+    ] {
+        for (k, v) in rgb.iter().enumerate() {
+            c.range(&format!("{name}.{k}"), *v, 0.0, 1.0);
+        }
+    }
+    c.range("look.cloud_cover", l.cloud_cover, 0.0, 1.0);
+    c.range("look.cloud_brightness", l.cloud_brightness, 0.2, 2.0);
+    c.range("look.exposure", l.exposure, 0.001, 4.0);
+    c.range("look.read_noise", l.read_noise, 0.0, 0.5);
+    c.range("look.shot_noise", l.shot_noise, 0.0, 0.5);
+    c.range("look.psf_sigma_px", l.psf_sigma_px, 0.3, 5.0);
+    c.range("look.vignetting", l.vignetting, 0.0, 0.9);
+}
+
+/// Snow, fog and clutter.
+fn check_weather(scene: &Scene, c: &mut Checker) {
+    let w = &scene.weather;
+    if w.snow_flakes > 200_000 {
+        c.fail("weather.snow_flakes", w.snow_flakes, "at most 200000");
+    }
+    c.range("weather.snow_size_px", w.snow_size_px, 0.5, 40.0);
+    c.range("weather.snow_fall_px_s", w.snow_fall_px_s, 0.0, 5000.0);
+    c.range(
+        "weather.snow_drift_px_s",
+        w.snow_drift_px_s,
+        -5000.0,
+        5000.0,
+    );
+    c.non_negative("weather.visibility_m", w.visibility_m);
+    c.range(
+        "clutter.ridge_height_deg",
+        scene.clutter.ridge_height_deg,
+        0.0,
+        30.0,
+    );
+    if scene.clutter.trees > 50 {
+        c.fail("clutter.trees", scene.clutter.trees, "at most 50");
+    }
+    c.range(
+        "clutter.tree_height_frac",
+        scene.clutter.tree_height_frac,
+        0.0,
+        1.0,
+    );
+}
+
+/// The occluders.
+fn check_occluders(scene: &Scene, c: &mut Checker) {
+    for (k, o) in scene.occluders.iter().enumerate() {
+        if o.conductor >= scene.conductors.len() {
+            c.fail(
+                &format!("occluders.{k}.conductor"),
+                o.conductor,
+                format!("there are {} conductors", scene.conductors.len()),
+            );
+        }
+        c.range(&format!("occluders.{k}.fraction"), o.fraction, 0.01, 0.9);
+        c.range(&format!("occluders.{k}.position"), o.position, 0.0, 1.0);
+        c.finite(&format!("occluders.{k}.start_s"), o.start_s);
+        c.finite(&format!("occluders.{k}.end_s"), o.end_s);
+        if o.end_s <= o.start_s {
+            c.fail(
+                &format!("occluders.{k}.end_s"),
+                o.end_s,
+                format!("must be after start_s = {}", o.start_s),
+            );
+        }
+    }
+}
+
+/// Collects the first failed check.
+#[derive(Default)]
+struct Checker {
+    first: Option<SimError>,
+}
+
+impl Checker {
+    fn ok(&self) -> bool {
+        self.first.is_none()
+    }
+
+    fn fail(&mut self, field: &str, value: impl std::fmt::Display, message: impl Into<String>) {
+        if self.first.is_none() {
+            self.first = Some(SimError::invalid(field, value, message));
+        }
+    }
+
+    fn finite(&mut self, field: &str, v: f64) {
+        if !v.is_finite() {
+            self.fail(field, v, "must be a finite number");
+        }
+    }
+
+    fn positive(&mut self, field: &str, v: f64) {
+        if !(v.is_finite() && v > 0.0) {
+            self.fail(field, v, "must be a finite number > 0");
+        }
+    }
+
+    fn non_negative(&mut self, field: &str, v: f64) {
+        if !(v.is_finite() && v >= 0.0) {
+            self.fail(field, v, "must be a finite number >= 0");
+        }
+    }
+
+    fn range(&mut self, field: &str, v: f64, lo: f64, hi: f64) {
+        if !(v.is_finite() && v >= lo && v <= hi) {
+            self.fail(field, v, format!("must lie in {lo} ..= {hi}"));
+        }
+    }
+
+    fn finish(self) -> Result<(), SimError> {
+        self.first.map_or(Ok(()), Err)
+    }
+}
