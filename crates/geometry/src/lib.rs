@@ -6,8 +6,8 @@
 //! camera intrinsics and the laser/gimbal log) and a [`GeometryConfig`] (the [`Mapping`], the
 //! span azimuth if known, the laser's conductor and how the other conductors' planes are
 //! placed, [`PlaneSpec`]). It fixes everything that holds for the whole clip — the attitude
-//! per frame, the span direction (given, or from the [`vanishing`] point), the laser point from
-//! the mean range, each conductor's plane, and for `ipm-elt` the paper's [`ipm`] set-up — and
+//! per frame, the span direction (given, or from the conductors' [`VanishingPoint`]), the laser
+//! point from the mean range, each conductor's plane, and for `ipm-elt` the paper's [`ipm`] set-up — and
 //! then [`ClipGeometry::map`] turns one centreline into [`SpanPoint`]s. Stage 4b
 //! (`gallop-signal`) resamples those into displacement series; for uncertainty it asks for
 //! [`ClipGeometry::perturbed`] copies (sensor values shifted by a [`Perturbation`]).
@@ -23,11 +23,11 @@
 
 mod clip;
 mod error;
-pub mod homography;
+mod homography;
 pub mod ipm;
 mod mapping;
-pub mod planes;
-pub mod vanishing;
+mod planes;
+mod vanishing;
 
 #[cfg(test)]
 mod tests;
@@ -41,4 +41,4 @@ pub use error::{GeometryError, OptionError, VanishingPointUnusable};
 pub use homography::Homography;
 pub use mapping::Mapping;
 pub use planes::{PlaneError, PlaneReport, PlaneSpec};
-pub use vanishing::{VanishingPoint, VanishingPointError};
+pub use vanishing::{PaperAngles, VanishingPoint, VanishingPointError, VanishingPointOptions};

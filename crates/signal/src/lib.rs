@@ -8,13 +8,13 @@
 //! 1. solves the geometry ([`gallop_geometry::ClipGeometry`]) and maps every centreline into
 //!    its conductor's span plane;
 //! 2. builds the displacement D(x, t) on a grid of span stations and a uniform time base,
-//!    interpolating dropped frames and removing the static shape ([`series`]);
+//!    interpolating dropped frames and removing the static shape (`series`);
 //! 3. finds the dominant frequency with a Hann-windowed FFT refined below the bin width, its
-//!    harmonics and the spectrum ([`spectrum`]), and warns when the analysis rate is too low
+//!    harmonics and the spectrum (`spectrum`), and warns when the analysis rate is too low
 //!    (Nyquist);
 //! 4. scans every station with a sliding multi-cycle window for the peak-to-trough amplitude,
-//!    giving the maximum, where and when, and the along-span profile ([`amplitude`]);
-//! 5. finds the minimum inter-phase spacing of each pair, when and where ([`spacing`]);
+//!    giving the maximum, where and when, and the along-span profile (`amplitude`);
+//! 5. finds the minimum inter-phase spacing of each pair, when and where (`spacing`);
 //! 6. runs the augmented Dickey-Fuller test (AIC lag, MacKinnon p-values; checked against
 //!    statsmodels) and, when the series is not stationary, the frequency per sub-window
 //!    ([`adf`]);
@@ -22,22 +22,28 @@
 //!    intervals, and reports the paper's first-order budget beside them ([`uncertainty`]).
 //!
 //! The result, [`Measurement`], is plain serialisable data. Nothing in it is NaN: a quantity
-//! that cannot be measured is a [`quantity::Quantity::NotMeasurable`] with a reason code and
+//! that cannot be measured is a [`Quantity::NotMeasurable`] with a reason code and
 //! a sentence (too few cycles, conductor lost in most frames, no dominant peak, ...). Errors
 //! that stop the whole clip (no range reading, range <= 0, pitch beyond ±89°, inconsistent
 //! input) are a [`MeasureError`] naming the value at fault.
+//!
+//! The steps' modules (`series`, `spectrum`, `amplitude`, `spacing`, and `measure`, which
+//! drives them) are private; the types their settings and results use are re-exported here.
 
 pub mod adf;
-pub mod amplitude;
+mod amplitude;
 mod measure;
-pub mod model;
-pub mod quantity;
+mod model;
+mod quantity;
 mod result;
-pub mod series;
-pub mod spacing;
-pub mod spectrum;
+mod series;
+mod spacing;
+mod spectrum;
 pub mod uncertainty;
 
+pub use amplitude::AmplitudeOptions;
 pub use measure::{measure, MeasureConfig, MeasureError, SettingError};
 pub use quantity::{NotMeasurable, Quantity, Reason};
 pub use result::*;
+pub use series::StaticShape;
+pub use spectrum::Harmonic;

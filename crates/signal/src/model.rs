@@ -67,11 +67,6 @@ impl HarmonicModel {
     pub fn parameters(&self) -> usize {
         self.basis.ncols()
     }
-
-    /// Number of samples.
-    pub fn samples(&self) -> usize {
-        self.basis.nrows()
-    }
 }
 
 /// `P_0..=P_degree` at `x` by the three-term recurrence.
