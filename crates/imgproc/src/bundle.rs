@@ -122,8 +122,7 @@ fn darkness(prof: &[f64], sign: f64) -> Vec<f64> {
     let n = prof.len();
     let side = |r: std::ops::Range<usize>| {
         let mut v: Vec<f64> = prof[r].to_vec();
-        let mid = v.len() / 2;
-        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+        crate::stats::upper_median(&mut v).unwrap_or(0.0)
     };
     let (b_lo, b_hi) = (side(0..6), side(n - 6..n));
     (0..n)
@@ -156,13 +155,7 @@ fn bundle_profile(luma: &LumaImage, seed: [f64; 2], slope: f64) -> Option<Vec<f6
     }
     per_row
         .iter_mut()
-        .map(|r| {
-            if r.is_empty() {
-                return None;
-            }
-            let mid = r.len() / 2;
-            Some(*r.select_nth_unstable_by(mid, f32::total_cmp).1 as f64)
-        })
+        .map(|r| crate::stats::upper_median_f32(r).map(f64::from))
         .collect()
 }
 

@@ -453,9 +453,8 @@ pub fn pixel_noise(luma: &LumaImage, region: [i64; 4]) -> f32 {
     if vals.is_empty() {
         return 1e-3;
     }
-    let mid = vals.len() / 2;
-    vals.select_nth_unstable_by(mid, f32::total_cmp);
-    (1.4826 * vals[mid] / 6.0).max(1e-5)
+    let med = crate::stats::upper_median_f32(&mut vals).unwrap_or(0.0);
+    (1.4826 * med / 6.0).max(1e-5)
 }
 
 /// Per-column bar responses are capped at this many noise standard deviations.

@@ -54,6 +54,20 @@ pub fn robust_spread(x: &[f32]) -> f32 {
     1.4826 * s[mid]
 }
 
+/// The upper median of a slice (the element at `len / 2` in sorted order, no averaging of
+/// the two middle ones: cheaper, and what the thin-line profiles use); reorders it. `None` for
+/// an empty slice.
+pub fn upper_median(x: &mut [f64]) -> Option<f64> {
+    let mid = x.len() / 2;
+    (!x.is_empty()).then(|| *x.select_nth_unstable_by(mid, f64::total_cmp).1)
+}
+
+/// [`upper_median`] of `f32` samples.
+pub fn upper_median_f32(x: &mut [f32]) -> Option<f32> {
+    let mid = x.len() / 2;
+    (!x.is_empty()).then(|| *x.select_nth_unstable_by(mid, f32::total_cmp).1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

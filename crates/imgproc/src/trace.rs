@@ -186,10 +186,7 @@ fn smoothed_at(
     }
     cols.iter_mut()
         .filter(|c| !c.is_empty())
-        .map(|c| {
-            let mid = c.len() / 2;
-            *c.select_nth_unstable_by(mid, f32::total_cmp).1
-        })
+        .filter_map(|c| crate::stats::upper_median_f32(c))
         .fold(f32::NEG_INFINITY, f32::max)
         .max(0.0)
 }

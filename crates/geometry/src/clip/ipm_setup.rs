@@ -1,10 +1,11 @@
 //! The paper's IPM-ELT set-up: the IPM's angles from the vanishing point (or the gimbal),
 //! and the pitch iterated until the conductors' chords in the span plane agree with it.
 
-use super::{median, sample_curves, ClipGeometry, IpmState};
+use super::{sample_curves, ClipGeometry, IpmState};
 use crate::ipm::{self, IpmReport, PitchSource, YawSource};
 use crate::vanishing::VanishingPoint;
 use crate::{ClipInput, GeometryError, SpanPoint, VanishingPointUnusable, MAX_VP_PITCH_SIGMA_DEG};
+use gallop_imgproc::stats::median_in_place;
 use nalgebra::Vector3;
 
 impl ClipGeometry {
@@ -123,6 +124,6 @@ impl ClipGeometry {
                 (sxx > 0.0).then(|| sxz / sxx)
             })
             .collect();
-        (!slopes.is_empty()).then(|| median(&mut slopes))
+        (!slopes.is_empty()).then(|| median_in_place(&mut slopes))
     }
 }

@@ -59,16 +59,6 @@ pub struct ClipGeometry {
     report: GeometryReport,
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 impl ClipGeometry {
     /// The same geometry re-placed as if the sensors had read `p` more (ranges, pitch,
     /// azimuth). The vanishing point and the IPM's own angles are kept; only what comes from

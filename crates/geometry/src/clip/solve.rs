@@ -1,7 +1,7 @@
 //! Solving a clip's geometry, step by step: the input checks, the plane specs, the attitude
 //! per frame, the laser readings and the span direction; then the planes are placed.
 
-use super::{median, sample_curves, ClipGeometry};
+use super::{sample_curves, ClipGeometry};
 use crate::planes::{self, PlaneSpec};
 use crate::vanishing::{self, VanishingPoint};
 use crate::{
@@ -11,6 +11,7 @@ use crate::{
 };
 use gallop_camera::world_azimuth_rad;
 use gallop_capture::Sensors;
+use gallop_imgproc::stats::median_in_place;
 use nalgebra::Vector3;
 
 impl ClipGeometry {
@@ -169,7 +170,7 @@ fn attitudes(input: &ClipInput, warnings: &mut Vec<String>) -> Result<Attitudes,
     if pitches.is_empty() {
         return Err(GeometryError::NoAttitude);
     }
-    let med_pitch = median(&mut pitches);
+    let med_pitch = median_in_place(&mut pitches);
     if med_pitch.to_degrees().abs() > MAX_PITCH_DEG {
         return Err(GeometryError::PitchOutOfRange {
             pitch_deg: med_pitch.to_degrees(),
@@ -191,7 +192,7 @@ fn attitudes(input: &ClipInput, warnings: &mut Vec<String>) -> Result<Attitudes,
         .position(|a| a.is_some())
         .ok_or(GeometryError::NoAttitude)?;
     let mut yaws: Vec<f64> = attitudes.iter().flatten().map(|a| a[1]).collect();
-    let median_attitude = [med_pitch, median(&mut yaws)];
+    let median_attitude = [med_pitch, median_in_place(&mut yaws)];
     Ok(Attitudes {
         per_frame: attitudes,
         first_frame,
@@ -236,9 +237,9 @@ fn laser_readings(
     // Outliers (a beam that missed the conductor and hit the background) would move the
     // plane; 5 robust standard deviations keeps every honest reading.
     let mut rs: Vec<f64> = kept.iter().map(|k| k[0]).collect();
-    let med_r = median(&mut rs);
+    let med_r = median_in_place(&mut rs);
     let mut dev: Vec<f64> = kept.iter().map(|k| (k[0] - med_r).abs()).collect();
-    let mad = 1.4826 * median(&mut dev);
+    let mad = 1.4826 * median_in_place(&mut dev);
     let before = kept.len();
     let keep_mask: Vec<bool> = kept
         .iter()

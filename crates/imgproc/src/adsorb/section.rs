@@ -124,9 +124,7 @@ pub(super) fn cross_section(
                 let v = origin[1] + s * normal[1] + t * tangent[1];
                 along.push(ridge::luma_at(luma, u, v) as f64);
             }
-            let mid = along.len() / 2;
-            along.select_nth_unstable_by(mid, f64::total_cmp);
-            along[mid]
+            crate::stats::upper_median(&mut along).unwrap_or(0.0)
         })
         .collect();
     let m = prof.len();
