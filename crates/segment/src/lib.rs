@@ -12,12 +12,10 @@
 //! Occlusion and crossing correction runs after any backend, on all conductors' masks of a
 //! frame together (module `occlusion`, the paper's `HoughCorrection`).
 
-pub mod bench;
 pub mod hough;
 pub mod line;
 pub mod log;
 pub mod memory;
-pub mod metrics;
 pub mod occlusion;
 pub mod session;
 

@@ -21,9 +21,7 @@
 //! World frame (as everywhere in gallop, see `gallop_camera`): x along the span from tower A
 //! (x = 0) to tower B (x = L), y horizontal across it, z up; the camera stands on the -y side.
 
-pub mod bench;
 pub mod error;
-pub mod operator;
 pub mod physics;
 pub mod placement;
 pub mod presets;

@@ -6,8 +6,8 @@ use super::common::PipelineArgs;
 use super::measure::{measure_to_dir, print_summary};
 use anyhow::{bail, Context};
 use gallop_capture::truth::Truth;
+use gallop_eval::{Operator, Sighting};
 use gallop_report::report::Report;
-use gallop_sim::operator::operator_input;
 use gallop_sim::{write_capture, Scene, Simulation, WriteOptions};
 use std::path::PathBuf;
 
@@ -48,7 +48,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &[],
     )?;
     let sim = Simulation::new(&scene)?;
-    let Some(op) = operator_input(&sim, 0.4, args.tap_offset_px) else {
+    let op = Operator::demo(args.tap_offset_px).taps(&Sighting::of_simulation(&sim));
+    // Every phase must be tapped, the laser conductor among them.
+    let (Some(laser_tap), true) = (op.laser_tap, op.untapped.is_empty()) else {
         bail!(
             "preset `{}`: the laser conductor is not a phase visible on frame 0",
             args.preset
@@ -88,22 +90,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let truth = Truth::read(&capture_dir.join(gallop_capture::names::TRUTH))?;
     let clicks: Vec<String> = op
+        .taps
         .clicks_px
         .iter()
         .map(|c| format!("--click {:.0},{:.0}", c[0], c[1]))
         .collect();
     println!(
         "tapping {} conductor(s) on frame 0: {} (laser on tap {})",
-        op.clicks_px.len(),
+        op.taps.clicks_px.len(),
         clicks.join(" "),
-        op.laser_tap
+        laser_tap
     );
     let mut pipeline = args.pipeline.clone();
-    pipeline.laser_conductor = op.laser_tap;
+    pipeline.laser_conductor = laser_tap;
     pipeline.plane_offsets_m = op.plane_offsets_m.clone();
     let margs = super::measure::Args {
         capture: capture_dir.clone(),
-        clicks: op.clicks_px.clone(),
+        clicks: op.taps.clicks_px.clone(),
         negatives: Vec::new(),
         out: args.out.clone(),
         force: true,

@@ -1,12 +1,12 @@
 //! `gallop eval`: tracking and measurement scored against the simulator's truth (issue 4,
-//! items 8 and 9). Everything is in `gallop_pipeline::eval`; this module parses arguments,
-//! builds the SAM2 method when a checkpoint is given, and prints.
+//! items 8 and 9). Everything is in `gallop_eval`; this module parses arguments, builds the
+//! SAM2 method when a checkpoint is given, and prints.
 
 use anyhow::{bail, Context};
-use gallop_pipeline::eval::tables::{
-    ABLATION_PRESETS, CONDITIONS, DEFAULT_TAP_MISS_PX, METHOD_PRESETS, PARAM_PRESETS,
+use gallop_eval::{
+    evaluate, EvalOptions, EvalRequest, MakeFactory, ABLATION_PRESETS, CONDITIONS,
+    DEFAULT_TAP_MISS_PX, METHOD_PRESETS, PARAM_PRESETS,
 };
-use gallop_pipeline::eval::{evaluate, EvalOptions, EvalRequest, MakeFactory};
 use gallop_pipeline::{RunConfig, DEFAULT_ANALYSIS_FPS};
 use gallop_segment::SegmenterFactory;
 use std::path::PathBuf;

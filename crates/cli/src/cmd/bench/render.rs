@@ -1,6 +1,6 @@
 //! `gallop bench render`: simulator rendering speed at the camera's resolution.
 
-use gallop_sim::bench::{default_threads, render_speed};
+use gallop_eval::perf::{default_threads, render_speed};
 use gallop_sim::Scene;
 
 /// The frame rate the renderer must reach (the video's own rate, so simulating is never the

@@ -1,24 +1,11 @@
 //! `gallop bench track`: tracking throughput, decoded frame to centreline, and memory flatness
-//! (issue 4's throughput target), on a simulator clip.
-//!
-//! The clip is rendered frame by frame (not timed) and streamed to
-//! [`gallop_segment::bench::measure_throughput`]; conductors are tapped once on frame 0 from
-//! the truth (adsorption runs once per session and is not part of the per-frame path).
+//! (issue 4's throughput target), on a simulator clip. The bench is
+//! [`gallop_eval::throughput`]; this module parses arguments and prints its table.
 
-use gallop_capture::{Frame, Pixels};
-use gallop_prompt::{adsorb_all, AdsorbConfig};
-use gallop_segment::bench::{measure_throughput, ThroughputConfig};
-use gallop_segment::{prompts_for, LineFactory};
-use gallop_sim::{Scene, Simulation};
-
-/// Analysed frames per second per conductor the whole path must reach.
-const TARGET_FPS_PER_CONDUCTOR: f64 = 250.0;
-/// Peak memory may grow by at most this much between the checkpoint and the end...
-const RSS_GROWTH_ABS_MB: f64 = 8.0;
-/// ...or this fraction of the checkpoint peak, whichever is larger (allocator noise).
-const RSS_GROWTH_REL: f64 = 0.05;
-/// Timed frames after which the peak memory is first read.
-const CHECKPOINT_FRAMES: usize = 100;
+use gallop_eval::throughput::{
+    TrackBench, TrackBenchConfig, CHECKPOINT_FRAMES, RSS_GROWTH_ABS_MB, RSS_GROWTH_REL,
+    TARGET_FPS_PER_CONDUCTOR,
+};
 
 /// Arguments of `gallop bench track`.
 #[derive(clap::Args)]
@@ -32,7 +19,7 @@ pub struct Args {
     /// Analysed frames to time (the clip is lengthened to hold them).
     #[arg(long, default_value_t = 500)]
     frames: usize,
-    /// Analysis frame rate (every n-th video frame is analysed).
+    /// Analysis frame rate (video frames are picked as `gallop measure` picks them).
     #[arg(long, default_value_t = 12.5)]
     analysis_fps: f64,
     /// Frames at the start not timed (the trackers' first frames search wider).
@@ -42,63 +29,25 @@ pub struct Args {
 
 /// Runs `gallop bench track`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.frames > CHECKPOINT_FRAMES,
-        "--frames must be more than {CHECKPOINT_FRAMES} (memory is compared after {CHECKPOINT_FRAMES})"
-    );
-    anyhow::ensure!(
-        args.analysis_fps.is_finite() && args.analysis_fps > 0.0,
-        "--analysis-fps must be a positive number, got {}",
-        args.analysis_fps
-    );
-    let mut scene = Scene::preset(&args.preset, args.seed)?;
-    let step = (scene.fps / args.analysis_fps).round().max(1.0) as usize;
-    scene.frames = scene.frames.max((args.frames + args.warmup + 1) * step);
-    let sim = Simulation::new(&scene)?;
-    let cam = sim.meta().camera;
-    let (w, h) = (cam.width as f64, cam.height as f64);
-
-    let mut rgb = Default::default();
-    sim.render(0, &mut rgb, None);
-    let frame0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
-    // A tap on each conductor's truth centreline near the centre column.
-    let clicks: Vec<[f64; 2]> = (0..sim.conductor_count())
-        .filter_map(|c| {
-            sim.true_centreline_px(c, 0)
-                .into_iter()
-                .filter(|p| p[1] > 20.0 && p[1] < h - 20.0)
-                .min_by(|a, b| (a[0] - w / 2.0).abs().total_cmp(&(b[0] - w / 2.0).abs()))
-        })
-        .collect();
-    anyhow::ensure!(
-        !clicks.is_empty(),
-        "preset {} shows no conductor on frame 0",
-        args.preset
-    );
-    let taps = adsorb_all(frame0.luma(), &clicks, &[], &AdsorbConfig::default())?;
-    let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
-    let cfg = ThroughputConfig {
+    let bench = TrackBench::prepare(&TrackBenchConfig {
+        preset: args.preset.clone(),
+        seed: args.seed,
         frames: args.frames,
+        analysis_fps: args.analysis_fps,
         warmup: args.warmup,
-        checkpoint: CHECKPOINT_FRAMES,
-    };
+    })?;
+    let (width, height) = bench.image_size();
     println!(
         "gallop bench track: {} (seed {}), {} conductors, {}x{}, {} analysed frames at {} fps",
         args.preset,
         args.seed,
-        prompts.len(),
-        cam.width,
-        cam.height,
+        bench.conductors(),
+        width,
+        height,
         args.frames,
         args.analysis_fps
     );
-    let report = measure_throughput(&LineFactory::default(), &frame0, &prompts, &cfg, |k| {
-        let idx = k * step;
-        (idx < sim.frame_count()).then(|| {
-            sim.render(idx, &mut rgb, None);
-            Frame::new(idx, sim.time_s(idx), Pixels::Rgb8(rgb.clone()))
-        })
-    })?;
+    let report = bench.run()?;
     let v = report.verdict(TARGET_FPS_PER_CONDUCTOR, RSS_GROWTH_ABS_MB, RSS_GROWTH_REL);
     let n = report.conductors;
     let (p, s) = (&report.parallel, &report.serial);

@@ -2,13 +2,12 @@
 //! then the run's [`Outcome`]; gives per conductor the mask, centreline, identity, tracking
 //! and recovery scores and the parameter errors, and per pair the spacing error.
 
-use super::metrics::{
+use crate::metrics::{
     centreline_distance_px, score_mask, sorted_by_u, IdentityCounter, JitterAccumulator,
     LabelPixels, RecoveryCounter,
 };
-use crate::run::Outcome;
-use crate::session::FrameResult;
 use gallop_capture::truth::{FrameTruth, Truth};
+use gallop_pipeline::{FrameResult, Outcome};
 use gallop_signal::Quantity;
 use image::GrayImage;
 use serde::Serialize;

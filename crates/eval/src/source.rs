@@ -4,11 +4,11 @@
 //! capture metadata and sensors, and the analysed frames with their label masks, so both are
 //! scored by one path.
 
-use super::EvalError;
-use crate::run::analysed;
+use crate::error::{EvalError, MaskError, TruthError};
 use gallop_capture::frames::mask_path;
 use gallop_capture::truth::Truth;
 use gallop_capture::{names, Capture, CaptureMeta, Frame, Pixels, Sensors};
+use gallop_pipeline::analysed;
 use gallop_sim::{Scene, Simulation};
 use image::GrayImage;
 use serde::Serialize;
@@ -105,31 +105,27 @@ impl OpenClip {
                 let capture = Capture::open(dir)?;
                 let truth_path = dir.join(names::TRUTH);
                 if !truth_path.is_file() {
-                    return Err(EvalError::Invalid(format!(
-                        "{}: no {} (gallop eval scores simulator captures; write one with `gallop simulate`)",
-                        dir.display(),
-                        names::TRUTH
-                    )));
+                    return Err(TruthError::Missing { dir: dir.clone() }.into());
                 }
                 let truth = Truth::read(&truth_path)?;
                 let scene =
                     Scene::from_value(truth.scene.clone(), &truth_path.display().to_string())?;
                 if (truth.fps - capture.meta.fps).abs() > 1e-9 {
-                    return Err(EvalError::Invalid(format!(
-                        "{}: fps = {} but capture.json says {}",
-                        truth_path.display(),
-                        truth.fps,
-                        capture.meta.fps
-                    )));
+                    return Err(TruthError::FpsMismatch {
+                        path: truth_path,
+                        truth_fps: truth.fps,
+                        capture_fps: capture.meta.fps,
+                    }
+                    .into());
                 }
                 if truth.frames.len() != truth.frame_count
                     || truth.frames.iter().enumerate().any(|(k, f)| f.index != k)
                 {
-                    return Err(EvalError::Invalid(format!(
-                        "{}: frames must hold frame_count = {} entries indexed 0, 1, ...",
-                        truth_path.display(),
-                        truth.frame_count
-                    )));
+                    return Err(TruthError::FrameList {
+                        path: truth_path,
+                        frame_count: truth.frame_count,
+                    }
+                    .into());
                 }
                 let masks = dir.join(names::MASKS).is_dir();
                 Ok(OpenClip {
@@ -186,11 +182,12 @@ impl OpenClip {
                 Ok(Box::new(source.map(move |f| {
                     let f = f?;
                     if f.index >= frame_count {
-                        return Err(EvalError::Invalid(format!(
-                            "{}: frame {} is beyond truth.json's frame_count = {frame_count}",
-                            dir.display(),
-                            f.index
-                        )));
+                        return Err(TruthError::FrameBeyond {
+                            dir: dir.clone(),
+                            index: f.index,
+                            frame_count,
+                        }
+                        .into());
                     }
                     let labels = if masks {
                         Some(read_mask(&dir, f.index, (f.width(), f.height()))?)
@@ -206,31 +203,27 @@ impl OpenClip {
 
 fn read_mask(dir: &Path, index: usize, size: (u32, u32)) -> Result<GrayImage, EvalError> {
     let path = mask_path(dir, index);
-    let img = image::open(&path).map_err(|e| {
-        EvalError::Invalid(format!(
-            "{}: cannot read the label mask: {e}",
-            path.display()
-        ))
-    })?;
+    let img = match image::open(&path) {
+        Ok(img) => img,
+        Err(error) => return Err(MaskError::Unreadable { path, error }.into()),
+    };
     let img = match img {
         image::DynamicImage::ImageLuma8(m) => m,
         other => {
-            return Err(EvalError::Invalid(format!(
-                "{}: a label mask is 8-bit grey (pixel = conductor id + 1), this one is {:?}",
-                path.display(),
-                other.color()
-            )))
+            return Err(MaskError::NotGrey {
+                path,
+                colour: other.color(),
+            }
+            .into())
         }
     };
     if img.dimensions() != size {
-        return Err(EvalError::Invalid(format!(
-            "{}: {}x{} but the frames are {}x{}",
-            path.display(),
-            img.width(),
-            img.height(),
-            size.0,
-            size.1
-        )));
+        return Err(MaskError::WrongSize {
+            path,
+            mask_px: img.dimensions(),
+            frame_px: size,
+        }
+        .into());
     }
     Ok(img)
 }

@@ -1,4 +1,5 @@
-//! Throughput and memory of stages 2 and 3 (`gallop bench track`).
+//! `gallop bench track`: throughput and memory of stages 2 and 3 on a simulator clip (issue
+//! 4's throughput target).
 //!
 //! [`measure_throughput`] feeds analysed frames, one at a time as a decoder would, to two
 //! [`TrackSession`]s started on the same taps: one running the conductors on the rayon pool,
@@ -10,9 +11,28 @@
 //! session's CPU time gives a rate that contention does not depress (the work is CPU-bound),
 //! and it is a lower bound of what the two cores do in parallel. The verdict uses the better
 //! of the parallel wall rate and that CPU-time rate, and says which.
+//!
+//! [`TrackBench`] sets the run up on a preset: the clip is lengthened to hold the timed frames,
+//! rendered frame by frame (not timed), and every conductor is tapped once on frame 0 by
+//! [`Operator::bench`] (adsorption runs once per session and is not part of the per-frame
+//! path). Frames are analysed by the streaming core's rule ([`analysed`]).
 
-use crate::{PointPrompt, SegmentError, SegmenterFactory, SessionConfig, TrackSession};
-use gallop_capture::Frame;
+use crate::operator::{Operator, Sighting};
+use crate::perf::{process_cpu_s, quantile, rss_mb};
+use gallop_capture::{Frame, Pixels};
+use gallop_pipeline::{analysed, prompts_for, FrameResult, SessionConfig, TrackSession};
+use gallop_prompt::{adsorb_all, AdsorbConfig, PromptError};
+use gallop_segment::{LineFactory, PointPrompt, SegmentError, SegmenterFactory};
+use gallop_sim::{Scene, SimError, Simulation};
+
+/// Analysed frames per second per conductor the whole path must reach.
+pub const TARGET_FPS_PER_CONDUCTOR: f64 = 250.0;
+/// Peak memory may grow by at most this much between the checkpoint and the end...
+pub const RSS_GROWTH_ABS_MB: f64 = 8.0;
+/// ...or this fraction of the checkpoint peak, whichever is larger (allocator noise).
+pub const RSS_GROWTH_REL: f64 = 0.05;
+/// Timed frames after which the peak memory is first read.
+pub const CHECKPOINT_FRAMES: usize = 100;
 
 /// Settings of a throughput run.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,16 +76,12 @@ impl SessionClock {
             .map(|c| (self.per_frame_ms.len() * conductors) as f64 / c.max(1e-9))
     }
 
-    /// The `q`-quantile of the per-frame wall time, ms.
+    /// The `q`-quantile of the per-frame wall time ([`quantile`]), ms.
     pub fn percentile_ms(&self, q: f64) -> f64 {
-        let mut v = self.per_frame_ms.clone();
-        v.sort_by(f64::total_cmp);
-        v.get(((v.len().max(1) as f64 - 1.0) * q.clamp(0.0, 1.0)).round() as usize)
-            .copied()
-            .unwrap_or(0.0)
+        quantile(&self.per_frame_ms, q)
     }
 
-    fn add(&mut self, wall_s: f64, cpu_s: Option<f64>, luma_ms: f64, r: &crate::FrameResult) {
+    fn add(&mut self, wall_s: f64, cpu_s: Option<f64>, luma_ms: f64, r: &FrameResult) {
         self.cpu_s = match (self.cpu_s, cpu_s) {
             (Some(a), Some(b)) => Some(a + b),
             (None, Some(b)) if self.per_frame_ms.is_empty() => Some(b),
@@ -144,29 +160,6 @@ impl ThroughputReport {
     }
 }
 
-/// Peak (`VmHWM`) and current (`VmRSS`) resident set size of this process, MB (Linux).
-pub fn rss_mb() -> Option<(f64, f64)> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let field = |name: &str| -> Option<f64> {
-        let line = status.lines().find(|l| l.starts_with(name))?;
-        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-        Some(kb / 1024.0)
-    };
-    Some((field("VmHWM:")?, field("VmRSS:")?))
-}
-
-/// This process's CPU time (user + system, all threads), seconds (Linux `/proc`). Read from
-/// `/proc/self/stat` by hand: a dozen lines, no crate needed.
-pub fn process_cpu_s() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
-    let rest = stat.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    // /proc reports in USER_HZ, which is 100 on every Linux ABI.
-    Some(ticks / 100.0)
-}
-
 /// Starts both sessions on `frame0` with `prompts` and times them over the analysed frames
 /// `next_frame(1)`, `next_frame(2)`, ... (`None` ends the run early).
 pub fn measure_throughput(
@@ -229,12 +222,154 @@ pub fn measure_throughput(
     Ok(report)
 }
 
+/// What `gallop bench track` runs on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackBenchConfig {
+    /// Simulator preset (all its conductors in view on frame 0 are tracked).
+    pub preset: String,
+    /// Scene seed.
+    pub seed: u64,
+    /// Analysed frames to time.
+    pub frames: usize,
+    /// Analysis frame rate.
+    pub analysis_fps: f64,
+    /// Frames at the start not timed.
+    pub warmup: usize,
+}
+
+/// Why the tracking benchmark could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackBenchError {
+    /// Too few frames to compare memory at the checkpoint and the end.
+    #[error("--frames must be more than {CHECKPOINT_FRAMES} (memory is compared after {CHECKPOINT_FRAMES})")]
+    TooFewFrames,
+    /// An analysis rate that is not a positive number.
+    #[error("--analysis-fps must be a positive number, got {0}")]
+    BadAnalysisFps(f64),
+    /// The scene could not be built.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// No conductor to tap on frame 0.
+    #[error("preset {0} shows no conductor on frame 0")]
+    NothingInView(String),
+    /// A tap could not become a prompt.
+    #[error(transparent)]
+    Prompt(#[from] PromptError),
+    /// A tracker failed.
+    #[error(transparent)]
+    Segment(#[from] SegmentError),
+}
+
+/// The tracking benchmark set up on a preset: the clip, frame 0 and the prompts.
+pub struct TrackBench {
+    config: TrackBenchConfig,
+    sim: Simulation,
+    /// Video indices of the analysed frames, in order (frame 0 first).
+    analysed: Vec<usize>,
+    frame0: Frame,
+    prompts: Vec<Vec<PointPrompt>>,
+}
+
+impl std::fmt::Debug for TrackBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TrackBench")
+            .field("config", &self.config)
+            .field("conductors", &self.prompts.len())
+            .finish()
+    }
+}
+
+impl TrackBench {
+    /// Builds the clip, long enough for the warm-up and timed frames (and one analysed frame
+    /// more), renders frame 0 and taps it.
+    pub fn prepare(config: &TrackBenchConfig) -> Result<Self, TrackBenchError> {
+        if config.frames <= CHECKPOINT_FRAMES {
+            return Err(TrackBenchError::TooFewFrames);
+        }
+        if !(config.analysis_fps.is_finite() && config.analysis_fps > 0.0) {
+            return Err(TrackBenchError::BadAnalysisFps(config.analysis_fps));
+        }
+        let mut scene = Scene::preset(&config.preset, config.seed)?;
+        let need = config.frames + config.warmup + 1;
+        let (fps, afps) = (scene.fps, config.analysis_fps);
+        let mut analysed_frames: Vec<usize> = Vec::with_capacity(need + 1);
+        let mut i = 0;
+        while analysed_frames.len() <= need {
+            if analysed(i, fps, afps) {
+                analysed_frames.push(i);
+            }
+            i += 1;
+        }
+        // The clip ends at the analysed frame after the last one used.
+        scene.frames = scene.frames.max(analysed_frames[need]);
+        analysed_frames.retain(|&i| i < scene.frames);
+        let sim = Simulation::new(&scene)?;
+        let mut rgb = Default::default();
+        sim.render(0, &mut rgb, None);
+        let frame0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb));
+        let op = Operator::bench().taps(&Sighting::of_simulation(&sim));
+        if op.taps.clicks_px.is_empty() {
+            return Err(TrackBenchError::NothingInView(config.preset.clone()));
+        }
+        let taps = adsorb_all(
+            frame0.luma(),
+            &op.taps.clicks_px,
+            &[],
+            &AdsorbConfig::default(),
+        )?;
+        let prompts = taps.iter().map(|t| prompts_for(t, &[])).collect();
+        Ok(TrackBench {
+            config: config.clone(),
+            sim,
+            analysed: analysed_frames,
+            frame0,
+            prompts,
+        })
+    }
+
+    /// Conductors tapped.
+    pub fn conductors(&self) -> usize {
+        self.prompts.len()
+    }
+
+    /// Image width and height, px.
+    pub fn image_size(&self) -> (u32, u32) {
+        let k = self.sim.intrinsics();
+        (k.width, k.height)
+    }
+
+    /// Times the line tracker over the clip's analysed frames.
+    pub fn run(&self) -> Result<ThroughputReport, TrackBenchError> {
+        let cfg = ThroughputConfig {
+            frames: self.config.frames,
+            warmup: self.config.warmup,
+            checkpoint: CHECKPOINT_FRAMES,
+        };
+        let mut rgb = Default::default();
+        let sim = &self.sim;
+        let report = measure_throughput(
+            &LineFactory::default(),
+            &self.frame0,
+            &self.prompts,
+            &cfg,
+            |k| {
+                self.analysed.get(k).map(|&idx| {
+                    sim.render(idx, &mut rgb, None);
+                    Frame::new(idx, sim.time_s(idx), Pixels::Rgb8(rgb.clone()))
+                })
+            },
+        )?;
+        Ok(report)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{prompts_for, LineFactory};
+    use gallop_pipeline::prompts_for;
     use gallop_prompt::synth::{draw_scene, frame_from_luma, Line};
     use gallop_prompt::{adsorb_all, AdsorbConfig};
+    use gallop_segment::LineFactory;
 
     #[test]
     fn a_short_run_reports_every_stage_and_judges() {

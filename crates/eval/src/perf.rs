@@ -1,9 +1,49 @@
-//! Measuring rendering speed (`gallop bench render` prints the table; no unit test times
-//! anything).
+//! The measuring tools of the benchmarks: process CPU time and memory (Linux `/proc`), the
+//! quantile (and median) of a sample, and the simulator's rendering speed (`gallop bench
+//! render`). One copy for every bench outside the SAM2 crate; no unit test times anything.
 
-use crate::{Scene, SimError, Simulation};
+use gallop_sim::{Scene, SimError, Simulation};
 use image::{GrayImage, RgbImage};
 use std::time::Instant;
+
+/// This process's CPU time (user + system, all threads), seconds (Linux `/proc`). Read from
+/// `/proc/self/stat` by hand: a dozen lines, no crate needed.
+pub fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // /proc reports in USER_HZ, which is 100 on every Linux ABI.
+    Some(ticks / 100.0)
+}
+
+/// Peak (`VmHWM`) and current (`VmRSS`) resident set size of this process, MB (Linux).
+pub fn rss_mb() -> Option<(f64, f64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |name: &str| -> Option<f64> {
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb / 1024.0)
+    };
+    Some((field("VmHWM:")?, field("VmRSS:")?))
+}
+
+/// The `q`-quantile of `values` (`q` in 0..=1): the sorted sample's element nearest to rank
+/// `q (n - 1)`, no interpolation (so an even sample's median is its upper middle element); 0
+/// for an empty sample.
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(((v.len().max(1) as f64 - 1.0) * q.clamp(0.0, 1.0)).round() as usize)
+        .copied()
+        .unwrap_or(0.0)
+}
+
+/// The median of `values` as [`quantile`] defines it.
+pub fn median(values: &[f64]) -> f64 {
+    quantile(values, 0.5)
+}
 
 /// How fast a scene renders.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,17 +93,6 @@ impl RenderSpeed {
             .filter(|c| *c > 0.0)
             .map(|c| self.frames as f64 * threads as f64 / c)
     }
-}
-
-/// This process's CPU time (user + system, all threads), seconds; Linux only (`/proc`).
-pub fn process_cpu_s() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
-    let rest = stat.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    // /proc reports in USER_HZ, which is 100 on every Linux ABI.
-    Some(ticks / 100.0)
 }
 
 /// Renders `frames` frames of `scene` (spread over the clip) on `threads` threads (default:

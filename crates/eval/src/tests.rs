@@ -1,11 +1,13 @@
 //! End-to-end checks of the evaluation on short clips (the full tables come from
 //! `gallop eval`, not from tests).
 
-use super::clip::{eval_clip, Backend, EvalOptions, Variant};
-use super::source::ClipSpec;
-use super::tables::{ablation_variants, EvalRequest, Plan};
-use super::TapError;
-use crate::run::RunConfig;
+use crate::clip::{eval_clip, Backend, Variant};
+use crate::error::{EvalError, RequestError, TruthError};
+use crate::operator::TapError;
+use crate::options::EvalOptions;
+use crate::plan::{ablation_variants, EvalRequest, Plan};
+use crate::source::ClipSpec;
+use gallop_pipeline::RunConfig;
 use gallop_segment::LineConfig;
 
 fn default_variant() -> Variant {
@@ -146,6 +148,35 @@ fn a_capture_without_truth_is_refused_by_name() {
 }
 
 #[test]
+fn a_capture_folder_without_truth_json_says_so_by_kind() {
+    // A capture `gallop measure` reads but `gallop eval` cannot score: the caller can tell
+    // it from a bad capture and suggest `gallop simulate`.
+    let scene = gallop_sim::Scene::compose(Some("crossing"), None, Some(1), Some(2), &[]).unwrap();
+    let sim = gallop_sim::Simulation::new(&scene).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    gallop_sim::write_capture(
+        &sim,
+        dir.path(),
+        &gallop_sim::WriteOptions::default(),
+        &mut |_, _| {},
+    )
+    .unwrap();
+    std::fs::remove_file(dir.path().join(gallop_capture::names::TRUTH)).unwrap();
+    let err = eval_clip(
+        &ClipSpec::Capture {
+            dir: dir.path().to_path_buf(),
+        },
+        &[default_variant()],
+        &EvalOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&err, EvalError::Truth(TruthError::Missing { dir: d }) if d == dir.path()),
+        "{err:?}"
+    );
+}
+
+#[test]
 fn plans_share_clips_and_runs_and_check_names() {
     let req = EvalRequest {
         presets: Some(vec!["lianyungang".into(), "occlusion-30".into()]),
@@ -166,6 +197,13 @@ fn plans_share_clips_and_runs_and_check_names() {
         err.contains("lianyungan") && err.contains("lianyungang"),
         "{err}"
     );
+    assert!(matches!(
+        Plan::new(&EvalRequest {
+            seeds: 0,
+            ..EvalRequest::default()
+        }),
+        Err(EvalError::Request(RequestError::NoSeeds))
+    ));
     // Ablation rows equal to the default (N = 6, Z = 3) are one run.
     let rows = ablation_variants(&EvalRequest::default());
     let keys: std::collections::HashSet<String> = rows.iter().map(|v| v.key()).collect();

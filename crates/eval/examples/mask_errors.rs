@@ -2,7 +2,7 @@
 //! tool for the raw-IoU figures of `gallop eval`).
 //!
 //! ```text
-//! cargo run --release -p gallop-segment --example mask_errors -- PRESET [FRAMES] [SEED]
+//! cargo run --release -p gallop-eval --example mask_errors -- PRESET [FRAMES] [SEED]
 //! ```
 //!
 //! Taps as `track_sim track` (centre column, 8 px below), tracks FRAMES analysed frames at
@@ -16,9 +16,10 @@
 //! both green) are written to the temporary folder and its missed column ranges printed.
 
 use gallop_capture::{Frame, Pixels};
+use gallop_eval::metrics::mask_score;
+use gallop_pipeline::{prompts_for, SessionConfig, TrackSession};
 use gallop_prompt::{adsorb_all, AdsorbConfig};
-use gallop_segment::metrics::mask_score;
-use gallop_segment::{prompts_for, LineFactory, SessionConfig, TrackSession};
+use gallop_segment::LineFactory;
 use gallop_sim::{Scene, Simulation};
 use image::GrayImage;
 
@@ -193,7 +194,8 @@ fn main() {
                     m.push((tv, fv));
                 }
             }
-            tj.iou += mask_score(mask, &labels, label, 0).iou;
+            // Undefined (both masks empty) counts as 1, as this tool always did.
+            tj.iou += mask_score(mask, &labels, label, 0).iou().unwrap_or(1.0);
             tj.frames += 1;
             for u in 0..labels.width() {
                 let tr = run(&labels, u, false, label);

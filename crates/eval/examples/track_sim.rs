@@ -1,8 +1,8 @@
 //! Tracking and prompt figures on simulator presets (the numbers in docs/tracking.md).
 //!
 //! ```text
-//! cargo run --release -p gallop-segment --example track_sim -- track PRESET [FRAMES] [SEED] [line|single|hough]
-//! cargo run --release -p gallop-segment --example track_sim -- prompts PRESET,PRESET,... [TAPS_PER_CONDUCTOR] [MAX_OFFSET_PX]
+//! cargo run --release -p gallop-eval --example track_sim -- track PRESET [FRAMES] [SEED] [line|single|hough]
+//! cargo run --release -p gallop-eval --example track_sim -- prompts PRESET,PRESET,... [TAPS_PER_CONDUCTOR] [MAX_OFFSET_PX]
 //! ```
 //!
 //! `track`: taps every conductor on frame 0 at its truth centreline near the centre column,
@@ -16,12 +16,10 @@
 //! the product's evaluation.
 
 use gallop_capture::{Frame, Pixels};
+use gallop_eval::metrics::{centreline_distance_px, mask_score};
+use gallop_pipeline::{prompts_for, SessionConfig, TrackSession};
 use gallop_prompt::{adsorb, adsorb_all, AdsorbConfig};
-use gallop_segment::metrics::{centreline_distance_px, mask_score};
-use gallop_segment::{
-    prompts_for, HoughFactory, LineConfig, LineFactory, SegmenterFactory, SessionConfig,
-    TrackSession,
-};
+use gallop_segment::{HoughFactory, LineConfig, LineFactory, SegmenterFactory};
 use gallop_sim::{Scene, Simulation};
 
 fn main() {
@@ -108,8 +106,9 @@ fn track(args: &[String]) {
         for (j, &c) in ids.iter().enumerate() {
             let o = &r.conductors[j];
             let sc = mask_score(&o.output.mask, &labels, (c + 1) as u8, 1);
-            iou[j] += sc.iou;
-            tiou[j] += sc.iou_tolerant;
+            // Undefined (both masks empty) counts as 1, as this tool always did.
+            iou[j] += sc.iou().unwrap_or(1.0);
+            tiou[j] += sc.iou_tolerant().unwrap_or(1.0);
             present[j] += usize::from(o.output.present);
             let mut counts = [0usize; 256];
             for (p, l) in o.output.mask.as_raw().iter().zip(labels.as_raw()) {

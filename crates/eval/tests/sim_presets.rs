@@ -2,9 +2,10 @@
 //! come from `gallop eval` and `examples/track_sim.rs`).
 
 use gallop_capture::{Frame, Pixels};
+use gallop_eval::metrics::{centreline_distance_px, mask_score};
+use gallop_pipeline::{prompts_for, SessionConfig, TrackSession};
 use gallop_prompt::{adsorb, adsorb_all, AdsorbConfig};
-use gallop_segment::metrics::{centreline_distance_px, mask_score};
-use gallop_segment::{prompts_for, LineFactory, SessionConfig, TrackSession};
+use gallop_segment::LineFactory;
 use gallop_sim::{Scene, Simulation};
 
 /// Per conductor over the run: mean raw IoU, mean tolerant IoU, mean centreline distance
@@ -67,8 +68,9 @@ fn run_from(preset: &str, frames: usize, taps: Option<&[[f64; 2]]>) -> Scores {
             .unwrap();
         for (c, o) in r.conductors.iter().enumerate() {
             let sc = mask_score(&o.output.mask, &labels, c as u8 + 1, 1);
-            out.iou[c] += sc.iou / frames as f64;
-            out.tolerant[c] += sc.iou_tolerant / frames as f64;
+            // Undefined (both masks empty) counts as 1, as these checks always did.
+            out.iou[c] += sc.iou().unwrap_or(1.0) / frames as f64;
+            out.tolerant[c] += sc.iou_tolerant().unwrap_or(1.0) / frames as f64;
             out.present[c] += usize::from(o.output.present);
             let truth = sim.true_centreline_px(c, idx);
             let d = o

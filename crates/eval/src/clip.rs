@@ -3,20 +3,22 @@
 //! scored as it goes. Clips run in parallel on the rayon pool; a `Run` never leaves the
 //! thread of its clip.
 
-use super::metrics::LabelPixels;
-use super::score::{ConductorEval, PairEval, RunScorer};
-use super::source::{ClipSpec, OpenClip};
-use super::taps::{prompt_accuracy, taps_from_truth, PromptAccuracy, TapError, TruthTaps};
-use super::EvalError;
-use crate::run::{Run, RunConfig};
+use crate::error::{EvalError, MaskError, TruthError};
+use crate::metrics::LabelPixels;
+use crate::operator::{taps_from_truth, OperatorTaps, TapError};
+use crate::options::EvalOptions;
+use crate::prompt::{prompt_accuracy, PromptAccuracy};
+use crate::score::{ConductorEval, PairEval, RunScorer};
+use crate::source::{ClipSpec, OpenClip};
+use gallop_pipeline::{Run, RunConfig};
 use gallop_segment::{HoughConfig, HoughFactory, LineConfig, LineFactory, SegmenterFactory};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Makes a segmenter factory for a backend the pipeline crate does not know (SAM2 lives in
-/// its own crate; the CLI passes it in). Called once per clip, on the clip's thread.
+/// Makes a segmenter factory for a backend this crate does not know (SAM2 lives in its own
+/// crate; the CLI passes it in). Called once per clip, on the clip's thread.
 pub type MakeFactory = Arc<dyn Fn() -> Result<Box<dyn SegmenterFactory>, String> + Send + Sync>;
 
 /// A segmentation backend of a variant.
@@ -94,7 +96,7 @@ pub struct RunEval {
     /// The backend's name.
     pub backend: String,
     /// The taps used.
-    pub taps: TruthTaps,
+    pub taps: OperatorTaps,
     /// Why the run stopped, when it did (its scores then cover the frames before).
     pub error: Option<String>,
     /// Per tapped conductor.
@@ -135,67 +137,28 @@ impl ClipEval {
     }
 }
 
-/// Settings of the evaluation itself.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct EvalOptions {
-    /// Mask matching tolerance, px (1: the tolerant IoU).
-    pub tol_px: u32,
-    /// Prompt-accuracy taps per conductor (0: skip the trial).
-    pub prompt_taps: usize,
-    /// Largest prompt-accuracy miss, px.
-    pub prompt_max_miss_px: f64,
-    /// A P_center this close to the truth is a hit, px.
-    pub prompt_within_px: f64,
-}
-
-impl Default for EvalOptions {
-    fn default() -> Self {
-        EvalOptions {
-            tol_px: 1,
-            prompt_taps: 50,
-            prompt_max_miss_px: 20.0,
-            prompt_within_px: 5.0,
-        }
-    }
-}
-
+/// One variant's run on the clip being evaluated, scored as it goes.
 struct Active {
     key: String,
     name: String,
     backend: String,
-    taps: TruthTaps,
+    taps: OperatorTaps,
     run: Option<Run>,
     scorer: RunScorer,
     error: Option<String>,
     seconds: f64,
 }
 
-/// Runs `variants` (distinct keys) on one clip.
-pub fn eval_clip(
-    spec: &ClipSpec,
-    variants: &[Variant],
-    opts: &EvalOptions,
-) -> Result<ClipEval, EvalError> {
-    let t0 = Instant::now();
-    let clip = OpenClip::open(spec)?;
-    let afps = variants
-        .first()
-        .map(|v| v.config.analysis_fps)
-        .ok_or_else(|| EvalError::Invalid("no variant to run".into()))?;
-    if let Some(v) = variants.iter().find(|v| v.config.analysis_fps != afps) {
-        return Err(EvalError::Invalid(format!(
-            "variant `{}` analyses at {} fps, the others at {afps}: one clip is read at one rate",
-            v.name, v.config.analysis_fps
-        )));
-    }
-    let size = (clip.meta.camera.width, clip.meta.camera.height);
-    let seed = clip.truth.seed;
-    let mut active: Vec<Active> = Vec::with_capacity(variants.len());
-    for v in variants {
-        let taps = taps_from_truth(&clip.truth, &clip.scene, size, v.tap_error, seed)?;
+impl Active {
+    /// Taps the clip for `v` and starts its run (a backend or run that cannot start is kept
+    /// with its error, so the clip's other variants still run).
+    fn start(clip: &OpenClip, v: &Variant, opts: &EvalOptions) -> Result<Self, EvalError> {
+        let size = (clip.meta.camera.width, clip.meta.camera.height);
+        let (taps, laser_tap) =
+            taps_from_truth(&clip.truth, &clip.scene, size, v.tap_error, clip.truth.seed)?;
         let mut cfg = v.config.clone();
         let g = &mut cfg.measure.geometry;
-        g.laser_conductor = taps.laser_tap;
+        g.laser_conductor = laser_tap;
         g.planes = taps.planes.clone();
         g.span_azimuth_deg = clip.meta.span_azimuth_deg;
         let scorer = RunScorer::new(&clip.truth, &taps.conductors, opts.tol_px, size.0);
@@ -209,7 +172,7 @@ pub fn eval_clip(
             }
             Err(e) => (None, Some(e), format!("{:?}", v.backend)),
         };
-        active.push(Active {
+        Ok(Active {
             key: v.key(),
             name: v.name.clone(),
             backend,
@@ -218,8 +181,90 @@ pub fn eval_clip(
             scorer,
             error,
             seconds: 0.0,
+        })
+    }
+
+    /// Pushes one analysed frame into the run (if it still runs) and scores its result.
+    fn push(
+        &mut self,
+        frame: &gallop_capture::Frame,
+        truth_frame: &gallop_capture::truth::FrameTruth,
+        labels: Option<(&image::GrayImage, &LabelPixels)>,
+    ) {
+        let Some(run) = &mut self.run else {
+            return;
+        };
+        let t = Instant::now();
+        let pushed = run.push(frame);
+        self.seconds += t.elapsed().as_secs_f64();
+        match pushed {
+            Ok(r) => self.scorer.push(&r, truth_frame, labels),
+            Err(e) => {
+                self.error = Some(e.to_string());
+                self.run = None;
+            }
+        }
+    }
+
+    /// Finishes the run (measures) and gives its scores.
+    fn finish(self, truth: &gallop_capture::truth::Truth) -> RunEval {
+        let mut seconds = self.seconds;
+        let (outcome, error) = match self.run {
+            Some(run) => {
+                let t = Instant::now();
+                let o = run.finish();
+                seconds += t.elapsed().as_secs_f64();
+                match o {
+                    Ok(o) => (Some(o), self.error),
+                    Err(e) => (None, Some(e.to_string())),
+                }
+            }
+            None => (None, self.error),
+        };
+        let (conductors, pairs) = self.scorer.finish(truth, outcome.as_ref());
+        RunEval {
+            key: self.key,
+            variant: self.name,
+            backend: self.backend,
+            taps: self.taps,
+            error,
+            conductors,
+            pairs,
+            warnings: outcome.map(|o| o.measurement.warnings).unwrap_or_default(),
+            seconds,
+        }
+    }
+}
+
+/// The one analysis rate of a clip's variants.
+fn analysis_fps(variants: &[Variant]) -> Result<f64, EvalError> {
+    let afps = variants
+        .first()
+        .map(|v| v.config.analysis_fps)
+        .ok_or(EvalError::NoVariant)?;
+    if let Some(v) = variants.iter().find(|v| v.config.analysis_fps != afps) {
+        return Err(EvalError::MixedAnalysisRates {
+            variant: v.name.clone(),
+            analysis_fps: v.config.analysis_fps,
+            others_fps: afps,
         });
     }
+    Ok(afps)
+}
+
+/// Runs `variants` (distinct keys) on one clip.
+pub fn eval_clip(
+    spec: &ClipSpec,
+    variants: &[Variant],
+    opts: &EvalOptions,
+) -> Result<ClipEval, EvalError> {
+    let t0 = Instant::now();
+    let clip = OpenClip::open(spec)?;
+    let afps = analysis_fps(variants)?;
+    let mut active = variants
+        .iter()
+        .map(|v| Active::start(&clip, v, opts))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut prompt = None;
     let mut analysed = 0usize;
     for item in clip.frames(afps)? {
@@ -228,82 +273,38 @@ pub fn eval_clip(
             .truth
             .frames
             .get(frame.index)
-            .ok_or_else(|| EvalError::Invalid(format!("truth has no frame {}", frame.index)))?;
+            .ok_or(TruthError::NoFrame { index: frame.index })?;
         if let Some(l) = &labels {
             if l.dimensions() != (frame.width(), frame.height()) {
-                return Err(EvalError::Invalid(format!(
-                    "frame {}: label mask {}x{} but frame {}x{}",
-                    frame.index,
-                    l.width(),
-                    l.height(),
-                    frame.width(),
-                    frame.height()
-                )));
+                return Err(MaskError::FrameSize {
+                    index: frame.index,
+                    mask_px: l.dimensions(),
+                    frame_px: (frame.width(), frame.height()),
+                }
+                .into());
             }
         }
         if analysed == 0 && opts.prompt_taps > 0 {
-            let conductors = &active[0].taps.conductors;
             prompt = Some(prompt_accuracy(
                 frame.luma(),
                 &clip.truth,
-                conductors,
+                &active[0].taps.conductors,
                 &variants[0].config.adsorb,
                 opts,
-                seed,
+                clip.truth.seed,
             )?);
         }
         analysed += 1;
         let lp = labels.as_ref().map(LabelPixels::new);
         let pair = labels.as_ref().zip(lp.as_ref());
         for a in &mut active {
-            let Some(run) = &mut a.run else {
-                continue;
-            };
-            let t = Instant::now();
-            let pushed = run.push(&frame);
-            a.seconds += t.elapsed().as_secs_f64();
-            match pushed {
-                Ok(r) => a.scorer.push(&r, truth_frame, pair),
-                Err(e) => {
-                    a.error = Some(e.to_string());
-                    a.run = None;
-                }
-            }
+            a.push(&frame, truth_frame, pair);
         }
     }
-    let runs = active
-        .into_iter()
-        .map(|a| {
-            let mut seconds = a.seconds;
-            let (outcome, error) = match a.run {
-                Some(run) => {
-                    let t = Instant::now();
-                    let o = run.finish();
-                    seconds += t.elapsed().as_secs_f64();
-                    match o {
-                        Ok(o) => (Some(o), a.error),
-                        Err(e) => (None, Some(e.to_string())),
-                    }
-                }
-                None => (None, a.error),
-            };
-            let (conductors, pairs) = a.scorer.finish(&clip.truth, outcome.as_ref());
-            RunEval {
-                key: a.key,
-                variant: a.name,
-                backend: a.backend,
-                taps: a.taps,
-                error,
-                conductors,
-                pairs,
-                warnings: outcome.map(|o| o.measurement.warnings).unwrap_or_default(),
-                seconds,
-            }
-        })
-        .collect();
+    let runs = active.into_iter().map(|a| a.finish(&clip.truth)).collect();
     Ok(ClipEval {
         clip: spec.clone(),
-        seed,
+        seed: clip.truth.seed,
         video_frames: clip.truth.frame_count,
         analysed_frames: analysed,
         masks: clip.has_masks(),
