@@ -17,11 +17,12 @@
 
 use gallop_capture::{Frame, Pixels};
 use gallop_eval::metrics::mask_score;
-use gallop_pipeline::{prompts_for, SessionConfig, TrackSession};
+use gallop_eval::{Operator, Sighting};
+use gallop_pipeline::{prompts_for, ConductorFrame, FrameResult, SessionConfig, TrackSession};
 use gallop_prompt::{adsorb_all, AdsorbConfig};
 use gallop_segment::LineFactory;
 use gallop_sim::{Scene, Simulation};
-use image::GrayImage;
+use image::{GrayImage, RgbImage};
 
 #[derive(Default, Clone)]
 struct Tally {
@@ -85,20 +86,10 @@ fn main() {
     let (mut rgb, mut labels) = Default::default();
     sim.render(0, &mut rgb, Some(&mut labels));
     let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
-    let mut clicks = Vec::new();
-    let mut ids = Vec::new();
-    for c in 0..sim.conductor_count() {
-        if let Some(p) = sim
-            .true_centreline_px(c, 0)
-            .into_iter()
-            .filter(|p| p[1] > 15.0 && p[1] < 705.0)
-            .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
-        {
-            clicks.push([p[0], p[1] + 8.0]);
-            ids.push(c);
-        }
-    }
-    let taps = adsorb_all(f0.luma(), &clicks, &[], &AdsorbConfig::default()).expect("taps");
+    let op = Operator::centre(15.0, 8.0).taps(&Sighting::of_simulation(&sim));
+    let ids = op.conductors;
+    let taps =
+        adsorb_all(f0.luma(), &op.taps.clicks_px, &[], &AdsorbConfig::default()).expect("taps");
     let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
     let (mut s, _) = TrackSession::start(
         &LineFactory::default(),
@@ -114,7 +105,6 @@ fn main() {
         .iter()
         .map(|c| c.amplitude_station_x_m)
         .collect();
-    let w = labels.width();
     for k in 1..=n_frames {
         let fi = 2 * k;
         if fi >= sim.frame_count() {
@@ -129,122 +119,147 @@ fn main() {
             .and_then(|v| v.parse::<usize>().ok())
             == Some(fi)
         {
-            // Development aid: the frame with truth-only pixels red, predicted-only blue, both green.
-            let mut img = rgb.clone();
-            img.save(std::env::temp_dir().join("mask_errors_frame.png"))
-                .expect("save");
-            for (j, &c) in ids.iter().enumerate() {
-                let m = &r.conductors[j].output.mask;
-                for (u, v, p) in img.enumerate_pixels_mut() {
-                    let t = labels.get_pixel(u, v).0[0] == (c + 1) as u8;
-                    let q = m.get_pixel(u, v).0[0] != 0;
-                    match (t, q) {
-                        (true, true) => p.0 = [0, 200, 0],
-                        (true, false) => p.0 = [255, 0, 0],
-                        (false, true) => p.0 = [0, 0, 255],
-                        _ => {}
-                    }
-                }
-            }
-            img.save(std::env::temp_dir().join("mask_errors_overlay.png"))
-                .expect("save");
-            for (j, &c) in ids.iter().enumerate() {
-                let m = &r.conductors[j].output.mask;
-                let missed: Vec<u32> = (0..labels.width())
-                    .filter(|&u| {
-                        run(&labels, u, false, (c + 1) as u8).is_some()
-                            && run(m, u, true, 0).is_none()
-                    })
-                    .collect();
-                let mut ranges: Vec<(u32, u32)> = Vec::new();
-                for u in missed {
-                    match ranges.last_mut() {
-                        Some(r) if r.1 + 1 == u => r.1 = u,
-                        _ => ranges.push((u, u)),
-                    }
-                }
-                println!("frame {fi} conductor {c}: missed columns {ranges:?}");
-            }
+            dump(fi, &rgb, &labels, &ids, &r);
         }
         for (j, &c) in ids.iter().enumerate() {
-            let o = &r.conductors[j];
-            let empty = GrayImage::new(labels.width(), labels.height());
-            let mask = if o.output.present {
-                &o.output.mask
-            } else {
-                &empty
-            };
-            let label = (c + 1) as u8;
-            let tj = &mut t[j];
-            let mut truth_line = sim.true_centreline_px(c, fi);
-            truth_line.sort_by(|a, b| a[0].total_cmp(&b[0]));
-            let p = sim.conductor_world(c, sim.time_s(fi), stations[c]);
-            let mut still = sim.camera_at(fi);
-            still.pose = sim.gimbal_pose();
-            if let (Some(a), Some(b)) = (sim.camera_at(fi).project(&p), still.project(&p)) {
-                if let Some(fv) = o.centreline.as_ref().and_then(|cl| cl.v_at(a[0])) {
-                    tj.station.push([a[1], b[1], fv]);
-                }
-            }
-            for (m, &u) in tj.motion.iter_mut().zip(&PROBE_COLS) {
-                if let (Some(tv), Some(fv)) = (
-                    v_at(&truth_line, u),
-                    o.centreline.as_ref().and_then(|cl| cl.v_at(u)),
-                ) {
-                    m.push((tv, fv));
-                }
-            }
-            // Undefined (both masks empty) counts as 1, as this tool always did.
-            tj.iou += mask_score(mask, &labels, label, 0).iou().unwrap_or(1.0);
-            tj.frames += 1;
-            for u in 0..labels.width() {
-                let tr = run(&labels, u, false, label);
-                let pr = run(mask, u, true, 0);
-                match (tr, pr) {
-                    (None, None) => {}
-                    (None, Some(p)) => tj.fp_cols += p.2 as usize,
-                    (Some(q), None) => {
-                        tj.fifth[((u as usize * 10) / w as usize).min(9)].3 += q.2 as usize;
-                        tj.fn_cols += q.2 as usize;
-                        tj.truth_px += q.2 as usize;
-                    }
-                    (Some(q), Some(p)) => {
-                        tj.truth_px += q.2 as usize;
-                        if q.1 - q.0 + 1 != q.2 {
-                            tj.holes += 1;
-                        }
-                        tj.fp_above += q.0.saturating_sub(p.0) as usize;
-                        tj.fp_below += p.1.saturating_sub(q.1) as usize;
-                        tj.fn_above += p.0.saturating_sub(q.0) as usize;
-                        tj.fn_below += q.1.saturating_sub(p.1) as usize;
-                        let d = p.2 as i64 - q.2 as i64;
-                        tj.dlen[(d.clamp(-3, 3) + 3) as usize] += 1;
-                        tj.offset_sum += 0.5 * (p.0 + p.1) as f64 - 0.5 * (q.0 + q.1) as f64;
-                        tj.offset_n += 1;
-                        let f = ((u as usize * 10) / w as usize).min(9);
-                        tj.fifth[f].0 += q.2 as f64;
-                        tj.fifth[f].1 += p.2 as f64;
-                        tj.fifth[f].2 += 1;
-                    }
-                }
-            }
+            t[j].add(&sim, fi, c, stations[c], &r.conductors[j], &labels);
         }
     }
     println!("{name} seed {seed}: {n_frames} analysed frames");
     for (j, &c) in ids.iter().enumerate() {
-        let tj = &t[j];
+        t[j].print(c);
+    }
+}
+
+/// Development aid: writes video frame `fi` and an overlay (truth only red, predicted only
+/// blue, both green) to the temporary folder and prints the missed column ranges.
+fn dump(fi: usize, rgb: &RgbImage, labels: &GrayImage, ids: &[usize], r: &FrameResult) {
+    // Development aid: the frame with truth-only pixels red, predicted-only blue, both green.
+    let mut img = rgb.clone();
+    img.save(std::env::temp_dir().join("mask_errors_frame.png"))
+        .expect("save");
+    for (j, &c) in ids.iter().enumerate() {
+        let m = &r.conductors[j].output.mask;
+        for (u, v, p) in img.enumerate_pixels_mut() {
+            let t = labels.get_pixel(u, v).0[0] == (c + 1) as u8;
+            let q = m.get_pixel(u, v).0[0] != 0;
+            match (t, q) {
+                (true, true) => p.0 = [0, 200, 0],
+                (true, false) => p.0 = [255, 0, 0],
+                (false, true) => p.0 = [0, 0, 255],
+                _ => {}
+            }
+        }
+    }
+    img.save(std::env::temp_dir().join("mask_errors_overlay.png"))
+        .expect("save");
+    for (j, &c) in ids.iter().enumerate() {
+        let m = &r.conductors[j].output.mask;
+        let missed: Vec<u32> = (0..labels.width())
+            .filter(|&u| {
+                run(labels, u, false, (c + 1) as u8).is_some() && run(m, u, true, 0).is_none()
+            })
+            .collect();
+        let mut ranges: Vec<(u32, u32)> = Vec::new();
+        for u in missed {
+            match ranges.last_mut() {
+                Some(r) if r.1 + 1 == u => r.1 = u,
+                _ => ranges.push((u, u)),
+            }
+        }
+        println!("frame {fi} conductor {c}: missed columns {ranges:?}");
+    }
+}
+
+impl Tally {
+    /// Adds one analysed frame of conductor `c`.
+    fn add(
+        &mut self,
+        sim: &Simulation,
+        fi: usize,
+        c: usize,
+        station_x_m: f64,
+        o: &ConductorFrame,
+        labels: &GrayImage,
+    ) {
+        let w = labels.width();
+        let empty = GrayImage::new(labels.width(), labels.height());
+        let mask = if o.output.present {
+            &o.output.mask
+        } else {
+            &empty
+        };
+        let label = (c + 1) as u8;
+        let tj = self;
+        let mut truth_line = sim.true_centreline_px(c, fi);
+        truth_line.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        let p = sim.conductor_world(c, sim.time_s(fi), station_x_m);
+        let mut still = sim.camera_at(fi);
+        still.pose = sim.gimbal_pose();
+        if let (Some(a), Some(b)) = (sim.camera_at(fi).project(&p), still.project(&p)) {
+            if let Some(fv) = o.centreline.as_ref().and_then(|cl| cl.v_at(a[0])) {
+                tj.station.push([a[1], b[1], fv]);
+            }
+        }
+        for (m, &u) in tj.motion.iter_mut().zip(&PROBE_COLS) {
+            if let (Some(tv), Some(fv)) = (
+                v_at(&truth_line, u),
+                o.centreline.as_ref().and_then(|cl| cl.v_at(u)),
+            ) {
+                m.push((tv, fv));
+            }
+        }
+        // Undefined (both masks empty) counts as 1, as this tool always did.
+        tj.iou += mask_score(mask, labels, label, 0).iou().unwrap_or(1.0);
+        tj.frames += 1;
+        for u in 0..labels.width() {
+            let tr = run(labels, u, false, label);
+            let pr = run(mask, u, true, 0);
+            match (tr, pr) {
+                (None, None) => {}
+                (None, Some(p)) => tj.fp_cols += p.2 as usize,
+                (Some(q), None) => {
+                    tj.fifth[((u as usize * 10) / w as usize).min(9)].3 += q.2 as usize;
+                    tj.fn_cols += q.2 as usize;
+                    tj.truth_px += q.2 as usize;
+                }
+                (Some(q), Some(p)) => {
+                    tj.truth_px += q.2 as usize;
+                    if q.1 - q.0 + 1 != q.2 {
+                        tj.holes += 1;
+                    }
+                    tj.fp_above += q.0.saturating_sub(p.0) as usize;
+                    tj.fp_below += p.1.saturating_sub(q.1) as usize;
+                    tj.fn_above += p.0.saturating_sub(q.0) as usize;
+                    tj.fn_below += q.1.saturating_sub(p.1) as usize;
+                    let d = p.2 as i64 - q.2 as i64;
+                    tj.dlen[(d.clamp(-3, 3) + 3) as usize] += 1;
+                    tj.offset_sum += 0.5 * (p.0 + p.1) as f64 - 0.5 * (q.0 + q.1) as f64;
+                    tj.offset_n += 1;
+                    let f = ((u as usize * 10) / w as usize).min(9);
+                    tj.fifth[f].0 += q.2 as f64;
+                    tj.fifth[f].1 += p.2 as f64;
+                    tj.fifth[f].2 += 1;
+                }
+            }
+        }
+    }
+
+    /// Prints conductor `c`'s figures.
+    fn print(&self, c: usize) {
+        let tj = self;
         let pc = |x: usize| 100.0 * x as f64 / tj.truth_px.max(1) as f64;
         println!(
-            "conductor {c}: raw IoU {:.3}; errors as % of truth px: FP extra cols {:.2}, above {:.2}, below {:.2}; FN missed cols {:.2}, above {:.2}, below {:.2}; holes {}",
-            tj.iou / tj.frames.max(1) as f64,
-            pc(tj.fp_cols),
-            pc(tj.fp_above),
-            pc(tj.fp_below),
-            pc(tj.fn_cols),
-            pc(tj.fn_above),
-            pc(tj.fn_below),
-            tj.holes
-        );
+        "conductor {c}: raw IoU {:.3}; errors as % of truth px: FP extra cols {:.2}, above {:.2}, below {:.2}; FN missed cols {:.2}, above {:.2}, below {:.2}; holes {}",
+        tj.iou / tj.frames.max(1) as f64,
+        pc(tj.fp_cols),
+        pc(tj.fp_above),
+        pc(tj.fp_below),
+        pc(tj.fn_cols),
+        pc(tj.fn_above),
+        pc(tj.fn_below),
+        tj.holes
+    );
         println!(
             "  run length pred - truth (-3..3): {:?}; mean centre offset {:+.3} px",
             tj.dlen,
@@ -281,13 +296,13 @@ fn main() {
                     .sqrt()
             };
             println!(
-                "  amplitude station: p2p imaged {:.2} px, still camera {:.2} px, fitted {:.2} px; rms shake {:.3} px, rms fitted - imaged {:.3} px",
-                p2p(0),
-                p2p(1),
-                p2p(2),
-                rms(0, 1),
-                rms(2, 0)
-            );
+            "  amplitude station: p2p imaged {:.2} px, still camera {:.2} px, fitted {:.2} px; rms shake {:.3} px, rms fitted - imaged {:.3} px",
+            p2p(0),
+            p2p(1),
+            p2p(2),
+            rms(0, 1),
+            rms(2, 0)
+        );
         }
         // The fitted centreline's motion against the truth's: a gain off 1 scales the
         // measured amplitude, scatter inflates its peak-to-trough.
@@ -317,13 +332,13 @@ fn main() {
                 hi - lo
             };
             println!(
-                "  column {u}: truth p2p {:.2} px, fitted p2p {:.2} px, error {:+.3} px + {:+.4} x motion, scatter {:.3} px",
-                p2p(&|x| x.0),
-                p2p(&|x| x.1),
-                me,
-                gain,
-                resid
-            );
+            "  column {u}: truth p2p {:.2} px, fitted p2p {:.2} px, error {:+.3} px + {:+.4} x motion, scatter {:.3} px",
+            p2p(&|x| x.0),
+            p2p(&|x| x.1),
+            me,
+            gain,
+            resid
+        );
         }
     }
 }

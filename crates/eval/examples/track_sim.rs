@@ -17,6 +17,7 @@
 
 use gallop_capture::{Frame, Pixels};
 use gallop_eval::metrics::{centreline_distance_px, mask_score};
+use gallop_eval::{Operator, Sighting};
 use gallop_pipeline::{prompts_for, SessionConfig, TrackSession};
 use gallop_prompt::{adsorb, adsorb_all, AdsorbConfig};
 use gallop_segment::{HoughFactory, LineConfig, LineFactory, SegmenterFactory};
@@ -48,20 +49,8 @@ fn track(args: &[String]) {
     let mut labels = Default::default();
     sim.render(0, &mut rgb, Some(&mut labels));
     let frame0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
-    let mut clicks = Vec::new();
-    let mut ids = Vec::new();
-    for c in 0..sim.conductor_count() {
-        let t = sim.true_centreline_px(c, 0);
-        let Some(p) = t
-            .iter()
-            .filter(|p| p[1] > 15.0 && p[1] < 705.0)
-            .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
-        else {
-            continue;
-        };
-        clicks.push([p[0], p[1] + 8.0]);
-        ids.push(c);
-    }
+    let op = Operator::centre(15.0, 8.0).taps(&Sighting::of_simulation(&sim));
+    let (clicks, ids) = (op.taps.clicks_px, op.conductors);
     let taps = match adsorb_all(frame0.luma(), &clicks, &[], &AdsorbConfig::default()) {
         Ok(t) => t,
         Err(e) => {

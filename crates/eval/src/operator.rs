@@ -1,8 +1,9 @@
 //! The one simulated operator: what a careful operator gives gallop for a simulated scene,
-//! taken from the truth. `gallop demo`, `gallop eval` and `gallop bench track` all tap
-//! through [`Operator::taps`]; they differ only in where on each conductor the finger lands
-//! and which conductors are tapped ([`Operator::demo`], [`Operator::eval`],
-//! [`Operator::bench`]), each keeping the taps it always had.
+//! taken from the truth. `gallop demo`, `gallop eval`, both benches (`gallop bench accuracy`
+//! takes only the laser conductor and the planes) and the tracker's tests and examples all
+//! tap through [`Operator::taps`]; they differ only in where on each conductor the finger
+//! lands and which conductors are tapped ([`Operator::demo`], [`Operator::eval`],
+//! [`Operator::bench`], [`Operator::centre`]), each keeping the taps it always had.
 //!
 //! Besides the taps: which of them is on the conductor the laser is aimed at, and where each
 //! tapped conductor's vertical plane lies relative to the laser conductor's. A phase whose
@@ -108,12 +109,19 @@ impl Operator {
     /// `gallop bench track`'s operator: every conductor, ground wires too, on its line at the
     /// centre column (20 px inside the top and bottom edges): adsorption is not what is timed.
     pub fn bench() -> Self {
+        Self::centre(20.0, 0.0)
+    }
+
+    /// Every conductor, ground wires too, at the centre column (among the points
+    /// `v_margin_px` inside the top and bottom edges), `below_px` under its line: the tracker
+    /// tests' and the development examples' operator (15 px, 8 px).
+    pub fn centre(v_margin_px: f64, below_px: f64) -> Self {
         Operator {
             tapped: Tapped::Every,
             place: TapPlace::Column {
                 u_frac: 0.5,
-                v_margin_px: Some(20.0),
-                below_px: 0.0,
+                v_margin_px: Some(v_margin_px),
+                below_px,
             },
         }
     }

@@ -3,6 +3,7 @@
 
 use gallop_capture::{Frame, Pixels};
 use gallop_eval::metrics::{centreline_distance_px, mask_score};
+use gallop_eval::{Operator, Sighting};
 use gallop_pipeline::{prompts_for, SessionConfig, TrackSession};
 use gallop_prompt::{adsorb, adsorb_all, AdsorbConfig};
 use gallop_segment::LineFactory;
@@ -31,15 +32,12 @@ fn run_from(preset: &str, frames: usize, taps: Option<&[[f64; 2]]>) -> Scores {
     let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
     let clicks: Vec<[f64; 2]> = match taps {
         Some(t) => t.to_vec(),
-        None => (0..sim.conductor_count())
-            .filter_map(|c| {
-                sim.true_centreline_px(c, 0)
-                    .into_iter()
-                    .filter(|p| p[1] > 15.0 && p[1] < 705.0)
-                    .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
-                    .map(|p| [p[0], p[1] + 8.0])
-            })
-            .collect(),
+        None => {
+            Operator::centre(15.0, 8.0)
+                .taps(&Sighting::of_simulation(&sim))
+                .taps
+                .clicks_px
+        }
     };
     let n = clicks.len();
     let taps = adsorb_all(f0.luma(), &clicks, &[], &AdsorbConfig::default()).unwrap();
