@@ -372,6 +372,18 @@ mod tests {
     use gallop_segment::LineFactory;
 
     #[test]
+    fn at_the_default_rates_the_benches_analyse_what_their_old_step_did() {
+        // The benches picked every round(fps / analysis_fps)-th frame; they now pick as
+        // `gallop measure` does. At 25 -> 12.5 fps both are every second frame, so their
+        // figures stay; at 30 fps the rule keeps 12.5 frames a second, not 15.
+        let picked = |fps: f64, afps: f64| -> Vec<usize> {
+            (0..60).filter(|&i| analysed(i, fps, afps)).collect()
+        };
+        assert_eq!(picked(25.0, 12.5), (0..60).step_by(2).collect::<Vec<_>>());
+        assert_eq!(picked(30.0, 12.5).len(), 25);
+    }
+
+    #[test]
     fn a_short_run_reports_every_stage_and_judges() {
         let line = Line::straight(0.02, 60.0, 1.5);
         let f0 = frame_from_luma(0, 0.0, &draw_scene(320, 120, &[line], 0.01, 0.7, 0));
