@@ -462,7 +462,7 @@ mod tests {
             ..ContourConfig::default()
         };
         assert!(
-            matches!(fit(&short, None, &bad), Err(ContourFailure::Config(m)) if m.contains("groups"))
+            matches!(fit(&short, None, &bad), Err(ContourFailure::Config(m)) if m.to_string().contains("groups"))
         );
     }
 }

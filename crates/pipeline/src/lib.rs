@@ -1,6 +1,7 @@
 //! The streaming core: a frame/sensor source -> a `Segmenter` per conductor -> contours ->
 //! geometry -> signal -> sinks. `gallop measure`, `gallop demo`, `gallop eval` and the
-//! benchmarks all run through it; there is no second pipeline.
+//! benchmarks all run through it; there is no second pipeline (scoring against the
+//! simulator's truth lives in gallop-eval, which drives this core).
 //!
 //! - [`Run`] (module `run`): one measurement fed frame by frame; one frame's path from the
 //!   taps to centrelines is followed there, stage by stage ([`TrackSession`] holds stages 2-3
@@ -8,16 +9,10 @@
 //! - [`measure_capture`]: drives a `Run` from a capture folder into [`FrameSink`]s;
 //! - [`OverlaySink`] and [`report_of`]: what sees each frame's result as it happens, and the
 //!   step from a run's outcome to `report.json`.
-//! - `eval`: `gallop eval`, the same [`Run`] scored against the simulator's truth.
+#![deny(missing_docs)]
 
-pub mod eval;
 mod run;
 mod sinks;
-
-/// The path the evaluation code still uses for stages 2-3.
-mod session {
-    pub use crate::run::FrameResult;
-}
 
 pub use run::{
     analysed, measure_capture, prompts_for, ConductorFrame, FrameResult, FrameSink, Outcome,

@@ -1,7 +1,7 @@
 //! Sinks of the streaming core, and the step from a run's outcome to `report.json`.
 
+use crate::run::FrameResult;
 use crate::run::{FrameSink, Outcome, PipelineError};
-use crate::session::FrameResult;
 use gallop_capture::Frame;
 use gallop_report::overlay::{draw, OverlayItem};
 use gallop_report::report::{AlarmThresholds, Report, TrackInfo};

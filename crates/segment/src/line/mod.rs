@@ -4,10 +4,10 @@
 //! line (it is an adsorbed centre; re-adsorbing could move it to a stronger line nearby), else
 //! adsorbed; the conductor's look (width, contrast, noise, and how many columns to average
 //! for the line to stand out of the noise) is measured, and the conductor is followed both
-//! ways across the image ([`gallop_prompt::trace`], which also comes out of shallow crossings
+//! ways across the image ([`gallop_imgproc::trace`], which also comes out of shallow crossings
 //! on the right line). A bundle (a 500 kV phase: two or four sub-conductors a few pixels
 //! apart) is recognised in the cross-section and tracked as one object centred on the
-//! bundle ([`gallop_prompt::bundle`]); a prompt at the bundle's centre, in the sky between
+//! bundle ([`gallop_imgproc::bundle`]); a prompt at the bundle's centre, in the sky between
 //! the sub-lines, starts on the nearest sub-line ([`gallop_imgproc::bundle::bundle_around`]).
 //! The sub-lines' spread and the conductor's imaged width are measured along the trace and
 //! modelled as growing linearly along the image (both are inversely proportional to the

@@ -2,9 +2,11 @@
 //! come from `gallop eval` and `examples/track_sim.rs`).
 
 use gallop_capture::{Frame, Pixels};
+use gallop_eval::metrics::{centreline_distance_px, mask_score};
+use gallop_eval::{Operator, Sighting};
+use gallop_pipeline::{prompts_for, SessionConfig, TrackSession};
 use gallop_prompt::{adsorb, adsorb_all, AdsorbConfig};
-use gallop_segment::metrics::{centreline_distance_px, mask_score};
-use gallop_segment::{prompts_for, LineFactory, SessionConfig, TrackSession};
+use gallop_segment::LineFactory;
 use gallop_sim::{Scene, Simulation};
 
 /// Per conductor over the run: mean raw IoU, mean tolerant IoU, mean centreline distance
@@ -30,15 +32,12 @@ fn run_from(preset: &str, frames: usize, taps: Option<&[[f64; 2]]>) -> Scores {
     let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
     let clicks: Vec<[f64; 2]> = match taps {
         Some(t) => t.to_vec(),
-        None => (0..sim.conductor_count())
-            .filter_map(|c| {
-                sim.true_centreline_px(c, 0)
-                    .into_iter()
-                    .filter(|p| p[1] > 15.0 && p[1] < 705.0)
-                    .min_by(|a, b| (a[0] - 640.0).abs().total_cmp(&(b[0] - 640.0).abs()))
-                    .map(|p| [p[0], p[1] + 8.0])
-            })
-            .collect(),
+        None => {
+            Operator::centre(15.0, 8.0)
+                .taps(&Sighting::of_simulation(&sim))
+                .taps
+                .clicks_px
+        }
     };
     let n = clicks.len();
     let taps = adsorb_all(f0.luma(), &clicks, &[], &AdsorbConfig::default()).unwrap();
@@ -67,8 +66,9 @@ fn run_from(preset: &str, frames: usize, taps: Option<&[[f64; 2]]>) -> Scores {
             .unwrap();
         for (c, o) in r.conductors.iter().enumerate() {
             let sc = mask_score(&o.output.mask, &labels, c as u8 + 1, 1);
-            out.iou[c] += sc.iou / frames as f64;
-            out.tolerant[c] += sc.iou_tolerant / frames as f64;
+            // Undefined (both masks empty) counts as 1, as these checks always did.
+            out.iou[c] += sc.iou().unwrap_or(1.0) / frames as f64;
+            out.tolerant[c] += sc.iou_tolerant().unwrap_or(1.0) / frames as f64;
             out.present[c] += usize::from(o.output.present);
             let truth = sim.true_centreline_px(c, idx);
             let d = o
