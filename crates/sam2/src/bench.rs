@@ -8,11 +8,11 @@
 //! normalises RGB.
 
 use crate::config::Sam2Config;
+use crate::error::Result;
 use crate::load::random_var_builder;
+use crate::modeling::sam2_base::{PointInputs, Sam2Base, StageTimes};
 use crate::predict::PromptEntry;
-use crate::sam2_base::{PointInputs, Sam2Base, StageTimes};
-use crate::video_predictor::{ObjectTracker, TrackerOptions};
-use crate::Result;
+use crate::sam2_video_predictor::{ObjectTracker, TrackerOptions};
 use candle_core::{Device, Tensor};
 use std::sync::Arc;
 use std::time::Instant;

@@ -7,7 +7,8 @@
 //! use are an error too, as `load_state_dict(strict=True)` in `build_sam.py` makes them.
 
 use crate::config::Sam2Config;
-use crate::{Result, Sam2Error};
+use crate::error::{Result, Sam2Error};
+use crate::modeling::sam2_base::Sam2Base;
 use candle_core::{DType, Device, Shape, Tensor};
 use candle_nn::var_builder::SimpleBackend;
 use candle_nn::{Init, VarBuilder};
@@ -54,7 +55,10 @@ impl Checkpoint {
         let mut head = [0u8; 16];
         let n = std::fs::File::open(path)
             .and_then(|mut f| f.read(&mut head))
-            .map_err(|e| ckpt_err(path, format!("cannot read: {e}")))?;
+            .map_err(|source| Sam2Error::Read {
+                path: path.to_path_buf(),
+                source,
+            })?;
         let head = &head[..n];
         if head.starts_with(b"PK\x03\x04") {
             Self::open_pth(path)
@@ -169,21 +173,10 @@ impl Checkpoint {
         if problems.is_empty() {
             return Ok(());
         }
-        let n = problems.len();
-        let shown: Vec<String> = problems.into_iter().take(12).collect();
-        let more = if n > shown.len() {
-            format!("; and {} more", n - shown.len())
-        } else {
-            String::new()
-        };
-        Err(ckpt_err(
-            &self.path,
-            format!(
-                "does not match the config ({n} problem{}): {}{more}",
-                if n == 1 { "" } else { "s" },
-                shown.join("; ")
-            ),
-        ))
+        Err(Sam2Error::CheckpointMismatch {
+            path: self.path.display().to_string(),
+            problems,
+        })
     }
 
     /// A `VarBuilder` over this checkpoint (f32, on `dev`). Call [`Checkpoint::check`] first.
@@ -201,6 +194,18 @@ impl Checkpoint {
             },
         };
         t.ok_or_else(|| candle_core::Error::Msg(format!("missing key {name}")))
+    }
+}
+
+impl Sam2Base {
+    /// Opens a checkpoint, checks every key and shape, and builds the model on `dev`.
+    pub fn from_checkpoint(cfg: &Sam2Config, ck: &Checkpoint, dev: &Device) -> Result<Self> {
+        cfg.validate()?;
+        ck.check(cfg)?;
+        Self::build(cfg, ck.var_builder(dev)).map_err(|e| Sam2Error::Checkpoint {
+            path: ck.path().display().to_string(),
+            message: e.to_string(),
+        })
     }
 }
 
@@ -341,7 +346,7 @@ pub fn expected_keys(cfg: &Sam2Config) -> Result<BTreeMap<String, Vec<usize>>> {
         DType::F32,
         Device::Cpu,
     );
-    crate::sam2_base::Sam2Base::new(cfg, vb)?;
+    Sam2Base::new(cfg, vb)?;
     let out = keys
         .lock()
         .map_err(|_| Sam2Error::Config("recorder lock poisoned".into()))?
@@ -359,4 +364,15 @@ pub fn random_var_builder(seed: u64, dev: &Device) -> VarBuilder<'static> {
         DType::F32,
         dev.clone(),
     )
+}
+
+/// The device the CPU build runs on; with the `cuda` feature, the first GPU if there is one.
+pub fn default_device() -> Device {
+    #[cfg(feature = "cuda")]
+    {
+        if let Ok(d) = Device::new_cuda(0) {
+            return d;
+        }
+    }
+    Device::Cpu
 }

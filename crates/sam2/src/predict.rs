@@ -18,9 +18,9 @@
 //! modes give the same numbers; with shorter clips they differ only by the pointer
 //! normalisation.
 
-use crate::sam2_base::{FrameFeatures, PointInputs, Sam2Base, NO_OBJ_SCORE};
-use crate::video_predictor::{ObjectTracker, TrackerOptions};
-use crate::{Result, Sam2Error};
+use crate::error::{Result, Sam2Error};
+use crate::modeling::sam2_base::{FrameFeatures, PointInputs, Sam2Base, NO_OBJ_SCORE};
+use crate::sam2_video_predictor::{ObjectTracker, TrackerOptions};
 use candle_core::{DType, Tensor};
 use std::path::Path;
 use std::sync::Arc;
@@ -70,7 +70,10 @@ struct PromptsFile {
 /// Reads and validates PROMPTS.json against `num_frames` frames of `image_size` pixels.
 pub fn read_prompts(path: &Path, num_frames: usize, image_size: usize) -> Result<Vec<PromptEntry>> {
     let text = std::fs::read_to_string(path)
-        .map_err(|e| Sam2Error::Input(format!("cannot read {}: {e}", path.display())))?;
+        .map_err(|source| Sam2Error::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
     parse_prompts(&text, num_frames, image_size)
         .map_err(|e| Sam2Error::Input(format!("{}: {e}", path.display())))
 }
@@ -277,7 +280,10 @@ pub fn write_npz(outputs: &[ObjectOutput], path: &Path) -> Result<()> {
     }
     let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, t)| (n.as_str(), t)).collect();
     Tensor::write_npz(&refs, path)
-        .map_err(|e| Sam2Error::Input(format!("cannot write {}: {e}", path.display())))
+        .map_err(|e| Sam2Error::Write {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
 }
 
 #[cfg(test)]

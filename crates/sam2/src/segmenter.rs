@@ -11,11 +11,11 @@
 //! and thresholded at 0; `present` is the object score > 0, `confidence` the IoU head.
 
 use crate::config::Sam2Config;
-use crate::interpolate::{resize_slice, Mode};
-use crate::load::Checkpoint;
-use crate::sam2_base::{FrameFeatures, PointInputs, Sam2Base};
-use crate::video_predictor::{FrameResult, ObjectTracker, TrackerOptions};
-use crate::{Result, Sam2Error};
+use crate::cpu::interpolate::{resize_slice, Mode};
+use crate::error::{Result, Sam2Error};
+use crate::load::{default_device, Checkpoint};
+use crate::modeling::sam2_base::{FrameFeatures, PointInputs, Sam2Base};
+use crate::sam2_video_predictor::{FrameResult, ObjectTracker, TrackerOptions};
 use candle_core::{Device, Tensor};
 use gallop_capture::Frame;
 use gallop_segment::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactory};
@@ -67,7 +67,7 @@ impl Sam2Factory {
     /// is how `build_sam2_video_predictor` runs it, or [`Sam2Factory::from_official_checkpoint`].
     pub fn from_checkpoint(path: &Path, config: &Sam2Config) -> Result<Self> {
         let ck = Checkpoint::open(path)?;
-        let model = Sam2Base::from_checkpoint(config, &ck, &crate::default_device())?;
+        let model = Sam2Base::from_checkpoint(config, &ck, &default_device())?;
         Ok(Self::from_model(Arc::new(model), TrackerOptions::default()))
     }
 
@@ -76,7 +76,7 @@ impl Sam2Factory {
     pub fn from_official_checkpoint(path: &Path) -> Result<Self> {
         let ck = Checkpoint::open(path)?;
         let cfg = detect_preset(&ck)?.with_video_postprocessing();
-        let model = Sam2Base::from_checkpoint(&cfg, &ck, &crate::default_device())?;
+        let model = Sam2Base::from_checkpoint(&cfg, &ck, &default_device())?;
         Ok(Self::from_model(Arc::new(model), TrackerOptions::default()))
     }
 

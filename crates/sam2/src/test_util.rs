@@ -1,6 +1,6 @@
 //! Helpers for the unit tests.
 
-use candle_core::{Device, Shape, Tensor};
+use candle_core::{DType, Device, Shape, Tensor};
 
 /// Normal(`mean`, `std`) samples of `shape` from a fixed `seed` (splitmix64 and Box-Muller),
 /// for unit tests that compare kernels on random data: candle's `randn` draws from an
@@ -33,4 +33,12 @@ pub(crate) fn randn(
     }
     v.truncate(n);
     Tensor::from_vec(v, shape, dev)
+}
+
+/// Largest absolute difference between two tensors of the same element count (compared
+/// flattened, in f32): the measure of the unit tests that compare a kernel with its tensor form.
+pub(crate) fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
+    let a = a.to_dtype(DType::F32)?.flatten_all()?;
+    let b = b.to_dtype(DType::F32)?.flatten_all()?;
+    (a - b)?.abs()?.max_all()?.to_scalar::<f32>()
 }

@@ -2,8 +2,7 @@
 //! load time.
 
 use candle_core::{Device, Tensor};
-use gallop_sam2::load::Checkpoint;
-use gallop_sam2::{Sam2Base, Sam2Config};
+use gallop_sam2::{Checkpoint, Sam2Base, Sam2Config};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 

@@ -12,12 +12,11 @@
 #![allow(clippy::needless_range_loop)] // frame loops index several per-frame arrays at once
 
 use candle_core::{DType, Device, Module, Tensor};
-use gallop_sam2::load::{expected_keys, Checkpoint};
+use gallop_sam2::load::expected_keys;
 use gallop_sam2::predict::{self, Mode};
-use gallop_sam2::sam2_base::{FrameFeatures, PointInputs};
-use gallop_sam2::sam2_utils::max_abs_diff;
-use gallop_sam2::video_predictor::{ObjectTracker, TrackerOptions};
-use gallop_sam2::{Sam2Base, Sam2Config};
+use gallop_sam2::{
+    Checkpoint, FrameFeatures, ObjectTracker, PointInputs, Sam2Base, Sam2Config, TrackerOptions,
+};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -72,6 +71,14 @@ impl Fixture {
         )
         .unwrap()
     }
+}
+
+/// Largest absolute difference between two tensors of the same element count (compared
+/// flattened, in f32): the measure of every parity check against the reference.
+fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
+    let a = a.to_dtype(DType::F32)?.flatten_all()?;
+    let b = b.to_dtype(DType::F32)?.flatten_all()?;
+    (a - b)?.abs()?.max_all()?.to_scalar::<f32>()
 }
 
 fn squeeze_ones(d: &[usize]) -> Vec<usize> {

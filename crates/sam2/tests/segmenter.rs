@@ -4,11 +4,10 @@
 use candle_core::Device;
 use gallop_capture::frame::{Frame, Pixels};
 use gallop_sam2::interpolate::{resize_slice, Mode};
-use gallop_sam2::load::Checkpoint;
-use gallop_sam2::sam2_base::PointInputs;
-use gallop_sam2::segmenter::preprocess;
-use gallop_sam2::video_predictor::{ObjectTracker, TrackerOptions};
-use gallop_sam2::{Sam2Base, Sam2Config, Sam2Factory};
+use gallop_sam2::{
+    preprocess, Checkpoint, ObjectTracker, PointInputs, Sam2Base, Sam2Config, Sam2Factory,
+    TrackerOptions,
+};
 use gallop_segment::{PointPrompt, SegmentError, SegmenterFactory};
 use image::{Rgb, RgbImage};
 use std::path::Path;

@@ -22,11 +22,11 @@
 //! * Prompt memories are encoded from the (hole-filled) low-res mask upsampled to the input
 //!   size, with `is_mask_from_pts`, as `propagate_in_video_preflight` does.
 
-use crate::interpolate::{interpolate, Mode};
-use crate::sam2_base::{
+use crate::cpu::interpolate::{interpolate, Mode};
+use crate::error::{Result, Sam2Error};
+use crate::modeling::sam2_base::{
     FrameFeatures, FrameMemory, MemoryBank, PointInputs, Sam2Base, TrackOutput,
 };
-use crate::{Result, Sam2Error};
 use candle_core::{DType, Tensor};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
@@ -117,9 +117,10 @@ impl ObjectTracker {
     fn check_not_past(&self, frame_idx: usize) -> Result<()> {
         if let Some(l) = self.latest {
             if frame_idx < l {
-                return Err(Sam2Error::Input(format!(
-                    "frame {frame_idx} is behind the tracker (at frame {l}); a streaming tracker only goes forward"
-                )));
+                return Err(Sam2Error::FrameBehind {
+                    frame_idx,
+                    latest: l,
+                });
             }
         }
         Ok(())
@@ -188,7 +189,7 @@ impl ObjectTracker {
             None => None,
         };
         if self.bank.cond.is_empty() && !is_init_cond_frame {
-            return Err(Sam2Error::Input("correction before any prompt".into()));
+            return Err(Sam2Error::NoPrompt { frame_idx });
         }
         let out = model.track_step(
             frame_idx,
@@ -237,9 +238,7 @@ impl ObjectTracker {
     ) -> Result<(FrameResult, Option<TrackOutput>)> {
         self.check_not_past(frame_idx)?;
         if self.bank.cond.is_empty() {
-            return Err(Sam2Error::Input(format!(
-                "frame {frame_idx}: the object has no prompt yet"
-            )));
+            return Err(Sam2Error::NoPrompt { frame_idx });
         }
         let detail = if self.bank.cond_get(frame_idx).is_some() {
             None
@@ -339,7 +338,7 @@ impl ObjectTracker {
 }
 
 /// Sets background (<= 0) 8-connected components of at most `max_area` pixels to 0.1.
-pub fn fill_small_background_components(plane: &mut [f32], h: usize, w: usize, max_area: usize) {
+pub(crate) fn fill_small_background_components(plane: &mut [f32], h: usize, w: usize, max_area: usize) {
     let mut label = vec![u32::MAX; h * w];
     let mut stack = Vec::new();
     let mut comp = Vec::new();

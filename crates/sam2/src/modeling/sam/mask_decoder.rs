@@ -2,9 +2,10 @@
 //! embedding and prompt tokens, upscaling with the high-resolution features, hypernetwork
 //! mask heads, IoU head, object-score head, multimask output and the stability fallback).
 
+use super::transformer::TwoWayTransformer;
 use crate::config::MaskDecoderExtraArgs;
-use crate::sam2_utils::{argmax_first, Activation, LayerNorm2d, Mlp};
-use crate::transformer::TwoWayTransformer;
+use crate::cpu;
+use crate::modeling::sam2_utils::{argmax_first, Activation, LayerNorm2d, Linear, Mlp};
 use candle_core::{Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 
@@ -41,13 +42,13 @@ impl Module for ConvTranspose2x2 {
         if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
             // The per-pixel products as rows, then the pixel shuffle and the bias in one
             // parallel pass (candle's permute + contiguous is a serial strided copy).
-            let rows = crate::kernels::bchw_to_bhwc(x)?.reshape((b * h * w, cin))?;
+            let rows = cpu::bchw_to_bhwc(x)?.reshape((b * h * w, cin))?;
             let y = rows.matmul(&self.weight)?; // [b h w, c * 4]
             let bias = self.bias.to_vec1::<f32>()?;
             let (oh, ow) = (2 * h, 2 * w);
             // One output row (image, channel, oy) per task, reading the product in place.
-            let out = crate::kernels::with_cpu_f32(&y, |yv| {
-                crate::kernels::par_build(b * c * oh * ow, ow, |r, dst| {
+            let out = cpu::with_cpu_f32(&y, |yv| {
+                cpu::par_build(b * c * oh * ow, ow, |r, dst| {
                     let (bi, ch, oy) = (r / (c * oh), (r / oh) % c, r % oh);
                     let (iy, dy) = (oy / 2, oy % 2);
                     for (ox, o) in dst.iter_mut().enumerate() {
@@ -228,7 +229,7 @@ impl MaskDecoder {
                     vb.pp("pred_obj_score_head"),
                 )?)
             } else {
-                let l = crate::sam2_utils::Linear::new(d, 1, vb.pp("pred_obj_score_head"))?;
+                let l = Linear::new(d, 1, vb.pp("pred_obj_score_head"))?;
                 Some(Mlp {
                     layers: vec![l],
                     sigmoid_output: false,
@@ -266,7 +267,7 @@ impl MaskDecoder {
         let (hs, src_out, layers) = self.transformer.forward(&src, image_pe, &tokens)?;
         let iou_token_out = hs.narrow(1, s, 1)?.squeeze(1)?;
         let mask_tokens_out = hs.narrow(1, s + 1, self.num_mask_tokens)?;
-        let src_img = crate::kernels::bhwc_to_bchw(&src_out.reshape((b, h, w, c))?)?;
+        let src_img = cpu::bhwc_to_bchw(&src_out.reshape((b, h, w, c))?)?;
         let g = Activation::Gelu;
         let upscaled = match high_res_features {
             None => {
@@ -382,7 +383,7 @@ impl MaskDecoder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sam2_utils::max_abs_diff;
+    use crate::test_util::max_abs_diff;
     use candle_core::Device;
 
     #[test]

@@ -3,8 +3,9 @@
 //! pointers without it, MLP), batch-first throughout.
 
 use crate::config::{MemoryAttentionConfig, MemoryAttentionLayerConfig};
-use crate::sam2_utils::{Activation, LayerNorm, Linear};
-use crate::transformer::RoPEAttention;
+use crate::cpu;
+use crate::modeling::sam::transformer::RoPEAttention;
+use crate::modeling::sam2_utils::{two_layers, Activation, LayerNorm, Linear};
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
@@ -77,16 +78,16 @@ impl MemoryAttentionLayer {
         // Self-attention.
         let t2 = self.norm1.forward(tgt)?;
         let qk = if self.pos_enc_at_attn {
-            crate::kernels::add(&t2, query_pos)?
+            cpu::add(&t2, query_pos)?
         } else {
             t2.clone()
         };
         let t2 = self.self_attn.forward(&qk, &qk, &t2, 0)?;
-        let tgt = crate::kernels::add(tgt, &t2)?;
+        let tgt = cpu::add(tgt, &t2)?;
         // Cross-attention to the memory.
         let t2 = self.norm2.forward(&tgt)?;
         let q = if self.pos_enc_at_cross_attn_queries {
-            crate::kernels::add(&t2, query_pos)?
+            cpu::add(&t2, query_pos)?
         } else {
             t2
         };
@@ -94,11 +95,11 @@ impl MemoryAttentionLayer {
         let t2 = self
             .cross_attn_image
             .forward(&q, keys, memory, num_k_exclude_rope)?;
-        let tgt = crate::kernels::add(&tgt, &t2)?;
+        let tgt = cpu::add(&tgt, &t2)?;
         // MLP.
         let t2 = self.norm3.forward(&tgt)?;
-        let t2 = crate::sam2_utils::two_layers(&t2, &self.linear1, self.activation, &self.linear2)?;
-        crate::kernels::add(&tgt, &t2)
+        let t2 = two_layers(&t2, &self.linear1, self.activation, &self.linear2)?;
+        cpu::add(&tgt, &t2)
     }
 }
 
@@ -148,7 +149,7 @@ impl MemoryAttention {
         let mut per_layer = Vec::with_capacity(self.layers.len());
         // `memory + memory_pos` once for all layers that take it as keys.
         let memory_with_pos = if self.layers.iter().any(|l| l.pos_enc_at_cross_attn_keys) {
-            Some(crate::kernels::add(memory, memory_pos)?)
+            Some(cpu::add(memory, memory_pos)?)
         } else {
             None
         };

@@ -1,8 +1,8 @@
 //! `sam2/modeling/sam/prompt_encoder.py`: points (with labels: 1 positive, 0 negative,
 //! -1 padding, 2/3 box corners), boxes and mask inputs to sparse and dense prompt embeddings.
 
-use crate::position_encoding::PositionEmbeddingRandom;
-use crate::sam2_utils::{Activation, LayerNorm2d};
+use crate::modeling::position_encoding::PositionEmbeddingRandom;
+use crate::modeling::sam2_utils::{Activation, LayerNorm2d};
 use candle_core::{Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 

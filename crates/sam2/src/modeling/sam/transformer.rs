@@ -2,8 +2,9 @@
 //! attention layer, and the rotary attention used by memory attention.
 
 use crate::config::RoPEAttentionConfig;
-use crate::position_encoding::AxialRope;
-use crate::sam2_utils::{sdpa, Activation, LayerNorm, Linear, Mlp};
+use crate::cpu::{self, flash_attention};
+use crate::modeling::position_encoding::AxialRope;
+use crate::modeling::sam2_utils::{sdpa, Activation, LayerNorm, Linear, Mlp};
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
@@ -122,7 +123,7 @@ impl RoPEAttention {
         // head, attending over the raw memory and projecting the Nq outputs afterwards is the
         // same product with the largest matmul (Nq x Nk x width) 4x narrower.
         let project_after =
-            a.num_heads == 1 && v.dim(2)? < a.internal_dim && crate::flash_attention::supported(v);
+            a.num_heads == 1 && v.dim(2)? < a.internal_dim && flash_attention::supported(v);
         let v = if project_after {
             v.unsqueeze(1)?
         } else {
@@ -302,7 +303,7 @@ impl TwoWayTransformer {
         // [B, C, H, W] -> [B, HW, C] (the parallel channels-last copy).
         let tokens = |t: &Tensor| -> candle_core::Result<Tensor> {
             let (b, c, h, w) = t.dims4()?;
-            crate::kernels::bchw_to_bhwc(t)?.reshape((b, h * w, c))
+            cpu::bchw_to_bhwc(t)?.reshape((b, h * w, c))
         };
         let image_embedding = tokens(image_embedding)?;
         let image_pe = tokens(image_pe)?;

@@ -1,9 +1,10 @@
 //! `sam2/modeling/memory_encoder.py`: the memory encoder (mask downsampler, pixel-feature
 //! projection, CXBlock fuser, output projection, sine position encoding).
 
-use crate::config::{CXBlockConfig, MemoryEncoderConfig};
-use crate::position_encoding::PositionEmbeddingSine;
-use crate::sam2_utils::{Activation, LayerNorm2d, Linear};
+use crate::config::{CXBlockConfig, MaskDownSamplerConfig, MemoryEncoderConfig};
+use crate::cpu::{self, fused_linear};
+use crate::modeling::position_encoding::PositionEmbeddingSine;
+use crate::modeling::sam2_utils::{conv2d, two_layers, Activation, LayerNorm2d, Linear};
 use candle_core::{Device, Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 
@@ -51,7 +52,7 @@ fn conv_weight_t(conv: &Conv2d) -> candle_core::Result<Tensor> {
 }
 
 impl MaskDownSampler {
-    fn new(c: &crate::config::MaskDownSamplerConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+    fn new(c: &MaskDownSamplerConfig, vb: VarBuilder) -> candle_core::Result<Self> {
         let num_layers = ((c.total_stride as f64).log2() / (c.stride as f64).log2()).floor() as u32;
         if c.stride.pow(num_layers) != c.total_stride {
             candle_core::bail!(
@@ -111,15 +112,15 @@ impl MaskDownSampler {
             let bias = conv.bias().ok_or_else(|| {
                 candle_core::Error::Msg("mask downsampler conv without bias".into())
             })?;
-            let cols = crate::backbone_utils::im2col_channels_last(
+            let cols = cpu::im2col_channels_last(
                 &x,
                 self.kernel_size,
                 self.stride,
                 self.padding,
             )?;
             let (_, oh, ow, kk) = cols.dims4()?;
-            let y = crate::fused_linear::linear(&cols.reshape((b * oh * ow, kk))?, wt, bias, None)?;
-            let y = crate::kernels::gelu(&norm.forward_channels_last(&y)?)?;
+            let y = fused_linear::linear(&cols.reshape((b * oh * ow, kk))?, wt, bias, None)?;
+            let y = cpu::gelu(&norm.forward_channels_last(&y)?)?;
             x = y.reshape((b, oh, ow, wt.dim(1)?))?;
         }
         let out_t = self
@@ -130,8 +131,8 @@ impl MaskDownSampler {
             candle_core::Error::Msg("mask downsampler out conv without bias".into())
         })?;
         let (_, h, w, c) = x.dims4()?;
-        let y = crate::fused_linear::linear(&x.reshape((b * h * w, c))?, out_t, bias, None)?;
-        crate::kernels::bhwc_to_bchw(&y.reshape((b, h, w, out_t.dim(1)?))?)
+        let y = fused_linear::linear(&x.reshape((b * h * w, c))?, out_t, bias, None)?;
+        cpu::bhwc_to_bchw(&y.reshape((b, h, w, out_t.dim(1)?))?)
     }
 }
 
@@ -145,7 +146,7 @@ impl Module for MaskDownSampler {
         for (c, n) in &self.layers {
             x = Activation::Gelu.apply(&n.forward(&c.forward(&x)?)?)?;
         }
-        crate::sam2_utils::conv2d(&self.out, &x)
+        conv2d(&self.out, &x)
     }
 }
 
@@ -153,7 +154,7 @@ impl Module for MaskDownSampler {
 ///
 /// candle runs a grouped conv as one conv per group (256 tiny convs here); a direct loop over
 /// the channels is much faster on the CPU. Other devices use candle's grouped conv.
-pub fn depthwise_conv2d(
+pub(crate) fn depthwise_conv2d(
     x: &Tensor,
     weight: &Tensor,
     bias: &Tensor,
@@ -174,8 +175,8 @@ pub fn depthwise_conv2d(
     let ws = weight.flatten_all()?.to_vec1::<f32>()?;
     let bs = bias.to_vec1::<f32>()?;
     // One (image, channel) plane per task; the input is read in place.
-    let out = crate::kernels::with_cpu_f32(x, |xs| {
-        crate::kernels::par_build(b * c * oh * ow, oh * ow, |plane, dst| {
+    let out = cpu::with_cpu_f32(x, |xs| {
+        cpu::par_build(b * c * oh * ow, oh * ow, |plane, dst| {
             let ch = plane % c;
             let src = &xs[plane * h * w..(plane + 1) * h * w];
             let kw = &ws[ch * k * k..(ch + 1) * k * k];
@@ -264,13 +265,13 @@ impl Module for CXBlock {
         // Channels-last once: the norm runs on its rows, the pointwise convs are linears.
         let x = self
             .norm
-            .forward_channels_last(&crate::kernels::bchw_to_bhwc(&x)?)?;
+            .forward_channels_last(&cpu::bchw_to_bhwc(&x)?)?;
         let mut x =
-            crate::sam2_utils::two_layers(&x, &self.pwconv1, Activation::Gelu, &self.pwconv2)?;
+            two_layers(&x, &self.pwconv1, Activation::Gelu, &self.pwconv2)?;
         if let Some(g) = &self.gamma {
             x = x.broadcast_mul(g)?;
         }
-        crate::kernels::add(input, &crate::kernels::bhwc_to_bchw(&x)?)
+        cpu::add(input, &cpu::bhwc_to_bchw(&x)?)
     }
 }
 
@@ -346,17 +347,17 @@ impl MemoryEncoder {
             candle_nn::ops::sigmoid(masks)?
         };
         let mask_ds = self.mask_downsampler.forward(&masks)?;
-        let pix_proj = crate::sam2_utils::conv2d(&self.pix_feat_proj, pix_feat)?;
+        let pix_proj = conv2d(&self.pix_feat_proj, pix_feat)?;
         let mut x = (&pix_proj + &mask_ds)?;
         if let Some(p) = &self.fuser_proj {
-            x = crate::sam2_utils::conv2d(p, &x)?;
+            x = conv2d(p, &x)?;
         }
         for l in &self.fuser_layers {
             x = l.forward(&x)?;
         }
         let fused = x.clone();
         if let Some(o) = &self.out_proj {
-            x = crate::sam2_utils::conv2d(o, &x)?;
+            x = conv2d(o, &x)?;
         }
         let (_, _, h, w) = x.dims4()?;
         let pos = if self.pos.dim(2)? == h && self.pos.dim(3)? == w {
@@ -377,12 +378,12 @@ impl MemoryEncoder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sam2_utils::max_abs_diff;
+    use crate::test_util::max_abs_diff;
 
     #[test]
     fn channels_last_mask_downsampler_equals_the_conv_form() {
         let dev = Device::Cpu;
-        let c = crate::config::MaskDownSamplerConfig {
+        let c = MaskDownSamplerConfig {
             embed_dim: 24,
             kernel_size: 3,
             stride: 2,

@@ -11,13 +11,16 @@
 //! use), single-threaded per tile, with rayon over query blocks; only the softmax bookkeeping
 //! between the two products is written here.
 //!
-//! Numerics: `exp` is [`crate::kernels::exp_f32`] (Cephes), and probabilities more than 69
+//! Numerics: `exp` is the Cephes polynomial of [`super::math`], and probabilities more than 69
 //! below the row maximum are cut to 0 (see `SOFTMAX_CUTOFF` for why: subnormals);
 //! the normalisation by the row sum is applied once at the end instead of to every
 //! probability, and sums are formed in another order, so results agree with the unfused form to
 //! f32 rounding (a few ulp), not bit for bit.
 
-use crate::kernels::exp_f32_with;
+use super::gemm::{gemm_rows, linear_block};
+use super::layout::max_pool_cell;
+use super::math::exp_f32_with;
+use super::op::{apply3, cpu_f32, par_build, zeros_par, F32Kernel};
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -156,7 +159,7 @@ impl CustomOp3 for Flash {
         }
         // Written as [B, Nq, H, dv] (returned as its [B, H, Nq, dv] transpose), the order in
         // which every caller recombines the heads, so that needs no copy either.
-        let mut out = crate::kernels::zeros_par(b * nq * h * dv);
+        let mut out = zeros_par(b * nq * h * dv);
         let out_ptr = OutPtr(out.as_mut_ptr());
         let tasks: Vec<(usize, usize, usize)> = (0..b)
             .flat_map(|bi| (0..h).map(move |hi| (bi, hi)))
@@ -380,7 +383,7 @@ fn tile_max(row: &[f32]) -> f32 {
 /// `softmax(q k^T * scale) v` on `[B, H, N, d]` f32 CPU tensors (`v` may have another last
 /// dimension than `q` and `k`; any layout whose rows are contiguous is read in place).
 /// Returns `[B, H, Nq, dv]`, laid out as the transpose of a contiguous `[B, Nq, H, dv]`.
-pub fn flash_attention(
+pub(crate) fn flash_attention(
     q: &Tensor,
     k: &Tensor,
     v: &Tensor,
@@ -405,8 +408,8 @@ pub fn flash_attention(
 }
 
 /// Whether [`flash_attention`] can run on these tensors (CPU, f32).
-pub fn supported(q: &Tensor) -> bool {
-    q.device().is_cpu() && q.dtype() == candle_core::DType::F32
+pub(crate) fn supported(q: &Tensor) -> bool {
+    cpu_f32(q)
 }
 
 // Rows of windows per task of `window_attention`: the group's qkv projection (512 x 3C)
@@ -420,24 +423,18 @@ struct WindowAttention {
     q_pool: usize,
 }
 
-impl CustomOp3 for WindowAttention {
-    fn name(&self) -> &'static str {
-        "sam2-window-attention"
-    }
+impl F32Kernel<3> for WindowAttention {
+    const NAME: &'static str = "sam2-window-attention";
+    const INPUTS: [&'static str; 3] = ["windows", "qkv", "proj"];
 
-    fn cpu_fwd(
+    fn forward(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (x, qkv_t, proj_t) = crate::kernels::contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
-        let (nw, ws, ws2, c) = l1.shape().dims4()?;
-        let (c1, d3) = l2.shape().dims2()?;
-        let (d, d2) = l3.shape().dims2()?;
+        [x, qkv_t, proj_t]: [&[f32]; 3],
+        [xs, qkv_s, proj_s]: [&Shape; 3],
+    ) -> Option<(Vec<f32>, Shape)> {
+        let (nw, ws, ws2, c) = xs.dims4().ok()?;
+        let (c1, d3) = qkv_s.dims2().ok()?;
+        let (d, d2) = proj_s.dims2().ok()?;
         let (heads, s) = (self.heads, self.q_pool);
         if ws != ws2
             || c1 != c
@@ -450,12 +447,7 @@ impl CustomOp3 for WindowAttention {
             || s == 0
             || !ws.is_multiple_of(s)
         {
-            candle_core::bail!(
-                "window attention shapes: windows {:?}, qkv {:?}, proj {:?}, {heads} heads, q pool {s}",
-                l1.shape(),
-                l2.shape(),
-                l3.shape()
-            );
+            return None;
         }
         let (t, wq) = (ws * ws, ws / s);
         let tq = wq * wq;
@@ -464,12 +456,12 @@ impl CustomOp3 for WindowAttention {
         // Windows per task: about WINDOW_ROWS rows, and at least four tasks per thread.
         let threads = rayon::current_num_threads().max(1);
         let group = (WINDOW_ROWS / t.max(1)).min(nw / (4 * threads)).max(1);
-        let out = crate::kernels::par_build(nw * tq * d, group * tq * d, |g, out| {
+        let out = par_build(nw * tq * d, group * tq * d, |g, out| {
             let wins = out.len() / (tq * d).max(1);
             let x = &x[g * group * t * c..(g * group + wins) * t * c];
             // Bias rows (no zeroing pass first), then the product.
             let mut qkv = self.qkv_b.repeat(wins * t);
-            crate::fused_linear::gemm_rows(
+            gemm_rows(
                 &mut qkv,
                 x,
                 qkv_t,
@@ -482,7 +474,7 @@ impl CustomOp3 for WindowAttention {
                 let mut p = vec![0f32; wins * tq * d];
                 for (cell, dst) in p.chunks_exact_mut(d).enumerate() {
                     let (win, oy, ox) = (cell / tq, cell % tq / wq, cell % wq);
-                    crate::kernels::max_pool_cell(dst, (s, s), |sy, sx| {
+                    max_pool_cell(dst, (s, s), |sy, sx| {
                         let row = win * t + (oy * s + sy) * ws + ox * s + sx;
                         &qkv[row * d3..row * d3 + d]
                     });
@@ -518,15 +510,19 @@ impl CustomOp3 for WindowAttention {
                     }
                 }
             }
-            crate::fused_linear::linear_block(out, &attn, proj_t, &self.proj_b, (wins * tq, d, d));
+            linear_block(out, &attn, proj_t, &self.proj_b, (wins * tq, d, d));
         });
-        Ok((CpuStorage::F32(out), Shape::from((nw, wq, wq, d))))
+        Some((out, Shape::from((nw, wq, wq, d))))
+    }
+
+    fn settings(&self) -> String {
+        format!("; {} heads, q pool {}", self.heads, self.q_pool)
     }
 }
 
 /// Hiera's windowed attention layer (`MultiScaleAttention` on window-partitioned input) in
 /// one pass over groups of windows: `[nW, ws, ws, C]` windows, the `qkv` projection
-/// (`qkv_t` `[C, 3D]`, transposed as `sam2_utils::Linear` keeps it, and `qkv_b`), `heads`
+/// (`qkv_t` `[C, 3D]`, transposed as the model's `sam2_utils::Linear` keeps it, and `qkv_b`), `heads`
 /// heads, queries max-pooled `q_pool x q_pool` within each window, and the output projection
 /// (`proj_t` `[D, D]`, `proj_b`). Returns `[nW, ws/q_pool, ws/q_pool, D]` (CPU, f32: see
 /// [`supported`]).
@@ -536,29 +532,26 @@ impl CustomOp3 for WindowAttention {
 /// layer's width) are used while in cache. Layer by layer, Hiera's first two stages wrote
 /// and re-read 75-150 MB qkv tensors per block at 1024 px. The attention is the kernel of
 /// [`flash_attention`]; the products are the same `gemm` sums per row.
-pub fn window_attention(
+pub(crate) fn window_attention(
     x: &Tensor,
     (qkv_t, qkv_b): (&Tensor, &Tensor),
     heads: usize,
     q_pool: usize,
     (proj_t, proj_b): (&Tensor, &Tensor),
 ) -> candle_core::Result<Tensor> {
-    x.contiguous()?.apply_op3_no_bwd(
-        &qkv_t.contiguous()?,
-        &proj_t.contiguous()?,
-        &WindowAttention {
-            qkv_b: qkv_b.to_vec1()?,
-            proj_b: proj_b.to_vec1()?,
-            heads,
-            q_pool,
-        },
-    )
+    let kernel = WindowAttention {
+        qkv_b: qkv_b.to_vec1()?,
+        proj_b: proj_b.to_vec1()?,
+        heads,
+        q_pool,
+    };
+    apply3(x, qkv_t, proj_t, &kernel)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sam2_utils::max_abs_diff;
+    use crate::test_util::max_abs_diff;
     use candle_core::Device;
 
     fn unfused(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Tensor {

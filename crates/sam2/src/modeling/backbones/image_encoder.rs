@@ -1,9 +1,10 @@
 //! `sam2/modeling/backbones/image_encoder.py`: the image encoder (Hiera trunk + FPN neck).
 
+use super::hieradet::Hiera;
 use crate::config::{FpnNeckConfig, ImageEncoderConfig};
-use crate::hieradet::Hiera;
-use crate::interpolate::{interpolate, Mode};
-use crate::position_encoding::PositionEmbeddingSine;
+use crate::cpu::interpolate::{interpolate, Mode};
+use crate::modeling::position_encoding::PositionEmbeddingSine;
+use crate::modeling::sam2_utils::conv2d;
 use candle_core::Tensor;
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 
@@ -83,7 +84,7 @@ impl FpnNeck {
         let mut out: Vec<Option<Tensor>> = vec![None; n + 1];
         let mut prev: Option<Tensor> = None;
         for i in (first..=n).rev() {
-            let lateral = crate::sam2_utils::conv2d(&self.convs[n - i], &xs[i])?;
+            let lateral = conv2d(&self.convs[n - i], &xs[i])?;
             let feat = match (&prev, self.fpn_top_down_levels.contains(&i)) {
                 (Some(p), true) => {
                     let (_, _, h, w) = p.dims4()?;
@@ -203,7 +204,7 @@ impl ImageEncoder {
 /// 256 x 256 level becomes 96 -> 32 (5.6 of the ~270 GFLOP of a 1024-px frame saved, and the
 /// 64 MB level-0 map is never written). The result differs from the two convs by f32
 /// rounding only.
-pub fn compose_lateral(
+pub(crate) fn compose_lateral(
     neck: &FpnNeck,
     level: usize,
     head: &Conv2d,

@@ -3,6 +3,8 @@
 //! object-pointer time offsets, the conditioning-frame selection, and scaled dot-product
 //! attention.
 
+pub use crate::cpu::Activation;
+use crate::cpu::{flash_attention, fused_linear};
 use candle_core::{DType, Module, Tensor};
 use candle_nn::{Conv2d, VarBuilder};
 
@@ -65,8 +67,8 @@ impl Linear {
     // `[N, in]` -> `act([N, out])`: fused on the CPU (see `fused_linear`), else candle's ops.
     fn forward_2d(&self, x2: &Tensor, act: Option<Activation>) -> candle_core::Result<Tensor> {
         if let Some(b) = self.bias.as_ref() {
-            if crate::fused_linear::supported(x2, &self.weight_t, Some(b)) {
-                return crate::fused_linear::linear(x2, &self.weight_t, b, act);
+            if fused_linear::supported(x2, &self.weight_t, Some(b)) {
+                return fused_linear::linear(x2, &self.weight_t, b, act);
             }
         }
         let mut y = x2.matmul(&self.weight_t)?;
@@ -104,7 +106,7 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
+        crate::cpu::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
     }
 }
 
@@ -133,7 +135,7 @@ impl LayerNorm2d {
 impl LayerNorm2d {
     /// The same normalisation of a channels-last `[B, H, W, C]` map (or `[N, C]` rows).
     pub fn forward_channels_last(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        crate::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
+        crate::cpu::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
     }
 }
 
@@ -141,36 +143,8 @@ impl Module for LayerNorm2d {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         // Channels-last, the fused row kernel, back: two copies, but one pass for the
         // statistics instead of five broadcast passes over the whole map.
-        let xl = crate::kernels::bchw_to_bhwc(x)?;
-        crate::kernels::bhwc_to_bchw(&self.forward_channels_last(&xl)?)
-    }
-}
-
-/// Activations the reference uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Activation {
-    /// `nn.ReLU`.
-    Relu,
-    /// `nn.GELU()` (exact, erf form: PyTorch's default, not the tanh approximation).
-    Gelu,
-}
-
-impl Activation {
-    /// From the config string (`relu`, `gelu`).
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "relu" => Some(Activation::Relu),
-            "gelu" => Some(Activation::Gelu),
-            _ => None,
-        }
-    }
-
-    /// Applies the activation.
-    pub fn apply(self, x: &Tensor) -> candle_core::Result<Tensor> {
-        match self {
-            Activation::Relu => x.relu(),
-            Activation::Gelu => crate::kernels::gelu(x),
-        }
+        let xl = crate::cpu::bchw_to_bhwc(x)?;
+        crate::cpu::bhwc_to_bchw(&self.forward_channels_last(&xl)?)
     }
 }
 
@@ -216,7 +190,7 @@ impl Mlp {
 
 /// `second(act(first(x)))` on `[.., in]` tensors: both linears in one pass over row blocks
 /// (`fused_linear::mlp`) where the CPU kernels run, layer by layer elsewhere.
-pub fn two_layers(
+pub(crate) fn two_layers(
     x: &Tensor,
     first: &Linear,
     act: Activation,
@@ -225,10 +199,10 @@ pub fn two_layers(
     on_rows(x, second.out_dim(), |x2| {
         match (&first.bias, &second.bias) {
             (Some(b1), Some(b2))
-                if crate::fused_linear::supported(x2, &first.weight_t, Some(b1))
-                    && crate::fused_linear::supported(x2, &second.weight_t, Some(b2)) =>
+                if fused_linear::supported(x2, &first.weight_t, Some(b1))
+                    && fused_linear::supported(x2, &second.weight_t, Some(b2)) =>
             {
-                crate::fused_linear::mlp(x2, (&first.weight_t, b1), act, (&second.weight_t, b2))
+                fused_linear::mlp(x2, (&first.weight_t, b1), act, (&second.weight_t, b2))
             }
             _ => second.forward_2d(&first.forward_2d(x2, Some(act))?, None),
         }
@@ -275,7 +249,7 @@ impl Module for Mlp {
 
 /// `get_1d_sine_pe(pos_inds, dim, temperature=10000)`: `[N] -> [N, dim]`, values computed in
 /// f32 in the reference's order.
-pub fn get_1d_sine_pe(pos: &[f32], dim: usize, temperature: f32) -> Vec<f32> {
+pub(crate) fn get_1d_sine_pe(pos: &[f32], dim: usize, temperature: f32) -> Vec<f32> {
     let pe_dim = dim / 2;
     let dim_t: Vec<f32> = (0..pe_dim)
         .map(|i| temperature.powf(2.0 * ((i / 2) as f32) / pe_dim as f32))
@@ -295,7 +269,7 @@ pub fn get_1d_sine_pe(pos: &[f32], dim: usize, temperature: f32) -> Vec<f32> {
 /// `select_closest_cond_frames`: up to `max_cond_frame_num` conditioning frames temporally
 /// closest to `frame_idx` (-1 = all). Returns (selected, unselected) frame indices; `selected`
 /// is in the reference's dict order (closest before, closest after, then by distance).
-pub fn select_closest_cond_frames(
+pub(crate) fn select_closest_cond_frames(
     frame_idx: usize,
     cond_frames: &[usize],
     max_cond_frame_num: i64,
@@ -334,12 +308,12 @@ const ATTN_CHUNK_ELEMS: usize = 1 << 22;
 
 /// `F.scaled_dot_product_attention(q, k, v)` (no mask, no dropout, scale 1/sqrt(d)) on
 /// `[B, H, N, d]` tensors.
-pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
+pub(crate) fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
     let (b, h, nq, d) = q.dims4()?;
     let nk = k.dim(2)?;
     let scale = 1.0 / (d as f64).sqrt();
-    if crate::flash_attention::supported(q) {
-        return crate::flash_attention::flash_attention(q, k, v, scale);
+    if flash_attention::supported(q) {
+        return flash_attention::flash_attention(q, k, v, scale);
     }
     // A transposed view of contiguous keys, not a transposed copy: gemm packs the right-hand
     // side into its own blocks anyway, and the strided copy of a 28k-key bank cost ~10 % of
@@ -369,7 +343,7 @@ pub fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
 /// `conv.forward(x)`, with 1x1 stride-1 convs (FPN laterals, memory-encoder projections) run as
 /// one matmul `W [Co, C] x X [C, HW]` per image: candle's CPU conv2d goes through an im2col
 /// copy of the input first, which made the FPN neck ~110 ms of a 1024-px frame for ~5 GFLOP.
-pub fn conv2d(conv: &Conv2d, x: &Tensor) -> candle_core::Result<Tensor> {
+pub(crate) fn conv2d(conv: &Conv2d, x: &Tensor) -> candle_core::Result<Tensor> {
     let w = conv.weight();
     let (co, ci, kh, kw) = w.dims4()?;
     let cfg = conv.config();
@@ -381,8 +355,8 @@ pub fn conv2d(conv: &Conv2d, x: &Tensor) -> candle_core::Result<Tensor> {
         candle_core::bail!("1x1 conv expects {ci} channels, got {c}");
     }
     if let Some(bias) = conv.bias() {
-        if crate::fused_linear::supported(x, w, Some(bias)) {
-            return crate::fused_linear::conv1x1(x, w, bias);
+        if fused_linear::supported(x, w, Some(bias)) {
+            return fused_linear::conv1x1(x, w, bias);
         }
     }
     let y = w
@@ -397,20 +371,12 @@ pub fn conv2d(conv: &Conv2d, x: &Tensor) -> candle_core::Result<Tensor> {
 
 /// Rounds f32 values to bfloat16 and back (round to nearest even), as `tensor.to(torch.bfloat16)`
 /// does when the predictor stores memory features.
-pub fn round_to_bf16(x: &Tensor) -> candle_core::Result<Tensor> {
+pub(crate) fn round_to_bf16(x: &Tensor) -> candle_core::Result<Tensor> {
     x.to_dtype(DType::BF16)?.to_dtype(DType::F32)
 }
 
-/// Largest absolute difference between two tensors of the same element count (compared
-/// flattened, in f32): the measure of every parity check against the reference.
-pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
-    let a = a.to_dtype(DType::F32)?.flatten_all()?;
-    let b = b.to_dtype(DType::F32)?.flatten_all()?;
-    (a - b)?.abs()?.max_all()?.to_scalar::<f32>()
-}
-
 /// Reads a scalar from a one-element tensor.
-pub fn scalar(x: &Tensor) -> candle_core::Result<f32> {
+pub(crate) fn scalar(x: &Tensor) -> candle_core::Result<f32> {
     x.flatten_all()?
         .to_dtype(DType::F32)?
         .get(0)?
@@ -419,7 +385,7 @@ pub fn scalar(x: &Tensor) -> candle_core::Result<f32> {
 
 /// Index of the first maximum along the last dimension of a `[N]` tensor (torch.argmax picks
 /// the first of equal maxima).
-pub fn argmax_first(v: &[f32]) -> usize {
+pub(crate) fn argmax_first(v: &[f32]) -> usize {
     let mut best = 0;
     for (i, &x) in v.iter().enumerate() {
         if x > v[best] {
@@ -432,6 +398,7 @@ pub fn argmax_first(v: &[f32]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_util::max_abs_diff;
 
     #[test]
     fn cond_frame_selection_matches_the_reference_rules() {

@@ -12,6 +12,7 @@
 //! `sum_i wy_i * (sum_j wx_j * x[y_i][x_j])` with indices clamped to the border, summed in
 //! that order. This file does exactly that.
 
+use super::op::par_build;
 use candle_core::{Device, Tensor};
 
 /// One output coordinate's taps: input indices and weights.
@@ -74,7 +75,7 @@ fn resize_planes(
     tx: &Taps,
 ) -> Vec<f32> {
     // One output row per task (a mask upsampled to 1024 px is one plane).
-    crate::kernels::par_build(planes * oh * ow, ow, |r, dst| {
+    par_build(planes * oh * ow, ow, |r, dst| {
         let (p, oy) = (r / oh, r % oh);
         let src = &data[p * h * w..(p + 1) * h * w];
         let (iy, wy) = (&ty.idx[oy], &ty.w[oy]);

@@ -1,6 +1,6 @@
 //! `nn.Linear` (and the activation after it) on the CPU in one call: the output rows start as
 //! the bias, `gemm` adds `x W^T` to them, and GELU or ReLU runs in place on the result. The
-//! weight comes transposed (`[in, out]`, see `sam2_utils::Linear`), which gemm reads in place;
+//! weight comes transposed (`[in, out]`, see the model's `sam2_utils::Linear`), which gemm reads in place;
 //! 1x1 convolutions (`conv1x1`) are the same bias-first product per image.
 //!
 //! Why hand-written: candle's form is a matmul into a fresh tensor, a broadcast bias add into a
@@ -14,42 +14,28 @@
 //! of its k-blocks that is `bias + sum`, as candle computes it; for longer rows the bias
 //! enters the sum earlier, a difference of an ulp or so.
 
-use crate::kernels::contiguous_f32_3;
-use crate::sam2_utils::Activation;
-use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
+use super::elementwise::{gelu_in_place, Activation};
+use super::gemm::{gemm_rows, linear_block};
+use super::op::{apply3, cpu_f32, par_build, F32Kernel};
+use candle_core::{Shape, Tensor};
 use rayon::prelude::*;
 
 struct FusedLinear {
     act: Option<Activation>,
 }
 
-impl CustomOp3 for FusedLinear {
-    fn name(&self) -> &'static str {
-        "sam2-fused-linear"
-    }
+impl F32Kernel<3> for FusedLinear {
+    const NAME: &'static str = "sam2-fused-linear";
+    const INPUTS: [&'static str; 3] = ["x", "transposed weight", "bias"];
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (x, wt, b) = contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
-        let (n, k) = l1.shape().dims2()?;
-        let (kw, m) = l2.shape().dims2()?;
+    fn forward(&self, [x, wt, b]: [&[f32]; 3], [xs, ws, _]: [&Shape; 3]) -> Option<(Vec<f32>, Shape)> {
+        let (n, k) = xs.dims2().ok()?;
+        let (kw, m) = ws.dims2().ok()?;
         if kw != k || b.len() != m {
-            candle_core::bail!(
-                "fused linear shapes: x {:?}, transposed weight {:?}, bias {:?}",
-                l1.shape(),
-                l2.shape(),
-                l3.shape()
-            );
+            return None;
         }
         let out = linear_rows(x, wt, b, (n, k, m), self.act);
-        Ok((CpuStorage::F32(out), Shape::from((n, m))))
+        Some((out, Shape::from((n, m))))
     }
 }
 
@@ -65,7 +51,7 @@ fn linear_rows(
     act: Option<Activation>,
 ) -> Vec<f32> {
     // Rows starting as the bias, 64 per task.
-    let mut out = crate::kernels::par_build(n * m, 64 * m.max(1), |_, rows| {
+    let mut out = par_build(n * m, 64 * m.max(1), |_, rows| {
         for row in rows.chunks_exact_mut(m.max(1)) {
             row.copy_from_slice(b);
         }
@@ -89,34 +75,19 @@ fn linear_rows(
 
 struct FusedConv1x1;
 
-impl CustomOp3 for FusedConv1x1 {
-    fn name(&self) -> &'static str {
-        "sam2-fused-conv1x1"
-    }
+impl F32Kernel<3> for FusedConv1x1 {
+    const NAME: &'static str = "sam2-fused-conv1x1";
+    const INPUTS: [&'static str; 3] = ["x", "weight", "bias"];
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (x, w, b) = contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
-        let (bn, c, h, wd) = l1.shape().dims4()?;
-        let (co, cw) = l2.shape().dims2()?;
+    fn forward(&self, [x, w, b]: [&[f32]; 3], [xs, ws, _]: [&Shape; 3]) -> Option<(Vec<f32>, Shape)> {
+        let (bn, c, h, wd) = xs.dims4().ok()?;
+        let (co, cw) = ws.dims2().ok()?;
         if cw != c || b.len() != co {
-            candle_core::bail!(
-                "fused 1x1 conv shapes: x {:?}, weight {:?}, bias {:?}",
-                l1.shape(),
-                l2.shape(),
-                l3.shape()
-            );
+            return None;
         }
         let hw = h * wd;
         // One (image, channel) plane per task, starting as that channel's bias.
-        let mut out = crate::kernels::par_build(bn * co * hw, hw, |i, plane| {
+        let mut out = par_build(bn * co * hw, hw, |i, plane| {
             plane.fill(b[i % co.max(1)]);
         });
         // Per image, W (co x c) times X (c x hw) onto the co x hw planes.
@@ -132,54 +103,33 @@ impl CustomOp3 for FusedConv1x1 {
                 gemm::Parallelism::Rayon(rayon::current_num_threads()),
             );
         }
-        Ok((CpuStorage::F32(out), Shape::from((bn, co, h, wd))))
+        Some((out, Shape::from((bn, co, h, wd))))
     }
 }
 
 /// A 1x1 stride-1 convolution `W [Co, C] x X [C, HW] + b` per image of a `[B, C, H, W]` input
 /// (CPU, f32; see [`supported`]), in the same bias-first form as [`linear`]: candle's conv
 /// goes through an im2col copy of the input and a separate bias pass.
-pub fn conv1x1(x: &Tensor, weight: &Tensor, bias: &Tensor) -> candle_core::Result<Tensor> {
+pub(crate) fn conv1x1(x: &Tensor, weight: &Tensor, bias: &Tensor) -> candle_core::Result<Tensor> {
     let (co, c) = (weight.dim(0)?, weight.dim(1)?);
-    x.contiguous()?.apply_op3_no_bwd(
-        &weight.reshape((co, c))?.contiguous()?,
-        &bias.contiguous()?,
-        &FusedConv1x1,
-    )
-}
-
-avx512_dispatch! {
-    // Exact GELU in place (also the GELU op of `kernels`).
-    pub(crate) fn gelu_in_place(v: &mut [f32]) => gelu_generic
-}
-
-#[inline(always)]
-fn gelu_generic<const FMA: bool>(v: &mut [f32]) {
-    for x in v.iter_mut() {
-        *x = crate::kernels::gelu_f32_with::<FMA>(*x);
-    }
+    apply3(x, &weight.reshape((co, c))?, bias, &FusedConv1x1)
 }
 
 /// Whether [`linear`] runs fused here (CPU, f32 input, weight and bias).
-pub fn supported(x: &Tensor, weight_t: &Tensor, bias: Option<&Tensor>) -> bool {
-    let f32_cpu = |t: &Tensor| t.device().is_cpu() && t.dtype() == candle_core::DType::F32;
-    f32_cpu(x) && f32_cpu(weight_t) && bias.is_some_and(f32_cpu)
+pub(crate) fn supported(x: &Tensor, weight_t: &Tensor, bias: Option<&Tensor>) -> bool {
+    cpu_f32(x) && cpu_f32(weight_t) && bias.is_some_and(cpu_f32)
 }
 
 /// `act(x W^T + b)` for `x` `[N, in]`, the transposed weight `weight_t = W^T` `[in, out]` and
 /// `bias` `[out]` (see [`supported`]). The weight is taken transposed because gemm reads a
 /// contiguous `[in, out]` matrix in place, where `[out, in]` had to be repacked on every call.
-pub fn linear(
+pub(crate) fn linear(
     x: &Tensor,
     weight_t: &Tensor,
     bias: &Tensor,
     act: Option<Activation>,
 ) -> candle_core::Result<Tensor> {
-    x.contiguous()?.apply_op3_no_bwd(
-        &weight_t.contiguous()?,
-        &bias.contiguous()?,
-        &FusedLinear { act },
-    )
+    apply3(x, weight_t, bias, &FusedLinear { act })
 }
 
 // Rows per task of `mlp`: the hidden block (512 x 384 floats in Hiera's first stage, 1.5 MB
@@ -192,36 +142,27 @@ struct FusedMlp {
     b2: Vec<f32>,
 }
 
-impl CustomOp3 for FusedMlp {
-    fn name(&self) -> &'static str {
-        "sam2-fused-mlp"
-    }
+impl F32Kernel<3> for FusedMlp {
+    const NAME: &'static str = "sam2-fused-mlp";
+    const INPUTS: [&'static str; 3] = ["x", "transposed weight 1", "transposed weight 2"];
 
-    fn cpu_fwd(
+    fn forward(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (x, w1t, w2t) = contiguous_f32_3((s1, l1), (s2, l2), (s3, l3))?;
-        let (n, k) = l1.shape().dims2()?;
-        let (k1, h) = l2.shape().dims2()?;
-        let (h2, m) = l3.shape().dims2()?;
+        [x, w1t, w2t]: [&[f32]; 3],
+        [xs, w1s, w2s]: [&Shape; 3],
+    ) -> Option<(Vec<f32>, Shape)> {
+        let (n, k) = xs.dims2().ok()?;
+        let (k1, h) = w1s.dims2().ok()?;
+        let (h2, m) = w2s.dims2().ok()?;
         if k1 != k || h2 != h || self.b1.len() != h || self.b2.len() != m {
-            candle_core::bail!(
-                "fused mlp shapes: x {:?}, transposed weights {:?} {:?}, biases {} {}",
-                l1.shape(),
-                l2.shape(),
-                l3.shape(),
-                self.b1.len(),
-                self.b2.len()
-            );
+            return None;
         }
         let out = self.rows(x, w1t, w2t, (n, k, h, m));
-        Ok((CpuStorage::F32(out), Shape::from((n, m))))
+        Some((out, Shape::from((n, m))))
+    }
+
+    fn settings(&self) -> String {
+        format!("; biases of {} and {}", self.b1.len(), self.b2.len())
     }
 }
 
@@ -240,7 +181,7 @@ impl FusedMlp {
         let block = MLP_ROWS
             .min(n.div_ceil(threads).next_multiple_of(16))
             .max(1);
-        crate::kernels::par_build(n * m, block * m.max(1), |i, out| {
+        par_build(n * m, block * m.max(1), |i, out| {
             let rows = out.len() / m.max(1);
             let x = &x[i * block * k..(i * block + rows) * k];
             let mut hidden = self.b1.repeat(rows);
@@ -254,68 +195,6 @@ impl FusedMlp {
     }
 }
 
-// `out += x w` for row-major `x` (n x k), `w` (k x m) and `out` (n x m), with gemm's
-// `parallelism` (`None` inside a task that is itself one of many in parallel). Panics if a
-// slice is shorter than its matrix (a bug in the caller, not bad input).
-pub(crate) fn gemm_rows(
-    out: &mut [f32],
-    x: &[f32],
-    w: &[f32],
-    (n, k, m): (usize, usize, usize),
-    parallelism: gemm::Parallelism,
-) {
-    assert!(
-        out.len() >= n * m && x.len() >= n * k && w.len() >= k * m,
-        "gemm_rows: slices of {}, {}, {} floats for {n} x {k} x {m}",
-        out.len(),
-        x.len(),
-        w.len()
-    );
-    if n == 0 || k == 0 || m == 0 {
-        return;
-    }
-    // SAFETY: checked above: x is n x k, w is k x m and out n x m, row-major, in bounds.
-    unsafe {
-        gemm::gemm(
-            n,
-            m,
-            k,
-            out.as_mut_ptr(),
-            1,
-            m as isize,
-            true,
-            x.as_ptr(),
-            1,
-            k as isize,
-            w.as_ptr(),
-            1,
-            m as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            parallelism,
-        );
-    }
-}
-
-// `out = b + x w` for `n` rows on this thread: the rows start as the bias `b` (m values) and
-// gemm adds `x w` (shapes as for `gemm_rows`): one linear layer inside a parallel task, into
-// a given output slice (a fresh buffer starts as `b.repeat(n)` instead, with no zeroing pass).
-pub(crate) fn linear_block(
-    out: &mut [f32],
-    x: &[f32],
-    w: &[f32],
-    b: &[f32],
-    (n, k, m): (usize, usize, usize),
-) {
-    for row in out.chunks_exact_mut(m.max(1)).take(n) {
-        row.copy_from_slice(b);
-    }
-    gemm_rows(out, x, w, (n, k, m), gemm::Parallelism::None);
-}
-
 /// `act(x W1^T + b1) W2^T + b2`, a two-layer MLP, with both weights transposed as for
 /// [`linear`] (see [`supported`] for each layer). Rows run in blocks of 512 as rayon tasks,
 /// each through both products on one thread, so the hidden layer never leaves the cache:
@@ -323,27 +202,24 @@ pub(crate) fn linear_block(
 /// form writes, activates and reads back through memory (57 -> 42 and 49 -> 40 ms in two
 /// runs on the dev machine; its weights are small enough that each block packing them again
 /// costs little). The sums are the same as [`linear`]'s, term for term.
-pub fn mlp(
+pub(crate) fn mlp(
     x: &Tensor,
     (w1t, b1): (&Tensor, &Tensor),
     act: Activation,
     (w2t, b2): (&Tensor, &Tensor),
 ) -> candle_core::Result<Tensor> {
-    x.contiguous()?.apply_op3_no_bwd(
-        &w1t.contiguous()?,
-        &w2t.contiguous()?,
-        &FusedMlp {
-            b1: b1.to_vec1()?,
-            act,
-            b2: b2.to_vec1()?,
-        },
-    )
+    let kernel = FusedMlp {
+        b1: b1.to_vec1()?,
+        act,
+        b2: b2.to_vec1()?,
+    };
+    apply3(x, w1t, w2t, &kernel)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sam2_utils::max_abs_diff;
+    use crate::test_util::max_abs_diff;
     use candle_core::Device;
 
     #[test]

@@ -2,14 +2,13 @@
 //! stage transitions, windowed and global attention, and the windowed positional embedding
 //! (a bicubic-resized background embedding plus a tiled per-window embedding, arXiv 2311.05613).
 
-use crate::backbone_utils::{window_partition, window_unpartition, PatchEmbed};
+use super::utils::{window_partition, window_unpartition, PatchEmbed};
 use crate::config::HieraConfig;
-use crate::interpolate::{interpolate, Mode};
-use crate::sam2_utils::{sdpa, Activation, LayerNorm, Linear, Mlp};
+use crate::cpu::interpolate::{interpolate, Mode};
+use crate::cpu::{self, flash_attention, fused_linear, max_pool_bhwc};
+use crate::modeling::sam2_utils::{sdpa, Activation, LayerNorm, Linear, Mlp};
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
-
-pub use crate::kernels::max_pool_bhwc;
 
 /// `MultiScaleAttention`.
 #[derive(Debug, Clone)]
@@ -37,10 +36,10 @@ impl MultiScaleAttention {
             Some(_) => None,
         };
         let cpu =
-            |l: &Linear| crate::fused_linear::supported(windows, l.weight_t(), l.bias.as_ref());
+            |l: &Linear| fused_linear::supported(windows, l.weight_t(), l.bias.as_ref());
         match (pool, &self.qkv.bias, &self.proj.bias) {
             (Some(pool), Some(qkv_b), Some(proj_b)) if cpu(&self.qkv) && cpu(&self.proj) => {
-                crate::flash_attention::window_attention(
+                flash_attention::window_attention(
                     windows,
                     (self.qkv.weight_t(), qkv_b),
                     self.num_heads,
@@ -187,24 +186,10 @@ impl MultiScaleBlock {
         if self.window_size > 0 {
             y = window_unpartition(&y, window_size, pad_hw, (h, w))?;
         }
-        let x = crate::kernels::add(&shortcut, &y)?;
+        let x = cpu::add(&shortcut, &y)?;
         let m = self.mlp.forward(&self.norm2.forward(&x)?)?;
-        crate::kernels::add(&x, &m)
+        cpu::add(&x, &m)
     }
-}
-
-/// Output channels of every stage, lowest resolution first (`Hiera.channel_list`).
-pub fn channel_list(c: &HieraConfig) -> Vec<usize> {
-    let mut dims = Vec::with_capacity(c.stages.len());
-    let mut d = c.embed_dim;
-    for i in 0..c.stages.len() {
-        if i > 0 {
-            d = (d as f64 * c.dim_mul) as usize;
-        }
-        dims.push(d);
-    }
-    dims.reverse();
-    dims
 }
 
 /// `Hiera`.
@@ -318,7 +303,7 @@ impl Hiera {
         for (i, blk) in self.blocks.iter().enumerate() {
             x = blk.forward(&x)?;
             if self.stage_ends.contains(&i) {
-                outputs.push(crate::kernels::bhwc_to_bchw(&x)?);
+                outputs.push(cpu::bhwc_to_bchw(&x)?);
             }
         }
         Ok(outputs)
@@ -328,7 +313,7 @@ impl Hiera {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sam2_utils::max_abs_diff;
+    use crate::test_util::max_abs_diff;
 
     fn attention(
         dim: usize,
@@ -375,7 +360,7 @@ mod tests {
             let x = crate::test_util::randn(403, 0f32, 1.0, (nw, ws, ws, dim), &dev).unwrap();
             let want = a.forward(&x).unwrap();
             let bias = |l: &Linear| l.bias.clone().unwrap();
-            let got = crate::flash_attention::window_attention(
+            let got = flash_attention::window_attention(
                 &x,
                 (a.qkv.weight_t(), &bias(&a.qkv)),
                 heads,
@@ -394,7 +379,7 @@ mod tests {
         let a = attention(8, 8, 1, None);
         let x = crate::test_util::randn(404, 0f32, 1.0, (2, 5, 5, 8), &dev).unwrap();
         let bias = |l: &Linear| l.bias.clone().unwrap();
-        assert!(crate::flash_attention::window_attention(
+        assert!(flash_attention::window_attention(
             &x,
             (a.qkv.weight_t(), &bias(&a.qkv)),
             1,

@@ -7,7 +7,8 @@
 //! built once at load and reused for every frame.
 
 use crate::config::PositionEmbeddingSineConfig;
-use candle_core::{CpuStorage, CustomOp1, Device, Layout, Shape, Tensor};
+use crate::cpu::{self, F32Kernel};
+use candle_core::{Device, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -220,12 +221,13 @@ impl AxialRope {
                 self.dim
             );
         }
-        if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-            return x.contiguous()?.apply_op1_no_bwd(&RopeKernel {
+        if cpu::cpu_f32(x) {
+            let kernel = RopeKernel {
                 rope: self,
                 tokens: l,
                 rotate,
-            });
+            };
+            return cpu::apply1(x, &kernel);
         }
         if rotate == 0 {
             return Ok(x.clone());
@@ -264,21 +266,15 @@ struct RopeKernel<'a> {
     rotate: usize,
 }
 
-impl CustomOp1 for RopeKernel<'_> {
-    fn name(&self) -> &'static str {
-        "sam2-axial-rope"
-    }
+impl F32Kernel<1> for RopeKernel<'_> {
+    const NAME: &'static str = "sam2-axial-rope";
+    const INPUTS: [&'static str; 1] = ["x"];
 
-    fn cpu_fwd(
-        &self,
-        storage: &CpuStorage,
-        layout: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = crate::kernels::contiguous_f32(storage, layout)?;
+    fn forward(&self, [x]: [&[f32]; 1], [shape]: [&Shape; 1]) -> Option<(Vec<f32>, Shape)> {
         let (d, n) = (self.rope.dim, self.rope.n);
         let half = d / 2;
         let (cos, sin) = (&*self.rope.cos_host, &*self.rope.sin_host);
-        let mut out = crate::kernels::zeros_par(x.len());
+        let mut out = cpu::zeros_par(x.len());
         const ROWS: usize = 64;
         out.par_chunks_mut(ROWS * d)
             .zip(x.par_chunks(ROWS * d))
@@ -299,7 +295,7 @@ impl CustomOp1 for RopeKernel<'_> {
                     }
                 }
             });
-        Ok((CpuStorage::F32(out), layout.shape().clone()))
+        Some((out, shape.clone()))
     }
 }
 
