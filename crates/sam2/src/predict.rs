@@ -69,11 +69,10 @@ struct PromptsFile {
 
 /// Reads and validates PROMPTS.json against `num_frames` frames of `image_size` pixels.
 pub fn read_prompts(path: &Path, num_frames: usize, image_size: usize) -> Result<Vec<PromptEntry>> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|source| Sam2Error::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
+    let text = std::fs::read_to_string(path).map_err(|source| Sam2Error::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
     parse_prompts(&text, num_frames, image_size)
         .map_err(|e| Sam2Error::Input(format!("{}: {e}", path.display())))
 }
@@ -279,11 +278,10 @@ pub fn write_npz(outputs: &[ObjectOutput], path: &Path) -> Result<()> {
         ));
     }
     let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, t)| (n.as_str(), t)).collect();
-    Tensor::write_npz(&refs, path)
-        .map_err(|e| Sam2Error::Write {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+    Tensor::write_npz(&refs, path).map_err(|e| Sam2Error::Write {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
 }
 
 #[cfg(test)]

@@ -338,7 +338,12 @@ impl ObjectTracker {
 }
 
 /// Sets background (<= 0) 8-connected components of at most `max_area` pixels to 0.1.
-pub(crate) fn fill_small_background_components(plane: &mut [f32], h: usize, w: usize, max_area: usize) {
+pub(crate) fn fill_small_background_components(
+    plane: &mut [f32],
+    h: usize,
+    w: usize,
+    max_area: usize,
+) {
     let mut label = vec![u32::MAX; h * w];
     let mut stack = Vec::new();
     let mut comp = Vec::new();

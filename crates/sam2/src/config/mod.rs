@@ -9,7 +9,6 @@
 //! implement, a key the Python class does not take, or a value of the wrong type is an error
 //! naming the key path, as instantiating it in Python would be.
 
-
 /// `sam2.modeling.backbones.hieradet.Hiera`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HieraConfig {
@@ -460,4 +459,3 @@ mod tests {
         assert!(e.contains("not valid YAML"), "{e}");
     }
 }
-

@@ -1,9 +1,10 @@
 //! The official sam2.1 model sizes and the `SAM2Base` defaults every config starts from.
 
 use super::{
-    CXBlockConfig, FpnNeckConfig, FuserConfig, HieraConfig, ImageEncoderConfig, MaskDecoderExtraArgs,
-    MaskDownSamplerConfig, MemoryAttentionConfig, MemoryAttentionLayerConfig, MemoryEncoderConfig,
-    PositionEmbeddingSineConfig, RoPEAttentionConfig, Sam2Config, PRESET_NAMES,
+    CXBlockConfig, FpnNeckConfig, FuserConfig, HieraConfig, ImageEncoderConfig,
+    MaskDecoderExtraArgs, MaskDownSamplerConfig, MemoryAttentionConfig, MemoryAttentionLayerConfig,
+    MemoryEncoderConfig, PositionEmbeddingSineConfig, RoPEAttentionConfig, Sam2Config,
+    PRESET_NAMES,
 };
 use crate::error::Sam2Error;
 

@@ -2,9 +2,9 @@
 //! it, walked node by node by `_target_` (see the module doc of `config`).
 
 use super::{
-    CXBlockConfig, FpnNeckConfig, FuserConfig, HieraConfig, ImageEncoderConfig, MaskDecoderExtraArgs,
-    MaskDownSamplerConfig, MemoryAttentionConfig, MemoryAttentionLayerConfig, MemoryEncoderConfig,
-    PositionEmbeddingSineConfig, RoPEAttentionConfig, Sam2Config,
+    CXBlockConfig, FpnNeckConfig, FuserConfig, HieraConfig, ImageEncoderConfig,
+    MaskDecoderExtraArgs, MaskDownSamplerConfig, MemoryAttentionConfig, MemoryAttentionLayerConfig,
+    MemoryEncoderConfig, PositionEmbeddingSineConfig, RoPEAttentionConfig, Sam2Config,
 };
 use crate::error::Sam2Error;
 use std::path::Path;
@@ -521,4 +521,3 @@ fn parse_memory_encoder(n: &Node) -> Result<MemoryEncoderConfig, Sam2Error> {
     n.finish()?;
     Ok(cfg)
 }
-

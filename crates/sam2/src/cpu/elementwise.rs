@@ -46,7 +46,11 @@ impl F32Kernel<3> for LayerNormRows {
     const NAME: &'static str = "sam2-layer-norm";
     const INPUTS: [&'static str; 3] = ["x", "weight", "bias"];
 
-    fn forward(&self, [x, w, b]: [&[f32]; 3], [xs, _, _]: [&Shape; 3]) -> Option<(Vec<f32>, Shape)> {
+    fn forward(
+        &self,
+        [x, w, b]: [&[f32]; 3],
+        [xs, _, _]: [&Shape; 3],
+    ) -> Option<(Vec<f32>, Shape)> {
         let d = xs.dims().last().copied().unwrap_or(0);
         if d == 0 || w.len() != d || b.len() != d {
             return None;

@@ -28,7 +28,11 @@ impl F32Kernel<3> for FusedLinear {
     const NAME: &'static str = "sam2-fused-linear";
     const INPUTS: [&'static str; 3] = ["x", "transposed weight", "bias"];
 
-    fn forward(&self, [x, wt, b]: [&[f32]; 3], [xs, ws, _]: [&Shape; 3]) -> Option<(Vec<f32>, Shape)> {
+    fn forward(
+        &self,
+        [x, wt, b]: [&[f32]; 3],
+        [xs, ws, _]: [&Shape; 3],
+    ) -> Option<(Vec<f32>, Shape)> {
         let (n, k) = xs.dims2().ok()?;
         let (kw, m) = ws.dims2().ok()?;
         if kw != k || b.len() != m {
@@ -79,7 +83,11 @@ impl F32Kernel<3> for FusedConv1x1 {
     const NAME: &'static str = "sam2-fused-conv1x1";
     const INPUTS: [&'static str; 3] = ["x", "weight", "bias"];
 
-    fn forward(&self, [x, w, b]: [&[f32]; 3], [xs, ws, _]: [&Shape; 3]) -> Option<(Vec<f32>, Shape)> {
+    fn forward(
+        &self,
+        [x, w, b]: [&[f32]; 3],
+        [xs, ws, _]: [&Shape; 3],
+    ) -> Option<(Vec<f32>, Shape)> {
         let (bn, c, h, wd) = xs.dims4().ok()?;
         let (co, cw) = ws.dims2().ok()?;
         if cw != c || b.len() != co {

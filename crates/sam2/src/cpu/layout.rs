@@ -262,7 +262,12 @@ pub(crate) fn from_windows(
 /// Why by hand: candle's conv2d makes the same matrix but returns BCHW, which Hiera then
 /// transposes; with these rows one matmul gives the channels-last map. One output row of
 /// patches per task.
-pub(crate) fn im2col(x: &Tensor, k: usize, stride: usize, pad: usize) -> candle_core::Result<Tensor> {
+pub(crate) fn im2col(
+    x: &Tensor,
+    k: usize,
+    stride: usize,
+    pad: usize,
+) -> candle_core::Result<Tensor> {
     im2col_any(x, k, stride, pad, false)
 }
 

@@ -112,12 +112,7 @@ impl MaskDownSampler {
             let bias = conv.bias().ok_or_else(|| {
                 candle_core::Error::Msg("mask downsampler conv without bias".into())
             })?;
-            let cols = cpu::im2col_channels_last(
-                &x,
-                self.kernel_size,
-                self.stride,
-                self.padding,
-            )?;
+            let cols = cpu::im2col_channels_last(&x, self.kernel_size, self.stride, self.padding)?;
             let (_, oh, ow, kk) = cols.dims4()?;
             let y = fused_linear::linear(&cols.reshape((b * oh * ow, kk))?, wt, bias, None)?;
             let y = cpu::gelu(&norm.forward_channels_last(&y)?)?;
@@ -263,11 +258,8 @@ impl Module for CXBlock {
             .forward(input)?
         };
         // Channels-last once: the norm runs on its rows, the pointwise convs are linears.
-        let x = self
-            .norm
-            .forward_channels_last(&cpu::bchw_to_bhwc(&x)?)?;
-        let mut x =
-            two_layers(&x, &self.pwconv1, Activation::Gelu, &self.pwconv2)?;
+        let x = self.norm.forward_channels_last(&cpu::bchw_to_bhwc(&x)?)?;
+        let mut x = two_layers(&x, &self.pwconv1, Activation::Gelu, &self.pwconv2)?;
         if let Some(g) = &self.gamma {
             x = x.broadcast_mul(g)?;
         }

@@ -35,8 +35,7 @@ impl MultiScaleAttention {
             Some((sh, sw)) if sh == sw && sh > 0 && ws.is_multiple_of(sh) => Some(sh),
             Some(_) => None,
         };
-        let cpu =
-            |l: &Linear| fused_linear::supported(windows, l.weight_t(), l.bias.as_ref());
+        let cpu = |l: &Linear| fused_linear::supported(windows, l.weight_t(), l.bias.as_ref());
         match (pool, &self.qkv.bias, &self.proj.bias) {
             (Some(pool), Some(qkv_b), Some(proj_b)) if cpu(&self.qkv) && cpu(&self.proj) => {
                 flash_attention::window_attention(

@@ -7,7 +7,10 @@ use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 
 /// `window_partition`: `[B, H, W, C]` -> `[B * nW, ws, ws, C]`, zero-padding H and W up to
 /// multiples of `ws`. Returns the windows and the padded size.
-pub(crate) fn window_partition(x: &Tensor, ws: usize) -> candle_core::Result<(Tensor, (usize, usize))> {
+pub(crate) fn window_partition(
+    x: &Tensor,
+    ws: usize,
+) -> candle_core::Result<(Tensor, (usize, usize))> {
     let (b, h, w, c) = x.dims4()?;
     if ws == 0 {
         candle_core::bail!("window size 0");
@@ -109,8 +112,7 @@ impl Module for PatchEmbed {
                 let (bn, oh, ow, kk) = cols.dims4()?;
                 let co = self.weight_t.dim(1)?;
                 let rows = cols.reshape((bn * oh * ow, kk))?;
-                fused_linear::linear(&rows, &self.weight_t, b, None)?
-                    .reshape((bn, oh, ow, co))
+                fused_linear::linear(&rows, &self.weight_t, b, None)?.reshape((bn, oh, ow, co))
             }
             _ => cpu::bchw_to_bhwc(&self.proj.forward(x)?),
         }
@@ -137,8 +139,7 @@ mod tests {
             stride: 4,
             ..Default::default()
         };
-        let want = cpu::bchw_to_bhwc(&Conv2d::new(w, Some(b), cfg).forward(&x).unwrap())
-            .unwrap();
+        let want = cpu::bchw_to_bhwc(&Conv2d::new(w, Some(b), cfg).forward(&x).unwrap()).unwrap();
         let got = pe.forward(&x).unwrap();
         assert_eq!(got.dims(), want.dims());
         let d = crate::test_util::max_abs_diff(&got, &want).unwrap();

@@ -9,7 +9,6 @@ use crate::modeling::sam2_utils::{get_1d_sine_pe, select_closest_cond_frames};
 use candle_core::{DType, Module, Tensor};
 
 impl Sam2Base {
-
     /// Assembles the memory bank's tokens for frame `frame_idx` (the `not is_init_cond_frame`
     /// branch of `_prepare_memory_conditioned_features`). `num_frames = None` is a stream of
     /// unknown length. Returns `None` when there is nothing to attend to.
@@ -242,5 +241,4 @@ impl Sam2Base {
         times.memory_attention_ms += ms_since(t_attn);
         Ok((pix, Some(inputs), layers))
     }
-
 }

@@ -16,7 +16,9 @@ use crate::modeling::memory_attention::MemoryAttention;
 use crate::modeling::memory_encoder::{MemoryEncoder, MemoryEncoderOutput};
 use crate::modeling::sam::mask_decoder::MaskDecoder;
 use crate::modeling::sam::prompt_encoder::PromptEncoder;
-use crate::modeling::sam2_utils::{argmax_first, conv2d, round_to_bf16, scalar, Activation, Linear, Mlp};
+use crate::modeling::sam2_utils::{
+    argmax_first, conv2d, round_to_bf16, scalar, Activation, Linear, Mlp,
+};
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 use types::ms_since;
@@ -74,7 +76,6 @@ impl Sam2Base {
         cfg.validate()?;
         Ok(Self::build(cfg, vb)?)
     }
-
 
     pub(crate) fn build(cfg: &Sam2Config, vb: VarBuilder) -> candle_core::Result<Self> {
         let c = cfg.hidden_dim();
@@ -224,10 +225,7 @@ impl Sam2Base {
             return Ok(FrameFeatures {
                 vision_feats: vision_feats.clone(),
                 vision_pos: vision_pos.clone(),
-                high_res: Some((
-                    conv2d(c0, &trunk[0])?,
-                    conv2d(c1, &trunk[1])?,
-                )),
+                high_res: Some((conv2d(c0, &trunk[0])?, conv2d(c1, &trunk[1])?)),
             });
         }
         let out = self.image_encoder.forward(&img)?;
