@@ -24,7 +24,7 @@
 //!
 //! The gallop side: [`Sam2Factory`] (`segmenter.rs`) plugs the tracker into gallop's
 //! `Segmenter` trait with one image encoding per frame shared by all objects; [`predict`] is the
-//! reference run behind `gallop sam2 predict`, [`bench`] the measurements behind
+//! reference run behind `gallop sam2 predict`, [`bench`](mod@bench) the measurements behind
 //! `gallop bench sam2`.
 //!
 //! The official video predictor loads every frame up front and keeps every output; the

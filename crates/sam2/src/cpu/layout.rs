@@ -3,8 +3,7 @@
 //!
 //! Why by hand: candle runs a permute + `contiguous` and a reshape + `max` reduction as serial
 //! strided loops; on the first stage's 65 536 x 96 maps they took 75 ms (stage outputs) and
-//! 67 ms (query pooling) of a ~1.9 s image encoding, and window partitioning as a pad copy, a
-//! 6-D permute copy and a crop copy took ~50 ms more.
+//! 67 ms (query pooling) of a ~1.9 s image encoding.
 
 use super::op::{apply1, cpu_f32, par_build, with_cpu_f32, zeros_par, F32Kernel};
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};

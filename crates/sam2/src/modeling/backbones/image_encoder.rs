@@ -171,7 +171,7 @@ impl ImageEncoder {
     /// [`ImageEncoder::forward`] with the neck run from level `first` only: the returned
     /// output holds levels `first..` (after `scalp`), and the trunk features of levels
     /// `..first` come back instead of their neck features, for a caller that projects them
-    /// itself (see [`compose_lateral`]).
+    /// itself (see `compose_lateral`).
     pub fn forward_from(
         &self,
         x: &Tensor,
