@@ -10,10 +10,12 @@
 
 use anyhow::Context;
 use gallop_sam2::bench::{self, Timing};
+use gallop_sam2::candle_core::Tensor;
 use gallop_sam2::load::Checkpoint;
 use gallop_sam2::predict;
+use gallop_sam2::predict::PromptEntry;
 use gallop_sam2::{Sam2Base, Sam2Config};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Arguments of `gallop bench sam2`.
@@ -62,12 +64,12 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-fn python_cpu_median(path: &PathBuf) -> Option<f64> {
+fn python_cpu_median(path: &Path) -> Option<f64> {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
     v.get("per_frame_cpu_ms_median")?.as_f64()
 }
 
-fn python_median(path: &PathBuf, warmup: usize) -> anyhow::Result<(f64, Option<String>)> {
+fn python_median(path: &Path, warmup: usize) -> anyhow::Result<(f64, Option<String>)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let v: serde_json::Value =
@@ -109,7 +111,47 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut failed = Vec::new();
 
     // 1. Per-frame time.
-    let (model, frames, prompts, what) = match (&args.config, &args.frames) {
+    let (model, frames, prompts, what) = load_clip(&args, &dev)?;
+    let s = model.cfg.image_size;
+    println!(
+        "SAM2 predictor: {what}, {s}x{s} input, {threads} threads, device {:?}",
+        dev
+    );
+    let timing: Timing = bench::time_clip(&model, &frames, &prompts, args.warmup)?;
+    anyhow::ensure!(
+        !timing.per_frame_ms.is_empty(),
+        "no tracked frame was timed (clip too short for --warmup {})",
+        args.warmup
+    );
+    print_timing(&timing);
+    if let Some(p) = &args.python_json {
+        failed.extend(compare_python(p, args.warmup, &timing)?);
+    }
+    if let Some(j) = &args.json {
+        write_json(j, s, threads, &timing)?;
+    }
+    drop(model);
+    drop(frames);
+
+    // 2. Memory over a long clip.
+    if args.flat_frames > 0 {
+        failed.extend(memory_check(&args, &dev)?);
+    }
+    anyhow::ensure!(
+        failed.is_empty(),
+        "benchmark checks failed: {}",
+        failed.join("; ")
+    );
+    Ok(())
+}
+
+/// The model, frames and prompts to time, and what they are (for the heading).
+fn load_clip(
+    args: &Args,
+    dev: &gallop_sam2::candle_core::Device,
+) -> anyhow::Result<(Arc<Sam2Base>, Tensor, Vec<PromptEntry>, String)> {
+    let dev = dev.clone();
+    Ok(match (&args.config, &args.frames) {
         (Some(c), Some(f)) => {
             let cfg = Sam2Config::from_yaml_file(c)?;
             let model = match &args.checkpoint {
@@ -149,18 +191,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )
         }
         _ => anyhow::bail!("--config and --frames go together"),
-    };
-    let s = model.cfg.image_size;
-    println!(
-        "SAM2 predictor: {what}, {s}x{s} input, {threads} threads, device {:?}",
-        dev
-    );
-    let timing: Timing = bench::time_clip(&model, &frames, &prompts, args.warmup)?;
-    anyhow::ensure!(
-        !timing.per_frame_ms.is_empty(),
-        "no tracked frame was timed (clip too short for --warmup {})",
-        args.warmup
-    );
+    })
+}
+
+/// The per-frame table and, per stage, the median and every timed frame (growth over the
+/// frames shows a cost that scales with the filling memory bank).
+fn print_timing(timing: &Timing) {
     println!(
         "{:>8} {:>14} {:>12} {:>18} {:>14} {:>14}",
         "frames", "median ms", "mean ms", "image encoder ms", "CPU ms/frame", "peak RSS MiB"
@@ -176,8 +212,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .peak_rss_mib
             .map_or("n/a".into(), |m| format!("{m:.0}"))
     );
-    // Where the time goes: per stage, the median and every timed frame (growth over the
-    // frames shows a cost that scales with the filling memory bank).
     let breakdown = timing.stage_breakdown();
     let frame_sum = timing.median_ms();
     print!(
@@ -203,101 +237,101 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         println!();
     }
-    if let Some(p) = &args.python_json {
-        let (py, torch) = python_median(p, args.warmup)?;
-        let ratio = timing.median_ms() / py;
-        let ok = ratio <= 0.8;
-        println!(
-            "PyTorch{} median {py:.1} ms/frame; Rust/PyTorch = {ratio:.2} (target <= 0.80): {}",
-            torch.map_or(String::new(), |t| format!(" {t}")),
-            if ok { "PASS" } else { "FAIL" }
-        );
-        if let Some(py_cpu) = python_cpu_median(p) {
-            println!(
-                "CPU time per frame (all threads): PyTorch {py_cpu:.0} ms, Rust {:.0} ms, ratio {:.2} (informative: less sensitive to other load)",
-                timing.median_cpu_ms(),
-                timing.median_cpu_ms() / py_cpu
-            );
-        }
-        if !ok {
-            failed.push(format!("time ratio {ratio:.2} > 0.80"));
-        }
-    }
-    if let Some(j) = &args.json {
-        let v = serde_json::json!({
-            "image_size": s,
-            "frames": timing.frames,
-            "threads": threads,
-            "per_frame_ms": timing.per_frame_ms,
-            "per_frame_ms_median": timing.median_ms(),
-            "per_frame_ms_mean": timing.mean_ms(),
-            "encoder_ms_median": timing.median_encoder_ms(),
-            "per_frame_cpu_ms": timing.cpu_ms,
-            "per_frame_cpu_ms_median": timing.median_cpu_ms(),
-            "peak_rss_mib": timing.peak_rss_mib,
-            "stages_ms": breakdown
-                .iter()
-                .map(|(n, v)| (n.to_string(), serde_json::json!(v)))
-                .collect::<serde_json::Map<_, _>>(),
-        });
-        std::fs::write(j, serde_json::to_string_pretty(&v)?)
-            .with_context(|| format!("writing {}", j.display()))?;
-    }
-    drop(model);
-    drop(frames);
+}
 
-    // 2. Memory over a long clip.
-    if args.flat_frames > 0 {
-        let mut cfg = Sam2Config::preset("tiny")?;
-        cfg.image_size = args.flat_size;
-        let model = bench::random_model(&cfg, args.seed, &dev)?;
-        let every = (args.flat_frames / 10).max(1);
-        let samples = bench::memory_over_clip(&model, args.flat_frames, every)?;
-        println!(
-            "\nMemory over {} frames (tiny architecture, {}x{} input, one object):",
-            args.flat_frames, args.flat_size, args.flat_size
-        );
-        println!("{:>8} {:>14} {:>12}", "frame", "tracker KiB", "RSS MiB");
-        for smp in &samples {
-            println!(
-                "{:>8} {:>14.1} {:>12}",
-                smp.frame,
-                smp.tracker_bytes as f64 / 1024.0,
-                smp.rss_mib.map_or("n/a".into(), |m| format!("{m:.1}"))
-            );
-        }
-        // Windows are full after max_obj_ptrs_in_encoder frames.
-        let full = model.cfg.max_obj_ptrs_in_encoder;
-        let steady: Vec<_> = samples.iter().filter(|x| x.frame > full).collect();
-        let tracker_flat = steady
-            .windows(2)
-            .all(|w| w[0].tracker_bytes == w[1].tracker_bytes);
-        let quarter = samples.iter().find(|x| x.frame >= args.flat_frames / 4);
-        let rss_growth = match (
-            quarter.and_then(|q| q.rss_mib),
-            samples.last().and_then(|l| l.rss_mib),
-        ) {
-            (Some(a), Some(b)) => Some((b - a) / a),
-            _ => None,
-        };
-        let rss_ok = rss_growth.is_none_or(|g| g < 0.05);
-        println!(
-            "tracker memory constant after frame {full}: {}; RSS growth from frame {} to the end: {}: {}",
-            if tracker_flat { "yes" } else { "NO" },
-            quarter.map_or(0, |q| q.frame),
-            rss_growth.map_or("n/a".into(), |g| format!("{:+.1} %", 100.0 * g)),
-            if tracker_flat && rss_ok { "PASS" } else { "FAIL" }
-        );
-        if !(tracker_flat && rss_ok) {
-            failed.push("memory is not flat over the clip".into());
-        }
-    }
-    anyhow::ensure!(
-        failed.is_empty(),
-        "benchmark checks failed: {}",
-        failed.join("; ")
+/// Compares with the official predictor's timing file; the failure, if the ratio misses.
+fn compare_python(p: &Path, warmup: usize, timing: &Timing) -> anyhow::Result<Option<String>> {
+    let (py, torch) = python_median(p, warmup)?;
+    let ratio = timing.median_ms() / py;
+    let ok = ratio <= 0.8;
+    println!(
+        "PyTorch{} median {py:.1} ms/frame; Rust/PyTorch = {ratio:.2} (target <= 0.80): {}",
+        torch.map_or(String::new(), |t| format!(" {t}")),
+        if ok { "PASS" } else { "FAIL" }
     );
+    if let Some(py_cpu) = python_cpu_median(p) {
+        println!(
+            "CPU time per frame (all threads): PyTorch {py_cpu:.0} ms, Rust {:.0} ms, ratio {:.2} (informative: less sensitive to other load)",
+            timing.median_cpu_ms(),
+            timing.median_cpu_ms() / py_cpu
+        );
+    }
+    if !ok {
+        return Ok(Some(format!("time ratio {ratio:.2} > 0.80")));
+    }
+    Ok(None)
+}
+
+/// The timing as JSON (what bench.py reads back).
+fn write_json(j: &Path, s: usize, threads: usize, timing: &Timing) -> anyhow::Result<()> {
+    let breakdown = timing.stage_breakdown();
+    let v = serde_json::json!({
+        "image_size": s,
+        "frames": timing.frames,
+        "threads": threads,
+        "per_frame_ms": timing.per_frame_ms,
+        "per_frame_ms_median": timing.median_ms(),
+        "per_frame_ms_mean": timing.mean_ms(),
+        "encoder_ms_median": timing.median_encoder_ms(),
+        "per_frame_cpu_ms": timing.cpu_ms,
+        "per_frame_cpu_ms_median": timing.median_cpu_ms(),
+        "peak_rss_mib": timing.peak_rss_mib,
+        "stages_ms": breakdown
+            .iter()
+            .map(|(n, v)| (n.to_string(), serde_json::json!(v)))
+            .collect::<serde_json::Map<_, _>>(),
+    });
+    std::fs::write(j, serde_json::to_string_pretty(&v)?)
+        .with_context(|| format!("writing {}", j.display()))?;
     Ok(())
+}
+
+/// Tracker memory and RSS over a long clip; the failure, if memory is not flat.
+fn memory_check(
+    args: &Args,
+    dev: &gallop_sam2::candle_core::Device,
+) -> anyhow::Result<Option<String>> {
+    let mut cfg = Sam2Config::preset("tiny")?;
+    cfg.image_size = args.flat_size;
+    let model = bench::random_model(&cfg, args.seed, dev)?;
+    let every = (args.flat_frames / 10).max(1);
+    let samples = bench::memory_over_clip(&model, args.flat_frames, every)?;
+    println!(
+        "\nMemory over {} frames (tiny architecture, {}x{} input, one object):",
+        args.flat_frames, args.flat_size, args.flat_size
+    );
+    println!("{:>8} {:>14} {:>12}", "frame", "tracker KiB", "RSS MiB");
+    for smp in &samples {
+        println!(
+            "{:>8} {:>14.1} {:>12}",
+            smp.frame,
+            smp.tracker_bytes as f64 / 1024.0,
+            smp.rss_mib.map_or("n/a".into(), |m| format!("{m:.1}"))
+        );
+    }
+    // Windows are full after max_obj_ptrs_in_encoder frames.
+    let full = model.cfg.max_obj_ptrs_in_encoder;
+    let steady: Vec<_> = samples.iter().filter(|x| x.frame > full).collect();
+    let tracker_flat = steady
+        .windows(2)
+        .all(|w| w[0].tracker_bytes == w[1].tracker_bytes);
+    let quarter = samples.iter().find(|x| x.frame >= args.flat_frames / 4);
+    let rss_growth = match (
+        quarter.and_then(|q| q.rss_mib),
+        samples.last().and_then(|l| l.rss_mib),
+    ) {
+        (Some(a), Some(b)) => Some((b - a) / a),
+        _ => None,
+    };
+    let rss_ok = rss_growth.is_none_or(|g| g < 0.05);
+    println!(
+        "tracker memory constant after frame {full}: {}; RSS growth from frame {} to the end: {}: {}",
+        if tracker_flat { "yes" } else { "NO" },
+        quarter.map_or(0, |q| q.frame),
+        rss_growth.map_or("n/a".into(), |g| format!("{:+.1} %", 100.0 * g)),
+        if tracker_flat && rss_ok { "PASS" } else { "FAIL" }
+    );
+    Ok((!(tracker_flat && rss_ok)).then(|| "memory is not flat over the clip".into()))
 }
 
 #[cfg(test)]
