@@ -3,12 +3,22 @@
 //!
 //! Frames are yielded one at a time so memory stays flat in clip length. Frames the analysis
 //! does not want (see [`FrameSource::keep`]) are skipped without decoding where the format
-//! allows it.
+//! allows it: a PNG that is not analysed is never opened. [`FrameSource::prefetch`] moves the
+//! decoding (and the luma plane every tracker reads) onto a thread of its own, a bounded queue
+//! ahead of the consumer, so frame `n + 1` is decoded while frame `n` is tracked.
+//!
+//! Colour is always decoded: a PNG holds RGB only as RGB, and ffmpeg's own `gray` output is the
+//! video's Y plane, which is not the Rec. 709 luma of its RGB that the tracker has always
+//! measured on (on a 4 Mbit/s H.264 clip of `lianyungang` they differ by up to 2.4 code values,
+//! so the figures would change).
 
 use crate::{meta::CaptureMeta, names, CaptureError, Frame, Pixels};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::thread::JoinHandle;
+use std::time::Instant;
 
 enum Backend {
     Pngs(Vec<PathBuf>),
@@ -17,6 +27,8 @@ enum Backend {
         child: Child,
         stdout: ChildStdout,
         frame_bytes: usize,
+        /// Where frames that are not analysed are read to (and dropped), reused.
+        skipped: Vec<u8>,
     },
 }
 
@@ -185,9 +197,17 @@ impl FrameSource {
                     child,
                     stdout,
                     frame_bytes,
+                    skipped,
                 } => {
-                    let mut buf = vec![0u8; *frame_bytes];
-                    match read_full(stdout, &mut buf) {
+                    let mut fresh = Vec::new();
+                    let buf = if wanted {
+                        fresh.resize(*frame_bytes, 0u8);
+                        &mut fresh
+                    } else {
+                        skipped.resize(*frame_bytes, 0u8);
+                        skipped
+                    };
+                    match read_full(stdout, buf) {
                         Ok(false) => return video_end(path, child),
                         Ok(true) => {}
                         Err(e) => return Some(Err(CaptureError::io(path, e))),
@@ -195,6 +215,7 @@ impl FrameSource {
                     if !wanted {
                         continue;
                     }
+                    let buf = fresh;
                     let img = image::RgbImage::from_raw(self.width, self.height, buf)
                         .expect("buffer sized to the frame");
                     return Some(Ok(Frame::new(index, t_s, Pixels::Rgb8(img))));
@@ -300,7 +321,110 @@ fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureEr
         child,
         stdout,
         frame_bytes: width as usize * height as usize * 3,
+        skipped: Vec::new(),
     })
+}
+
+/// One frame from the decoding thread, with the time it took.
+struct Decoded {
+    item: Result<Frame, CaptureError>,
+    decode_s: f64,
+}
+
+/// The frames of a [`FrameSource`], decoded ahead on their own thread (see
+/// [`FrameSource::prefetch`]); in order, with the same items and errors.
+///
+/// Dropping it stops the thread: the decoder notices at its next frame, and an ffmpeg child is
+/// killed with the source.
+#[derive(Debug)]
+pub struct Prefetch {
+    rx: Option<Receiver<Decoded>>,
+    thread: Option<JoinHandle<()>>,
+    len_hint: Option<usize>,
+    decode_s: f64,
+}
+
+impl FrameSource {
+    /// Decodes on a thread of its own, up to `depth` frames (at least 1) ahead of the consumer,
+    /// computing each frame's luma plane there too; memory stays bounded by the queue.
+    pub fn prefetch(self, depth: usize) -> Prefetch {
+        let len_hint = self.len_hint();
+        let (tx, rx) = sync_channel(depth.max(1));
+        let mut source = self;
+        let thread = std::thread::Builder::new()
+            .name("gallop-decode".into())
+            .spawn(move || loop {
+                let t0 = Instant::now();
+                let Some(item) = source.next() else { break };
+                if let Ok(frame) = &item {
+                    // Every tracker reads it first; done here, it is off the tracking thread.
+                    frame.luma();
+                }
+                let decode_s = t0.elapsed().as_secs_f64();
+                // A closed queue means the consumer is gone: stop decoding.
+                if tx.send(Decoded { item, decode_s }).is_err() {
+                    break;
+                }
+            })
+            .expect("the OS starts a thread for the frame decoder");
+        Prefetch {
+            rx: Some(rx),
+            thread: Some(thread),
+            len_hint,
+            decode_s: 0.0,
+        }
+    }
+}
+
+impl Prefetch {
+    /// Number of frames, when known without decoding (a frames folder).
+    pub fn len_hint(&self) -> Option<usize> {
+        self.len_hint
+    }
+
+    /// Time the decoding thread spent on the frames received so far (skipped frames and the
+    /// luma plane included), seconds.
+    pub fn decode_s(&self) -> f64 {
+        self.decode_s
+    }
+
+    /// Waits for the decoding thread; a panic there is raised here rather than read as the
+    /// end of the clip.
+    fn join(&mut self) {
+        self.rx = None;
+        if let Some(thread) = self.thread.take() {
+            if let Err(panic) = thread.join() {
+                std::panic::resume_unwind(panic);
+            }
+        }
+    }
+}
+
+impl Iterator for Prefetch {
+    type Item = Result<Frame, CaptureError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        match self.rx.as_ref()?.recv() {
+            Ok(d) => {
+                self.decode_s += d.decode_s;
+                Some(d.item)
+            }
+            Err(_) => {
+                self.join();
+                None
+            }
+        }
+    }
+}
+
+impl Drop for Prefetch {
+    fn drop(&mut self) {
+        // Closing the queue first unblocks a decoder waiting to send.
+        self.rx = None;
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
 }
 
 #[cfg(test)]
@@ -402,6 +526,74 @@ mod tests {
         let px = frames[1].rgb8().get_pixel(3, 2).0;
         assert_eq!(px, [80, 30, 7]);
         assert!((frames[4].t_s - 0.2).abs() < 1e-12);
+    }
+
+    /// The frames of `src`, as (index, time, luma bits, rgb) or the error's text.
+    fn contents(
+        src: impl Iterator<Item = Result<Frame, CaptureError>>,
+    ) -> Vec<Result<(usize, u64, Vec<u32>, Vec<u8>), String>> {
+        src.map(|f| {
+            f.map(|f| {
+                let luma = f.luma().as_raw().iter().map(|v| v.to_bits()).collect();
+                (f.index, f.t_s.to_bits(), luma, f.rgb8().as_raw().clone())
+            })
+            .map_err(|e| e.to_string())
+        })
+        .collect()
+    }
+
+    #[test]
+    fn prefetching_yields_the_same_frames_and_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut meta = write_capture(dir.path(), 7);
+        meta.camera.width = 16;
+        meta.camera.height = 8;
+        for i in 0..7 {
+            image::RgbImage::from_fn(16, 8, |x, y| {
+                image::Rgb([(i * 30 + x) as u8, (y * 20) as u8, (x * y) as u8])
+            })
+            .save(frame_path(dir.path(), i))
+            .unwrap();
+        }
+        let keep = |i: usize| i % 3 != 1;
+        let plain = contents(FrameSource::open(dir.path(), &meta).unwrap().keep(keep));
+        let ahead = FrameSource::open(dir.path(), &meta)
+            .unwrap()
+            .keep(keep)
+            .prefetch(2);
+        assert_eq!(ahead.len_hint(), Some(7));
+        let ahead = contents(ahead);
+        assert_eq!(plain.len(), 5);
+        assert_eq!(plain, ahead);
+
+        // An error travels through the queue, and the source stops after it.
+        std::fs::write(frame_path(dir.path(), 3), b"not a png").unwrap();
+        let plain = contents(FrameSource::open(dir.path(), &meta).unwrap());
+        let ahead = contents(FrameSource::open(dir.path(), &meta).unwrap().prefetch(1));
+        assert_eq!(plain.len(), 4);
+        assert!(plain[3].as_ref().unwrap_err().contains("000003.png"));
+        assert_eq!(plain, ahead);
+
+        // Dropping the consumer early stops the decoder (the drop joins it).
+        let mut early = FrameSource::open(dir.path(), &meta).unwrap().prefetch(1);
+        assert!(early.next().unwrap().is_ok());
+        drop(early);
+
+        // A video, with skipped frames read past.
+        std::fs::remove_file(frame_path(dir.path(), 3)).unwrap();
+        image::RgbImage::from_pixel(16, 8, image::Rgb([9, 99, 199]))
+            .save(frame_path(dir.path(), 3))
+            .unwrap();
+        encode_video(dir.path());
+        let plain = contents(FrameSource::open(dir.path(), &meta).unwrap().keep(keep));
+        let ahead = contents(
+            FrameSource::open(dir.path(), &meta)
+                .unwrap()
+                .keep(keep)
+                .prefetch(3),
+        );
+        assert_eq!(plain.len(), 5);
+        assert_eq!(plain, ahead);
     }
 
     #[test]

@@ -16,10 +16,10 @@ pub mod sinks;
 pub use gallop_segment::session;
 
 pub use run::{
-    analysed, measure_capture, FrameSink, Outcome, PipelineError, Run, RunConfig, Taps, Tracking,
-    DEFAULT_ANALYSIS_FPS,
+    analysed, measure_capture, measure_capture_timed, FrameSink, Outcome, PipelineError, Run,
+    RunConfig, RunTiming, Taps, Tracking, DEFAULT_ANALYSIS_FPS,
 };
 pub use session::{
     prompts_for, ConductorFrame, FrameResult, SessionConfig, StageTiming, TrackSession,
 };
-pub use sinks::{report_of, OverlaySink};
+pub use sinks::{report_of, OverlaySink, OverlayStats};

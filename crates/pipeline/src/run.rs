@@ -287,19 +287,90 @@ pub fn measure_capture(
     sinks: &mut [&mut dyn FrameSink],
     progress: &mut dyn FnMut(usize, Option<usize>),
 ) -> Result<Outcome, PipelineError> {
+    measure_capture_timed(capture, factory, taps, config, sinks, progress).map(|(o, _)| o)
+}
+
+/// Frames decoded ahead of the one being tracked. Two keep the tracker fed through an uneven
+/// decode (a large PNG, an ffmpeg hiccup) while holding at most four frames in memory (two
+/// queued, one decoding, one tracked).
+const PREFETCH_FRAMES: usize = 2;
+
+/// Where a run of [`measure_capture_timed`] spent its time, seconds (wall time of each stage;
+/// the decoder runs on its own thread, so its time overlaps the others).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct RunTiming {
+    /// Analysed frames.
+    pub frames: usize,
+    /// The whole run, from opening the capture to the measurement.
+    pub wall_s: f64,
+    /// The decoding thread: reading and decoding frames (skipped video frames included) and
+    /// their luma planes.
+    pub decode_s: f64,
+    /// How long tracking waited for the decoder (the part of `decode_s` not hidden).
+    pub decode_wait_s: f64,
+    /// [`Run::push`]: the prompts on frame 0, the trackers, the occlusion stage and the contour
+    /// fits.
+    pub track_s: f64,
+    /// Of `track_s`: the trackers (all conductors).
+    pub segment_s: f64,
+    /// Of `track_s`: the occlusion / crossing stage.
+    pub occlusion_s: f64,
+    /// Of `track_s`: the contour fits (all conductors).
+    pub contour_s: f64,
+    /// The frame sinks (overlays, ...), on the run's thread.
+    pub sinks_s: f64,
+    /// [`Run::finish`]: pixels to metres and the galloping parameters (stage 4).
+    pub measure_s: f64,
+}
+
+/// [`measure_capture`], with frames decoded ahead on their own thread, also returning where
+/// the time went.
+pub fn measure_capture_timed(
+    capture: &Capture,
+    factory: Box<dyn SegmenterFactory>,
+    taps: Taps,
+    config: RunConfig,
+    sinks: &mut [&mut dyn FrameSink],
+    progress: &mut dyn FnMut(usize, Option<usize>),
+) -> Result<(Outcome, RunTiming), PipelineError> {
+    let start = std::time::Instant::now();
+    let secs = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64();
     let mut run = Run::new(&capture.meta, &capture.sensors, factory, taps, config)?;
     let (fps, afps) = (capture.meta.fps, run.analysis_fps());
     let source = capture.frames()?;
     let total = source.len_hint();
-    for frame in source.keep(move |i| analysed(i, fps, afps)) {
+    let mut frames = source
+        .keep(move |i| analysed(i, fps, afps))
+        .prefetch(PREFETCH_FRAMES);
+    let mut timing = RunTiming::default();
+    loop {
+        let t0 = std::time::Instant::now();
+        let Some(frame) = frames.next() else { break };
         let frame = frame?;
+        let t1 = std::time::Instant::now();
         let result = run.push(&frame)?;
+        let t2 = std::time::Instant::now();
         for sink in sinks.iter_mut() {
             sink.frame(&frame, &result)?;
         }
+        let t3 = std::time::Instant::now();
         progress(frame.index + 1, total);
+        timing.frames += 1;
+        timing.decode_wait_s += secs(t0, t1);
+        timing.track_s += secs(t1, t2);
+        timing.sinks_s += secs(t2, t3);
+        timing.segment_s += result.timing.segment_ms * 1e-3;
+        timing.occlusion_s += result.timing.occlusion_ms * 1e-3;
+        timing.contour_s += result.timing.contour_ms * 1e-3;
     }
-    run.finish()
+    timing.decode_s = frames.decode_s();
+    drop(frames);
+    let t = std::time::Instant::now();
+    let outcome = run.finish()?;
+    let end = std::time::Instant::now();
+    timing.measure_s = secs(t, end);
+    timing.wall_s = secs(start, end);
+    Ok((outcome, timing))
 }
 
 #[cfg(test)]

@@ -1,7 +1,14 @@
-//! Masks and fitted centrelines drawn over a frame, so a person can check what was tracked.
+//! Masks and fitted centrelines drawn over a frame, so a person can check what was tracked,
+//! and the JPEG files they are kept in.
 
 use crate::plot::PALETTE;
+use crate::ReportError;
 use image::{GrayImage, Rgb, RgbImage};
+use std::path::Path;
+
+/// JPEG quality of overlay files: about 100 KB per 1280x720 frame (a PNG was 1.4 MB), with the
+/// tints and lines plain to see.
+pub const JPEG_QUALITY: u8 = 85;
 
 /// What to draw for one conductor on one frame.
 #[derive(Debug, Clone, Copy)]
@@ -27,9 +34,11 @@ pub fn draw(frame: &RgbImage, items: &[OverlayItem<'_>]) -> RgbImage {
         let color = [r, g, b];
         if let Some(mask) = item.mask {
             if mask.dimensions() == out.dimensions() {
-                for (m, px) in mask.pixels().zip(out.pixels_mut()) {
-                    if m.0[0] != 0 {
-                        for (v, c) in px.0.iter_mut().zip(color) {
+                // Over the raw buffers: masks are mostly empty, and the pixel iterators cost
+                // more than the test.
+                for (&m, px) in mask.as_raw().iter().zip(out.chunks_exact_mut(3)) {
+                    if m != 0 {
+                        for (v, c) in px.iter_mut().zip(color) {
                             *v = ((*v as u16 + 2 * c as u16) / 3) as u8;
                         }
                     }
@@ -61,9 +70,38 @@ pub fn draw(frame: &RgbImage, items: &[OverlayItem<'_>]) -> RgbImage {
     out
 }
 
+/// Writes `img` to `path` as a JPEG of `quality` (1-100).
+pub fn write_jpeg(img: &RgbImage, path: &Path, quality: u8) -> Result<(), ReportError> {
+    let (w, h) = img.dimensions();
+    let (Ok(w16), Ok(h16)) = (u16::try_from(w), u16::try_from(h)) else {
+        return Err(ReportError::write(
+            path,
+            format!("{w}x{h} is larger than a JPEG can hold (65535 px a side)"),
+        ));
+    };
+    // Into memory first, so a failed write is reported rather than lost in a buffer's drop.
+    let mut bytes = Vec::with_capacity(w as usize * h as usize / 8);
+    jpeg_encoder::Encoder::new(&mut bytes, quality)
+        .encode(img.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)
+        .map_err(|e| ReportError::write(path, e))?;
+    std::fs::write(path, &bytes).map_err(|e| ReportError::write(path, e))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn writes_a_jpeg_file_or_names_the_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("o.jpg");
+        let img = RgbImage::from_fn(64, 32, |x, _| Rgb([200, (x * 4) as u8, 40]));
+        write_jpeg(&img, &path, JPEG_QUALITY).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..2], &[0xFF, 0xD8], "a JPEG start-of-image marker");
+        let e = write_jpeg(&img, &dir.path().join("no/such/dir.jpg"), 85).unwrap_err();
+        assert!(e.to_string().contains("dir.jpg"), "{e}");
+    }
 
     #[test]
     fn draws_mask_tint_and_line() {

@@ -2,6 +2,7 @@
 //! never asserted in a unit test (the machines are noisy).
 
 mod accuracy;
+mod measure;
 mod render;
 mod sam2;
 mod track;
@@ -25,6 +26,9 @@ enum Which {
     Track(track::Args),
     /// SAM2 predictor speed and memory.
     Sam2(sam2::Args),
+    /// `gallop measure` end to end: wall, real-time factor, CPU, RSS and stage times, from PNG
+    /// frames and from an H.264 video.mp4.
+    Measure(measure::Args),
 }
 
 /// Runs `gallop bench`.
@@ -34,5 +38,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Which::Accuracy(a) => accuracy::run(a),
         Which::Track(a) => track::run(a),
         Which::Sam2(a) => sam2::run(a),
+        Which::Measure(a) => measure::run(a),
     }
 }

@@ -3,11 +3,12 @@
 use super::common::{frame_bar, parse_point, PipelineArgs};
 use anyhow::{bail, Context};
 use gallop_capture::Capture;
-use gallop_pipeline::{measure_capture, FrameSink, Taps};
+use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming, Taps};
 use gallop_pipeline::{report_of, OverlaySink};
 use gallop_report::report::{AlarmThresholds, Report};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 /// Arguments of `gallop measure`.
 #[derive(Debug, clap::Args, Serialize)]
@@ -68,8 +69,35 @@ pub fn open_capture(dir: &Path, calibration: Option<&Path>) -> anyhow::Result<Ca
     Ok(capture)
 }
 
+/// Where a `gallop measure` spent its time, seconds.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct MeasureTiming {
+    /// The run: decoding, tracking, sinks, stage 4.
+    pub run: RunTiming,
+    /// Overlay files written.
+    pub overlays: usize,
+    /// Encoding and writing them, on the overlay thread (overlaps the run).
+    pub overlay_write_s: f64,
+    /// Waiting for the overlay thread's last files after the run.
+    pub overlay_wait_s: f64,
+    /// `report.json`, `displacement.csv` and the plots.
+    pub report_s: f64,
+    /// The whole command, from opening the capture to the last file.
+    pub wall_s: f64,
+}
+
 /// Runs a measurement and writes its files; returns the report.
 pub fn measure_to_dir(args: &Args) -> anyhow::Result<Report> {
+    measure_to_dir_timed(args, |_| {}).map(|(report, _)| report)
+}
+
+/// [`measure_to_dir`], with the run settings passed through `tweak` (the benchmark's
+/// one-thread row) and the time each part took.
+pub fn measure_to_dir_timed(
+    args: &Args,
+    tweak: impl FnOnce(&mut RunConfig),
+) -> anyhow::Result<(Report, MeasureTiming)> {
+    let start = Instant::now();
     for (name, v) in [
         ("--alarm-amplitude-m", args.alarm_amplitude_m),
         ("--alarm-spacing-m", args.alarm_spacing_m),
@@ -81,9 +109,10 @@ pub fn measure_to_dir(args: &Args) -> anyhow::Result<Report> {
         }
     }
     let capture = open_capture(&args.capture, args.calibration.as_deref())?;
-    let config = args
+    let mut config = args
         .pipeline
         .run_config(args.clicks.len(), capture.meta.span_azimuth_deg)?;
+    tweak(&mut config);
     let factory = args.pipeline.factory()?;
     super::common::prepare_out_dir(&args.out, args.force)?;
     let taps = Taps {
@@ -103,22 +132,37 @@ pub fn measure_to_dir(args: &Args) -> anyhow::Result<Report> {
         sinks.push(o);
     }
     let bar = frame_bar(None, "measure");
-    let outcome = measure_capture(&capture, factory, taps, config, &mut sinks, &mut |i, n| {
-        if let Some(n) = n {
-            bar.set_length(n as u64);
-        }
-        bar.set_position(i as u64);
-    });
+    let outcome =
+        measure_capture_timed(&capture, factory, taps, config, &mut sinks, &mut |i, n| {
+            if let Some(n) = n {
+                bar.set_length(n as u64);
+            }
+            bar.set_position(i as u64);
+        });
     bar.finish_and_clear();
-    let outcome = outcome?;
+    let (outcome, run) = outcome?;
+    let mut timing = MeasureTiming {
+        run,
+        ..MeasureTiming::default()
+    };
+    if let Some(o) = overlay.as_mut() {
+        let t = Instant::now();
+        let stats = o.finish()?;
+        timing.overlay_wait_s = t.elapsed().as_secs_f64();
+        timing.overlays = stats.written;
+        timing.overlay_write_s = stats.write_s;
+    }
     let thresholds = AlarmThresholds {
         amplitude_m: args.alarm_amplitude_m,
         min_spacing_m: args.alarm_spacing_m,
     };
     let settings = serde_json::to_value(args)?;
     let report = report_of(&outcome, &args.capture, settings, &thresholds);
+    let t = Instant::now();
     report.write_all(&args.out)?;
-    Ok(report)
+    timing.report_s = t.elapsed().as_secs_f64();
+    timing.wall_s = start.elapsed().as_secs_f64();
+    Ok((report, timing))
 }
 
 /// Prints the headline figures of a report.
