@@ -548,11 +548,11 @@ mod tests {
         let mut meta = write_capture(dir.path(), 7);
         meta.camera.width = 16;
         meta.camera.height = 8;
-        for i in 0..7 {
+        for i in 0..7u32 {
             image::RgbImage::from_fn(16, 8, |x, y| {
                 image::Rgb([(i * 30 + x) as u8, (y * 20) as u8, (x * y) as u8])
             })
-            .save(frame_path(dir.path(), i))
+            .save(frame_path(dir.path(), i as usize))
             .unwrap();
         }
         let keep = |i: usize| i % 3 != 1;
