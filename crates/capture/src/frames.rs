@@ -528,10 +528,13 @@ mod tests {
         assert!((frames[4].t_s - 0.2).abs() < 1e-12);
     }
 
-    /// The frames of `src`, as (index, time, luma bits, rgb) or the error's text.
+    /// A frame's index, time bits, luma bits and RGB bytes.
+    type Contents = (usize, u64, Vec<u32>, Vec<u8>);
+
+    /// The frames of `src`, or the error's text.
     fn contents(
         src: impl Iterator<Item = Result<Frame, CaptureError>>,
-    ) -> Vec<Result<(usize, u64, Vec<u32>, Vec<u8>), String>> {
+    ) -> Vec<Result<Contents, String>> {
         src.map(|f| {
             f.map(|f| {
                 let luma = f.luma().as_raw().iter().map(|v| v.to_bits()).collect();

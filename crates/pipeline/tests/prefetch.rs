@@ -5,8 +5,7 @@
 use gallop_capture::{names, Capture};
 use gallop_geometry::PlaneSpec;
 use gallop_pipeline::{
-    analysed, measure_capture, measure_capture_timed, FrameSink, OverlaySink, Run, RunConfig,
-    Taps,
+    analysed, measure_capture, measure_capture_timed, FrameSink, OverlaySink, Run, RunConfig, Taps,
 };
 use gallop_segment::LineFactory;
 use gallop_sim::operator::operator_input;
