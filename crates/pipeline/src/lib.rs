@@ -15,8 +15,8 @@ mod run;
 mod sinks;
 
 pub use run::{
-    analysed, measure_capture, prompts_for, ConductorFrame, FrameResult, FrameSink, Outcome,
-    PipelineError, Run, RunConfig, SessionConfig, StageTiming, Taps, TrackSession, Tracking,
-    DEFAULT_ANALYSIS_FPS,
+    analysed, measure_capture, measure_capture_timed, prompts_for, ConductorFrame, FrameResult,
+    FrameSink, Outcome, PipelineError, Run, RunConfig, RunTiming, SessionConfig, StageTiming, Taps,
+    TrackSession, Tracking, DEFAULT_ANALYSIS_FPS,
 };
-pub use sinks::{report_of, OverlaySink};
+pub use sinks::{report_of, OverlaySink, OverlayStats};
