@@ -264,9 +264,10 @@ impl TrackSession {
         prompts: &[Vec<PointPrompt>],
         cfg: SessionConfig,
     ) -> Result<(Self, FrameResult), SegmentError> {
-        cfg.contour
-            .validate()
-            .map_err(|m| SegmentError::BadPrompt(format!("contour settings: {m}")))?;
+        cfg.contour.validate().map_err(|m| SegmentError::Settings {
+            stage: "contour",
+            message: m.to_string(),
+        })?;
         let mut trackers = Vec::with_capacity(prompts.len());
         for i in 0..prompts.len() {
             trackers.push(factory.create(i)?);

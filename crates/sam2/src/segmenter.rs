@@ -229,28 +229,33 @@ impl Sam2Segmenter {
         need_positive: bool,
     ) -> std::result::Result<PointInputs, SegmentError> {
         if prompts.is_empty() {
-            return Err(SegmentError::BadPrompt("no prompt points".into()));
+            return Err(SegmentError::NoPositivePrompt { conductor: None });
         }
         if need_positive && !prompts.iter().any(|p| p.positive) {
-            return Err(SegmentError::BadPrompt(
-                "at least one positive point is needed".into(),
-            ));
+            return Err(SegmentError::NoPositivePrompt { conductor: None });
         }
         let (w, h) = (frame.width() as f64, frame.height() as f64);
         let s = self.factory.shared.model.cfg.image_size as f64;
         let mut coords = Vec::with_capacity(prompts.len());
         let mut labels = Vec::with_capacity(prompts.len());
-        for p in prompts {
-            if !(p.u_px.is_finite() && p.v_px.is_finite())
-                || p.u_px < -0.5
-                || p.v_px < -0.5
-                || p.u_px > w - 0.5
-                || p.v_px > h - 0.5
-            {
-                return Err(SegmentError::BadPrompt(format!(
-                    "point ({}, {}) is outside the {w}x{h} frame",
-                    p.u_px, p.v_px
-                )));
+        for (i, p) in prompts.iter().enumerate() {
+            if !(p.u_px.is_finite() && p.v_px.is_finite()) {
+                return Err(SegmentError::PromptNotFinite {
+                    conductor: None,
+                    prompt: i,
+                    u_px: p.u_px,
+                    v_px: p.v_px,
+                });
+            }
+            if p.u_px < -0.5 || p.v_px < -0.5 || p.u_px > w - 0.5 || p.v_px > h - 0.5 {
+                return Err(SegmentError::PromptOutside {
+                    conductor: None,
+                    prompt: i,
+                    u_px: p.u_px,
+                    v_px: p.v_px,
+                    width: frame.width(),
+                    height: frame.height(),
+                });
             }
             coords.push([(p.u_px / w * s) as f32, (p.v_px / h * s) as f32]);
             labels.push(if p.positive { 1 } else { 0 });
@@ -295,9 +300,7 @@ impl Segmenter for Sam2Segmenter {
         prompts: &[PointPrompt],
     ) -> std::result::Result<SegmentOutput, SegmentError> {
         if self.size.is_some() {
-            return Err(SegmentError::BadPrompt(
-                "init called twice on one tracker; use correct() for later prompts".into(),
-            ));
+            return Err(SegmentError::AlreadyInitialised);
         }
         self.size = Some((frame.width(), frame.height()));
         let pts = self.points(frame, prompts, true)?;

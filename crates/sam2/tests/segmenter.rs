@@ -151,7 +151,7 @@ fn misuse_is_a_clear_error() {
     ));
     assert!(matches!(
         s.init(&frame(0), &[click(5.0, 5.0, false)]),
-        Err(SegmentError::BadPrompt(_))
+        Err(SegmentError::NoPositivePrompt { .. })
     ));
     let mut s = factory.tracker().unwrap();
     let e = s.init(&frame(0), &[click(500.0, 5.0, true)]).unwrap_err();

@@ -134,7 +134,7 @@ impl Segmenter for HoughSegmenter {
         prompts: &[PointPrompt],
     ) -> Result<SegmentOutput, SegmentError> {
         let Some(p) = prompts.iter().find(|p| p.positive) else {
-            return Err(SegmentError::BadPrompt("no positive prompt".into()));
+            return Err(SegmentError::NoPositivePrompt { conductor: None });
         };
         self.size = Some((frame.width(), frame.height()));
         self.anchor_u = p.u_px;

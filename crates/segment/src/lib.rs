@@ -77,9 +77,64 @@ impl SegmentOutput {
 /// Why a backend could not produce a mask.
 #[derive(Debug, thiserror::Error)]
 pub enum SegmentError {
-    /// The prompts were unusable (none positive, outside the image, ...).
-    #[error("bad prompt: {0}")]
-    BadPrompt(String),
+    /// A prompt is not a finite point.
+    #[error("{}prompt {prompt} is not a finite point ({u_px}, {v_px})", of(*conductor))]
+    PromptNotFinite {
+        /// The conductor (object id), when the backend knows it.
+        conductor: Option<usize>,
+        /// Index of the prompt among the ones given.
+        prompt: usize,
+        /// Column.
+        u_px: f64,
+        /// Row.
+        v_px: f64,
+    },
+    /// A prompt lies outside the frame.
+    #[error(
+        "{}prompt {prompt} at ({u_px:.1}, {v_px:.1}) is outside the {width}x{height} frame",
+        of(*conductor)
+    )]
+    PromptOutside {
+        /// The conductor (object id), when the backend knows it.
+        conductor: Option<usize>,
+        /// Index of the prompt among the ones given.
+        prompt: usize,
+        /// Column.
+        u_px: f64,
+        /// Row.
+        v_px: f64,
+        /// Frame width.
+        width: u32,
+        /// Frame height.
+        height: u32,
+    },
+    /// No positive prompt was given (at least one point on the object is needed).
+    #[error("{}no positive prompt (at least one point on the conductor is needed)", of(*conductor))]
+    NoPositivePrompt {
+        /// The conductor (object id), when the backend knows it.
+        conductor: Option<usize>,
+    },
+    /// The prompts did not lead to the conductor on the frame they were given on.
+    #[error("conductor {conductor} on frame {frame}: {reason}")]
+    NotFound {
+        /// The conductor (object id).
+        conductor: usize,
+        /// Video frame index.
+        frame: usize,
+        /// What the backend saw instead.
+        reason: String,
+    },
+    /// The backend's or a later stage's settings are invalid.
+    #[error("{stage} settings: {message}")]
+    Settings {
+        /// Which settings (`line tracker`, `contour`).
+        stage: &'static str,
+        /// The setting at fault and why.
+        message: String,
+    },
+    /// `init` was called on a tracker that is already running.
+    #[error("init called twice on one tracker; use correct() for later prompts")]
+    AlreadyInitialised,
     /// `track` or `correct` was called before `init`.
     #[error("the tracker was not initialised with a prompt")]
     NotInitialised,
@@ -105,6 +160,11 @@ pub enum SegmentError {
         /// What failed.
         message: String,
     },
+}
+
+/// `conductor N: ` when the conductor is known.
+fn of(conductor: Option<usize>) -> String {
+    conductor.map_or(String::new(), |c| format!("conductor {c}: "))
 }
 
 /// A video-segmentation backend tracking one object.

@@ -151,10 +151,11 @@ impl LineConfig {
 
     /// Checks the settings, naming the field at fault.
     pub fn validate(&self) -> Result<(), SegmentError> {
-        let bad = |m: String| {
-            Err(SegmentError::BadPrompt(format!(
-                "line tracker settings: {m}"
-            )))
+        let bad = |message: String| {
+            Err(SegmentError::Settings {
+                stage: "line tracker",
+                message,
+            })
         };
         if self.memory && self.memory_frames == 0 {
             return bad(
@@ -370,16 +371,22 @@ impl LineTracker {
         let mut neg = Vec::new();
         for (i, p) in prompts.iter().enumerate() {
             if !(p.u_px.is_finite() && p.v_px.is_finite()) {
-                return Err(SegmentError::BadPrompt(format!(
-                    "conductor {}: prompt {i} is not a finite point ({}, {})",
-                    self.object_id, p.u_px, p.v_px
-                )));
+                return Err(SegmentError::PromptNotFinite {
+                    conductor: Some(self.object_id),
+                    prompt: i,
+                    u_px: p.u_px,
+                    v_px: p.v_px,
+                });
             }
             if p.u_px < -0.5 || p.v_px < -0.5 || p.u_px > w - 0.5 || p.v_px > h - 0.5 {
-                return Err(SegmentError::BadPrompt(format!(
-                    "conductor {}: prompt {i} at ({:.1}, {:.1}) is outside the {}x{} frame",
-                    self.object_id, p.u_px, p.v_px, w, h
-                )));
+                return Err(SegmentError::PromptOutside {
+                    conductor: Some(self.object_id),
+                    prompt: i,
+                    u_px: p.u_px,
+                    v_px: p.v_px,
+                    width: frame.width(),
+                    height: frame.height(),
+                });
             }
             if p.positive {
                 pos.push([p.u_px, p.v_px]);
@@ -388,10 +395,9 @@ impl LineTracker {
             }
         }
         if pos.is_empty() {
-            return Err(SegmentError::BadPrompt(format!(
-                "conductor {}: no positive prompt (at least one point on the conductor is needed)",
-                self.object_id
-            )));
+            return Err(SegmentError::NoPositivePrompt {
+                conductor: Some(self.object_id),
+            });
         }
         Ok((pos, neg))
     }
@@ -433,12 +439,13 @@ impl LineTracker {
             Vec::new()
         };
         negatives.extend(neg);
-        let (found, width) = self.detect(luma, &pos, &negatives).map_err(|m| {
-            SegmentError::BadPrompt(format!(
-                "conductor {} on frame {}: {m}",
-                self.object_id, frame.index
-            ))
-        })?;
+        let (found, width) =
+            self.detect(luma, &pos, &negatives)
+                .map_err(|reason| SegmentError::NotFound {
+                    conductor: self.object_id,
+                    frame: frame.index,
+                    reason,
+                })?;
         self.positives = pos;
         self.negatives = negatives;
         if !correction {
