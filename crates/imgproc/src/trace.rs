@@ -82,10 +82,7 @@ pub fn look_at(
     polarity: Polarity,
     cfg: &TraceConfig,
 ) -> Option<LineLook> {
-    let (w, h) = (luma.width() as i64, luma.height() as i64);
-    let u = seed[0].round() as i64;
-    let v = seed[1].round() as i64;
-    if u < 0 || u >= w || v < 0 || v >= h {
+    if !covers(luma, seed) {
         return None;
     }
     let mut best: Option<(f32, f64)> = None;
@@ -103,6 +100,13 @@ pub fn look_at(
     look_with_width(luma, seed, slope, polarity, width_px, cfg)
 }
 
+/// Whether `p` rounds to a pixel of `luma`.
+fn covers(luma: &LumaImage, p: [f64; 2]) -> bool {
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
+    let (u, v) = (p[0].round() as i64, p[1].round() as i64);
+    (0..w).contains(&u) && (0..h).contains(&v)
+}
+
 /// As [`look_at`] with the bar width given (a sub-conductor of a bundle, whose neighbours
 /// would make the best-matching bar cover two of them).
 pub fn look_with_width(
@@ -113,12 +117,11 @@ pub fn look_with_width(
     width_px: f64,
     cfg: &TraceConfig,
 ) -> Option<LineLook> {
-    let (w, h) = (luma.width() as i64, luma.height() as i64);
-    let u = seed[0].round() as i64;
-    let v = seed[1].round() as i64;
-    if u < 0 || u >= w || v < 0 || v >= h {
+    if !covers(luma, seed) {
         return None;
     }
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
+    let (u, v) = (seed[0].round() as i64, seed[1].round() as i64);
     let bar = Bar::for_width(width_px);
     let contrast = smoothed_at(luma, seed, slope, bar, polarity, 2, LOOK_HALF_COLS);
     if contrast <= 0.0 {

@@ -207,19 +207,7 @@ pub struct Sam2Segmenter {
 
 impl Sam2Segmenter {
     fn check_frame(&self, frame: &Frame) -> std::result::Result<(), SegmentError> {
-        match self.size {
-            None => Err(SegmentError::NotInitialised),
-            Some((w, h)) if (w, h) != (frame.width(), frame.height()) => {
-                Err(SegmentError::FrameSize {
-                    index: frame.index,
-                    got_w: frame.width(),
-                    got_h: frame.height(),
-                    want_w: w,
-                    want_h: h,
-                })
-            }
-            Some(_) => Ok(()),
-        }
+        gallop_segment::check_frame_size(self.size, frame)
     }
 
     fn points(

@@ -159,18 +159,8 @@ impl Segmenter for HoughSegmenter {
     }
 
     fn track(&mut self, frame: &Frame) -> Result<SegmentOutput, SegmentError> {
-        let Some((w, h)) = self.size else {
-            return Err(SegmentError::NotInitialised);
-        };
-        if (frame.width(), frame.height()) != (w, h) {
-            return Err(SegmentError::FrameSize {
-                index: frame.index,
-                got_w: frame.width(),
-                got_h: frame.height(),
-                want_w: w,
-                want_h: h,
-            });
-        }
+        crate::check_frame_size(self.size, frame)?;
+        let (w, h) = (frame.width(), frame.height());
         let Some(prev) = self.line else {
             return Ok(SegmentOutput::absent(w, h));
         };

@@ -162,6 +162,24 @@ pub enum SegmentError {
     },
 }
 
+/// Checks that `frame` has the size a tracker was initialised on (`size`; `None`: not
+/// initialised yet). Every backend refuses such a frame the same way.
+pub fn check_frame_size(size: Option<(u32, u32)>, frame: &Frame) -> Result<(), SegmentError> {
+    let Some((w, h)) = size else {
+        return Err(SegmentError::NotInitialised);
+    };
+    if (frame.width(), frame.height()) != (w, h) {
+        return Err(SegmentError::FrameSize {
+            index: frame.index,
+            got_w: frame.width(),
+            got_h: frame.height(),
+            want_w: w,
+            want_h: h,
+        });
+    }
+    Ok(())
+}
+
 /// `conductor N: ` when the conductor is known.
 fn of(conductor: Option<usize>) -> String {
     conductor.map_or(String::new(), |c| format!("conductor {c}: "))

@@ -346,19 +346,7 @@ impl LineTracker {
     }
 
     fn check_frame(&self, frame: &Frame) -> Result<(), SegmentError> {
-        let Some((w, h)) = self.size else {
-            return Err(SegmentError::NotInitialised);
-        };
-        if (frame.width(), frame.height()) != (w, h) {
-            return Err(SegmentError::FrameSize {
-                index: frame.index,
-                got_w: frame.width(),
-                got_h: frame.height(),
-                want_w: w,
-                want_h: h,
-            });
-        }
-        Ok(())
+        crate::check_frame_size(self.size, frame)
     }
 
     fn split_prompts(
