@@ -38,6 +38,30 @@ fn fails(args: &[&str], needle: &str) -> String {
     t
 }
 
+/// Reads `report.json` in `dir` and checks it against the repository's JSON Schema.
+fn valid_report(dir: &Path) -> serde_json::Value {
+    static SCHEMA: OnceLock<jsonschema::Validator> = OnceLock::new();
+    let schema = SCHEMA.get_or_init(|| {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas/gallop-report-2.schema.json");
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        jsonschema::validator_for(&s).expect("the schema compiles")
+    });
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    let errors: Vec<String> = schema
+        .iter_errors(&report)
+        .map(|e| format!("{} at {}", e, e.instance_path))
+        .collect();
+    assert!(
+        errors.is_empty(),
+        "report.json breaks the schema:\n{}",
+        errors.join("\n")
+    );
+    report
+}
+
 /// A 640x360 grey capture of the paper's 30-degree scene, 8 s (4 galloping cycles at 0.5 Hz),
 /// shared by the tests (made once).
 fn capture() -> &'static Path {
@@ -115,10 +139,10 @@ fn measure_reports_amplitude_and_frequency_near_the_truth() {
         o,
         "--force",
     ]);
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("report.json")).unwrap())
-            .unwrap();
-    assert_eq!(report["format"], "gallop-report/1");
+    let report = valid_report(out.path());
+    assert_eq!(report["format"], "gallop-report/2");
+    assert_eq!(report["conductors"][0]["quality"]["status"], "ok");
+    assert_eq!(report["conductors"][0]["name"], "A");
     let c = &report["conductors"][0];
     let a = c["amplitude_m"].as_f64().expect("amplitude measured");
     let f = c["frequency_hz"].as_f64().expect("frequency measured");
@@ -131,7 +155,7 @@ fn measure_reports_amplitude_and_frequency_near_the_truth() {
         assert!(out.path().join(f).is_file(), "{f} written");
     }
     let csv = std::fs::read_to_string(out.path().join("displacement.csv")).unwrap();
-    assert!(csv.starts_with("t_s,D0_m\n"));
+    assert!(csv.starts_with("t_s,D_A_m\n"));
     assert!(csv.lines().count() > 90);
     // No NaN anywhere in the report (JSON cannot hold NaN; serde would have written null).
     let raw = std::fs::read_to_string(out.path().join("report.json")).unwrap();
@@ -165,14 +189,16 @@ fn a_clip_shorter_than_three_cycles_is_not_measurable_with_the_reason() {
         "--overlay-every",
         "0",
     ]);
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("report.json")).unwrap())
-            .unwrap();
+    let report = valid_report(out.path());
     let c = &report["conductors"][0];
     assert!(c["frequency_hz"].is_null());
-    let reasons = c["not_measurable"].as_array().unwrap();
+    assert_eq!(c["quality"]["values"]["frequency_hz"], "not_measurable");
+    assert_eq!(c["quality"]["status"], "not_measurable");
+    let reasons = c["quality"]["reasons"].as_array().unwrap();
     assert!(
-        reasons.iter().any(|r| r["code"] == "too_few_cycles"),
+        reasons
+            .iter()
+            .any(|r| r["code"] == "too_few_cycles" && r["value"] == "frequency_hz"),
         "{reasons:?}"
     );
 }

@@ -24,6 +24,7 @@ use gallop_contour::{
     fit_columns_with_prior, Centreline, ContourConfig, ContourFailure, MaskColumns,
 };
 use gallop_prompt::{adsorb_all, AdsorbConfig, Adsorbed, PromptError};
+use gallop_report::report::Naming;
 use gallop_segment::{
     OcclusionConfig, OcclusionReport, OcclusionStage, PointPrompt, SegmentError, SegmentOutput,
     Segmenter, SegmenterFactory, TrackLog,
@@ -55,6 +56,11 @@ pub struct RunConfig {
     pub session: SessionConfig,
     /// Stage 4 (geometry and signal).
     pub measure: MeasureConfig,
+    /// The operator's names for the conductors, one per tap in click order (`None`: `A`,
+    /// `B`, ... in spatial order).
+    pub names: Option<Vec<String>>,
+    /// The tap the operator marked as the ground (earth) wire, named `G`.
+    pub ground_wire: Option<usize>,
 }
 
 impl Default for RunConfig {
@@ -64,6 +70,8 @@ impl Default for RunConfig {
             adsorb: AdsorbConfig::default(),
             session: SessionConfig::default(),
             measure: MeasureConfig::default(),
+            names: None,
+            ground_wire: None,
         }
     }
 }
@@ -119,6 +127,9 @@ pub enum PipelineError {
     /// The run ended before any frame was pushed.
     #[error("the capture has no frames to analyse")]
     NoFrames,
+    /// The conductors' names or the ground-wire tap do not fit the taps.
+    #[error("{0}")]
+    Naming(String),
 }
 
 /// Which frames of a video of `fps` are analysed at `analysis_fps`: frame `i` is kept when it
@@ -162,6 +173,8 @@ pub struct Outcome {
     pub measurement: Measurement,
     /// Prompts and tracking (stages 1-3).
     pub tracking: Tracking,
+    /// The conductors' names, in click order.
+    pub naming: Naming,
 }
 
 /// Settings of a session.
@@ -459,6 +472,9 @@ impl Run {
             .contour
             .validate()
             .map_err(PipelineError::ContourSettings)?;
+        let click_order: Vec<usize> = (0..n).collect();
+        Naming::assign(&click_order, config.names.as_deref(), config.ground_wire)
+            .map_err(PipelineError::Naming)?;
         Ok(Run {
             meta: meta.clone(),
             sensors: sensors.clone(),
@@ -543,6 +559,12 @@ impl Run {
             sensors: &self.sensors,
         };
         let measurement = gallop_signal::measure(&input, &self.config.measure)?;
+        let naming = Naming::assign(
+            &measurement.order,
+            self.config.names.as_deref(),
+            self.config.ground_wire,
+        )
+        .map_err(PipelineError::Naming)?;
         let tracking = Tracking {
             segmenter: self.factory.name(),
             prompts: self.prompts.clone(),
@@ -558,6 +580,7 @@ impl Run {
         Ok(Outcome {
             measurement,
             tracking,
+            naming,
         })
     }
 }

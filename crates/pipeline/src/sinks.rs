@@ -195,6 +195,7 @@ pub fn report_of(
         settings,
         outcome.measurement.clone(),
         tracks,
+        &outcome.naming,
         thresholds,
     )
 }

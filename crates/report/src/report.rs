@@ -1,19 +1,21 @@
 //! `report.json`, `displacement.csv`, `amplitude.png` and `spectrum.png` of `gallop measure`.
 //!
-//! The report leads with the figures a grid engineer asks for, per conductor in click order
-//! and per adjacent pair, flat and with units in the names; a value that could not be
-//! measured is `null` with its reason in `not_measurable`. The full stage-4 result
+//! The report leads with the figures a grid engineer asks for, per conductor and per pair in
+//! spatial order (nearest plane first, then top down; conductors named `A`, `B`, ... or as the
+//! operator named them), flat and with units in the names. Every conductor and pair carries a
+//! [`Quality`]: each value `ok`, `suspect` (reported, with the reason) or `not_measurable`
+//! (`null`, with the reason). The full stage-4 result
 //! ([`Measurement`]: geometry decisions, spectra, stationarity, uncertainty budget) follows
 //! under `details`.
 
 use crate::plot::{Chart, Series, VLine, PALETTE};
 use crate::ReportError;
-use gallop_signal::{Measurement, Quantity};
+use gallop_signal::{Measurement, Quality, Status};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The format tag of `report.json`.
-pub const REPORT_FORMAT: &str = "gallop-report/1";
+pub const REPORT_FORMAT: &str = "gallop-report/2";
 
 /// Tracking figures of one conductor (stages 1-3), filled in by the pipeline.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -36,22 +38,16 @@ pub struct TrackInfo {
     pub centreline_frames: usize,
 }
 
-/// One quantity that has no value, and why.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Missing {
-    /// Which field is null (`amplitude_m`, `frequency_hz`, `min_spacing_m`, ...).
-    pub quantity: String,
-    /// Machine-readable reason code.
-    pub code: String,
-    /// The reason for a person.
-    pub reason: String,
-}
-
 /// One conductor's headline figures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ConductorReport {
-    /// 0-based, in click order.
-    pub conductor: usize,
+    /// Its name (`A`, `B`, ... in spatial order, `G` for a ground wire, or `--names`).
+    pub name: String,
+    /// Its tap, 0-based in click order (how `--laser-conductor` and `--plane-offsets-m`
+    /// refer to it).
+    pub tap: usize,
+    /// Whether the operator marked it as the ground (earth) wire.
+    pub ground_wire: bool,
     /// Full (peak-to-trough) galloping amplitude, metres.
     pub amplitude_m: Option<f64>,
     /// Its 95 % interval `[lo, hi]`, metres.
@@ -68,15 +64,19 @@ pub struct ConductorReport {
     pub stationary: Option<bool>,
     /// Tracking.
     pub track: TrackInfo,
-    /// Why any of the values above is null.
-    pub not_measurable: Vec<Missing>,
+    /// The self-checks' verdict on each value above, with the reasons.
+    pub quality: Quality,
 }
 
 /// One pair's headline figures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PairReport {
-    /// The two conductors, in click order.
-    pub conductors: [usize; 2],
+    /// The two conductors' names, in spatial order.
+    pub conductors: [String; 2],
+    /// Their taps (click order).
+    pub taps: [usize; 2],
+    /// Whether they are spatial neighbours (no conductor between them).
+    pub adjacent: bool,
     /// Minimum inter-phase spacing over the clip and the span, metres.
     pub min_spacing_m: Option<f64>,
     /// Its 95 % interval `[lo, hi]`, metres.
@@ -87,8 +87,23 @@ pub struct PairReport {
     pub min_spacing_station_x_m: Option<f64>,
     /// What the spacing rests on (measured or assumed planes).
     pub basis: Option<String>,
-    /// Why the values are null.
-    pub not_measurable: Vec<Missing>,
+    /// The self-checks' verdict on `min_spacing_m`.
+    pub quality: Quality,
+}
+
+/// The smallest spacing over all pairs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MinSpacing {
+    /// The pair's names.
+    pub conductors: [String; 2],
+    /// Minimum spacing, metres.
+    pub min_spacing_m: f64,
+    /// Its 95 % interval, metres.
+    pub min_spacing_ci95_m: [f64; 2],
+    /// When, seconds from the first frame.
+    pub time_s: f64,
+    /// That pair's `min_spacing_m` status.
+    pub status: Status,
 }
 
 /// An alarm threshold crossed.
@@ -96,14 +111,17 @@ pub struct PairReport {
 pub struct Alarm {
     /// `amplitude` or `spacing`.
     pub kind: String,
-    /// Conductor or pair it concerns.
-    pub conductors: Vec<usize>,
+    /// The conductor or pair it concerns, by name.
+    pub conductors: Vec<String>,
     /// The measured value, metres.
     pub value_m: f64,
     /// The threshold, metres.
     pub threshold_m: f64,
-    /// Whether even the favourable end of the 95 % interval crosses the threshold.
+    /// Whether even the favourable end of the 95 % interval crosses the threshold and the
+    /// value passed its self-checks.
     pub certain: bool,
+    /// The status of the value it rests on (an alarm on a suspect value is still raised).
+    pub value_status: Status,
     /// A sentence for the operator.
     pub message: String,
 }
@@ -132,88 +150,196 @@ pub struct Report {
     pub mapping: String,
     /// The settings of the run, as given.
     pub settings: serde_json::Value,
-    /// Per conductor, in click order.
+    /// The worst status over every conductor and pair.
+    pub status: Status,
+    /// Per conductor, in spatial order (nearest plane first, then top down).
     pub conductors: Vec<ConductorReport>,
-    /// Per analysed pair (adjacent conductors in click order).
+    /// Every pair, in spatial order, neighbours first.
     pub pairs: Vec<PairReport>,
+    /// The smallest measured spacing over all pairs (none without a measured pair).
+    pub min_spacing: Option<MinSpacing>,
     /// Thresholds crossed.
     pub alarms: Vec<Alarm>,
     /// Things the user should know (assumptions, Nyquist, gaps, lost conductors).
     pub warnings: Vec<String>,
-    /// The full stage-4 result.
+    /// The full stage-4 result (conductors in click order there).
     pub details: Measurement,
 }
 
-fn missing<T>(q: &Quantity<T>, quantity: &str, out: &mut Vec<Missing>) {
-    if let Some(n) = q.reason() {
-        out.push(Missing {
-            quantity: quantity.into(),
-            code: n.code.code().into(),
-            reason: n.reason.clone(),
-        });
+/// Names and roles of the tapped conductors, in click order.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Naming {
+    /// One name per tap, in click order.
+    pub names: Vec<String>,
+    /// The tap the operator marked as the ground wire.
+    pub ground_wire: Option<usize>,
+}
+
+impl Naming {
+    /// Names for taps in spatial `order` (tap indices, nearest plane first, then top down):
+    /// `given` in click order when the operator named them, else `A`, `B`, ... in spatial
+    /// order and `G` for the ground wire.
+    pub fn assign(
+        order: &[usize],
+        given: Option<&[String]>,
+        ground_wire: Option<usize>,
+    ) -> Result<Naming, String> {
+        let n = order.len();
+        if let Some(g) = ground_wire {
+            if g >= n {
+                return Err(format!(
+                    "--ground-wire {g}: only {n} conductor(s) were tapped (taps count from 0)"
+                ));
+            }
+        }
+        let names = match given {
+            Some(given) => {
+                if given.len() != n {
+                    return Err(format!(
+                        "--names lists {} name(s) but {n} conductor(s) were tapped; give one per tap, in click order",
+                        given.len()
+                    ));
+                }
+                for (i, a) in given.iter().enumerate() {
+                    if a.trim().is_empty() {
+                        return Err(format!("--names: name {i} is empty"));
+                    }
+                    if given[..i].contains(a) {
+                        return Err(format!("--names: `{a}` is given twice"));
+                    }
+                }
+                given.to_vec()
+            }
+            None => {
+                let mut names = vec![String::new(); n];
+                let mut letter = 0u8;
+                for &tap in order {
+                    names[tap] = if Some(tap) == ground_wire {
+                        "G".into()
+                    } else {
+                        let name = letter_name(letter);
+                        letter = letter.saturating_add(1);
+                        name
+                    };
+                }
+                names
+            }
+        };
+        Ok(Naming { names, ground_wire })
+    }
+
+    /// The name of tap `tap` (its index when unnamed).
+    pub fn of(&self, tap: usize) -> String {
+        self.names
+            .get(tap)
+            .cloned()
+            .unwrap_or_else(|| format!("tap {tap}"))
+    }
+}
+
+/// `A`..`F`, skipping `G` (the ground wire's), then `H`..`Z`, then `P27`, `P28`, ...
+fn letter_name(k: u8) -> String {
+    let letters: Vec<char> = ('A'..='Z').filter(|&c| c != 'G').collect();
+    match letters.get(k as usize) {
+        Some(c) => c.to_string(),
+        None => format!("P{}", k as usize + 1),
     }
 }
 
 impl Report {
-    /// Assembles the report from the measurement and the tracking figures (one `TrackInfo`
-    /// per conductor, in the measurement's order).
+    /// Assembles the report from the measurement (conductors in click order), the tracking
+    /// figures (one `TrackInfo` per conductor, click order) and the conductors' names.
     pub fn new(
         capture: &str,
         segmenter: &str,
         settings: serde_json::Value,
         measurement: Measurement,
         tracks: Vec<TrackInfo>,
+        naming: &Naming,
         thresholds: &AlarmThresholds,
     ) -> Self {
-        let mut conductors = Vec::new();
-        for (c, track) in measurement.conductors.iter().zip(tracks) {
-            let mut not_measurable = Vec::new();
-            missing(&c.amplitude, "amplitude_m", &mut not_measurable);
-            missing(&c.frequency, "frequency_hz", &mut not_measurable);
-            missing(&c.stationarity, "stationary", &mut not_measurable);
-            let a = c.amplitude.value();
-            let f = c.frequency.value();
-            conductors.push(ConductorReport {
-                conductor: c.conductor,
-                amplitude_m: a.map(|a| a.amplitude_m),
-                amplitude_ci95_m: a.map(|a| a.ci95_m),
-                amplitude_station_px: a.and_then(|a| a.station.pixel_first_frame),
-                amplitude_station_x_m: a.map(|a| a.station.x_m),
-                frequency_hz: f.map(|f| f.frequency_hz),
-                frequency_ci95_hz: f.map(|f| f.ci95_hz),
-                stationary: c.stationarity.value().map(|s| s.stationary),
-                track,
-                not_measurable,
-            });
-        }
+        let mut by_tap: Vec<Option<ConductorReport>> = measurement
+            .conductors
+            .iter()
+            .zip(tracks)
+            .map(|(c, track)| {
+                let a = c.amplitude.value();
+                let f = c.frequency.value();
+                Some(ConductorReport {
+                    name: naming.of(c.conductor),
+                    tap: c.conductor,
+                    ground_wire: naming.ground_wire == Some(c.conductor),
+                    amplitude_m: a.map(|a| a.amplitude_m),
+                    amplitude_ci95_m: a.map(|a| a.ci95_m),
+                    amplitude_station_px: a.and_then(|a| a.station.pixel_first_frame),
+                    amplitude_station_x_m: a.map(|a| a.station.x_m),
+                    frequency_hz: f.map(|f| f.frequency_hz),
+                    frequency_ci95_hz: f.map(|f| f.ci95_hz),
+                    stationary: c.stationarity.value().map(|s| s.stationary),
+                    track,
+                    quality: c.quality.clone(),
+                })
+            })
+            .collect();
+        // Outputs follow space; a tap missing from the order (never, but cheap) goes last.
+        let mut conductors: Vec<ConductorReport> = measurement
+            .order
+            .iter()
+            .filter_map(|&t| by_tap.get_mut(t).and_then(Option::take))
+            .collect();
+        conductors.extend(by_tap.into_iter().flatten());
+        let pos = |tap: usize| measurement.order.iter().position(|&t| t == tap);
         let pairs: Vec<PairReport> = measurement
             .pairs
             .iter()
             .map(|p| {
-                let mut not_measurable = Vec::new();
-                missing(&p.spacing, "min_spacing_m", &mut not_measurable);
+                let (a, b) = if pos(p.a) <= pos(p.b) {
+                    (p.a, p.b)
+                } else {
+                    (p.b, p.a)
+                };
                 let s = p.spacing.value();
                 PairReport {
-                    conductors: [p.a, p.b],
+                    conductors: [naming.of(a), naming.of(b)],
+                    taps: [a, b],
+                    adjacent: p.adjacent,
                     min_spacing_m: s.map(|s| s.min_spacing_m),
                     min_spacing_ci95_m: s.map(|s| s.ci95_m),
                     min_spacing_time_s: s.map(|s| s.time_s),
                     min_spacing_station_x_m: s.map(|s| s.station.x_m),
                     basis: s.map(|s| s.basis.clone()),
-                    not_measurable,
+                    quality: p.quality.clone(),
                 }
             })
             .collect();
+        let min_spacing = pairs
+            .iter()
+            .filter_map(|p| {
+                Some(MinSpacing {
+                    conductors: p.conductors.clone(),
+                    min_spacing_m: p.min_spacing_m?,
+                    min_spacing_ci95_m: p.min_spacing_ci95_m?,
+                    time_s: p.min_spacing_time_s?,
+                    status: p.quality.of("min_spacing_m"),
+                })
+            })
+            .min_by(|x, y| x.min_spacing_m.total_cmp(&y.min_spacing_m));
         let alarms = alarms(&conductors, &pairs, thresholds);
         let mut warnings = measurement.warnings.clone();
         for c in &conductors {
             if c.track.tracked == 0 {
                 warnings.push(format!(
                     "conductor {} was lost on every analysed frame; nothing is reported for it",
-                    c.conductor
+                    c.name
                 ));
             }
         }
+        let status = conductors
+            .iter()
+            .map(|c| c.quality.status)
+            .chain(pairs.iter().map(|p| p.quality.status))
+            .max()
+            .unwrap_or(Status::Ok);
         Report {
             format: REPORT_FORMAT.into(),
             version: env!("CARGO_PKG_VERSION").into(),
@@ -221,12 +347,23 @@ impl Report {
             segmenter: segmenter.into(),
             mapping: measurement.mapping.name().into(),
             settings,
+            status,
             conductors,
             pairs,
+            min_spacing,
             alarms,
             warnings,
             details: measurement,
         }
+    }
+
+    /// The name of tap `tap`.
+    pub fn name_of(&self, tap: usize) -> String {
+        self.conductors
+            .iter()
+            .find(|c| c.tap == tap)
+            .map(|c| c.name.clone())
+            .unwrap_or_else(|| format!("tap {tap}"))
     }
 
     /// Writes `report.json`, `displacement.csv`, `amplitude.png` and `spectrum.png` into `dir`.
@@ -261,7 +398,7 @@ impl Report {
             .unwrap_or_default();
         let mut out = String::from("t_s");
         for c in &self.details.conductors {
-            let _ = write!(out, ",D{}_m", c.conductor);
+            let _ = write!(out, ",D_{}_m", self.name_of(c.conductor));
         }
         out.push('\n');
         for (k, t) in clock.iter().enumerate() {
@@ -297,12 +434,13 @@ impl Report {
                     .zip(&d.gap)
                     .map(|((&t, &v), &g)| (t, if g { f64::NAN } else { v }))
                     .collect();
+                let name = self.name_of(r.conductor);
                 let label = match r.amplitude.value() {
                     Some(a) => format!(
-                        "conductor {} (A = {:.2} m at x = {:.0} m)",
-                        r.conductor, a.amplitude_m, a.station.x_m
+                        "{name} (A = {:.2} m peak-to-trough at x = {:.0} m)",
+                        a.amplitude_m, a.station.x_m
                     ),
-                    None => format!("conductor {}", r.conductor),
+                    None => name,
                 };
                 c.series.push(Series {
                     name: label,
@@ -321,7 +459,10 @@ impl Report {
                     .collect();
                 pts.extend(a.envelope.iter().map(|e| (e.t_s, -e.amplitude_m / 2.0)));
                 c.series.push(Series {
-                    name: format!("conductor {} window peak-to-trough (+-A/2)", r.conductor),
+                    name: format!(
+                        "{} window peak-to-trough (+-A/2)",
+                        self.name_of(r.conductor)
+                    ),
                     points: pts,
                     color,
                     markers: true,
@@ -342,7 +483,7 @@ impl Report {
         for (i, r) in self.details.conductors.iter().enumerate() {
             if let Some(f) = r.frequency.value() {
                 c.series.push(Series {
-                    name: format!("conductor {}", r.conductor),
+                    name: self.name_of(r.conductor),
                     points: f
                         .spectrum
                         .frequency_hz
@@ -375,19 +516,28 @@ impl Report {
 
 fn alarms(conductors: &[ConductorReport], pairs: &[PairReport], t: &AlarmThresholds) -> Vec<Alarm> {
     let mut out = Vec::new();
+    let hedge = |status: Status| match status {
+        Status::Ok => String::new(),
+        _ => " (uncertain: the value is suspect, see its quality)".to_string(),
+    };
     if let Some(th) = t.amplitude_m {
         for c in conductors {
             if let (Some(a), Some(ci)) = (c.amplitude_m, c.amplitude_ci95_m) {
                 if a > th || ci[1] > th {
+                    let status = c.quality.of("amplitude_m");
                     out.push(Alarm {
                         kind: "amplitude".into(),
-                        conductors: vec![c.conductor],
+                        conductors: vec![c.name.clone()],
                         value_m: a,
                         threshold_m: th,
-                        certain: ci[0] > th,
+                        certain: ci[0] > th && status == Status::Ok,
+                        value_status: status,
                         message: format!(
-                            "conductor {} gallops {a:.2} m peak-to-trough (95 % {:.2}-{:.2} m), threshold {th:.2} m",
-                            c.conductor, ci[0], ci[1]
+                            "conductor {} gallops {a:.2} m peak-to-trough (95 % {:.2}-{:.2} m), threshold {th:.2} m{}",
+                            c.name,
+                            ci[0],
+                            ci[1],
+                            hedge(status)
                         ),
                     });
                 }
@@ -398,15 +548,21 @@ fn alarms(conductors: &[ConductorReport], pairs: &[PairReport], t: &AlarmThresho
         for p in pairs {
             if let (Some(s), Some(ci)) = (p.min_spacing_m, p.min_spacing_ci95_m) {
                 if s < th || ci[0] < th {
+                    let status = p.quality.of("min_spacing_m");
                     out.push(Alarm {
                         kind: "spacing".into(),
                         conductors: p.conductors.to_vec(),
                         value_m: s,
                         threshold_m: th,
-                        certain: ci[1] < th,
+                        certain: ci[1] < th && status == Status::Ok,
+                        value_status: status,
                         message: format!(
-                            "conductors {} and {} come within {s:.2} m (95 % {:.2}-{:.2} m), clearance {th:.2} m",
-                            p.conductors[0], p.conductors[1], ci[0], ci[1]
+                            "conductors {} and {} come within {s:.2} m (95 % {:.2}-{:.2} m), clearance {th:.2} m{}",
+                            p.conductors[0],
+                            p.conductors[1],
+                            ci[0],
+                            ci[1],
+                            hedge(status)
                         ),
                     });
                 }
@@ -422,7 +578,9 @@ mod tests {
 
     fn conductor(a: f64, ci: [f64; 2]) -> ConductorReport {
         ConductorReport {
-            conductor: 0,
+            name: "A".into(),
+            tap: 0,
+            ground_wire: false,
             amplitude_m: Some(a),
             amplitude_ci95_m: Some(ci),
             amplitude_station_px: None,
@@ -440,19 +598,21 @@ mod tests {
                 reacquisitions: 0,
                 centreline_frames: 10,
             },
-            not_measurable: vec![],
+            quality: Quality::new(&gallop_signal::CONDUCTOR_VALUES),
         }
     }
 
     fn pair(s: f64, ci: [f64; 2]) -> PairReport {
         PairReport {
-            conductors: [0, 1],
+            conductors: ["A".into(), "B".into()],
+            taps: [0, 1],
+            adjacent: true,
             min_spacing_m: Some(s),
             min_spacing_ci95_m: Some(ci),
             min_spacing_time_s: Some(1.0),
             min_spacing_station_x_m: Some(0.0),
             basis: None,
-            not_measurable: vec![],
+            quality: Quality::new(&gallop_signal::PAIR_VALUES),
         }
     }
 

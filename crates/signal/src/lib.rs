@@ -34,6 +34,7 @@ pub mod adf;
 mod amplitude;
 mod measure;
 mod model;
+mod quality;
 mod quantity;
 mod result;
 mod series;
@@ -43,6 +44,7 @@ pub mod uncertainty;
 
 pub use amplitude::AmplitudeOptions;
 pub use measure::{measure, MeasureConfig, MeasureError, SettingError};
+pub use quality::{Finding, Quality, Status, CONDUCTOR_VALUES, PAIR_VALUES};
 pub use quantity::{NotMeasurable, Quantity, Reason};
 pub use result::*;
 pub use series::StaticShape;

@@ -7,6 +7,7 @@
 //! from the first frame.
 
 use crate::adf::AdfResult;
+use crate::quality::Quality;
 use crate::quantity::Quantity;
 use crate::spectrum::Harmonic;
 use crate::uncertainty::{EffectiveSigmas, FirstOrder, McSummary, NoiseModel};
@@ -26,9 +27,12 @@ pub struct Measurement {
     pub analysis_fps: f64,
     /// Length of the analysed clip, seconds.
     pub duration_s: f64,
+    /// The conductors (input indices) in spatial order: nearest plane first, then top down.
+    pub order: Vec<usize>,
     /// One entry per conductor, in input order.
     pub conductors: Vec<ConductorResult>,
-    /// One entry per analysed pair (adjacent conductors unless the caller chose pairs).
+    /// One entry per analysed pair: every pair in spatial order, neighbours first, unless the
+    /// caller chose pairs.
     pub pairs: Vec<PairResult>,
     /// How the intervals were obtained.
     pub uncertainty: UncertaintyReport,
@@ -65,6 +69,8 @@ pub struct ConductorResult {
     /// The displacement series at the amplitude station (for `displacement.csv` and the
     /// amplitude-time plot).
     pub displacement: Option<DisplacementSeries>,
+    /// The self-checks' verdict on `amplitude_m`, `frequency_hz` and `stationary`.
+    pub quality: Quality,
 }
 
 /// How much of the clip the conductor was tracked.
@@ -218,8 +224,12 @@ pub struct PairResult {
     pub a: usize,
     /// Second conductor index.
     pub b: usize,
+    /// Whether the two are spatial neighbours (no conductor between them in `order`).
+    pub adjacent: bool,
     /// Their minimum spacing.
     pub spacing: Quantity<Spacing>,
+    /// The self-checks' verdict on `min_spacing_m`.
+    pub quality: Quality,
 }
 
 /// Minimum inter-phase spacing of a pair.

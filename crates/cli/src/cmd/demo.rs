@@ -114,6 +114,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         overlay_every: 5,
         alarm_amplitude_m: None,
         alarm_spacing_m: None,
+        names: Vec::new(),
+        ground_wire: None,
         pipeline,
     };
     let report = measure_to_dir(&margs)?;
@@ -134,7 +136,8 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
     };
     println!("| quantity | measured | 95 % interval | truth | error | truth in interval |");
     println!("|---|---|---|---|---|---|");
-    for (c, &id) in report.conductors.iter().zip(ids) {
+    for c in &report.conductors {
+        let Some(&id) = ids.get(c.tap) else { continue };
         let t = &truth.conductors[id];
         let ci = |v: Option<[f64; 2]>, d: usize| {
             v.map_or("-".into(), |[a, b]| format!("{a:.d$} .. {b:.d$}"))
@@ -161,7 +164,9 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
         );
     }
     for p in &report.pairs {
-        let (a, b) = (ids[p.conductors[0]], ids[p.conductors[1]]);
+        let (Some(&a), Some(&b)) = (ids.get(p.taps[0]), ids.get(p.taps[1])) else {
+            continue;
+        };
         let Some(s) = truth
             .spacings
             .iter()

@@ -6,6 +6,7 @@ use gallop_capture::Capture;
 use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming, Taps};
 use gallop_pipeline::{report_of, OverlaySink};
 use gallop_report::report::{AlarmThresholds, Report};
+use gallop_signal::{Quality, Status};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -40,6 +41,14 @@ pub struct Args {
     /// Alarm when a pair's minimum spacing falls below this clearance, metres.
     #[arg(long)]
     pub alarm_spacing_m: Option<f64>,
+    /// The conductors' names, one per tap in click order, e.g. `--names L1,L2,L3`
+    /// (default: A, B, C, ... top down, or nearest to farthest for side-by-side phases).
+    #[arg(long, value_name = "NAME,...", value_delimiter = ',')]
+    pub names: Vec<String>,
+    /// The tap (0-based, click order) that is the ground (earth) wire: named G, and not
+    /// counted among the phases' letters.
+    #[arg(long, value_name = "N")]
+    pub ground_wire: Option<usize>,
     /// Stages 1-4.
     #[command(flatten)]
     pub pipeline: PipelineArgs,
@@ -112,6 +121,8 @@ pub fn measure_to_dir_timed(
     let mut config = args
         .pipeline
         .run_config(args.clicks.len(), capture.meta.span_azimuth_deg)?;
+    config.names = (!args.names.is_empty()).then(|| args.names.clone());
+    config.ground_wire = args.ground_wire;
     tweak(&mut config);
     let factory = args.pipeline.factory()?;
     super::common::prepare_out_dir(&args.out, args.force)?;
@@ -165,7 +176,8 @@ pub fn measure_to_dir_timed(
     Ok((report, timing))
 }
 
-/// Prints the headline figures of a report.
+/// Prints the headline figures of a report: one line per conductor (name, status, where its
+/// tap snapped, values), then each pair, the minimum over all pairs, alarms and warnings.
 pub fn print_summary(r: &Report) {
     let opt = |v: Option<f64>, unit: &str, digits: usize| match v {
         Some(v) => format!("{v:.digits$} {unit}"),
@@ -175,47 +187,95 @@ pub fn print_summary(r: &Report) {
         Some([a, b]) => format!(" [95 %: {a:.digits$}, {b:.digits$}]"),
         None => String::new(),
     };
+    let mark = |q: &Quality, value: &str| match q.of(value) {
+        Status::Suspect => " (SUSPECT)",
+        _ => "",
+    };
     println!(
-        "segmenter {}, mapping {}, {} conductor(s)",
+        "segmenter {}, mapping {}, {} conductor(s); overall {}",
         r.segmenter,
         r.mapping,
-        r.conductors.len()
+        r.conductors.len(),
+        r.status
     );
     for c in &r.conductors {
+        let q = &c.quality;
         println!(
-            "conductor {}: amplitude {}{}, frequency {}{}, tracked {}/{} frames",
-            c.conductor,
+            "{}{}: {}, tap {} snapped to ({:.1}, {:.1}); amplitude {}{}{}, frequency {}{}{}, tracked {}/{} frames",
+            c.name,
+            if c.ground_wire { " (ground wire)" } else { "" },
+            q.status,
+            c.tap,
+            c.track.prompt_px[0],
+            c.track.prompt_px[1],
             opt(c.amplitude_m, "m", 3),
             ci(c.amplitude_ci95_m, 3),
+            mark(q, "amplitude_m"),
             opt(c.frequency_hz, "Hz", 4),
             ci(c.frequency_ci95_hz, 4),
+            mark(q, "frequency_hz"),
             c.track.tracked,
             c.track.frames
         );
-        for m in &c.not_measurable {
-            println!("  {} not measurable ({}): {}", m.quantity, m.code, m.reason);
-        }
+        print_reasons(q);
     }
     for p in &r.pairs {
         println!(
-            "pair {}-{}: minimum spacing {}{}{}",
+            "pair {}-{}{}: {}, minimum spacing {}{}{}{}",
             p.conductors[0],
             p.conductors[1],
+            if p.adjacent { "" } else { " (not adjacent)" },
+            p.quality.status,
             opt(p.min_spacing_m, "m", 3),
             ci(p.min_spacing_ci95_m, 3),
+            mark(&p.quality, "min_spacing_m"),
             p.min_spacing_time_s
                 .map(|t| format!(" at t = {t:.2} s"))
                 .unwrap_or_default()
         );
-        for m in &p.not_measurable {
-            println!("  {} not measurable ({}): {}", m.quantity, m.code, m.reason);
-        }
+        print_reasons(&p.quality);
+    }
+    if let (Some(m), true) = (&r.min_spacing, r.pairs.len() > 1) {
+        println!(
+            "minimum spacing over all pairs: {}-{} {:.3} m [95 %: {:.3}, {:.3}] at t = {:.2} s ({})",
+            m.conductors[0],
+            m.conductors[1],
+            m.min_spacing_m,
+            m.min_spacing_ci95_m[0],
+            m.min_spacing_ci95_m[1],
+            m.time_s,
+            m.status
+        );
     }
     for a in &r.alarms {
         println!("ALARM: {}", a.message);
     }
     for w in &r.warnings {
         println!("warning: {w}");
+    }
+}
+
+/// The reasons behind a quality, one line each (a cause shared by several values once).
+fn print_reasons(q: &Quality) {
+    let mut seen: Vec<(&str, &str)> = Vec::new();
+    for f in &q.reasons {
+        if seen.contains(&(f.code.as_str(), f.message.as_str())) {
+            continue;
+        }
+        seen.push((f.code.as_str(), f.message.as_str()));
+        let values: Vec<&str> = q
+            .reasons
+            .iter()
+            .filter(|g| g.code == f.code && g.message == f.message)
+            .map(|g| g.value.as_str())
+            .collect();
+        println!(
+            "  {} {} ({}): {}",
+            values.join(", "),
+            f.status.name().replace('_', " "),
+            f.code,
+            f.message
+        );
     }
 }
 

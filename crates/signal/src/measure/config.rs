@@ -32,7 +32,8 @@ pub struct MeasureConfig {
     pub drift_windows: usize,
     /// List the sub-window frequencies even when the ADF test finds the series stationary.
     pub always_drift_windows: bool,
-    /// Pairs whose spacing is measured; `None`: each conductor with the next one.
+    /// Pairs whose spacing is measured; `None`: every pair, in spatial order (neighbours
+    /// first), whatever order the conductors were tapped in.
     pub pairs: Option<Vec<[usize; 2]>>,
     /// The sensors' noise.
     pub noise: NoiseModel,
@@ -142,11 +143,18 @@ pub enum SettingError {
 }
 
 impl MeasureConfig {
-    /// The pairs whose spacing is measured: `pairs`, or each conductor with the next one.
-    pub(super) fn analysed_pairs(&self, conductors: usize) -> Vec<[usize; 2]> {
-        self.pairs
-            .clone()
-            .unwrap_or_else(|| (1..conductors).map(|c| [c - 1, c]).collect())
+    /// The pairs whose spacing is measured and whether each joins spatial neighbours:
+    /// `pairs`, or every pair in spatial `order` (neighbours first).
+    pub(super) fn analysed_pairs(&self, order: &[usize]) -> (Vec<[usize; 2]>, Vec<bool>) {
+        match &self.pairs {
+            Some(p) => (
+                p.clone(),
+                p.iter()
+                    .map(|&q| super::order::adjacent(order, q))
+                    .collect(),
+            ),
+            None => super::order::pairs_in_order(order).into_iter().unzip(),
+        }
     }
 
     /// Checks every setting for a clip of `conductors` conductors, naming the first one out of

@@ -6,9 +6,11 @@
 //! behind the intervals (`replicates`), the per-conductor and per-pair results
 //! (`results`, `pairs`) and the fallback without a metric scale (`scale_free`).
 
+mod checks;
 mod conductor;
 mod config;
 mod frequency;
+mod order;
 mod pairs;
 mod replicates;
 mod results;
@@ -33,6 +35,31 @@ use results::Report;
 /// geometry failure is an error.
 pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, MeasureError> {
     cfg.validate(input.centrelines.len())?;
+    let [a, b] = checks::sensor_cover(input);
+    let cover_warning = checks::cover_warning(input, [a, b]);
+    let trimmed: Vec<Vec<Option<Vec<[f64; 2]>>>>;
+    let input = &if cover_warning.is_some() {
+        trimmed = input
+            .centrelines
+            .iter()
+            .map(|c| c.get(a..b).map(<[_]>::to_vec).unwrap_or_default())
+            .collect();
+        ClipInput {
+            frame_times_s: &input.frame_times_s[a..b],
+            centrelines: &trimmed,
+            ..*input
+        }
+    } else {
+        *input
+    };
+    let mut m = measure_frames(input, cfg)?;
+    m.warnings.splice(0..0, cover_warning);
+    checks::assess(&mut m, input.frame_times_s.len());
+    Ok(m)
+}
+
+/// [`measure`] on the frames the sensors cover.
+fn measure_frames(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, MeasureError> {
     let geo = match ClipGeometry::solve(input, &cfg.geometry) {
         Ok(g) => g,
         Err(e) => {
@@ -61,7 +88,9 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
         .into_par_iter()
         .map(|c| Conductor::analyse(map_all(&geo, input, c), times, &grid, cfg))
         .collect();
-    let pairs = cfg.analysed_pairs(n_cond);
+    let offsets_m: Vec<f64> = (0..n_cond).map(|c| geo.plane_offset_m(c)).collect();
+    let order = order::spatial_order(input, &offsets_m);
+    let (pairs, adjacent) = cfg.analysed_pairs(&order);
     let sigmas = effective_sigmas(&geo, &cfg.noise, times.len());
     let subs: Vec<Option<Sub>> = conductors
         .iter()
@@ -94,6 +123,7 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
         pair_results.push(report.pair(
             i,
             pair,
+            adjacent[i],
             &conductors,
             &results,
             &pixel_jitter_px,
@@ -106,6 +136,7 @@ pub fn measure(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement, Me
         geometry: Some(geo.report().clone()),
         analysis_fps: fs,
         duration_s: grid.duration_s(),
+        order,
         conductors: results,
         pairs: pair_results,
         uncertainty: UncertaintyReport {

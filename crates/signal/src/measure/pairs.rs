@@ -9,20 +9,27 @@ use crate::spacing;
 use crate::uncertainty::FirstOrder;
 
 impl Report<'_> {
-    /// The spacing of pair `i`, conductors `a` and `b`. It reads the conductors' results for
+    /// The spacing of pair `i`, conductors `a` and `b` (`adjacent`: spatial neighbours). It reads the conductors' results for
     /// their pixel scales and amplitudes, and `pixel_jitter_px` when the noise model leaves
     /// the pixel noise to the residuals.
     pub(super) fn pair(
         &self,
         i: usize,
         [a, b]: [usize; 2],
+        adjacent: bool,
         conductors: &[Conductor],
         results: &[ConductorResult],
         pixel_jitter_px: &[Option<f64>],
         warnings: &mut Vec<String>,
     ) -> PairResult {
         let spacing = self.spacing(i, [a, b], conductors, results, pixel_jitter_px, warnings);
-        PairResult { a, b, spacing }
+        PairResult {
+            a,
+            b,
+            adjacent,
+            spacing,
+            quality: crate::quality::Quality::new(&crate::quality::PAIR_VALUES),
+        }
     }
 
     fn spacing(

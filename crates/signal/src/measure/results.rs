@@ -49,6 +49,7 @@ impl Report<'_> {
                     frequency: Quantity::NotMeasurable(nm.clone()),
                     stationarity: Quantity::NotMeasurable(nm.clone()),
                     displacement: None,
+                    quality: crate::quality::Quality::new(&crate::quality::CONDUCTOR_VALUES),
                 };
                 return (result, None);
             }
@@ -106,6 +107,7 @@ impl Report<'_> {
             frequency,
             stationarity,
             displacement,
+            quality: crate::quality::Quality::new(&crate::quality::CONDUCTOR_VALUES),
         };
         (result, jitter_px)
     }

@@ -68,15 +68,27 @@ pub(super) fn scale_free(
             frequency,
             stationarity,
             displacement: None,
+            quality: crate::quality::Quality::new(&crate::quality::CONDUCTOR_VALUES),
         });
     }
-    let pair_results = cfg
-        .analysed_pairs(n_cond)
+    // No solved planes: the configured offsets (side-by-side phases) order them, then rows.
+    let offsets_m: Vec<f64> = (0..n_cond)
+        .map(|c| match cfg.geometry.planes.get(c) {
+            Some(gallop_geometry::PlaneSpec::OffsetFromLaser { offset_m }) => *offset_m,
+            _ => 0.0,
+        })
+        .collect();
+    let order = super::order::spatial_order(input, &offsets_m);
+    let (pairs, adjacent) = cfg.analysed_pairs(&order);
+    let pair_results = pairs
         .iter()
-        .map(|&[a, b]| PairResult {
+        .zip(adjacent)
+        .map(|(&[a, b], adjacent)| PairResult {
             a,
             b,
+            adjacent,
             spacing: Quantity::not(code, format!("spacing: {why}")),
+            quality: crate::quality::Quality::new(&crate::quality::PAIR_VALUES),
         })
         .collect();
     if fs / 2.0 < cfg.band_hz[1] {
@@ -90,6 +102,7 @@ pub(super) fn scale_free(
         geometry: None,
         analysis_fps: fs,
         duration_s: grid.duration_s(),
+        order,
         conductors: results,
         pairs: pair_results,
         uncertainty: UncertaintyReport {
