@@ -133,7 +133,21 @@ pub enum IntrinsicsError {
         /// The offending value.
         value: f64,
     },
+    /// A finite value no real camera has.
+    #[error("camera.{field} = {value} is not plausible: {rule}")]
+    Implausible {
+        /// The field's name in `capture.json`.
+        field: &'static str,
+        /// The offending value.
+        value: f64,
+        /// What a real camera has, and what the value probably is instead.
+        rule: String,
+    },
 }
+
+/// Largest radial distortion accepted at the image corners, as a share of the radius: wide
+/// zooms reach about 30 %, anything beyond this model's reach is a fisheye or a typo.
+const MAX_CORNER_DISTORTION: f64 = 0.5;
 
 impl Intrinsics {
     /// Intrinsics of an ideal sensor: focal length and square pixel pitch in millimetres,
@@ -181,6 +195,81 @@ impl Intrinsics {
         ] {
             if !value.is_finite() {
                 return Err(IntrinsicsError::NotFinite { field, value });
+            }
+        }
+        self.check_plausible()
+    }
+
+    /// The checks beyond finiteness: a principal point inside the image, a field of view a
+    /// lens can have, square-ish pixels, and a distortion that maps the image monotonically
+    /// and moves its corners by less than half their radius.
+    fn check_plausible(&self) -> Result<(), IntrinsicsError> {
+        let (w, h) = (self.width as f64, self.height as f64);
+        for (field, value, size) in [("cx", self.cx, w), ("cy", self.cy, h)] {
+            if !(0.0..=size).contains(&value) {
+                return Err(IntrinsicsError::Implausible {
+                    field,
+                    value,
+                    rule: format!(
+                        "the principal point lies inside the image (0..{size} px; usually near {:.0})",
+                        size / 2.0
+                    ),
+                });
+            }
+        }
+        let fov_deg = 2.0 * (w / (2.0 * self.fx)).atan().to_degrees();
+        if !(0.5..=150.0).contains(&fov_deg) {
+            return Err(IntrinsicsError::Implausible {
+                field: "fx",
+                value: self.fx,
+                rule: format!(
+                    "it gives a horizontal field of view of {fov_deg:.2} deg over {w} px (lenses give 0.5-150 deg); fx is in pixels, not millimetres"
+                ),
+            });
+        }
+        let aspect = self.fy / self.fx;
+        if !(0.5..=2.0).contains(&aspect) {
+            return Err(IntrinsicsError::Implausible {
+                field: "fy",
+                value: self.fy,
+                rule: format!(
+                    "fy / fx = {aspect:.3}; pixels are square to within a few per cent on field cameras"
+                ),
+            });
+        }
+        let d = self.distortion;
+        if !d.is_zero() {
+            // The farthest image point from the principal point, in normalised coordinates.
+            let r_max = ((self.cx.max(w - self.cx) / self.fx).powi(2)
+                + (self.cy.max(h - self.cy) / self.fy).powi(2))
+            .sqrt();
+            let mut last = 0.0;
+            for k in 1..=64 {
+                let r = r_max * k as f64 / 64.0;
+                let (xd, yd) = d.apply(r / 2f64.sqrt(), r / 2f64.sqrt());
+                let rd = xd.hypot(yd);
+                let change = (rd / r - 1.0).abs();
+                if rd <= last || change > MAX_CORNER_DISTORTION {
+                    return Err(IntrinsicsError::Implausible {
+                        field: "distortion",
+                        value: d.k1,
+                        rule: format!(
+                            "[k1, k2, p1, p2, k3] = [{}, {}, {}, {}, {}] {} at {:.0} % of the way to the image corner (OpenCV's model, radial terms of a few tenths at most)",
+                            d.k1,
+                            d.k2,
+                            d.p1,
+                            d.p2,
+                            d.k3,
+                            if rd <= last {
+                                "folds the image back on itself".to_string()
+                            } else {
+                                format!("moves points by {:.0} % of their radius", 100.0 * change)
+                            },
+                            100.0 * k as f64 / 64.0
+                        ),
+                    });
+                }
+                last = rd;
             }
         }
         Ok(())
@@ -242,6 +331,47 @@ mod tests {
         let k = Intrinsics::from_sensor(1280, 720, 12.0, 5.86e-3, Distortion::default());
         assert!((k.fx - 2047.78).abs() < 0.01);
         assert_eq!(k.cx, 639.5);
+    }
+
+    #[test]
+    fn implausible_cameras_are_refused_naming_the_field() {
+        let good = Intrinsics::from_sensor(1280, 720, 12.0, 5.86e-3, Distortion::default());
+        let mut k = good;
+        k.cx = -5000.0;
+        let e = k.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("camera.cx = -5000") && e.contains("inside the image"),
+            "{e}"
+        );
+        let mut k = good;
+        k.fx = 12.0;
+        k.fy = 12.0;
+        let e = k.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("camera.fx") && e.contains("not millimetres"),
+            "{e}"
+        );
+        let mut k = good;
+        k.distortion = Distortion {
+            k1: 5.0,
+            k2: 5.0,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 5.0,
+        };
+        let e = k.validate().unwrap_err().to_string();
+        assert!(e.contains("camera.distortion"), "{e}");
+        // A real wide zoom's barrel distortion passes.
+        let mut k = good;
+        k.fx = 700.0;
+        k.fy = 700.0;
+        k.distortion.k1 = -0.3;
+        k.distortion.k2 = 0.1;
+        k.validate().unwrap();
+        // A lens whose model folds back inside the image is refused.
+        k.distortion.k1 = -1.5;
+        k.distortion.k2 = 0.0;
+        assert!(k.validate().unwrap_err().to_string().contains("folds"));
     }
 
     #[test]

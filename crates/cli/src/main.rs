@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand};
 
 /// Measures the galloping of overhead power lines from video.
 #[derive(Parser)]
-#[command(name = "gallop", version, about, long_about = None)]
+#[command(name = "gallop", version, about, long_about = None, after_help = cmd::verdict::EXIT_CODES)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -19,10 +19,12 @@ enum Command {
     /// Write a simulated capture with exact ground truth.
     Simulate(cmd::simulate::Args),
     /// Measure amplitude, frequency and spacing from a capture, starting from taps on frame 0.
+    #[command(after_help = cmd::verdict::EXIT_CODES)]
     Measure(cmd::measure::Args),
     /// Score tracking and measurement against simulator truth.
     Eval(cmd::eval::Args),
     /// Simulate a built-in scene, tap its conductors, measure, and compare with the truth.
+    #[command(after_help = cmd::verdict::EXIT_CODES)]
     Demo(cmd::demo::Args),
     /// Benchmarks that print tables (speed, accuracy).
     Bench(cmd::bench::Args),
@@ -34,15 +36,15 @@ fn main() -> std::process::ExitCode {
     malloc::keep_freed_memory_mapped();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Simulate(a) => cmd::simulate::run(a).map(|()| 0),
         Command::Measure(a) => cmd::measure::run(a),
-        Command::Eval(a) => cmd::eval::run(a),
+        Command::Eval(a) => cmd::eval::run(a).map(|()| 0),
         Command::Demo(a) => cmd::demo::run(a),
-        Command::Bench(a) => cmd::bench::run(a),
-        Command::Sam2(a) => cmd::sam2::run(a),
+        Command::Bench(a) => cmd::bench::run(a).map(|()| 0),
+        Command::Sam2(a) => cmd::sam2::run(a).map(|()| 0),
     };
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(code) => std::process::ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

@@ -26,6 +26,15 @@ fn ok(args: &[&str]) -> String {
     text(&o)
 }
 
+/// Runs gallop and checks its exit code; returns stdout and stderr.
+fn exits(code: i32, args: &[&str]) -> String {
+    let o = gallop(args);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(code), "gallop {args:?}:\n{t}");
+    assert!(!t.contains("panicked"), "gallop {args:?} panicked:\n{t}");
+    t
+}
+
 fn fails(args: &[&str], needle: &str) -> String {
     let o = gallop(args);
     let t = text(&o);
@@ -178,17 +187,20 @@ fn a_clip_shorter_than_three_cycles_is_not_measurable_with_the_reason() {
     for i in 75..200 {
         std::fs::remove_file(short.path().join(format!("frames/{i:06}.png"))).unwrap();
     }
-    ok(&[
-        "measure",
-        short.path().to_str().unwrap(),
-        "--click",
-        &tap(cap),
-        "--out",
-        out.path().to_str().unwrap(),
-        "--force",
-        "--overlay-every",
-        "0",
-    ]);
+    exits(
+        3,
+        &[
+            "measure",
+            short.path().to_str().unwrap(),
+            "--click",
+            &tap(cap),
+            "--out",
+            out.path().to_str().unwrap(),
+            "--force",
+            "--overlay-every",
+            "0",
+        ],
+    );
     let report = valid_report(out.path());
     let c = &report["conductors"][0];
     assert!(c["frequency_hz"].is_null());
@@ -324,4 +336,178 @@ fn every_subcommand_has_help() {
         let t = ok(&[sub, "--help"]);
         assert!(t.contains("Usage"), "{sub}: {t}");
     }
+}
+
+/// The case: three stacked phases, C raised to 4.6 m below B, tapped B, A, C.
+#[test]
+fn pairs_and_names_follow_space_whatever_the_click_order() {
+    let cap = tempfile::tempdir().unwrap();
+    let c = cap.path().join("close");
+    ok(&[
+        "simulate",
+        "--preset",
+        "lianyungang",
+        "--out",
+        c.to_str().unwrap(),
+        "--frames",
+        "100",
+        "--no-masks",
+        "--set",
+        "conductors.2.a_z_m=25",
+        "--set",
+        "conductors.2.b_z_m=25",
+    ]);
+    let out = tempfile::tempdir().unwrap();
+    let o = out.path().join("m");
+    let json = out.path().join("summary.json");
+    // An alarm (4) wins over the too-short clip's not-measurable amplitudes (3).
+    let t = exits(
+        4,
+        &[
+            "measure",
+            c.to_str().unwrap(),
+            "--click",
+            "509,350",
+            "--click",
+            "514,76",
+            "--click",
+            "507,500",
+            "--alarm-spacing-m",
+            "7",
+            "--overlay-every",
+            "0",
+            "--out",
+            o.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    );
+    let r = valid_report(&o);
+    let names: Vec<&str> = r["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["A", "B", "C"], "top down");
+    let taps: Vec<u64> = r["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["tap"].as_u64().unwrap())
+        .collect();
+    assert_eq!(taps, [1, 0, 2], "A was tapped second");
+    let pairs = r["pairs"].as_array().unwrap();
+    assert_eq!(pairs.len(), 3);
+    assert_eq!(pairs[0]["conductors"], serde_json::json!(["A", "B"]));
+    assert_eq!(pairs[1]["conductors"], serde_json::json!(["B", "C"]));
+    assert_eq!(pairs[2]["adjacent"], false);
+    let bc = pairs[1]["min_spacing_m"].as_f64().unwrap();
+    assert!((bc - 4.609).abs() < 0.1, "B-C {bc}");
+    assert_eq!(
+        r["min_spacing"]["conductors"],
+        serde_json::json!(["B", "C"])
+    );
+    let alarms = r["alarms"].as_array().unwrap();
+    assert_eq!(alarms.len(), 1, "{alarms:?}");
+    assert_eq!(alarms[0]["conductors"], serde_json::json!(["B", "C"]));
+    assert!(t.contains("ALARM: conductors B and C"), "{t}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(s["exit_code"], 4);
+    assert_eq!(s["conductors"][0]["name"], "A");
+    assert_eq!(
+        s["min_spacing"]["conductors"],
+        serde_json::json!(["B", "C"])
+    );
+
+    // Names given in click order follow their taps; the ground-wire mark names it G.
+    let o2 = out.path().join("n");
+    exits(
+        4,
+        &[
+            "measure",
+            c.to_str().unwrap(),
+            "--click",
+            "509,350",
+            "--click",
+            "514,76",
+            "--click",
+            "507,500",
+            "--names",
+            "mid,top,low",
+            "--alarm-spacing-m",
+            "7",
+            "--overlay-every",
+            "0",
+            "--out",
+            o2.to_str().unwrap(),
+        ],
+    );
+    let r = valid_report(&o2);
+    assert_eq!(r["conductors"][0]["name"], "top");
+    assert_eq!(
+        r["min_spacing"]["conductors"],
+        serde_json::json!(["mid", "low"])
+    );
+    fails(
+        &[
+            "measure",
+            c.to_str().unwrap(),
+            "--click",
+            "509,350",
+            "--names",
+            "a,b",
+            "--out",
+            out.path().join("x").to_str().unwrap(),
+        ],
+        "--names lists 2 name(s) but 1 conductor(s) were tapped",
+    );
+    let o3 = out.path().join("g");
+    exits(
+        4,
+        &[
+            "measure",
+            c.to_str().unwrap(),
+            "--click",
+            "509,350",
+            "--click",
+            "514,76",
+            "--click",
+            "507,500",
+            "--ground-wire",
+            "1",
+            "--alarm-spacing-m",
+            "7",
+            "--overlay-every",
+            "0",
+            "--out",
+            o3.to_str().unwrap(),
+        ],
+    );
+    let r = valid_report(&o3);
+    let names: Vec<&str> = r["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["G", "A", "B"]);
+    assert_eq!(r["conductors"][0]["ground_wire"], true);
+}
+
+#[test]
+fn help_lists_the_exit_codes() {
+    for args in [&["--help"][..], &["measure", "--help"], &["demo", "--help"]] {
+        let t = ok(args);
+        for line in [
+            "0  everything measured",
+            "3  measured, but some value",
+            "4  an alarm",
+        ] {
+            assert!(t.contains(line), "{args:?}: {line}");
+        }
+    }
+    // A usage error is 2 (clap's own).
+    exits(2, &["measure", "--no-such-option"]);
 }

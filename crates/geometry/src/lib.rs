@@ -34,8 +34,8 @@ mod tests;
 
 pub use clip::{
     CentrelineTracks, ClipGeometry, ClipInput, GeometryConfig, GeometryReport, Perturbation,
-    RangeSummary, SpanDirection, SpanPoint, SpanSource, MAX_PITCH_DEG, MAX_VP_AZIMUTH_SIGMA_DEG,
-    MAX_VP_PITCH_SIGMA_DEG,
+    RangeSummary, SensorCheck, SpanDirection, SpanPoint, SpanSource, MAX_PITCH_DEG,
+    MAX_VP_AZIMUTH_SIGMA_DEG, MAX_VP_PITCH_SIGMA_DEG,
 };
 pub use error::{GeometryError, OptionError, VanishingPointUnusable};
 pub use homography::Homography;

@@ -24,6 +24,7 @@ pub mod columns;
 pub mod curve;
 pub mod ridge;
 pub mod stats;
+pub mod support;
 #[cfg(any(test, feature = "test-util"))]
 pub mod synth;
 pub mod trace;

@@ -7,10 +7,13 @@
 //!   taps to centrelines is followed there, stage by stage ([`TrackSession`] holds stages 2-3
 //!   for all conductors), and [`Run::finish`] runs stage 4;
 //! - [`measure_capture`]: drives a `Run` from a capture folder into [`FrameSink`]s;
+//! - `checks`: the tracking stage's self-checks (centreline on a line, conductor-like, pairs
+//!   apart), added to each value's quality when the run finishes;
 //! - [`OverlaySink`] and [`report_of`]: what sees each frame's result as it happens, and the
 //!   step from a run's outcome to `report.json`.
 #![deny(missing_docs)]
 
+mod checks;
 mod run;
 mod sinks;
 

@@ -19,6 +19,7 @@
 //! [`measure_capture`] drives a `Run` from a capture folder and hands every frame's result to
 //! the [`FrameSink`]s.
 
+use crate::checks::Checks;
 use gallop_capture::{Capture, CaptureError, CaptureMeta, Frame, Sensors};
 use gallop_contour::{
     fit_columns_with_prior, Centreline, ContourConfig, ContourFailure, MaskColumns,
@@ -434,6 +435,7 @@ pub struct Run {
     times_s: Vec<f64>,
     centrelines: Vec<Vec<Option<Vec<[f64; 2]>>>>,
     first_last: [usize; 2],
+    checks: Checks,
 }
 
 impl std::fmt::Debug for Run {
@@ -486,6 +488,7 @@ impl Run {
             times_s: Vec::new(),
             centrelines: vec![Vec::new(); n],
             first_last: [0, 0],
+            checks: Checks::default(),
         })
     }
 
@@ -541,6 +544,12 @@ impl Run {
             }
         };
         self.times_s.push(frame.t_s);
+        let lines: Vec<Option<&[[f64; 2]]>> = result
+            .conductors
+            .iter()
+            .map(|cf| cf.centreline.as_ref().map(|cl| cl.points_px.as_slice()))
+            .collect();
+        self.checks.frame(frame, &self.prompts, &lines);
         for (c, cf) in result.conductors.iter().enumerate() {
             self.centrelines[c].push(cf.centreline.as_ref().map(|cl| cl.points_px.clone()));
         }
@@ -558,7 +567,9 @@ impl Run {
             intrinsics: &self.meta.camera,
             sensors: &self.sensors,
         };
-        let measurement = gallop_signal::measure(&input, &self.config.measure)?;
+        let mut measurement = gallop_signal::measure(&input, &self.config.measure)?;
+        self.checks
+            .apply(&mut measurement, &self.prompts, self.meta.camera.fx);
         let naming = Naming::assign(
             &measurement.order,
             self.config.names.as_deref(),

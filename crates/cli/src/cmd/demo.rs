@@ -38,8 +38,8 @@ pub struct Args {
     pub pipeline: PipelineArgs,
 }
 
-/// Runs `gallop demo`.
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// Runs `gallop demo`; returns the exit code (see [`super::verdict::EXIT_CODES`]).
+pub fn run(args: Args) -> anyhow::Result<u8> {
     let scene = Scene::compose(
         Some(&args.preset),
         None,
@@ -116,6 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         alarm_spacing_m: None,
         names: Vec::new(),
         ground_wire: None,
+        json: None,
         pipeline,
     };
     let report = measure_to_dir(&margs)?;
@@ -123,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!();
     print_comparison(&report, &truth, &op.conductors);
     println!("\nreport, plots and overlays in {}", args.out.display());
-    Ok(())
+    Ok(super::verdict::exit_code(&report))
 }
 
 /// The measured figures beside the truth.

@@ -49,6 +49,10 @@ pub struct Args {
     /// counted among the phases' letters.
     #[arg(long, value_name = "N")]
     pub ground_wire: Option<usize>,
+    /// Also write the summary (names, values, intervals, quality, alarms) as JSON to FILE
+    /// (`-`: stdout, and the human summary goes to stderr).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
     /// Stages 1-4.
     #[command(flatten)]
     pub pipeline: PipelineArgs,
@@ -176,9 +180,10 @@ pub fn measure_to_dir_timed(
     Ok((report, timing))
 }
 
-/// Prints the headline figures of a report: one line per conductor (name, status, where its
+/// Writes the headline figures of a report: one line per conductor (name, status, where its
 /// tap snapped, values), then each pair, the minimum over all pairs, alarms and warnings.
-pub fn print_summary(r: &Report) {
+fn write_summary(out: &mut String, r: &Report) {
+    use std::fmt::Write;
     let opt = |v: Option<f64>, unit: &str, digits: usize| match v {
         Some(v) => format!("{v:.digits$} {unit}"),
         None => "not measurable".into(),
@@ -191,7 +196,8 @@ pub fn print_summary(r: &Report) {
         Status::Suspect => " (SUSPECT)",
         _ => "",
     };
-    println!(
+    let _ = writeln!(
+        out,
         "segmenter {}, mapping {}, {} conductor(s); overall {}",
         r.segmenter,
         r.mapping,
@@ -200,7 +206,8 @@ pub fn print_summary(r: &Report) {
     );
     for c in &r.conductors {
         let q = &c.quality;
-        println!(
+        let _ = writeln!(
+            out,
             "{}{}: {}, tap {} snapped to ({:.1}, {:.1}); amplitude {}{}{}, frequency {}{}{}, tracked {}/{} frames",
             c.name,
             if c.ground_wire { " (ground wire)" } else { "" },
@@ -217,10 +224,11 @@ pub fn print_summary(r: &Report) {
             c.track.tracked,
             c.track.frames
         );
-        print_reasons(q);
+        write_reasons(out, q);
     }
     for p in &r.pairs {
-        println!(
+        let _ = writeln!(
+            out,
             "pair {}-{}{}: {}, minimum spacing {}{}{}{}",
             p.conductors[0],
             p.conductors[1],
@@ -233,10 +241,11 @@ pub fn print_summary(r: &Report) {
                 .map(|t| format!(" at t = {t:.2} s"))
                 .unwrap_or_default()
         );
-        print_reasons(&p.quality);
+        write_reasons(out, &p.quality);
     }
     if let (Some(m), true) = (&r.min_spacing, r.pairs.len() > 1) {
-        println!(
+        let _ = writeln!(
+            out,
             "minimum spacing over all pairs: {}-{} {:.3} m [95 %: {:.3}, {:.3}] at t = {:.2} s ({})",
             m.conductors[0],
             m.conductors[1],
@@ -248,15 +257,28 @@ pub fn print_summary(r: &Report) {
         );
     }
     for a in &r.alarms {
-        println!("ALARM: {}", a.message);
+        let _ = writeln!(out, "ALARM: {}", a.message);
     }
     for w in &r.warnings {
-        println!("warning: {w}");
+        let _ = writeln!(out, "warning: {w}");
     }
 }
 
+/// Prints the headline figures of a report (see [`summary_text`]).
+pub fn print_summary(r: &Report) {
+    print!("{}", summary_text(r));
+}
+
+/// The headline figures of a report, as printed.
+pub fn summary_text(r: &Report) -> String {
+    let mut out = String::new();
+    write_summary(&mut out, r);
+    out
+}
+
 /// The reasons behind a quality, one line each (a cause shared by several values once).
-fn print_reasons(q: &Quality) {
+fn write_reasons(out: &mut String, q: &Quality) {
+    use std::fmt::Write;
     let mut seen: Vec<(&str, &str)> = Vec::new();
     for f in &q.reasons {
         if seen.contains(&(f.code.as_str(), f.message.as_str())) {
@@ -269,7 +291,8 @@ fn print_reasons(q: &Quality) {
             .filter(|g| g.code == f.code && g.message == f.message)
             .map(|g| g.value.as_str())
             .collect();
-        println!(
+        let _ = writeln!(
+            out,
             "  {} {} ({}): {}",
             values.join(", "),
             f.status.name().replace('_', " "),
@@ -279,10 +302,23 @@ fn print_reasons(q: &Quality) {
     }
 }
 
-/// Runs `gallop measure`.
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// Runs `gallop measure`; returns the exit code (see [`super::verdict::EXIT_CODES`]).
+pub fn run(args: Args) -> anyhow::Result<u8> {
     let report = measure_to_dir(&args)?;
-    print_summary(&report);
-    println!("wrote {}", args.out.join("report.json").display());
-    Ok(())
+    finish(&report, args.json.as_deref(), &args.out)
+}
+
+/// Prints the summary (to stderr when `--json -` takes stdout), writes `--json` and gives the
+/// exit code.
+pub fn finish(report: &Report, json: Option<&Path>, out: &Path) -> anyhow::Result<u8> {
+    if json == Some(Path::new("-")) {
+        eprint!("{}", summary_text(report));
+    } else {
+        print!("{}", summary_text(report));
+        println!("wrote {}", out.join("report.json").display());
+    }
+    if let Some(path) = json {
+        super::verdict::write_json(report, path)?;
+    }
+    Ok(super::verdict::exit_code(report))
 }

@@ -7,3 +7,4 @@ pub mod eval;
 pub mod measure;
 pub mod sam2;
 pub mod simulate;
+pub mod verdict;

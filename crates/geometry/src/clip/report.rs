@@ -87,6 +87,9 @@ pub struct GeometryReport {
     pub ipm: Option<IpmReport>,
     /// Frames whose gimbal attitude fell in a sensor gap or beyond ±89° (not mapped).
     pub frames_without_attitude: usize,
+    /// Where the sensors disagree with the image (the vanishing point): each makes the
+    /// metric values suspect.
+    pub sensor_checks: Vec<super::cross_check::SensorCheck>,
     /// Things the user should know (assumptions, gaps, fallbacks).
     pub warnings: Vec<String>,
 }

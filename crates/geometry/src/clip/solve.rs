@@ -54,6 +54,13 @@ impl ClipGeometry {
             vanishing_point_error: span.vp_error,
             ipm: None,
             frames_without_attitude: attitude.unusable_frames,
+            sensor_checks: span
+                .vp
+                .as_ref()
+                .map(|vp| {
+                    super::cross_check::cross_check(vp, median_attitude, config.span_azimuth_deg)
+                })
+                .unwrap_or_default(),
             warnings,
         };
         let mut geo = ClipGeometry {
@@ -309,7 +316,10 @@ fn span_direction(
     median_attitude: [f64; 2],
     warnings: &mut Vec<String>,
 ) -> Result<Span, GeometryError> {
-    let need_vp = config.mapping == Mapping::IpmElt || config.span_azimuth_deg.is_none();
+    // Two or more conductors fix a vanishing point: always worth one, to check the sensors.
+    let need_vp = config.mapping == Mapping::IpmElt
+        || config.span_azimuth_deg.is_none()
+        || input.centrelines.len() >= 2;
     let vp = need_vp.then(|| {
         let lines = collect_lines(input, config.vp_frames_per_conductor);
         vanishing::estimate(&lines, input.intrinsics, &config.vanishing_point)

@@ -2,7 +2,7 @@
 //! failed check marks a value suspect (or not measurable) in its [`Quality`] with a reason a
 //! user can act on; the tracking stage adds its own findings to the same verdicts.
 
-use crate::quality::Quality;
+use crate::quality::{Quality, Status};
 use crate::result::Measurement;
 use gallop_geometry::ClipInput;
 
@@ -53,8 +53,18 @@ pub(super) fn assess(m: &mut Measurement, frames: usize) {
         .as_ref()
         .map(|g| (g.frames_without_attitude, frames))
         .filter(|&(_, n)| n > 0);
+    let sensor_checks = m
+        .geometry
+        .as_ref()
+        .map(|g| g.sensor_checks.clone())
+        .unwrap_or_default();
     for c in &mut m.conductors {
         let q = &mut c.quality;
+        for s in &sensor_checks {
+            if q.of("amplitude_m") != Status::NotMeasurable {
+                q.flag("amplitude_m", Status::Suspect, &s.code, s.message.clone());
+            }
+        }
         q.flag_missing("amplitude_m", &c.amplitude);
         q.flag_missing("frequency_hz", &c.frequency);
         q.flag_missing("stationary", &c.stationarity);
@@ -64,6 +74,12 @@ pub(super) fn assess(m: &mut Measurement, frames: usize) {
     }
     for p in &mut m.pairs {
         p.quality.flag_missing("min_spacing_m", &p.spacing);
+        for s in &sensor_checks {
+            if p.quality.of("min_spacing_m") != Status::NotMeasurable {
+                p.quality
+                    .flag("min_spacing_m", Status::Suspect, &s.code, s.message.clone());
+            }
+        }
         if let Some((gaps, n)) = frames_without_attitude {
             sensor_gaps(&mut p.quality, gaps, n);
         }

@@ -1,0 +1,197 @@
+//! The tracking stage's self-checks: is what was tracked a conductor, and did its centreline
+//! stay on it? Their findings go into the same per-value [`Quality`] the signal stage fills,
+//! so a report has one verdict per value whatever stage doubted it.
+
+use gallop_capture::Frame;
+use gallop_imgproc::support::{support, Support};
+use gallop_prompt::Adsorbed;
+use gallop_signal::{Measurement, Quality, Status};
+
+/// Analysed frames between two support checks (the first frame is always checked): often
+/// enough to see a centreline drift off its wire, cheap next to tracking.
+const EVERY_FRAMES: usize = 10;
+/// Least share of a centreline's points on a line, on average over the checked frames.
+const MIN_ON_LINE: f64 = 0.8;
+/// Longest stretch of a centreline off any line, as a share of its length, on the worst frame.
+const MAX_GAP: f64 = 0.2;
+/// Least share of the image width a conductor's first centreline spans: a span seen from its
+/// side crosses most of the image, a branch or a dropper does not.
+const MIN_EXTENT: f64 = 0.35;
+/// Largest conductor diameter the laser range may imply, metres (a bundle's sub-conductor,
+/// widened by blur, stays well below it).
+const MAX_IMPLIED_DIAMETER_M: f64 = 0.5;
+/// Smallest, metres: thinner than any conductor even before blur.
+const MIN_IMPLIED_DIAMETER_M: f64 = 0.004;
+/// Least height of the laser conductor above the camera, metres (clearances put phases 6 m
+/// and more above the ground, a tripod holds the camera at 1-2 m).
+const MIN_HEIGHT_M: f64 = 3.0;
+/// Below this (metres) two phases would have flashed over: the taps are not on two conductors.
+const MIN_PLAUSIBLE_SPACING_M: f64 = 0.3;
+
+/// What the checks saw of one conductor over the run.
+#[derive(Debug, Clone, Default)]
+pub struct TrackChecks {
+    checked_frames: usize,
+    on_line_sum: f64,
+    worst_gap: f64,
+    worst_gap_frame: usize,
+    first_extent: Option<f64>,
+}
+
+/// The tracking checks of every conductor of a run.
+#[derive(Debug, Clone, Default)]
+pub struct Checks {
+    conductors: Vec<TrackChecks>,
+    analysed: usize,
+}
+
+impl Checks {
+    /// Looks at one analysed frame's centrelines (`centrelines[c]`, `None` when lost).
+    pub fn frame(
+        &mut self,
+        frame: &Frame,
+        prompts: &[Adsorbed],
+        centrelines: &[Option<&[[f64; 2]]>],
+    ) {
+        if self.conductors.len() < centrelines.len() {
+            self.conductors
+                .resize(centrelines.len(), TrackChecks::default());
+        }
+        let k = self.analysed;
+        self.analysed += 1;
+        if !k.is_multiple_of(EVERY_FRAMES) {
+            return;
+        }
+        let width = frame.luma().width() as f64;
+        for ((c, pts), p) in self.conductors.iter_mut().zip(centrelines).zip(prompts) {
+            let Some(pts) = pts else { continue };
+            if c.first_extent.is_none() && pts.len() >= 2 {
+                c.first_extent = Some((pts[pts.len() - 1][0] - pts[0][0]).abs() / width);
+            }
+            let s: Support = support(frame.luma(), pts, p.polarity, p.width_px, 2.0, 4.0);
+            if s.points == 0 {
+                continue;
+            }
+            c.checked_frames += 1;
+            c.on_line_sum += s.on_line_fraction;
+            if s.longest_gap_fraction > c.worst_gap {
+                c.worst_gap = s.longest_gap_fraction;
+                c.worst_gap_frame = frame.index;
+            }
+        }
+    }
+
+    /// Adds the findings to `m`'s conductors (click order) and pairs; `prompts` give each
+    /// conductor's width for the range's plausibility, `fx_px` the focal length.
+    pub fn apply(&self, m: &mut Measurement, prompts: &[Adsorbed], fx_px: f64) {
+        if let Some(g) = &m.geometry {
+            let range_m = g.range.mean_m;
+            let height_m = g.laser_point_m[2];
+            let pitch_deg = g.pitch_deg;
+            let laser = g.laser_conductor;
+            let mut flags: Vec<(&str, String)> = Vec::new();
+            if let Some(p) = prompts.get(laser) {
+                // The imaged width includes the optics' blur (a pixel or two), so the implied
+                // diameter is an upper bound of the real one; units are off by 10-1000x.
+                let implied_m = p.width_px * range_m / fx_px;
+                if implied_m > MAX_IMPLIED_DIAMETER_M {
+                    flags.push((
+                        "range_implausible",
+                        format!(
+                            "the laser range of {range_m:.1} m makes the {:.1} px wide conductor {implied_m:.2} m thick (conductors are 10-50 mm, bundles at most about 0.5 m): is range_m in sensors.csv in millimetres or centimetres?",
+                            p.width_px
+                        ),
+                    ));
+                } else if implied_m < MIN_IMPLIED_DIAMETER_M {
+                    flags.push((
+                        "range_implausible",
+                        format!(
+                            "the laser range of {range_m:.3} m makes the {:.1} px wide conductor {:.1} mm thick (conductors are 10-50 mm): is range_m in sensors.csv in kilometres, or aimed at something near?",
+                            p.width_px,
+                            implied_m * 1e3
+                        ),
+                    ));
+                }
+            }
+            if height_m.abs() < MIN_HEIGHT_M {
+                let hint = if pitch_deg.abs() < 1.6 && pitch_deg != 0.0 {
+                    format!(
+                        "; pitch_deg reads {pitch_deg:.3}, which as radians is {:.1} deg: is the gimbal log in radians?",
+                        pitch_deg.to_degrees()
+                    )
+                } else {
+                    String::new()
+                };
+                flags.push((
+                    "pitch_implausible",
+                    format!(
+                        "with the gimbal pitch of {pitch_deg:.2} deg the laser conductor is {height_m:.2} m above the camera (overhead conductors are at least {MIN_HEIGHT_M} m above a tripod): the pitch in sensors.csv is probably wrong (units, sign or the gimbal's zero){hint}"
+                    ),
+                ));
+            }
+            for (code, message) in &flags {
+                for r in &mut m.conductors {
+                    if r.quality.of("amplitude_m") != Status::NotMeasurable {
+                        r.quality
+                            .flag("amplitude_m", Status::Suspect, code, message.clone());
+                    }
+                }
+                for p in &mut m.pairs {
+                    if p.quality.of("min_spacing_m") != Status::NotMeasurable {
+                        p.quality
+                            .flag("min_spacing_m", Status::Suspect, code, message.clone());
+                    }
+                }
+            }
+        }
+        for (r, c) in m.conductors.iter_mut().zip(&self.conductors) {
+            flag_conductor(&mut r.quality, c);
+        }
+        for p in &mut m.pairs {
+            if let Some(s) = p.spacing.value() {
+                if s.min_spacing_m < MIN_PLAUSIBLE_SPACING_M {
+                    p.quality.flag(
+                        "min_spacing_m",
+                        Status::Suspect,
+                        "conductors_touch",
+                        format!(
+                            "the two tracked lines come within {:.3} m: phases that close would have flashed over, so one tap is probably not on a conductor (a branch, a dropper) or both are on the same one; check the taps",
+                            s.min_spacing_m
+                        ),
+                    );
+                }
+            }
+        }
+    }
+}
+
+fn flag_conductor(q: &mut Quality, c: &TrackChecks) {
+    if let Some(e) = c.first_extent {
+        if e < MIN_EXTENT {
+            q.flag_all(
+                "not_conductor_like",
+                format!(
+                    "the tracked line spans only {:.0} % of the image width on the first frame (a conductor seen from the side of its span crosses at least {:.0} %): it may be a branch, a dropper or a fitting; tap the conductor itself, or add a --negative tap on what was picked",
+                    100.0 * e,
+                    100.0 * MIN_EXTENT
+                ),
+            );
+        }
+    }
+    if c.checked_frames == 0 {
+        return;
+    }
+    let on = c.on_line_sum / c.checked_frames as f64;
+    if on < MIN_ON_LINE || c.worst_gap > MAX_GAP {
+        q.flag_all(
+            "off_ridge",
+            format!(
+                "the centreline is on a thin line at only {:.0} % of its points on average (at least {:.0} % expected), and on frame {} it leaves every line for {:.0} % of its length: it followed something else (a cloud edge, a branch, a shadow); see the overlays, then tap the conductor where it is clearest or add a --negative tap on what was followed",
+                100.0 * on,
+                100.0 * MIN_ON_LINE,
+                c.worst_gap_frame,
+                100.0 * c.worst_gap
+            ),
+        );
+    }
+}
