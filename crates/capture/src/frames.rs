@@ -38,9 +38,11 @@ type Keep = Box<dyn FnMut(usize) -> bool + Send>;
 /// An iterator over the frames of a capture, in order.
 pub struct FrameSource {
     backend: Backend,
+    camera: gallop_camera::Intrinsics,
     fps: f64,
     width: u32,
     height: u32,
+    len_hint: Option<usize>,
     next: usize,
     keep: Keep,
     failed: bool,
@@ -90,6 +92,25 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, CaptureError> {
     if found.is_empty() {
         return Err(CaptureError::invalid(&folder, None, "holds no .png frames"));
     }
+    // Before the hole check: `1.png` beside `000001.png` is one frame twice, and would
+    // otherwise be reported as frame 2 missing.
+    if let Some(pair) = found.windows(2).find(|w| w[0].0 == w[1].0) {
+        let name = |p: &Path| {
+            p.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        };
+        return Err(CaptureError::invalid(
+            &folder,
+            None,
+            format!(
+                "{} and {} are both frame {}: keep one of them",
+                name(&pair[0].1),
+                name(&pair[1].1),
+                pair[0].0
+            ),
+        ));
+    }
     for (expect, (idx, path)) in found.iter().enumerate() {
         if *idx != expect {
             return Err(CaptureError::invalid(
@@ -102,16 +123,36 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, CaptureError> {
     Ok(found.into_iter().map(|(_, p)| p).collect())
 }
 
-impl FrameSource {
-    /// Opens `frames/` or, when there is none, `video.mp4`.
+/// A capture's frame files, checked against `capture.json` when found.
+#[derive(Debug, Clone)]
+pub enum FrameFiles {
+    /// `frames/000000.png, ...`, numbered without holes; the first one's size matches.
+    Pngs(Vec<PathBuf>),
+    /// `video.mp4`, whose size and frame rate match.
+    Video {
+        /// The file.
+        path: PathBuf,
+        /// What `ffprobe` found in it.
+        probe: VideoProbe,
+    },
+}
+
+impl FrameFiles {
+    /// Finds `frames/` or, when there is none, `video.mp4`, and checks it against `meta`.
     pub fn open(dir: &Path, meta: &CaptureMeta) -> Result<Self, CaptureError> {
-        let (w, h) = (meta.camera.width, meta.camera.height);
-        let backend = if dir.join(names::FRAMES).is_dir() {
-            Backend::Pngs(list_frames(dir)?)
+        if dir.join(names::FRAMES).is_dir() {
+            let pngs = list_frames(dir)?;
+            // The first frame's header is enough to catch a capture.json written for another
+            // camera before anything runs; every frame is checked again as it is decoded.
+            check_png_header(&pngs[0], &meta.camera)?;
+            Ok(FrameFiles::Pngs(pngs))
         } else if dir.join(names::VIDEO).is_file() {
-            open_video(&dir.join(names::VIDEO), w, h)?
+            let path = dir.join(names::VIDEO);
+            let probe = probe_video(&path)?;
+            probe.check(&path, meta)?;
+            Ok(FrameFiles::Video { path, probe })
         } else {
-            return Err(CaptureError::invalid(
+            Err(CaptureError::invalid(
                 dir,
                 None,
                 format!(
@@ -119,13 +160,270 @@ impl FrameSource {
                     names::FRAMES,
                     names::VIDEO
                 ),
+            ))
+        }
+    }
+
+    /// Number of frames: the PNGs, or the video's count from the probe when it has one.
+    pub fn frame_count(&self) -> Option<usize> {
+        match self {
+            FrameFiles::Pngs(p) => Some(p.len()),
+            FrameFiles::Video { probe, .. } => probe.frame_count,
+        }
+    }
+}
+
+/// "is 1280x600 but capture.json camera.height = 720", naming each field that differs.
+fn size_mismatch(found: (u32, u32), camera: &gallop_camera::Intrinsics) -> Option<String> {
+    let (w, h) = found;
+    let mut fields = Vec::new();
+    if w != camera.width {
+        fields.push(format!("camera.width = {}", camera.width));
+    }
+    if h != camera.height {
+        fields.push(format!("camera.height = {}", camera.height));
+    }
+    (!fields.is_empty()).then(|| format!("is {w}x{h} but capture.json {}", fields.join(", ")))
+}
+
+/// Reads only the PNG header and checks the image size against the camera's.
+fn check_png_header(path: &Path, camera: &gallop_camera::Intrinsics) -> Result<(), CaptureError> {
+    let dims = image::ImageReader::open(path)
+        .map_err(|e| CaptureError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| CaptureError::io(path, e))?
+        .into_dimensions()
+        .map_err(|e| CaptureError::invalid(path, None, format!("cannot read the image: {e}")))?;
+    match size_mismatch(dims, camera) {
+        Some(m) => Err(CaptureError::invalid(path, None, format!("the frame {m}"))),
+        None => Ok(()),
+    }
+}
+
+/// Decodes one PNG frame, checking its size from the header before the pixels are allocated.
+fn decode_png(path: &Path, camera: &gallop_camera::Intrinsics) -> Result<Pixels, CaptureError> {
+    let bad =
+        |e: image::ImageError| CaptureError::invalid(path, None, format!("cannot decode: {e}"));
+    let decoder = image::ImageReader::open(path)
+        .map_err(|e| CaptureError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| CaptureError::io(path, e))?
+        .into_decoder()
+        .map_err(bad)?;
+    if let Some(m) = size_mismatch(image::ImageDecoder::dimensions(&decoder), camera) {
+        return Err(CaptureError::invalid(path, None, format!("the frame {m}")));
+    }
+    let img = image::DynamicImage::from_decoder(decoder).map_err(bad)?;
+    Ok(Pixels::from_dynamic(img))
+}
+
+/// What `ffprobe` reports about a video's first video stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VideoProbe {
+    /// Width of the decoded frames, pixels (after the rotation the file asks for).
+    pub width_px: u32,
+    /// Height of the decoded frames, pixels (after the rotation).
+    pub height_px: u32,
+    /// `r_frame_rate` as written, e.g. `30000/1001`: the stream's base rate.
+    pub r_frame_rate: String,
+    /// `avg_frame_rate` as written: frames over duration.
+    pub avg_frame_rate: String,
+    /// Frames in the stream (`nb_frames`, or the packets counted when the container does not
+    /// say); `None` when neither is known.
+    pub frame_count: Option<usize>,
+}
+
+/// Relative difference between capture.json's fps and the video's rate that is still the same
+/// rate: NTSC rates written as round numbers (29.97 as 30, 23.976 as 24) differ by 0.1 %,
+/// which moves a measured frequency by 0.1 %, far inside its tolerance; 25 vs 29.97 is 20 %.
+pub const FPS_TOLERANCE: f64 = 2e-3;
+
+impl VideoProbe {
+    /// Parses ffprobe's JSON (`-of json`, the entries of [`probe_video`]).
+    pub fn parse(json: &str) -> Result<Self, String> {
+        let v: serde_json::Value = serde_json::from_str(json)
+            .map_err(|e| format!("ffprobe's output is not the JSON expected ({e})"))?;
+        let Some(stream) = v.get("streams").and_then(|s| s.get(0)) else {
+            return Err("has no video stream".into());
+        };
+        let dim = |key: &str| -> Result<u32, String> {
+            stream
+                .get(key)
+                .and_then(|x| x.as_u64())
+                .filter(|&x| x > 0)
+                .and_then(|x| u32::try_from(x).ok())
+                .ok_or_else(|| format!("ffprobe gives no usable {key} for its video stream"))
+        };
+        let (mut width_px, mut height_px) = (dim("width")?, dim("height")?);
+        let text = |key: &str| {
+            stream
+                .get(key)
+                .and_then(|x| x.as_str())
+                .unwrap_or("")
+                .to_string()
+        };
+        // A phone held upright stores landscape frames and a display rotation, which ffmpeg
+        // applies when decoding: the frames gallop sees are the rotated ones.
+        let rotation = stream
+            .get("side_data_list")
+            .and_then(|l| l.as_array())
+            .and_then(|l| l.iter().find_map(|d| d.get("rotation")?.as_f64()))
+            .or_else(|| stream.get("tags")?.get("rotate")?.as_str()?.parse().ok());
+        if let Some(r) = rotation {
+            if r.is_finite() && (r.round() as i64).rem_euclid(180) == 90 {
+                std::mem::swap(&mut width_px, &mut height_px);
+            }
+        }
+        let count = |key: &str| text(key).parse::<usize>().ok();
+        Ok(VideoProbe {
+            width_px,
+            height_px,
+            r_frame_rate: text("r_frame_rate"),
+            avg_frame_rate: text("avg_frame_rate"),
+            frame_count: count("nb_frames").or_else(|| count("nb_read_packets")),
+        })
+    }
+
+    /// The rates the stream gives, frames per second (`r_frame_rate`, `avg_frame_rate`),
+    /// leaving out those it does not know (`0/0`).
+    pub fn rates_fps(&self) -> Vec<f64> {
+        [&self.r_frame_rate, &self.avg_frame_rate]
+            .into_iter()
+            .filter_map(|r| rational(r))
+            .collect()
+    }
+
+    /// Checks the video against capture.json: the same frame size, and a nominal rate equal
+    /// to `fps` within [`FPS_TOLERANCE`]. Per-frame timestamps are not checked: dropped
+    /// frames and variable frame rate leave the nominal rate as it is.
+    pub fn check(&self, path: &Path, meta: &CaptureMeta) -> Result<(), CaptureError> {
+        if let Some(m) = size_mismatch((self.width_px, self.height_px), &meta.camera) {
+            return Err(CaptureError::invalid(path, None, format!("the video {m}")));
+        }
+        let rates = self.rates_fps();
+        // Either rate may be the nominal one: a variable-rate phone clip has a fine-grained
+        // r_frame_rate (e.g. 90000/1) and its real rate in avg_frame_rate, while a clip with
+        // dropped frames keeps the nominal rate in r_frame_rate only.
+        let same = |r: f64| ((r - meta.fps) / r).abs() <= FPS_TOLERANCE;
+        if !rates.is_empty() && !rates.iter().any(|&r| same(r)) {
+            return Err(CaptureError::invalid(
+                path,
+                None,
+                format!(
+                    "the video runs at {} fps (r_frame_rate {}, avg_frame_rate {}) but capture.json fps = {}",
+                    fmt_fps(rates[0]),
+                    self.r_frame_rate,
+                    self.avg_frame_rate,
+                    meta.fps
+                ),
             ));
+        }
+        if self.frame_count == Some(0) {
+            return Err(CaptureError::invalid(
+                path,
+                None,
+                "the video holds no frames",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// `30000/1001` -> 29.97; `None` for `0/0`, a zero or a malformed rate.
+fn rational(r: &str) -> Option<f64> {
+    let (n, d) = r.split_once('/').unwrap_or((r, "1"));
+    let (n, d): (f64, f64) = (n.trim().parse().ok()?, d.trim().parse().ok()?);
+    let q = n / d;
+    (q.is_finite() && q > 0.0).then_some(q)
+}
+
+/// A rate to at most three decimals, without trailing zeros (29.97, 25).
+fn fmt_fps(r: f64) -> String {
+    let s = format!("{r:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// Probes `video.mp4` with `ffprobe` (which ships with ffmpeg).
+pub fn probe_video(path: &Path) -> Result<VideoProbe, CaptureError> {
+    probe_video_with("ffprobe", path)
+}
+
+/// [`probe_video`] with the program named (tests name one that does not exist).
+fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, CaptureError> {
+    let run = |count_packets: bool| -> Result<String, CaptureError> {
+        let mut cmd = Command::new(program);
+        cmd.args(["-v", "error", "-select_streams", "v:0"]);
+        if count_packets {
+            cmd.arg("-count_packets");
+        }
+        let out = cmd
+            .args([
+                "-show_entries",
+                "stream=width,height,r_frame_rate,avg_frame_rate,nb_frames,nb_read_packets:stream_tags=rotate:stream_side_data=rotation",
+                "-of",
+                "json",
+            ])
+            .arg(path)
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| {
+                CaptureError::invalid(
+                    path,
+                    None,
+                    format!("cannot start `{program}` to check the video ({e}); install ffmpeg (it provides ffprobe) or provide frames/ as PNGs"),
+                )
+            })?;
+        if !out.status.success() {
+            let err = String::from_utf8_lossy(&out.stderr);
+            let last = err
+                .lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("no message");
+            return Err(CaptureError::invalid(
+                path,
+                None,
+                format!(
+                    "{program} cannot read the video ({}): {}",
+                    out.status,
+                    last.trim()
+                ),
+            ));
+        }
+        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+    };
+    let parse =
+        |json: String| VideoProbe::parse(&json).map_err(|m| CaptureError::invalid(path, None, m));
+    let probe = parse(run(false)?)?;
+    if probe.frame_count.is_some() {
+        return Ok(probe);
+    }
+    // Containers without a frame count in their header (Matroska, MPEG-TS): count the packets,
+    // which reads the whole file but decodes nothing.
+    parse(run(true)?)
+}
+
+impl FrameSource {
+    /// Opens `frames/` or, when there is none, `video.mp4`, checked against `meta`.
+    pub fn open(dir: &Path, meta: &CaptureMeta) -> Result<Self, CaptureError> {
+        Self::from_files(FrameFiles::open(dir, meta)?, meta)
+    }
+
+    /// Opens the frame stream of files already found and checked by [`FrameFiles::open`].
+    pub fn from_files(files: FrameFiles, meta: &CaptureMeta) -> Result<Self, CaptureError> {
+        let (w, h) = (meta.camera.width, meta.camera.height);
+        let len_hint = files.frame_count();
+        let backend = match files {
+            FrameFiles::Pngs(p) => Backend::Pngs(p),
+            FrameFiles::Video { path, .. } => open_video(&path, w, h)?,
         };
         Ok(FrameSource {
             backend,
+            camera: meta.camera,
             fps: meta.fps,
             width: w,
             height: h,
+            len_hint,
             next: 0,
             keep: Box::new(|_| true),
             failed: false,
@@ -138,27 +436,10 @@ impl FrameSource {
         self
     }
 
-    /// Number of frames, when known without decoding (a frames folder).
+    /// Number of frames, when known without decoding: the PNGs of a frames folder, or the
+    /// video's frame count from the probe.
     pub fn len_hint(&self) -> Option<usize> {
-        match &self.backend {
-            Backend::Pngs(p) => Some(p.len()),
-            Backend::Video { .. } => None,
-        }
-    }
-
-    fn check_size(&self, path: &Path, pixels: &Pixels) -> Result<(), CaptureError> {
-        let (w, h) = pixels.dimensions();
-        if (w, h) != (self.width, self.height) {
-            return Err(CaptureError::invalid(
-                path,
-                None,
-                format!(
-                    "frame is {w}x{h} but capture.json says the camera is {}x{}",
-                    self.width, self.height
-                ),
-            ));
-        }
-        Ok(())
+        self.len_hint
     }
 
     fn next_frame(&mut self) -> Option<Result<Frame, CaptureError>> {
@@ -175,22 +456,10 @@ impl FrameSource {
                     if !wanted {
                         continue;
                     }
-                    let path = paths[index].clone();
-                    let img = match image::open(&path) {
-                        Ok(i) => i,
-                        Err(e) => {
-                            return Some(Err(CaptureError::invalid(
-                                &path,
-                                None,
-                                format!("cannot decode: {e}"),
-                            )))
-                        }
-                    };
-                    let pixels = Pixels::from_dynamic(img);
-                    if let Err(e) = self.check_size(&path, &pixels) {
-                        return Some(Err(e));
-                    }
-                    return Some(Ok(Frame::new(index, t_s, pixels)));
+                    return Some(
+                        decode_png(&paths[index], &self.camera)
+                            .map(|pixels| Frame::new(index, t_s, pixels)),
+                    );
                 }
                 Backend::Video {
                     path,
@@ -301,6 +570,8 @@ fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureEr
             "rawvideo",
             "-pix_fmt",
             "rgb24",
+            // The probe has checked that the video is this size; `-s` stays so that a stream
+            // which changes size mid-way is scaled rather than misaligning every later frame.
             "-s",
             &format!("{width}x{height}"),
             "-",
@@ -377,7 +648,7 @@ impl FrameSource {
 }
 
 impl Prefetch {
-    /// Number of frames, when known without decoding (a frames folder).
+    /// Number of frames, when known without decoding (see [`FrameSource::len_hint`]).
     pub fn len_hint(&self) -> Option<usize> {
         self.len_hint
     }
@@ -479,15 +750,48 @@ mod tests {
         assert!(e.to_string().contains("000001.png"), "{e}");
         assert!(src.next().is_none(), "a source stops after an error");
 
+        // A capture.json for another camera is caught on open, from the first frame's header,
+        // and any later frame of another size when it is decoded.
         let dir = tempfile::tempdir().unwrap();
-        let mut meta = write_capture(dir.path(), 1);
+        let mut meta = write_capture(dir.path(), 2);
         meta.camera.width = 9;
         let e = FrameSource::open(dir.path(), &meta)
-            .unwrap()
-            .next()
-            .unwrap()
-            .unwrap_err();
-        assert!(e.to_string().contains("8x4"), "{e}");
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("000000.png") && e.contains("is 8x4 but capture.json camera.width = 9"),
+            "{e}"
+        );
+        meta.camera.width = 8;
+        image::GrayImage::new(8, 5)
+            .save(frame_path(dir.path(), 1))
+            .unwrap();
+        let mut src = FrameSource::open(dir.path(), &meta).unwrap();
+        assert!(src.next().unwrap().is_ok());
+        let e = src.next().unwrap().unwrap_err().to_string();
+        assert!(
+            e.contains("000001.png") && e.contains("is 8x5 but capture.json camera.height = 4"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_frame_number_given_twice_is_named_as_such() {
+        for other in ["1.png", "0001.png"] {
+            let dir = tempfile::tempdir().unwrap();
+            write_capture(dir.path(), 3);
+            std::fs::copy(
+                frame_path(dir.path(), 1),
+                dir.path().join(names::FRAMES).join(other),
+            )
+            .unwrap();
+            let e = list_frames(dir.path()).unwrap_err().to_string();
+            assert!(
+                e.contains(other) && e.contains("000001.png") && e.contains("both frame 1"),
+                "{e}"
+            );
+            assert!(!e.contains("missing"), "{e}");
+        }
     }
 
     /// Encodes the PNG frames of `dir` into `video.mp4` (lossless, so values survive) and
@@ -517,7 +821,7 @@ mod tests {
         }
         encode_video(dir.path());
         let src = FrameSource::open(dir.path(), &meta).unwrap();
-        assert_eq!(src.len_hint(), None);
+        assert_eq!(src.len_hint(), Some(6));
         let frames: Vec<Frame> = src.keep(|i| i != 1).map(|f| f.unwrap()).collect();
         assert_eq!(
             frames.iter().map(|f| f.index).collect::<Vec<_>>(),
@@ -605,11 +909,85 @@ mod tests {
         let meta = write_capture(dir.path(), 1);
         std::fs::remove_dir_all(dir.path().join(names::FRAMES)).unwrap();
         std::fs::write(dir.path().join(names::VIDEO), b"not a video").unwrap();
-        let mut src = FrameSource::open(dir.path(), &meta).unwrap();
-        // ffmpeg rejects the file: its complaint comes back, naming the file.
-        let e = src.next().unwrap().unwrap_err().to_string();
-        assert!(e.contains("video.mp4") && e.contains("ffmpeg"), "{e}");
-        assert!(src.next().is_none());
+        // The probe rejects the file on open: ffprobe's complaint comes back, naming the file.
+        let e = FrameSource::open(dir.path(), &meta)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("video.mp4") && e.contains("ffprobe"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_ffprobe_says_to_install_ffmpeg() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(names::VIDEO);
+        std::fs::write(&path, b"not a video").unwrap();
+        let e = probe_video_with("gallop-no-such-ffprobe", &path)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("video.mp4") && e.contains("install ffmpeg"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_video_is_checked_against_capture_json() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut meta = write_capture(dir.path(), 4);
+        meta.camera.width = 16;
+        meta.camera.height = 8;
+        for i in 0..4 {
+            image::RgbImage::from_pixel(16, 8, image::Rgb([i * 50, 0, 0]))
+                .save(frame_path(dir.path(), i as usize))
+                .unwrap();
+        }
+        encode_video(dir.path());
+        let files = FrameFiles::open(dir.path(), &meta).unwrap();
+        assert_eq!(files.frame_count(), Some(4));
+        let src = FrameSource::from_files(files, &meta).unwrap();
+        assert_eq!(
+            src.len_hint(),
+            Some(4),
+            "the progress total is known before decoding"
+        );
+
+        let mut m = meta.clone();
+        m.camera.height = 10;
+        let e = FrameSource::open(dir.path(), &m).unwrap_err().to_string();
+        assert!(
+            e.contains("video.mp4")
+                && e.contains("the video is 16x8 but capture.json camera.height = 10"),
+            "{e}"
+        );
+        let mut m = meta.clone();
+        m.fps = 29.97;
+        let e = FrameSource::open(dir.path(), &m).unwrap_err().to_string();
+        assert!(
+            e.contains("video.mp4") && e.contains("runs at 25 fps") && e.contains("fps = 29.97"),
+            "{e}"
+        );
+        // Within the tolerance the rates are one.
+        let mut m = meta.clone();
+        m.fps = 25.02;
+        assert!(FrameSource::open(dir.path(), &m).is_ok());
+    }
+
+    #[test]
+    fn probe_output_is_read_with_rotation_and_counts() {
+        let p = VideoProbe::parse(
+            r#"{"streams":[{"width":1280,"height":720,"r_frame_rate":"30000/1001",
+                "avg_frame_rate":"0/0","nb_read_packets":"300",
+                "side_data_list":[{"rotation":-90}]}]}"#,
+        )
+        .unwrap();
+        assert_eq!((p.width_px, p.height_px), (720, 1280));
+        assert_eq!(p.frame_count, Some(300));
+        assert_eq!(p.rates_fps().len(), 1);
+        assert!((p.rates_fps()[0] - 29.97003).abs() < 1e-4);
+        let e = VideoProbe::parse(r#"{"streams":[]}"#).unwrap_err();
+        assert!(e.contains("no video stream"), "{e}");
+        let e = VideoProbe::parse(r#"{"streams":[{"width":0,"height":720}]}"#).unwrap_err();
+        assert!(e.contains("width"), "{e}");
     }
 
     #[test]

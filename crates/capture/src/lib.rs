@@ -45,12 +45,14 @@ pub mod names {
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
     /// A file or folder could not be read or written.
-    #[error("{}: {source}", path.display())]
+    // The I/O error is part of the message and deliberately not its `source()`: error chains
+    // printed in full (`{:#}`) would otherwise say "(os error 2)" twice.
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file or folder.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A file's content is wrong; `line` is 1-based where it applies.
     #[error("{}{}: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
@@ -65,10 +67,10 @@ pub enum CaptureError {
 }
 
 impl CaptureError {
-    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: &Path, error: std::io::Error) -> Self {
         CaptureError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         }
     }
 
@@ -90,26 +92,85 @@ pub struct Capture {
     pub meta: CaptureMeta,
     /// `sensors.csv`, ready to interpolate.
     pub sensors: Sensors,
+    /// `frames/` or `video.mp4`, checked against `capture.json`.
+    files: frames::FrameFiles,
 }
 
 impl Capture {
-    /// Opens a capture folder, reading and checking `capture.json` and `sensors.csv`.
+    /// Opens a capture folder, reading and checking `capture.json` and `sensors.csv`, and
+    /// checking its frames against `capture.json`: the first PNG's size, or the video's size
+    /// and frame rate as `ffprobe` reports them. Nothing is allocated from a size that has not
+    /// been checked.
     pub fn open(dir: impl AsRef<Path>) -> Result<Self, CaptureError> {
         let dir = dir.as_ref().to_path_buf();
         if !dir.is_dir() {
+            let what = if dir.exists() {
+                "is not a folder"
+            } else {
+                "does not exist"
+            };
             return Err(CaptureError::invalid(
                 &dir,
                 None,
-                "not a capture folder (it does not exist or is not a directory)",
+                format!("{what}; a capture folder holds {LAYOUT}"),
             ));
         }
-        let meta = CaptureMeta::read(&dir.join(names::META))?;
-        let sensors = Sensors::read(&dir.join(names::SENSORS))?;
-        Ok(Capture { dir, meta, sensors })
+        let meta_path = dir.join(names::META);
+        let sensors_path = dir.join(names::SENSORS);
+        for path in [&meta_path, &sensors_path] {
+            if !path.exists() {
+                return Err(CaptureError::invalid(
+                    path,
+                    None,
+                    format!("no such file; a capture folder holds {LAYOUT}"),
+                ));
+            }
+        }
+        let meta = CaptureMeta::read(&meta_path)?;
+        let sensors = Sensors::read(&sensors_path)?;
+        let files = frames::FrameFiles::open(&dir, &meta)?;
+        Ok(Capture {
+            dir,
+            meta,
+            sensors,
+            files,
+        })
+    }
+
+    /// Number of frames: the PNGs in `frames/`, or the video's frame count from the probe
+    /// (`None` when the container does not say and its packets could not be counted).
+    pub fn frame_count(&self) -> Option<usize> {
+        self.files.frame_count()
     }
 
     /// Opens the frame stream (`frames/` or `video.mp4`).
     pub fn frames(&self) -> Result<frames::FrameSource, CaptureError> {
-        frames::FrameSource::open(&self.dir, &self.meta)
+        frames::FrameSource::from_files(self.files.clone(), &self.meta)
+    }
+}
+
+/// What a capture folder holds, for messages.
+const LAYOUT: &str = "capture.json, sensors.csv, and frames/ (000000.png, ...) or video.mp4";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_folder_or_file_is_one_sentence_naming_it() {
+        let e = Capture::open("/nonexistent/capture")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("/nonexistent/capture: does not exist"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let e = Capture::open(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("capture.json: no such file"), "{e}");
+        std::fs::write(dir.path().join(names::META), "{}").unwrap();
+        let e = Capture::open(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("sensors.csv: no such file"), "{e}");
+        // The I/O error is in the message once, and not repeated as its source.
+        let e = CaptureMeta::read(&dir.path().join("nope.json")).unwrap_err();
+        assert!(std::error::Error::source(&e).is_none());
+        assert_eq!(e.to_string().matches("os error").count(), 1, "{e}");
     }
 }

@@ -1,12 +1,26 @@
 //! `capture.json`: what the capture is and which camera took it.
 
 use crate::CaptureError;
-use gallop_camera::Intrinsics;
+use gallop_camera::{Distortion, Intrinsics};
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 use std::path::Path;
 
 /// The format tag every `capture.json` carries.
 pub const FORMAT_TAG: &str = "gallop-capture/1";
+
+/// Frame rates `capture.json` may give, frames per second: a field camera films at 10-240 fps;
+/// anything outside this is a typo or a unit mix-up (a period in seconds, a rate in mHz), and
+/// a value like 1e9 would make every clip one frame long.
+pub const FPS_RANGE: (f64, f64) = (1.0, 1000.0);
+
+/// Image sizes `capture.json` may give, pixels (each of width and height). Every frame buffer
+/// is sized from these, so they are bounded before anything is allocated: 16384 px is beyond
+/// 8K video, and 16384 x 16384 RGB is 805 MB per frame.
+pub const IMAGE_SIZE_RANGE_PX: (u32, u32) = (16, 16384);
+
+/// The fields of `capture.json`'s `camera` object.
+const CAMERA_FIELDS: [&str; 7] = ["width", "height", "fx", "fy", "cx", "cy", "distortion"];
 
 /// The content of `capture.json`.
 ///
@@ -45,17 +59,38 @@ impl CaptureMeta {
     }
 
     /// Parses and checks the text of `capture.json`; the error carries the 1-based line where
-    /// the JSON itself is broken.
+    /// the JSON itself is broken, and otherwise names the field and its value.
     pub fn parse(text: &str) -> Result<Self, (Option<usize>, String)> {
-        // The tag first, so a file of another format says so rather than "missing field fps".
-        let value: serde_json::Value =
+        // Spreadsheet and Windows editors save UTF-8 with a byte-order mark, which JSON forbids
+        // and which is invisible in the file: take it as the text it marks.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let value: Value =
             serde_json::from_str(text).map_err(|e| (Some(e.line()), e.to_string()))?;
-        match value.get("format").and_then(|f| f.as_str()) {
-            Some(FORMAT_TAG) => {}
-            Some(other) => {
+        let Some(top) = value.as_object() else {
+            return Err((
+                None,
+                format!(
+                    "holds {}, not a JSON object {{\"format\": \"{FORMAT_TAG}\", ...}}",
+                    kind(&value)
+                ),
+            ));
+        };
+        // The tag first, so a file of another format says so rather than "missing field fps".
+        match top.get("format") {
+            Some(Value::String(tag)) if tag == FORMAT_TAG => {}
+            Some(Value::String(other)) => {
                 return Err((
                     None,
                     format!("format is \"{other}\"; this gallop reads \"{FORMAT_TAG}\""),
+                ))
+            }
+            Some(other) => {
+                return Err((
+                    None,
+                    format!(
+                        "format = {other} is {}, not the string \"{FORMAT_TAG}\"",
+                        kind(other)
+                    ),
                 ))
             }
             None => {
@@ -65,15 +100,92 @@ impl CaptureMeta {
                 ))
             }
         }
-        let meta: CaptureMeta = serde_json::from_value(value).map_err(|e| (None, e.to_string()))?;
+        // Read field by field rather than through serde: serde's "invalid type: string, expected
+        // f64" does not say which of the eight numbers it was.
+        let fps = number(top.get("fps"), "fps", "frames per second")?;
+        let camera = match top.get("camera") {
+            Some(Value::Object(c)) => c,
+            Some(other) => {
+                return Err((
+                    None,
+                    format!("camera = {} is {}, not an object {{\"width\": ..., \"height\": ..., \"fx\": ...}}", short(other), kind(other)),
+                ))
+            }
+            None => return Err((None, "no \"camera\" field (the camera's width, height, fx, fy, cx, cy and distortion)".into())),
+        };
+        if let Some(unknown) = camera.keys().find(|k| !CAMERA_FIELDS.contains(&k.as_str())) {
+            return Err((
+                None,
+                format!(
+                    "camera.{unknown} is not a camera field (they are {})",
+                    CAMERA_FIELDS.join(", ")
+                ),
+            ));
+        }
+        let width = whole_px(camera.get("width"), "camera.width")?;
+        let height = whole_px(camera.get("height"), "camera.height")?;
+        let fx = number(camera.get("fx"), "camera.fx", "pixels")?;
+        let fy = number(camera.get("fy"), "camera.fy", "pixels")?;
+        let cx = number(camera.get("cx"), "camera.cx", "pixels")?;
+        let cy = number(camera.get("cy"), "camera.cy", "pixels")?;
+        let distortion = match camera.get("distortion") {
+            None | Some(Value::Null) => Distortion::default(),
+            Some(Value::Array(items)) if items.len() == 5 => {
+                let mut c = [0.0; 5];
+                for (k, (slot, item)) in c.iter_mut().zip(items).enumerate() {
+                    *slot = number(Some(item), &format!("camera.distortion[{k}]"), "")?;
+                }
+                Distortion::from(c)
+            }
+            Some(other) => {
+                return Err((
+                    None,
+                    format!(
+                        "camera.distortion = {} must be an array of 5 numbers [k1, k2, p1, p2, k3]",
+                        short(other)
+                    ),
+                ))
+            }
+        };
+        let span_azimuth_deg = match top.get("span_azimuth_deg") {
+            None | Some(Value::Null) => None,
+            v => Some(number(v, "span_azimuth_deg", "degrees")?),
+        };
+        let meta = CaptureMeta {
+            format: FORMAT_TAG.to_string(),
+            fps,
+            camera: Intrinsics {
+                width,
+                height,
+                fx,
+                fy,
+                cx,
+                cy,
+                distortion,
+            },
+            span_azimuth_deg,
+        };
         meta.validate().map_err(|m| (None, m))?;
         Ok(meta)
     }
 
-    /// Checks values serde cannot: positive fps, usable intrinsics, a finite azimuth.
+    /// Checks values serde cannot: a plausible fps, an image size within bounds, usable
+    /// intrinsics, a finite azimuth.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.fps.is_finite() && self.fps > 0.0) {
-            return Err(format!("fps = {} must be a number > 0", self.fps));
+        let (lo, hi) = FPS_RANGE;
+        if !(self.fps.is_finite() && (lo..=hi).contains(&self.fps)) {
+            return Err(format!(
+                "fps = {} is not a frame rate: it must be {lo}..={hi} frames per second",
+                self.fps
+            ));
+        }
+        let (lo, hi) = IMAGE_SIZE_RANGE_PX;
+        for (field, px) in [("width", self.camera.width), ("height", self.camera.height)] {
+            if !(lo..=hi).contains(&px) {
+                return Err(format!(
+                    "camera.{field} = {px} is outside {lo}..={hi} pixels"
+                ));
+            }
         }
         self.camera.validate().map_err(|e| e.to_string())?;
         if let Some(a) = self.span_azimuth_deg {
@@ -89,6 +201,67 @@ impl CaptureMeta {
         let text = serde_json::to_string_pretty(self).expect("metadata serialises");
         std::fs::write(path, text + "\n").map_err(|e| CaptureError::io(path, e))
     }
+}
+
+/// What a JSON value is, for messages.
+fn kind(v: &Value) -> &'static str {
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
+/// A value as it stands in the file, cut short for a message.
+fn short(v: &Value) -> String {
+    let text = v.to_string();
+    match text.char_indices().nth(40) {
+        Some((i, _)) => format!("{}...", &text[..i]),
+        None => text,
+    }
+}
+
+/// A required number; `unit` completes "must be a number of ...".
+fn number(v: Option<&Value>, field: &str, unit: &str) -> Result<f64, (Option<usize>, String)> {
+    let unit = if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" ({unit})")
+    };
+    match v {
+        Some(Value::Number(n)) => n
+            .as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| (None, format!("{field} = {n} is not a finite number{unit}"))),
+        Some(other) => Err((
+            None,
+            format!(
+                "{field} = {} is {}, not a number{unit}",
+                short(other),
+                kind(other)
+            ),
+        )),
+        None => Err((None, format!("no \"{field}\" field (a number{unit})"))),
+    }
+}
+
+/// A required whole number of pixels, bounded so it never sizes an absurd allocation.
+fn whole_px(v: Option<&Value>, field: &str) -> Result<u32, (Option<usize>, String)> {
+    let x = number(v, field, "pixels")?;
+    let (lo, hi) = IMAGE_SIZE_RANGE_PX;
+    if x.fract() != 0.0 {
+        return Err((
+            None,
+            format!("{field} = {x} is not a whole number of pixels"),
+        ));
+    }
+    if !(lo as f64..=hi as f64).contains(&x) {
+        return Err((None, format!("{field} = {x} is outside {lo}..={hi} pixels")));
+    }
+    Ok(x as u32)
 }
 
 #[cfg(test)]
@@ -135,6 +308,103 @@ mod tests {
         assert!(msg.contains("fx") || msg.contains("fq"), "{msg}");
         let (line, _) = CaptureMeta::parse("{\n\"format\": \n").unwrap_err();
         assert!(line.is_some());
+    }
+
+    /// capture.json's text with `field` (a top-level or `camera.` key) set to `json`.
+    fn with(field: &str, json: &str) -> String {
+        let mut v = serde_json::to_value(meta()).unwrap();
+        let new: Value = serde_json::from_str(json).unwrap();
+        match field.strip_prefix("camera.") {
+            Some(f) => v["camera"][f] = new,
+            None => v[field] = new,
+        }
+        v.to_string()
+    }
+
+    #[test]
+    fn implausible_frame_rates_name_fps() {
+        for (json, shown) in [
+            ("1e9", "fps = 1000000000 "),
+            ("0", "fps = 0 "),
+            ("-25", "fps = -25 "),
+            ("0.04", "fps = 0.04 "),
+        ] {
+            let (_, msg) = CaptureMeta::parse(&with("fps", json)).unwrap_err();
+            assert!(
+                msg.contains(shown) && msg.contains("1..=1000"),
+                "{json}: {msg}"
+            );
+        }
+        let (_, msg) = CaptureMeta::parse(&with("fps", "\"25\"")).unwrap_err();
+        assert!(
+            msg.contains("fps = \"25\" is a string, not a number"),
+            "{msg}"
+        );
+        // JSON has no NaN: the syntax error gives the line.
+        let text = with("fps", "12345").replace("12345", "NaN");
+        assert!(CaptureMeta::parse(&text).unwrap_err().0.is_some());
+    }
+
+    #[test]
+    fn image_sizes_are_bounded_before_anything_is_allocated() {
+        for (field, json, needle) in [
+            (
+                "camera.width",
+                "1e9",
+                "camera.width = 1000000000 is outside 16..=16384 pixels",
+            ),
+            (
+                "camera.width",
+                "1000000000",
+                "camera.width = 1000000000 is outside",
+            ),
+            ("camera.height", "0", "camera.height = 0 is outside"),
+            ("camera.height", "-720", "camera.height = -720 is outside"),
+            (
+                "camera.width",
+                "1280.5",
+                "camera.width = 1280.5 is not a whole number",
+            ),
+            (
+                "camera.width",
+                "null",
+                "camera.width = null is null, not a number",
+            ),
+        ] {
+            let (_, msg) = CaptureMeta::parse(&with(field, json)).unwrap_err();
+            assert!(msg.contains(needle), "{field} = {json}: {msg}");
+        }
+        assert!(CaptureMeta::parse(&with("camera.width", "1280.0")).is_ok());
+    }
+
+    #[test]
+    fn every_field_error_names_the_field() {
+        for field in [
+            "camera.fx",
+            "camera.fy",
+            "camera.cx",
+            "camera.cy",
+            "span_azimuth_deg",
+        ] {
+            let (_, msg) = CaptureMeta::parse(&with(field, "[1]")).unwrap_err();
+            assert!(msg.contains(field), "{field}: {msg}");
+        }
+        let (_, msg) = CaptureMeta::parse(&with("camera.distortion", "[1, 2]")).unwrap_err();
+        assert!(msg.contains("camera.distortion"), "{msg}");
+        let (_, msg) =
+            CaptureMeta::parse(&with("camera.distortion", "[0, 0, \"x\", 0, 0]")).unwrap_err();
+        assert!(msg.contains("camera.distortion[2]"), "{msg}");
+        let (_, msg) = CaptureMeta::parse(&with("camera", "7")).unwrap_err();
+        assert!(msg.contains("camera = 7 is a number"), "{msg}");
+        let (_, msg) = CaptureMeta::parse("[1, 2]").unwrap_err();
+        assert!(msg.contains("an array"), "{msg}");
+        assert!(CaptureMeta::parse(&with("span_azimuth_deg", "null")).is_ok());
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_read_past() {
+        let text = format!("\u{feff}{}", serde_json::to_string(&meta()).unwrap());
+        assert_eq!(CaptureMeta::parse(&text).unwrap(), meta());
     }
 
     #[test]

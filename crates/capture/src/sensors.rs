@@ -11,6 +11,12 @@ use std::path::Path;
 /// The column names of `sensors.csv`.
 pub const COLUMNS: [&str; 4] = ["t_s", "range_m", "pitch_deg", "yaw_deg"];
 
+/// Sensor times from this far on, seconds, are taken for absolute Unix time rather than time
+/// from the first frame: 1e8 s is three years, longer than any clip, and every Unix time since
+/// 1973 is beyond it. Caught when the file is read, before any tracking, since every frame
+/// would otherwise fall outside the sensors' time span.
+pub const UNIX_TIME_MIN_S: f64 = 1e8;
+
 /// One sensor's samples, sorted by time.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SensorTrack {
@@ -123,6 +129,9 @@ impl Sensors {
 
     /// Parses the text of `sensors.csv`; errors carry the 1-based line.
     pub fn parse(text: &str) -> Result<Self, (Option<usize>, String)> {
+        // Spreadsheets save "CSV UTF-8" with a byte-order mark; left in, it is an invisible
+        // part of the first column's name and `t_s` would be reported missing.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut rdr = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .flexible(false)
@@ -149,7 +158,18 @@ impl Sensors {
         for rec in rdr.records() {
             let rec = rec.map_err(|e| {
                 let line = e.position().map(|p| p.line() as usize);
-                (line, e.to_string())
+                match e.kind() {
+                    csv::ErrorKind::UnequalLengths {
+                        expected_len, len, ..
+                    } => (
+                        line,
+                        format!(
+                            "row has {len} cell(s) but the header `{}` has {expected_len}",
+                            header.iter().collect::<Vec<_>>().join(",")
+                        ),
+                    ),
+                    _ => (line, e.to_string()),
+                }
             })?;
             let line = rec.position().map(|p| p.line() as usize);
             let cell = |k: usize| -> Result<Option<f64>, (Option<usize>, String)> {
@@ -166,6 +186,19 @@ impl Sensors {
                 }
             };
             let t = cell(0)?.ok_or((line, "column `t_s` is empty".to_string()))?;
+            if t.abs() >= UNIX_TIME_MIN_S {
+                let unit = if t.abs() >= 1e11 {
+                    "milliseconds"
+                } else {
+                    "seconds"
+                };
+                return Err((
+                    line,
+                    format!(
+                        "t_s = {t} looks like Unix time ({unit} since 1970); t_s must be seconds from the first frame (subtract the first frame's time)"
+                    ),
+                ));
+            }
             if t <= last_t {
                 return Err((
                     line,
@@ -376,6 +409,36 @@ mod tests {
                 assert_eq!(line, Some(3), "{msg}");
             }
         }
+    }
+
+    #[test]
+    fn unix_times_are_caught_on_reading() {
+        for (t, unit) in [
+            ("1734700000.04", "seconds"),
+            ("1734700000040", "milliseconds"),
+        ] {
+            let text = format!("t_s,range_m,pitch_deg,yaw_deg\n{t},100,30,0\n");
+            let (line, msg) = Sensors::parse(&text).unwrap_err();
+            assert_eq!(line, Some(2));
+            assert!(
+                msg.contains("looks like Unix time")
+                    && msg.contains(unit)
+                    && msg.contains("seconds from the first frame"),
+                "{msg}"
+            );
+        }
+    }
+
+    #[test]
+    fn spreadsheet_exports_are_read() {
+        // A byte-order mark and CRLF line ends, as a spreadsheet's "CSV UTF-8" export writes.
+        let text = "\u{feff}t_s,range_m,pitch_deg,yaw_deg\r\n0,100,30,0\r\n0.1,101,30,0\r\n";
+        let s = Sensors::parse(text).unwrap();
+        assert_eq!(s.range_m.value, vec![100.0, 101.0]);
+        let (line, msg) =
+            Sensors::parse("t_s,range_m,pitch_deg,yaw_deg\n0,1,2,3\n0.1,1,2\n").unwrap_err();
+        assert_eq!(line, Some(3));
+        assert!(msg.contains("row has 3 cell(s) but the header"), "{msg}");
     }
 
     #[test]
