@@ -5,6 +5,7 @@
 //! general YAML crates reject, and only three entries are needed, so a small reader that knows
 //! this layout is simpler than bending a full YAML/XML parser to it.
 
+use crate::intrinsics::num;
 use crate::{Distortion, Intrinsics};
 use std::path::Path;
 
@@ -12,12 +13,14 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
     /// The file could not be read.
-    #[error("{path}: {source}")]
+    // The I/O error is part of the message and deliberately not its `source()`: error chains
+    // printed in full (`{:#}`) would otherwise say "(os error 2)" twice.
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file lacks an entry or has one in a shape that cannot be used.
     #[error("{path}: {message}")]
@@ -41,9 +44,9 @@ pub struct Calibration {
 
 /// Reads an OpenCV `.yml`/`.yaml`/`.xml` calibration file.
 pub fn read_opencv(path: &Path) -> Result<Calibration, CalibrationError> {
-    let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
+    let text = std::fs::read_to_string(path).map_err(|error| CalibrationError::Io {
         path: path.display().to_string(),
-        source,
+        error,
     })?;
     parse_opencv(&text).map_err(|message| CalibrationError::Invalid {
         path: path.display().to_string(),
@@ -53,6 +56,7 @@ pub fn read_opencv(path: &Path) -> Result<Calibration, CalibrationError> {
 
 /// Parses the text of an OpenCV calibration file (YAML or XML, told apart by its first `<`).
 pub fn parse_opencv(text: &str) -> Result<Calibration, String> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let xml = text.trim_start().starts_with('<');
     let get = |key: &str| -> Option<String> {
         if xml {
@@ -74,7 +78,7 @@ pub fn parse_opencv(text: &str) -> Result<Calibration, String> {
                 s.parse::<f64>()
                     .ok()
                     .filter(|v| v.is_finite())
-                    .ok_or_else(|| format!("`{key}` data holds `{s}`, not a finite number"))
+                    .ok_or_else(|| format!("`{key}` data holds `{}`, not a finite number", cut(s)))
             })
             .collect()
     };
@@ -90,6 +94,16 @@ pub fn parse_opencv(text: &str) -> Result<Calibration, String> {
             "`camera_matrix` is not of the form [fx 0 cx; 0 fy cy; 0 0 1] (skew is not supported)"
                 .into(),
         );
+    }
+    // Checked here, where the entry can be named, rather than later as capture.json's
+    // `camera.fx`, a field this file does not have.
+    for (name, v) in [("fx", k[0]), ("fy", k[4])] {
+        if v <= 0.0 {
+            return Err(format!(
+                "`camera_matrix` has {name} = {}; a focal length must be > 0 pixels",
+                num(&v)
+            ));
+        }
     }
     let d = match get("distortion_coefficients") {
         Some(_) => matrix("distortion_coefficients")?,
@@ -111,7 +125,7 @@ pub fn parse_opencv(text: &str) -> Result<Calibration, String> {
                 .trim()
                 .parse::<u32>()
                 .map(Some)
-                .map_err(|_| format!("`{key}` = `{}` is not a whole number", s.trim())),
+                .map_err(|_| format!("`{key}` = `{}` is not a whole number", cut(s.trim()))),
         }
     };
     let (w, h) = (size("image_width")?, size("image_height")?);
@@ -134,6 +148,14 @@ pub fn parse_opencv(text: &str) -> Result<Calibration, String> {
         intrinsics,
         has_image_size: w.is_some() && h.is_some(),
     })
+}
+
+/// Text from the file as a message quotes it, cut short after 40 characters.
+fn cut(text: &str) -> String {
+    match text.char_indices().nth(40) {
+        Some((i, _)) => format!("{}...", &text[..i]),
+        None => text.to_string(),
+    }
 }
 
 /// The text after `key:` up to the next top-level key (a line starting without indentation).
@@ -244,5 +266,14 @@ mod tests {
     fn missing_file_names_the_path() {
         let e = read_opencv(Path::new("/nonexistent/calib.yml")).unwrap_err();
         assert!(e.to_string().contains("/nonexistent/calib.yml"));
+        assert!(std::error::Error::source(&e).is_none());
+        assert_eq!(e.to_string().matches("os error").count(), 1, "{e}");
+    }
+
+    #[test]
+    fn a_focal_length_that_is_not_positive_names_the_entry() {
+        let bad = XML.replace("2047.7 0.", "-2047.7 0.");
+        let e = parse_opencv(&bad).unwrap_err();
+        assert!(e.contains("`camera_matrix` has fx = -2047.7"), "{e}");
     }
 }

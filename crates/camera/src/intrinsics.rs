@@ -118,7 +118,7 @@ pub struct Intrinsics {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum IntrinsicsError {
     /// A value that must be finite and positive is not.
-    #[error("camera.{field} = {value} must be a finite number > 0")]
+    #[error("camera.{field} = {} must be a finite number > 0", num(.value))]
     NotPositive {
         /// The field's name in `capture.json`.
         field: &'static str,
@@ -133,6 +133,17 @@ pub enum IntrinsicsError {
         /// The offending value.
         value: f64,
     },
+}
+
+/// A number as a message shows it: exponent form for huge or tiny magnitudes (Rust's `{}`
+/// writes -1e300 with 300 zeros).
+pub(crate) fn num(v: &f64) -> String {
+    let a = v.abs();
+    if a.is_finite() && a != 0.0 && !(1e-6..1e15).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 impl Intrinsics {

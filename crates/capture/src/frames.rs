@@ -374,20 +374,11 @@ fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, CaptureErr
                 )
             })?;
         if !out.status.success() {
-            let err = String::from_utf8_lossy(&out.stderr);
-            let last = err
-                .lines()
-                .rev()
-                .find(|l| !l.trim().is_empty())
-                .unwrap_or("no message");
+            let last = last_line(&String::from_utf8_lossy(&out.stderr), path);
             return Err(CaptureError::invalid(
                 path,
                 None,
-                format!(
-                    "{program} cannot read the video ({}): {}",
-                    out.status,
-                    last.trim()
-                ),
+                format!("{program} cannot read the video ({}): {last}", out.status),
             ));
         }
         Ok(String::from_utf8_lossy(&out.stdout).into_owned())
@@ -528,17 +519,25 @@ fn video_end(path: &Path, child: &mut Child) -> Option<Result<Frame, CaptureErro
     if let Some(mut err) = child.stderr.take() {
         let _ = err.read_to_string(&mut msg);
     }
-    let msg = msg
-        .lines()
-        .last()
-        .unwrap_or("no message")
-        .trim()
-        .to_string();
+    let msg = last_line(&msg, path);
     Some(Err(CaptureError::invalid(
         path,
         None,
         format!("ffmpeg could not decode the video ({status}): {msg}"),
     )))
+}
+
+/// The last non-empty line of an ffmpeg tool's complaint, without the file name it starts
+/// with (the error names the file already).
+fn last_line(stderr: &str, path: &Path) -> String {
+    let line = stderr
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
+        .unwrap_or("no message");
+    let prefix = format!("{}: ", path.display());
+    line.strip_prefix(&prefix).unwrap_or(line).to_string()
 }
 
 /// Fills `buf`; `Ok(false)` at a clean end of stream before any byte.

@@ -149,6 +149,41 @@ impl Capture {
     }
 }
 
+/// Reads a text file; one that is not UTF-8 (a spreadsheet's "CSV" in a legacy code page)
+/// says so in words rather than as "stream did not contain valid UTF-8".
+pub(crate) fn read_text(path: &Path) -> Result<String, CaptureError> {
+    let bytes = std::fs::read(path).map_err(|e| CaptureError::io(path, e))?;
+    String::from_utf8(bytes).map_err(|e| {
+        CaptureError::invalid(
+            path,
+            None,
+            format!(
+                "is not UTF-8 text (from byte offset {}); save it as UTF-8",
+                e.utf8_error().valid_up_to()
+            ),
+        )
+    })
+}
+
+/// A number as a message shows it: as written for everyday magnitudes, in exponent form for
+/// huge or tiny ones (Rust's `{}` writes 1e300 with 300 zeros).
+pub(crate) fn num(v: f64) -> String {
+    let a = v.abs();
+    if a.is_finite() && a != 0.0 && !(1e-6..1e15).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// Text from a file as a message quotes it, cut short after 40 characters.
+pub(crate) fn quote(text: &str) -> String {
+    match text.char_indices().nth(40) {
+        Some((i, _)) => format!("{}...", &text[..i]),
+        None => text.to_string(),
+    }
+}
+
 /// What a capture folder holds, for messages.
 const LAYOUT: &str = "capture.json, sensors.csv, and frames/ (000000.png, ...) or video.mp4";
 

@@ -1,6 +1,6 @@
 //! `capture.json`: what the capture is and which camera took it.
 
-use crate::CaptureError;
+use crate::{num, quote, CaptureError};
 use gallop_camera::{Distortion, Intrinsics};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -54,7 +54,7 @@ impl CaptureMeta {
 
     /// Reads and checks `capture.json`.
     pub fn read(path: &Path) -> Result<Self, CaptureError> {
-        let text = std::fs::read_to_string(path).map_err(|e| CaptureError::io(path, e))?;
+        let text = crate::read_text(path)?;
         Self::parse(&text).map_err(|(line, msg)| CaptureError::invalid(path, line, msg))
     }
 
@@ -64,8 +64,21 @@ impl CaptureMeta {
         // Spreadsheet and Windows editors save UTF-8 with a byte-order mark, which JSON forbids
         // and which is invisible in the file: take it as the text it marks.
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let value: Value =
-            serde_json::from_str(text).map_err(|e| (Some(e.line()), e.to_string()))?;
+        if text.trim().is_empty() {
+            return Err((
+                None,
+                format!("is empty; it must hold {{\"format\": \"{FORMAT_TAG}\", \"fps\": ..., \"camera\": {{...}}}}"),
+            ));
+        }
+        let value: Value = serde_json::from_str(text).map_err(|e| {
+            // serde_json ends its message with "at line L column C"; the line is the error's.
+            let msg = e.to_string();
+            let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
+            (
+                Some(e.line()),
+                format!("{msg} (column {}): not valid JSON", e.column()),
+            )
+        })?;
         let Some(top) = value.as_object() else {
             return Err((
                 None,
@@ -81,7 +94,10 @@ impl CaptureMeta {
             Some(Value::String(other)) => {
                 return Err((
                     None,
-                    format!("format is \"{other}\"; this gallop reads \"{FORMAT_TAG}\""),
+                    format!(
+                        "format is \"{}\"; this gallop reads \"{FORMAT_TAG}\"",
+                        quote(other)
+                    ),
                 ))
             }
             Some(other) => {
@@ -117,7 +133,8 @@ impl CaptureMeta {
             return Err((
                 None,
                 format!(
-                    "camera.{unknown} is not a camera field (they are {})",
+                    "camera.{} is not a camera field (they are {})",
+                    quote(unknown),
                     CAMERA_FIELDS.join(", ")
                 ),
             ));
@@ -176,7 +193,7 @@ impl CaptureMeta {
         if !(self.fps.is_finite() && (lo..=hi).contains(&self.fps)) {
             return Err(format!(
                 "fps = {} is not a frame rate: it must be {lo}..={hi} frames per second",
-                self.fps
+                num(self.fps)
             ));
         }
         let (lo, hi) = IMAGE_SIZE_RANGE_PX;
@@ -217,11 +234,7 @@ fn kind(v: &Value) -> &'static str {
 
 /// A value as it stands in the file, cut short for a message.
 fn short(v: &Value) -> String {
-    let text = v.to_string();
-    match text.char_indices().nth(40) {
-        Some((i, _)) => format!("{}...", &text[..i]),
-        None => text,
-    }
+    quote(&v.to_string())
 }
 
 /// A required number; `unit` completes "must be a number of ...".
@@ -244,7 +257,7 @@ fn number(v: Option<&Value>, field: &str, unit: &str) -> Result<f64, (Option<usi
                 kind(other)
             ),
         )),
-        None => Err((None, format!("no \"{field}\" field (a number{unit})"))),
+        None => Err((None, format!("no {field} field; it must be a number{unit}"))),
     }
 }
 
@@ -255,11 +268,14 @@ fn whole_px(v: Option<&Value>, field: &str) -> Result<u32, (Option<usize>, Strin
     if x.fract() != 0.0 {
         return Err((
             None,
-            format!("{field} = {x} is not a whole number of pixels"),
+            format!("{field} = {} is not a whole number of pixels", num(x)),
         ));
     }
     if !(lo as f64..=hi as f64).contains(&x) {
-        return Err((None, format!("{field} = {x} is outside {lo}..={hi} pixels")));
+        return Err((
+            None,
+            format!("{field} = {} is outside {lo}..={hi} pixels", num(x)),
+        ));
     }
     Ok(x as u32)
 }

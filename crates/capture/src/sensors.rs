@@ -5,7 +5,7 @@
 //! 50 Hz gimbal share one file. Each column is interpolated on its own; times farther than
 //! [`Sensors::max_gap_s`] from a reading are flagged as gaps.
 
-use crate::CaptureError;
+use crate::{num, quote, CaptureError};
 use std::path::Path;
 
 /// The column names of `sensors.csv`.
@@ -123,7 +123,7 @@ pub struct Sensors {
 impl Sensors {
     /// Reads and checks `sensors.csv`; every error names the file, the line and the column.
     pub fn read(path: &Path) -> Result<Self, CaptureError> {
-        let text = std::fs::read_to_string(path).map_err(|e| CaptureError::io(path, e))?;
+        let text = crate::read_text(path)?;
         Self::parse(&text).map_err(|(line, msg)| CaptureError::invalid(path, line, msg))
     }
 
@@ -132,6 +132,15 @@ impl Sensors {
         // Spreadsheets save "CSV UTF-8" with a byte-order mark; left in, it is an invisible
         // part of the first column's name and `t_s` would be reported missing.
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        if text.trim().is_empty() {
+            return Err((
+                None,
+                format!(
+                    "is empty; it needs the header `{}` and a row per reading",
+                    COLUMNS.join(",")
+                ),
+            ));
+        }
         let mut rdr = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .flexible(false)
@@ -147,7 +156,7 @@ impl Sensors {
                     Some(1),
                     format!(
                         "missing column `{name}` (header is `{}`; expected `{}`)",
-                        header.iter().collect::<Vec<_>>().join(","),
+                        quote(&header.iter().collect::<Vec<_>>().join(",")),
                         COLUMNS.join(",")
                     ),
                 )
@@ -165,7 +174,7 @@ impl Sensors {
                         line,
                         format!(
                             "row has {len} cell(s) but the header `{}` has {expected_len}",
-                            header.iter().collect::<Vec<_>>().join(",")
+                            quote(&header.iter().collect::<Vec<_>>().join(","))
                         ),
                     ),
                     _ => (line, e.to_string()),
@@ -181,7 +190,11 @@ impl Sensors {
                     Ok(v) if v.is_finite() => Ok(Some(v)),
                     _ => Err((
                         line,
-                        format!("column `{}` holds `{raw}`, not a finite number", COLUMNS[k]),
+                        format!(
+                            "column `{}` holds `{}`, not a finite number",
+                            COLUMNS[k],
+                            quote(raw)
+                        ),
                     )),
                 }
             };
@@ -195,27 +208,35 @@ impl Sensors {
                 return Err((
                     line,
                     format!(
-                        "t_s = {t} looks like Unix time ({unit} since 1970); t_s must be seconds from the first frame (subtract the first frame's time)"
+                        "t_s = {} looks like Unix time ({unit} since 1970); t_s must be seconds from the first frame (subtract the first frame's time)",
+                        num(t)
                     ),
                 ));
             }
             if t <= last_t {
                 return Err((
                     line,
-                    format!("t_s = {t} is not after the previous row's {last_t}: rows must be sorted by time"),
+                    format!(
+                        "t_s = {} is not after the previous row's {}: rows must be sorted by time",
+                        num(t),
+                        num(last_t)
+                    ),
                 ));
             }
             last_t = t;
             if let Some(r) = cell(1)? {
                 if r <= 0.0 {
-                    return Err((line, format!("range_m = {r} must be > 0")));
+                    return Err((line, format!("range_m = {} must be > 0", num(r))));
                 }
                 s.range_m.t_s.push(t);
                 s.range_m.value.push(r);
             }
             if let Some(p) = cell(2)? {
                 if p.abs() > 90.0 {
-                    return Err((line, format!("pitch_deg = {p} is outside -90..90 degrees")));
+                    return Err((
+                        line,
+                        format!("pitch_deg = {} is outside -90..90 degrees", num(p)),
+                    ));
                 }
                 s.pitch_deg.t_s.push(t);
                 s.pitch_deg.value.push(p);
