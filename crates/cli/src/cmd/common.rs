@@ -65,7 +65,7 @@ pub struct PipelineArgs {
     /// Frames per second analysed (the paper uses 10-15 of 25).
     #[arg(long, default_value_t = DEFAULT_ANALYSIS_FPS)]
     pub analysis_fps: f64,
-    /// Memory of the line tracker: the anchor frame plus this many recent frames.
+    /// Memory of the line tracker: the anchor frame plus this many recent frames (at least 1).
     #[arg(long, default_value_t = 6)]
     pub memory: usize,
     /// Which tapped conductor (0-based, click order) the laser rangefinder is aimed at.
@@ -111,6 +111,12 @@ impl PipelineArgs {
     pub fn factory(&self) -> anyhow::Result<Box<dyn SegmenterFactory>> {
         match self.segmenter {
             SegmenterKind::Line => {
+                // LineConfig's own message speaks of its `memory` field, which no flag sets.
+                if self.memory == 0 {
+                    bail!(
+                        "--memory 0: the line tracker remembers the anchor frame plus at least 1 recent frame; pass --memory 1 or more (the default is 6)"
+                    );
+                }
                 let cfg = LineConfig {
                     memory_frames: self.memory,
                     ..LineConfig::default()
