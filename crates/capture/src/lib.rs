@@ -9,9 +9,11 @@
 //!   masks/000000.png  simulator only: pixel value = conductor id + 1
 //! ```
 //!
-//! [`Capture::open`] reads and checks the metadata and the sensors up front, so a bad file is
-//! reported before any frame is processed; frames are streamed one at a time by a
-//! [`frames::FrameSource`], never held all at once.
+//! [`Capture::open`] reads and checks the metadata and the sensors up front, and the frames
+//! against the metadata (the first PNG's header, or the video as `ffprobe` sees it), so a bad
+//! file is reported before any frame is processed and no buffer is sized from an unchecked
+//! number; frames are streamed one at a time by a [`frames::FrameSource`], never held all at
+//! once.
 
 pub mod frame;
 pub mod frames;
