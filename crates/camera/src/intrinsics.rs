@@ -118,7 +118,7 @@ pub struct Intrinsics {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum IntrinsicsError {
     /// A value that must be finite and positive is not.
-    #[error("camera.{field} = {value} must be a finite number > 0")]
+    #[error("camera.{field} = {} must be a finite number > 0", num(.value))]
     NotPositive {
         /// The field's name in `capture.json`.
         field: &'static str,
@@ -134,7 +134,7 @@ pub enum IntrinsicsError {
         value: f64,
     },
     /// A finite value no real camera has.
-    #[error("camera.{field} = {value} is not plausible: {rule}")]
+    #[error("camera.{field} = {} is not plausible: {rule}", num(.value))]
     Implausible {
         /// The field's name in `capture.json`.
         field: &'static str,
@@ -148,6 +148,17 @@ pub enum IntrinsicsError {
 /// Largest radial distortion accepted at the image corners, as a share of the radius: wide
 /// zooms reach about 30 %, anything beyond this model's reach is a fisheye or a typo.
 const MAX_CORNER_DISTORTION: f64 = 0.5;
+
+/// A number as a message shows it: exponent form for huge or tiny magnitudes (Rust's `{}`
+/// writes -1e300 with 300 zeros).
+pub(crate) fn num(v: &f64) -> String {
+    let a = v.abs();
+    if a.is_finite() && a != 0.0 && !(1e-6..1e15).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
 
 impl Intrinsics {
     /// Intrinsics of an ideal sensor: focal length and square pixel pitch in millimetres,
