@@ -216,13 +216,15 @@ impl Intrinsics {
     /// and moves its corners by less than half their radius.
     fn check_plausible(&self) -> Result<(), IntrinsicsError> {
         let (w, h) = (self.width as f64, self.height as f64);
-        for (field, value, size) in [("cx", self.cx, w), ("cy", self.cy, h)] {
+        for (field, value, size, side) in
+            [("cx", self.cx, w, "width"), ("cy", self.cy, h, "height")]
+        {
             if !(0.0..=size).contains(&value) {
                 return Err(IntrinsicsError::Implausible {
                     field,
                     value,
                     rule: format!(
-                        "the principal point lies inside the image (0..{size} px; usually near {:.0})",
+                        "the principal point lies inside the image (0..camera.{side} = {size} px; usually near {:.0})",
                         size / 2.0
                     ),
                 });
@@ -234,7 +236,8 @@ impl Intrinsics {
                 field: "fx",
                 value: self.fx,
                 rule: format!(
-                    "it gives a horizontal field of view of {fov_deg:.2} deg over {w} px (lenses give 0.5-150 deg); fx is in pixels, not millimetres"
+                    "it gives a horizontal field of view of {fov_deg:.2} deg over camera.width = {} px (lenses give 0.5-150 deg); fx is in pixels, not millimetres",
+                    num(&w)
                 ),
             });
         }
@@ -244,7 +247,9 @@ impl Intrinsics {
                 field: "fy",
                 value: self.fy,
                 rule: format!(
-                    "fy / fx = {aspect:.3}; pixels are square to within a few per cent on field cameras"
+                    "fy / fx = {} with camera.fx = {}; pixels are square to within a few per cent on field cameras",
+                    num(&((aspect * 1e3).round() / 1e3)),
+                    num(&self.fx)
                 ),
             });
         }
@@ -260,19 +265,21 @@ impl Intrinsics {
                 let (xd, yd) = d.apply(r / 2f64.sqrt(), r / 2f64.sqrt());
                 let rd = xd.hypot(yd);
                 let change = (rd / r - 1.0).abs();
-                if rd <= last || change > MAX_CORNER_DISTORTION {
+                if !(rd > last) || !(change <= MAX_CORNER_DISTORTION) {
                     return Err(IntrinsicsError::Implausible {
                         field: "distortion",
                         value: d.k1,
                         rule: format!(
                             "[k1, k2, p1, p2, k3] = [{}, {}, {}, {}, {}] {} at {:.0} % of the way to the image corner (OpenCV's model, radial terms of a few tenths at most)",
-                            d.k1,
-                            d.k2,
-                            d.p1,
-                            d.p2,
-                            d.k3,
-                            if rd <= last {
+                            num(&d.k1),
+                            num(&d.k2),
+                            num(&d.p1),
+                            num(&d.p2),
+                            num(&d.k3),
+                            if rd <= last || !change.is_finite() {
                                 "folds the image back on itself".to_string()
+                            } else if change > 10.0 {
+                                "moves points many times their radius".to_string()
                             } else {
                                 format!("moves points by {:.0} % of their radius", 100.0 * change)
                             },
