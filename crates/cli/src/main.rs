@@ -1,6 +1,10 @@
 //! `gallop`: the command line. It only parses arguments and wires the crates together; every
 //! subcommand lives in its own module under `cmd/`.
 
+// First: its macros (`outln!`, `errln!`) are used by the modules below.
+#[macro_use]
+mod out;
+mod cleanup;
 mod cmd;
 mod malloc;
 
@@ -33,6 +37,9 @@ enum Command {
 fn main() -> std::process::ExitCode {
     malloc::keep_freed_memory_mapped();
     let cli = Cli::parse();
+    if let Err(e) = cleanup::install() {
+        errln!("warning: cannot handle SIGINT/SIGTERM ({e}); an interrupted run may leave its temporary folder");
+    }
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Measure(a) => cmd::measure::run(a),
@@ -41,10 +48,14 @@ fn main() -> std::process::ExitCode {
         Command::Bench(a) => cmd::bench::run(a),
         Command::Sam2(a) => cmd::sam2::run(a),
     };
+    cleanup::wait_if_interrupted();
+    let result = result.and_then(|()| {
+        out::check_stdout().map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))
+    });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            errln!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

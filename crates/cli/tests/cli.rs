@@ -45,6 +45,9 @@ fn capture() -> &'static Path {
     DIR.get_or_init(|| {
         // Cargo's scratch folder for integration tests: rewritten each run, never left in /tmp.
         let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-capture");
+        // Made anew: a folder from an older gallop has no marker, and --force rightly refuses
+        // to replace it.
+        let _ = std::fs::remove_dir_all(&dir);
         let d = dir.to_str().unwrap();
         ok(&[
             "simulate",
@@ -298,4 +301,332 @@ fn every_subcommand_has_help() {
         let t = ok(&[sub, "--help"]);
         assert!(t.contains("Usage"), "{sub}: {t}");
     }
+}
+
+/// The entries of a folder, sorted.
+fn entries(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+fn measure_args<'a>(out: &'a str, tap: &'a str) -> Vec<&'a str> {
+    vec![
+        "measure",
+        capture().to_str().unwrap(),
+        "--click",
+        tap,
+        "--out",
+        out,
+    ]
+}
+
+#[test]
+fn folders_gallop_did_not_write_are_refused_even_with_force() {
+    let t = tap(capture());
+    let home = tempfile::tempdir().unwrap();
+    std::fs::write(home.path().join("thesis.txt"), "years of work").unwrap();
+    let h = home.path().to_str().unwrap();
+    // `--out .` in a folder of the user's.
+    let o = Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args(measure_args(".", &t))
+        .arg("--force")
+        .current_dir(home.path())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("--out .: is the current folder"),
+        "{}",
+        text(&o)
+    );
+    // The folder named, with --force.
+    let mut a = measure_args(h, &t);
+    a.push("--force");
+    let msg = fails(&a, "no .gallop-output marker");
+    assert!(msg.contains("even with --force"), "{msg}");
+    assert_eq!(entries(home.path()), ["thesis.txt"]);
+    // Its parent, which holds it, neither.
+    let parent = home.path().parent().unwrap().to_str().unwrap();
+    let mut a = measure_args(parent, &t);
+    a.push("--force");
+    fails(&a, "no .gallop-output marker");
+    // And `demo`, which replaces its own folder unasked, not one of the user's.
+    let o = Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args(["demo", "--out", "."])
+        .current_dir(home.path())
+        .output()
+        .unwrap();
+    assert!(text(&o).contains("is the current folder"), "{}", text(&o));
+    fails(&["demo", "--out", h], "no .gallop-output marker");
+    assert_eq!(entries(home.path()), ["thesis.txt"]);
+}
+
+#[test]
+fn force_replaces_a_gallop_folder_whole() {
+    let t = tap(capture());
+    let root = tempfile::tempdir().unwrap();
+    let out = root.path().join("out");
+    let o = out.to_str().unwrap();
+    let mut a = measure_args(o, &t);
+    a.extend(["--overlay-every", "1"]);
+    ok(&a);
+    assert!(out.join("overlay").is_dir());
+    let marker = std::fs::read_to_string(out.join(".gallop-output")).unwrap();
+    assert!(marker.contains("\"kind\": \"measure\""), "{marker}");
+    // Without --force: refused, saying how.
+    fails(&measure_args(o, &t), "pass --force to replace it");
+    // With it: replaced whole, so no overlay of the first run stays.
+    let mut a = measure_args(o, &t);
+    a.extend(["--overlay-every", "0", "--force"]);
+    ok(&a);
+    assert_eq!(
+        entries(&out),
+        [
+            ".gallop-output",
+            "amplitude.png",
+            "displacement.csv",
+            "report.json",
+            "spectrum.png"
+        ]
+    );
+    assert_eq!(entries(root.path()), ["out"]);
+    // A file the user put in it is not gallop's to delete.
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let mut a = measure_args(o, &t);
+    a.push("--force");
+    fails(&a, "`notes.txt`");
+    assert!(out.join("notes.txt").is_file());
+}
+
+#[test]
+fn a_failed_run_leaves_the_previous_output_and_nothing_in_the_way() {
+    let t = tap(capture());
+    let root = tempfile::tempdir().unwrap();
+    let out = root.path().join("out");
+    let o = out.to_str().unwrap();
+    ok(&measure_args(o, &t));
+    let before = std::fs::read(out.join("report.json")).unwrap();
+    // Empty sky: fails on frame 0, after the overlay folder was made.
+    let mut a = measure_args(o, "20,20");
+    a.push("--force");
+    fails(&a, "no conductor within 40 px");
+    assert_eq!(std::fs::read(out.join("report.json")).unwrap(), before);
+    assert_eq!(entries(root.path()), ["out"]);
+    // Into a new folder: the failed run leaves nothing, so the corrected run needs no --force.
+    let fresh = root.path().join("fresh");
+    let f = fresh.to_str().unwrap();
+    fails(&measure_args(f, "20,20"), "no conductor within 40 px");
+    assert!(!fresh.exists());
+    ok(&measure_args(f, &t));
+    assert_eq!(entries(root.path()), ["fresh", "out"]);
+}
+
+#[test]
+fn out_inside_the_capture_is_refused() {
+    let t = tap(capture());
+    let cap = tempfile::tempdir().unwrap();
+    copy_capture(cap.path());
+    let c = cap.path().to_str().unwrap();
+    let frames = entries(&cap.path().join("frames"));
+    for (out, why) in [
+        (cap.path().join("frames"), "lies inside the capture folder"),
+        (cap.path().to_path_buf(), "is the capture folder"),
+        (cap.path().join("out"), "lies inside the capture folder"),
+        (
+            cap.path().parent().unwrap().to_path_buf(),
+            "contains the capture folder",
+        ),
+    ] {
+        fails(
+            &[
+                "measure",
+                c,
+                "--click",
+                &t,
+                "--out",
+                out.to_str().unwrap(),
+                "--force",
+            ],
+            why,
+        );
+    }
+    // The capture is as it was, and still measures.
+    assert_eq!(entries(&cap.path().join("frames")), frames);
+    let out = tempfile::tempdir().unwrap();
+    ok(&[
+        "measure",
+        c,
+        "--click",
+        &t,
+        "--out",
+        out.path().to_str().unwrap(),
+        "--overlay-every",
+        "0",
+    ]);
+}
+
+/// Starts `gallop args` and sends it `signal` once `ready` holds (polled), then waits.
+fn interrupt(
+    args: &[&str],
+    envs: &[(&str, &Path)],
+    signal: &str,
+    ready: impl Fn() -> bool,
+) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_gallop"));
+    cmd.args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().unwrap();
+    let start = std::time::Instant::now();
+    while !ready() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "gallop {args:?} ended before it could be interrupted"
+        );
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "gallop {args:?}: never ready"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let killed = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    child.wait_with_output().unwrap()
+}
+
+/// The temporary folders gallop makes beside `out`.
+fn temporaries(root: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(root)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().contains(".gallop-tmp-"))
+        .collect()
+}
+
+#[test]
+fn sigint_and_sigterm_remove_the_temporary_folder() {
+    let t = tap(capture());
+    for (signal, code) in [("-INT", 130), ("-TERM", 143)] {
+        let root = tempfile::tempdir().unwrap();
+        let out = root.path().join("out");
+        let o = out.to_str().unwrap();
+        let mut a = measure_args(o, &t);
+        // Every frame analysed and drawn: seconds of work to land in.
+        a.extend(["--analysis-fps", "25", "--overlay-every", "1"]);
+        let done = interrupt(&a, &[], signal, || {
+            temporaries(root.path())
+                .first()
+                .and_then(|d| std::fs::read_dir(d.join("overlay")).ok())
+                .is_some_and(|mut r| r.next().is_some())
+        });
+        assert_eq!(done.status.code(), Some(code), "{}", text(&done));
+        assert!(!text(&done).contains("panicked"), "{}", text(&done));
+        assert_eq!(entries(root.path()), Vec::<String>::new(), "{signal}");
+    }
+}
+
+#[test]
+fn an_interrupted_demo_leaves_neither_output_nor_simulated_capture() {
+    let root = tempfile::tempdir().unwrap();
+    // The demo's capture goes to the temporary folder, here one of the test's own.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = root.path().join("demo");
+    let done = interrupt(
+        &["demo", "--frames", "150", "--out", out.to_str().unwrap()],
+        &[("TMPDIR", tmp.path())],
+        "-INT",
+        // Interrupted while the capture is being simulated.
+        || {
+            std::fs::read_dir(tmp.path()).unwrap().flatten().any(|d| {
+                std::fs::read_dir(d.path().join("frames")).is_ok_and(|mut f| f.next().is_some())
+            })
+        },
+    );
+    assert_eq!(done.status.code(), Some(130), "{}", text(&done));
+    assert_eq!(entries(tmp.path()), Vec::<String>::new());
+    assert_eq!(entries(root.path()), Vec::<String>::new());
+}
+
+/// Runs `gallop args` with its standard output a pipe closed before it writes.
+fn closed_stdout(args: &[&str]) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn a_closed_stdout_neither_panics_nor_loses_the_files() {
+    let t = tap(capture());
+    let root = tempfile::tempdir().unwrap();
+    let out = root.path().join("m");
+    let o = closed_stdout(&measure_args(out.to_str().unwrap(), &t));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.is_empty(), "quiet: {err}");
+    assert!(out.join("report.json").is_file());
+
+    let o = closed_stdout(&["simulate", "--print-scene"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    let demo = root.path().join("demo");
+    let o = closed_stdout(&["demo", "--frames", "60", "--out", demo.to_str().unwrap()]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(demo.join("report.json").is_file());
+}
+
+#[test]
+fn negative_tap_coordinates_reach_stage_one() {
+    let t = tap(capture());
+    let out = tempfile::tempdir().unwrap();
+    let o = out.path().to_str().unwrap();
+    let msg = fails(
+        &[
+            "measure",
+            capture().to_str().unwrap(),
+            "--click",
+            "-5,-5",
+            "--out",
+            o,
+        ],
+        "tap 0 at (-5.0, -5.0) is outside the 640x360 image",
+    );
+    assert!(!msg.contains("unexpected argument"), "{msg}");
+    fails(
+        &[
+            "measure",
+            capture().to_str().unwrap(),
+            "--click",
+            &t,
+            "--negative",
+            "-3,4",
+            "--out",
+            o,
+        ],
+        "(-3.0, 4.0) is outside",
+    );
 }

@@ -258,9 +258,25 @@ pub fn eval_clip(
     variants: &[Variant],
     opts: &EvalOptions,
 ) -> Result<ClipEval, EvalError> {
+    eval_clip_observed(spec, variants, opts, &|_| {})
+}
+
+/// [`eval_clip`], telling `progress` when the clip starts and after each analysed frame
+/// (a 500-frame clip takes tens of seconds: the caller shows it moving).
+pub fn eval_clip_observed(
+    spec: &ClipSpec,
+    variants: &[Variant],
+    opts: &EvalOptions,
+    progress: &Progress<'_>,
+) -> Result<ClipEval, EvalError> {
     let t0 = Instant::now();
     let clip = OpenClip::open(spec)?;
     let afps = analysis_fps(variants)?;
+    let fps = clip.meta.fps;
+    let frames = (0..clip.truth.frame_count)
+        .filter(|&i| gallop_pipeline::analysed(i, fps, afps.min(fps)))
+        .count();
+    progress(EvalProgress::Started { clip: spec, frames });
     let mut active = variants
         .iter()
         .map(|v| Active::start(&clip, v, opts))
@@ -300,6 +316,11 @@ pub fn eval_clip(
         for a in &mut active {
             a.push(&frame, truth_frame, pair);
         }
+        progress(EvalProgress::Frame {
+            clip: spec,
+            done: analysed,
+            frames,
+        });
     }
     let runs = active.into_iter().map(|a| a.finish(&clip.truth)).collect();
     Ok(ClipEval {
@@ -323,10 +344,47 @@ pub struct ClipJob {
     pub variants: Vec<Variant>,
 }
 
-/// Hears about each finished clip: (`done`, `total`, the clip, its result or error).
-pub type Progress<'a> = dyn Fn(usize, usize, &ClipSpec, &Result<ClipEval, EvalError>) + Sync + 'a;
+/// What an evaluation tells its caller as it goes.
+#[derive(Debug)]
+pub enum EvalProgress<'a> {
+    /// Before any clip: how many clips the evaluation runs.
+    Planned {
+        /// Clips in the evaluation.
+        clips: usize,
+    },
+    /// A clip is open and starts.
+    Started {
+        /// The clip.
+        clip: &'a ClipSpec,
+        /// The frames it will analyse.
+        frames: usize,
+    },
+    /// A clip analysed one more frame, in all its runs.
+    Frame {
+        /// The clip.
+        clip: &'a ClipSpec,
+        /// Frames analysed so far.
+        done: usize,
+        /// The frames it will analyse.
+        frames: usize,
+    },
+    /// A clip finished (or failed).
+    Finished {
+        /// Clips finished so far, this one included.
+        done: usize,
+        /// Clips in the evaluation.
+        total: usize,
+        /// The clip.
+        clip: &'a ClipSpec,
+        /// Its scores, or why it could not be evaluated.
+        result: &'a Result<ClipEval, EvalError>,
+    },
+}
 
-/// Runs every job, clips in parallel, telling `progress` as each clip finishes.
+/// Hears about each clip's start, frames and end; called from the clips' threads.
+pub type Progress<'a> = dyn Fn(EvalProgress<'_>) + Sync + 'a;
+
+/// Runs every job, clips in parallel, telling `progress` as each clip goes.
 pub fn eval_jobs(
     jobs: &[ClipJob],
     opts: &EvalOptions,
@@ -334,6 +392,7 @@ pub fn eval_jobs(
 ) -> Vec<Result<ClipEval, EvalError>> {
     let done = std::sync::atomic::AtomicUsize::new(0);
     let total = jobs.len();
+    progress(EvalProgress::Planned { clips: total });
     jobs.par_iter()
         .map(|job| {
             let mut seen = std::collections::HashSet::new();
@@ -343,9 +402,14 @@ pub fn eval_jobs(
                 .filter(|v| seen.insert(v.key()))
                 .cloned()
                 .collect();
-            let r = eval_clip(&job.clip, &variants, opts);
+            let r = eval_clip_observed(&job.clip, &variants, opts, progress);
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-            progress(n, total, &job.clip, &r);
+            progress(EvalProgress::Finished {
+                done: n,
+                total,
+                clip: &job.clip,
+                result: &r,
+            });
             r
         })
         .collect()

@@ -77,7 +77,8 @@ pub mod throughput;
 
 pub use assemble::evaluate;
 pub use clip::{
-    eval_clip, eval_jobs, Backend, ClipEval, ClipJob, MakeFactory, Progress, RunEval, Variant,
+    eval_clip, eval_clip_observed, eval_jobs, Backend, ClipEval, ClipJob, EvalProgress,
+    MakeFactory, Progress, RunEval, Variant,
 };
 pub use error::{EvalError, MaskError, RequestError, TruthError};
 pub use operator::{

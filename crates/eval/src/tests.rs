@@ -210,3 +210,31 @@ fn plans_share_clips_and_runs_and_check_names() {
     assert_eq!(rows.len(), 23);
     assert_eq!(keys.len(), 21);
 }
+
+#[test]
+fn a_clip_reports_its_start_and_every_analysed_frame() {
+    use crate::clip::{eval_clip_observed, EvalProgress};
+    use std::sync::Mutex;
+    let seen = Mutex::new(Vec::new());
+    let opts = EvalOptions {
+        prompt_taps: 0,
+        ..EvalOptions::default()
+    };
+    eval_clip_observed(
+        &preset("table5-30", 12),
+        &[default_variant()],
+        &opts,
+        &|p| {
+            let e = match p {
+                EvalProgress::Started { frames, .. } => (0, frames),
+                EvalProgress::Frame { done, frames, .. } => (done, frames),
+                other => panic!("a clip alone reports no {other:?}"),
+            };
+            seen.lock().unwrap().push(e);
+        },
+    )
+    .unwrap();
+    // 12 frames at 25 fps analysed at 12.5 fps: 6, announced first, then one by one.
+    let want: Vec<(usize, usize)> = (0..=6).map(|d| (d, 6)).collect();
+    assert_eq!(seen.into_inner().unwrap(), want);
+}

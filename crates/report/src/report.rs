@@ -331,12 +331,13 @@ impl Report {
         c
     }
 
-    /// The spectrum chart with each conductor's dominant peak marked.
+    /// The spectrum chart with each conductor's dominant peak marked, in peak-to-trough
+    /// metres: the convention of every amplitude gallop reports.
     pub fn spectrum_chart(&self) -> Chart {
         let mut c = Chart::new(
-            "Spectrum of the displacement (Hann window)",
+            "Spectrum of the displacement (Hann window), as peak-to-trough amplitude",
             "frequency (Hz)",
-            "amplitude (m)",
+            "peak-to-trough amplitude (m)",
         );
         let mut f_max: f64 = 0.0;
         for (i, r) in self.details.conductors.iter().enumerate() {
@@ -348,7 +349,9 @@ impl Report {
                         .frequency_hz
                         .iter()
                         .copied()
-                        .zip(f.spectrum.amplitude_m.iter().copied())
+                        // The spectrum holds sinusoid amplitudes (half peak-to-trough): a
+                        // clean tone's peak then reads as the amplitude reported beside it.
+                        .zip(f.spectrum.amplitude_m.iter().map(|a| 2.0 * a))
                         .collect(),
                     color: PALETTE[i % PALETTE.len()],
                     markers: false,

@@ -1,13 +1,13 @@
 //! Pieces several subcommands share: point parsing, the segmenter choice, run settings.
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::ValueEnum;
 use gallop_geometry::{Mapping, PlaneSpec};
 use gallop_pipeline::{RunConfig, DEFAULT_ANALYSIS_FPS};
 use gallop_segment::SegmenterFactory;
 use gallop_segment::{LineConfig, LineFactory};
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Parses `u,v` (pixels) from the command line.
 pub fn parse_point(s: &str) -> Result<[f64; 2], String> {
@@ -216,23 +216,6 @@ impl PipelineArgs {
             ),
         })
     }
-}
-
-/// Creates `dir`, refusing a non-empty one unless `force`.
-pub fn prepare_out_dir(dir: &Path, force: bool) -> anyhow::Result<()> {
-    if dir.exists() {
-        let non_empty = std::fs::read_dir(dir)
-            .with_context(|| format!("{}", dir.display()))?
-            .next()
-            .is_some();
-        if non_empty && !force {
-            bail!(
-                "{} is not empty; choose another --out or pass --force to overwrite",
-                dir.display()
-            );
-        }
-    }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))
 }
 
 /// A progress bar for frames (a spinner when the total is unknown).

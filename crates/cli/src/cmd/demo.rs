@@ -3,7 +3,9 @@
 //! beside the simulator's truth.
 
 use super::common::PipelineArgs;
-use super::measure::{measure_to_dir, print_summary};
+use super::measure::{measure_into, print_summary};
+use super::out_dir::{OutDir, Replace, Request};
+use crate::cleanup;
 use anyhow::{bail, Context};
 use gallop_capture::truth::Truth;
 use gallop_eval::{Operator, Sighting};
@@ -23,10 +25,12 @@ pub struct Args {
     /// Frames to simulate (the paper's clips are 500 frames, 20 s at 25 fps).
     #[arg(long, default_value_t = 500)]
     pub frames: usize,
-    /// Where to write the measurement (report.json, plots, overlays).
+    /// Where to write the measurement (report.json, plots, overlays); an earlier demo's
+    /// output there is replaced, any other non-empty folder refused.
     #[arg(long, default_value = "gallop-demo")]
     pub out: PathBuf,
-    /// Keep the simulated capture in this folder (default: a temporary folder, removed after).
+    /// Keep the simulated capture in this folder (default: a temporary folder, removed after);
+    /// a capture an earlier demo kept there is replaced, any other non-empty folder refused.
     #[arg(long, value_name = "DIR")]
     pub keep_capture: Option<PathBuf>,
     /// How far from the conductor the simulated operator taps, px.
@@ -56,38 +60,68 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.preset
         );
     };
+    // The output folder first: a refusal comes before the simulation, not after it.
+    let out = OutDir::create(&Request {
+        option: "--out",
+        path: &args.out,
+        kind: "demo",
+        // Re-running the demo replaces its own earlier output, and nothing else.
+        replace: Replace::SameKind,
+        keep_clear_of: args
+            .keep_capture
+            .iter()
+            .map(|k| ("the --keep-capture folder", k.as_path()))
+            .collect(),
+    })?;
     let temp;
+    let _temp_registered;
+    let mut kept = None;
     let capture_dir = match &args.keep_capture {
         Some(dir) => {
-            super::common::prepare_out_dir(dir, false)?;
-            dir.clone()
+            let k = OutDir::create(&Request {
+                option: "--keep-capture",
+                path: dir,
+                kind: "demo --keep-capture",
+                replace: Replace::SameKind,
+                keep_clear_of: Vec::new(),
+            })?;
+            let p = k.path().to_path_buf();
+            kept = Some(k);
+            p
         }
         None => {
             temp = tempfile::Builder::new()
                 .prefix("gallop-demo-")
                 .tempdir()
                 .context("cannot create a temporary folder for the simulated capture")?;
+            // Removed on SIGINT/SIGTERM too (it is 180 MB at 500 frames).
+            _temp_registered = cleanup::register(temp.path());
             temp.path().to_path_buf()
         }
     };
-    println!(
+    outln!(
         "simulating `{}` (seed {}, {} frames) into {}",
         args.preset,
         args.seed,
         sim.frame_count(),
-        capture_dir.display()
+        args.keep_capture.as_ref().unwrap_or(&capture_dir).display()
     );
     let bar = super::common::frame_bar(Some(sim.frame_count()), "simulate");
     write_capture(
         &sim,
         &capture_dir,
         &WriteOptions {
+            // The folder is new (and holds only the marker when kept).
             overwrite: true,
             ..WriteOptions::default()
         },
         &mut |done, _| bar.set_position(done as u64),
     )?;
     bar.finish_and_clear();
+    let capture_dir = match kept {
+        Some(k) => k.commit()?,
+        None => capture_dir,
+    };
     let truth = Truth::read(&capture_dir.join(gallop_capture::names::TRUTH))?;
     let clicks: Vec<String> = op
         .taps
@@ -95,7 +129,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .iter()
         .map(|c| format!("--click {:.0},{:.0}", c[0], c[1]))
         .collect();
-    println!(
+    outln!(
         "tapping {} conductor(s) on frame 0: {} (laser on tap {})",
         op.taps.clicks_px.len(),
         clicks.join(" "),
@@ -109,18 +143,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         clicks: op.taps.clicks_px.clone(),
         negatives: Vec::new(),
         out: args.out.clone(),
-        force: true,
+        force: false,
         calibration: None,
         overlay_every: 5,
         alarm_amplitude_m: None,
         alarm_spacing_m: None,
         pipeline,
     };
-    let report = measure_to_dir(&margs)?;
+    let (report, _) = measure_into(&margs, out.path(), |_| {})?;
+    out.commit()?;
     print_summary(&report);
-    println!();
+    outln!();
     print_comparison(&report, &truth, &op.conductors);
-    println!("\nreport, plots and overlays in {}", args.out.display());
+    outln!("\nreport, plots and overlays in {}", args.out.display());
     Ok(())
 }
 
@@ -132,8 +167,8 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
         Some(_) => "no",
         None => "-",
     };
-    println!("| quantity | measured | 95 % interval | truth | error | truth in interval |");
-    println!("|---|---|---|---|---|---|");
+    outln!("| quantity | measured | 95 % interval | truth | error | truth in interval |");
+    outln!("|---|---|---|---|---|---|");
     for (c, &id) in report.conductors.iter().zip(ids) {
         let t = &truth.conductors[id];
         let ci = |v: Option<[f64; 2]>, d: usize| {
@@ -141,7 +176,7 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
         };
         let err =
             |m: Option<f64>, t: f64, d: usize| m.map_or("-".into(), |m| format!("{:+.d$}", m - t));
-        println!(
+        outln!(
             "| amplitude {} (m) | {} | {} | {:.3} | {} | {} |",
             t.label,
             cell(c.amplitude_m, 3),
@@ -150,7 +185,7 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
             err(c.amplitude_m, t.amplitude_m, 3),
             inside(t.amplitude_m, c.amplitude_ci95_m)
         );
-        println!(
+        outln!(
             "| frequency {} (Hz) | {} | {} | {:.4} | {} | {} |",
             t.label,
             cell(c.frequency_hz, 4),
@@ -171,7 +206,7 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
         };
         let la = &truth.conductors[a].label;
         let lb = &truth.conductors[b].label;
-        println!(
+        outln!(
             "| min spacing {la}-{lb} (m) | {} | {} | {:.3} | {} | {} |",
             cell(p.min_spacing_m, 3),
             p.min_spacing_ci95_m

@@ -4,13 +4,17 @@
 
 use anyhow::{bail, Context};
 use gallop_eval::{
-    evaluate, EvalOptions, EvalRequest, MakeFactory, ABLATION_PRESETS, CONDITIONS,
+    evaluate, EvalOptions, EvalProgress, EvalRequest, MakeFactory, ABLATION_PRESETS, CONDITIONS,
     DEFAULT_TAP_MISS_PX, METHOD_PRESETS, PARAM_PRESETS,
 };
 use gallop_pipeline::{RunConfig, DEFAULT_ANALYSIS_FPS};
 use gallop_segment::SegmenterFactory;
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use std::collections::HashMap;
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::Mutex;
 
 /// Arguments of `gallop eval`.
 #[derive(Debug, clap::Args)]
@@ -129,26 +133,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ..EvalOptions::default()
         },
     };
+    if let Some(path) = &args.json {
+        // Checked now rather than after minutes of evaluation.
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
+        if path.is_dir() || parent.is_some_and(|p| !p.is_dir()) {
+            bail!(
+                "--json {}: {}; give a file in an existing folder",
+                path.display(),
+                if path.is_dir() {
+                    "is a folder"
+                } else {
+                    "its folder does not exist"
+                }
+            );
+        }
+    }
     let started = std::time::Instant::now();
-    let report = evaluate(&req, &|done, total, clip, r| match r {
-        Ok(c) => eprintln!(
-            "[{done}/{total}] {clip}: {} analysed frames, {} run(s), {:.1} s",
-            c.analysed_frames,
-            c.runs.len(),
-            c.seconds
-        ),
-        Err(e) => eprintln!("[{done}/{total}] {clip}: FAILED: {e}"),
-    })?;
-    print!("{}", report.to_text());
-    println!(
+    let view = ProgressView::new();
+    let report = evaluate(&req, &|p| view.show(p))?;
+    view.finish();
+    out!("{}", report.to_text());
+    outln!(
         "\ngallop eval: {} clip(s) in {:.0} s",
         report.clips.len(),
         started.elapsed().as_secs_f64()
     );
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
+        super::out_dir::write_file_atomic("--json", path, text.as_bytes())?;
+        outln!("wrote {}", path.display());
     }
     if !report.failed_clips.is_empty() {
         bail!(
@@ -163,4 +176,146 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// `gallop eval`'s progress on standard error: on a terminal a bar per clip in flight and one
+/// for the clips done; elsewhere (a log file, CI) plain lines: each clip's start, its quarters
+/// and its end.
+struct ProgressView {
+    /// The bars, on a terminal.
+    bars: Option<Bars>,
+    /// Per clip in flight (plain lines): the last quarter reported.
+    quarters: Mutex<HashMap<String, usize>>,
+}
+
+struct Bars {
+    multi: MultiProgress,
+    clips: ProgressBar,
+    running: Mutex<HashMap<String, ProgressBar>>,
+}
+
+impl ProgressView {
+    fn new() -> Self {
+        let bars = std::io::stderr().is_terminal().then(|| {
+            let multi = MultiProgress::new();
+            let clips = multi.add(ProgressBar::new(0));
+            clips.set_style(
+                ProgressStyle::with_template("eval [{bar:40}] {pos}/{len} clips, {elapsed}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            Bars {
+                multi,
+                clips,
+                running: Mutex::new(HashMap::new()),
+            }
+        });
+        ProgressView {
+            bars,
+            quarters: Mutex::new(HashMap::new()),
+        }
+    }
+
+    fn show(&self, p: EvalProgress<'_>) {
+        match p {
+            EvalProgress::Planned { clips } => {
+                if let Some(b) = &self.bars {
+                    b.clips.set_length(clips as u64);
+                }
+            }
+            EvalProgress::Started { clip, frames } => self.started(&clip.to_string(), frames),
+            EvalProgress::Frame { clip, done, frames } => {
+                self.frame(&clip.to_string(), done, frames)
+            }
+            EvalProgress::Finished {
+                done,
+                total,
+                clip,
+                result,
+            } => {
+                let line = match result {
+                    Ok(c) => format!(
+                        "[{done}/{total}] {clip}: {} analysed frames, {} run(s), {:.1} s",
+                        c.analysed_frames,
+                        c.runs.len(),
+                        c.seconds
+                    ),
+                    Err(e) => format!("[{done}/{total}] {clip}: FAILED: {e}"),
+                };
+                self.finished(&clip.to_string(), done, total, &line);
+            }
+        }
+    }
+
+    fn started(&self, clip: &str, frames: usize) {
+        match &self.bars {
+            Some(b) => {
+                let bar = b
+                    .multi
+                    .insert_before(&b.clips, ProgressBar::new(frames as u64));
+                bar.set_style(
+                    ProgressStyle::with_template(&format!(
+                        "{clip:<28} [{{bar:30}}] {{pos}}/{{len}} frames, eta {{eta}}"
+                    ))
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+                );
+                lock(&b.running).insert(clip.to_string(), bar);
+            }
+            None => {
+                errln!("{clip}: started, {frames} frames to analyse");
+                lock(&self.quarters).insert(clip.to_string(), 0);
+            }
+        }
+    }
+
+    fn frame(&self, clip: &str, done: usize, frames: usize) {
+        match &self.bars {
+            Some(b) => {
+                if let Some(bar) = lock(&b.running).get(clip) {
+                    bar.set_position(done as u64);
+                }
+            }
+            None => {
+                let quarter = (4 * done).checked_div(frames).unwrap_or(0);
+                let mut q = lock(&self.quarters);
+                let last = q.entry(clip.to_string()).or_insert(0);
+                if (1..4).contains(&quarter) && quarter > *last {
+                    *last = quarter;
+                    errln!("{clip}: {done}/{frames} frames");
+                }
+            }
+        }
+    }
+
+    fn finished(&self, clip: &str, done: usize, total: usize, line: &str) {
+        match &self.bars {
+            Some(b) => {
+                if let Some(bar) = lock(&b.running).remove(clip) {
+                    bar.finish_and_clear();
+                    b.multi.remove(&bar);
+                }
+                b.clips.set_length(total as u64);
+                b.clips.set_position(done as u64);
+                // Printed above the bars; on a terminal a failed write has nowhere to go.
+                let _ = b.multi.println(line);
+            }
+            None => {
+                lock(&self.quarters).remove(clip);
+                errln!("{line}");
+            }
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = &self.bars {
+            b.clips.finish_and_clear();
+            let _ = b.multi.clear();
+        }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    // A panicking clip thread leaves the map usable.
+    m.lock().unwrap_or_else(|p| p.into_inner())
 }

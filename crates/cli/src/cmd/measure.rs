@@ -1,6 +1,7 @@
 //! `gallop measure`: from taps on frame 0 to amplitude, frequency and spacing.
 
 use super::common::{frame_bar, parse_point, PipelineArgs};
+use super::out_dir::{OutDir, Replace, Request};
 use anyhow::{bail, Context};
 use gallop_capture::Capture;
 use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming, Taps};
@@ -16,15 +17,29 @@ pub struct Args {
     /// The capture folder (capture.json, sensors.csv, frames/ or video.mp4).
     pub capture: PathBuf,
     /// A tap on a conductor on frame 0, `u,v` in pixels; one per conductor, in order.
-    #[arg(long = "click", value_name = "U,V", value_parser = parse_point, required = true)]
+    // Hyphen values allowed: `--click -5,-5` is a (bad) tap to be refused by stage 1 naming
+    // it, not an unknown flag `-5`.
+    #[arg(
+        long = "click",
+        value_name = "U,V",
+        value_parser = parse_point,
+        required = true,
+        allow_hyphen_values = true
+    )]
     pub clicks: Vec<[f64; 2]>,
     /// A tap on something that is not a conductor (corrects a wrong pick), `u,v`.
-    #[arg(long = "negative", value_name = "U,V", value_parser = parse_point)]
+    #[arg(
+        long = "negative",
+        value_name = "U,V",
+        value_parser = parse_point,
+        allow_hyphen_values = true
+    )]
     pub negatives: Vec<[f64; 2]>,
     /// Where to write report.json, displacement.csv, the plots and overlays.
     #[arg(long, default_value = "gallop-out")]
     pub out: PathBuf,
-    /// Overwrite a non-empty --out folder.
+    /// Replace an earlier gallop output in --out (only a folder gallop wrote, holding its
+    /// `.gallop-output` marker and nothing else: any other non-empty folder is refused).
     #[arg(long)]
     pub force: bool,
     /// OpenCV calibration file (YAML/XML with camera_matrix, distortion_coefficients) to use
@@ -86,15 +101,35 @@ pub struct MeasureTiming {
     pub wall_s: f64,
 }
 
-/// Runs a measurement and writes its files; returns the report.
-pub fn measure_to_dir(args: &Args) -> anyhow::Result<Report> {
-    measure_to_dir_timed(args, |_| {}).map(|(report, _)| report)
-}
-
-/// [`measure_to_dir`], with the run settings passed through `tweak` (the benchmark's
-/// one-thread row) and the time each part took.
+/// Runs a measurement into `--out` (written beside it, renamed into place at the end), with
+/// the run settings passed through `tweak` (the benchmark's one-thread row); returns the
+/// report and the time each part took.
 pub fn measure_to_dir_timed(
     args: &Args,
+    tweak: impl FnOnce(&mut RunConfig),
+) -> anyhow::Result<(Report, MeasureTiming)> {
+    let out = OutDir::create(&out_request(args, "measure", Replace::force(args.force)))?;
+    let measured = measure_into(args, out.path(), tweak)?;
+    out.commit()?;
+    Ok(measured)
+}
+
+/// What `--out` of a measurement is: kept clear of the capture it reads.
+pub fn out_request<'a>(args: &'a Args, kind: &'static str, replace: Replace) -> Request<'a> {
+    Request {
+        option: "--out",
+        path: &args.out,
+        kind,
+        replace,
+        keep_clear_of: vec![("the capture folder", &args.capture)],
+    }
+}
+
+/// Runs a measurement and writes its files into `dir` (the temporary folder of `--out`;
+/// `args.out` is what the report's settings name).
+pub fn measure_into(
+    args: &Args,
+    dir: &Path,
     tweak: impl FnOnce(&mut RunConfig),
 ) -> anyhow::Result<(Report, MeasureTiming)> {
     let start = Instant::now();
@@ -114,16 +149,12 @@ pub fn measure_to_dir_timed(
         .run_config(args.clicks.len(), capture.meta.span_azimuth_deg)?;
     tweak(&mut config);
     let factory = args.pipeline.factory()?;
-    super::common::prepare_out_dir(&args.out, args.force)?;
     let taps = Taps {
         clicks_px: args.clicks.clone(),
         negatives_px: args.negatives.clone(),
     };
     let mut overlay = if args.overlay_every > 0 {
-        Some(OverlaySink::new(
-            &args.out.join("overlay"),
-            args.overlay_every,
-        )?)
+        Some(OverlaySink::new(&dir.join("overlay"), args.overlay_every)?)
     } else {
         None
     };
@@ -159,7 +190,7 @@ pub fn measure_to_dir_timed(
     let settings = serde_json::to_value(args)?;
     let report = report_of(&outcome, &args.capture, settings, &thresholds);
     let t = Instant::now();
-    report.write_all(&args.out)?;
+    report.write_all(dir)?;
     timing.report_s = t.elapsed().as_secs_f64();
     timing.wall_s = start.elapsed().as_secs_f64();
     Ok((report, timing))
@@ -175,14 +206,14 @@ pub fn print_summary(r: &Report) {
         Some([a, b]) => format!(" [95 %: {a:.digits$}, {b:.digits$}]"),
         None => String::new(),
     };
-    println!(
+    outln!(
         "segmenter {}, mapping {}, {} conductor(s)",
         r.segmenter,
         r.mapping,
         r.conductors.len()
     );
     for c in &r.conductors {
-        println!(
+        outln!(
             "conductor {}: amplitude {}{}, frequency {}{}, tracked {}/{} frames",
             c.conductor,
             opt(c.amplitude_m, "m", 3),
@@ -193,11 +224,11 @@ pub fn print_summary(r: &Report) {
             c.track.frames
         );
         for m in &c.not_measurable {
-            println!("  {} not measurable ({}): {}", m.quantity, m.code, m.reason);
+            outln!("  {} not measurable ({}): {}", m.quantity, m.code, m.reason);
         }
     }
     for p in &r.pairs {
-        println!(
+        outln!(
             "pair {}-{}: minimum spacing {}{}{}",
             p.conductors[0],
             p.conductors[1],
@@ -208,21 +239,21 @@ pub fn print_summary(r: &Report) {
                 .unwrap_or_default()
         );
         for m in &p.not_measurable {
-            println!("  {} not measurable ({}): {}", m.quantity, m.code, m.reason);
+            outln!("  {} not measurable ({}): {}", m.quantity, m.code, m.reason);
         }
     }
     for a in &r.alarms {
-        println!("ALARM: {}", a.message);
+        outln!("ALARM: {}", a.message);
     }
     for w in &r.warnings {
-        println!("warning: {w}");
+        outln!("warning: {w}");
     }
 }
 
 /// Runs `gallop measure`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let report = measure_to_dir(&args)?;
+    let (report, _) = measure_to_dir_timed(&args, |_| {})?;
     print_summary(&report);
-    println!("wrote {}", args.out.join("report.json").display());
+    outln!("wrote {}", args.out.join("report.json").display());
     Ok(())
 }

@@ -5,5 +5,6 @@ pub mod common;
 pub mod demo;
 pub mod eval;
 pub mod measure;
+pub mod out_dir;
 pub mod sam2;
 pub mod simulate;

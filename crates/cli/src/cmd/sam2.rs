@@ -73,19 +73,19 @@ fn predict_cmd(a: PredictArgs) -> anyhow::Result<()> {
     let frames = predict::read_frames(&a.frames, cfg.image_size)?;
     let prompts = predict::read_prompts(&a.prompts, frames.dim(0)?, cfg.image_size)?;
     let outs = predict::run(&model, &frames, &prompts, mode, |done, total| {
-        eprint!("\rframe {done}/{total}");
+        err!("\rframe {done}/{total}");
     })?;
-    eprintln!();
+    errln!();
     predict::write_npz(&outs, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
     for o in &outs {
         let present = o.scores.iter().filter(|&&s| s > 0.0).count();
-        println!(
+        outln!(
             "obj{}: {} frames, present on {present}",
             o.obj,
             o.scores.len()
         );
     }
-    println!("wrote {}", a.out.display());
+    outln!("wrote {}", a.out.display());
     Ok(())
 }
 

@@ -1,6 +1,7 @@
 //! `gallop simulate`: writes a simulated capture with exact ground truth.
 
-use anyhow::Context;
+use super::out_dir::{OutDir, Replace, Request};
+use anyhow::{bail, Context};
 use gallop_sim::{preset_names, write_capture, Scene, Simulation, WriteOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -17,7 +18,8 @@ pub struct Args {
     /// Built-in scene to start from (default: the paper's benchmark, one conductor at 30 deg).
     #[arg(long, value_name = "NAME")]
     preset: Option<String>,
-    /// Output capture folder (created if missing; must be empty unless --force).
+    /// Output capture folder (created if missing; written beside it and renamed into place
+    /// when complete).
     #[arg(long, value_name = "DIR", required_unless_present_any = ["list_presets", "print_scene"])]
     out: Option<PathBuf>,
     /// Random seed (noise, snow, clutter, shake); the same seed gives the same bytes.
@@ -32,7 +34,8 @@ pub struct Args {
     /// Change one parameter, `dotted.key=value` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Write into a non-empty folder, replacing a previous capture there.
+    /// Replace an earlier gallop folder in --out (only one gallop wrote, holding its
+    /// `.gallop-output` marker and nothing else: any other non-empty folder is refused).
     #[arg(long)]
     force: bool,
     /// Do not write the label masks (masks/).
@@ -53,7 +56,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.list_presets {
         for name in preset_names() {
-            println!("{name}");
+            outln!("{name}");
         }
         return Ok(());
     }
@@ -65,13 +68,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.set,
     )?;
     if args.print_scene {
-        println!("{}", serde_json::to_string_pretty(&scene.to_value())?);
+        outln!("{}", serde_json::to_string_pretty(&scene.to_value())?);
         return Ok(());
     }
-    let out = args.out.expect("clap requires --out");
+    let Some(out) = args.out else {
+        bail!("--out DIR is needed to write a capture");
+    };
     let sim = Simulation::new(&scene)?;
+    let dir = OutDir::create(&Request {
+        option: "--out",
+        path: &out,
+        kind: "simulate",
+        replace: Replace::force(args.force),
+        keep_clear_of: Vec::new(),
+    })?;
     let opts = WriteOptions {
-        overwrite: args.force,
+        // The folder is new and holds only gallop's marker.
+        overwrite: true,
         masks: !args.no_masks,
         grey: args.grey,
     };
@@ -82,13 +95,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message(format!("simulating {}", scene.name));
-    write_capture(&sim, &out, &opts, &mut |done, _| {
+    write_capture(&sim, dir.path(), &opts, &mut |done, _| {
         bar.set_position(done as u64)
     })
     .with_context(|| format!("writing the capture to {}", out.display()))?;
     bar.finish_and_clear();
+    dir.commit()?;
     let truth = gallop_capture::truth::Truth::read(&out.join(gallop_capture::names::TRUTH))?;
-    println!(
+    outln!(
         "wrote {} frames of `{}` (seed {}) to {}",
         sim.frame_count(),
         scene.name,
@@ -96,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         out.display()
     );
     for c in &truth.conductors {
-        println!(
+        outln!(
             "  conductor {} ({}{}): amplitude {:.3} m at x = {:.1} m, frequency {:.3} Hz",
             c.id,
             c.label,
@@ -107,9 +121,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     for s in &truth.spacings {
-        println!(
+        outln!(
             "  spacing {}-{}: minimum {:.3} m at t = {:.2} s, x = {:.1} m",
-            s.a, s.b, s.min_spacing_m, s.time_s, s.station_x_m
+            s.a,
+            s.b,
+            s.min_spacing_m,
+            s.time_s,
+            s.station_x_m
         );
     }
     Ok(())

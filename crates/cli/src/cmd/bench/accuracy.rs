@@ -73,7 +73,7 @@ pub fn run(args: Args) -> Result<()> {
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    eprintln!(
+    errln!(
         "gallop bench accuracy: {} rows x {} seeds, {} frames at 25 fps analysed at {} fps, {} px noise, {} replicates, {threads} threads",
         selected.len(),
         args.seeds,
@@ -92,18 +92,18 @@ pub fn run(args: Args) -> Result<()> {
     let start = std::time::Instant::now();
     let stats = accuracy::run(&settings, &selected, threads, &|d, total| {
         if d.is_multiple_of(10) || d == total {
-            eprintln!("  {d}/{total} runs, {:.0} s", start.elapsed().as_secs_f64());
+            errln!("  {d}/{total} runs, {:.0} s", start.elapsed().as_secs_f64());
         }
     })?;
-    print!(
+    out!(
         "{}",
         accuracy::tables_text(&settings, &selected, &stats, start.elapsed().as_secs_f64())
     );
     draw(&args, &stats)?;
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&stats)?;
-        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
-        println!("per-row statistics: {}", path.display());
+        super::super::out_dir::write_file_atomic("--json", path, (text + "\n").as_bytes())?;
+        outln!("per-row statistics: {}", path.display());
     }
     Ok(())
 }
@@ -165,6 +165,6 @@ fn draw(args: &Args, stats: &[RowStats]) -> Result<()> {
     chart
         .write_png(&args.png)
         .with_context(|| format!("drawing {}", args.png.display()))?;
-    println!("chart: {}", args.png.display());
+    outln!("chart: {}", args.png.display());
     Ok(())
 }

@@ -7,6 +7,7 @@
 //! cost compares the run with one that writes none.
 
 use super::super::measure::{measure_to_dir_timed, MeasureTiming};
+use super::super::out_dir::{OutDir, Replace, Request};
 use anyhow::{bail, ensure, Context};
 use gallop_capture::names;
 use gallop_eval::{Operator, Sighting};
@@ -95,16 +96,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.seconds
     );
     let temp;
+    let _temp_registered;
+    let mut kept = None;
     let work = match &args.keep {
         Some(dir) => {
-            super::super::common::prepare_out_dir(dir, true)?;
-            dir.clone()
+            let k = OutDir::create(&Request {
+                option: "--keep",
+                path: dir,
+                kind: "bench measure --keep",
+                // As before, a re-run replaces its own earlier folder (and now only that).
+                replace: Replace::SameKind,
+                keep_clear_of: Vec::new(),
+            })?;
+            let p = k.path().to_path_buf();
+            kept = Some(k);
+            p
         }
         None => {
             temp = tempfile::Builder::new()
                 .prefix("gallop-bench-measure-")
                 .tempdir()
                 .context("cannot create a temporary folder")?;
+            _temp_registered = crate::cleanup::register(temp.path());
             temp.path().to_path_buf()
         }
     };
@@ -122,7 +135,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cam = sim.meta().camera;
     let (n, half) = (sim.frame_count(), sim.frame_count() / 2);
     let clip_s = n as f64 / scene.fps;
-    println!(
+    outln!(
         "gallop bench measure: {} (seed {}), {} conductors, {}x{}, {clip_s:.1} s at {} fps ({n} frames)",
         args.preset,
         args.seed,
@@ -144,7 +157,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (video, video_half) = (work.join("video"), work.join("video-half"));
     encode_video(&png, &video, scene.fps, n, &args.bitrate)?;
     encode_video(&png, &video_half, scene.fps, half, &args.bitrate)?;
-    println!(
+    outln!(
         "captures written in {:.1} s (not timed): PNG frames, and video.mp4 as H.264 yuv420p at {}",
         t.elapsed().as_secs_f64(),
         args.bitrate
@@ -190,9 +203,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.compare_serial {
         rows.push(run("PNG, one thread", &png, clip_s, &[], true)?);
     }
+    if let Some(k) = kept {
+        // Kept even when a target is missed below: that is when it is looked at.
+        outln!("captures and outputs kept in {}", k.commit()?.display());
+    }
     print_table(&rows);
     let pass = print_verdicts(&rows);
-    println!(
+    outln!(
         "wall = the measure command from opening the capture to its last file (process start \
          excluded); CPU = gallop's threads plus ffmpeg's; decode runs on its own thread and \
          overlaps tracking (wait = the part tracking waited for); overlays are drawn on the run's \
@@ -333,7 +350,7 @@ fn cpu_times_s() -> Option<(f64, f64)> {
 }
 
 fn print_table(rows: &[Row]) {
-    println!(
+    outln!(
         "{:<22} {:>6} {:>6} {:>5} {:>6} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6}",
         "source", "wall s", "x real", "free", "CPU s", "RSS", "decode", "wait", "track",
         "contr", "stage4", "sinks", "ovl wr", "report", "frames"
@@ -341,7 +358,7 @@ fn print_table(rows: &[Row]) {
     for row in rows {
         let (r, t) = (&row.r, &row.r.timing);
         let cpu = r.cpu_s + r.child_cpu_s;
-        println!(
+        outln!(
             "{:<22} {:>6.2} {:>6.1} {:>5.1} {:>6.2} {:>5.0} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6}",
             row.label,
             t.wall_s,
@@ -360,7 +377,7 @@ fn print_table(rows: &[Row]) {
             t.run.frames
         );
     }
-    println!(
+    outln!(
         "(seconds; RSS = peak MB; track = Run::push less the contour fits: prompts, trackers, \
          occlusion; contr = contour fits; stage4 = pixels to metres and the parameters)"
     );
@@ -371,9 +388,12 @@ fn print_verdicts(rows: &[Row]) -> bool {
     let find = |l: &str| rows.iter().find(|r| r.label == l);
     let verdict = |ok: bool| if ok { "PASS" } else { "FAIL" };
     let mut pass = true;
-    println!(
+    outln!(
         "{:<46} {:>10} {:>10} {:>6}",
-        "target", "measured", "limit", "result"
+        "target",
+        "measured",
+        "limit",
+        "result"
     );
     for name in ["PNG", "video"] {
         let (Some(full), Some(bare), Some(half)) = (
@@ -413,10 +433,10 @@ fn print_verdicts(rows: &[Row]) -> bool {
             ),
         ];
         for (what, got, lim, ok) in checks {
-            println!("{what:<46} {got:>10} {lim:>10} {:>6}", verdict(ok));
+            outln!("{what:<46} {got:>10} {lim:>10} {:>6}", verdict(ok));
             pass &= ok;
         }
-        println!(
+        outln!(
             "{:<46} {:>10}",
             format!("{name}: overlays' share of the wall time"),
             format!("{:.1} %", 100.0 * wall_share)

@@ -35,11 +35,11 @@ const BUSY_UTILISATION: f64 = 0.8;
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.frames > 0, "--frames must be at least 1");
     let threads = args.threads.unwrap_or_else(default_threads);
-    println!(
+    outln!(
         "rendering speed, {threads} thread(s){}; target {TARGET_FPS} frames/s",
         if args.masks { ", with label masks" } else { "" }
     );
-    println!(
+    outln!(
         "{:<18} {:>9} {:>6} {:>9} {:>9} {:>8} {:>6} {:>9} {:>7} {:>7} {:>6}",
         "preset",
         "size",
@@ -70,7 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         failed += usize::from(!pass);
         let opt =
             |v: Option<f64>, prec: usize| v.map_or("n/a".to_string(), |x| format!("{x:.prec$}"));
-        println!(
+        outln!(
             "{:<18} {:>9} {:>6} {:>9.1} {:>9.1} {:>8} {:>6} {:>9} {:>6.0}ms {:>7.0} {:>5}{}",
             name,
             format!("{}x{}", r.width, r.height),
@@ -86,13 +86,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if contended { "*" } else { "" }
         );
     }
-    println!(
+    outln!(
         "cpu ms = CPU time per frame over all threads; cores = cores the renderer got; idle f/s = \
          frames/s with {threads} free cores (frames x threads / CPU time); static = per-clip \
          layers, built once."
     );
     if busy {
-        println!(
+        outln!(
             "* the machine was busy (renderer got < {:.0} % of {threads} cores): judged by idle f/s.",
             BUSY_UTILISATION * 100.0
         );

@@ -113,7 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // 1. Per-frame time.
     let (model, frames, prompts, what) = load_clip(&args, &dev)?;
     let s = model.cfg.image_size;
-    println!(
+    outln!(
         "SAM2 predictor: {what}, {s}x{s} input, {threads} threads, device {:?}",
         dev
     );
@@ -197,11 +197,16 @@ fn load_clip(
 /// The per-frame table and, per stage, the median and every timed frame (growth over the
 /// frames shows a cost that scales with the filling memory bank).
 fn print_timing(timing: &Timing) {
-    println!(
+    outln!(
         "{:>8} {:>14} {:>12} {:>18} {:>14} {:>14}",
-        "frames", "median ms", "mean ms", "image encoder ms", "CPU ms/frame", "peak RSS MiB"
+        "frames",
+        "median ms",
+        "mean ms",
+        "image encoder ms",
+        "CPU ms/frame",
+        "peak RSS MiB"
     );
-    println!(
+    outln!(
         "{:>8} {:>14.1} {:>12.1} {:>18.1} {:>14.0} {:>14}",
         timing.frames,
         timing.median_ms(),
@@ -214,17 +219,19 @@ fn print_timing(timing: &Timing) {
     );
     let breakdown = timing.stage_breakdown();
     let frame_sum = timing.median_ms();
-    print!(
+    out!(
         "\n{:<18} {:>10} {:>7}",
-        "stage (wall ms)", "median", "share"
+        "stage (wall ms)",
+        "median",
+        "share"
     );
     for i in 0..timing.frames {
-        print!(" {:>9}", format!("#{}", i + 1));
+        out!(" {:>9}", format!("#{}", i + 1));
     }
-    println!();
+    outln!();
     for (name, vals) in &breakdown {
         let m = bench::median_of(vals);
-        print!(
+        out!(
             "{name:<18} {m:>10.1} {:>6.0}%",
             if frame_sum > 0.0 {
                 100.0 * m / frame_sum
@@ -233,9 +240,9 @@ fn print_timing(timing: &Timing) {
             }
         );
         for v in vals {
-            print!(" {v:>9.1}");
+            out!(" {v:>9.1}");
         }
-        println!();
+        outln!();
     }
 }
 
@@ -244,13 +251,13 @@ fn compare_python(p: &Path, warmup: usize, timing: &Timing) -> anyhow::Result<Op
     let (py, torch) = python_median(p, warmup)?;
     let ratio = timing.median_ms() / py;
     let ok = ratio <= 0.8;
-    println!(
+    outln!(
         "PyTorch{} median {py:.1} ms/frame; Rust/PyTorch = {ratio:.2} (target <= 0.80): {}",
         torch.map_or(String::new(), |t| format!(" {t}")),
         if ok { "PASS" } else { "FAIL" }
     );
     if let Some(py_cpu) = python_cpu_median(p) {
-        println!(
+        outln!(
             "CPU time per frame (all threads): PyTorch {py_cpu:.0} ms, Rust {:.0} ms, ratio {:.2} (informative: less sensitive to other load)",
             timing.median_cpu_ms(),
             timing.median_cpu_ms() / py_cpu
@@ -296,13 +303,15 @@ fn memory_check(
     let model = bench::random_model(&cfg, args.seed, dev)?;
     let every = (args.flat_frames / 10).max(1);
     let samples = bench::memory_over_clip(&model, args.flat_frames, every)?;
-    println!(
+    outln!(
         "\nMemory over {} frames (tiny architecture, {}x{} input, one object):",
-        args.flat_frames, args.flat_size, args.flat_size
+        args.flat_frames,
+        args.flat_size,
+        args.flat_size
     );
-    println!("{:>8} {:>14} {:>12}", "frame", "tracker KiB", "RSS MiB");
+    outln!("{:>8} {:>14} {:>12}", "frame", "tracker KiB", "RSS MiB");
     for smp in &samples {
-        println!(
+        outln!(
             "{:>8} {:>14.1} {:>12}",
             smp.frame,
             smp.tracker_bytes as f64 / 1024.0,
@@ -324,7 +333,7 @@ fn memory_check(
         _ => None,
     };
     let rss_ok = rss_growth.is_none_or(|g| g < 0.05);
-    println!(
+    outln!(
         "tracker memory constant after frame {full}: {}; RSS growth from frame {} to the end: {}: {}",
         if tracker_flat { "yes" } else { "NO" },
         quarter.map_or(0, |q| q.frame),

@@ -37,7 +37,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         warmup: args.warmup,
     })?;
     let (width, height) = bench.image_size();
-    println!(
+    outln!(
         "gallop bench track: {} (seed {}), {} conductors, {}x{}, {} analysed frames at {} fps",
         args.preset,
         args.seed,
@@ -53,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (p, s) = (&report.parallel, &report.serial);
     let opt = |x: Option<f64>, prec: usize| x.map_or("n/a".into(), |x| format!("{x:.prec$}"));
     let frames = report.frames.max(1) as f64;
-    println!(
+    outln!(
         "{:<46} {:>12} {:>12} {:>10} {:>6}",
         "measure",
         format!("{} threads", report.threads),
@@ -61,19 +61,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "target",
         "result"
     );
-    println!(
+    outln!(
         "{:<46} {:>12.0} {:>12.0}",
         "analysed frames/s per conductor, wall time",
         p.fps_per_conductor(n),
         s.fps_per_conductor(n)
     );
-    println!(
+    outln!(
         "{:<46} {:>12} {:>12}",
         "analysed frames/s per conductor, CPU time",
         opt(p.cpu_fps_per_conductor(n), 0),
         opt(s.cpu_fps_per_conductor(n), 0)
     );
-    println!(
+    outln!(
         "{:<46} {:>12.0} {:>12} {:>10} {:>6}",
         "throughput judged",
         v.fps_per_conductor,
@@ -85,7 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ("ms per frame (all conductors), median", 0.5),
         ("ms per frame (all conductors), 95th pct", 0.95),
     ] {
-        println!(
+        outln!(
             "{:<46} {:>12.2} {:>12.2}",
             name,
             p.percentile_ms(q),
@@ -106,19 +106,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
         ("  contour fits, ms per frame", p.contour_ms, s.contour_ms),
     ] {
-        println!("{:<46} {:>12.2} {:>12.2}", name, a / frames, b / frames);
+        outln!("{:<46} {:>12.2} {:>12.2}", name, a / frames, b / frames);
     }
-    println!(
+    outln!(
         "{:<46} {:>12}",
         "frames with every centreline",
         format!("{}/{}", report.frames_all_centrelines, report.frames)
     );
-    println!(
+    outln!(
         "{:<46} {:>12}",
         format!("peak RSS after {CHECKPOINT_FRAMES} frames, MB"),
         opt(report.rss_checkpoint_mb.map(|r| r.0), 1)
     );
-    println!(
+    outln!(
         "{:<46} {:>12} {:>12} {:>10} {:>6}",
         format!("peak RSS after {} frames, MB", report.frames),
         opt(report.rss_end_mb.map(|r| r.0), 1),
@@ -131,7 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             None => "n/a",
         }
     );
-    println!(
+    outln!(
         "judged by {}. Wall time runs from the decoded frame (luma conversion included) to the \
          centrelines; the one-thread session runs the same stages without the rayon pool. Both \
          sessions and the renderer share the process, so RSS covers all three.",
