@@ -208,14 +208,8 @@ impl OutDir {
             };
             match existing {
                 Existing::Absent => std::fs::rename(tmp, target).map_err(cannot)?,
-                Existing::Empty => {
-                    // rename(2) replaces an empty folder; a mount point or a folder of another
-                    // owner refuses, and is then emptied of nothing and left.
-                    if std::fs::rename(tmp, target).is_err() {
-                        std::fs::remove_dir(target).map_err(cannot)?;
-                        std::fs::rename(tmp, target).map_err(cannot)?;
-                    }
-                }
+                // rename(2) replaces an empty folder.
+                Existing::Empty => std::fs::rename(tmp, target).map_err(cannot)?,
                 Existing::Gallop => {
                     std::fs::rename(target, &old).map_err(cannot)?;
                     if let Err(e) = std::fs::rename(tmp, target) {
@@ -226,8 +220,16 @@ impl OutDir {
                 }
             }
             Ok(false)
-        })?;
+        });
+        // From here on the output is not removed: in place, or (the rename failed, the folder
+        // changed during the run) left where it is and named, since it took the whole run.
         self.committed = true;
+        let replaced = replaced.map_err(|e| {
+            anyhow::anyhow!(
+                "{e:#}; the finished output is kept in {}",
+                self.tmp.path().display()
+            )
+        })?;
         if replaced {
             cleanup::remove(&old);
         }
@@ -592,6 +594,25 @@ mod tests {
         );
         // Nothing was made beside either.
         assert_eq!(entries(root.path()), ["mine", "out"]);
+    }
+
+    #[test]
+    fn a_folder_changed_during_the_run_is_kept_and_so_is_the_new_output() {
+        let root = tempfile::tempdir().unwrap();
+        let out = root.path().join("out");
+        OutDir::create(&req(&out, Replace::Nothing))
+            .unwrap()
+            .commit()
+            .unwrap();
+        let run = OutDir::create(&req(&out, Replace::AnyGallop)).unwrap();
+        write_into(&run, &["report.json"]);
+        let tmp = run.path().to_path_buf();
+        std::fs::write(out.join("added-meanwhile.txt"), "mine").unwrap();
+        let msg = format!("{:#}", run.commit().unwrap_err());
+        assert!(msg.contains("`added-meanwhile.txt`"), "{msg}");
+        assert!(msg.contains(&format!("kept in {}", tmp.display())), "{msg}");
+        assert!(out.join("added-meanwhile.txt").is_file());
+        assert!(tmp.join("report.json").is_file());
     }
 
     #[test]
