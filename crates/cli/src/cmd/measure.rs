@@ -108,21 +108,16 @@ pub fn measure_to_dir_timed(
     args: &Args,
     tweak: impl FnOnce(&mut RunConfig),
 ) -> anyhow::Result<(Report, MeasureTiming)> {
-    let out = OutDir::create(&out_request(args, "measure", Replace::force(args.force)))?;
+    let out = OutDir::create(&Request {
+        option: "--out",
+        path: &args.out,
+        kind: "measure",
+        replace: Replace::force(args.force),
+        keep_clear_of: vec![("the capture folder", &args.capture)],
+    })?;
     let measured = measure_into(args, out.path(), tweak)?;
     out.commit()?;
     Ok(measured)
-}
-
-/// What `--out` of a measurement is: kept clear of the capture it reads.
-pub fn out_request<'a>(args: &'a Args, kind: &'static str, replace: Replace) -> Request<'a> {
-    Request {
-        option: "--out",
-        path: &args.out,
-        kind,
-        replace,
-        keep_clear_of: vec![("the capture folder", &args.capture)],
-    }
 }
 
 /// Runs a measurement and writes its files into `dir` (the temporary folder of `--out`;
