@@ -265,7 +265,10 @@ impl Intrinsics {
                 let (xd, yd) = d.apply(r / 2f64.sqrt(), r / 2f64.sqrt());
                 let rd = xd.hypot(yd);
                 let change = (rd / r - 1.0).abs();
-                if !(rd > last) || !(change <= MAX_CORNER_DISTORTION) {
+                // NaN (overflowing coefficients) fails both comparisons too.
+                let monotonic = rd > last;
+                let moderate = change <= MAX_CORNER_DISTORTION;
+                if !monotonic || !moderate {
                     return Err(IntrinsicsError::Implausible {
                         field: "distortion",
                         value: d.k1,
@@ -276,7 +279,7 @@ impl Intrinsics {
                             num(&d.p1),
                             num(&d.p2),
                             num(&d.k3),
-                            if rd <= last || !change.is_finite() {
+                            if !monotonic || !change.is_finite() {
                                 "folds the image back on itself".to_string()
                             } else if change > 10.0 {
                                 "moves points many times their radius".to_string()

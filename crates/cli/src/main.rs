@@ -1,6 +1,10 @@
 //! `gallop`: the command line. It only parses arguments and wires the crates together; every
 //! subcommand lives in its own module under `cmd/`.
 
+// First: its macros (`outln!`, `errln!`) are used by the modules below.
+#[macro_use]
+mod out;
+mod cleanup;
 mod cmd;
 mod malloc;
 
@@ -35,6 +39,9 @@ enum Command {
 fn main() -> std::process::ExitCode {
     malloc::keep_freed_memory_mapped();
     let cli = Cli::parse();
+    if let Err(e) = cleanup::install() {
+        errln!("warning: cannot handle SIGINT/SIGTERM ({e}); an interrupted run may leave its temporary folder");
+    }
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a).map(|()| 0),
         Command::Measure(a) => cmd::measure::run(a),
@@ -43,10 +50,16 @@ fn main() -> std::process::ExitCode {
         Command::Bench(a) => cmd::bench::run(a).map(|()| 0),
         Command::Sam2(a) => cmd::sam2::run(a).map(|()| 0),
     };
+    cleanup::wait_if_interrupted();
+    let result = result.and_then(|code| {
+        out::check_stdout()
+            .map(|()| code)
+            .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))
+    });
     match result {
         Ok(code) => std::process::ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {e:#}");
+            errln!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

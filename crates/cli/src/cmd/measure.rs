@@ -1,6 +1,7 @@
 //! `gallop measure`: from taps on frame 0 to amplitude, frequency and spacing.
 
 use super::common::{frame_bar, parse_point, PipelineArgs};
+use super::out_dir::{OutDir, Replace, Request};
 use anyhow::{bail, Context};
 use gallop_capture::Capture;
 use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming, Taps};
@@ -17,15 +18,29 @@ pub struct Args {
     /// The capture folder (capture.json, sensors.csv, frames/ or video.mp4).
     pub capture: PathBuf,
     /// A tap on a conductor on frame 0, `u,v` in pixels; one per conductor, in order.
-    #[arg(long = "click", value_name = "U,V", value_parser = parse_point, required = true)]
+    // Hyphen values allowed: `--click -5,-5` is a (bad) tap to be refused by stage 1 naming
+    // it, not an unknown flag `-5`.
+    #[arg(
+        long = "click",
+        value_name = "U,V",
+        value_parser = parse_point,
+        required = true,
+        allow_hyphen_values = true
+    )]
     pub clicks: Vec<[f64; 2]>,
     /// A tap on something that is not a conductor (corrects a wrong pick), `u,v`.
-    #[arg(long = "negative", value_name = "U,V", value_parser = parse_point)]
+    #[arg(
+        long = "negative",
+        value_name = "U,V",
+        value_parser = parse_point,
+        allow_hyphen_values = true
+    )]
     pub negatives: Vec<[f64; 2]>,
     /// Where to write report.json, displacement.csv, the plots and overlays.
     #[arg(long, default_value = "gallop-out")]
     pub out: PathBuf,
-    /// Overwrite a non-empty --out folder.
+    /// Replace an earlier gallop output in --out (only a folder gallop wrote, holding its
+    /// `.gallop-output` marker and nothing else: any other non-empty folder is refused).
     #[arg(long)]
     pub force: bool,
     /// OpenCV calibration file (YAML/XML with camera_matrix, distortion_coefficients) to use
@@ -99,15 +114,30 @@ pub struct MeasureTiming {
     pub wall_s: f64,
 }
 
-/// Runs a measurement and writes its files; returns the report.
-pub fn measure_to_dir(args: &Args) -> anyhow::Result<Report> {
-    measure_to_dir_timed(args, |_| {}).map(|(report, _)| report)
-}
-
-/// [`measure_to_dir`], with the run settings passed through `tweak` (the benchmark's
-/// one-thread row) and the time each part took.
+/// Runs a measurement into `--out` (written beside it, renamed into place at the end), with
+/// the run settings passed through `tweak` (the benchmark's one-thread row); returns the
+/// report and the time each part took.
 pub fn measure_to_dir_timed(
     args: &Args,
+    tweak: impl FnOnce(&mut RunConfig),
+) -> anyhow::Result<(Report, MeasureTiming)> {
+    let out = OutDir::create(&Request {
+        option: "--out",
+        path: &args.out,
+        kind: "measure",
+        replace: Replace::force(args.force),
+        keep_clear_of: vec![("the capture folder", &args.capture)],
+    })?;
+    let measured = measure_into(args, out.path(), tweak)?;
+    out.commit()?;
+    Ok(measured)
+}
+
+/// Runs a measurement and writes its files into `dir` (the temporary folder of `--out`;
+/// `args.out` is what the report's settings name).
+pub fn measure_into(
+    args: &Args,
+    dir: &Path,
     tweak: impl FnOnce(&mut RunConfig),
 ) -> anyhow::Result<(Report, MeasureTiming)> {
     let start = Instant::now();
@@ -129,16 +159,12 @@ pub fn measure_to_dir_timed(
     config.ground_wire = args.ground_wire;
     tweak(&mut config);
     let factory = args.pipeline.factory()?;
-    super::common::prepare_out_dir(&args.out, args.force)?;
     let taps = Taps {
         clicks_px: args.clicks.clone(),
         negatives_px: args.negatives.clone(),
     };
     let mut overlay = if args.overlay_every > 0 {
-        Some(OverlaySink::new(
-            &args.out.join("overlay"),
-            args.overlay_every,
-        )?)
+        Some(OverlaySink::new(&dir.join("overlay"), args.overlay_every)?)
     } else {
         None
     };
@@ -174,7 +200,7 @@ pub fn measure_to_dir_timed(
     let settings = serde_json::to_value(args)?;
     let report = report_of(&outcome, &args.capture, settings, &thresholds);
     let t = Instant::now();
-    report.write_all(&args.out)?;
+    report.write_all(dir)?;
     timing.report_s = t.elapsed().as_secs_f64();
     timing.wall_s = start.elapsed().as_secs_f64();
     Ok((report, timing))
@@ -266,7 +292,7 @@ fn write_summary(out: &mut String, r: &Report) {
 
 /// Prints the headline figures of a report (see [`summary_text`]).
 pub fn print_summary(r: &Report) {
-    print!("{}", summary_text(r));
+    out!("{}", summary_text(r));
 }
 
 /// The headline figures of a report, as printed.
@@ -304,7 +330,7 @@ fn write_reasons(out: &mut String, q: &Quality) {
 
 /// Runs `gallop measure`; returns the exit code (see [`super::verdict::EXIT_CODES`]).
 pub fn run(args: Args) -> anyhow::Result<u8> {
-    let report = measure_to_dir(&args)?;
+    let (report, _) = measure_to_dir_timed(&args, |_| {})?;
     finish(&report, args.json.as_deref(), &args.out)
 }
 
@@ -312,10 +338,10 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
 /// exit code.
 pub fn finish(report: &Report, json: Option<&Path>, out: &Path) -> anyhow::Result<u8> {
     if json == Some(Path::new("-")) {
-        eprint!("{}", summary_text(report));
+        err!("{}", summary_text(report));
     } else {
-        print!("{}", summary_text(report));
-        println!("wrote {}", out.join("report.json").display());
+        out!("{}", summary_text(report));
+        outln!("wrote {}", out.join("report.json").display());
     }
     if let Some(path) = json {
         super::verdict::write_json(report, path)?;

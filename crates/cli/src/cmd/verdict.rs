@@ -124,9 +124,7 @@ pub fn summary(r: &Report) -> Summary<'_> {
 pub fn write_json(r: &Report, path: &Path) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(&summary(r))? + "\n";
     if path == Path::new("-") {
-        use std::io::Write;
-        // A closed stdout (`| head`) loses the summary, not the run.
-        let _ = std::io::stdout().write_all(text.as_bytes());
+        out!("{text}");
         Ok(())
     } else {
         std::fs::write(path, text)

@@ -120,15 +120,16 @@ fn measure_frames(input: &ClipInput, cfg: &MeasureConfig) -> Result<Measurement,
     }
     let mut pair_results = Vec::with_capacity(pairs.len());
     for (i, &pair) in pairs.iter().enumerate() {
-        pair_results.push(report.pair(
+        let mut result = report.pair(
             i,
             pair,
-            adjacent[i],
             &conductors,
             &results,
             &pixel_jitter_px,
             &mut warnings,
-        ));
+        );
+        result.adjacent = adjacent[i];
+        pair_results.push(result);
     }
 
     Ok(Measurement {

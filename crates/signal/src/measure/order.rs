@@ -123,7 +123,7 @@ mod tests {
     }
 
     fn order_of(lines: Vec<Vec<Option<Vec<[f64; 2]>>>>, offsets: &[f64]) -> Vec<usize> {
-        let k = Intrinsics::default();
+        let k = Intrinsics::from_sensor(1280, 720, 12.0, 5.86e-3, Default::default());
         let sensors = Sensors::default();
         let input = ClipInput {
             frame_times_s: &[0.0, 0.1],
