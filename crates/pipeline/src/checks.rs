@@ -68,7 +68,15 @@ impl Checks {
             if c.first_extent.is_none() && pts.len() >= 2 {
                 c.first_extent = Some((pts[pts.len() - 1][0] - pts[0][0]).abs() / width);
             }
-            let s: Support = support(frame.luma(), pts, p.polarity, p.width_px, 2.0, 4.0);
+            let s: Support = support(
+                frame.luma(),
+                pts,
+                &p.sub_offsets,
+                p.polarity,
+                p.width_px,
+                2.0,
+                4.0,
+            );
             if s.points == 0 {
                 continue;
             }
@@ -186,7 +194,7 @@ fn flag_conductor(q: &mut Quality, c: &TrackChecks) {
         q.flag_all(
             "off_ridge",
             format!(
-                "the centreline is on a thin line at only {:.0} % of its points on average (at least {:.0} % expected), and on frame {} it leaves every line for {:.0} % of its length: it followed something else (a cloud edge, a branch, a shadow); see the overlays, then tap the conductor where it is clearest or add a --negative tap on what was followed",
+                "the centreline is on a thin line along only {:.0} % of its length on average (at least {:.0} % expected), and on frame {} it leaves every line for {:.0} % of its length: it followed something else (a cloud edge, a branch, a shadow); see the overlays, then tap the conductor where it is clearest or add a --negative tap on what was followed",
                 100.0 * on,
                 100.0 * MIN_ON_LINE,
                 c.worst_gap_frame,
