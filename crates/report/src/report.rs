@@ -237,6 +237,51 @@ impl Naming {
     }
 }
 
+/// `text` with every "conductor N" / "conductors N and M" (N a tap index) naming the
+/// conductor instead: "conductor 1" becomes "conductor A (tap 1)".
+fn named(text: &str, names: &[String]) -> String {
+    let mut out = String::with_capacity(text.len() + 16);
+    let mut rest = text;
+    while let Some(i) = rest.find("conductor") {
+        let (head, tail) = rest.split_at(i);
+        out.push_str(head);
+        let word = if tail.starts_with("conductors ") {
+            "conductors "
+        } else if tail.starts_with("conductor ") {
+            "conductor "
+        } else {
+            out.push_str("conductor");
+            rest = &tail["conductor".len()..];
+            continue;
+        };
+        out.push_str(word);
+        let mut t = &tail[word.len()..];
+        loop {
+            let digits = t.bytes().take_while(u8::is_ascii_digit).count();
+            let tap = t[..digits]
+                .parse::<usize>()
+                .ok()
+                .filter(|&k| k < names.len());
+            match tap {
+                Some(k) => {
+                    out.push_str(&format!("{} (tap {k})", names[k]));
+                    t = &t[digits..];
+                }
+                None => break,
+            }
+            if word == "conductors " && t.starts_with(" and ") {
+                out.push_str(" and ");
+                t = &t[5..];
+            } else {
+                break;
+            }
+        }
+        rest = t;
+    }
+    out.push_str(rest);
+    out
+}
+
 /// `A`..`F`, skipping `G` (the ground wire's), then `H`..`Z`, then `P27`, `P28`, ...
 fn letter_name(k: u8) -> String {
     let letters: Vec<char> = ('A'..='Z').filter(|&c| c != 'G').collect();
@@ -289,7 +334,7 @@ impl Report {
             .collect();
         conductors.extend(by_tap.into_iter().flatten());
         let pos = |tap: usize| measurement.order.iter().position(|&t| t == tap);
-        let pairs: Vec<PairReport> = measurement
+        let mut pairs: Vec<PairReport> = measurement
             .pairs
             .iter()
             .map(|p| {
@@ -325,7 +370,18 @@ impl Report {
             })
             .min_by(|x, y| x.min_spacing_m.total_cmp(&y.min_spacing_m));
         let alarms = alarms(&conductors, &pairs, thresholds);
-        let mut warnings = measurement.warnings.clone();
+        // The stages speak of taps by index; the report speaks of conductors by name.
+        let name = |t: &str| named(t, &naming.names);
+        let mut warnings: Vec<String> = measurement.warnings.iter().map(|w| name(w)).collect();
+        for q in conductors
+            .iter_mut()
+            .map(|c| &mut c.quality)
+            .chain(pairs.iter_mut().map(|p| &mut p.quality))
+        {
+            for r in &mut q.reasons {
+                r.message = name(&r.message);
+            }
+        }
         for c in &conductors {
             if c.track.tracked == 0 {
                 warnings.push(format!(
@@ -617,6 +673,33 @@ mod tests {
             basis: None,
             quality: Quality::new(&gallop_signal::PAIR_VALUES),
         }
+    }
+
+    #[test]
+    fn messages_name_the_conductors() {
+        let names = ["B".to_string(), "A".to_string(), "C".to_string()];
+        assert_eq!(
+            named("conductor 1: plane assumed; conductors 0 and 2 share no station", &names),
+            "conductor A (tap 1): plane assumed; conductors B (tap 0) and C (tap 2) share no station"
+        );
+        assert_eq!(
+            named("conductor 7 and conductors", &names),
+            "conductor 7 and conductors"
+        );
+        assert_eq!(
+            named("the conductor's plane", &names),
+            "the conductor's plane"
+        );
+        let order = [1, 0, 2];
+        let n = Naming::assign(&order, None, None).unwrap();
+        assert_eq!(n.names, ["B", "A", "C"]);
+        let g = Naming::assign(&order, None, Some(1)).unwrap();
+        assert_eq!(g.names, ["A", "G", "B"]);
+        assert!(Naming::assign(&order, None, Some(3)).is_err());
+        let dup = ["x".to_string(), "x".to_string(), "y".to_string()];
+        assert!(Naming::assign(&order, Some(&dup), None)
+            .unwrap_err()
+            .contains("twice"));
     }
 
     #[test]
