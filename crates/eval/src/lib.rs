@@ -52,6 +52,11 @@
 //! them in parallel; [`EvalReport`] holds the tables with the targets and prints them
 //! ([`EvalReport::to_text`]).
 //!
+//! **Trust** ([`trust`], `gallop eval --trust`): nominal and misused captures (taps on trees or
+//! in the wrong order, logs in the wrong unit, a wrong azimuth, partial sensors) measured as
+//! `gallop measure` measures them, every value classed ok-and-right, ok-and-wrong (the defect)
+//! or flagged.
+//!
 //! **Benchmarks**: [`accuracy`] (`gallop bench accuracy`: pixels to metres on truth
 //! centrelines), [`throughput`] (`gallop bench track`: stages 2-3 frame by frame, and memory),
 //! and the measuring tools they share ([`perf`]: process CPU time, memory, quantiles, and the
@@ -74,6 +79,7 @@ mod tables;
 mod tests;
 mod text;
 pub mod throughput;
+pub mod trust;
 
 pub use assemble::evaluate;
 pub use clip::{

@@ -59,6 +59,12 @@ pub struct Args {
     /// Exit with an error when a target fails.
     #[arg(long)]
     pub strict: bool,
+    /// The trust table instead: nominal and misused captures (taps on trees, in reverse
+    /// order, two on one conductor; range in mm or cm, pitch in radians, flipped yaw, span
+    /// azimuth off, sensors covering 70 %) measured as `gallop measure` does, every value
+    /// classed ok-and-right, ok-and-wrong or flagged against the truth.
+    #[arg(long)]
+    pub trust: bool,
 }
 
 fn after_help() -> String {
@@ -103,8 +109,45 @@ fn sam2_method(args: &Args) -> anyhow::Result<Option<(String, MakeFactory)>> {
     Ok(Some(("SAM2".into(), make)))
 }
 
+/// `gallop eval --trust`: the cases one at a time (each writes a capture of a few hundred MB
+/// into a scratch folder that is removed after it).
+fn run_trust(args: &Args) -> anyhow::Result<()> {
+    use gallop_eval::trust;
+    let scratch = tempfile::Builder::new()
+        .prefix("gallop-trust-")
+        .tempdir()
+        .context("cannot create a scratch folder for the trust cases")?;
+    let _registered = crate::cleanup::register(scratch.path());
+    let cases = trust::default_cases();
+    let mut outcomes = Vec::new();
+    for (i, case) in cases.iter().enumerate() {
+        errln!(
+            "[{}/{}] {} ({})",
+            i + 1,
+            cases.len(),
+            case.name,
+            case.preset
+        );
+        let o = trust::run_case(case, scratch.path(), args.seeds.max(1))
+            .map_err(|e| anyhow::anyhow!("trust case `{}`: {e}", case.name))?;
+        outcomes.push(o);
+    }
+    out!("{}", trust::to_text(&outcomes));
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&outcomes)? + "\n";
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if args.strict && !trust::passes(&outcomes) {
+        bail!("gallop eval --trust: a target failed (see the table)");
+    }
+    Ok(())
+}
+
 /// Runs `gallop eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.trust {
+        return run_trust(&args);
+    }
     if !(args.analysis_fps.is_finite() && args.analysis_fps > 0.0) {
         bail!(
             "--analysis-fps = {} must be a number > 0",
