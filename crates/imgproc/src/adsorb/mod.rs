@@ -158,7 +158,7 @@ pub enum AdsorbError {
     /// No conductor within the search radius.
     #[error(
         "tap {tap} at ({u_px:.1}, {v_px:.1}): no conductor within {radius_px:.0} px{}",
-        hint(nearest)
+        hint(nearest, *radius_px)
     )]
     NoConductor {
         /// Tap index.
@@ -177,8 +177,14 @@ pub enum AdsorbError {
     Config(crate::InvalidSetting),
 }
 
-fn hint(nearest: &Option<([f64; 2], f64)>) -> String {
+fn hint(nearest: &Option<([f64; 2], f64)>, radius_px: f64) -> String {
     match nearest {
+        // The coarse look for a hint accepts what the full line measure did not (a wide or
+        // faint structure); saying it lies "further out" would contradict the radius.
+        Some((p, d)) if *d <= radius_px => format!(
+            "; a line-like structure at ({:.1}, {:.1}), {:.0} px away, is too faint, short or wide to be taken for a conductor at full resolution: tap exactly on the conductor where it is clearest, away from fittings and clutter",
+            p[0], p[1], d
+        ),
         Some((p, d)) => format!(
             "; the nearest line-like structure is at ({:.1}, {:.1}), {:.0} px away: tap closer to the conductor",
             p[0], p[1], d

@@ -125,3 +125,59 @@ fn far_taps_say_where_the_conductor_is() {
         .to_string();
     assert!(msg.contains("nothing line-like"), "{msg}");
 }
+
+#[test]
+fn the_hint_never_contradicts_the_radius() {
+    let near = super::hint(&Some(([10.0, 20.0], 19.0)), 40.0);
+    assert!(near.contains("19 px away") && near.contains("too faint"), "{near}");
+    let far = super::hint(&Some(([10.0, 20.0], 80.0)), 40.0);
+    assert!(far.contains("80 px away") && far.contains("tap closer"), "{far}");
+}
+
+/// The never-panic harness for taps: any tap, any negatives, on a scene with a wire, a branch
+/// and noise, gives an adsorbed prompt or an error naming the tap; never a panic.
+#[test]
+fn any_tap_is_adsorbed_or_refused_naming_it() {
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    let mut wire = Line::straight(0.1, 80.0, 2.0);
+    wire.poly[2] = 1e-4;
+    let branch = Line::straight(0.9, -60.0, 1.0);
+    let img = draw_scene(160, 100, &[wire, branch], 0.02, 0.75, 9);
+    let coord = prop_oneof![
+        -50.0f64..210.0,
+        Just(f64::MAX),
+        Just(-1e300),
+        Just(0.0),
+        Just(159.999),
+        Just(99.5),
+    ];
+    let point = (coord.clone(), coord);
+    let mut runner = TestRunner::new_with_rng(
+        Config {
+            cases: 1500,
+            failure_persistence: None,
+            ..Config::default()
+        },
+        TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]),
+    );
+    runner
+        .run(
+            &(point.clone(), proptest::collection::vec(point, 0..3)),
+            |((u, v), negs)| {
+                let negatives: Vec<[f64; 2]> = negs.iter().map(|&(a, b)| [a, b]).collect();
+                match adsorb(&img, 3, [u, v], &negatives, &cfg()) {
+                    Ok(a) => {
+                        prop_assert!(a.centre_px.iter().all(|x| x.is_finite()));
+                        prop_assert!(a.width_px.is_finite() && a.width_px > 0.0);
+                    }
+                    Err(e) => {
+                        let m = e.to_string();
+                        prop_assert!(m.contains("tap 3"), "{m}");
+                    }
+                }
+                Ok(())
+            },
+        )
+        .unwrap();
+}
