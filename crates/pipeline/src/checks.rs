@@ -2,6 +2,7 @@
 //! stay on it? Their findings go into the same per-value [`Quality`] the signal stage fills,
 //! so a report has one verdict per value whatever stage doubted it.
 
+use crate::run::FrameResult;
 use gallop_capture::Frame;
 use gallop_imgproc::support::{support, Support};
 use gallop_prompt::Adsorbed;
@@ -36,6 +37,9 @@ pub struct TrackChecks {
     worst_gap: f64,
     worst_gap_frame: usize,
     first_extent: Option<f64>,
+    /// Analysed frames on which the occlusion stage moved pixels to or from another track,
+    /// suppressed it as a duplicate, or it was lost.
+    contested_frames: usize,
 }
 
 /// The tracking checks of every conductor of a run.
@@ -46,16 +50,22 @@ pub struct Checks {
 }
 
 impl Checks {
-    /// Looks at one analysed frame's centrelines (`centrelines[c]`, `None` when lost).
-    pub fn frame(
-        &mut self,
-        frame: &Frame,
-        prompts: &[Adsorbed],
-        centrelines: &[Option<&[[f64; 2]]>],
-    ) {
+    /// Looks at one analysed frame's result.
+    pub fn frame(&mut self, frame: &Frame, prompts: &[Adsorbed], result: &FrameResult) {
+        let centrelines: Vec<Option<&[[f64; 2]]>> = result
+            .conductors
+            .iter()
+            .map(|cf| cf.centreline.as_ref().map(|cl| cl.points_px.as_slice()))
+            .collect();
         if self.conductors.len() < centrelines.len() {
             self.conductors
                 .resize(centrelines.len(), TrackChecks::default());
+        }
+        for (c, cf) in self.conductors.iter_mut().zip(&result.conductors) {
+            let o = &cf.occlusion;
+            if o.gained_px > 0 || o.lost_px > 0 || o.duplicate || cf.centreline.is_none() {
+                c.contested_frames += 1;
+            }
         }
         let k = self.analysed;
         self.analysed += 1;
@@ -63,7 +73,7 @@ impl Checks {
             return;
         }
         let width = frame.luma().width() as f64;
-        for ((c, pts), p) in self.conductors.iter_mut().zip(centrelines).zip(prompts) {
+        for ((c, pts), p) in self.conductors.iter_mut().zip(&centrelines).zip(prompts) {
             let Some(pts) = pts else { continue };
             if c.first_extent.is_none() && pts.len() >= 2 {
                 c.first_extent = Some((pts[pts.len() - 1][0] - pts[0][0]).abs() / width);
@@ -154,6 +164,38 @@ impl Checks {
         }
         for (r, c) in m.conductors.iter_mut().zip(&self.conductors) {
             flag_conductor(&mut r.quality, c);
+        }
+        // A tap on a branch or a tree does not only give a wrong line: the occlusion stage
+        // shares pixels between it and the real conductors it touches.
+        let not_conductors: Vec<usize> = m
+            .conductors
+            .iter()
+            .filter(|r| {
+                r.quality
+                    .reasons
+                    .iter()
+                    .any(|f| f.code == "not_conductor_like" || f.code == "off_ridge")
+            })
+            .map(|r| r.conductor)
+            .collect();
+        if !not_conductors.is_empty() {
+            let list = not_conductors
+                .iter()
+                .map(|c| format!("conductor {c}"))
+                .collect::<Vec<_>>()
+                .join(", ");
+            for (r, c) in m.conductors.iter_mut().zip(&self.conductors) {
+                if not_conductors.contains(&r.conductor) || c.contested_frames == 0 {
+                    continue;
+                }
+                r.quality.flag_all(
+                    "disturbed_by_non_conductor",
+                    format!(
+                        "on {} analysed frames this conductor's mask was shared with another track or lost, and {list} is probably not a conductor: its pixels may have been taken for this one; measure again without that tap",
+                        c.contested_frames
+                    ),
+                );
+            }
         }
         for p in &mut m.pairs {
             if let Some(s) = p.spacing.value() {

@@ -544,12 +544,7 @@ impl Run {
             }
         };
         self.times_s.push(frame.t_s);
-        let lines: Vec<Option<&[[f64; 2]]>> = result
-            .conductors
-            .iter()
-            .map(|cf| cf.centreline.as_ref().map(|cl| cl.points_px.as_slice()))
-            .collect();
-        self.checks.frame(frame, &self.prompts, &lines);
+        self.checks.frame(frame, &self.prompts, &result);
         for (c, cf) in result.conductors.iter().enumerate() {
             self.centrelines[c].push(cf.centreline.as_ref().map(|cl| cl.points_px.clone()));
         }

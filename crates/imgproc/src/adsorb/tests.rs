@@ -129,9 +129,15 @@ fn far_taps_say_where_the_conductor_is() {
 #[test]
 fn the_hint_never_contradicts_the_radius() {
     let near = super::hint(&Some(([10.0, 20.0], 19.0)), 40.0);
-    assert!(near.contains("19 px away") && near.contains("too faint"), "{near}");
+    assert!(
+        near.contains("19 px away") && near.contains("too faint"),
+        "{near}"
+    );
     let far = super::hint(&Some(([10.0, 20.0], 80.0)), 40.0);
-    assert!(far.contains("80 px away") && far.contains("tap closer"), "{far}");
+    assert!(
+        far.contains("80 px away") && far.contains("tap closer"),
+        "{far}"
+    );
 }
 
 /// The never-panic harness for taps: any tap, any negatives, on a scene with a wire, a branch

@@ -6,6 +6,11 @@ use crate::quality::{Quality, Status};
 use crate::result::Measurement;
 use gallop_geometry::ClipInput;
 
+/// Largest motion beyond the galloping model (camera shake, jitter), as four robust standard
+/// deviations over the amplitude: beyond it the sliding-window peak-to-trough reads noise
+/// peaks as galloping (clean scenes stay under 1 %, a tripod rocking in the wind reaches 8 %).
+const MAX_NOISE_SHARE: f64 = 0.03;
+
 /// Share of the analysed frames that may fall in sensor gaps (bridged by interpolation) before
 /// the values resting on them are suspect.
 const MAX_SENSOR_GAP_FRACTION: f64 = 0.1;
@@ -71,6 +76,31 @@ pub(super) fn assess(m: &mut Measurement, frames: usize) {
         if let Some((gaps, n)) = frames_without_attitude {
             sensor_gaps(q, gaps, n);
         }
+        motion_noise(c);
+    }
+    let noisy: Vec<usize> = m
+        .conductors
+        .iter()
+        .filter(|c| {
+            c.quality
+                .reasons_for("amplitude_m")
+                .any(|r| r.code == "motion_noise")
+        })
+        .map(|c| c.conductor)
+        .collect();
+    for p in &mut m.pairs {
+        if let Some(&c) = noisy.iter().find(|&&c| c == p.a || c == p.b) {
+            if p.quality.of("min_spacing_m") == Status::Ok {
+                p.quality.flag(
+                    "min_spacing_m",
+                    Status::Suspect,
+                    "motion_noise",
+                    format!(
+                        "conductor {c} moves with noise beyond the galloping model (see its amplitude): the minimum over the clip reads its troughs as closer than they are"
+                    ),
+                );
+            }
+        }
     }
     for p in &mut m.pairs {
         p.quality.flag_missing("min_spacing_m", &p.spacing);
@@ -83,6 +113,35 @@ pub(super) fn assess(m: &mut Measurement, frames: usize) {
         if let Some((gaps, n)) = frames_without_attitude {
             sensor_gaps(&mut p.quality, gaps, n);
         }
+    }
+}
+
+/// Flags the amplitude when the displacement holds motion the galloping model does not explain.
+fn motion_noise(c: &mut crate::result::ConductorResult) {
+    let (Some(a), Some(d)) = (c.amplitude.value(), &c.displacement) else {
+        return;
+    };
+    let residual: Vec<f64> = d
+        .displacement_m
+        .iter()
+        .zip(&d.smoothed_m)
+        .zip(&d.gap)
+        .filter(|(_, &g)| !g)
+        .map(|((x, s), _)| x - s)
+        .collect();
+    let sigma_m = gallop_imgproc::stats::robust_sigma(&residual);
+    let share = 4.0 * sigma_m / a.amplitude_m.max(1e-9);
+    if share > MAX_NOISE_SHARE {
+        c.quality.flag(
+            "amplitude_m",
+            Status::Suspect,
+            "motion_noise",
+            format!(
+                "the displacement moves {sigma_m:.3} m (robust standard deviation) beyond the galloping model, {:.1} % of the amplitude in four deviations (at most {:.0} % is trusted): camera shake or tracking jitter, which the peak-to-trough reads as galloping; steady the tripod or wait for the real-conductors issue's stabilisation",
+                100.0 * share,
+                100.0 * MAX_NOISE_SHARE
+            ),
+        );
     }
 }
 
