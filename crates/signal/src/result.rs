@@ -163,6 +163,28 @@ pub struct Frequency {
     /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
     /// switched off and the interval is the first-order one).
     pub monte_carlo: Option<McSummary>,
+    /// The estimator's own error on this clip, which the replicates cannot see (`None` when
+    /// it could not be computed; the interval is then the replicates' alone).
+    #[serde(default)]
+    pub budget: Option<FrequencyBudget>,
+}
+
+/// The frequency estimator's error on one clip beyond the noise the Monte-Carlo replicates
+/// resample: the bias of the windowed peak for a motion of the measured shape (the leakage of
+/// the negative-frequency image and the harmonics over few cycles), the noise with its real
+/// correlation, and a drift. `frequency_hz` is already corrected by `bias_hz`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrequencyBudget {
+    /// The estimator on a noiseless model of the measured motion minus the model's frequency,
+    /// Hz (subtracted from the reported frequency).
+    pub bias_hz: f64,
+    /// Standard deviation of the estimator over the model plus phase-randomised surrogates
+    /// of its residuals (the residuals' whole spectrum, correlated errors included), Hz.
+    pub noise_sigma_hz: f64,
+    /// Standard deviation of the sub-window frequencies when the frequency drifts, else 0, Hz.
+    pub drift_sigma_hz: f64,
+    /// Surrogate series run.
+    pub surrogates: usize,
 }
 
 /// An amplitude spectrum.

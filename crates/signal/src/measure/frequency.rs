@@ -2,8 +2,9 @@
 //! see a drift.
 
 use super::config::MeasureConfig;
+use super::freq_budget::frequency_budget;
 use crate::quantity::{NotMeasurable, Reason};
-use crate::result::WindowFrequency;
+use crate::result::{FrequencyBudget, WindowFrequency};
 use crate::series::Displacement;
 use crate::spectrum::{self, Peak, PeakError};
 
@@ -16,6 +17,8 @@ pub(super) struct FreqInfo {
     pub(super) windows: Vec<WindowFrequency>,
     /// The sub-window frequencies spread beyond their noise.
     pub(super) drifting: bool,
+    /// The estimator's own error on this clip (`None`: the model could not be fitted).
+    pub(super) budget: Option<FrequencyBudget>,
 }
 
 impl FreqInfo {
@@ -126,9 +129,12 @@ pub(super) fn analyse_frequency(
         .map(|w| (w.frequency_hz - peak.frequency_hz).abs())
         .fold(0.0, f64::max);
     let drifting = windows.len() >= 2 && spread > 0.02 * peak.frequency_hz;
-    Ok(FreqInfo {
+    let mut info = FreqInfo {
         peak,
         windows,
         drifting,
-    })
+        budget: None,
+    };
+    info.budget = frequency_budget(d, refs, &info, cfg);
+    Ok(info)
 }

@@ -9,6 +9,7 @@
 mod checks;
 mod conductor;
 mod config;
+mod freq_budget;
 mod frequency;
 mod order;
 mod pairs;

@@ -2,6 +2,7 @@
 //! the displacement series, with their intervals.
 
 use super::conductor::{lost_spans, variance, Conductor, Data};
+use super::freq_budget::corrected;
 use super::replicates::{Ctx, Propagation, FLOOR_HZ, FLOOR_M};
 use crate::adf::adfuller;
 use crate::quantity::{NotMeasurable, Quantity, Reason};
@@ -142,13 +143,15 @@ impl Report<'_> {
             Ok(fi) => {
                 let f0 = fi.peak.frequency_hz;
                 let series = &d.disp.motion_m[k_amp];
-                // Cramér-Rao bound of a tone's frequency in white noise (one station), for
-                // the first-order interval: σ_f = √12 σ / (a N^1.5) · fs / 2π.
+                // Cramér-Rao bound of a real tone's frequency in white noise (one station),
+                // for the first-order interval: σ_f = √24 σ / (a N^1.5) · fs / 2π (Kay's
+                // 12 / ((2π)² η N³) with η = a² / 2σ²); the budget's surrogates add the
+                // residuals' real correlation.
                 let tone = spectrum::tone_amplitude(series, &spectrum::hann(series.len()), fs, f0)
                     .max(1e-12);
                 let n = series.len() as f64;
                 let crlb =
-                    12f64.sqrt() * res_sigma_m / (tone * n.powf(1.5)) * fs / std::f64::consts::TAU;
+                    24f64.sqrt() * res_sigma_m / (tone * n.powf(1.5)) * fs / std::f64::consts::TAU;
                 let sigma_f = crlb.hypot(f0 * cfg.noise.clock_ppm * 1e-6);
                 match self.runs.interval(
                     f0,
@@ -159,6 +162,9 @@ impl Report<'_> {
                 ) {
                     Err(why) => Quantity::not(Reason::NoDominantPeak, why),
                     Ok((ci, mc)) => {
+                        // The replicates see only the noise about the estimate; the budget
+                        // adds the estimator's own error on this clip and corrects its bias.
+                        let (f_hz, ci) = corrected(f0, ci, fi.budget.as_ref());
                         let (sf, sa) = spectrum::amplitude_spectrum(
                             series,
                             fs,
@@ -178,7 +184,7 @@ impl Report<'_> {
                             ));
                         }
                         Quantity::Measured(Frequency {
-                            frequency_hz: f0,
+                            frequency_hz: f_hz,
                             ci95_hz: ci,
                             bin_width_hz: fs / grid.len as f64,
                             cycles: f0 * grid.duration_s(),
@@ -191,6 +197,7 @@ impl Report<'_> {
                                 amplitude_m: sa,
                             },
                             monte_carlo: mc,
+                            budget: fi.budget,
                         })
                     }
                 }

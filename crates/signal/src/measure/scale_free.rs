@@ -3,6 +3,7 @@
 
 use super::conductor::{lost_spans, time_grid, variance, Conductor, Data};
 use super::config::{MeasureConfig, MeasureError};
+use super::freq_budget::corrected;
 use super::replicates::FLOOR_HZ;
 use crate::adf::adfuller;
 use crate::quantity::{Quantity, Reason};
@@ -164,13 +165,15 @@ fn pixel_frequency(d: &Data, grid: &TimeGrid, cfg: &MeasureConfig) -> Quantity<F
             let tone =
                 spectrum::tone_amplitude(series, &spectrum::hann(series.len()), fs, f0).max(1e-12);
             let n = series.len() as f64;
-            let crlb = 12f64.sqrt() * variance(&res).sqrt() / (tone * n.powf(1.5)) * fs
+            // Real tone: √24 (see `Report::frequency`); the budget adds the correlation.
+            let crlb = 24f64.sqrt() * variance(&res).sqrt() / (tone * n.powf(1.5)) * fs
                 / std::f64::consts::TAU;
             let sigma_f = crlb.hypot(f0 * cfg.noise.clock_ppm * 1e-6);
             let h = (1.96 * sigma_f).max(FLOOR_HZ);
+            let (f_hz, ci) = corrected(f0, [f0 - h, f0 + h], fi.budget.as_ref());
             Quantity::Measured(Frequency {
-                frequency_hz: f0,
-                ci95_hz: [f0 - h, f0 + h],
+                frequency_hz: f_hz,
+                ci95_hz: ci,
                 bin_width_hz: fs / grid.len as f64,
                 cycles: f0 * grid.duration_s(),
                 prominence: fi.peak.prominence,
@@ -182,6 +185,7 @@ fn pixel_frequency(d: &Data, grid: &TimeGrid, cfg: &MeasureConfig) -> Quantity<F
                     amplitude_m: Vec::new(),
                 },
                 monte_carlo: None,
+                budget: fi.budget,
             })
         }
     }
