@@ -178,8 +178,8 @@ pub struct FrequencyBudget {
     /// The estimator on a noiseless model of the measured motion minus the model's frequency,
     /// Hz (subtracted from the reported frequency).
     pub bias_hz: f64,
-    /// Standard deviation of the estimator over the model plus phase-randomised surrogates
-    /// of its residuals (the residuals' whole spectrum, correlated errors included), Hz.
+    /// Standard deviation of the estimator over the model plus Gaussian surrogates of its
+    /// residuals with their smoothed spectrum (their colour, correlated errors included), Hz.
     pub noise_sigma_hz: f64,
     /// Standard deviation of the sub-window frequencies when the frequency drifts, else 0, Hz.
     pub drift_sigma_hz: f64,

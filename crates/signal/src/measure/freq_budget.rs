@@ -16,11 +16,11 @@
 //!   for a motion of this shape, which the reported value is corrected by (a parametric
 //!   bootstrap bias correction). Half of it stays in the interval, for the error of the fitted
 //!   shape it rests on.
-//! - **correlated noise**: the model plus phase-randomised surrogates of the residuals about
-//!   it (the same random phases at every station), re-estimated. Unlike the replicates' time
-//!   resampling these keep the residuals' whole spectrum, the tracker's slow correlated errors
-//!   and any modulation the model leaves out included, so the noise near the peak is what the
-//!   data show, not a white extrapolation.
+//! - **correlated noise**: the model plus Gaussian surrogates of the residuals about it, with
+//!   the residuals' smoothed spectrum (and their phase relations across the stations),
+//!   re-estimated. Unlike the replicates' time resampling these keep the residuals' colour,
+//!   the tracker's slow correlated errors and any modulation the model leaves out included,
+//!   so the noise near the peak is what the data show, not a white extrapolation.
 //! - **drift**: when the sub-window frequencies drift, their spread (the clip has no single
 //!   frequency; the truth of a drifting clip lies somewhere in that range).
 
@@ -30,8 +30,9 @@ use crate::result::FrequencyBudget;
 use crate::series::{detrend, forward_plan, inverse_plan, Displacement};
 use crate::spectrum;
 use nalgebra::{DMatrix, DVector};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use realfft::num_complex::Complex;
 
@@ -40,6 +41,8 @@ const SURROGATES: usize = 48;
 /// Share of the bias correction kept in the interval: the fitted shape the bias rests on
 /// carries the noise of its harmonic amplitudes and phases.
 const BIAS_UNCERTAINTY: f64 = 0.5;
+/// Half-width of the periodogram smoothing behind the surrogates' noise power, FFT bins.
+const SMOOTH_BINS: usize = 6;
 
 /// The error budget of the dominant frequency `fi.peak` over the reference stations `refs`
 /// of `d`; `None` when the model cannot be fitted (too few samples for its basis).
@@ -72,7 +75,9 @@ pub(super) fn frequency_budget(
             .map(|p| p.frequency_hz)
     };
     let bias_hz = estimate(&models)? - f0;
-    let noise_sigma_hz = surrogate_sigma(&models, &residuals, cfg.seed, &estimate)?;
+    let n = d.grid.len as f64;
+    let notch: Vec<f64> = (1..=harmonics).map(|h| h as f64 * f0 * n / fs).collect();
+    let noise_sigma_hz = surrogate_sigma(&models, &residuals, &notch, cfg.seed, &estimate)?;
     let drift_sigma_hz = if fi.drifting && fi.windows.len() >= 2 {
         let f: Vec<f64> = fi.windows.iter().map(|w| w.frequency_hz).collect();
         std_dev(&f)
@@ -161,13 +166,19 @@ fn tone_model(x: &[f64], gap: &[bool], fs: f64, f_hz: f64, harmonics: usize) -> 
     Some(m)
 }
 
-/// Standard deviation of the estimator over model-plus-surrogate series: each surrogate
-/// rotates every residual's Fourier coefficients by the same random phases (keeping each
-/// station's spectrum and the stations' cross-spectra, so their correlation in time and
-/// along the span). `None` with fewer than 10 surrogates that gave a peak.
+/// Standard deviation of the estimator over model-plus-surrogate series. Each surrogate
+/// draws every Fourier coefficient of the noise as a complex Gaussian whose power is the
+/// residual's periodogram smoothed over ±[`SMOOTH_BINS`] bins, and whose phase across the
+/// stations is the residual's own times one random factor common to all (keeping the
+/// stations' correlation along the span). The smoothing skips the bins within 1.5 of the
+/// model's harmonics (`notch_bins`, in FFT bins): the fit took the noise there into the model,
+/// and that noise, within the window's main lobe, is exactly what moves the peak; the
+/// residual's own coefficients would leave it out. `None` with fewer than 10 surrogates that
+/// gave a peak.
 fn surrogate_sigma(
     models: &[Vec<f64>],
     residuals: &[Vec<f64>],
+    notch_bins: &[f64],
     seed: u64,
     estimate: &(dyn Fn(&[Vec<f64>]) -> Option<f64> + Sync),
 ) -> Option<f64> {
@@ -187,30 +198,62 @@ fn surrogate_sigma(
         })
         .collect();
     let bins = spectra[0].len();
+    let notched = |j: usize| notch_bins.iter().any(|b| (j as f64 - b).abs() < 1.5);
+    // Per station and bin: the residual's unit phase and the smoothed amplitude.
+    let shape: Vec<Vec<Complex<f64>>> = spectra
+        .iter()
+        .map(|sp| {
+            (0..bins)
+                .map(|i| {
+                    let lo = i.saturating_sub(SMOOTH_BINS).max(1);
+                    let hi = (i + SMOOTH_BINS).min(bins - 1);
+                    let (mut sum, mut cnt) = (0.0, 0usize);
+                    for j in (lo..=hi).filter(|&j| !notched(j)) {
+                        sum += sp[j].norm_sqr();
+                        cnt += 1;
+                    }
+                    let power = if cnt > 0 {
+                        sum / cnt as f64
+                    } else {
+                        sp[i].norm_sqr()
+                    };
+                    let norm = sp[i].norm();
+                    let unit = if norm > 0.0 {
+                        sp[i] / norm
+                    } else {
+                        Complex::new(1.0, 0.0)
+                    };
+                    unit * power.sqrt()
+                })
+                .collect()
+        })
+        .collect();
     let values: Vec<f64> = (0..SURROGATES)
         .into_par_iter()
         .filter_map(|s| {
             let mut rng = ChaCha8Rng::seed_from_u64(
                 seed ^ 0x5eed_f00d ^ (s as u64).wrapping_mul(0x9e37_79b9),
             );
-            // DC and (for even n) the Nyquist bin stay real.
             let last_real = n.is_multiple_of(2);
-            let rot: Vec<Complex<f64>> = (0..bins)
+            let z: Vec<Complex<f64>> = (0..bins)
                 .map(|i| {
-                    if i == 0 || (last_real && i == bins - 1) {
-                        Complex::new(1.0, 0.0)
+                    let g = |r: &mut ChaCha8Rng| -> f64 { StandardNormal.sample(r) };
+                    if i == 0 {
+                        Complex::new(0.0, 0.0)
+                    } else if last_real && i == bins - 1 {
+                        Complex::new(g(&mut rng), 0.0)
                     } else {
-                        Complex::from_polar(1.0, rng.random_range(0.0..std::f64::consts::TAU))
+                        Complex::new(g(&mut rng), g(&mut rng)) * std::f64::consts::FRAC_1_SQRT_2
                     }
                 })
                 .collect();
             let inv = inverse_plan(n);
             let series: Vec<Vec<f64>> = models
                 .iter()
-                .zip(&spectra)
-                .map(|(m, sp)| {
+                .zip(&shape)
+                .map(|(m, sh)| {
                     let mut spec: Vec<Complex<f64>> =
-                        sp.iter().zip(&rot).map(|(a, b)| a * b).collect();
+                        sh.iter().zip(&z).map(|(a, b)| a * b).collect();
                     spec[0].im = 0.0;
                     if last_real {
                         spec[bins - 1].im = 0.0;
