@@ -82,12 +82,13 @@ fn span_plane_meets_the_targets_from_15_to_60_degrees() {
             assert!(a.station.pixel_first_frame.is_some());
             assert!(!a.profile.is_empty() && !a.envelope.is_empty());
         }
-        for p in &m.pairs {
+        // Every pair is measured; the truth lists the adjacent ones.
+        for p in m.pairs.iter().filter(|p| p.adjacent) {
             let s = p.spacing.value().unwrap();
             let t = truth
                 .spacings
                 .iter()
-                .find(|t| t.a == p.a && t.b == p.b)
+                .find(|t| (t.a, t.b) == (p.a, p.b) || (t.a, t.b) == (p.b, p.a))
                 .unwrap();
             assert!(
                 (s.min_spacing_m - t.min_spacing_m).abs() < 0.2,
@@ -183,11 +184,15 @@ fn horizontal_phases_use_the_stated_plane_offsets() {
     .unwrap();
     for p in &right.pairs {
         let s = p.spacing.value().unwrap();
-        let t = truth
+        let Some(t) = truth
             .spacings
             .iter()
-            .find(|t| t.a == p.a && t.b == p.b)
-            .unwrap();
+            .find(|t| (t.a, t.b) == (p.a, p.b) || (t.a, t.b) == (p.b, p.a))
+        else {
+            // Every pair is measured; the truth lists the adjacent ones.
+            assert!(!p.adjacent, "the truth has every adjacent pair");
+            continue;
+        };
         assert!(
             (s.min_spacing_m - t.min_spacing_m).abs() < 0.2,
             "{} vs {}",
