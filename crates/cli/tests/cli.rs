@@ -802,9 +802,10 @@ fn a_closed_stdout_neither_panics_nor_loses_the_files() {
 
     let demo = root.path().join("demo");
     let o = closed_stdout(&["demo", "--frames", "60", "--out", demo.to_str().unwrap()]);
+    // 60 frames hold too few cycles: measured, not measurable, exit 3 (not a panic's 101).
     assert_eq!(
         o.status.code(),
-        Some(0),
+        Some(3),
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );

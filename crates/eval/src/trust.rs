@@ -29,6 +29,8 @@ use std::path::Path;
 pub enum Damage {
     /// None: the nominal run.
     None,
+    /// None done here: the preset itself shakes the camera.
+    Shaken,
     /// `range_m` multiplied (1000: millimetres, 100: centimetres).
     RangeScale(f64),
     /// `pitch_deg` written in radians.
@@ -78,16 +80,18 @@ impl Case {
     }
 }
 
-/// The default cases: the clean presets nominally, and the misuses on lianyungang and
-/// huaian.
+/// The default cases: the clean presets nominally, a shaking camera, and the misuses
+/// on lianyungang and huaian.
 pub fn default_cases() -> Vec<Case> {
     let n = 400;
-    let mut c: Vec<Case> = ["lianyungang", "huaian", "table5-30", "night", "suqian"]
+    let mut c: Vec<Case> = ["lianyungang", "huaian", "table5-30", "night", "close-range"]
         .iter()
         .map(|p| Case::new(&format!("{p} nominal"), p, n, Damage::None))
         .collect();
     let l = "lianyungang";
     c.extend([
+        // The tripod rocks in the wind (0.03 deg RMS): not a clean scene.
+        Case::new("camera shake (suqian)", "suqian", n, Damage::Shaken),
         Case::new("range in mm", l, n, Damage::RangeScale(1000.0)),
         Case::new("range in cm", l, n, Damage::RangeScale(100.0)),
         Case::new("pitch in radians", l, n, Damage::PitchRadians),

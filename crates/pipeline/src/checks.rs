@@ -167,16 +167,12 @@ impl Checks {
         }
         // A tap on a branch or a tree does not only give a wrong line: the occlusion stage
         // shares pixels between it and the real conductors it touches.
-        let not_conductors: Vec<usize> = m
+        let not_conductors: Vec<usize> = self
             .conductors
             .iter()
-            .filter(|r| {
-                r.quality
-                    .reasons
-                    .iter()
-                    .any(|f| f.code == "not_conductor_like" || f.code == "off_ridge")
-            })
-            .map(|r| r.conductor)
+            .enumerate()
+            .filter(|(_, c)| c.not_conductor_like() || c.off_ridge())
+            .map(|(i, _)| i)
             .collect();
         if !not_conductors.is_empty() {
             let list = not_conductors
@@ -212,6 +208,20 @@ impl Checks {
                 }
             }
         }
+    }
+}
+
+impl TrackChecks {
+    fn not_conductor_like(&self) -> bool {
+        self.first_extent.is_some_and(|e| e < MIN_EXTENT)
+    }
+
+    fn on_line(&self) -> f64 {
+        self.on_line_sum / self.checked_frames.max(1) as f64
+    }
+
+    fn off_ridge(&self) -> bool {
+        self.checked_frames > 0 && (self.on_line() < MIN_ON_LINE || self.worst_gap > MAX_GAP)
     }
 }
 

@@ -212,7 +212,13 @@ fn horizontal_phases_use_the_stated_plane_offsets() {
     vertical_cfg.noise.unobserved_orbit_axis_ratio = 0.0;
     let vertical = measure(&clip.input(), &vertical_cfg).unwrap();
     let ratio = NoiseModel::default().unobserved_orbit_axis_ratio;
-    for (p, q) in right.pairs.iter().zip(&vertical.pairs) {
+    // Neighbours' planes are 5 m apart (the pair of the outer phases, 10 m, is left out).
+    for (p, q) in right
+        .pairs
+        .iter()
+        .zip(&vertical.pairs)
+        .filter(|(p, _)| p.adjacent)
+    {
         let (s, s0) = (p.spacing.value().unwrap(), q.spacing.value().unwrap());
         let half = |c: usize| 0.5 * amplitude(&right, c);
         let bound = ratio * (half(p.a) + half(p.b)) * 5.0 / s.min_spacing_m.max(5.0);
