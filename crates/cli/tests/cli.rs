@@ -843,3 +843,66 @@ fn negative_tap_coordinates_reach_stage_one() {
         "(-3.0, 4.0) is outside",
     );
 }
+
+/// Rewrites one column of a copied capture's sensors.csv.
+fn edit_sensors(dir: &Path, column: usize, f: impl Fn(f64) -> f64) {
+    let path = dir.join("sensors.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
+        if i > 0 {
+            if let Ok(v) = cells[column].parse::<f64>() {
+                cells[column] = format!("{}", f(v));
+            }
+        }
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    std::fs::write(path, out).unwrap();
+}
+
+/// A log in the wrong unit still measures, but every metric value says why it is suspect, and
+/// the exit code is 3.
+#[test]
+fn sensors_in_the_wrong_unit_make_the_metric_values_suspect() {
+    for (column, f, code) in [
+        (
+            1,
+            (|v: f64| v * 1000.0) as fn(f64) -> f64,
+            "range_implausible",
+        ),
+        (2, |v: f64| v.to_radians(), "pitch_implausible"),
+    ] {
+        let cap = tempfile::tempdir().unwrap();
+        copy_capture(cap.path());
+        edit_sensors(cap.path(), column, f);
+        let out = tempfile::tempdir().unwrap();
+        let o = out.path().join("m");
+        exits(
+            3,
+            &[
+                "measure",
+                cap.path().to_str().unwrap(),
+                "--click",
+                &tap(capture()),
+                "--overlay-every",
+                "0",
+                "--out",
+                o.to_str().unwrap(),
+            ],
+        );
+        let r = valid_report(&o);
+        let q = &r["conductors"][0]["quality"];
+        assert_eq!(q["values"]["amplitude_m"], "suspect", "{code}: {q}");
+        assert_eq!(q["values"]["frequency_hz"], "ok", "{code}: {q}");
+        assert!(
+            q["reasons"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|f| f["code"] == code),
+            "{code}: {q}"
+        );
+    }
+}
