@@ -190,12 +190,12 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
             inside(t.amplitude_m, c.amplitude_ci95_m)
         );
         outln!(
-            "| frequency {} (Hz) | {} | {} | {:.4} | {} | {} |",
+            "| frequency {} (Hz) | {} | {} | {:.5} | {} | {} |",
             t.label,
-            cell(c.frequency_hz, 4),
-            ci(c.frequency_ci95_hz, 4),
+            cell(c.frequency_hz, 5),
+            ci(c.frequency_ci95_hz, 5),
             t.frequency_hz,
-            err(c.frequency_hz, t.frequency_hz, 4),
+            err(c.frequency_hz, t.frequency_hz, 5),
             inside(t.frequency_hz, c.frequency_ci95_hz)
         );
     }

@@ -244,8 +244,8 @@ fn write_summary(out: &mut String, r: &Report) {
             opt(c.amplitude_m, "m", 3),
             ci(c.amplitude_ci95_m, 3),
             mark(q, "amplitude_m"),
-            opt(c.frequency_hz, "Hz", 4),
-            ci(c.frequency_ci95_hz, 4),
+            opt(c.frequency_hz, "Hz", 5),
+            ci(c.frequency_ci95_hz, 5),
             mark(q, "frequency_hz"),
             c.track.tracked,
             c.track.frames
