@@ -44,12 +44,13 @@ pub enum SimError {
     #[error(transparent)]
     Capture(#[from] CaptureError),
     /// A file or folder could not be read or written.
-    #[error("{}: {source}", path.display())]
+    // Not `source`: thiserror would chain it, and `{:#}` would print the OS error twice.
+    #[error("{}: {cause}", path.display())]
     Io {
         /// The file or folder.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The output folder is not empty and overwriting was not allowed.
     #[error("{} is not empty; choose an empty folder or allow overwriting (--force)", path.display())]

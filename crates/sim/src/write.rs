@@ -41,9 +41,9 @@ impl Default for WriteOptions {
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SimError + '_ {
-    move |source| SimError::Io {
+    move |cause| SimError::Io {
         path: path.to_path_buf(),
-        source,
+        cause,
     }
 }
 
@@ -62,7 +62,7 @@ fn write_png(
         .write_image(bytes, w, h, colour)
         .map_err(|e| SimError::Io {
             path: path.to_path_buf(),
-            source: std::io::Error::other(e),
+            cause: std::io::Error::other(e),
         })
 }
 
@@ -78,7 +78,7 @@ pub fn write_capture(
         if !dir.is_dir() {
             return Err(SimError::Io {
                 path: dir.to_path_buf(),
-                source: std::io::Error::other("exists and is not a folder"),
+                cause: std::io::Error::other("exists and is not a folder"),
             });
         }
         let non_empty = std::fs::read_dir(dir).map_err(io(dir))?.next().is_some();

@@ -137,9 +137,9 @@ impl Scene {
         };
         let mut tree = base.to_value();
         if let Some(path) = scene_file {
-            let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            let text = std::fs::read_to_string(path).map_err(|cause| SimError::Io {
                 path: path.to_path_buf(),
-                source,
+                cause,
             })?;
             let patch: serde_json::Value =
                 serde_json::from_str(&text).map_err(|e| SimError::SceneFormat {
