@@ -515,6 +515,16 @@ fn help_lists_the_exit_codes() {
     exits(2, &["measure", "--no-such-option"]);
 }
 
+/// A folder inside a temporary one, used where the tests want a path with a parent of
+/// their own (`.path()` like a `TempDir`).
+struct HomeDir(PathBuf);
+
+impl HomeDir {
+    fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
 /// The entries of a folder, sorted.
 fn entries(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -539,7 +549,12 @@ fn measure_args<'a>(out: &'a str, tap: &'a str) -> Vec<&'a str> {
 #[test]
 fn folders_gallop_did_not_write_are_refused_even_with_force() {
     let t = tap(capture());
-    let home = tempfile::tempdir().unwrap();
+    // A folder of our own above the user's, so its parent never holds this test's working
+    // folder (a clone under /tmp would make /tmp "the folder you are in").
+    let outer = tempfile::tempdir().unwrap();
+    let home_dir = outer.path().join("home");
+    std::fs::create_dir(&home_dir).unwrap();
+    let home = HomeDir(home_dir);
     std::fs::write(home.path().join("thesis.txt"), "years of work").unwrap();
     let h = home.path().to_str().unwrap();
     // `--out .` in a folder of the user's.
@@ -640,7 +655,9 @@ fn a_failed_run_leaves_the_previous_output_and_nothing_in_the_way() {
 #[test]
 fn out_inside_the_capture_is_refused() {
     let t = tap(capture());
-    let cap = tempfile::tempdir().unwrap();
+    // The capture inside a folder of our own: its parent must not hold the working folder.
+    let outer = tempfile::tempdir().unwrap();
+    let cap = HomeDir(outer.path().join("cap"));
     copy_capture(cap.path());
     let c = cap.path().to_str().unwrap();
     let frames = entries(&cap.path().join("frames"));
