@@ -267,22 +267,7 @@ pub struct OperatorTaps {
 /// The planes of the taps: the laser conductor's placed by the laser, a phase in its plane
 /// said to share it, a phase beside it offset.
 fn plane_specs(offsets_m: &[f64], laser_tap: Option<usize>) -> Vec<PlaneSpec> {
-    let Some(laser_tap) = laser_tap else {
-        return Vec::new();
-    };
-    offsets_m
-        .iter()
-        .enumerate()
-        .map(|(i, &off)| {
-            if i == laser_tap {
-                PlaneSpec::Laser
-            } else if off.abs() < 1e-6 {
-                PlaneSpec::SameAsLaser
-            } else {
-                PlaneSpec::OffsetFromLaser { offset_m: off }
-            }
-        })
-        .collect()
+    laser_tap.map_or_else(Vec::new, |l| PlaneSpec::from_offsets(offsets_m, l))
 }
 
 /// [`TapPlace::Column`] on one line: (point on the line, tap, miss).

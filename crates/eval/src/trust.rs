@@ -243,7 +243,7 @@ pub fn run_case(case: &Case, scratch: &Path, seed: u64) -> Result<CaseOutcome, S
     let g = &mut config.measure.geometry;
     g.laser_conductor = laser;
     g.span_azimuth_deg = capture.meta.span_azimuth_deg;
-    g.planes = planes(&offsets, laser);
+    g.planes = gallop_geometry::PlaneSpec::from_offsets(&offsets, laser);
     let factory = Box::new(LineFactory::new(LineConfig::default()));
     let outcome = measure_capture(&capture, factory, taps, config, &mut [], &mut |_, _| {});
     let _ = std::fs::remove_dir_all(&dir);
@@ -268,24 +268,6 @@ pub fn run_case(case: &Case, scratch: &Path, seed: u64) -> Result<CaseOutcome, S
         error: None,
         values: score(&report, &truth, &ids),
     })
-}
-
-/// Plane specs for offsets (metres from the laser conductor's plane) as the CLI makes them.
-fn planes(offsets_m: &[f64], laser: usize) -> Vec<gallop_geometry::PlaneSpec> {
-    use gallop_geometry::PlaneSpec;
-    offsets_m
-        .iter()
-        .enumerate()
-        .map(|(i, &o)| {
-            if i == laser {
-                PlaneSpec::Laser
-            } else if o == 0.0 {
-                PlaneSpec::SameAsLaser
-            } else {
-                PlaneSpec::OffsetFromLaser { offset_m: o }
-            }
-        })
-        .collect()
 }
 
 /// Every value of `report` with a truth (`ids[tap]`: the scene conductor each tap is on).
@@ -331,11 +313,7 @@ fn score(report: &Report, truth: &Truth, ids: &[usize]) -> Vec<ValueOutcome> {
         let (Some(&a), Some(&b)) = (ids.get(p.taps[0]), ids.get(p.taps[1])) else {
             continue;
         };
-        let Some(s) = truth
-            .spacings
-            .iter()
-            .find(|s| (s.a, s.b) == (a, b) || (s.a, s.b) == (b, a))
-        else {
+        let Some(s) = truth.spacing(a, b) else {
             continue;
         };
         let v = "min_spacing_m";

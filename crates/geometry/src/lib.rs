@@ -33,8 +33,8 @@ mod vanishing;
 mod tests;
 
 pub use clip::{
-    CentrelineTracks, ClipGeometry, ClipInput, GeometryConfig, GeometryReport, Perturbation,
-    RangeSummary, SensorCheck, SpanDirection, SpanPoint, SpanSource, MAX_PITCH_DEG,
+    radians_hint, CentrelineTracks, ClipGeometry, ClipInput, GeometryConfig, GeometryReport,
+    Perturbation, RangeSummary, SensorCheck, SpanDirection, SpanPoint, SpanSource, MAX_PITCH_DEG,
     MAX_VP_AZIMUTH_SIGMA_DEG, MAX_VP_PITCH_SIGMA_DEG,
 };
 pub use error::{GeometryError, OptionError, VanishingPointUnusable};

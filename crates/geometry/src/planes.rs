@@ -68,6 +68,26 @@ impl PlaneSpec {
             .collect()
     }
 
+    /// Planes from each conductor's offset from the laser conductor's plane, metres
+    /// (+ = farther; as `--plane-offsets-m` takes them): the laser's own, the same plane for an
+    /// offset under a micrometre (offsets computed from drawings or a truth carry rounding), a
+    /// parallel plane otherwise.
+    pub fn from_offsets(offsets_m: &[f64], laser: usize) -> Vec<PlaneSpec> {
+        offsets_m
+            .iter()
+            .enumerate()
+            .map(|(i, &offset_m)| {
+                if i == laser {
+                    PlaneSpec::Laser
+                } else if offset_m.abs() < 1e-6 {
+                    PlaneSpec::SameAsLaser
+                } else {
+                    PlaneSpec::OffsetFromLaser { offset_m }
+                }
+            })
+            .collect()
+    }
+
     /// One line saying what is assumed, for the report.
     pub fn describe(&self) -> String {
         match self {

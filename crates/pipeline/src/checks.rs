@@ -132,14 +132,7 @@ impl Checks {
                 }
             }
             if height_m.abs() < MIN_HEIGHT_M {
-                let hint = if pitch_deg.abs() < 1.6 && pitch_deg != 0.0 {
-                    format!(
-                        "; pitch_deg reads {pitch_deg:.3}, which as radians is {:.1} deg: is the gimbal log in radians?",
-                        pitch_deg.to_degrees()
-                    )
-                } else {
-                    String::new()
-                };
+                let hint = gallop_geometry::radians_hint(pitch_deg);
                 flags.push((
                     "pitch_implausible",
                     format!(
@@ -148,18 +141,7 @@ impl Checks {
                 ));
             }
             for (code, message) in &flags {
-                for r in &mut m.conductors {
-                    if r.quality.of("amplitude_m") != Status::NotMeasurable {
-                        r.quality
-                            .flag("amplitude_m", Status::Suspect, code, message.clone());
-                    }
-                }
-                for p in &mut m.pairs {
-                    if p.quality.of("min_spacing_m") != Status::NotMeasurable {
-                        p.quality
-                            .flag("min_spacing_m", Status::Suspect, code, message.clone());
-                    }
-                }
+                m.flag_metric(code, message);
             }
         }
         for (r, c) in m.conductors.iter_mut().zip(&self.conductors) {

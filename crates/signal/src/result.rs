@@ -40,6 +40,28 @@ pub struct Measurement {
     pub warnings: Vec<String>,
 }
 
+impl Measurement {
+    /// Marks every value that rests on the metric scale (each conductor's amplitude, each
+    /// pair's spacing) suspect for `code`, leaving values that are not measurable as they are:
+    /// what a doubt about the sensors or the camera does to a clip.
+    pub fn flag_metric(&mut self, code: &str, message: &str) {
+        let values = self
+            .conductors
+            .iter_mut()
+            .map(|c| (&mut c.quality, "amplitude_m"))
+            .chain(
+                self.pairs
+                    .iter_mut()
+                    .map(|p| (&mut p.quality, "min_spacing_m")),
+            );
+        for (q, value) in values {
+            if q.of(value) != crate::quality::Status::NotMeasurable {
+                q.flag(value, crate::quality::Status::Suspect, code, message);
+            }
+        }
+    }
+}
+
 /// A place on the span.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Station {

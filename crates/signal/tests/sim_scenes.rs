@@ -85,11 +85,7 @@ fn span_plane_meets_the_targets_from_15_to_60_degrees() {
         // Every pair is measured; the truth lists the adjacent ones.
         for p in m.pairs.iter().filter(|p| p.adjacent) {
             let s = p.spacing.value().unwrap();
-            let t = truth
-                .spacings
-                .iter()
-                .find(|t| (t.a, t.b) == (p.a, p.b) || (t.a, t.b) == (p.b, p.a))
-                .unwrap();
+            let t = truth.spacing(p.a, p.b).unwrap();
             assert!(
                 (s.min_spacing_m - t.min_spacing_m).abs() < 0.2,
                 "spacing {} vs {}",
@@ -184,11 +180,7 @@ fn horizontal_phases_use_the_stated_plane_offsets() {
     .unwrap();
     for p in &right.pairs {
         let s = p.spacing.value().unwrap();
-        let Some(t) = truth
-            .spacings
-            .iter()
-            .find(|t| (t.a, t.b) == (p.a, p.b) || (t.a, t.b) == (p.b, p.a))
-        else {
+        let Some(t) = truth.spacing(p.a, p.b) else {
             // Every pair is measured; the truth lists the adjacent ones.
             assert!(!p.adjacent, "the truth has every adjacent pair");
             continue;

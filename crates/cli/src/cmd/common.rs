@@ -189,18 +189,7 @@ impl PipelineArgs {
                 self.laser_conductor
             );
         }
-        Ok(o.iter()
-            .enumerate()
-            .map(|(i, &off)| {
-                if i == self.laser_conductor {
-                    PlaneSpec::Laser
-                } else if off == 0.0 {
-                    PlaneSpec::SameAsLaser
-                } else {
-                    PlaneSpec::OffsetFromLaser { offset_m: off }
-                }
-            })
-            .collect())
+        Ok(PlaneSpec::from_offsets(o, self.laser_conductor))
     }
 
     fn arrangement_planes(&self, conductors: usize) -> anyhow::Result<Vec<PlaneSpec>> {

@@ -203,11 +203,7 @@ fn print_comparison(report: &Report, truth: &Truth, ids: &[usize]) {
         let (Some(&a), Some(&b)) = (ids.get(p.taps[0]), ids.get(p.taps[1])) else {
             continue;
         };
-        let Some(s) = truth
-            .spacings
-            .iter()
-            .find(|s| (s.a, s.b) == (a, b) || (s.a, s.b) == (b, a))
-        else {
+        let Some(s) = truth.spacing(a, b) else {
             continue;
         };
         let la = &truth.conductors[a].label;

@@ -14,6 +14,19 @@ const AZIMUTH_TOLERANCE_DEG: f64 = 3.0;
 /// Steepest span chord accepted, degrees: towers of unequal height on hilly ground.
 const MAX_SPAN_SLOPE_DEG: f64 = 12.0;
 
+/// `; pitch_deg reads 0.280, which as radians is 16.0 deg: ...` when a pitch in degrees is
+/// small enough to be radians written by mistake (under pi/2, not zero), else nothing.
+pub fn radians_hint(pitch_deg: f64) -> String {
+    if pitch_deg.abs() < 1.6 && pitch_deg != 0.0 {
+        format!(
+            "; pitch_deg reads {pitch_deg:.3}, which as radians is {:.1} deg: is the gimbal log in radians?",
+            pitch_deg.to_degrees()
+        )
+    } else {
+        String::new()
+    }
+}
+
 /// A disagreement between the sensors and the image.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SensorCheck {
@@ -40,14 +53,7 @@ pub(super) fn cross_check(
     let pitch_sigma_deg = vp.paper_angles().pitch_sigma_rad.to_degrees();
     if slope_deg.abs() > MAX_SPAN_SLOPE_DEG + 3.0 * pitch_sigma_deg {
         let deg = pitch.to_degrees();
-        let hint = if deg.abs() < 1.6 && deg != 0.0 {
-            format!(
-                "; pitch_deg reads {deg:.3}, which as radians would be {:.1} deg: is the gimbal log in radians?",
-                deg.to_degrees()
-            )
-        } else {
-            String::new()
-        };
+        let hint = radians_hint(deg);
         out.push(SensorCheck {
             code: "pitch_disagrees".into(),
             message: format!(

@@ -17,7 +17,7 @@ pub use config::{
     CentrelineTracks, ClipInput, GeometryConfig, Perturbation, MAX_PITCH_DEG,
     MAX_VP_AZIMUTH_SIGMA_DEG, MAX_VP_PITCH_SIGMA_DEG,
 };
-pub use cross_check::SensorCheck;
+pub use cross_check::{radians_hint, SensorCheck};
 pub use report::{GeometryReport, RangeSummary, SpanDirection, SpanPoint, SpanSource};
 
 use crate::ipm::{self, IpmReport, PitchSource, YawSource};

@@ -65,11 +65,6 @@ pub(super) fn assess(m: &mut Measurement, frames: usize) {
         .unwrap_or_default();
     for c in &mut m.conductors {
         let q = &mut c.quality;
-        for s in &sensor_checks {
-            if q.of("amplitude_m") != Status::NotMeasurable {
-                q.flag("amplitude_m", Status::Suspect, &s.code, s.message.clone());
-            }
-        }
         q.flag_missing("amplitude_m", &c.amplitude);
         q.flag_missing("frequency_hz", &c.frequency);
         q.flag_missing("stationary", &c.stationarity);
@@ -104,15 +99,12 @@ pub(super) fn assess(m: &mut Measurement, frames: usize) {
     }
     for p in &mut m.pairs {
         p.quality.flag_missing("min_spacing_m", &p.spacing);
-        for s in &sensor_checks {
-            if p.quality.of("min_spacing_m") != Status::NotMeasurable {
-                p.quality
-                    .flag("min_spacing_m", Status::Suspect, &s.code, s.message.clone());
-            }
-        }
         if let Some((gaps, n)) = frames_without_attitude {
             sensor_gaps(&mut p.quality, gaps, n);
         }
+    }
+    for s in &sensor_checks {
+        m.flag_metric(&s.code, &s.message);
     }
 }
 
