@@ -27,6 +27,7 @@ mod homography;
 pub mod ipm;
 mod mapping;
 mod planes;
+mod shake;
 mod vanishing;
 
 #[cfg(test)]
@@ -41,4 +42,5 @@ pub use error::{GeometryError, OptionError, VanishingPointUnusable};
 pub use homography::Homography;
 pub use mapping::Mapping;
 pub use planes::{PlaneError, PlaneReport, PlaneSpec};
+pub use shake::{derotate_px, mean_rotation, Stabilisation, StabilisationStatus};
 pub use vanishing::{PaperAngles, VanishingPoint, VanishingPointError, VanishingPointOptions};

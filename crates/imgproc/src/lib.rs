@@ -14,6 +14,8 @@
 //! - [`columns`]: a binary mask as runs per column, with 8-connected components;
 //! - [`curve`]: smooth `v = f(u)` fits (Chebyshev polynomial or penalised cubic spline) with
 //!   robust reweighting;
+//! - [`register`]: a frame registered to a reference under a small camera rotation (the
+//!   stabilisation's measurement of tripod shake on the static background);
 //! - [`stats`]: the median and MAD-based spreads;
 //! - `synth` (feature `test-util`): small synthetic scenes for tests.
 #![deny(missing_docs)]
@@ -22,6 +24,7 @@ pub mod adsorb;
 pub mod bundle;
 pub mod columns;
 pub mod curve;
+pub mod register;
 pub mod ridge;
 pub mod stats;
 pub mod support;

@@ -16,10 +16,13 @@
 mod checks;
 mod run;
 mod sinks;
+mod stabilise;
 
+pub use gallop_geometry::{Stabilisation, StabilisationStatus};
 pub use run::{
     analysed, measure_capture, measure_capture_timed, prompts_for, ConductorFrame, FrameResult,
     FrameSink, Outcome, PipelineError, Run, RunConfig, RunTiming, SessionConfig, StageTiming, Taps,
     TrackSession, Tracking, DEFAULT_ANALYSIS_FPS,
 };
 pub use sinks::{report_of, OverlaySink, OverlayStats};
+pub use stabilise::StabiliseConfig;

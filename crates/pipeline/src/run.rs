@@ -20,10 +20,12 @@
 //! the [`FrameSink`]s.
 
 use crate::checks::Checks;
+use crate::stabilise::{StabiliseConfig, Stabiliser};
 use gallop_capture::{Capture, CaptureError, CaptureMeta, Frame, Sensors};
 use gallop_contour::{
     fit_columns_with_prior, Centreline, ContourConfig, ContourFailure, MaskColumns,
 };
+use gallop_geometry::Stabilisation;
 use gallop_prompt::{adsorb_all, AdsorbConfig, Adsorbed, PromptError};
 use gallop_report::report::Naming;
 use gallop_segment::{
@@ -62,6 +64,8 @@ pub struct RunConfig {
     pub names: Option<Vec<String>>,
     /// The tap the operator marked as the ground (earth) wire, named `G`.
     pub ground_wire: Option<usize>,
+    /// Camera-shake removal before stage 4.
+    pub stabilise: StabiliseConfig,
 }
 
 impl Default for RunConfig {
@@ -73,6 +77,7 @@ impl Default for RunConfig {
             measure: MeasureConfig::default(),
             names: None,
             ground_wire: None,
+            stabilise: StabiliseConfig::default(),
         }
     }
 }
@@ -176,6 +181,8 @@ pub struct Outcome {
     pub tracking: Tracking,
     /// The conductors' names, in click order.
     pub naming: Naming,
+    /// What the stabilisation measured and removed.
+    pub stabilisation: Stabilisation,
 }
 
 /// Settings of a session.
@@ -436,6 +443,7 @@ pub struct Run {
     centrelines: Vec<Vec<Option<Vec<[f64; 2]>>>>,
     first_last: [usize; 2],
     checks: Checks,
+    stabiliser: Stabiliser,
 }
 
 impl std::fmt::Debug for Run {
@@ -482,13 +490,14 @@ impl Run {
             sensors: sensors.clone(),
             factory,
             taps,
-            config,
             session: None,
             prompts: Vec::new(),
             times_s: Vec::new(),
             centrelines: vec![Vec::new(); n],
             first_last: [0, 0],
             checks: Checks::default(),
+            stabiliser: Stabiliser::new(config.stabilise.clone()),
+            config,
         })
     }
 
@@ -530,6 +539,10 @@ impl Run {
                 .map_err(seg)?;
                 self.session = Some(session);
                 self.first_last = [frame.index, frame.index];
+                let lines = lines_of(&r);
+                let margin = self.stabilise_margin_px();
+                self.stabiliser
+                    .start(frame, &self.meta.camera, &lines, margin);
                 r
             }
             Some(session) => {
@@ -540,7 +553,11 @@ impl Run {
                     });
                 }
                 self.first_last[1] = frame.index;
-                session.step(frame).map_err(seg)?
+                let r = session.step(frame).map_err(seg)?;
+                let lines = lines_of(&r);
+                let margin = self.stabilise_margin_px();
+                self.stabiliser.track(frame, &lines, margin);
+                r
             }
         };
         self.times_s.push(frame.t_s);
@@ -551,8 +568,24 @@ impl Run {
         Ok(result)
     }
 
+    /// How far across a conductor's line the stabilisation keeps off: half the widest
+    /// conductor (a bundle's full width) and a margin for the reduced image's pixels.
+    fn stabilise_margin_px(&self) -> f64 {
+        let widest = self.prompts.iter().map(|p| p.width_px).fold(0.0, f64::max);
+        widest / 2.0 + self.config.stabilise.margin_px
+    }
+
     /// Maps the centrelines to metres and measures the galloping parameters.
-    pub fn finish(self) -> Result<Outcome, PipelineError> {
+    pub fn finish(mut self) -> Result<Outcome, PipelineError> {
+        if self.session.is_none() {
+            return Err(PipelineError::NoFrames);
+        }
+        let stabilisation = self.stabiliser.apply(
+            &self.meta.camera,
+            &self.sensors,
+            &self.times_s,
+            &mut self.centrelines,
+        );
         let Some(session) = &self.session else {
             return Err(PipelineError::NoFrames);
         };
@@ -587,8 +620,17 @@ impl Run {
             measurement,
             tracking,
             naming,
+            stabilisation,
         })
     }
+}
+
+/// The frame's centrelines, for keeping background points off the conductors.
+fn lines_of(r: &FrameResult) -> Vec<&[[f64; 2]]> {
+    r.conductors
+        .iter()
+        .filter_map(|c| c.centreline.as_ref().map(|cl| cl.points_px.as_slice()))
+        .collect()
 }
 
 /// Runs a whole capture folder through a [`Run`], giving every analysed frame to `sinks` and

@@ -189,7 +189,7 @@ pub fn report_of(
             centreline_frames: cl,
         })
         .collect();
-    Report::new(
+    let mut report = Report::new(
         &capture.display().to_string(),
         t.segmenter,
         settings,
@@ -197,5 +197,7 @@ pub fn report_of(
         tracks,
         &outcome.naming,
         thresholds,
-    )
+    );
+    report.stabilisation = Some(outcome.stabilisation.clone());
+    report
 }

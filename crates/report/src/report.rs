@@ -162,6 +162,8 @@ pub struct Report {
     pub alarms: Vec<Alarm>,
     /// Things the user should know (assumptions, Nyquist, gaps, lost conductors).
     pub warnings: Vec<String>,
+    /// What the camera-shake removal measured and did (`None` for runs made without it).
+    pub stabilisation: Option<gallop_geometry::Stabilisation>,
     /// The full stage-4 result (conductors in click order there).
     pub details: Measurement,
 }
@@ -409,6 +411,7 @@ impl Report {
             min_spacing,
             alarms,
             warnings,
+            stabilisation: None,
             details: measurement,
         }
     }
