@@ -153,6 +153,42 @@ impl Targets {
     }
 }
 
+impl Targets {
+    /// Issue 13's stabilisation targets: each shaken clip's amplitude within 1 % + 0.02 m of
+    /// the same scene filmed by a still camera (`shake-still`, same seed and conductor), and
+    /// `suqian` and `tripod-shake` within 1 % of the truth.
+    fn shake(&mut self, rows: &[ParamRow]) {
+        let amp = |r: &ParamRow| r.amplitude_m.as_ref().and_then(|a| a.measured);
+        for row in rows {
+            let scope = format!("{} seed {} {}", row.preset, row.seed, row.what);
+            if row.preset.starts_with("shake-0") {
+                let still = rows
+                    .iter()
+                    .find(|r| r.preset == "shake-still" && r.seed == row.seed && r.what == row.what)
+                    .and_then(amp);
+                if let (Some(a), Some(still)) = (amp(row), still) {
+                    self.check(
+                        "shaken amplitude within 1 % + 0.02 m of the still camera's (issue 13)",
+                        scope.clone(),
+                        format!("{:+.3} m (allowed {:.3})", a - still, 0.01 * still + 0.02),
+                        (a - still).abs() <= 0.01 * still + 0.02,
+                    );
+                }
+            }
+            if ["suqian", "tripod-shake"].contains(&row.preset.as_str()) {
+                if let Some(a) = &row.amplitude_m {
+                    self.check(
+                        "amplitude within 1 % (suqian, tripod-shake; issue 13)",
+                        scope,
+                        fmt_opt(a.rel_error.map(|r| 100.0 * r), 1) + " %",
+                        a.rel_error.is_some_and(|e| e <= 0.01),
+                    );
+                }
+            }
+        }
+    }
+}
+
 fn param_rows(preset: &str, c: &ClipEval, key: &str) -> Vec<ParamRow> {
     let Some(r) = c.run(key) else {
         return Vec::new();
@@ -283,6 +319,7 @@ fn params(
             params.extend(rows);
         }
     }
+    targets.shake(&params);
     params
 }
 

@@ -43,6 +43,14 @@ pub const PARAM_PRESETS: &[&str] = &[
     "huaian",
     "lianyungang",
     "suqian",
+    "tripod-shake",
+    // Issue 13: shake, against the same scene filmed still, and shake with nothing to
+    // measure it on.
+    "shake-still",
+    "shake-0.05",
+    "shake-0.1",
+    "shake-0.2",
+    "shake-clear-sky",
 ];
 /// The ablation's presets: the paper's benchmark condition, a three-phase field scene, and the
 /// two conditions where memory, Z-score rejection and K have something to do (an occluder over

@@ -598,6 +598,7 @@ impl Run {
         let mut measurement = gallop_signal::measure(&input, &self.config.measure)?;
         self.checks
             .apply(&mut measurement, &self.prompts, self.meta.camera.fx);
+        unremoved_shake(&mut measurement, &stabilisation);
         let naming = Naming::assign(
             &measurement.order,
             self.config.names.as_deref(),
@@ -625,7 +626,30 @@ impl Run {
     }
 }
 
-/// The frame's centrelines, for keeping background points off the conductors.
+/// Without a background to measure it on, shake stays in the motion: say so, and widen each
+/// amplitude's interval by the motion the galloping model does not explain.
+fn unremoved_shake(m: &mut Measurement, s: &Stabilisation) {
+    if s.status != gallop_geometry::StabilisationStatus::NoBackground {
+        return;
+    }
+    let widened: Vec<String> = m
+        .conductors
+        .iter_mut()
+        .filter_map(|c| c.widen_for_shake().map(|n| (c.conductor, n)))
+        .map(|(c, n)| format!("conductor {c} by {n:.3} m"))
+        .collect();
+    m.warnings.push(if widened.is_empty() {
+        s.message.clone()
+    } else {
+        format!(
+            "{}; the amplitude intervals are widened by four deviations of the motion beyond the galloping model ({})",
+            s.message,
+            widened.join(", ")
+        )
+    });
+}
+
+/// The frame's centrelines, for keeping the stabilisation off the conductors.
 fn lines_of(r: &FrameResult) -> Vec<&[[f64; 2]]> {
     r.conductors
         .iter()

@@ -39,7 +39,7 @@ impl Default for StabiliseConfig {
     fn default() -> Self {
         StabiliseConfig {
             enabled: true,
-            max_sigma_px: 0.15,
+            max_sigma_px: 0.08,
             min_frame_share: 0.8,
             margin_px: 6.0,
         }

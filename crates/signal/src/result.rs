@@ -95,6 +95,40 @@ pub struct ConductorResult {
     pub quality: Quality,
 }
 
+impl ConductorResult {
+    /// How much the displacement at the amplitude station moves beyond the smooth galloping
+    /// model, as a robust standard deviation, metres (camera shake, tracking jitter); `None`
+    /// without a displacement series.
+    pub fn motion_noise_m(&self) -> Option<f64> {
+        let d = self.displacement.as_ref()?;
+        let residual: Vec<f64> = d
+            .displacement_m
+            .iter()
+            .zip(&d.smoothed_m)
+            .zip(&d.gap)
+            .filter(|(_, &g)| !g)
+            .map(|((x, s), _)| x - s)
+            .collect();
+        (!residual.is_empty()).then(|| gallop_imgproc::stats::robust_sigma(&residual))
+    }
+
+    /// Widens the amplitude's interval for camera shake that could not be removed: the
+    /// sliding-window peak-to-trough reads the shake's extremes as galloping, so the
+    /// amplitude may be high by up to four deviations of the motion noise (and low by one).
+    /// Returns the noise used, metres.
+    pub fn widen_for_shake(&mut self) -> Option<f64> {
+        let sigma_m = self.motion_noise_m()?;
+        let crate::quantity::Quantity::Measured(a) = &mut self.amplitude else {
+            return None;
+        };
+        a.ci95_m = [
+            (a.ci95_m[0] - 4.0 * sigma_m).max(0.0),
+            a.ci95_m[1] + sigma_m,
+        ];
+        Some(sigma_m)
+    }
+}
+
 /// How much of the clip the conductor was tracked.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrackSummary {

@@ -17,6 +17,9 @@
 //! | `elliptical` | 1 | 2.0 m | 0.5 Hz | `table5-30` with an elliptical orbit (axis ratio 0.4, tilt 10 deg): across-span motion a single camera cannot see |
 //! | `close-range` | 3 | 1.0 m | 0.6 Hz | conductors 4-7 px wide, trees and tower clutter |
 //! | `close-range-snow` | 3 | 1.0 m | 0.6 Hz | snow, dusk light, looking towards a lattice tower |
+//! | `shake-still` | 2 | 2.0 m | 0.5 Hz | the shake presets' scene with a still camera (their reference) |
+//! | `shake-0.05/0.1/0.2` | 2 | 2.0 m | 0.5 Hz | tripod rocked by wind, 0.05/0.1/0.2 deg RMS up to 8 Hz, trees and clouds behind |
+//! | `shake-clear-sky` | 2 | 2.0 m | 0.5 Hz | 0.1 deg RMS shake against a clear sky: no background to measure it on |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
@@ -46,6 +49,12 @@ pub fn preset_names() -> &'static [&'static str] {
         "elliptical",
         "close-range",
         "close-range-snow",
+        // Issue 13: camera shake.
+        "shake-still",
+        "shake-0.05",
+        "shake-0.1",
+        "shake-0.2",
+        "shake-clear-sky",
     ]
 }
 
@@ -72,6 +81,12 @@ impl Scene {
             "elliptical" => elliptical(),
             "close-range" => close_range(false),
             "close-range-snow" => close_range(true),
+            // Issue 13: camera shake.
+            "shake-still" => shaken(0.0, true),
+            "shake-0.05" => shaken(0.05, true),
+            "shake-0.1" => shaken(0.1, true),
+            "shake-0.2" => shaken(0.2, true),
+            "shake-clear-sky" => shaken(0.1, false),
             _ => {
                 return Err(SimError::UnknownPreset {
                     name: name.to_string(),
@@ -456,6 +471,33 @@ fn close_range(snow: bool) -> Scene {
         // Look along the line towards tower B: its lattice stands behind the conductors.
         s.laser_target.station_x_m = 140.0;
         s.camera.yaw_deg = 32.0;
+    }
+    s
+}
+
+/// Two phases in front of a treeline and broken cloud, the tripod rocked by gusts of
+/// `rms_deg` (per axis, spread up to 8 Hz); without `background` the sky is clear and empty,
+/// so nothing static shows the shake.
+fn shaken(rms_deg: f64, background: bool) -> Scene {
+    let mut s = Scene::default();
+    s.gallop.amplitude_m = 2.0;
+    s.gallop.frequency_hz = 0.5;
+    s.conductors = vertical_phases(2, 0.0, 22.0, 7.0, 7.0, 40.0);
+    s.camera.elevation_deg = 18.0;
+    s.camera.yaw_deg = 10.0;
+    // Aimed at the upper phase, the lower one below it and the treeline at the bottom.
+    s.laser_target.conductor = 0;
+    s.shake.rms_deg = rms_deg;
+    s.shake.bandwidth_hz = 8.0;
+    if background {
+        s.look.cloud_cover = 0.5;
+        s.clutter.trees = 5;
+        s.clutter.tree_height_frac = 0.12;
+    } else {
+        s.look.cloud_cover = 0.0;
+        s.clutter.trees = 0;
+        s.clutter.ridge = false;
+        s.clutter.towers = false;
     }
     s
 }

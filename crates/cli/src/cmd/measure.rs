@@ -285,6 +285,15 @@ fn write_summary(out: &mut String, r: &Report) {
     for a in &r.alarms {
         let _ = writeln!(out, "ALARM: {}", a.message);
     }
+    // Only an applied stabilisation gets its own line: without a background its message is
+    // already a warning.
+    if let Some(s) = r
+        .stabilisation
+        .as_ref()
+        .filter(|s| s.status == gallop_geometry::StabilisationStatus::Applied)
+    {
+        let _ = writeln!(out, "stabilisation: {}", s.message);
+    }
     for w in &r.warnings {
         let _ = writeln!(out, "warning: {w}");
     }

@@ -110,18 +110,9 @@ pub(super) fn assess(m: &mut Measurement, frames: usize) {
 
 /// Flags the amplitude when the displacement holds motion the galloping model does not explain.
 fn motion_noise(c: &mut crate::result::ConductorResult) {
-    let (Some(a), Some(d)) = (c.amplitude.value(), &c.displacement) else {
+    let (Some(a), Some(sigma_m)) = (c.amplitude.value(), c.motion_noise_m()) else {
         return;
     };
-    let residual: Vec<f64> = d
-        .displacement_m
-        .iter()
-        .zip(&d.smoothed_m)
-        .zip(&d.gap)
-        .filter(|(_, &g)| !g)
-        .map(|((x, s), _)| x - s)
-        .collect();
-    let sigma_m = gallop_imgproc::stats::robust_sigma(&residual);
     let share = 4.0 * sigma_m / a.amplitude_m.max(1e-9);
     if share > MAX_NOISE_SHARE {
         c.quality.flag(
@@ -129,7 +120,7 @@ fn motion_noise(c: &mut crate::result::ConductorResult) {
             Status::Suspect,
             "motion_noise",
             format!(
-                "the displacement moves {sigma_m:.3} m (robust standard deviation) beyond the galloping model, {:.1} % of the amplitude in four deviations (at most {:.0} % is trusted): camera shake or tracking jitter, which the peak-to-trough reads as galloping; steady the tripod or wait for the real-conductors issue's stabilisation",
+                "the displacement moves {sigma_m:.3} m (robust standard deviation) beyond the galloping model, {:.1} % of the amplitude in four deviations (at most {:.0} % is trusted): camera shake or tracking jitter, which the peak-to-trough reads as galloping; steady the tripod, or frame static background (trees, a building, a tower) with the conductors so the stabilisation can measure the shake",
                 100.0 * share,
                 100.0 * MAX_NOISE_SHARE
             ),
