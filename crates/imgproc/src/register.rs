@@ -90,37 +90,59 @@ fn reduce(luma: &LumaImage) -> (Vec<f32>, usize, usize) {
     let src = luma.as_raw();
     let mut out = vec![0f32; rw * rh];
     let k = 1.0 / (SCALE * SCALE) as f32;
+    // Rows are summed whole first (a loop the compiler vectorises), then in groups of four.
+    let mut acc = vec![0f32; rw * SCALE];
     for j in 0..rh {
+        acc.fill(0.0);
         for dy in 0..SCALE {
             let row = &src[(j * SCALE + dy) * w..][..rw * SCALE];
-            let o = &mut out[j * rw..][..rw];
-            for (i, o) in o.iter_mut().enumerate() {
-                *o += row[i * SCALE..][..SCALE].iter().sum::<f32>();
+            for (a, &x) in acc.iter_mut().zip(row) {
+                *a += x;
             }
         }
+        for (o, c) in out[j * rw..][..rw].iter_mut().zip(acc.chunks_exact(SCALE)) {
+            *o = c.iter().sum::<f32>() * k;
+        }
     }
-    out.iter_mut().for_each(|v| *v *= k);
     (median3(&out, rw, rh), rw, rh)
 }
 
 /// 3x3 median: a snowflake or a speck of noise, one or two reduced pixels, disappears, while
-/// an edge (a branch, a cloud's rim) stays where it is.
+/// an edge (a branch, a cloud's rim) stays where it is. Each column of three is sorted once
+/// and the median of the nine is the median of (the largest low, the median middle, the
+/// smallest high) of three neighbouring columns: branch-free min/max over whole rows, which
+/// the compiler vectorises.
 fn median3(img: &[f32], w: usize, h: usize) -> Vec<f32> {
     let mut out = img.to_vec();
     if w < 3 || h < 3 {
         return out;
     }
+    let (mut lo, mut md, mut hi) = (vec![0f32; w], vec![0f32; w], vec![0f32; w]);
     for j in 1..h - 1 {
+        let (up, mid, down) = (
+            &img[(j - 1) * w..][..w],
+            &img[j * w..][..w],
+            &img[(j + 1) * w..][..w],
+        );
+        for i in 0..w {
+            let (a, b, c) = (up[i], mid[i], down[i]);
+            lo[i] = a.min(b).min(c);
+            hi[i] = a.max(b).max(c);
+            md[i] = med3(a, b, c);
+        }
+        let o = &mut out[j * w..][..w];
         for i in 1..w - 1 {
-            let mut v = [0f32; 9];
-            for (k, d) in v.iter_mut().enumerate() {
-                *d = img[(j + k / 3 - 1) * w + i + k % 3 - 1];
-            }
-            let (_, m, _) = v.select_nth_unstable_by(4, f32::total_cmp);
-            out[j * w + i] = *m;
+            let l = lo[i - 1].max(lo[i]).max(lo[i + 1]);
+            let m = med3(md[i - 1], md[i], md[i + 1]);
+            let u = hi[i - 1].min(hi[i]).min(hi[i + 1]);
+            o[i] = med3(l, m, u);
         }
     }
     out
+}
+
+fn med3(a: f32, b: f32, c: f32) -> f32 {
+    a.min(b).max(a.max(b).min(c))
 }
 
 /// The reduced pixel `(i, j)`'s centre at full resolution.
@@ -145,7 +167,7 @@ impl Reference {
     /// and from `mask`.
     pub fn new(luma: &LumaImage, pinhole: Pinhole, mask: Mask) -> Self {
         let (img, w, h) = reduce(luma);
-        let mut samples = Vec::new();
+        let mut samples: Vec<Sample> = Vec::new();
         let border = 3;
         for j in (border..h.saturating_sub(border)).step_by(2) {
             for i in (border..w.saturating_sub(border)).step_by(2) {
@@ -268,7 +290,13 @@ impl Reference {
                 };
                 wr2 += wgt * r * r;
                 wsum += wgt;
-                h_m += wgt * j * j.transpose();
+                // The normal matrix is symmetric: its upper triangle is enough (mirrored below).
+                for a in 0..5 {
+                    let wa = wgt * j[a];
+                    for b in a..5 {
+                        h_m[(a, b)] += wa * j[b];
+                    }
+                }
                 g_v += wgt * r * j;
             }
             if used < 100 {
@@ -277,6 +305,7 @@ impl Reference {
             // The sensor's noise floor (about half an 8-bit level after the reduction): an image
             // registered to itself knows its position no better than its noise allows.
             sigma = robust_sigma(&mut residuals).max(NOISE_FLOOR);
+            h_m.fill_lower_triangle_with_upper_triangle();
             normal = h_m;
             weighted_ms = wr2 / wsum.max(1e-12);
             let step = h_m.cholesky()?.solve(&(-g_v));
@@ -284,7 +313,8 @@ impl Reference {
             rot = Rotation3::new(omega) * rot;
             gain += step[3];
             offset += step[4];
-            if iteration >= 2 && omega.norm() * k.fx.max(k.fy) < 1e-3 {
+            // Steps of a few thousandths of a pixel are far below the fit's precision.
+            if iteration >= 2 && omega.norm() * k.fx.max(k.fy) < 3e-3 {
                 break;
             }
         }
@@ -395,6 +425,30 @@ mod tests {
         // Either no fit, or one that says it knows nothing about the pan.
         if let Some(r) = reg {
             assert!(r.sigma_px[1] > 1.0 || !r.sigma_px[1].is_finite(), "{r:?}");
+        }
+    }
+
+    #[test]
+    fn the_fast_median_is_the_median() {
+        let (w, h) = (23, 17);
+        let mut r = 12345u64;
+        let img: Vec<f32> = (0..w * h)
+            .map(|_| {
+                r = r
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((r >> 40) % 7) as f32
+            })
+            .collect();
+        let fast = median3(&img, w, h);
+        for j in 1..h - 1 {
+            for i in 1..w - 1 {
+                let mut v: Vec<f32> = (0..9)
+                    .map(|k| img[(j + k / 3 - 1) * w + i + k % 3 - 1])
+                    .collect();
+                v.sort_by(f32::total_cmp);
+                assert_eq!(fast[j * w + i], v[4], "at ({i}, {j})");
+            }
         }
     }
 

@@ -242,6 +242,8 @@ pub struct StageTiming {
     pub occlusion_ms: f64,
     /// The contour fits (all conductors).
     pub contour_ms: f64,
+    /// Measuring the camera shake on the background.
+    pub stabilise_ms: f64,
 }
 
 /// Trackers, occlusion stage and contour settings for the conductors of one capture.
@@ -425,6 +427,7 @@ impl TrackSession {
                 segment_ms: ms(t0, t1),
                 occlusion_ms: ms(t1, t2),
                 contour_ms: ms(t2, t3),
+                stabilise_ms: 0.0,
             },
         }
     }
@@ -517,7 +520,8 @@ impl Run {
             frame: frame.index,
             cause,
         };
-        let result = match &mut self.session {
+        let margin = self.stabilise_margin_px();
+        let mut result = match &mut self.session {
             None => {
                 self.prompts = adsorb_all(
                     frame.luma(),
@@ -539,11 +543,10 @@ impl Run {
                 .map_err(seg)?;
                 self.session = Some(session);
                 self.first_last = [frame.index, frame.index];
-                let lines = lines_of(&r);
-                let margin = self.stabilise_margin_px();
+                let t = std::time::Instant::now();
                 self.stabiliser
-                    .start(frame, &self.meta.camera, &lines, margin);
-                r
+                    .start(frame, &self.meta.camera, &lines_of(&r), margin);
+                (r, t.elapsed())
             }
             Some(session) => {
                 if frame.index <= self.first_last[1] {
@@ -553,13 +556,24 @@ impl Run {
                     });
                 }
                 self.first_last[1] = frame.index;
-                let r = session.step(frame).map_err(seg)?;
-                let lines = lines_of(&r);
-                let margin = self.stabilise_margin_px();
-                self.stabiliser.track(frame, &lines, margin);
-                r
+                // The shake is measured beside the trackers, on another core: it masks the
+                // conductors where they were on the previous frame, widened by how far they
+                // moved since the frame before.
+                let (lines, moved_px) = recent_lines(&self.centrelines);
+                let stabiliser = &mut self.stabiliser;
+                let (r, took) = rayon::join(
+                    || session.step(frame),
+                    || {
+                        let t = std::time::Instant::now();
+                        stabiliser.track(frame, &lines, margin + moved_px);
+                        t.elapsed()
+                    },
+                );
+                (r.map_err(seg)?, took)
             }
         };
+        result.0.timing.stabilise_ms = result.1.as_secs_f64() * 1e3;
+        let result = result.0;
         self.times_s.push(frame.t_s);
         self.checks.frame(frame, &self.prompts, &result);
         for (c, cf) in result.conductors.iter().enumerate() {
@@ -649,6 +663,23 @@ fn unremoved_shake(m: &mut Measurement, s: &Stabilisation) {
     });
 }
 
+/// Each conductor's latest centreline and the most any of them moved between its last two,
+/// pixels (capped: a conductor that jumped was re-acquired, not moving that fast).
+fn recent_lines(centrelines: &[Vec<Option<Vec<[f64; 2]>>>]) -> (Vec<&[[f64; 2]]>, f64) {
+    let mut moved = 0.0f64;
+    let mut lines = Vec::new();
+    for c in centrelines {
+        let Some(Some(last)) = c.last() else { continue };
+        lines.push(last.as_slice());
+        if let Some(Some(prev)) = c.len().checked_sub(2).map(|k| &c[k]) {
+            for (a, b) in last.iter().zip(prev) {
+                moved = moved.max((a[1] - b[1]).abs());
+            }
+        }
+    }
+    (lines, moved.min(40.0))
+}
+
 /// The frame's centrelines, for keeping the stabilisation off the conductors.
 fn lines_of(r: &FrameResult) -> Vec<&[[f64; 2]]> {
     r.conductors
@@ -697,6 +728,9 @@ pub struct RunTiming {
     pub occlusion_s: f64,
     /// Of `track_s`: the contour fits (all conductors).
     pub contour_s: f64,
+    /// Of `track_s`: measuring the camera shake on the background.
+    #[serde(default)]
+    pub stabilise_s: f64,
     /// The frame sinks (overlays, ...), on the run's thread.
     pub sinks_s: f64,
     /// [`Run::finish`]: pixels to metres and the galloping parameters (stage 4).
@@ -742,6 +776,7 @@ pub fn measure_capture_timed(
         timing.segment_s += result.timing.segment_ms * 1e-3;
         timing.occlusion_s += result.timing.occlusion_ms * 1e-3;
         timing.contour_s += result.timing.contour_ms * 1e-3;
+        timing.stabilise_s += result.timing.stabilise_ms * 1e-3;
     }
     timing.decode_s = frames.decode_s();
     drop(frames);

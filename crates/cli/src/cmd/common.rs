@@ -90,6 +90,11 @@ pub struct PipelineArgs {
     /// Ignore `span_azimuth_deg` of capture.json and estimate the span from the vanishing point.
     #[arg(long)]
     pub ignore_span_azimuth: bool,
+    /// Do not measure and remove camera shake on the static background (for a background that
+    /// moves by itself, e.g. fast-drifting cloud filling the view; the report then says the
+    /// stabilisation was off).
+    #[arg(long)]
+    pub no_stabilise: bool,
     /// Monte-Carlo replicates for the 95 % intervals.
     #[arg(long, default_value_t = 200)]
     pub monte_carlo: usize,
@@ -153,6 +158,7 @@ impl PipelineArgs {
             analysis_fps: self.analysis_fps,
             ..RunConfig::default()
         };
+        cfg.stabilise.enabled = !self.no_stabilise;
         let g = &mut cfg.measure.geometry;
         g.mapping = self.mapping;
         g.laser_conductor = self.laser_conductor;

@@ -351,15 +351,15 @@ fn cpu_times_s() -> Option<(f64, f64)> {
 
 fn print_table(rows: &[Row]) {
     outln!(
-        "{:<22} {:>6} {:>6} {:>5} {:>6} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6}",
+        "{:<22} {:>6} {:>6} {:>5} {:>6} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6}",
         "source", "wall s", "x real", "free", "CPU s", "RSS", "decode", "wait", "track",
-        "contr", "stage4", "sinks", "ovl wr", "report", "frames"
+        "contr", "stab", "stage4", "sinks", "ovl wr", "report", "frames"
     );
     for row in rows {
         let (r, t) = (&row.r, &row.r.timing);
         let cpu = r.cpu_s + r.child_cpu_s;
         outln!(
-            "{:<22} {:>6.2} {:>6.1} {:>5.1} {:>6.2} {:>5.0} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6}",
+            "{:<22} {:>6.2} {:>6.1} {:>5.1} {:>6.2} {:>5.0} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6}",
             row.label,
             t.wall_s,
             row.clip_s / t.wall_s,
@@ -370,6 +370,7 @@ fn print_table(rows: &[Row]) {
             t.run.decode_wait_s,
             t.run.track_s - t.run.contour_s,
             t.run.contour_s,
+            t.run.stabilise_s,
             t.run.measure_s,
             t.run.sinks_s + t.overlay_wait_s,
             t.overlay_write_s,
@@ -379,7 +380,8 @@ fn print_table(rows: &[Row]) {
     }
     outln!(
         "(seconds; RSS = peak MB; track = Run::push less the contour fits: prompts, trackers, \
-         occlusion; contr = contour fits; stage4 = pixels to metres and the parameters)"
+         occlusion; contr = contour fits; stab = measuring camera shake, beside the trackers on \
+         the pool; stage4 = pixels to metres and the parameters)"
     );
 }
 
