@@ -52,6 +52,14 @@ pub enum SimError {
         /// The I/O error.
         cause: std::io::Error,
     },
+    /// The ffmpeg tool could not encode the frames into `video.mp4`.
+    #[error("{}: cannot encode the video with ffmpeg: {message}", path.display())]
+    Encode {
+        /// The video file being written.
+        path: PathBuf,
+        /// What ffmpeg said, or why it could not be started.
+        message: String,
+    },
     /// The output folder is not empty and overwriting was not allowed.
     #[error("{} is not empty; choose an empty folder or allow overwriting (--force)", path.display())]
     NotEmpty {

@@ -21,6 +21,7 @@
 //! World frame (as everywhere in gallop, see `gallop_camera`): x along the span from tower A
 //! (x = 0) to tower B (x = L), y horizontal across it, z up; the camera stands on the -y side.
 
+mod encode;
 pub mod error;
 pub mod physics;
 pub mod placement;
@@ -30,6 +31,7 @@ pub mod rng;
 pub mod scene;
 pub mod sensors;
 pub mod shake;
+pub mod timing;
 pub mod truth;
 pub mod write;
 
@@ -69,6 +71,7 @@ pub struct Simulation {
     conductors: Vec<ConductorState>,
     shake: shake::Shake,
     target_m: Point3<f64>,
+    timing: timing::FrameTiming,
     render_cache: OnceLock<render::StaticLayers>,
 }
 
@@ -145,6 +148,7 @@ impl Simulation {
         let model = GallopModel::new(&scene.gallop, span_m);
         let mut sim = Simulation {
             shake: shake::Shake::new(&scene.shake, scene.seed),
+            timing: timing::FrameTiming::new(&scene),
             scene,
             intrinsics,
             pose,
@@ -216,9 +220,28 @@ impl Simulation {
         self.scene.frames
     }
 
-    /// Time of frame `frame`, seconds from the first frame.
+    /// Time the picture of frame `frame` was taken, seconds from the first frame: `frame /
+    /// fps` for a clean recording, later after dropped frames, off its slot with jitter, and
+    /// the repeated frame's time on a duplicated frame (see [`timing`]). Past the clip's end,
+    /// `frame / fps`.
     pub fn time_s(&self, frame: usize) -> f64 {
-        frame as f64 / self.scene.fps
+        match self.timing.picture_time_s.get(frame) {
+            Some(&t) => t,
+            None => frame as f64 / self.scene.fps,
+        }
+    }
+
+    /// The timing of every frame: picture times, video timestamps, repeated pictures.
+    pub fn timing(&self) -> &timing::FrameTiming {
+        &self.timing
+    }
+
+    /// Whether frame `frame` repeats an earlier frame's picture (a duplicated frame).
+    pub fn repeats(&self, frame: usize) -> bool {
+        self.timing
+            .picture_of
+            .get(frame)
+            .is_some_and(|&p| p != frame)
     }
 
     /// The camera's intrinsics.
@@ -381,7 +404,9 @@ impl Simulation {
     /// built on the first call (tens of milliseconds) and reused.
     pub fn render(&self, frame: usize, rgb: &mut RgbImage, labels: Option<&mut GrayImage>) {
         let layers = self.static_layers();
-        render::render_frame(self, layers, frame, rgb, labels);
+        // A duplicated frame is its original, noise included.
+        let shown = self.timing.picture_of.get(frame).copied().unwrap_or(frame);
+        render::render_frame(self, layers, shown, rgb, labels);
     }
 
     /// The per-clip static layers of the renderer (built on first use).

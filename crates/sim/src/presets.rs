@@ -17,11 +17,16 @@
 //! | `elliptical` | 1 | 2.0 m | 0.5 Hz | `table5-30` with an elliptical orbit (axis ratio 0.4, tilt 10 deg): across-span motion a single camera cannot see |
 //! | `close-range` | 3 | 1.0 m | 0.6 Hz | conductors 4-7 px wide, trees and tower clutter |
 //! | `close-range-snow` | 3 | 1.0 m | 0.6 Hz | snow, dusk light, looking towards a lattice tower |
+//! | `h264-2mbps` | 3 | 2.33 m | 0.30 Hz | `lianyungang` without snow, H.264 at 2 Mbit/s: blocking and ringing around the wires |
+//! | `h265-4mbps` | 3 | 2.33 m | 0.30 Hz | the same, H.265 at 4 Mbit/s |
+//! | `dropped-frames` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, every 10th capture instant lost (gaps in the timestamps) |
+//! | `duplicated-frames` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, every 12th frame repeats the one before |
+//! | `vfr` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, timestamps jittered by up to 8 ms, every 25th instant lost |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
 
-use crate::scene::{ConductorSpec, ModeSpec, OccluderSpec, Scene};
+use crate::scene::{ConductorSpec, ModeSpec, OccluderSpec, Scene, VideoCodec};
 use crate::{SimError, Simulation};
 
 /// The names of the built-in scenes, in the order of the table above.
@@ -46,6 +51,11 @@ pub fn preset_names() -> &'static [&'static str] {
         "elliptical",
         "close-range",
         "close-range-snow",
+        "h264-2mbps",
+        "h265-4mbps",
+        "dropped-frames",
+        "duplicated-frames",
+        "vfr",
     ]
 }
 
@@ -72,6 +82,11 @@ impl Scene {
             "elliptical" => elliptical(),
             "close-range" => close_range(false),
             "close-range-snow" => close_range(true),
+            "h264-2mbps" => video(VideoCodec::H264, 2.0, [0, 0], 0.0)?,
+            "h265-4mbps" => video(VideoCodec::H265, 4.0, [0, 0], 0.0)?,
+            "dropped-frames" => video(VideoCodec::H264, 4.0, [10, 0], 0.0)?,
+            "duplicated-frames" => video(VideoCodec::H264, 4.0, [0, 12], 0.0)?,
+            "vfr" => video(VideoCodec::H264, 4.0, [25, 0], 8.0)?,
             _ => {
                 return Err(SimError::UnknownPreset {
                     name: name.to_string(),
@@ -458,6 +473,27 @@ fn close_range(snow: bool) -> Scene {
         s.camera.yaw_deg = 32.0;
     }
     s
+}
+
+/// `lianyungang` in clear air, recorded as a field camera does: compressed by `codec` at
+/// `bitrate_mbps`, with every `[drop, duplicate]`-th frame lost or repeated and the
+/// timestamps jittered by up to `jitter_ms`.
+fn video(
+    codec: VideoCodec,
+    bitrate_mbps: f64,
+    [drop_every, duplicate_every]: [usize; 2],
+    jitter_ms: f64,
+) -> Result<Scene, SimError> {
+    let mut s = lianyungang()?;
+    s.weather.snow_flakes = 0;
+    s.look.exposure = 0.8;
+    let r = &mut s.recording;
+    r.codec = codec;
+    r.bitrate_mbps = bitrate_mbps;
+    r.drop_every = drop_every;
+    r.duplicate_every = duplicate_every;
+    r.jitter_ms = jitter_ms;
+    Ok(s)
 }
 
 #[cfg(test)]

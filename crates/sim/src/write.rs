@@ -3,7 +3,9 @@
 //! ```text
 //! DIR/capture.json   fps, intrinsics, span azimuth (when the scene reveals it)
 //! DIR/sensors.csv    laser at its rate, gimbal at its rate, empty cells elsewhere
-//! DIR/frames/NNNNNN.png   8-bit RGB (or grey) frames
+//! DIR/frames/NNNNNN.png   8-bit RGB (or grey) frames, or
+//! DIR/video.mp4           the frames encoded by the ffmpeg tool (`recording.codec`), with the
+//!                         recording's timestamps (see `encode`)
 //! DIR/masks/NNNNNN.png    8-bit label masks, pixel = conductor id + 1
 //! DIR/truth.json     the scene and the exact answers (written last: its presence means done)
 //! ```
@@ -145,6 +147,7 @@ pub fn write_capture(
         done = end;
         progress(done, n);
     }
+    crate::encode::encode_video(dir, &sim.scene().recording, sim.scene().fps, sim.timing())?;
     sim.truth().write(&dir.join(names::TRUTH))?;
     Ok(())
 }

@@ -13,7 +13,7 @@
 //! The parts of a scene are grouped by what they describe: the line and its motion
 //! ([`SpanSpec`], [`ConductorSpec`], [`GallopSpec`], [`ModeSpec`]) and the recording
 //! ([`CameraSpec`], [`TargetSpec`], [`SensorSpec`], [`ShakeSpec`], [`LookSpec`],
-//! [`WeatherSpec`], [`ClutterSpec`], [`OccluderSpec`]).
+//! [`WeatherSpec`], [`ClutterSpec`], [`OccluderSpec`], [`RecordingSpec`]).
 
 mod line;
 mod overrides;
@@ -26,7 +26,8 @@ mod tests;
 pub use line::{ConductorSpec, GallopSpec, ModeSpec, SpanSpec};
 pub use overrides::merge_json;
 pub use recording::{
-    CameraSpec, ClutterSpec, LookSpec, OccluderSpec, SensorSpec, ShakeSpec, TargetSpec, WeatherSpec,
+    CameraSpec, ClutterSpec, LookSpec, OccluderSpec, RecordingSpec, SensorSpec, ShakeSpec,
+    TargetSpec, VideoCodec, WeatherSpec,
 };
 
 use crate::SimError;
@@ -67,6 +68,8 @@ pub struct Scene {
     pub clutter: ClutterSpec,
     /// Objects that hide part of a conductor for a while.
     pub occluders: Vec<OccluderSpec>,
+    /// How the frames are stored (PNG or compressed video) and the recorder's timing faults.
+    pub recording: RecordingSpec,
 }
 
 impl Default for Scene {
@@ -89,6 +92,7 @@ impl Default for Scene {
             weather: WeatherSpec::default(),
             clutter: ClutterSpec::default(),
             occluders: Vec::new(),
+            recording: RecordingSpec::default(),
         }
     }
 }

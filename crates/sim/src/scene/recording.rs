@@ -1,5 +1,6 @@
 //! The recording: the camera and where it stands, what the laser is aimed at, the sensor
-//! streams, tripod shake, the look of the sky and the sensor, weather, clutter and occluders.
+//! streams, tripod shake, the look of the sky and the sensor, weather, clutter and occluders,
+//! and how the frames are stored (PNG, or a compressed video with its timing faults).
 
 use serde::{Deserialize, Serialize};
 
@@ -155,6 +156,52 @@ pub struct OccluderSpec {
     pub start_s: f64,
     /// Time it stops covering, seconds.
     pub end_s: f64,
+}
+
+/// How the frames are stored: lossless PNGs, or a video encoded by the ffmpeg tool as a field
+/// camera records it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VideoCodec {
+    /// `frames/000000.png, ...`: every pixel as rendered, times `i / fps`.
+    Png,
+    /// `video.mp4`, H.264 (libx264) at `bitrate_mbps`.
+    H264,
+    /// `video.mp4`, H.265 / HEVC (libx265) at `bitrate_mbps`.
+    H265,
+}
+
+/// The recording's storage and timing: codec and bitrate, and the faults of a field recorder
+/// (frames it lost, frames it repeated, timestamps that wander). The timing faults need a video
+/// codec: PNG frames carry no timestamps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordingSpec {
+    /// How the frames are stored.
+    pub codec: VideoCodec,
+    /// Target bitrate of a video codec, Mbit/s (field cameras record 720p at 2-8).
+    pub bitrate_mbps: f64,
+    /// Every `drop_every`-th capture instant is lost (0 = none): the next frame comes two
+    /// frame intervals after the last, and its timestamp says so.
+    pub drop_every: usize,
+    /// Every `duplicate_every`-th frame repeats the picture before it (0 = none), at its own
+    /// regular timestamp: the recorder filled a slot the sensor did not deliver.
+    pub duplicate_every: usize,
+    /// Timestamp jitter, milliseconds: each frame is taken and stamped up to this far (uniform)
+    /// before or after its nominal slot (0 = a constant frame rate; at most a quarter frame).
+    pub jitter_ms: f64,
+}
+
+impl Default for RecordingSpec {
+    fn default() -> Self {
+        RecordingSpec {
+            codec: VideoCodec::Png,
+            bitrate_mbps: 4.0,
+            drop_every: 0,
+            duplicate_every: 0,
+            jitter_ms: 0.0,
+        }
+    }
 }
 
 impl Default for CameraSpec {

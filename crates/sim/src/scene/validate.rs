@@ -17,6 +17,7 @@ impl Scene {
         check_look(self, &mut c);
         check_weather(self, &mut c);
         check_occluders(self, &mut c);
+        check_recording(self, &mut c);
         c.finish()
     }
 }
@@ -274,6 +275,35 @@ fn check_occluders(scene: &Scene, c: &mut Checker) {
                 format!("must be after start_s = {}", o.start_s),
             );
         }
+    }
+}
+
+/// The recording: a bitrate a video codec can use, timing faults only in a video (PNG frames
+/// carry no timestamps), jitter under a quarter frame so frames stay in order and on their
+/// slots, and a drop or repeat period that leaves frames to measure.
+fn check_recording(scene: &Scene, c: &mut Checker) {
+    use super::VideoCodec;
+    let r = &scene.recording;
+    c.range("recording.bitrate_mbps", r.bitrate_mbps, 0.1, 100.0);
+    let quarter_ms = 250.0 / scene.fps;
+    if scene.fps.is_finite() && scene.fps > 0.0 {
+        c.range("recording.jitter_ms", r.jitter_ms, 0.0, quarter_ms);
+    }
+    for (field, every) in [
+        ("recording.drop_every", r.drop_every),
+        ("recording.duplicate_every", r.duplicate_every),
+    ] {
+        if every == 1 {
+            c.fail(field, every, "must be 0 (none) or at least 2");
+        }
+    }
+    let faults = r.drop_every > 0 || r.duplicate_every > 0 || r.jitter_ms > 0.0;
+    if faults && r.codec == VideoCodec::Png {
+        c.fail(
+            "recording.codec",
+            "\"png\"",
+            "frame drops, repeats and jitter need a video (\"h264\" or \"h265\"): PNG frames carry no timestamps",
+        );
     }
 }
 
