@@ -12,6 +12,7 @@
 //! measured on (on a 4 Mbit/s H.264 clip of `lianyungang` they differ by up to 2.4 code values,
 //! so the figures would change).
 
+use crate::timing::{frame_times, RepeatDetector, TimingNotes, TimingReport};
 use crate::{meta::CaptureMeta, names, CaptureError, Frame, Pixels};
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -29,7 +30,19 @@ enum Backend {
         frame_bytes: usize,
         /// Where frames that are not analysed are read to (and dropped), reused.
         skipped: Vec<u8>,
+        /// Each frame's time from the first, from the timestamps (`None`: `i / fps`).
+        times_s: Option<Vec<f64>>,
+        /// Finds the frames that repeat the picture before them.
+        repeats: RepeatDetector,
     },
+}
+
+/// The picture the last frame read showed: its time, and whether a frame showing it was
+/// yielded (a duplicate of a yielded picture is not a new observation).
+#[derive(Debug, Clone, Copy)]
+struct Shown {
+    t_s: f64,
+    yielded: bool,
 }
 
 /// Which frames of the source to yield.
@@ -46,6 +59,8 @@ pub struct FrameSource {
     next: usize,
     keep: Keep,
     failed: bool,
+    notes: TimingNotes,
+    shown: Option<Shown>,
 }
 
 impl std::fmt::Debug for FrameSource {
@@ -231,6 +246,10 @@ pub struct VideoProbe {
     /// Frames in the stream (`nb_frames`, or the packets counted when the container does not
     /// say); `None` when neither is known.
     pub frame_count: Option<usize>,
+    /// The frames' presentation timestamps, seconds, in presentation order (the packets'
+    /// in the stream's time base, less those the container marks discarded); empty when the
+    /// probe did not list them or a packet has none.
+    pub stamps_s: Vec<f64>,
 }
 
 /// Relative difference between capture.json's fps and the video's rate that is still the same
@@ -275,13 +294,52 @@ impl VideoProbe {
             }
         }
         let count = |key: &str| text(key).parse::<usize>().ok();
+        let stamps_s = packet_stamps_s(&v, &text("time_base"));
+        let listed = (!stamps_s.is_empty()).then_some(stamps_s.len());
         Ok(VideoProbe {
             width_px,
             height_px,
             r_frame_rate: text("r_frame_rate"),
             avg_frame_rate: text("avg_frame_rate"),
-            frame_count: count("nb_frames").or_else(|| count("nb_read_packets")),
+            frame_count: count("nb_frames")
+                .or_else(|| count("nb_read_packets"))
+                .or(listed),
+            stamps_s,
         })
+    }
+
+    /// The frame rate of the timestamps, the nominal rate of a stream with dropped frames or
+    /// a wandering clock (whose `r_frame_rate` and `avg_frame_rate` then say something else);
+    /// `None` without two timestamps. Each frame is put on its slot of the grid of the median
+    /// interval (a gap of two intervals is a lost frame; jitter under half an interval keeps a
+    /// frame on its slot), and the rate is the least-squares slope of the stamps over the
+    /// slots: a median interval alone reads a jittered clock's rate off by percents.
+    pub fn timestamp_rate_fps(&self) -> Option<f64> {
+        let ts = &self.stamps_s;
+        let mut d: Vec<f64> = ts.windows(2).map(|w| w[1] - w[0]).collect();
+        if d.is_empty() {
+            return None;
+        }
+        d.sort_by(f64::total_cmp);
+        let step = d[d.len() / 2];
+        if step.is_nan() || step <= 0.0 {
+            return None;
+        }
+        let mut slot = 0.0;
+        let mut slots = vec![0.0];
+        for w in ts.windows(2) {
+            slot += ((w[1] - w[0]) / step).round().max(1.0);
+            slots.push(slot);
+        }
+        let n = ts.len() as f64;
+        let (ms, mt) = (slots.iter().sum::<f64>() / n, ts.iter().sum::<f64>() / n);
+        let (mut sxy, mut sxx) = (0.0, 0.0);
+        for (s, t) in slots.iter().zip(ts) {
+            sxy += (s - ms) * (t - mt);
+            sxx += (s - ms) * (s - ms);
+        }
+        let period_s = sxy / sxx;
+        (period_s.is_finite() && period_s > 0.0).then(|| 1.0 / period_s)
     }
 
     /// The rates the stream gives, frames per second (`r_frame_rate`, `avg_frame_rate`),
@@ -303,17 +361,22 @@ impl VideoProbe {
         let rates = self.rates_fps();
         // Either rate may be the nominal one: a variable-rate phone clip has a fine-grained
         // r_frame_rate (e.g. 90000/1) and its real rate in avg_frame_rate, while a clip with
-        // dropped frames keeps the nominal rate in r_frame_rate only.
+        // dropped frames keeps the nominal rate in r_frame_rate only; and where both miss it
+        // (a jittered clock with lost frames), the timestamps' own rate is it.
         let same = |r: f64| ((r - meta.fps) / r).abs() <= FPS_TOLERANCE;
-        if !rates.is_empty() && !rates.iter().any(|&r| same(r)) {
+        let nominal = rates.iter().copied().chain(self.timestamp_rate_fps());
+        if !rates.is_empty() && !nominal.into_iter().any(same) {
             return Err(CaptureError::invalid(
                 path,
                 None,
                 format!(
-                    "the video runs at {} fps (r_frame_rate {}, avg_frame_rate {}) but capture.json fps = {}",
-                    fmt_fps(rates[0]),
+                    "the video runs at {} fps (r_frame_rate {}, avg_frame_rate {}{}) but capture.json fps = {}",
+                    fmt_fps(self.timestamp_rate_fps().unwrap_or(rates[0])),
                     self.r_frame_rate,
                     self.avg_frame_rate,
+                    self.timestamp_rate_fps()
+                        .map(|r| format!(", timestamps {} fps", fmt_fps(r)))
+                        .unwrap_or_default(),
                     meta.fps
                 ),
             ));
@@ -327,6 +390,40 @@ impl VideoProbe {
         }
         Ok(())
     }
+}
+
+/// The packets' presentation timestamps in ffprobe's JSON, seconds, sorted into presentation
+/// order (packets come in decoding order), less the packets the container discards (flag
+/// `D`: an edit list's lead-in, which the decoder does not output); empty when the time base
+/// is unknown or a packet has no timestamp.
+fn packet_stamps_s(v: &serde_json::Value, time_base: &str) -> Vec<f64> {
+    let (Some(packets), Some(tb)) = (
+        v.get("packets").and_then(|p| p.as_array()),
+        time_base_s(time_base),
+    ) else {
+        return Vec::new();
+    };
+    let mut ticks = Vec::with_capacity(packets.len());
+    for p in packets {
+        let flags = p.get("flags").and_then(|f| f.as_str()).unwrap_or("");
+        if flags.contains('D') {
+            continue;
+        }
+        match p.get("pts").and_then(|t| t.as_i64()) {
+            Some(t) => ticks.push(t),
+            None => return Vec::new(),
+        }
+    }
+    ticks.sort_unstable();
+    ticks.into_iter().map(|t| t as f64 * tb).collect()
+}
+
+/// `1/90000` -> 1.1e-5 s; `None` when malformed or not positive.
+fn time_base_s(tb: &str) -> Option<f64> {
+    let (n, d) = tb.split_once('/')?;
+    let (n, d): (f64, f64) = (n.trim().parse().ok()?, d.trim().parse().ok()?);
+    let q = n / d;
+    (q.is_finite() && q > 0.0).then_some(q)
 }
 
 /// `30000/1001` -> 29.97; `None` for `0/0`, a zero or a malformed rate.
@@ -349,49 +446,42 @@ pub fn probe_video(path: &Path) -> Result<VideoProbe, CaptureError> {
 }
 
 /// [`probe_video`] with the program named (tests name one that does not exist).
+///
+/// One run lists the stream and every packet's timestamp: the packets are read, not decoded
+/// (a 500-frame 720p H.264 clip probes in about a tenth of a second), and their count is the
+/// frame count of containers whose header has none (Matroska, MPEG-TS).
 fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, CaptureError> {
-    let run = |count_packets: bool| -> Result<String, CaptureError> {
-        let mut cmd = Command::new(program);
-        cmd.args(["-v", "error", "-select_streams", "v:0"]);
-        if count_packets {
-            cmd.arg("-count_packets");
-        }
-        let out = cmd
-            .args([
-                "-show_entries",
-                "stream=width,height,r_frame_rate,avg_frame_rate,nb_frames,nb_read_packets:stream_tags=rotate:stream_side_data=rotation",
-                "-of",
-                "json",
-            ])
-            .arg(path)
-            .stdin(Stdio::null())
-            .output()
-            .map_err(|e| {
-                CaptureError::invalid(
-                    path,
-                    None,
-                    format!("cannot start `{program}` to check the video ({e}); install ffmpeg (it provides ffprobe) or provide frames/ as PNGs"),
-                )
-            })?;
-        if !out.status.success() {
-            let last = last_line(&String::from_utf8_lossy(&out.stderr), path);
-            return Err(CaptureError::invalid(
+    let out = Command::new(program)
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=width,height,r_frame_rate,avg_frame_rate,nb_frames,time_base:stream_tags=rotate:stream_side_data=rotation:packet=pts,flags",
+            "-of",
+            "json",
+        ])
+        .arg(path)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| {
+            CaptureError::invalid(
                 path,
                 None,
-                format!("{program} cannot read the video ({}): {last}", out.status),
-            ));
-        }
-        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
-    };
-    let parse =
-        |json: String| VideoProbe::parse(&json).map_err(|m| CaptureError::invalid(path, None, m));
-    let probe = parse(run(false)?)?;
-    if probe.frame_count.is_some() {
-        return Ok(probe);
+                format!("cannot start `{program}` to check the video ({e}); install ffmpeg (it provides ffprobe) or provide frames/ as PNGs"),
+            )
+        })?;
+    if !out.status.success() {
+        let last = last_line(&String::from_utf8_lossy(&out.stderr), path);
+        return Err(CaptureError::invalid(
+            path,
+            None,
+            format!("{program} cannot read the video ({}): {last}", out.status),
+        ));
     }
-    // Containers without a frame count in their header (Matroska, MPEG-TS): count the packets,
-    // which reads the whole file but decodes nothing.
-    parse(run(true)?)
+    VideoProbe::parse(&String::from_utf8_lossy(&out.stdout))
+        .map_err(|m| CaptureError::invalid(path, None, m))
 }
 
 impl FrameSource {
@@ -404,9 +494,15 @@ impl FrameSource {
     pub fn from_files(files: FrameFiles, meta: &CaptureMeta) -> Result<Self, CaptureError> {
         let (w, h) = (meta.camera.width, meta.camera.height);
         let len_hint = files.frame_count();
+        let notes = TimingNotes::default();
         let backend = match files {
             FrameFiles::Pngs(p) => Backend::Pngs(p),
-            FrameFiles::Video { path, .. } => open_video(&path, w, h)?,
+            FrameFiles::Video { path, probe } => {
+                let mut report = TimingReport::default();
+                let times_s = frame_times(&probe.stamps_s, meta.fps, &mut report);
+                notes.update(|r| *r = report);
+                open_video(&path, w, h, times_s)?
+            }
         };
         Ok(FrameSource {
             backend,
@@ -418,7 +514,15 @@ impl FrameSource {
             next: 0,
             keep: Box::new(|_| true),
             failed: false,
+            notes,
+            shown: None,
         })
+    }
+
+    /// What the video's timestamps and pictures say about its frames, shared with the
+    /// source (complete once every frame has been read); for PNG frames, nothing.
+    pub fn timing_notes(&self) -> TimingNotes {
+        self.notes.clone()
     }
 
     /// Yields only the frames for which `keep(index)` is true (the analysis frame rate).
@@ -458,6 +562,8 @@ impl FrameSource {
                     stdout,
                     frame_bytes,
                     skipped,
+                    times_s,
+                    repeats,
                 } => {
                     let mut fresh = Vec::new();
                     let buf = if wanted {
@@ -468,20 +574,56 @@ impl FrameSource {
                         skipped
                     };
                     match read_full(stdout, buf) {
-                        Ok(false) => return video_end(path, child),
+                        Ok(false) => {
+                            self.notes.update(|r| r.decoded = index);
+                            return video_end(path, child);
+                        }
                         Ok(true) => {}
                         Err(e) => return Some(Err(CaptureError::io(path, e))),
                     }
-                    if !wanted {
+                    let stamp_s = stamped_time(times_s.as_deref(), index, self.fps);
+                    let same_stamp = times_s.as_deref().is_some_and(|ts| {
+                        index > 0 && index < ts.len() && ts[index] <= ts[index - 1]
+                    });
+                    // Every frame goes through the detector, analysed or not: a repeat of a
+                    // frame that was skipped is still a repeat.
+                    let repeat = repeats.repeats(buf, self.width as usize) || same_stamp;
+                    let shown = match (repeat, self.shown) {
+                        (true, Some(before)) => {
+                            self.notes.update(|r| r.duplicated += 1);
+                            before
+                        }
+                        _ => Shown {
+                            t_s: stamp_s,
+                            yielded: false,
+                        },
+                    };
+                    let yield_it = wanted && !shown.yielded;
+                    self.shown = Some(Shown {
+                        t_s: shown.t_s,
+                        yielded: shown.yielded || yield_it,
+                    });
+                    if !yield_it {
                         continue;
                     }
-                    let buf = fresh;
-                    let img = image::RgbImage::from_raw(self.width, self.height, buf)
+                    let img = image::RgbImage::from_raw(self.width, self.height, fresh)
                         .expect("buffer sized to the frame");
-                    return Some(Ok(Frame::new(index, t_s, Pixels::Rgb8(img))));
+                    return Some(Ok(Frame::new(index, shown.t_s, Pixels::Rgb8(img))));
                 }
             }
         }
+    }
+}
+
+/// Frame `index`'s time from its timestamp, or `index / fps` without them; a frame past the
+/// list (the decoder gave more than the container lists) one interval after the last.
+fn stamped_time(times_s: Option<&[f64]>, index: usize, fps: f64) -> f64 {
+    match times_s {
+        Some(ts) if !ts.is_empty() => match ts.get(index) {
+            Some(&t) => t,
+            None => ts[ts.len() - 1] + (index + 1 - ts.len()) as f64 / fps,
+        },
+        _ => index as f64 / fps,
     }
 }
 
@@ -558,13 +700,23 @@ fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<bool> {
     Ok(true)
 }
 
-fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureError> {
+fn open_video(
+    path: &Path,
+    width: u32,
+    height: u32,
+    times_s: Option<Vec<f64>>,
+) -> Result<Backend, CaptureError> {
     // The ffmpeg CLI rather than linked libav: no build-time dependencies, and decoding is not
     // the bottleneck (the frames are analysed at 10-15 fps).
     let mut child = Command::new("ffmpeg")
         .args(["-v", "error", "-nostdin", "-i"])
         .arg(path)
         .args([
+            // Every decoded frame once, as the stream has it: by default ffmpeg makes a
+            // rawvideo output constant-rate, repeating frames into the gaps of a video with
+            // dropped frames (which the timestamps would then no longer match).
+            "-vsync",
+            "passthrough",
             "-f",
             "rawvideo",
             "-pix_fmt",
@@ -592,6 +744,8 @@ fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureEr
         stdout,
         frame_bytes: width as usize * height as usize * 3,
         skipped: Vec::new(),
+        times_s,
+        repeats: RepeatDetector::default(),
     })
 }
 

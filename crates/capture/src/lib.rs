@@ -19,6 +19,7 @@ pub mod frame;
 pub mod frames;
 pub mod meta;
 pub mod sensors;
+pub mod timing;
 pub mod truth;
 
 pub use frame::{Frame, LumaImage, Pixels};

@@ -652,6 +652,7 @@ pub fn measure_capture_timed(
     let mut run = Run::new(&capture.meta, &capture.sensors, factory, taps, config)?;
     let (fps, afps) = (capture.meta.fps, run.analysis_fps());
     let source = capture.frames()?;
+    let timing_notes = source.timing_notes();
     let total = source.len_hint();
     let mut frames = source
         .keep(move |i| analysed(i, fps, afps))
@@ -680,7 +681,9 @@ pub fn measure_capture_timed(
     timing.decode_s = frames.decode_s();
     drop(frames);
     let t = std::time::Instant::now();
-    let outcome = run.finish()?;
+    let mut outcome = run.finish()?;
+    // Dropped, duplicated or irregular frames: the report says how the frames were timed.
+    outcome.measurement.warnings.extend(timing_notes.warning());
     let end = std::time::Instant::now();
     timing.measure_s = secs(t, end);
     timing.wall_s = secs(start, end);
