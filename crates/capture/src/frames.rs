@@ -525,6 +525,15 @@ impl FrameSource {
         self.notes.clone()
     }
 
+    /// Keeps the timing notes in `notes` (a handle the caller already holds) from now on,
+    /// with what the timestamps have said so far.
+    pub fn timing_into(mut self, notes: &TimingNotes) -> Self {
+        let report = self.notes.report();
+        notes.update(|r| *r = report);
+        self.notes = notes.clone();
+        self
+    }
+
     /// Yields only the frames for which `keep(index)` is true (the analysis frame rate).
     pub fn keep(mut self, keep: impl FnMut(usize) -> bool + Send + 'static) -> Self {
         self.keep = Box::new(keep);

@@ -322,7 +322,16 @@ pub fn eval_clip_observed(
             frames,
         });
     }
-    let runs = active.into_iter().map(|a| a.finish(&clip.truth)).collect();
+    // The frame timing is the clip's, not a run's: every run's report says it, as `measure`'s.
+    let timing = clip.timing_warning();
+    let runs = active
+        .into_iter()
+        .map(|a| {
+            let mut r = a.finish(&clip.truth);
+            r.warnings.extend(timing.clone());
+            r
+        })
+        .collect();
     Ok(ClipEval {
         clip: spec.clone(),
         seed: clip.truth.seed,

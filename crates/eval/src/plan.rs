@@ -24,7 +24,8 @@ pub const METHOD_PRESETS: &[&str] = &[
     "close-range",
 ];
 /// Table 4's conditions: (row label, preset). `none` is `lianyungang`, the scene the
-/// occlusion presets add their occluder to.
+/// occlusion presets add their occluder to, and the video presets record through ffmpeg (a
+/// real encode and decode; see `source`).
 pub const CONDITIONS: &[(&str, &str)] = &[
     ("none", "lianyungang"),
     ("occlusion 10 %", "occlusion-10"),
@@ -34,6 +35,11 @@ pub const CONDITIONS: &[(&str, &str)] = &[
     ("rapid deformation", "rapid-deformation"),
     ("close range", "close-range"),
     ("close range, snow", "close-range-snow"),
+    ("H.264 2 Mbit/s", "h264-2mbps"),
+    ("H.265 4 Mbit/s", "h265-4mbps"),
+    ("dropped frames", "dropped-frames"),
+    ("duplicated frames", "duplicated-frames"),
+    ("variable frame rate", "vfr"),
 ];
 /// The parameter table's presets (the end-to-end targets).
 pub const PARAM_PRESETS: &[&str] = &[

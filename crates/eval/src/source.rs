@@ -3,13 +3,20 @@
 //! frames through the capture reader). Both give the same things: the truth, the scene, the
 //! capture metadata and sensors, and the analysed frames with their label masks, so both are
 //! scored by one path.
+//!
+//! A preset recorded as a video (`recording.codec` H.264 or H.265, with its dropped, repeated
+//! or jittered frames) is not rendered in memory: it is written as a capture into a temporary
+//! folder, encoded by the ffmpeg tool, and read back through the capture reader like any
+//! video, so its scores measure the compression and the timing for real.
 
 use crate::error::{EvalError, MaskError, TruthError};
 use gallop_capture::frames::mask_path;
+use gallop_capture::timing::TimingNotes;
 use gallop_capture::truth::Truth;
 use gallop_capture::{names, Capture, CaptureMeta, Frame, Pixels, Sensors};
 use gallop_pipeline::analysed;
-use gallop_sim::{Scene, Simulation};
+use gallop_sim::scene::VideoCodec;
+use gallop_sim::{write_capture, Scene, SimError, Simulation, WriteOptions};
 use image::GrayImage;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -75,6 +82,10 @@ pub struct OpenClip {
     /// The sensor log.
     pub sensors: Sensors,
     feed: Feed,
+    /// What the video's timestamps and pictures said (filled as its frames are read).
+    timing: TimingNotes,
+    /// The temporary folder of a preset written as a video, removed with the clip.
+    _written: Option<tempfile::TempDir>,
 }
 
 impl std::fmt::Debug for OpenClip {
@@ -92,6 +103,9 @@ impl OpenClip {
             ClipSpec::Preset { name, seed, frames } => {
                 let scene = Scene::compose(Some(name), None, Some(*seed), *frames, &[])?;
                 let sim = Simulation::new(&scene)?;
+                if scene.recording.codec != VideoCodec::Png {
+                    return Self::written(spec, scene, &sim);
+                }
                 Ok(OpenClip {
                     spec: spec.clone(),
                     truth: sim.truth(),
@@ -99,6 +113,8 @@ impl OpenClip {
                     sensors: Sensors::from_rows(&sim.sensor_rows()),
                     scene,
                     feed: Feed::Sim(Box::new(sim)),
+                    timing: TimingNotes::default(),
+                    _written: None,
                 })
             }
             ClipSpec::Capture { dir } => {
@@ -138,9 +154,48 @@ impl OpenClip {
                         capture: Box::new(capture),
                         masks,
                     },
+                    timing: TimingNotes::default(),
+                    _written: None,
                 })
             }
         }
+    }
+
+    /// A preset recorded as a video: written with its masks into a temporary folder (the
+    /// frames encoded by ffmpeg) and opened from there.
+    fn written(spec: &ClipSpec, scene: Scene, sim: &Simulation) -> Result<Self, EvalError> {
+        let dir = tempfile::Builder::new()
+            .prefix("gallop-eval-")
+            .tempdir()
+            .map_err(|cause| SimError::Io {
+                path: std::env::temp_dir(),
+                cause,
+            })?;
+        let opts = WriteOptions {
+            overwrite: true,
+            ..WriteOptions::default()
+        };
+        write_capture(sim, dir.path(), &opts, &mut |_, _| {})?;
+        let capture = Capture::open(dir.path())?;
+        Ok(OpenClip {
+            spec: spec.clone(),
+            truth: sim.truth(),
+            meta: capture.meta.clone(),
+            sensors: capture.sensors.clone(),
+            scene,
+            feed: Feed::Disk {
+                capture: Box::new(capture),
+                masks: true,
+            },
+            timing: TimingNotes::default(),
+            _written: Some(dir),
+        })
+    }
+
+    /// The report's sentence on the video's frame timing (dropped, duplicated, irregular
+    /// frames), once the frames have been read; `None` for clean timing and PNG frames.
+    pub fn timing_warning(&self) -> Option<String> {
+        self.timing.warning()
     }
 
     /// Whether label masks come with the frames (a capture written with `--no-masks` has
@@ -175,7 +230,10 @@ impl OpenClip {
                 ))
             }
             Feed::Disk { capture, masks } => {
-                let source = capture.frames()?.keep(move |i| analysed(i, fps, afps));
+                let source = capture
+                    .frames()?
+                    .timing_into(&self.timing)
+                    .keep(move |i| analysed(i, fps, afps));
                 let dir = capture.dir.clone();
                 let masks = *masks;
                 let frame_count = self.truth.frame_count;
