@@ -132,9 +132,7 @@ pub(crate) fn frame_times(
 ) -> Option<Vec<f64>> {
     report.fps = fps;
     report.timestamps = stamps_s.len();
-    let Some(&t0) = stamps_s.first() else {
-        return None;
-    };
+    let &t0 = stamps_s.first()?;
     let period_s = 1.0 / fps;
     let rel: Vec<f64> = stamps_s.iter().map(|t| t - t0).collect();
     report.max_offset_s = rel

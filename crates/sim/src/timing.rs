@@ -34,7 +34,7 @@ impl FrameTiming {
         let mut slot = 0usize;
         for i in 0..n {
             // Capture slot k is lost when (k + 1) is a multiple of drop_every.
-            while r.drop_every > 0 && (slot + 1) % r.drop_every == 0 {
+            while r.drop_every > 0 && (slot + 1).is_multiple_of(r.drop_every) {
                 slot += 1;
             }
             // The first frame is exact: times are counted from it, by the reader too.
