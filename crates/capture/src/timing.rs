@@ -155,9 +155,9 @@ pub(crate) fn frame_times(
     report.from_timestamps.then_some(rel)
 }
 
-/// Rows of the picture compared to find a repeated frame: every fourth (a quarter of the
-/// cost of the whole frame, and a repeat is identical everywhere).
-const ROW_STEP: usize = 4;
+/// Rows of the picture compared to find a repeated frame: every eighth (an eighth of the
+/// cost of the whole frame, 90 rows of a 720p frame, and a repeat is identical everywhere).
+const ROW_STEP: usize = 8;
 /// A value differing by more than this many code values has changed (the re-encoding of a
 /// repeated picture moves most values by 0-2 codes; a new picture moves a moving wire's edges
 /// by tens, and sensor noise by a few).
@@ -173,7 +173,7 @@ const HISTORY: usize = 25;
 /// whose frames all look alike is not taken for a string of duplicates; the first three
 /// frames, with no history yet, are never called duplicates by their picture.
 ///
-/// Hand-written: the decoded frames are at hand and this is one pass over a quarter of their
+/// Hand-written: the decoded frames are at hand and this is one pass over an eighth of their
 /// rows; no crate does this comparison.
 #[derive(Debug, Default)]
 pub(crate) struct RepeatDetector {
@@ -195,8 +195,9 @@ impl RepeatDetector {
                 .sample
                 .iter()
                 .zip(&self.previous)
-                .filter(|(a, b)| a.abs_diff(**b) > CHANGED_CODES)
-                .count() as f64
+                // A sum of 0/1 rather than a filter: it vectorises.
+                .map(|(a, b)| usize::from(a.abs_diff(*b) > CHANGED_CODES))
+                .sum::<usize>() as f64
                 / self.sample.len() as f64;
             let repeat =
                 self.history.len() >= 3 && changed < 5e-3 && changed < 0.02 * self.median();
