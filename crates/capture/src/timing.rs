@@ -155,9 +155,13 @@ pub(crate) fn frame_times(
     report.from_timestamps.then_some(rel)
 }
 
-/// Rows of the picture compared to find a repeated frame: every eighth (an eighth of the
-/// cost of the whole frame, 90 rows of a 720p frame, and a repeat is identical everywhere).
-const ROW_STEP: usize = 8;
+/// Pixels of each row compared to find a repeated frame: the first [`BLOCK_PX`] of every
+/// [`BLOCK_STEP`] x [`BLOCK_PX`] (a quarter of the cost of the whole frame, in runs long
+/// enough to copy fast; a repeat is identical everywhere). Every row, because a thin, nearly
+/// horizontal wire lies between sampled rows and its motion would go unseen.
+const BLOCK_PX: usize = 16;
+/// See [`BLOCK_PX`].
+const BLOCK_STEP: usize = 4;
 /// A value differing by more than this many code values has changed (the re-encoding of a
 /// repeated picture moves most values by 0-2 codes; a new picture moves a moving wire's edges
 /// by tens, and sensor noise by a few).
@@ -166,15 +170,20 @@ const CHANGED_CODES: u8 = 8;
 const HISTORY: usize = 25;
 
 /// Finds frames that repeat the picture before them, by the fraction of sampled values that
-/// changed: a repeat changes almost none (an encoder refining the repeated picture moves
-/// 1e-6..1.5e-3 of the values by more than 8 codes, a new picture of a moving wire 1-30 %), so
-/// a repeat is below 5e-3 and below a fiftieth of the median of the last [`HISTORY`] new
-/// pictures. Relative to the clip, so a still scene
-/// whose frames all look alike is not taken for a string of duplicates; the first three
-/// frames, with no history yet, are never called duplicates by their picture.
+/// changed by more than [`CHANGED_CODES`]. A repeat a field encoder codes changes nothing
+/// (measured: 0 of the values, H.264 720p at 4 Mbit/s and 360p at 2 Mbit/s), while a new
+/// picture of a moving wire changes 0.4-2 % (down to 23 % of the clip's median at a turning
+/// point). So a repeat changes at most 1e-4 of the values and under a twentieth of the median
+/// of the last [`HISTORY`] new pictures: nearly exact, since a frame the decoder gives twice
+/// carries no new observation whatever the recorder did, while calling a slow new picture a
+/// repeat would lose it; and relative to the clip, so a still scene whose frames all look
+/// alike is not taken for a string of duplicates. The first three frames, with no history
+/// yet, are never called duplicates by their picture. (An encoder refining a repeated picture
+/// at high quality, x264 at CRF 18 on a 128x64 frame, changes 2e-3: that is missed, and the
+/// frame keeps its own timestamp.)
 ///
-/// Hand-written: the decoded frames are at hand and this is one pass over an eighth of their
-/// rows; no crate does this comparison.
+/// Hand-written: the decoded frames are at hand and this is one pass over a quarter of their
+/// pixels; no crate does this comparison.
 #[derive(Debug, Default)]
 pub(crate) struct RepeatDetector {
     previous: Vec<u8>,
@@ -187,8 +196,11 @@ impl RepeatDetector {
     pub(crate) fn repeats(&mut self, rgb: &[u8], width_px: usize) -> bool {
         let row = (width_px * 3).max(1);
         self.sample.clear();
-        for r in rgb.chunks_exact(row).step_by(ROW_STEP) {
-            self.sample.extend_from_slice(r);
+        for r in rgb.chunks_exact(row) {
+            for block in r.chunks(3 * BLOCK_PX * BLOCK_STEP) {
+                self.sample
+                    .extend_from_slice(&block[..block.len().min(3 * BLOCK_PX)]);
+            }
         }
         let repeat = if self.previous.len() == self.sample.len() && !self.sample.is_empty() {
             let changed = self
@@ -200,7 +212,7 @@ impl RepeatDetector {
                 .sum::<usize>() as f64
                 / self.sample.len() as f64;
             let repeat =
-                self.history.len() >= 3 && changed < 5e-3 && changed < 0.02 * self.median();
+                self.history.len() >= 3 && changed <= 1e-4 && changed < 0.05 * self.median();
             if !repeat {
                 if self.history.len() == HISTORY {
                     self.history.pop_front();

@@ -1,5 +1,5 @@
 //! Frame times from real ffmpeg-written videos: dropped frames, a wandering clock and repeated
-//! pictures, each encoded lossily (H.264, yuv420p) with its own timestamps through ffmpeg's
+//! pictures, each encoded (H.264, yuv420p) with its own timestamps through ffmpeg's
 //! concat demuxer, then read back through `FrameSource`.
 
 use gallop_camera::{Distortion, Intrinsics};
@@ -33,8 +33,9 @@ fn picture(k: usize) -> image::RgbImage {
     })
 }
 
-/// Writes `video.mp4` in `dir` whose frame `i` shows picture `pictures[i]` at `stamps_s[i]`.
-fn encode(dir: &Path, pictures: &[usize], stamps_s: &[f64]) {
+/// Writes `video.mp4` in `dir` whose frame `i` shows picture `pictures[i]` at `stamps_s[i]`,
+/// encoded with `quality` (x264's rate arguments).
+fn encode(dir: &Path, pictures: &[usize], stamps_s: &[f64], quality: [&str; 2]) {
     std::fs::create_dir_all(dir.join(names::FRAMES)).unwrap();
     let mut list = String::from("ffconcat version 1.0\n");
     let us = |t: f64| (t * 1e6).round() as i64;
@@ -57,7 +58,8 @@ fn encode(dir: &Path, pictures: &[usize], stamps_s: &[f64]) {
             "-v", "error", "-nostdin", "-y", "-f", "concat", "-safe", "0", "-i",
         ])
         .arg(&list_path)
-        .args(["-c:v", "libx264", "-crf", "18", "-pix_fmt", "yuv420p"])
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .args(quality)
         .args(["-vsync", "passthrough", "-video_track_timescale", "90000"])
         .arg(dir.join(names::VIDEO))
         .status()
@@ -80,7 +82,12 @@ fn dropped_frames_are_timed_by_their_timestamps() {
     // Every fifth capture instant lost: slots 0 1 2 3 5 6 7 8 10 ...
     let slots: Vec<usize> = (0..30).filter(|k| k % 5 != 4).collect();
     let stamps: Vec<f64> = slots.iter().map(|&k| k as f64 / 25.0).collect();
-    encode(dir.path(), &(0..slots.len()).collect::<Vec<_>>(), &stamps);
+    encode(
+        dir.path(),
+        &(0..slots.len()).collect::<Vec<_>>(),
+        &stamps,
+        ["-crf", "18"],
+    );
     let source = FrameSource::open(dir.path(), &meta()).unwrap();
     let notes = source.timing_notes();
     let frames: Vec<Frame> = source.map(|f| f.unwrap()).collect();
@@ -119,7 +126,12 @@ fn a_wandering_clock_with_lost_frames_keeps_its_nominal_rate() {
             k as f64 / 25.0 + jitter_s
         })
         .collect();
-    encode(dir.path(), &(0..slots.len()).collect::<Vec<_>>(), &stamps);
+    encode(
+        dir.path(),
+        &(0..slots.len()).collect::<Vec<_>>(),
+        &stamps,
+        ["-crf", "18"],
+    );
     let frames = read_all(dir.path(), |i| i % 2 == 0);
     for f in &frames {
         assert!((f.t_s - stamps[f.index]).abs() < 2e-5, "frame {}", f.index);
@@ -141,7 +153,10 @@ fn duplicated_frames_are_analysed_once_at_their_first_time() {
         .map(|i| if i == 5 || i == 11 { i - 1 } else { i })
         .collect();
     let stamps: Vec<f64> = (0..16).map(|i| i as f64 / 25.0).collect();
-    encode(dir.path(), &pictures, &stamps);
+    // Lossless: x264 refines a repeat of this small, sharp texture at any lossy quality (the
+    // simulator's own recordings, where a repeat decodes unchanged, are checked in the sim
+    // and eval tests).
+    encode(dir.path(), &pictures, &stamps, ["-qp", "0"]);
 
     let source = FrameSource::open(dir.path(), &meta()).unwrap();
     let notes = source.timing_notes();
