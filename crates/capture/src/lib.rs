@@ -18,6 +18,7 @@
 pub mod frame;
 pub mod frames;
 pub mod meta;
+mod probe;
 pub mod sensors;
 pub mod timing;
 pub mod truth;
