@@ -12,6 +12,8 @@
 //! measured on (on a 4 Mbit/s H.264 clip of `lianyungang` they differ by up to 2.4 code values,
 //! so the figures would change).
 
+pub use crate::probe::{probe_video, VideoProbe, FPS_TOLERANCE};
+use crate::timing::{frame_times, RepeatDetector, TimingNotes, TimingReport};
 use crate::{meta::CaptureMeta, names, CaptureError, Frame, Pixels};
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -29,7 +31,19 @@ enum Backend {
         frame_bytes: usize,
         /// Where frames that are not analysed are read to (and dropped), reused.
         skipped: Vec<u8>,
+        /// Each frame's time from the first, from the timestamps (`None`: `i / fps`).
+        times_s: Option<Vec<f64>>,
+        /// Finds the frames that repeat the picture before them.
+        repeats: RepeatDetector,
     },
+}
+
+/// The picture the last frame read showed: its time, and whether a frame showing it was
+/// yielded (a duplicate of a yielded picture is not a new observation).
+#[derive(Debug, Clone, Copy)]
+struct Shown {
+    t_s: f64,
+    yielded: bool,
 }
 
 /// Which frames of the source to yield.
@@ -46,6 +60,8 @@ pub struct FrameSource {
     next: usize,
     keep: Keep,
     failed: bool,
+    notes: TimingNotes,
+    shown: Option<Shown>,
 }
 
 impl std::fmt::Debug for FrameSource {
@@ -174,7 +190,10 @@ impl FrameFiles {
 }
 
 /// "is 1280x600 but capture.json camera.height = 720", naming each field that differs.
-fn size_mismatch(found: (u32, u32), camera: &gallop_camera::Intrinsics) -> Option<String> {
+pub(crate) fn size_mismatch(
+    found: (u32, u32),
+    camera: &gallop_camera::Intrinsics,
+) -> Option<String> {
     let (w, h) = found;
     let mut fields = Vec::new();
     if w != camera.width {
@@ -217,183 +236,6 @@ fn decode_png(path: &Path, camera: &gallop_camera::Intrinsics) -> Result<Pixels,
     Ok(Pixels::from_dynamic(img))
 }
 
-/// What `ffprobe` reports about a video's first video stream.
-#[derive(Debug, Clone, PartialEq)]
-pub struct VideoProbe {
-    /// Width of the decoded frames, pixels (after the rotation the file asks for).
-    pub width_px: u32,
-    /// Height of the decoded frames, pixels (after the rotation).
-    pub height_px: u32,
-    /// `r_frame_rate` as written, e.g. `30000/1001`: the stream's base rate.
-    pub r_frame_rate: String,
-    /// `avg_frame_rate` as written: frames over duration.
-    pub avg_frame_rate: String,
-    /// Frames in the stream (`nb_frames`, or the packets counted when the container does not
-    /// say); `None` when neither is known.
-    pub frame_count: Option<usize>,
-}
-
-/// Relative difference between capture.json's fps and the video's rate that is still the same
-/// rate: NTSC rates written as round numbers (29.97 as 30, 23.976 as 24) differ by 0.1 %,
-/// which moves a measured frequency by 0.1 %, far inside its tolerance; 25 vs 29.97 is 20 %.
-pub const FPS_TOLERANCE: f64 = 2e-3;
-
-impl VideoProbe {
-    /// Parses ffprobe's JSON (`-of json`, the entries of [`probe_video`]).
-    pub fn parse(json: &str) -> Result<Self, String> {
-        let v: serde_json::Value = serde_json::from_str(json)
-            .map_err(|e| format!("ffprobe's output is not the JSON expected ({e})"))?;
-        let Some(stream) = v.get("streams").and_then(|s| s.get(0)) else {
-            return Err("has no video stream".into());
-        };
-        let dim = |key: &str| -> Result<u32, String> {
-            stream
-                .get(key)
-                .and_then(|x| x.as_u64())
-                .filter(|&x| x > 0)
-                .and_then(|x| u32::try_from(x).ok())
-                .ok_or_else(|| format!("ffprobe gives no usable {key} for its video stream"))
-        };
-        let (mut width_px, mut height_px) = (dim("width")?, dim("height")?);
-        let text = |key: &str| {
-            stream
-                .get(key)
-                .and_then(|x| x.as_str())
-                .unwrap_or("")
-                .to_string()
-        };
-        // A phone held upright stores landscape frames and a display rotation, which ffmpeg
-        // applies when decoding: the frames gallop sees are the rotated ones.
-        let rotation = stream
-            .get("side_data_list")
-            .and_then(|l| l.as_array())
-            .and_then(|l| l.iter().find_map(|d| d.get("rotation")?.as_f64()))
-            .or_else(|| stream.get("tags")?.get("rotate")?.as_str()?.parse().ok());
-        if let Some(r) = rotation {
-            if r.is_finite() && (r.round() as i64).rem_euclid(180) == 90 {
-                std::mem::swap(&mut width_px, &mut height_px);
-            }
-        }
-        let count = |key: &str| text(key).parse::<usize>().ok();
-        Ok(VideoProbe {
-            width_px,
-            height_px,
-            r_frame_rate: text("r_frame_rate"),
-            avg_frame_rate: text("avg_frame_rate"),
-            frame_count: count("nb_frames").or_else(|| count("nb_read_packets")),
-        })
-    }
-
-    /// The rates the stream gives, frames per second (`r_frame_rate`, `avg_frame_rate`),
-    /// leaving out those it does not know (`0/0`).
-    pub fn rates_fps(&self) -> Vec<f64> {
-        [&self.r_frame_rate, &self.avg_frame_rate]
-            .into_iter()
-            .filter_map(|r| rational(r))
-            .collect()
-    }
-
-    /// Checks the video against capture.json: the same frame size, and a nominal rate equal
-    /// to `fps` within [`FPS_TOLERANCE`]. Per-frame timestamps are not checked: dropped
-    /// frames and variable frame rate leave the nominal rate as it is.
-    pub fn check(&self, path: &Path, meta: &CaptureMeta) -> Result<(), CaptureError> {
-        if let Some(m) = size_mismatch((self.width_px, self.height_px), &meta.camera) {
-            return Err(CaptureError::invalid(path, None, format!("the video {m}")));
-        }
-        let rates = self.rates_fps();
-        // Either rate may be the nominal one: a variable-rate phone clip has a fine-grained
-        // r_frame_rate (e.g. 90000/1) and its real rate in avg_frame_rate, while a clip with
-        // dropped frames keeps the nominal rate in r_frame_rate only.
-        let same = |r: f64| ((r - meta.fps) / r).abs() <= FPS_TOLERANCE;
-        if !rates.is_empty() && !rates.iter().any(|&r| same(r)) {
-            return Err(CaptureError::invalid(
-                path,
-                None,
-                format!(
-                    "the video runs at {} fps (r_frame_rate {}, avg_frame_rate {}) but capture.json fps = {}",
-                    fmt_fps(rates[0]),
-                    self.r_frame_rate,
-                    self.avg_frame_rate,
-                    meta.fps
-                ),
-            ));
-        }
-        if self.frame_count == Some(0) {
-            return Err(CaptureError::invalid(
-                path,
-                None,
-                "the video holds no frames",
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// `30000/1001` -> 29.97; `None` for `0/0`, a zero or a malformed rate.
-fn rational(r: &str) -> Option<f64> {
-    let (n, d) = r.split_once('/').unwrap_or((r, "1"));
-    let (n, d): (f64, f64) = (n.trim().parse().ok()?, d.trim().parse().ok()?);
-    let q = n / d;
-    (q.is_finite() && q > 0.0).then_some(q)
-}
-
-/// A rate to at most three decimals, without trailing zeros (29.97, 25).
-fn fmt_fps(r: f64) -> String {
-    let s = format!("{r:.3}");
-    s.trim_end_matches('0').trim_end_matches('.').to_string()
-}
-
-/// Probes `video.mp4` with `ffprobe` (which ships with ffmpeg).
-pub fn probe_video(path: &Path) -> Result<VideoProbe, CaptureError> {
-    probe_video_with("ffprobe", path)
-}
-
-/// [`probe_video`] with the program named (tests name one that does not exist).
-fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, CaptureError> {
-    let run = |count_packets: bool| -> Result<String, CaptureError> {
-        let mut cmd = Command::new(program);
-        cmd.args(["-v", "error", "-select_streams", "v:0"]);
-        if count_packets {
-            cmd.arg("-count_packets");
-        }
-        let out = cmd
-            .args([
-                "-show_entries",
-                "stream=width,height,r_frame_rate,avg_frame_rate,nb_frames,nb_read_packets:stream_tags=rotate:stream_side_data=rotation",
-                "-of",
-                "json",
-            ])
-            .arg(path)
-            .stdin(Stdio::null())
-            .output()
-            .map_err(|e| {
-                CaptureError::invalid(
-                    path,
-                    None,
-                    format!("cannot start `{program}` to check the video ({e}); install ffmpeg (it provides ffprobe) or provide frames/ as PNGs"),
-                )
-            })?;
-        if !out.status.success() {
-            let last = last_line(&String::from_utf8_lossy(&out.stderr), path);
-            return Err(CaptureError::invalid(
-                path,
-                None,
-                format!("{program} cannot read the video ({}): {last}", out.status),
-            ));
-        }
-        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
-    };
-    let parse =
-        |json: String| VideoProbe::parse(&json).map_err(|m| CaptureError::invalid(path, None, m));
-    let probe = parse(run(false)?)?;
-    if probe.frame_count.is_some() {
-        return Ok(probe);
-    }
-    // Containers without a frame count in their header (Matroska, MPEG-TS): count the packets,
-    // which reads the whole file but decodes nothing.
-    parse(run(true)?)
-}
-
 impl FrameSource {
     /// Opens `frames/` or, when there is none, `video.mp4`, checked against `meta`.
     pub fn open(dir: &Path, meta: &CaptureMeta) -> Result<Self, CaptureError> {
@@ -404,9 +246,15 @@ impl FrameSource {
     pub fn from_files(files: FrameFiles, meta: &CaptureMeta) -> Result<Self, CaptureError> {
         let (w, h) = (meta.camera.width, meta.camera.height);
         let len_hint = files.frame_count();
+        let notes = TimingNotes::default();
         let backend = match files {
             FrameFiles::Pngs(p) => Backend::Pngs(p),
-            FrameFiles::Video { path, .. } => open_video(&path, w, h)?,
+            FrameFiles::Video { path, probe } => {
+                let mut report = TimingReport::default();
+                let times_s = frame_times(&probe.stamps_s, meta.fps, &mut report);
+                notes.update(|r| *r = report);
+                open_video(&path, w, h, times_s)?
+            }
         };
         Ok(FrameSource {
             backend,
@@ -418,7 +266,24 @@ impl FrameSource {
             next: 0,
             keep: Box::new(|_| true),
             failed: false,
+            notes,
+            shown: None,
         })
+    }
+
+    /// What the video's timestamps and pictures say about its frames, shared with the
+    /// source (complete once every frame has been read); for PNG frames, nothing.
+    pub fn timing_notes(&self) -> TimingNotes {
+        self.notes.clone()
+    }
+
+    /// Keeps the timing notes in `notes` (a handle the caller already holds) from now on,
+    /// with what the timestamps have said so far.
+    pub fn timing_into(mut self, notes: &TimingNotes) -> Self {
+        let report = self.notes.report();
+        notes.update(|r| *r = report);
+        self.notes = notes.clone();
+        self
     }
 
     /// Yields only the frames for which `keep(index)` is true (the analysis frame rate).
@@ -458,6 +323,8 @@ impl FrameSource {
                     stdout,
                     frame_bytes,
                     skipped,
+                    times_s,
+                    repeats,
                 } => {
                     let mut fresh = Vec::new();
                     let buf = if wanted {
@@ -468,20 +335,56 @@ impl FrameSource {
                         skipped
                     };
                     match read_full(stdout, buf) {
-                        Ok(false) => return video_end(path, child),
+                        Ok(false) => {
+                            self.notes.update(|r| r.decoded = index);
+                            return video_end(path, child);
+                        }
                         Ok(true) => {}
                         Err(e) => return Some(Err(CaptureError::io(path, e))),
                     }
-                    if !wanted {
+                    let stamp_s = stamped_time(times_s.as_deref(), index, self.fps);
+                    let same_stamp = times_s.as_deref().is_some_and(|ts| {
+                        index > 0 && index < ts.len() && ts[index] <= ts[index - 1]
+                    });
+                    // Every frame goes through the detector, analysed or not: a repeat of a
+                    // frame that was skipped is still a repeat.
+                    let repeat = repeats.repeats(buf, self.width as usize) || same_stamp;
+                    let shown = match (repeat, self.shown) {
+                        (true, Some(before)) => {
+                            self.notes.update(|r| r.duplicated += 1);
+                            before
+                        }
+                        _ => Shown {
+                            t_s: stamp_s,
+                            yielded: false,
+                        },
+                    };
+                    let yield_it = wanted && !shown.yielded;
+                    self.shown = Some(Shown {
+                        t_s: shown.t_s,
+                        yielded: shown.yielded || yield_it,
+                    });
+                    if !yield_it {
                         continue;
                     }
-                    let buf = fresh;
-                    let img = image::RgbImage::from_raw(self.width, self.height, buf)
+                    let img = image::RgbImage::from_raw(self.width, self.height, fresh)
                         .expect("buffer sized to the frame");
-                    return Some(Ok(Frame::new(index, t_s, Pixels::Rgb8(img))));
+                    return Some(Ok(Frame::new(index, shown.t_s, Pixels::Rgb8(img))));
                 }
             }
         }
+    }
+}
+
+/// Frame `index`'s time from its timestamp, or `index / fps` without them; a frame past the
+/// list (the decoder gave more than the container lists) one interval after the last.
+fn stamped_time(times_s: Option<&[f64]>, index: usize, fps: f64) -> f64 {
+    match times_s {
+        Some(ts) if !ts.is_empty() => match ts.get(index) {
+            Some(&t) => t,
+            None => ts[ts.len() - 1] + (index + 1 - ts.len()) as f64 / fps,
+        },
+        _ => index as f64 / fps,
     }
 }
 
@@ -529,7 +432,7 @@ fn video_end(path: &Path, child: &mut Child) -> Option<Result<Frame, CaptureErro
 
 /// The last non-empty line of an ffmpeg tool's complaint, without the file name it starts
 /// with (the error names the file already).
-fn last_line(stderr: &str, path: &Path) -> String {
+pub(crate) fn last_line(stderr: &str, path: &Path) -> String {
     let line = stderr
         .lines()
         .rev()
@@ -558,13 +461,23 @@ fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<bool> {
     Ok(true)
 }
 
-fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureError> {
+fn open_video(
+    path: &Path,
+    width: u32,
+    height: u32,
+    times_s: Option<Vec<f64>>,
+) -> Result<Backend, CaptureError> {
     // The ffmpeg CLI rather than linked libav: no build-time dependencies, and decoding is not
     // the bottleneck (the frames are analysed at 10-15 fps).
     let mut child = Command::new("ffmpeg")
         .args(["-v", "error", "-nostdin", "-i"])
         .arg(path)
         .args([
+            // Every decoded frame once, as the stream has it: by default ffmpeg makes a
+            // rawvideo output constant-rate, repeating frames into the gaps of a video with
+            // dropped frames (which the timestamps would then no longer match).
+            "-vsync",
+            "passthrough",
             "-f",
             "rawvideo",
             "-pix_fmt",
@@ -592,6 +505,8 @@ fn open_video(path: &Path, width: u32, height: u32) -> Result<Backend, CaptureEr
         stdout,
         frame_bytes: width as usize * height as usize * 3,
         skipped: Vec::new(),
+        times_s,
+        repeats: RepeatDetector::default(),
     })
 }
 
@@ -700,6 +615,7 @@ impl Drop for Prefetch {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::probe::probe_video_with;
     use gallop_camera::{Distortion, Intrinsics};
 
     fn write_capture(dir: &Path, n: usize) -> CaptureMeta {

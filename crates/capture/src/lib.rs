@@ -18,7 +18,9 @@
 pub mod frame;
 pub mod frames;
 pub mod meta;
+mod probe;
 pub mod sensors;
+pub mod timing;
 pub mod truth;
 
 pub use frame::{Frame, LumaImage, Pixels};

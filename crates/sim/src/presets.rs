@@ -20,11 +20,16 @@
 //! | `shake-still` | 2 | 2.0 m | 0.5 Hz | the shake presets' scene with a still camera (their reference) |
 //! | `shake-0.05/0.1/0.2` | 2 | 2.0 m | 0.5 Hz | tripod rocked by wind, 0.05/0.1/0.2 deg RMS up to 8 Hz, trees and clouds behind |
 //! | `shake-clear-sky` | 2 | 2.0 m | 0.5 Hz | 0.1 deg RMS shake against a clear sky: no background to measure it on |
+//! | `h264-2mbps` | 3 | 2.33 m | 0.30 Hz | `lianyungang` without snow, H.264 at 2 Mbit/s: blocking and ringing around the wires |
+//! | `h265-4mbps` | 3 | 2.33 m | 0.30 Hz | the same, H.265 at 4 Mbit/s |
+//! | `dropped-frames` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, every 10th capture instant lost (gaps in the timestamps) |
+//! | `duplicated-frames` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, every 12th frame repeats the one before |
+//! | `vfr` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, timestamps jittered by up to 8 ms, every 25th instant lost |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
 
-use crate::scene::{ConductorSpec, ModeSpec, OccluderSpec, Scene};
+use crate::scene::{ConductorSpec, ModeSpec, OccluderSpec, Scene, VideoCodec};
 use crate::{SimError, Simulation};
 
 /// The names of the built-in scenes, in the order of the table above.
@@ -55,6 +60,11 @@ pub fn preset_names() -> &'static [&'static str] {
         "shake-0.1",
         "shake-0.2",
         "shake-clear-sky",
+        "h264-2mbps",
+        "h265-4mbps",
+        "dropped-frames",
+        "duplicated-frames",
+        "vfr",
     ]
 }
 
@@ -81,12 +91,16 @@ impl Scene {
             "elliptical" => elliptical(),
             "close-range" => close_range(false),
             "close-range-snow" => close_range(true),
-            // Issue 13: camera shake.
             "shake-still" => shaken(0.0, true),
             "shake-0.05" => shaken(0.05, true),
             "shake-0.1" => shaken(0.1, true),
             "shake-0.2" => shaken(0.2, true),
             "shake-clear-sky" => shaken(0.1, false),
+            "h264-2mbps" => video(VideoCodec::H264, 2.0, [0, 0], 0.0)?,
+            "h265-4mbps" => video(VideoCodec::H265, 4.0, [0, 0], 0.0)?,
+            "dropped-frames" => video(VideoCodec::H264, 4.0, [10, 0], 0.0)?,
+            "duplicated-frames" => video(VideoCodec::H264, 4.0, [0, 12], 0.0)?,
+            "vfr" => video(VideoCodec::H264, 4.0, [25, 0], 8.0)?,
             _ => {
                 return Err(SimError::UnknownPreset {
                     name: name.to_string(),
@@ -473,6 +487,27 @@ fn close_range(snow: bool) -> Scene {
         s.camera.yaw_deg = 32.0;
     }
     s
+}
+
+/// `lianyungang` in clear air, recorded as a field camera does: compressed by `codec` at
+/// `bitrate_mbps`, with every `[drop, duplicate]`-th frame lost or repeated and the
+/// timestamps jittered by up to `jitter_ms`.
+fn video(
+    codec: VideoCodec,
+    bitrate_mbps: f64,
+    [drop_every, duplicate_every]: [usize; 2],
+    jitter_ms: f64,
+) -> Result<Scene, SimError> {
+    let mut s = lianyungang()?;
+    s.weather.snow_flakes = 0;
+    s.look.exposure = 0.8;
+    let r = &mut s.recording;
+    r.codec = codec;
+    r.bitrate_mbps = bitrate_mbps;
+    r.drop_every = drop_every;
+    r.duplicate_every = duplicate_every;
+    r.jitter_ms = jitter_ms;
+    Ok(s)
 }
 
 /// Two phases in front of a treeline and broken cloud, the tripod rocked by gusts of
