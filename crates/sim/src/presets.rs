@@ -17,12 +17,18 @@
 //! | `elliptical` | 1 | 2.0 m | 0.5 Hz | `table5-30` with an elliptical orbit (axis ratio 0.4, tilt 10 deg): across-span motion a single camera cannot see |
 //! | `close-range` | 3 | 1.0 m | 0.6 Hz | conductors 4-7 px wide, trees and tower clutter |
 //! | `close-range-snow` | 3 | 1.0 m | 0.6 Hz | snow, dusk light, looking towards a lattice tower |
+//! | `wide-telephoto` | 2 | 0.5 m | 0.8 Hz | 50 mm lens on the 1/2.8" sensor: conductors 15-30 px wide, a clamp |
+//! | `wide-fittings` | 2 (one 4-bundle) | 0.5 m | 0.6 Hz | ~10 px wires, bright sky: clamp and dropper at the tap, Stockbridge dampers, a warning sphere, spacer dampers |
+//! | `bright-wire` | 3 | 1.5 m | 0.45 Hz | lit wires brighter than a dusk sky; one goes from bright on dark to dark on bright along its length |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
 
 use crate::scene::{ConductorSpec, ModeSpec, OccluderSpec, Scene};
 use crate::{SimError, Simulation};
+
+// issue 13: the wide-conductor and fitting presets.
+mod wide;
 
 /// The names of the built-in scenes, in the order of the table above.
 pub fn preset_names() -> &'static [&'static str] {
@@ -46,6 +52,10 @@ pub fn preset_names() -> &'static [&'static str] {
         "elliptical",
         "close-range",
         "close-range-snow",
+        // issue 13: wide conductors and fittings (kept together for merging)
+        "wide-telephoto",
+        "wide-fittings",
+        "bright-wire",
     ]
 }
 
@@ -72,6 +82,10 @@ impl Scene {
             "elliptical" => elliptical(),
             "close-range" => close_range(false),
             "close-range-snow" => close_range(true),
+            // issue 13: wide conductors and fittings
+            "wide-telephoto" => wide::wide_telephoto(),
+            "wide-fittings" => wide::wide_fittings(),
+            "bright-wire" => wide::bright_wire(),
             _ => {
                 return Err(SimError::UnknownPreset {
                     name: name.to_string(),

@@ -11,7 +11,12 @@
 //! about one-pixel-wide trace along its true centreline, and a thick one its full width.
 //! Where two conductors overlap the nearer one wins; where an occluder hides the conductor
 //! (its opacity > 0.5) the pixel is 0. Snowflakes do not clear labels (the line is still
-//! there, seen through a flake).
+//! there, seen through a flake). **Fittings** ([`super::fittings`]: clamps, droppers,
+//! dampers, warning spheres) are not in any conductor's label: they are drawn over the
+//! conductor, which keeps its label where it runs through them (as under a snowflake).
+//!
+//! **Colour**: `look.conductor_rgb`, or the conductor's own `rgb`, going linearly to its
+//! `rgb_b` along `rgb_ramp_x_m` when given (part of one wire bright on dark, the rest dark on bright).
 
 use super::canvas::{line_coverage, line_reach_px, segment_distance};
 use super::occluders::Sprite;
@@ -28,12 +33,18 @@ pub struct LineDraw {
     pub conductor: usize,
     /// Median distance from the camera, metres (draw order: far first).
     pub distance_m: f64,
-    /// Colour after fog.
+    /// Colour after fog (at tint 0).
     pub rgb: Rgb,
+    /// Colour after fog at tint 1.
+    pub rgb_end: Rgb,
+    /// Tint (0 = `rgb`, 1 = `rgb_end`) at each point; empty: `rgb` all along.
+    pub tints: Vec<f32>,
     /// Distorted pixel coordinates of the polyline.
     pub points: Vec<[f32; 2]>,
     /// Imaged width at each point, pixels.
     pub widths_px: Vec<f32>,
+    /// Whether it is the conductor itself (in the label mask), not a fitting on it.
+    pub labelled: bool,
 }
 
 impl LineDraw {
@@ -77,19 +88,44 @@ pub fn draw_stations(sim: &Simulation, conductor: usize) -> Vec<f64> {
     (0..=n).map(|k| a + (b - a) * k as f64 / n as f64).collect()
 }
 
-/// Every (sub-)conductor line of a frame seen by `cam` at `t_s`, far first.
+/// A conductor's colour (before fog) at its two ends: tower A, tower B.
+pub fn end_colours(sim: &Simulation, conductor: usize) -> (Rgb, Rgb) {
+    let scene = sim.scene();
+    let spec = &scene.conductors[conductor];
+    let a = spec.rgb.unwrap_or(scene.look.conductor_rgb);
+    let b = spec.rgb_b.unwrap_or(a);
+    (a.map(|v| v as f32), b.map(|v| v as f32))
+}
+
+/// `rgb` seen through the fog of `distance_m`.
+pub fn fogged(sim: &Simulation, rgb: Rgb, distance_m: f64) -> Rgb {
+    let scene = sim.scene();
+    let horizon = scene.look.sky_horizon_rgb.map(|v| v as f32);
+    let fog = super::weather::fog_fraction(scene, distance_m);
+    [
+        rgb[0] + (horizon[0] - rgb[0]) * fog,
+        rgb[1] + (horizon[1] - rgb[1]) * fog,
+        rgb[2] + (horizon[2] - rgb[2]) * fog,
+    ]
+}
+
+/// Every (sub-)conductor line of a frame seen by `cam` at `t_s`, and the fittings on them,
+/// far first (a conductor's fittings just after it).
 pub fn lines(sim: &Simulation, layers: &StaticLayers, cam: &Camera, t_s: f64) -> Vec<LineDraw> {
     let scene = sim.scene();
     let fx = cam.intrinsics.fx;
-    let base = scene.look.conductor_rgb.map(|v| v as f32);
-    let horizon = scene.look.sky_horizon_rgb.map(|v| v as f32);
+    let span_m = scene.span.length_m;
     let mut out = Vec::new();
     for c in 0..sim.conductor_count() {
         let spec = &scene.conductors[c];
         let d_m = spec.outer_diameter_m();
+        let (rgb_a, rgb_b) = end_colours(sim, c);
+        let graded = rgb_a != rgb_b;
+        let mut nearest_m = f64::INFINITY;
         for (oy, oz) in bundle_offsets(spec.bundle_count, spec.bundle_spacing_m) {
             let mut points = Vec::new();
             let mut widths_px = Vec::new();
+            let mut tints = Vec::new();
             let mut dists = Vec::new();
             for &x in &layers.draw_stations[c] {
                 let p = sim.conductor_world(c, t_s, x) + Vector3::new(0.0, oy, oz);
@@ -97,6 +133,9 @@ pub fn lines(sim: &Simulation, layers: &StaticLayers, cam: &Camera, t_s: f64) ->
                     let r = (p - cam.pose.position_m).norm();
                     points.push([px[0] as f32, px[1] as f32]);
                     widths_px.push((fx * d_m / r) as f32);
+                    if graded {
+                        tints.push(spec.colour_tint(x, span_m) as f32);
+                    }
                     dists.push(r);
                 }
             }
@@ -106,19 +145,21 @@ pub fn lines(sim: &Simulation, layers: &StaticLayers, cam: &Camera, t_s: f64) ->
             let mut sorted = dists.clone();
             sorted.sort_by(f64::total_cmp);
             let distance_m = sorted[sorted.len() / 2];
-            let fog = super::weather::fog_fraction(scene, distance_m);
-            let rgb = [
-                base[0] + (horizon[0] - base[0]) * fog,
-                base[1] + (horizon[1] - base[1]) * fog,
-                base[2] + (horizon[2] - base[2]) * fog,
-            ];
+            nearest_m = nearest_m.min(distance_m);
             out.push(LineDraw {
                 conductor: c,
                 distance_m,
-                rgb,
+                rgb: fogged(sim, rgb_a, distance_m),
+                rgb_end: fogged(sim, rgb_b, distance_m),
+                tints,
                 points,
                 widths_px,
+                labelled: true,
             });
+        }
+        if nearest_m.is_finite() {
+            // Just nearer than the conductor, so they are drawn over it.
+            out.extend(super::fittings::draws(sim, cam, c, t_s, nearest_m - 1e-3));
         }
     }
     out.sort_by(|a, b| b.distance_m.total_cmp(&a.distance_m));
@@ -126,11 +167,14 @@ pub fn lines(sim: &Simulation, layers: &StaticLayers, cam: &Camera, t_s: f64) ->
 }
 
 /// Draws `line` into a band's coverage buffer (rows `y0..y0 + rows`, width `w`), keeping the
-/// maximum coverage per pixel; returns the touched column range per row.
+/// maximum coverage per pixel, and (for a graded line) the tint there in `tint`; returns the
+/// touched column range per row.
+#[allow(clippy::too_many_arguments)]
 pub fn raster_band(
     line: &LineDraw,
     blur_px: f32,
     cov: &mut [f32],
+    tint: &mut [f32],
     w: usize,
     y0: usize,
     rows: usize,
@@ -145,6 +189,10 @@ pub fn raster_band(
             continue;
         }
         let (a, b) = (line.points[i], line.points[i + 1]);
+        let (ta, tb) = match line.tints.as_slice() {
+            [] => (0.0, 0.0),
+            t => (t[i], t[i + 1]),
+        };
         let ya = by0.max(band_top).ceil() as usize;
         let yb = by1.min(band_bottom).floor() as usize;
         let xa = bx0.max(0.0).ceil() as usize;
@@ -152,8 +200,15 @@ pub fn raster_band(
         for y in ya..=yb {
             let r = y - y0;
             let row = &mut cov[r * w..(r + 1) * w];
+            let tint_row = &mut tint[r * w..(r + 1) * w];
             let mut hit = false;
-            for (x, cell) in row.iter_mut().enumerate().take(xb + 1).skip(xa) {
+            for (x, (cell, tc)) in row
+                .iter_mut()
+                .zip(tint_row.iter_mut())
+                .enumerate()
+                .take(xb + 1)
+                .skip(xa)
+            {
                 let (d, t) = segment_distance([x as f32, y as f32], a, b);
                 if d > reach {
                     continue;
@@ -161,6 +216,7 @@ pub fn raster_band(
                 let c = line_coverage(d, wa + (wb - wa) * t, blur_px);
                 if c > *cell {
                     *cell = c;
+                    *tc = ta + (tb - ta) * t;
                     hit = true;
                 }
             }
@@ -179,7 +235,7 @@ pub fn labels(lines: &[LineDraw], occluders: &[(&Sprite, i64)], out: &mut GrayIm
     out.fill(0);
     let buf: &mut [u8] = out.as_mut();
     // Far first, so the nearer conductor wins where they overlap.
-    for line in lines {
+    for line in lines.iter().filter(|l| l.labelled) {
         let value = (line.conductor + 1).min(255) as u8;
         for i in 0..line.points.len() - 1 {
             let (wa, wb) = (line.widths_px[i], line.widths_px[i + 1]);

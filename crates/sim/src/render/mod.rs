@@ -19,6 +19,7 @@
 pub mod canvas;
 pub mod clutter;
 pub mod conductors;
+pub mod fittings;
 pub mod noise;
 pub mod occluders;
 pub mod sky;
@@ -300,12 +301,14 @@ impl FrameJob<'_> {
     fn conductors(&self, y0: usize, rows: usize, buf: &mut [Rgb]) {
         let w = self.width;
         let mut cov = vec![0.0f32; w * rows];
+        let mut tint = vec![0.0f32; w * rows];
         let mut touched = vec![(usize::MAX, 0usize); rows];
         for line in &self.lines {
             conductors::raster_band(
                 line,
                 self.layers.blur_px,
                 &mut cov,
+                &mut tint,
                 w,
                 y0,
                 rows,
@@ -319,8 +322,18 @@ impl FrameJob<'_> {
                     let i = r * w + x;
                     let a = cov[i];
                     if a > 0.0 {
-                        let px = &mut buf[i];
-                        blend(px, line.rgb, a);
+                        let rgb = if line.tints.is_empty() {
+                            line.rgb
+                        } else {
+                            let f = tint[i];
+                            let (p, q) = (line.rgb, line.rgb_end);
+                            [
+                                p[0] + (q[0] - p[0]) * f,
+                                p[1] + (q[1] - p[1]) * f,
+                                p[2] + (q[2] - p[2]) * f,
+                            ]
+                        };
+                        blend(&mut buf[i], rgb, a);
                         cov[i] = 0.0;
                     }
                 }

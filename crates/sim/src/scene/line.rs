@@ -44,6 +44,97 @@ pub struct ConductorSpec {
     /// Phase lag of this conductor's galloping behind the reference motion, degrees (of the
     /// fundamental). Different lags between phases make their spacing compress and stretch.
     pub phase_lag_deg: f64,
+    /// Colour of this conductor (linear RGB) at tower A, instead of `look.conductor_rgb`: a
+    /// floodlit or sun-lit wire brighter than the sky behind it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rgb: Option<[f64; 3]>,
+    /// Colour of this conductor towards tower B; along `rgb_ramp_x_m` the colour goes linearly
+    /// with the span station from `rgb` to this (a wire lit near one end, backlit by a low sun
+    /// further on: bright on dark along part of it, dark on bright along the rest). None: the
+    /// same as `rgb` all along.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rgb_b: Option<[f64; 3]>,
+    /// Span stations `[from, to]` (metres from tower A) over which the colour goes from `rgb`
+    /// to `rgb_b`; None: the whole span, tower A to tower B.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rgb_ramp_x_m: Option<[f64; 2]>,
+    /// Hardware on the conductor (clamps, droppers, dampers, warning spheres), each at a span
+    /// station, moving with it. They are drawn but are not the conductor: the truth mask and
+    /// centreline are the conductor's alone.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub fittings: Vec<FittingSpec>,
+}
+
+/// What a fitting is; each is drawn with the typical shape and size of its kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FittingKind {
+    /// A suspension or repair clamp: a sleeve about 2.5 times the wire's diameter, `size_m`
+    /// long (default 0.3 m), with a lug below it.
+    Clamp,
+    /// A dropper (jumper) loop hanging below the wire between two clamps 0.6 m apart,
+    /// `size_m` deep (default 3 m), as thick as the wire.
+    Dropper,
+    /// A spacer damper of a bundle: arms from the bundle's centre to each sub-conductor and a
+    /// frame between them (`bundle_count` 2 or 4 only); `size_m` is the arms' thickness
+    /// (default 0.05 m).
+    SpacerDamper,
+    /// A Stockbridge damper: a messenger cable `size_m` long (default 0.6 m) hanging 0.12 m
+    /// below the wire from a clamp, with a weight at each end.
+    StockbridgeDamper,
+    /// An aircraft-warning sphere threaded on the wire, `size_m` in diameter (default 0.7 m).
+    WarningSphere,
+}
+
+/// One fitting on a conductor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FittingSpec {
+    /// What it is.
+    pub kind: FittingKind,
+    /// Span station of its centre, metres from tower A.
+    pub station_x_m: f64,
+    /// Its main dimension, metres (see [`FittingKind`]); 0 = the kind's typical size.
+    pub size_m: f64,
+    /// Its colour (linear RGB); None = the conductor's colour there (grey metal), or orange for
+    /// a warning sphere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rgb: Option<[f64; 3]>,
+}
+
+impl Default for FittingSpec {
+    fn default() -> Self {
+        FittingSpec {
+            kind: FittingKind::Clamp,
+            station_x_m: 150.0,
+            size_m: 0.0,
+            rgb: None,
+        }
+    }
+}
+
+impl FittingKind {
+    /// The main dimension (see each kind) when the scene gives none, metres.
+    pub fn typical_size_m(self) -> f64 {
+        match self {
+            FittingKind::Clamp => 0.3,
+            FittingKind::Dropper => 3.0,
+            FittingKind::SpacerDamper => 0.05,
+            FittingKind::StockbridgeDamper => 0.6,
+            FittingKind::WarningSphere => 0.7,
+        }
+    }
+}
+
+impl FittingSpec {
+    /// The fitting's main dimension, metres (`size_m`, or the kind's typical size).
+    pub fn size_or_typical_m(&self) -> f64 {
+        if self.size_m > 0.0 {
+            self.size_m
+        } else {
+            self.kind.typical_size_m()
+        }
+    }
 }
 
 /// One galloping mode: a standing wave with `loops` half-waves along the span, oscillating at
@@ -110,6 +201,10 @@ impl Default for ConductorSpec {
             bundle_spacing_m: 0.45,
             amplitude_scale: 1.0,
             phase_lag_deg: 0.0,
+            rgb: None,
+            rgb_b: None,
+            rgb_ramp_x_m: None,
+            fittings: Vec::new(),
         }
     }
 }
@@ -143,6 +238,19 @@ impl Default for GallopSpec {
 }
 
 impl ConductorSpec {
+    /// How far (0 = `rgb`, 1 = `rgb_b`) the colour at station `x_m` is along its ramp, for a
+    /// span of `span_m`.
+    pub fn colour_tint(&self, x_m: f64, span_m: f64) -> f64 {
+        let [a, b] = self.rgb_ramp_x_m.unwrap_or([0.0, span_m]);
+        if b > a {
+            ((x_m - a) / (b - a)).clamp(0.0, 1.0)
+        } else if x_m < a {
+            0.0
+        } else {
+            1.0
+        }
+    }
+
     /// Outer diameter including ice, metres.
     pub fn outer_diameter_m(&self) -> f64 {
         self.diameter_m + 2.0 * self.ice_thickness_m

@@ -23,7 +23,7 @@ mod validate;
 #[cfg(test)]
 mod tests;
 
-pub use line::{ConductorSpec, GallopSpec, ModeSpec, SpanSpec};
+pub use line::{ConductorSpec, FittingKind, FittingSpec, GallopSpec, ModeSpec, SpanSpec};
 pub use overrides::merge_json;
 pub use recording::{
     CameraSpec, ClutterSpec, LookSpec, OccluderSpec, SensorSpec, ShakeSpec, TargetSpec, WeatherSpec,

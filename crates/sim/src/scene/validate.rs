@@ -62,6 +62,30 @@ fn check_conductors(scene: &Scene, c: &mut Checker) {
         c.range(&p("bundle_spacing_m"), k.bundle_spacing_m, 0.1, 1.0);
         c.non_negative(&p("amplitude_scale"), k.amplitude_scale);
         c.finite(&p("phase_lag_deg"), k.phase_lag_deg);
+        for (name, rgb) in [("rgb", k.rgb), ("rgb_b", k.rgb_b)] {
+            for (j, v) in rgb.iter().flatten().enumerate() {
+                c.range(&p(&format!("{name}.{j}")), *v, 0.0, 1.0);
+            }
+        }
+        if let Some([a, b]) = k.rgb_ramp_x_m {
+            c.range(&p("rgb_ramp_x_m.0"), a, 0.0, scene.span.length_m);
+            c.range(&p("rgb_ramp_x_m.1"), b, a, scene.span.length_m);
+        }
+        for (f, fit) in k.fittings.iter().enumerate() {
+            let q = |g: &str| p(&format!("fittings.{f}.{g}"));
+            c.range(&q("station_x_m"), fit.station_x_m, 0.0, scene.span.length_m);
+            c.range(&q("size_m"), fit.size_m, 0.0, 20.0);
+            for (j, v) in fit.rgb.iter().flatten().enumerate() {
+                c.range(&q(&format!("rgb.{j}")), *v, 0.0, 1.0);
+            }
+            if fit.kind == super::FittingKind::SpacerDamper && k.bundle_count < 2 {
+                c.fail(
+                    &q("kind"),
+                    "spacer_damper",
+                    "a spacer damper joins the sub-conductors of a bundle: needs bundle_count 2 or 4",
+                );
+            }
+        }
     }
 }
 
