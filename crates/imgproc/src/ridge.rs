@@ -58,7 +58,7 @@ impl Bar {
     /// `width_px`: the bar covers its core, the gap its blurred edge.
     pub fn for_width(width_px: f64) -> Bar {
         let w = if width_px.is_finite() {
-            width_px.clamp(0.0, 24.0)
+            width_px.clamp(0.0, MAX_BAR_WIDTH_PX)
         } else {
             1.0
         };
@@ -78,6 +78,9 @@ impl Bar {
         self.half_inner + self.gap + self.side
     }
 }
+
+/// The widest bar, px: a 30 px conductor (a telephoto or close-range view) and its blur.
+pub const MAX_BAR_WIDTH_PX: f64 = 40.0;
 
 /// Half height of the running mean a column is detrended by, at least.
 pub const DETREND_MIN_ROWS: u32 = 12;

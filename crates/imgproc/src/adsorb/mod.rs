@@ -23,6 +23,14 @@
 //!    sub-pixel) is the centre. For a symmetric cross-section this is the centre line
 //!    exactly. A pick wider than 11 px, or with edges softer than the optics allow (a cloud
 //!    band), is set aside and the next nearest taken.
+//! 5. **wide conductors** (close range, telephoto: 8-36 px): inside a wire wider than the
+//!    widest thin bar both flanks of the bar are dark and it sees no line, so a second pass
+//!    with 14-28 px bars looks for them (both polarities, the nearer wins), and for any pick
+//!    wider than 8 px the tangent comes from two cross-sections along it (the PCA of a wide
+//!    bar's plateau says little about direction). The tap's conductor is the thin or the
+//!    wide pick whose *body* is nearer to the tap, so a tap on a 30 px wire stays on it
+//!    whatever thin fitting hangs beside the finger; a thin line touching a wide one along
+//!    its edge is that edge (or its ghost) and gives way to it.
 //!
 //! Stage 1 (`gallop-prompt`) runs this for each operator tap; the line tracker runs it when a
 //! prompt it is handed does not lie on a line.
@@ -65,6 +73,11 @@ pub struct AdsorbConfig {
     /// Picks whose cross-section edges are softer than this are not conductors (cloud
     /// bands): a conductor's edges are as sharp as the optics, about a pixel, px.
     pub max_edge_px: f64,
+    /// The wide pass's line measure: bars for conductors wider than `max_width_px` (close
+    /// range, telephoto), inside which the thin bars see no line.
+    pub wide_measure: MeasureConfig,
+    /// The widest conductor the wide pass takes, px (a 30 px wire and its blur).
+    pub max_wide_width_px: f64,
 }
 
 impl Default for AdsorbConfig {
@@ -80,6 +93,11 @@ impl Default for AdsorbConfig {
             hint_radius_px: 160.0,
             max_width_px: 11.0,
             max_edge_px: 2.5,
+            wide_measure: MeasureConfig {
+                widths_px: vec![14.0, 20.0, 28.0],
+                ..MeasureConfig::default()
+            },
+            max_wide_width_px: 36.0,
         }
     }
 }
@@ -204,14 +222,30 @@ impl AdsorbConfig {
                 "must be 3..=400",
             ));
         }
-        let m = &self.measure;
-        if m.widths_px.is_empty() || m.widths_px.iter().any(|w| !(*w > 0.0 && *w <= 24.0)) {
+        let max_w = crate::ridge::MAX_BAR_WIDTH_PX;
+        for (name, m) in [
+            ("measure.widths_px", &self.measure),
+            ("wide_measure.widths_px", &self.wide_measure),
+        ] {
+            if m.widths_px.is_empty() || m.widths_px.iter().any(|w| !(*w > 0.0 && *w <= max_w)) {
+                return bad(crate::InvalidSetting::new(
+                    name,
+                    format!("{:?}", m.widths_px),
+                    "need at least one, each in (0, 40]",
+                ));
+            }
+        }
+        if !(self.max_wide_width_px.is_finite()
+            && self.max_wide_width_px >= self.max_width_px
+            && self.max_wide_width_px <= 2.0 * max_w)
+        {
             return bad(crate::InvalidSetting::new(
-                "measure.widths_px",
-                format!("{:?}", m.widths_px),
-                "need at least one, each in (0, 24]",
+                "max_wide_width_px",
+                self.max_wide_width_px,
+                "must be at least max_width_px and at most 80",
             ));
         }
+        let m = &self.measure;
         if !(m.max_slope.is_finite() && (0.0..=4.0).contains(&m.max_slope)) {
             return bad(crate::InvalidSetting::new(
                 "measure.max_slope",
@@ -250,7 +284,7 @@ pub fn adsorb(
     check_inside(luma, tap, tap_px)?;
     // A margin beyond R so that the cross-section of a line at the edge of the circle is whole.
     let half = (cfg.radius_px + 8.0).ceil() as u32;
-    if let Some(a) = find(
+    let thin = find(
         luma,
         tap,
         tap_px,
@@ -259,12 +293,25 @@ pub fn adsorb(
         cfg.radius_px,
         &cfg.measure,
         cfg,
-    ) {
+        Pass::Thin,
+    );
+    let wide = find(
+        luma,
+        tap,
+        tap_px,
+        negatives,
+        half,
+        cfg.radius_px,
+        &cfg.wide_measure,
+        cfg,
+        Pass::Wide,
+    );
+    if let Some(a) = nearer_structure(thin, wide) {
         return Ok(a);
     }
     // Nothing within R: look further (coarser, it is only a hint) to say where to tap.
     let coarse = MeasureConfig {
-        widths_px: vec![1.0, 3.5, 9.0],
+        widths_px: vec![1.0, 3.5, 9.0, 20.0],
         half_length: cfg.measure.half_length.min(12),
         ..cfg.measure.clone()
     };
@@ -278,6 +325,7 @@ pub fn adsorb(
         cfg.hint_radius_px,
         &coarse,
         cfg,
+        Pass::Hint,
     )
     .map(|a| (a.centre_px, a.moved_px));
     Err(AdsorbError::NoConductor {
@@ -308,7 +356,14 @@ fn find(
     radius: f64,
     measure: &MeasureConfig,
     cfg: &AdsorbConfig,
+    pass: Pass,
 ) -> Option<Adsorbed> {
+    let (min_width, max_width) = match pass {
+        Pass::Thin => (0.0, cfg.max_width_px),
+        // Overlapping the thin pass's widths: a 10 px wire measures 10-12 px across.
+        Pass::Wide => (WIDE_MIN_WIDTH_PX, cfg.max_wide_width_px),
+        Pass::Hint => (0.0, cfg.max_wide_width_px),
+    };
     // A faint line (night, fog) needs a longer segment to stand out of the noise; it is
     // tried only when the usual one finds nothing, since it also sees more of the clutter.
     let long = MeasureConfig {
@@ -320,57 +375,135 @@ fn find(
         half_length: (measure.half_length * 3 / 5).max(4),
         ..measure.clone()
     };
-    for (pol, polarity) in [(0usize, Polarity::Dark), (1usize, Polarity::Bright)] {
-        for mc in [measure, &long, &short] {
+    // A wide conductor stands out of any noise; the faint and snow retries are for thin ones.
+    let variants = match pass {
+        Pass::Wide => vec![measure],
+        Pass::Thin | Pass::Hint => vec![measure, &long, &short],
+    };
+    let look = |pol: usize, polarity: Polarity| {
+        variants.iter().find_map(|&mc| {
             let m = LineMeasure::compute_for(luma, tap_px, half, mc, &[polarity]);
-            // The structures the negative taps mark, as lines (centre and tangent).
-            let mut excluded: Vec<Excluded> = negatives
-                .iter()
-                .filter_map(|&n| {
-                    let p = pick(&m, pol, n, &[], 2.0 * cfg.tangent_radius_px, cfg)?;
-                    let a = refine(luma, &m, tap, n, p, cfg);
-                    Some(Excluded {
-                        centre: a.centre_px,
-                        tangent: a.tangent,
-                        half_width_px: cfg.negative_halfwidth_px,
-                    })
-                })
-                .collect();
-            // The first pick that looks like a conductor across but cannot be followed
-            // along (a branch, a cloud's texture): taken only if nothing longer is near.
-            let mut short: Option<Adsorbed> = None;
-            for _ in 0..MAX_WIDE_REJECTIONS {
-                let Some(p) = pick(&m, pol, tap_px, &excluded, radius, cfg) else {
-                    break;
-                };
-                let a = refine(luma, &m, tap, tap_px, p, cfg);
-                if a.width_px <= cfg.max_width_px && a.edge_px <= cfg.max_edge_px {
-                    if followed_cols(luma, &a) >= MIN_FOLLOWED_COLS {
-                        return Some(with_bundle(luma, a));
-                    }
-                    excluded.push(Excluded {
-                        centre: a.centre_px,
-                        tangent: a.tangent,
-                        half_width_px: cfg.negative_halfwidth_px,
-                    });
-                    short.get_or_insert(a);
-                    continue;
-                }
-                // A wide band: set aside all of its width.
-                let band = m.width[pol][p.k] as f64;
-                excluded.push(Excluded {
-                    centre: a.centre_px,
-                    tangent: a.tangent,
-                    half_width_px: cfg.negative_halfwidth_px.max(0.5 * band + 3.0),
-                });
-            }
-            if let Some(a) = short {
+            find_in(
+                luma,
+                &m,
+                pol,
+                tap,
+                tap_px,
+                negatives,
+                radius,
+                cfg,
+                [min_width, max_width],
+            )
+        })
+    };
+    match pass {
+        // Dark first (see above) among thin lines.
+        Pass::Thin | Pass::Hint => look(0, Polarity::Dark).or_else(|| look(1, Polarity::Bright)),
+        // A wide structure of one polarity borders on a band of the other (the sky between
+        // a lit wire and the image edge is a "dark band" to the bars): the nearer body wins.
+        Pass::Wide => nearer_structure(look(0, Polarity::Dark), look(1, Polarity::Bright)),
+    }
+}
+
+/// The adsorbed tap among the lines of polarity `pol` of measure `m` whose cross-section is
+/// `widths` wide (exclusive, inclusive), px; see [`find`].
+#[allow(clippy::too_many_arguments)]
+fn find_in(
+    luma: &LumaImage,
+    m: &LineMeasure,
+    pol: usize,
+    tap: usize,
+    tap_px: [f64; 2],
+    negatives: &[[f64; 2]],
+    radius: f64,
+    cfg: &AdsorbConfig,
+    [min_width, max_width]: [f64; 2],
+) -> Option<Adsorbed> {
+    // The structures the negative taps mark, as lines (centre and tangent).
+    let mut excluded: Vec<Excluded> = negatives
+        .iter()
+        .filter_map(|&n| {
+            let p = pick(m, pol, n, &[], 2.0 * cfg.tangent_radius_px, cfg)?;
+            let a = refine(luma, m, tap, n, p, cfg);
+            Some(Excluded {
+                centre: a.centre_px,
+                tangent: a.tangent,
+                half_width_px: cfg.negative_halfwidth_px,
+            })
+        })
+        .collect();
+    // The first pick that looks like a conductor across but cannot be followed along (a
+    // branch, a cloud's texture): taken only if nothing longer is near.
+    let mut short: Option<Adsorbed> = None;
+    for _ in 0..MAX_WIDE_REJECTIONS {
+        let p = pick(m, pol, tap_px, &excluded, radius, cfg)?;
+        let a = refine(luma, m, tap, tap_px, p, cfg);
+        if a.width_px <= max_width && a.width_px > min_width && a.edge_px <= cfg.max_edge_px {
+            if followed_cols(luma, &a) >= MIN_FOLLOWED_COLS {
                 return Some(with_bundle(luma, a));
             }
+            excluded.push(Excluded {
+                centre: a.centre_px,
+                tangent: a.tangent,
+                half_width_px: cfg.negative_halfwidth_px,
+            });
+            short.get_or_insert(a);
+            continue;
         }
+        // A wide band (or, to the wide pass, a thin line): set aside all of its width.
+        let band = m.width[pol][p.k] as f64;
+        excluded.push(Excluded {
+            centre: a.centre_px,
+            tangent: a.tangent,
+            half_width_px: cfg.negative_halfwidth_px.max(0.5 * band + 3.0),
+        });
     }
-    None
+    short.map(|a| with_bundle(luma, a))
 }
+
+/// The narrowest conductor the wide pass takes, px.
+const WIDE_MIN_WIDTH_PX: f64 = 8.0;
+
+/// Which structures a search looks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    /// Conductors up to `max_width_px` (the paper's 1-8 px).
+    Thin,
+    /// Conductors from `max_width_px` to `max_wide_width_px` (close range, telephoto).
+    Wide,
+    /// Anything line-like, for the hint of a refusal.
+    Hint,
+}
+
+/// The tap's conductor among the thin and the wide pass's picks: the one whose body (not its
+/// centre) is nearer to the tap. A tap on a 30 px wire lies on it, whatever thin fitting (a
+/// damper's messenger, a dropper) hangs a few pixels beside the finger; a thin conductor
+/// keeps its pick unless a wide one is clearly nearer.
+///
+/// A thin line touching the wide one along it (within a few pixels of its edge) is not a
+/// conductor of its own but the wide one's edge, or its ghost: the detrended sky beside a
+/// wide lit wire reads as a thin dark line. The wide one is taken then.
+fn nearer_structure(thin: Option<Adsorbed>, wide: Option<Adsorbed>) -> Option<Adsorbed> {
+    let body = |a: &Adsorbed| (a.moved_px - 0.5 * a.width_px).max(0.0);
+    match (thin, wide) {
+        (Some(t), Some(w)) => {
+            let n = [-w.tangent[1], w.tangent[0]];
+            let across = ((t.centre_px[0] - w.centre_px[0]) * n[0]
+                + (t.centre_px[1] - w.centre_px[1]) * n[1])
+                .abs();
+            let touching = across <= 0.5 * w.width_px + t.width_px + TOUCHING_PX;
+            Some(if touching || body(&w) + 1.0 < body(&t) {
+                w
+            } else {
+                t
+            })
+        }
+        (t, w) => t.or(w),
+    }
+}
+
+/// Gap between a wide line's edge and a thin line beside it below which they touch, px.
+const TOUCHING_PX: f64 = 4.0;
 
 /// A conductor crosses the frame: followed from a pick, it goes on for hundreds of columns,
 /// where a tree branch, a cloud's texture or a streak of snow nearer to the tap ends within

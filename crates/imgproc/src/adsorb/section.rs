@@ -73,6 +73,15 @@ pub(super) fn refine(
             edge_px: f64::INFINITY,
         },
     );
+    let (mut cs, mut tangent) = (cs, tangent);
+    if cs.width_px > TWO_POINT_MIN_WIDTH_PX && cs.width_px.is_finite() {
+        // Twice: the first pair of sections, along a tangent a few degrees off, already
+        // gives it to a fraction of a degree; the second confirms it.
+        for _ in 0..2 {
+            (cs, tangent) =
+                two_point_tangent(luma, cs, tangent, polarity, reach, m.pixel_noise, cfg);
+        }
+    }
     let (centre, width_px) = (cs.centre, cs.width_px);
     Adsorbed {
         tap,
@@ -155,6 +164,7 @@ pub(super) fn cross_section(
     // Walk on while the profile keeps falling, through wiggles smaller than twice the noise,
     // and no further than the line's reach.
     let max_walk = ((reach + 2.0) / step) as i64;
+    let wide_core = reach > 4.0 + 1.5 * cfg.max_width_px;
     // Nor past where the edge has flattened out: beyond a conductor's edge (as steep as the
     // optics) a gentle gradient of the sky (a cloud darkening towards the horizon) would
     // otherwise be walked down too and taken for a soft edge.
@@ -169,7 +179,10 @@ pub(super) fn cross_section(
                 break;
             }
             let dj = d[j as usize];
-            if dj > d[lowest] + 2.0 * noise {
+            // Across the flat core of a wide conductor (a bar wider than the thin pass's
+            // widest) the profile wanders within its noise: it has not started to fall yet.
+            let on_core = wide_core && d_peak - d[lowest] < PLATEAU_NOISES * noise;
+            if dj > d[lowest] + 2.0 * noise && !on_core {
                 break;
             }
             let back = j - dir * px;
@@ -220,6 +233,65 @@ pub(super) fn cross_section(
         edge_px,
     })
 }
+
+/// Conductors wider than this (px) get their tangent from two cross-sections along it: the
+/// ridge of a wide bar is a plateau several pixels across, whose principal axis within the
+/// tangent radius says little about the direction.
+const TWO_POINT_MIN_WIDTH_PX: f64 = 8.0;
+
+/// The tangent through the centres of two cross-sections a multiple of `2 + 1.5 w` px either
+/// side of `cs` along `tangent` (no such section on one side: that side and `cs`), and the
+/// cross-section at the centre across it; `cs` and `tangent` when neither side has a
+/// cross-section of about the same width.
+fn two_point_tangent(
+    luma: &LumaImage,
+    cs: CrossSection,
+    tangent: [f64; 2],
+    polarity: Polarity,
+    reach: f64,
+    pixel_noise: f32,
+    cfg: &AdsorbConfig,
+) -> (CrossSection, [f64; 2]) {
+    let step = (cfg.measure.half_length as f64).max(2.0 + 1.5 * cs.width_px);
+    // Each side, the nearest of four stations whose cross-section is the conductor's (a
+    // clamp or a dropper's leg at the first makes it wider).
+    let side = |sign: f64| {
+        (1..=4).find_map(|k| {
+            let at = sign * step * k as f64;
+            let o = [
+                cs.centre[0] + at * tangent[0],
+                cs.centre[1] + at * tangent[1],
+            ];
+            cross_section(luma, o, tangent, polarity, reach, pixel_noise, cfg)
+                .filter(|s| (s.width_px - cs.width_px).abs() <= 0.25 * cs.width_px + 1.0)
+                .map(|s| s.centre)
+        })
+    };
+    let (a, b) = match (side(-1.0), side(1.0)) {
+        (Some(a), Some(b)) => (a, b),
+        (Some(a), None) => (a, cs.centre),
+        (None, Some(b)) => (cs.centre, b),
+        (None, None) => return (cs, tangent),
+    };
+    let (du, dv) = (b[0] - a[0], b[1] - a[1]);
+    let n = du.hypot(dv);
+    if n < 1.0 {
+        return (cs, tangent);
+    }
+    let t = if du >= 0.0 {
+        [du / n, dv / n]
+    } else {
+        [-du / n, -dv / n]
+    };
+    match cross_section(luma, cs.centre, t, polarity, reach, pixel_noise, cfg) {
+        Some(c) => (c, t),
+        None => (cs, tangent),
+    }
+}
+
+/// How far (in profile noises) a wide conductor's profile must have fallen from its peak
+/// before a rise ends the walk to its background.
+const PLATEAU_NOISES: f64 = 8.0;
 
 /// Fall per pixel, as a share of the steepest seen, below which an edge has ended.
 pub(super) const FLAT_EDGE: f64 = 0.25;

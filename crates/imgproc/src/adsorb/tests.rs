@@ -187,3 +187,113 @@ fn any_tap_is_adsorbed_or_refused_naming_it() {
         )
         .unwrap();
 }
+
+/// Darkens to `luma` every pixel within `half_width_px` of the polyline `pts` (a fitting drawn
+/// over the scene, before the noise).
+fn paint_polyline(img: &mut LumaImage, pts: &[[f64; 2]], half_width_px: f64, luma: f32) {
+    for (u, v, p) in img.enumerate_pixels_mut() {
+        let q = [u as f64, v as f64];
+        let d = pts
+            .windows(2)
+            .map(|s| {
+                let (a, b) = (s[0], s[1]);
+                let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+                let t = (((q[0] - a[0]) * dx + (q[1] - a[1]) * dy)
+                    / (dx * dx + dy * dy).max(1e-12))
+                .clamp(0.0, 1.0);
+                (q[0] - a[0] - t * dx).hypot(q[1] - a[1] - t * dy)
+            })
+            .fold(f64::INFINITY, f64::min);
+        // A pixel-wide anti-aliased edge.
+        let cov = (half_width_px + 0.5 - d).clamp(0.0, 1.0) as f32;
+        p.0[0] += (luma - p.0[0]) * cov;
+    }
+}
+
+/// The field report of issue 13: a ~10 px dark wire on a bright sky with a clamp and a dropper
+/// loop hanging from it (`extra` adds noise), and the wire's centre row at column u.
+fn field_wire(width_px: f64, polarity_dark: bool, seed: u64) -> (LumaImage, Line) {
+    let mut wire = Line::straight(0.06, 170.0, width_px);
+    wire.poly[2] = 4e-5;
+    let (sky, line_luma) = if polarity_dark {
+        (0.85, 0.12)
+    } else {
+        (0.12, 0.8)
+    };
+    wire.contrast = 1.0 - line_luma / sky;
+    let mut img = draw_scene(480, 360, &[wire], 0.0, sky, seed);
+    // The dropper: a loop as thick as the wire, clamped at u = 210 and 245, 150 px deep.
+    let loop_pts: Vec<[f64; 2]> = (0..=32)
+        .map(|k| {
+            let th = std::f64::consts::PI * k as f64 / 32.0;
+            let u = 227.5 - 17.5 * th.cos();
+            [u, wire.v_at(u) + 150.0 * th.sin()]
+        })
+        .collect();
+    paint_polyline(&mut img, &loop_pts, 0.45 * width_px, line_luma as f32);
+    // The clamp: a sleeve 2.5 times as thick, 40 px long, at u = 265.
+    let sleeve: Vec<[f64; 2]> = [250.0, 280.0].iter().map(|&u| [u, wire.v_at(u)]).collect();
+    paint_polyline(&mut img, &sleeve, 1.25 * width_px, line_luma as f32);
+    let mut img = imageproc::filter::gaussian_blur_f32(&img, 0.7);
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+    let n = rand_distr::Normal::new(0.0, 0.012).unwrap();
+    for p in img.pixels_mut() {
+        p.0[0] += rand_distr::Distribution::sample(&n, &mut rng) as f32;
+    }
+    (img, wire)
+}
+
+#[test]
+fn issue_13_a_tap_on_a_10_px_wire_beside_a_dropper_lands_on_the_wire_centre() {
+    let (img, wire) = field_wire(10.0, true, 31);
+    // Squarely on the wire, beside the dropper (the field report), on the clamp's side, and
+    // off the wire towards the dropper's legs.
+    for (u, dv) in [
+        (225.0, 0.0),
+        (205.0, 2.0),
+        (240.0, -3.0),
+        (300.0, 0.0),
+        (218.0, 14.0),
+    ] {
+        let tap = [u, wire.v_at(u) + dv];
+        let a = adsorb(&img, 0, tap, &[], &cfg()).unwrap_or_else(|e| panic!("tap {tap:?}: {e}"));
+        let err = (a.centre_px[1] - wire.v_at(a.centre_px[0])).abs();
+        assert!(
+            err < 1.0,
+            "tap {tap:?}: centre {:?} is {err} px off the wire",
+            a.centre_px
+        );
+        assert!(
+            (a.slope() - wire.slope_at(a.centre_px[0])).abs() < 0.05,
+            "{a:?}"
+        );
+        assert!((a.width_px - 10.0).abs() < 2.0, "width {}", a.width_px);
+    }
+}
+
+#[test]
+fn taps_on_or_20_px_off_a_30_px_wire_land_on_its_centre() {
+    for (dark, seed) in [(true, 32), (false, 33)] {
+        let (img, wire) = field_wire(30.0, dark, seed);
+        // Clear of the clamp, whose rounded end reaches u = 318 at this width.
+        for (u, dv) in [
+            (340.0, 0.0),
+            (350.0, 8.0),
+            (370.0, -20.0),
+            (400.0, 20.0),
+            (430.0, -14.0),
+        ] {
+            let tap = [u, wire.v_at(u) + dv];
+            let a = adsorb(&img, 0, tap, &[], &cfg())
+                .unwrap_or_else(|e| panic!("dark {dark}, tap {tap:?}: {e}"));
+            let err = (a.centre_px[1] - wire.v_at(a.centre_px[0])).abs();
+            assert!(
+                err < 1.0,
+                "dark {dark}, tap {tap:?}: centre {:?} is {err} px off the wire",
+                a.centre_px
+            );
+            assert_eq!(a.polarity == Polarity::Dark, dark);
+            assert!((a.width_px - 30.0).abs() < 3.0, "width {}", a.width_px);
+        }
+    }
+}
