@@ -17,7 +17,7 @@
 //! | `elliptical` | 1 | 2.0 m | 0.5 Hz | `table5-30` with an elliptical orbit (axis ratio 0.4, tilt 10 deg): across-span motion a single camera cannot see |
 //! | `close-range` | 3 | 1.0 m | 0.6 Hz | conductors 4-7 px wide, trees and tower clutter |
 //! | `close-range-snow` | 3 | 1.0 m | 0.6 Hz | snow, dusk light, looking towards a lattice tower |
-//! | `wide-telephoto` | 2 | 0.5 m | 0.8 Hz | 50 mm lens on the 1/2.8" sensor: conductors 15-30 px wide, a clamp |
+//! | `wide-telephoto` | 2 | 0.35 m | 0.8 Hz | 50 mm lens on the 1/2.8" sensor: conductors 17 and 29 px wide |
 //! | `wide-fittings` | 2 (one 4-bundle) | 0.5 m | 0.6 Hz | ~10 px wires, bright sky: clamp and dropper at the tap, Stockbridge dampers, a warning sphere, spacer dampers |
 //! | `bright-wire` | 3 | 1.5 m | 0.45 Hz | lit wires brighter than a dusk sky; one goes from bright on dark to dark on bright along its length |
 //!

@@ -46,6 +46,18 @@ use crate::{bundle, LumaImage};
 use pick::pick;
 use section::refine;
 
+/// The 97 x 97 px region around `p`, clipped to the frame: where the pixel noise is taken.
+fn around(luma: &LumaImage, p: [f64; 2]) -> [i64; 4] {
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
+    let (u, v) = (p[0].round() as i64, p[1].round() as i64);
+    [
+        (u - 48).max(0),
+        (v - 48).max(0),
+        (u + 48).min(w - 1),
+        (v + 48).min(h - 1),
+    ]
+}
+
 /// Settings of line-centre adsorption; [`Default`] gives the paper's R = 40 px.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
@@ -306,6 +318,16 @@ pub fn adsorb(
         cfg,
         Pass::Wide,
     );
+    // A thin pick of the other polarity than the wide one may be the band of sky beside it.
+    let thin = thin.filter(|t| {
+        wide.as_ref().is_none_or(|w| w.polarity == t.polarity)
+            || section::two_sided(
+                luma,
+                t,
+                crate::ridge::pixel_noise(luma, around(luma, t.centre_px)),
+                cfg,
+            )
+    });
     if let Some(a) = nearer_structure(thin, wide) {
         return Ok(a);
     }
@@ -475,30 +497,41 @@ enum Pass {
     Hint,
 }
 
-/// The tap's conductor among the thin and the wide pass's picks: the one whose body (not its
-/// centre) is nearer to the tap. A tap on a 30 px wire lies on it, whatever thin fitting (a
-/// damper's messenger, a dropper) hangs a few pixels beside the finger; a thin conductor
-/// keeps its pick unless a wide one is clearly nearer.
+/// The tap's conductor among two picks (the thin and the wide pass's, or a wide pass's two
+/// polarities): the one whose body (not its centre) is nearer to the tap. A tap on a 30 px
+/// wire lies on it, whatever thin fitting (a damper's messenger, a dropper) hangs a few
+/// pixels beside the finger; `first` keeps its pick unless the other is clearly nearer.
 ///
-/// A thin line touching the wide one along it (within a few pixels of its edge) is not a
-/// conductor of its own but the wide one's edge, or its ghost: the detrended sky beside a
-/// wide lit wire reads as a thin dark line. The wide one is taken then.
-fn nearer_structure(thin: Option<Adsorbed>, wide: Option<Adsorbed>) -> Option<Adsorbed> {
+/// A narrower line of the same polarity touching a wider one along it (within a few pixels
+/// of its edge) is not a conductor of its own but the wider one's edge: the wider one is
+/// taken then. Of two touching lines of opposite polarity (a line and the band of sky beside
+/// it, lifted by the detrending) the dark one is, as in [`find`].
+fn nearer_structure(first: Option<Adsorbed>, other: Option<Adsorbed>) -> Option<Adsorbed> {
     let body = |a: &Adsorbed| (a.moved_px - 0.5 * a.width_px).max(0.0);
-    match (thin, wide) {
-        (Some(t), Some(w)) => {
-            let n = [-w.tangent[1], w.tangent[0]];
-            let across = ((t.centre_px[0] - w.centre_px[0]) * n[0]
-                + (t.centre_px[1] - w.centre_px[1]) * n[1])
-                .abs();
-            let touching = across <= 0.5 * w.width_px + t.width_px + TOUCHING_PX;
-            Some(if touching || body(&w) + 1.0 < body(&t) {
-                w
+    match (first, other) {
+        (Some(f), Some(o)) => {
+            let (wide, thin) = if o.width_px > f.width_px {
+                (&o, &f)
             } else {
-                t
-            })
+                (&f, &o)
+            };
+            let n = [-wide.tangent[1], wide.tangent[0]];
+            let across = ((thin.centre_px[0] - wide.centre_px[0]) * n[0]
+                + (thin.centre_px[1] - wide.centre_px[1]) * n[1])
+                .abs();
+            let touching = across <= 0.5 * wide.width_px + thin.width_px + TOUCHING_PX;
+            let take_other = if touching && wide.polarity == thin.polarity {
+                o.width_px > f.width_px
+            } else if touching {
+                // A band of one polarity beside a line of the other: dark first (see
+                // `find`), the usual conductor against the sky.
+                o.polarity == Polarity::Dark
+            } else {
+                body(&o) + 1.0 < body(&f)
+            };
+            Some(if take_other { o } else { f })
         }
-        (t, w) => t.or(w),
+        (f, o) => f.or(o),
     }
 }
 

@@ -66,13 +66,21 @@ pub(super) fn refine(
     let origin = [pc[0] as f64, pc[1] as f64];
     // No clear cross-section (a soft band, not a line): report it as infinitely wide so that
     // the caller sets it aside.
-    let cs = cross_section(luma, origin, tangent, polarity, reach, m.pixel_noise, cfg).unwrap_or(
-        CrossSection {
-            centre: origin,
-            width_px: f64::INFINITY,
-            edge_px: f64::INFINITY,
-        },
-    );
+    let cs = cross_section(
+        luma,
+        origin,
+        tangent,
+        polarity,
+        reach,
+        m.pixel_noise,
+        cfg,
+        false,
+    )
+    .unwrap_or(CrossSection {
+        centre: origin,
+        width_px: f64::INFINITY,
+        edge_px: f64::INFINITY,
+    });
     let (mut cs, mut tangent) = (cs, tangent);
     if cs.width_px > TWO_POINT_MIN_WIDTH_PX && cs.width_px.is_finite() {
         // Twice: the first pair of sections, along a tangent a few degrees off, already
@@ -99,7 +107,30 @@ pub(super) fn refine(
     }
 }
 
-/// The conductor's cross-section through `origin` along the normal of `tangent`: the luma
+/// Whether the cross-section of adsorbed `a` falls away from its peak on both sides (not the
+/// band of sky beside a line of the other polarity, see [`ONE_SIDED`]).
+pub(super) fn two_sided(
+    luma: &LumaImage,
+    a: &Adsorbed,
+    pixel_noise: f32,
+    cfg: &AdsorbConfig,
+) -> bool {
+    let reach = 4.0 + 1.5 * a.width_px.min(cfg.max_wide_width_px);
+    cross_section(
+        luma,
+        a.line_px,
+        a.tangent,
+        a.polarity,
+        reach,
+        pixel_noise,
+        cfg,
+        true,
+    )
+    .is_some()
+}
+
+/// The conductor's cross-section through `origin` along the normal of `tangent` (with
+/// `check_sides`, or for a wide bar, refused when it falls on one side only): the luma
 /// profile (the median along the tangent over the measure's segment length), its peak near
 /// the origin, each side's background where the profile stops falling away from it; the
 /// midpoint of the half-maximum crossings (linearly interpolated, so sub-pixel) is the
@@ -113,6 +144,7 @@ pub(super) fn cross_section(
     reach: f64,
     pixel_noise: f32,
     cfg: &AdsorbConfig,
+    check_sides: bool,
 ) -> Option<CrossSection> {
     let normal = [-tangent[1], tangent[0]];
     let step = 0.25;
@@ -205,6 +237,13 @@ pub(super) fn cross_section(
     if rise < 3.0 * noise {
         return None;
     }
+    // A wide bar beside a conductor sees a band of the other polarity: the sky next to it,
+    // lifted by the detrending. Its cross-section falls on the conductor's side only; a
+    // conductor's falls on both.
+    let fall = (d_peak - d[f_lo]).max(d_peak - d[f_hi]);
+    if (wide_core || check_sides) && rise < ONE_SIDED * fall {
+        return None;
+    }
     // Crossing of the level `frac` (0..1 between that side's background and the peak) on
     // each side.
     let cross = |dir: i64, foot: usize, frac: f64| -> f64 {
@@ -262,7 +301,7 @@ fn two_point_tangent(
                 cs.centre[0] + at * tangent[0],
                 cs.centre[1] + at * tangent[1],
             ];
-            cross_section(luma, o, tangent, polarity, reach, pixel_noise, cfg)
+            cross_section(luma, o, tangent, polarity, reach, pixel_noise, cfg, false)
                 .filter(|s| (s.width_px - cs.width_px).abs() <= 0.25 * cs.width_px + 1.0)
                 .map(|s| s.centre)
         })
@@ -283,11 +322,15 @@ fn two_point_tangent(
     } else {
         [-du / n, -dv / n]
     };
-    match cross_section(luma, cs.centre, t, polarity, reach, pixel_noise, cfg) {
+    match cross_section(luma, cs.centre, t, polarity, reach, pixel_noise, cfg, false) {
         Some(c) => (c, t),
         None => (cs, tangent),
     }
 }
+
+/// A wide pick whose cross-section falls on one side by less than this share of the other
+/// side's fall is the band beside a conductor, not one.
+const ONE_SIDED: f64 = 0.35;
 
 /// How far (in profile noises) a wide conductor's profile must have fallen from its peak
 /// before a rise ends the walk to its background.

@@ -19,7 +19,8 @@ fn fitting(kind: FittingKind, station_x_m: f64) -> FittingSpec {
 const SENSOR_2_8_PIXEL_UM: f64 = 4.35;
 
 /// A 50 mm lens on the 1/2.8" sensor, looking up at an iced 10 kV-class line from a few tens
-/// of metres: the near phase ~25-30 px wide, the far one ~15-20 px.
+/// of metres: the near phase ~29 px wide, the far one ~17 px. (No fittings: at this scale a
+/// 0.3 m clamp is a sleeve 180 px long and 70 px thick; `wide-fittings` has them at 10 px.)
 pub(super) fn wide_telephoto() -> Scene {
     let mut s = Scene::default();
     s.span.length_m = 120.0;
@@ -34,7 +35,6 @@ pub(super) fn wide_telephoto() -> Scene {
         c.diameter_m = 0.0276;
         c.ice_thickness_m = 0.010;
     }
-    s.conductors[0].fittings = vec![fitting(FittingKind::Clamp, 60.5)];
     s.camera.focal_mm = 50.0;
     s.camera.pixel_um = SENSOR_2_8_PIXEL_UM;
     s.camera.elevation_deg = 40.0;
@@ -74,10 +74,10 @@ pub(super) fn wide_fittings() -> Scene {
         fitting(FittingKind::Clamp, 100.4),
         fitting(FittingKind::Dropper, 99.2),
         fitting(FittingKind::StockbridgeDamper, 98.4),
-        fitting(FittingKind::StockbridgeDamper, 101.9),
+        fitting(FittingKind::StockbridgeDamper, 101.3),
         FittingSpec {
             size_m: 0.6,
-            ..fitting(FittingKind::WarningSphere, 101.2)
+            ..fitting(FittingKind::WarningSphere, 102.0)
         },
     ];
     s.conductors = c;
