@@ -136,6 +136,7 @@ pub(super) fn two_sided(
 /// midpoint of the half-maximum crossings (linearly interpolated, so sub-pixel) is the
 /// centre, their distance the width. A blurred conductor's profile is symmetric about its
 /// centre line, so the midpoint is exact up to noise.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn cross_section(
     luma: &LumaImage,
     origin: [f64; 2],
