@@ -34,6 +34,10 @@ pub const CONDITIONS: &[(&str, &str)] = &[
     ("rapid deformation", "rapid-deformation"),
     ("close range", "close-range"),
     ("close range, snow", "close-range-snow"),
+    // issue 13: wide conductors and fittings
+    ("wide, telephoto", "wide-telephoto"),
+    ("wide, fittings", "wide-fittings"),
+    ("bright wire", "bright-wire"),
 ];
 /// The parameter table's presets (the issue's end-to-end targets).
 pub const PARAM_PRESETS: &[&str] = &[

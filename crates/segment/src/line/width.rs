@@ -9,6 +9,10 @@ use super::*;
 /// equivalent width, whose integral is steadier where the edges are blurred into each other.
 pub(super) const EDGE_MIN_WIDTH_PX: f64 = 3.0;
 
+/// The widest conductor the tracker paints, px (the widest bar of the line measure: a 30 px
+/// telephoto or close-range conductor and its blur).
+pub(super) const MAX_WIDTH_PX: f64 = gallop_imgproc::ridge::MAX_BAR_WIDTH_PX;
+
 /// Edge width samples taken per frame, at most.
 pub(super) const WIDTH_SAMPLES_PER_FRAME: usize = 64;
 
@@ -124,7 +128,7 @@ pub(super) fn measure_width(
     let eq = gallop_imgproc::stats::median_in_place(&mut eqs);
     if eq.is_finite() {
         WidthMeasure {
-            width_px: deblurred_width(eq, blur_px).clamp(0.0, 24.0),
+            width_px: deblurred_width(eq, blur_px).clamp(0.0, MAX_WIDTH_PX),
             growth_per_px: growth,
             ..unmeasured
         }
@@ -238,7 +242,7 @@ impl WidthProfile {
     pub(super) fn at(&self, u: f64) -> f64 {
         self.curve
             .eval(u.clamp(self.u_lo, self.u_hi))
-            .clamp(0.0, 24.0)
+            .clamp(0.0, MAX_WIDTH_PX)
     }
 }
 
