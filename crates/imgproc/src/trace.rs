@@ -86,8 +86,7 @@ pub fn look_at(
         return None;
     }
     let mut best: Option<(f32, f64)> = None;
-    // Up to 9 px far and middle distances; 13-32 px close range and telephoto.
-    for width in [1.0, 2.0, 3.0, 5.0, 7.0, 9.0, 13.0, 18.0, 25.0, 32.0] {
+    for width in [1.0, 2.0, 3.0, 5.0, 7.0, 9.0] {
         let bar = Bar::for_width(width);
         let r = smoothed_at(luma, seed, slope, bar, polarity, 2, LOOK_HALF_COLS);
         // Wider bars win only when the line is that wide: weigh the contrast by

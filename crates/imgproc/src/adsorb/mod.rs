@@ -41,7 +41,7 @@ mod section;
 mod tests;
 
 use crate::ridge::{LineMeasure, MeasureConfig, Polarity};
-use crate::trace::{look_at, Follower, TraceConfig};
+use crate::trace::{look_at, look_with_width, Follower, TraceConfig};
 use crate::{bundle, LumaImage};
 use pick::pick;
 use section::refine;
@@ -557,7 +557,14 @@ fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
         return 0;
     }
     let cfg = TraceConfig::default();
-    let Some(look) = look_at(luma, a.centre_px, a.slope(), a.polarity, &cfg) else {
+    // A wide conductor is followed with a bar of its measured width ([`look_at`] tries the
+    // thin widths only).
+    let look = if a.width_px > WIDE_MIN_WIDTH_PX {
+        look_with_width(luma, a.centre_px, a.slope(), a.polarity, a.width_px, &cfg)
+    } else {
+        look_at(luma, a.centre_px, a.slope(), a.polarity, &cfg)
+    };
+    let Some(look) = look else {
         return 0;
     };
     let f = Follower {
