@@ -318,9 +318,11 @@ pub fn adsorb(
         cfg,
         Pass::Wide,
     );
-    // A thin pick of the other polarity than the wide one may be the band of sky beside it.
+    // A thin pick of the other polarity touching the wide one may be the band of sky beside
+    // it (lifted by the detrending): kept only if its cross-section falls on both sides.
     let thin = thin.filter(|t| {
-        wide.as_ref().is_none_or(|w| w.polarity == t.polarity)
+        wide.as_ref()
+            .is_none_or(|w| w.polarity == t.polarity || !touching(w, t))
             || section::two_sided(
                 luma,
                 t,
@@ -458,7 +460,9 @@ fn find_in(
     // branch, a cloud's texture): taken only if nothing longer is near.
     let mut short: Option<Adsorbed> = None;
     for _ in 0..MAX_WIDE_REJECTIONS {
-        let p = pick(m, pol, tap_px, &excluded, radius, cfg)?;
+        let Some(p) = pick(m, pol, tap_px, &excluded, radius, cfg) else {
+            break;
+        };
         let a = refine(luma, m, tap, tap_px, p, cfg);
         if a.width_px <= max_width && a.width_px > min_width && a.edge_px <= cfg.max_edge_px {
             if followed_cols(luma, &a) >= MIN_FOLLOWED_COLS {
@@ -515,11 +519,7 @@ fn nearer_structure(first: Option<Adsorbed>, other: Option<Adsorbed>) -> Option<
             } else {
                 (&f, &o)
             };
-            let n = [-wide.tangent[1], wide.tangent[0]];
-            let across = ((thin.centre_px[0] - wide.centre_px[0]) * n[0]
-                + (thin.centre_px[1] - wide.centre_px[1]) * n[1])
-                .abs();
-            let touching = across <= 0.5 * wide.width_px + thin.width_px + TOUCHING_PX;
+            let touching = touching(wide, thin);
             let take_other = if touching && wide.polarity == thin.polarity {
                 o.width_px > f.width_px
             } else if touching {
@@ -533,6 +533,15 @@ fn nearer_structure(first: Option<Adsorbed>, other: Option<Adsorbed>) -> Option<
         }
         (f, o) => f.or(o),
     }
+}
+
+/// Whether `thin` runs along `wide` within a few pixels of its edge.
+fn touching(wide: &Adsorbed, thin: &Adsorbed) -> bool {
+    let n = [-wide.tangent[1], wide.tangent[0]];
+    let across = ((thin.centre_px[0] - wide.centre_px[0]) * n[0]
+        + (thin.centre_px[1] - wide.centre_px[1]) * n[1])
+        .abs();
+    across <= 0.5 * wide.width_px + thin.width_px + TOUCHING_PX
 }
 
 /// Gap between a wide line's edge and a thin line beside it below which they touch, px.
