@@ -18,7 +18,7 @@
 pub use gallop_imgproc::adsorb::{adsorb, AdsorbConfig, AdsorbError, Adsorbed};
 
 use gallop_imgproc::adsorb::check_inside;
-use gallop_imgproc::trace::{look_at, Follower, LineLook, TraceConfig};
+use gallop_imgproc::trace::{Follower, LineLook, TraceConfig};
 use gallop_imgproc::LumaImage;
 
 /// Why the taps of a session were refused.
@@ -102,7 +102,8 @@ pub fn same_conductor(luma: &LumaImage, a: &Adsorbed, b: &Adsorbed) -> bool {
             let off = (du * -x.tangent[1] + dv * x.tangent[0]).abs();
             return off <= tol && angle(x, y) < 10.0;
         }
-        let Some(look): Option<LineLook> = look_at(luma, x.centre_px, x.slope(), x.polarity, &cfg)
+        let Some(look): Option<LineLook> =
+            gallop_imgproc::adsorb::look_of(luma, x, x.centre_px, &cfg)
         else {
             return false;
         };

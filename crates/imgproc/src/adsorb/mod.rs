@@ -41,7 +41,7 @@ mod section;
 mod tests;
 
 use crate::ridge::{LineMeasure, MeasureConfig, Polarity};
-use crate::trace::{look_at, look_with_width, Follower, TraceConfig};
+use crate::trace::{look_at, look_with_width, Follower, LineLook, TraceConfig};
 use crate::{bundle, LumaImage};
 use pick::pick;
 use section::refine;
@@ -566,14 +566,7 @@ fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
         return 0;
     }
     let cfg = TraceConfig::default();
-    // A wide conductor is followed with a bar of its measured width ([`look_at`] tries the
-    // thin widths only).
-    let look = if a.width_px > WIDE_MIN_WIDTH_PX {
-        look_with_width(luma, a.centre_px, a.slope(), a.polarity, a.width_px, &cfg)
-    } else {
-        look_at(luma, a.centre_px, a.slope(), a.polarity, &cfg)
-    };
-    let Some(look) = look else {
+    let Some(look) = look_of(luma, a, a.centre_px, &cfg) else {
         return 0;
     };
     let f = Follower {
@@ -593,6 +586,23 @@ fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
         return 0;
     }
     pts.len()
+}
+
+/// The look of the line adsorbed as `a`, at `at` (its centre, or for a bundle the
+/// sub-conductor's `line_px`), for a follower: a wide conductor is looked at with a bar of
+/// its measured width ([`look_at`] tries the thin widths only, where snow's texture cannot
+/// pass for a wide line).
+pub fn look_of(
+    luma: &LumaImage,
+    a: &Adsorbed,
+    at: [f64; 2],
+    cfg: &TraceConfig,
+) -> Option<LineLook> {
+    if a.width_px > WIDE_MIN_WIDTH_PX && a.width_px.is_finite() {
+        look_with_width(luma, at, a.slope(), a.polarity, a.width_px, cfg)
+    } else {
+        look_at(luma, at, a.slope(), a.polarity, cfg)
+    }
 }
 
 /// RMS residual of the least-squares parabola v(u) through `pts`, px.

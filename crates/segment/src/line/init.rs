@@ -134,9 +134,7 @@ impl LineTracker {
             .filter(|(_, _, trace)| trace.len() >= MIN_TRUSTED_TRACE);
         let trusted = centred.or_else(|| {
             on_line(luma, k, *p, &self.cfg.adsorb)
-                .and_then(|a| {
-                    look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace).map(|l| (a, l))
-                })
+                .and_then(|a| look_of(luma, &a, a.line_px, &self.cfg.trace).map(|l| (a, l)))
                 .map(|(a, l)| {
                     let trace = follow_from(&a, &l);
                     (a, l, trace)
@@ -149,8 +147,7 @@ impl LineTracker {
             None => {
                 let a =
                     adsorb(luma, k, *p, negatives, &self.cfg.adsorb).map_err(|e| e.to_string())?;
-                let Some(look) = look_at(luma, a.line_px, a.slope(), a.polarity, &self.cfg.trace)
-                else {
+                let Some(look) = look_of(luma, &a, a.line_px, &self.cfg.trace) else {
                     return Err(format!(
                         "no line contrast at ({:.1}, {:.1})",
                         a.line_px[0], a.line_px[1]

@@ -63,12 +63,13 @@ use width::*;
 use crate::memory::{FrameMemory, MemoryBank};
 use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactory};
 use gallop_capture::{Frame, LumaImage};
+use gallop_imgproc::adsorb::look_of;
 use gallop_imgproc::adsorb::{adsorb, AdsorbConfig, Adsorbed};
 use gallop_imgproc::bundle::{bundle_around, detect_bundle};
 use gallop_imgproc::curve::{Curve, CurveModel};
 use gallop_imgproc::ridge::LineMeasure;
 use gallop_imgproc::ridge::{column_response, Bar, Polarity};
-use gallop_imgproc::trace::{look_at, look_with_width, Follower, LineLook, TraceConfig};
+use gallop_imgproc::trace::{look_with_width, Follower, LineLook, TraceConfig};
 use image::GrayImage;
 
 /// Settings of the line tracker; [`Default`] gives the tuned defaults (N = 6 as the paper).
