@@ -318,6 +318,16 @@ pub fn adsorb(
         cfg,
         Pass::Wide,
     );
+    // Against a thin dark pick (dark first, see `find`), a wide bright one must be clearly
+    // wider than the thin pass takes: a band of sky 11 px wide between a conductor and a
+    // cloud is not a wire.
+    let wide = wide.filter(|w| {
+        thin.as_ref().is_none_or(|t| {
+            t.polarity == w.polarity
+                || w.polarity == Polarity::Dark
+                || w.width_px > cfg.max_width_px + OPPOSITE_MARGIN_PX
+        })
+    });
     // A thin pick of the other polarity touching the wide one may be the band of sky beside
     // it (lifted by the detrending): kept only if its cross-section falls on both sides.
     let thin = thin.filter(|t| {
@@ -486,6 +496,10 @@ fn find_in(
     }
     short.map(|a| with_bundle(luma, a))
 }
+
+/// How much wider than `max_width_px` a wide bright pick must be to win over a thin dark
+/// pick, px.
+const OPPOSITE_MARGIN_PX: f64 = 2.0;
 
 /// The narrowest conductor the wide pass takes, px.
 const WIDE_MIN_WIDTH_PX: f64 = 8.0;
