@@ -40,6 +40,10 @@ pub const CONDITIONS: &[(&str, &str)] = &[
     ("dropped frames", "dropped-frames"),
     ("duplicated frames", "duplicated-frames"),
     ("variable frame rate", "vfr"),
+    // issue 13: wide conductors and fittings
+    ("wide, telephoto", "wide-telephoto"),
+    ("wide, fittings", "wide-fittings"),
+    ("bright wire", "bright-wire"),
 ];
 /// The parameter table's presets (the issue's end-to-end targets).
 pub const PARAM_PRESETS: &[&str] = &[

@@ -25,12 +25,18 @@
 //! | `dropped-frames` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, every 10th capture instant lost (gaps in the timestamps) |
 //! | `duplicated-frames` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, every 12th frame repeats the one before |
 //! | `vfr` | 3 | 2.33 m | 0.30 Hz | H.264 at 4 Mbit/s, timestamps jittered by up to 8 ms, every 25th instant lost |
+//! | `wide-telephoto` | 2 | 0.35 m | 0.8 Hz | 50 mm lens on the 1/2.8" sensor: conductors 17 and 29 px wide |
+//! | `wide-fittings` | 2 (one 4-bundle) | 0.5 m | 0.6 Hz | ~10 px wires, bright sky: clamp and dropper at the tap, Stockbridge dampers, a warning sphere, spacer dampers |
+//! | `bright-wire` | 3 | 1.5 m | 0.45 Hz | lit wires brighter than a dusk sky; one goes from bright on dark to dark on bright along its length |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
 
 use crate::scene::{ConductorSpec, ModeSpec, OccluderSpec, Scene, VideoCodec};
 use crate::{SimError, Simulation};
+
+// issue 13: the wide-conductor and fitting presets.
+mod wide;
 
 /// The names of the built-in scenes, in the order of the table above.
 pub fn preset_names() -> &'static [&'static str] {
@@ -65,6 +71,10 @@ pub fn preset_names() -> &'static [&'static str] {
         "dropped-frames",
         "duplicated-frames",
         "vfr",
+        // issue 13: wide conductors and fittings (kept together for merging)
+        "wide-telephoto",
+        "wide-fittings",
+        "bright-wire",
     ]
 }
 
@@ -101,6 +111,10 @@ impl Scene {
             "dropped-frames" => video(VideoCodec::H264, 4.0, [10, 0], 0.0)?,
             "duplicated-frames" => video(VideoCodec::H264, 4.0, [0, 12], 0.0)?,
             "vfr" => video(VideoCodec::H264, 4.0, [25, 0], 8.0)?,
+            // issue 13: wide conductors and fittings
+            "wide-telephoto" => wide::wide_telephoto(),
+            "wide-fittings" => wide::wide_fittings(),
+            "bright-wire" => wide::bright_wire(),
             _ => {
                 return Err(SimError::UnknownPreset {
                     name: name.to_string(),

@@ -23,6 +23,14 @@
 //!    sub-pixel) is the centre. For a symmetric cross-section this is the centre line
 //!    exactly. A pick wider than 11 px, or with edges softer than the optics allow (a cloud
 //!    band), is set aside and the next nearest taken.
+//! 5. **wide conductors** (close range, telephoto: 8-36 px): inside a wire wider than the
+//!    widest thin bar both flanks of the bar are dark and it sees no line, so a second pass
+//!    with 14-28 px bars looks for them (both polarities, the nearer wins), and for any pick
+//!    wider than 8 px the tangent comes from two cross-sections along it (the PCA of a wide
+//!    bar's plateau says little about direction). The tap's conductor is the thin or the
+//!    wide pick whose *body* is nearer to the tap, so a tap on a 30 px wire stays on it
+//!    whatever thin fitting hangs beside the finger; a thin line touching a wide one along
+//!    its edge is that edge (or its ghost) and gives way to it.
 //!
 //! Stage 1 (`gallop-prompt`) runs this for each operator tap; the line tracker runs it when a
 //! prompt it is handed does not lie on a line.
@@ -33,10 +41,22 @@ mod section;
 mod tests;
 
 use crate::ridge::{LineMeasure, MeasureConfig, Polarity};
-use crate::trace::{look_at, Follower, TraceConfig};
+use crate::trace::{look_at, look_with_width, Follower, LineLook, TraceConfig};
 use crate::{bundle, LumaImage};
 use pick::pick;
 use section::refine;
+
+/// The 97 x 97 px region around `p`, clipped to the frame: where the pixel noise is taken.
+fn around(luma: &LumaImage, p: [f64; 2]) -> [i64; 4] {
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
+    let (u, v) = (p[0].round() as i64, p[1].round() as i64);
+    [
+        (u - 48).max(0),
+        (v - 48).max(0),
+        (u + 48).min(w - 1),
+        (v + 48).min(h - 1),
+    ]
+}
 
 /// Settings of line-centre adsorption; [`Default`] gives the paper's R = 40 px.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -65,6 +85,11 @@ pub struct AdsorbConfig {
     /// Picks whose cross-section edges are softer than this are not conductors (cloud
     /// bands): a conductor's edges are as sharp as the optics, about a pixel, px.
     pub max_edge_px: f64,
+    /// The wide pass's line measure: bars for conductors wider than `max_width_px` (close
+    /// range, telephoto), inside which the thin bars see no line.
+    pub wide_measure: MeasureConfig,
+    /// The widest conductor the wide pass takes, px (a 30 px wire and its blur).
+    pub max_wide_width_px: f64,
 }
 
 impl Default for AdsorbConfig {
@@ -80,6 +105,11 @@ impl Default for AdsorbConfig {
             hint_radius_px: 160.0,
             max_width_px: 11.0,
             max_edge_px: 2.5,
+            wide_measure: MeasureConfig {
+                widths_px: vec![14.0, 20.0, 28.0],
+                ..MeasureConfig::default()
+            },
+            max_wide_width_px: 36.0,
         }
     }
 }
@@ -204,14 +234,30 @@ impl AdsorbConfig {
                 "must be 3..=400",
             ));
         }
-        let m = &self.measure;
-        if m.widths_px.is_empty() || m.widths_px.iter().any(|w| !(*w > 0.0 && *w <= 24.0)) {
+        let max_w = crate::ridge::MAX_BAR_WIDTH_PX;
+        for (name, m) in [
+            ("measure.widths_px", &self.measure),
+            ("wide_measure.widths_px", &self.wide_measure),
+        ] {
+            if m.widths_px.is_empty() || m.widths_px.iter().any(|w| !(*w > 0.0 && *w <= max_w)) {
+                return bad(crate::InvalidSetting::new(
+                    name,
+                    format!("{:?}", m.widths_px),
+                    "need at least one, each in (0, 40]",
+                ));
+            }
+        }
+        if !(self.max_wide_width_px.is_finite()
+            && self.max_wide_width_px >= self.max_width_px
+            && self.max_wide_width_px <= 2.0 * max_w)
+        {
             return bad(crate::InvalidSetting::new(
-                "measure.widths_px",
-                format!("{:?}", m.widths_px),
-                "need at least one, each in (0, 24]",
+                "max_wide_width_px",
+                self.max_wide_width_px,
+                "must be at least max_width_px and at most 80",
             ));
         }
+        let m = &self.measure;
         if !(m.max_slope.is_finite() && (0.0..=4.0).contains(&m.max_slope)) {
             return bad(crate::InvalidSetting::new(
                 "measure.max_slope",
@@ -250,7 +296,7 @@ pub fn adsorb(
     check_inside(luma, tap, tap_px)?;
     // A margin beyond R so that the cross-section of a line at the edge of the circle is whole.
     let half = (cfg.radius_px + 8.0).ceil() as u32;
-    if let Some(a) = find(
+    let thin = find(
         luma,
         tap,
         tap_px,
@@ -259,12 +305,47 @@ pub fn adsorb(
         cfg.radius_px,
         &cfg.measure,
         cfg,
-    ) {
+        Pass::Thin,
+    );
+    let wide = find(
+        luma,
+        tap,
+        tap_px,
+        negatives,
+        half,
+        cfg.radius_px,
+        &cfg.wide_measure,
+        cfg,
+        Pass::Wide,
+    );
+    // Against a thin dark pick (dark first, see `find`), a wide bright one must be clearly
+    // wider than the thin pass takes: a band of sky 11 px wide between a conductor and a
+    // cloud is not a wire.
+    let wide = wide.filter(|w| {
+        thin.as_ref().is_none_or(|t| {
+            t.polarity == w.polarity
+                || w.polarity == Polarity::Dark
+                || w.width_px > cfg.max_width_px + OPPOSITE_MARGIN_PX
+        })
+    });
+    // A thin pick of the other polarity touching the wide one may be the band of sky beside
+    // it (lifted by the detrending): kept only if its cross-section falls on both sides.
+    let thin = thin.filter(|t| {
+        wide.as_ref()
+            .is_none_or(|w| w.polarity == t.polarity || !touching(w, t))
+            || section::two_sided(
+                luma,
+                t,
+                crate::ridge::pixel_noise(luma, around(luma, t.centre_px)),
+                cfg,
+            )
+    });
+    if let Some(a) = nearer_structure(thin, wide) {
         return Ok(a);
     }
     // Nothing within R: look further (coarser, it is only a hint) to say where to tap.
     let coarse = MeasureConfig {
-        widths_px: vec![1.0, 3.5, 9.0],
+        widths_px: vec![1.0, 3.5, 9.0, 20.0],
         half_length: cfg.measure.half_length.min(12),
         ..cfg.measure.clone()
     };
@@ -278,6 +359,7 @@ pub fn adsorb(
         cfg.hint_radius_px,
         &coarse,
         cfg,
+        Pass::Hint,
     )
     .map(|a| (a.centre_px, a.moved_px));
     Err(AdsorbError::NoConductor {
@@ -308,7 +390,14 @@ fn find(
     radius: f64,
     measure: &MeasureConfig,
     cfg: &AdsorbConfig,
+    pass: Pass,
 ) -> Option<Adsorbed> {
+    let (min_width, max_width) = match pass {
+        Pass::Thin => (0.0, cfg.max_width_px),
+        // Overlapping the thin pass's widths: a 10 px wire measures 10-12 px across.
+        Pass::Wide => (WIDE_MIN_WIDTH_PX, cfg.max_wide_width_px),
+        Pass::Hint => (0.0, cfg.max_wide_width_px),
+    };
     // A faint line (night, fog) needs a longer segment to stand out of the noise; it is
     // tried only when the usual one finds nothing, since it also sees more of the clutter.
     let long = MeasureConfig {
@@ -320,57 +409,157 @@ fn find(
         half_length: (measure.half_length * 3 / 5).max(4),
         ..measure.clone()
     };
-    for (pol, polarity) in [(0usize, Polarity::Dark), (1usize, Polarity::Bright)] {
-        for mc in [measure, &long, &short] {
+    // A wide conductor stands out of any noise; the faint and snow retries are for thin ones.
+    let variants = match pass {
+        Pass::Wide => vec![measure],
+        Pass::Thin | Pass::Hint => vec![measure, &long, &short],
+    };
+    let look = |pol: usize, polarity: Polarity| {
+        variants.iter().find_map(|&mc| {
             let m = LineMeasure::compute_for(luma, tap_px, half, mc, &[polarity]);
-            // The structures the negative taps mark, as lines (centre and tangent).
-            let mut excluded: Vec<Excluded> = negatives
-                .iter()
-                .filter_map(|&n| {
-                    let p = pick(&m, pol, n, &[], 2.0 * cfg.tangent_radius_px, cfg)?;
-                    let a = refine(luma, &m, tap, n, p, cfg);
-                    Some(Excluded {
-                        centre: a.centre_px,
-                        tangent: a.tangent,
-                        half_width_px: cfg.negative_halfwidth_px,
-                    })
-                })
-                .collect();
-            // The first pick that looks like a conductor across but cannot be followed
-            // along (a branch, a cloud's texture): taken only if nothing longer is near.
-            let mut short: Option<Adsorbed> = None;
-            for _ in 0..MAX_WIDE_REJECTIONS {
-                let Some(p) = pick(&m, pol, tap_px, &excluded, radius, cfg) else {
-                    break;
-                };
-                let a = refine(luma, &m, tap, tap_px, p, cfg);
-                if a.width_px <= cfg.max_width_px && a.edge_px <= cfg.max_edge_px {
-                    if followed_cols(luma, &a) >= MIN_FOLLOWED_COLS {
-                        return Some(with_bundle(luma, a));
-                    }
-                    excluded.push(Excluded {
-                        centre: a.centre_px,
-                        tangent: a.tangent,
-                        half_width_px: cfg.negative_halfwidth_px,
-                    });
-                    short.get_or_insert(a);
-                    continue;
-                }
-                // A wide band: set aside all of its width.
-                let band = m.width[pol][p.k] as f64;
-                excluded.push(Excluded {
-                    centre: a.centre_px,
-                    tangent: a.tangent,
-                    half_width_px: cfg.negative_halfwidth_px.max(0.5 * band + 3.0),
-                });
-            }
-            if let Some(a) = short {
+            find_in(
+                luma,
+                &m,
+                pol,
+                tap,
+                tap_px,
+                negatives,
+                radius,
+                cfg,
+                [min_width, max_width],
+            )
+        })
+    };
+    match pass {
+        // Dark first (see above) among thin lines.
+        Pass::Thin | Pass::Hint => look(0, Polarity::Dark).or_else(|| look(1, Polarity::Bright)),
+        // A wide structure of one polarity borders on a band of the other (the sky between
+        // a lit wire and the image edge is a "dark band" to the bars): the nearer body wins.
+        Pass::Wide => nearer_structure(look(0, Polarity::Dark), look(1, Polarity::Bright)),
+    }
+}
+
+/// The adsorbed tap among the lines of polarity `pol` of measure `m` whose cross-section is
+/// `widths` wide (exclusive, inclusive), px; see [`find`].
+#[allow(clippy::too_many_arguments)]
+fn find_in(
+    luma: &LumaImage,
+    m: &LineMeasure,
+    pol: usize,
+    tap: usize,
+    tap_px: [f64; 2],
+    negatives: &[[f64; 2]],
+    radius: f64,
+    cfg: &AdsorbConfig,
+    [min_width, max_width]: [f64; 2],
+) -> Option<Adsorbed> {
+    // The structures the negative taps mark, as lines (centre and tangent).
+    let mut excluded: Vec<Excluded> = negatives
+        .iter()
+        .filter_map(|&n| {
+            let p = pick(m, pol, n, &[], 2.0 * cfg.tangent_radius_px, cfg)?;
+            let a = refine(luma, m, tap, n, p, cfg);
+            Some(Excluded {
+                centre: a.centre_px,
+                tangent: a.tangent,
+                half_width_px: cfg.negative_halfwidth_px,
+            })
+        })
+        .collect();
+    // The first pick that looks like a conductor across but cannot be followed along (a
+    // branch, a cloud's texture): taken only if nothing longer is near.
+    let mut short: Option<Adsorbed> = None;
+    for _ in 0..MAX_WIDE_REJECTIONS {
+        let Some(p) = pick(m, pol, tap_px, &excluded, radius, cfg) else {
+            break;
+        };
+        let a = refine(luma, m, tap, tap_px, p, cfg);
+        if a.width_px <= max_width && a.width_px > min_width && a.edge_px <= cfg.max_edge_px {
+            if followed_cols(luma, &a) >= MIN_FOLLOWED_COLS {
                 return Some(with_bundle(luma, a));
             }
+            excluded.push(Excluded {
+                centre: a.centre_px,
+                tangent: a.tangent,
+                half_width_px: cfg.negative_halfwidth_px,
+            });
+            short.get_or_insert(a);
+            continue;
         }
+        // A wide band (or, to the wide pass, a thin line): set aside all of its width.
+        let band = m.width[pol][p.k] as f64;
+        excluded.push(Excluded {
+            centre: a.centre_px,
+            tangent: a.tangent,
+            half_width_px: cfg.negative_halfwidth_px.max(0.5 * band + 3.0),
+        });
     }
-    None
+    short.map(|a| with_bundle(luma, a))
 }
+
+/// How much wider than `max_width_px` a wide bright pick must be to win over a thin dark
+/// pick, px.
+const OPPOSITE_MARGIN_PX: f64 = 2.0;
+
+/// The narrowest conductor the wide pass takes, px.
+const WIDE_MIN_WIDTH_PX: f64 = 8.0;
+
+/// Which structures a search looks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    /// Conductors up to `max_width_px` (the paper's 1-8 px).
+    Thin,
+    /// Conductors from `max_width_px` to `max_wide_width_px` (close range, telephoto).
+    Wide,
+    /// Anything line-like, for the hint of a refusal.
+    Hint,
+}
+
+/// The tap's conductor among two picks (the thin and the wide pass's, or a wide pass's two
+/// polarities): the one whose body (not its centre) is nearer to the tap. A tap on a 30 px
+/// wire lies on it, whatever thin fitting (a damper's messenger, a dropper) hangs a few
+/// pixels beside the finger; `first` keeps its pick unless the other is clearly nearer.
+///
+/// A narrower line of the same polarity touching a wider one along it (within a few pixels
+/// of its edge) is not a conductor of its own but the wider one's edge: the wider one is
+/// taken then. Of two touching lines of opposite polarity (a line and the band of sky beside
+/// it, lifted by the detrending) the dark one is, as in [`find`].
+fn nearer_structure(first: Option<Adsorbed>, other: Option<Adsorbed>) -> Option<Adsorbed> {
+    let body = |a: &Adsorbed| (a.moved_px - 0.5 * a.width_px).max(0.0);
+    match (first, other) {
+        (Some(f), Some(o)) => {
+            let (wide, thin) = if o.width_px > f.width_px {
+                (&o, &f)
+            } else {
+                (&f, &o)
+            };
+            let touching = touching(wide, thin);
+            let take_other = if touching && wide.polarity == thin.polarity {
+                o.width_px > f.width_px
+            } else if touching {
+                // A band of one polarity beside a line of the other: dark first (see
+                // `find`), the usual conductor against the sky.
+                o.polarity == Polarity::Dark
+            } else {
+                body(&o) + 1.0 < body(&f)
+            };
+            Some(if take_other { o } else { f })
+        }
+        (f, o) => f.or(o),
+    }
+}
+
+/// Whether `thin` runs along `wide` within a few pixels of its edge.
+fn touching(wide: &Adsorbed, thin: &Adsorbed) -> bool {
+    let n = [-wide.tangent[1], wide.tangent[0]];
+    let across = ((thin.centre_px[0] - wide.centre_px[0]) * n[0]
+        + (thin.centre_px[1] - wide.centre_px[1]) * n[1])
+        .abs();
+    across <= 0.5 * wide.width_px + thin.width_px + TOUCHING_PX
+}
+
+/// Gap between a wide line's edge and a thin line beside it below which they touch, px.
+const TOUCHING_PX: f64 = 4.0;
 
 /// A conductor crosses the frame: followed from a pick, it goes on for hundreds of columns,
 /// where a tree branch, a cloud's texture or a streak of snow nearer to the tap ends within
@@ -391,7 +580,7 @@ fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
         return 0;
     }
     let cfg = TraceConfig::default();
-    let Some(look) = look_at(luma, a.centre_px, a.slope(), a.polarity, &cfg) else {
+    let Some(look) = look_of(luma, a, a.centre_px, &cfg) else {
         return 0;
     };
     let f = Follower {
@@ -411,6 +600,23 @@ fn followed_cols(luma: &LumaImage, a: &Adsorbed) -> usize {
         return 0;
     }
     pts.len()
+}
+
+/// The look of the line adsorbed as `a`, at `at` (its centre, or for a bundle the
+/// sub-conductor's `line_px`), for a follower: a wide conductor is looked at with a bar of
+/// its measured width ([`look_at`] tries the thin widths only, where snow's texture cannot
+/// pass for a wide line).
+pub fn look_of(
+    luma: &LumaImage,
+    a: &Adsorbed,
+    at: [f64; 2],
+    cfg: &TraceConfig,
+) -> Option<LineLook> {
+    if a.width_px > WIDE_MIN_WIDTH_PX && a.width_px.is_finite() {
+        look_with_width(luma, at, a.slope(), a.polarity, a.width_px, cfg)
+    } else {
+        look_at(luma, at, a.slope(), a.polarity, cfg)
+    }
 }
 
 /// RMS residual of the least-squares parabola v(u) through `pts`, px.

@@ -66,13 +66,30 @@ pub(super) fn refine(
     let origin = [pc[0] as f64, pc[1] as f64];
     // No clear cross-section (a soft band, not a line): report it as infinitely wide so that
     // the caller sets it aside.
-    let cs = cross_section(luma, origin, tangent, polarity, reach, m.pixel_noise, cfg).unwrap_or(
-        CrossSection {
-            centre: origin,
-            width_px: f64::INFINITY,
-            edge_px: f64::INFINITY,
-        },
-    );
+    let cs = cross_section(
+        luma,
+        origin,
+        tangent,
+        polarity,
+        reach,
+        m.pixel_noise,
+        cfg,
+        false,
+    )
+    .unwrap_or(CrossSection {
+        centre: origin,
+        width_px: f64::INFINITY,
+        edge_px: f64::INFINITY,
+    });
+    let (mut cs, mut tangent) = (cs, tangent);
+    if cs.width_px > TWO_POINT_MIN_WIDTH_PX && cs.width_px.is_finite() {
+        // Twice: the first pair of sections, along a tangent a few degrees off, already
+        // gives it to a fraction of a degree; the second confirms it.
+        for _ in 0..2 {
+            (cs, tangent) =
+                two_point_tangent(luma, cs, tangent, polarity, reach, m.pixel_noise, cfg);
+        }
+    }
     let (centre, width_px) = (cs.centre, cs.width_px);
     Adsorbed {
         tap,
@@ -90,12 +107,36 @@ pub(super) fn refine(
     }
 }
 
-/// The conductor's cross-section through `origin` along the normal of `tangent`: the luma
+/// Whether the cross-section of adsorbed `a` falls away from its peak on both sides (not the
+/// band of sky beside a line of the other polarity, see [`ONE_SIDED`]).
+pub(super) fn two_sided(
+    luma: &LumaImage,
+    a: &Adsorbed,
+    pixel_noise: f32,
+    cfg: &AdsorbConfig,
+) -> bool {
+    let reach = 4.0 + 1.5 * a.width_px.min(cfg.max_wide_width_px);
+    cross_section(
+        luma,
+        a.line_px,
+        a.tangent,
+        a.polarity,
+        reach,
+        pixel_noise,
+        cfg,
+        true,
+    )
+    .is_some()
+}
+
+/// The conductor's cross-section through `origin` along the normal of `tangent` (with
+/// `check_sides`, or for a wide bar, refused when it falls on one side only): the luma
 /// profile (the median along the tangent over the measure's segment length), its peak near
 /// the origin, each side's background where the profile stops falling away from it; the
 /// midpoint of the half-maximum crossings (linearly interpolated, so sub-pixel) is the
 /// centre, their distance the width. A blurred conductor's profile is symmetric about its
 /// centre line, so the midpoint is exact up to noise.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn cross_section(
     luma: &LumaImage,
     origin: [f64; 2],
@@ -104,6 +145,7 @@ pub(super) fn cross_section(
     reach: f64,
     pixel_noise: f32,
     cfg: &AdsorbConfig,
+    check_sides: bool,
 ) -> Option<CrossSection> {
     let normal = [-tangent[1], tangent[0]];
     let step = 0.25;
@@ -155,6 +197,7 @@ pub(super) fn cross_section(
     // Walk on while the profile keeps falling, through wiggles smaller than twice the noise,
     // and no further than the line's reach.
     let max_walk = ((reach + 2.0) / step) as i64;
+    let wide_core = reach > 4.0 + 1.5 * cfg.max_width_px;
     // Nor past where the edge has flattened out: beyond a conductor's edge (as steep as the
     // optics) a gentle gradient of the sky (a cloud darkening towards the horizon) would
     // otherwise be walked down too and taken for a soft edge.
@@ -169,7 +212,10 @@ pub(super) fn cross_section(
                 break;
             }
             let dj = d[j as usize];
-            if dj > d[lowest] + 2.0 * noise {
+            // Across the flat core of a wide conductor (a bar wider than the thin pass's
+            // widest) the profile wanders within its noise: it has not started to fall yet.
+            let on_core = wide_core && d_peak - d[lowest] < PLATEAU_NOISES * noise;
+            if dj > d[lowest] + 2.0 * noise && !on_core {
                 break;
             }
             let back = j - dir * px;
@@ -190,6 +236,13 @@ pub(super) fn cross_section(
     let (f_lo, f_hi) = (foot(-1), foot(1));
     let rise = (d_peak - d[f_lo]).min(d_peak - d[f_hi]);
     if rise < 3.0 * noise {
+        return None;
+    }
+    // A wide bar beside a conductor sees a band of the other polarity: the sky next to it,
+    // lifted by the detrending. Its cross-section falls on the conductor's side only; a
+    // conductor's falls on both.
+    let fall = (d_peak - d[f_lo]).max(d_peak - d[f_hi]);
+    if (wide_core || check_sides) && rise < ONE_SIDED * fall {
         return None;
     }
     // Crossing of the level `frac` (0..1 between that side's background and the peak) on
@@ -220,6 +273,69 @@ pub(super) fn cross_section(
         edge_px,
     })
 }
+
+/// Conductors wider than this (px) get their tangent from two cross-sections along it: the
+/// ridge of a wide bar is a plateau several pixels across, whose principal axis within the
+/// tangent radius says little about the direction.
+const TWO_POINT_MIN_WIDTH_PX: f64 = 8.0;
+
+/// The tangent through the centres of two cross-sections a multiple of `2 + 1.5 w` px either
+/// side of `cs` along `tangent` (no such section on one side: that side and `cs`), and the
+/// cross-section at the centre across it; `cs` and `tangent` when neither side has a
+/// cross-section of about the same width.
+fn two_point_tangent(
+    luma: &LumaImage,
+    cs: CrossSection,
+    tangent: [f64; 2],
+    polarity: Polarity,
+    reach: f64,
+    pixel_noise: f32,
+    cfg: &AdsorbConfig,
+) -> (CrossSection, [f64; 2]) {
+    let step = (cfg.measure.half_length as f64).max(2.0 + 1.5 * cs.width_px);
+    // Each side, the nearest of four stations whose cross-section is the conductor's (a
+    // clamp or a dropper's leg at the first makes it wider).
+    let side = |sign: f64| {
+        (1..=4).find_map(|k| {
+            let at = sign * step * k as f64;
+            let o = [
+                cs.centre[0] + at * tangent[0],
+                cs.centre[1] + at * tangent[1],
+            ];
+            cross_section(luma, o, tangent, polarity, reach, pixel_noise, cfg, false)
+                .filter(|s| (s.width_px - cs.width_px).abs() <= 0.25 * cs.width_px + 1.0)
+                .map(|s| s.centre)
+        })
+    };
+    let (a, b) = match (side(-1.0), side(1.0)) {
+        (Some(a), Some(b)) => (a, b),
+        (Some(a), None) => (a, cs.centre),
+        (None, Some(b)) => (cs.centre, b),
+        (None, None) => return (cs, tangent),
+    };
+    let (du, dv) = (b[0] - a[0], b[1] - a[1]);
+    let n = du.hypot(dv);
+    if n < 1.0 {
+        return (cs, tangent);
+    }
+    let t = if du >= 0.0 {
+        [du / n, dv / n]
+    } else {
+        [-du / n, -dv / n]
+    };
+    match cross_section(luma, cs.centre, t, polarity, reach, pixel_noise, cfg, false) {
+        Some(c) => (c, t),
+        None => (cs, tangent),
+    }
+}
+
+/// A wide pick whose cross-section falls on one side by less than this share of the other
+/// side's fall is the band beside a conductor, not one.
+const ONE_SIDED: f64 = 0.35;
+
+/// How far (in profile noises) a wide conductor's profile must have fallen from its peak
+/// before a rise ends the walk to its background.
+const PLATEAU_NOISES: f64 = 8.0;
 
 /// Fall per pixel, as a share of the steepest seen, below which an edge has ended.
 pub(super) const FLAT_EDGE: f64 = 0.25;
