@@ -591,18 +591,15 @@ impl Run {
 
     /// Maps the centrelines to metres and measures the galloping parameters.
     pub fn finish(mut self) -> Result<Outcome, PipelineError> {
-        if self.session.is_none() {
+        let Some(session) = &self.session else {
             return Err(PipelineError::NoFrames);
-        }
+        };
         let stabilisation = self.stabiliser.apply(
             &self.meta.camera,
             &self.sensors,
             &self.times_s,
             &mut self.centrelines,
         );
-        let Some(session) = &self.session else {
-            return Err(PipelineError::NoFrames);
-        };
         let input = gallop_geometry::ClipInput {
             frame_times_s: &self.times_s,
             centrelines: &self.centrelines,

@@ -296,28 +296,21 @@ pub fn adsorb(
     check_inside(luma, tap, tap_px)?;
     // A margin beyond R so that the cross-section of a line at the edge of the circle is whole.
     let half = (cfg.radius_px + 8.0).ceil() as u32;
-    let thin = find(
-        luma,
-        tap,
-        tap_px,
-        negatives,
-        half,
-        cfg.radius_px,
-        &cfg.measure,
-        cfg,
-        Pass::Thin,
-    );
-    let wide = find(
-        luma,
-        tap,
-        tap_px,
-        negatives,
-        half,
-        cfg.radius_px,
-        &cfg.wide_measure,
-        cfg,
-        Pass::Wide,
-    );
+    let pass = |measure, p| {
+        find(
+            luma,
+            tap,
+            tap_px,
+            negatives,
+            half,
+            cfg.radius_px,
+            measure,
+            cfg,
+            p,
+        )
+    };
+    let thin = pass(&cfg.measure, Pass::Thin);
+    let wide = pass(&cfg.wide_measure, Pass::Wide);
     // Against a thin dark pick (dark first, see `find`), a wide bright one must be clearly
     // wider than the thin pass takes: a band of sky 11 px wide between a conductor and a
     // cloud is not a wire.
