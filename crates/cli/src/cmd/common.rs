@@ -2,8 +2,10 @@
 
 use anyhow::bail;
 use clap::ValueEnum;
+use gallop_capture::CaptureMeta;
 use gallop_geometry::{Mapping, PlaneSpec};
-use gallop_pipeline::{RunConfig, DEFAULT_ANALYSIS_FPS};
+use gallop_pipeline::{RunConfig, Taps, DEFAULT_ANALYSIS_FPS};
+use gallop_report::report::AlarmThresholds;
 use gallop_segment::SegmenterFactory;
 use gallop_segment::{LineConfig, LineFactory};
 use serde::Serialize;
@@ -216,6 +218,91 @@ impl PipelineArgs {
                 "--arrangement horizontal needs --phase-spacing-m: a single camera cannot see how far apart side-by-side phases are"
             ),
         })
+    }
+}
+
+/// What `measure` and `monitor` share: the operator's taps, names, alarms, calibration and
+/// the settings of stages 1-4.
+#[derive(Debug, Clone, clap::Args, Serialize)]
+pub struct JobArgs {
+    /// A tap on a conductor on frame 0, `u,v` in pixels; one per conductor, in order.
+    // Hyphen values allowed: `--click -5,-5` is a (bad) tap to be refused by stage 1 naming
+    // it, not an unknown flag `-5`.
+    #[arg(
+        long = "click",
+        value_name = "U,V",
+        value_parser = parse_point,
+        required = true,
+        allow_hyphen_values = true
+    )]
+    pub clicks: Vec<[f64; 2]>,
+    /// A tap on something that is not a conductor (corrects a wrong pick), `u,v`.
+    #[arg(
+        long = "negative",
+        value_name = "U,V",
+        value_parser = parse_point,
+        allow_hyphen_values = true
+    )]
+    pub negatives: Vec<[f64; 2]>,
+    /// OpenCV calibration file (YAML/XML with camera_matrix, distortion_coefficients) to use
+    /// instead of capture.json's camera.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
+    /// Alarm when a conductor's amplitude exceeds this, metres.
+    #[arg(long)]
+    pub alarm_amplitude_m: Option<f64>,
+    /// Alarm when a pair's minimum spacing falls below this clearance, metres.
+    #[arg(long)]
+    pub alarm_spacing_m: Option<f64>,
+    /// The conductors' names, one per tap in click order, e.g. `--names L1,L2,L3`
+    /// (default: A, B, C, ... top down, or nearest to farthest for side-by-side phases).
+    #[arg(long, value_name = "NAME,...", value_delimiter = ',')]
+    pub names: Vec<String>,
+    /// The tap (0-based, click order) that is the ground (earth) wire: named G, and not
+    /// counted among the phases' letters.
+    #[arg(long, value_name = "N")]
+    pub ground_wire: Option<usize>,
+    /// Stages 1-4.
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+}
+
+impl JobArgs {
+    /// Checks the alarm thresholds and builds the run's settings, its segmenter and its taps
+    /// for a capture (or a live source) described by `meta`.
+    pub fn setup(
+        &self,
+        meta: &CaptureMeta,
+    ) -> anyhow::Result<(RunConfig, Box<dyn SegmenterFactory>, Taps)> {
+        for (name, v) in [
+            ("--alarm-amplitude-m", self.alarm_amplitude_m),
+            ("--alarm-spacing-m", self.alarm_spacing_m),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    bail!("{name} = {v} must be a number > 0");
+                }
+            }
+        }
+        let mut config = self
+            .pipeline
+            .run_config(self.clicks.len(), meta.span_azimuth_deg)?;
+        config.names = (!self.names.is_empty()).then(|| self.names.clone());
+        config.ground_wire = self.ground_wire;
+        let factory = self.pipeline.factory()?;
+        let taps = Taps {
+            clicks_px: self.clicks.clone(),
+            negatives_px: self.negatives.clone(),
+        };
+        Ok((config, factory, taps))
+    }
+
+    /// The alarm thresholds the report checks.
+    pub fn thresholds(&self) -> AlarmThresholds {
+        AlarmThresholds {
+            amplitude_m: self.alarm_amplitude_m,
+            min_spacing_m: self.alarm_spacing_m,
+        }
     }
 }
 

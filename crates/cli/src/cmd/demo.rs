@@ -140,18 +140,20 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
     pipeline.plane_offsets_m = op.plane_offsets_m.clone();
     let margs = super::measure::Args {
         capture: capture_dir.clone(),
-        clicks: op.taps.clicks_px.clone(),
-        negatives: Vec::new(),
         out: args.out.clone(),
         force: false,
-        calibration: None,
         overlay_every: 5,
-        alarm_amplitude_m: None,
-        alarm_spacing_m: None,
-        names: Vec::new(),
-        ground_wire: None,
         json: None,
-        pipeline,
+        job: super::common::JobArgs {
+            clicks: op.taps.clicks_px.clone(),
+            negatives: Vec::new(),
+            calibration: None,
+            alarm_amplitude_m: None,
+            alarm_spacing_m: None,
+            names: Vec::new(),
+            ground_wire: None,
+            pipeline,
+        },
     };
     let (report, _) = measure_into(&margs, out.path(), |_| {})?;
     out.commit()?;

@@ -1,12 +1,12 @@
 //! `gallop measure`: from taps on frame 0 to amplitude, frequency and spacing.
 
-use super::common::{frame_bar, parse_point, PipelineArgs};
+use super::common::{frame_bar, JobArgs};
 use super::out_dir::{OutDir, Replace, Request};
 use anyhow::{bail, Context};
 use gallop_capture::Capture;
-use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming, Taps};
+use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming};
 use gallop_pipeline::{report_of, OverlaySink};
-use gallop_report::report::{AlarmThresholds, Report};
+use gallop_report::report::Report;
 use gallop_signal::{Quality, Status};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -17,25 +17,6 @@ use std::time::Instant;
 pub struct Args {
     /// The capture folder (capture.json, sensors.csv, frames/ or video.mp4).
     pub capture: PathBuf,
-    /// A tap on a conductor on frame 0, `u,v` in pixels; one per conductor, in order.
-    // Hyphen values allowed: `--click -5,-5` is a (bad) tap to be refused by stage 1 naming
-    // it, not an unknown flag `-5`.
-    #[arg(
-        long = "click",
-        value_name = "U,V",
-        value_parser = parse_point,
-        required = true,
-        allow_hyphen_values = true
-    )]
-    pub clicks: Vec<[f64; 2]>,
-    /// A tap on something that is not a conductor (corrects a wrong pick), `u,v`.
-    #[arg(
-        long = "negative",
-        value_name = "U,V",
-        value_parser = parse_point,
-        allow_hyphen_values = true
-    )]
-    pub negatives: Vec<[f64; 2]>,
     /// Where to write report.json, displacement.csv, the plots and overlays.
     #[arg(long, default_value = "gallop-out")]
     pub out: PathBuf,
@@ -43,34 +24,17 @@ pub struct Args {
     /// `.gallop-output` marker and nothing else: any other non-empty folder is refused).
     #[arg(long)]
     pub force: bool,
-    /// OpenCV calibration file (YAML/XML with camera_matrix, distortion_coefficients) to use
-    /// instead of capture.json's camera.
-    #[arg(long, value_name = "FILE")]
-    pub calibration: Option<PathBuf>,
     /// Write an overlay of every N-th analysed frame (0: none).
     #[arg(long, default_value_t = 5)]
     pub overlay_every: usize,
-    /// Alarm when a conductor's amplitude exceeds this, metres.
-    #[arg(long)]
-    pub alarm_amplitude_m: Option<f64>,
-    /// Alarm when a pair's minimum spacing falls below this clearance, metres.
-    #[arg(long)]
-    pub alarm_spacing_m: Option<f64>,
-    /// The conductors' names, one per tap in click order, e.g. `--names L1,L2,L3`
-    /// (default: A, B, C, ... top down, or nearest to farthest for side-by-side phases).
-    #[arg(long, value_name = "NAME,...", value_delimiter = ',')]
-    pub names: Vec<String>,
-    /// The tap (0-based, click order) that is the ground (earth) wire: named G, and not
-    /// counted among the phases' letters.
-    #[arg(long, value_name = "N")]
-    pub ground_wire: Option<usize>,
     /// Also write the summary (names, values, intervals, quality, alarms) as JSON to FILE
     /// (`-`: stdout, and the human summary goes to stderr).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
-    /// Stages 1-4.
+    /// The taps and how to measure them (shared with `gallop monitor`).
     #[command(flatten)]
-    pub pipeline: PipelineArgs,
+    #[serde(flatten)]
+    pub job: JobArgs,
 }
 
 /// Opens a capture, applying an OpenCV calibration file if given.
@@ -141,28 +105,9 @@ pub fn measure_into(
     tweak: impl FnOnce(&mut RunConfig),
 ) -> anyhow::Result<(Report, MeasureTiming)> {
     let start = Instant::now();
-    for (name, v) in [
-        ("--alarm-amplitude-m", args.alarm_amplitude_m),
-        ("--alarm-spacing-m", args.alarm_spacing_m),
-    ] {
-        if let Some(v) = v {
-            if !(v.is_finite() && v > 0.0) {
-                bail!("{name} = {v} must be a number > 0");
-            }
-        }
-    }
-    let capture = open_capture(&args.capture, args.calibration.as_deref())?;
-    let mut config = args
-        .pipeline
-        .run_config(args.clicks.len(), capture.meta.span_azimuth_deg)?;
-    config.names = (!args.names.is_empty()).then(|| args.names.clone());
-    config.ground_wire = args.ground_wire;
+    let capture = open_capture(&args.capture, args.job.calibration.as_deref())?;
+    let (mut config, factory, taps) = args.job.setup(&capture.meta)?;
     tweak(&mut config);
-    let factory = args.pipeline.factory()?;
-    let taps = Taps {
-        clicks_px: args.clicks.clone(),
-        negatives_px: args.negatives.clone(),
-    };
     let mut overlay = if args.overlay_every > 0 {
         Some(OverlaySink::new(&dir.join("overlay"), args.overlay_every)?)
     } else {
@@ -193,10 +138,7 @@ pub fn measure_into(
         timing.overlays = stats.written;
         timing.overlay_write_s = stats.write_s;
     }
-    let thresholds = AlarmThresholds {
-        amplitude_m: args.alarm_amplitude_m,
-        min_spacing_m: args.alarm_spacing_m,
-    };
+    let thresholds = args.job.thresholds();
     let settings = serde_json::to_value(args)?;
     let report = report_of(&outcome, &args.capture, settings, &thresholds);
     let t = Instant::now();
