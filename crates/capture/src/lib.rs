@@ -25,7 +25,7 @@ pub mod truth;
 
 pub use frame::{Frame, LumaImage, Pixels};
 pub use meta::CaptureMeta;
-pub use sensors::{SensorReading, SensorTrack, Sensors};
+pub use sensors::{SensorReading, SensorRow, SensorTrack, Sensors};
 
 use std::path::{Path, PathBuf};
 

@@ -326,6 +326,54 @@ impl Sensors {
         }
     }
 
+    /// Appends readings that arrive while a live run goes on (rows in time order, after what
+    /// is held); returns how many readings were refused because they came at or before a
+    /// track's last one (a sensor clock that stepped back, or a resent line).
+    pub fn append(&mut self, rows: &[SensorRow]) -> usize {
+        let mut refused = 0;
+        for r in rows {
+            for (track, v) in [
+                (&mut self.range_m, r.range_m),
+                (&mut self.pitch_deg, r.pitch_deg),
+                (&mut self.yaw_deg, r.yaw_deg),
+            ] {
+                let Some(v) = v.filter(|v| v.is_finite()) else {
+                    continue;
+                };
+                if !r.t_s.is_finite() || track.t_s.last().is_some_and(|&t| r.t_s <= t) {
+                    refused += 1;
+                    continue;
+                }
+                track.t_s.push(r.t_s);
+                track.value.push(v);
+            }
+        }
+        refused
+    }
+
+    /// Drops readings before `t_s`, keeping the last one before it on each track (so a time
+    /// at `t_s` still interpolates): a live run's memory stays flat.
+    pub fn forget_before(&mut self, t_s: f64) {
+        for track in [&mut self.range_m, &mut self.pitch_deg, &mut self.yaw_deg] {
+            let k = track.t_s.partition_point(|&t| t < t_s).saturating_sub(1);
+            track.t_s.drain(..k);
+            track.value.drain(..k);
+        }
+    }
+
+    /// Whether every track holds a reading (a live run starts measuring only then).
+    pub fn complete(&self) -> bool {
+        !(self.range_m.t_s.is_empty()
+            || self.pitch_deg.t_s.is_empty()
+            || self.yaw_deg.t_s.is_empty())
+    }
+
+    /// The time of each track's last reading, seconds (`None` for an empty track): range,
+    /// pitch, yaw.
+    pub fn last_reading_s(&self) -> [Option<f64>; 3] {
+        [&self.range_m, &self.pitch_deg, &self.yaw_deg].map(|t| t.t_s.last().copied())
+    }
+
     /// Time ranges `[start, end]` where a track has no reading for longer than its allowed gap.
     pub fn gaps(track: &SensorTrack) -> Vec<(f64, f64)> {
         let g = Self::max_gap_s(track);

@@ -14,15 +14,17 @@
 #![deny(missing_docs)]
 
 mod checks;
+mod history;
 mod run;
 mod sinks;
 mod stabilise;
+mod window;
 
 pub use gallop_geometry::{Stabilisation, StabilisationStatus};
 pub use run::{
     analysed, measure_capture, measure_capture_timed, prompts_for, ConductorFrame, FrameResult,
     FrameSink, Outcome, PipelineError, Run, RunConfig, RunTiming, SessionConfig, StageTiming, Taps,
-    TrackSession, Tracking, DEFAULT_ANALYSIS_FPS,
+    TrackSession, Tracking, Window, DEFAULT_ANALYSIS_FPS,
 };
 pub use sinks::{report_of, OverlaySink, OverlayStats};
 pub use stabilise::StabiliseConfig;

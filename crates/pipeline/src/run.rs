@@ -20,7 +20,9 @@
 //! the [`FrameSink`]s.
 
 use crate::checks::Checks;
+use crate::history::History;
 use crate::stabilise::{StabiliseConfig, Stabiliser};
+pub use crate::window::Window;
 use gallop_capture::{Capture, CaptureError, CaptureMeta, Frame, Sensors};
 use gallop_contour::{
     fit_columns_with_prior, Centreline, ContourConfig, ContourFailure, MaskColumns,
@@ -442,8 +444,7 @@ pub struct Run {
     config: RunConfig,
     session: Option<TrackSession>,
     prompts: Vec<Adsorbed>,
-    times_s: Vec<f64>,
-    centrelines: Vec<Vec<Option<Vec<[f64; 2]>>>>,
+    history: History,
     first_last: [usize; 2],
     checks: Checks,
     stabiliser: Stabiliser,
@@ -453,7 +454,7 @@ impl std::fmt::Debug for Run {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Run")
             .field("segmenter", &self.factory.name())
-            .field("frames", &self.times_s.len())
+            .field("frames", &self.history.len())
             .finish()
     }
 }
@@ -495,8 +496,7 @@ impl Run {
             taps,
             session: None,
             prompts: Vec::new(),
-            times_s: Vec::new(),
-            centrelines: vec![Vec::new(); n],
+            history: History::new(n),
             first_last: [0, 0],
             checks: Checks::default(),
             stabiliser: Stabiliser::new(config.stabilise.clone()),
@@ -559,7 +559,7 @@ impl Run {
                 // The shake is measured beside the trackers, on another core: it masks the
                 // conductors where they were on the previous frame, widened by how far they
                 // moved since the frame before.
-                let (lines, moved_px) = recent_lines(&self.centrelines);
+                let (lines, moved_px) = recent_lines(&self.history.centrelines);
                 let stabiliser = &mut self.stabiliser;
                 let (r, took) = rayon::join(
                     || session.step(frame),
@@ -574,10 +574,13 @@ impl Run {
         };
         result.0.timing.stabilise_ms = result.1.as_secs_f64() * 1e3;
         let result = result.0;
-        self.times_s.push(frame.t_s);
+        let h = &mut self.history;
+        h.times_s.push(frame.t_s);
+        h.indices.push(frame.index);
         self.checks.frame(frame, &self.prompts, &result);
         for (c, cf) in result.conductors.iter().enumerate() {
-            self.centrelines[c].push(cf.centreline.as_ref().map(|cl| cl.points_px.clone()));
+            h.present[c].push(cf.output.present);
+            h.centrelines[c].push(cf.centreline.as_ref().map(|cl| cl.points_px.clone()));
         }
         Ok(result)
     }
@@ -589,75 +592,91 @@ impl Run {
         widest / 2.0 + self.config.stabilise.margin_px
     }
 
-    /// Maps the centrelines to metres and measures the galloping parameters.
-    pub fn finish(mut self) -> Result<Outcome, PipelineError> {
+    /// Maps the centrelines to metres and measures the galloping parameters over every frame
+    /// pushed (and not forgotten).
+    pub fn finish(self) -> Result<Outcome, PipelineError> {
+        self.estimate(None)
+    }
+
+    /// Measures the frames of the last `window_s` seconds (all held frames with `None`),
+    /// without ending the run: a live run's rolling estimate. It is the same stage 4 as
+    /// [`Run::finish`]; over every frame it gives exactly what `finish` gives. The tracking
+    /// self-checks (on a line, conductor-like) cover the whole run so far.
+    pub fn estimate(&self, window_s: Option<f64>) -> Result<Outcome, PipelineError> {
+        self.window(window_s)?.measure()
+    }
+
+    /// A copy of what stage 4 needs of the last `window_s` seconds (all held frames with
+    /// `None`), to be measured ([`Window::measure`]) on another thread while tracking goes on.
+    pub fn window(&self, window_s: Option<f64>) -> Result<Window, PipelineError> {
         let Some(session) = &self.session else {
             return Err(PipelineError::NoFrames);
         };
-        let stabilisation = self.stabiliser.apply(
-            &self.meta.camera,
-            &self.sensors,
-            &self.times_s,
-            &mut self.centrelines,
-        );
-        let input = gallop_geometry::ClipInput {
-            frame_times_s: &self.times_s,
-            centrelines: &self.centrelines,
-            intrinsics: &self.meta.camera,
-            sensors: &self.sensors,
+        let h = &self.history;
+        let k = match (window_s, h.times_s.last()) {
+            (Some(w), Some(&last)) => h.first_at(last - w),
+            _ => 0,
         };
-        let mut measurement = gallop_signal::measure(&input, &self.config.measure)?;
-        self.checks
-            .apply(&mut measurement, &self.prompts, self.meta.camera.fx);
-        unremoved_shake(&mut measurement, &stabilisation);
-        let naming = Naming::assign(
-            &measurement.order,
-            self.config.names.as_deref(),
-            self.config.ground_wire,
-        )
-        .map_err(PipelineError::Naming)?;
         let tracking = Tracking {
             segmenter: self.factory.name(),
             prompts: self.prompts.clone(),
-            logs: session.logs().to_vec(),
-            centreline_frames: self
-                .centrelines
-                .iter()
-                .map(|c| c.iter().filter(|x| x.is_some()).count())
-                .collect(),
-            frames: self.times_s.len(),
-            frame_range: self.first_last,
+            logs: if k == 0 && h.forgotten == 0 {
+                session.logs().to_vec()
+            } else {
+                h.logs_from(k)
+            },
+            centreline_frames: h.centreline_frames_from(k),
+            frames: h.len() - k,
+            frame_range: [h.indices[k], self.first_last[1]],
         };
-        Ok(Outcome {
-            measurement,
+        Ok(Window {
+            camera: self.meta.camera.clone(),
+            sensors: self.sensors.clone(),
+            measure: self.config.measure.clone(),
+            names: self.config.names.clone(),
+            ground_wire: self.config.ground_wire,
+            times_s: h.times_s[k..].to_vec(),
+            centrelines: h.lines_from(k),
+            shake: self.stabiliser.record_from(k),
+            checks: self.checks.clone(),
             tracking,
-            naming,
-            stabilisation,
         })
     }
-}
 
-/// Without a background to measure it on, shake stays in the motion: say so, and widen each
-/// amplitude's interval by the motion the galloping model does not explain.
-fn unremoved_shake(m: &mut Measurement, s: &Stabilisation) {
-    if s.status != gallop_geometry::StabilisationStatus::NoBackground {
-        return;
+    /// Forgets the frames older than `keep_s` seconds before the last one pushed (a live
+    /// run keeps its longest window; memory stays flat); returns how many went.
+    pub fn forget_older_than(&mut self, keep_s: f64) -> usize {
+        let Some(&last) = self.history.times_s.last() else {
+            return 0;
+        };
+        let k = self.history.first_at(last - keep_s);
+        self.stabiliser.forget(k);
+        if let Some(&t0) = self.history.times_s.get(k) {
+            self.sensors.forget_before(t0);
+        }
+        self.history.forget(k)
     }
-    let widened: Vec<String> = m
-        .conductors
-        .iter_mut()
-        .filter_map(|c| c.widen_for_shake().map(|n| (c.conductor, n)))
-        .map(|(c, n)| format!("conductor {c} by {n:.3} m"))
-        .collect();
-    m.warnings.push(if widened.is_empty() {
-        s.message.clone()
-    } else {
-        format!(
-            "{}; the amplitude intervals are widened by four deviations of the motion beyond the galloping model ({})",
-            s.message,
-            widened.join(", ")
-        )
-    });
+
+    /// Sensor readings that arrived while the run goes on (a live gimbal and laser); returns
+    /// how many were refused for coming at or before a track's last reading.
+    pub fn push_sensors(&mut self, rows: &[gallop_capture::SensorRow]) -> usize {
+        self.sensors.append(rows)
+    }
+
+    /// The sensor log held (what the next estimate maps with).
+    pub fn sensors(&self) -> &Sensors {
+        &self.sensors
+    }
+
+    /// Analysed frames held for stage 4.
+    pub fn frames_held(&self) -> usize {
+        self.history.len()
+    }
+
+    /// Time of the last frame pushed, seconds.
+    pub fn last_time_s(&self) -> Option<f64> {
+        self.history.times_s.last().copied()
+    }
 }
 
 /// Each conductor's latest centreline and the most any of them moved between its last two,

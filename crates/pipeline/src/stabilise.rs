@@ -138,6 +138,33 @@ impl Stabiliser {
         self.rotations.push(fit);
     }
 
+    /// Forgets the rotations of the first `frames` analysed frames (a live run's window has
+    /// moved past them; the reference stays).
+    pub(crate) fn forget(&mut self, frames: usize) {
+        self.rotations.drain(..frames.min(self.rotations.len()));
+    }
+
+    /// What stage 4 needs of the shake from the `from`-th analysed frame held on (a copy, so
+    /// a window can be measured while tracking goes on).
+    pub(crate) fn record_from(&self, from: usize) -> ShakeRecord {
+        ShakeRecord {
+            cfg: self.cfg.clone(),
+            samples: self.reference.as_ref().map_or(0, |r| r.len()),
+            rotations: self.rotations[from.min(self.rotations.len())..].to_vec(),
+        }
+    }
+}
+
+/// The measured rotations of a stretch of analysed frames.
+#[derive(Debug, Clone)]
+pub(crate) struct ShakeRecord {
+    cfg: StabiliseConfig,
+    /// Background samples of the reference.
+    samples: usize,
+    rotations: Vec<Option<FrameRotation>>,
+}
+
+impl ShakeRecord {
     /// Removes the shake from every frame's centreline (in place) and says what was done.
     /// `times_s` are the analysed frames' times; frames whose rotation is unknown lose their
     /// centrelines when the rest are stabilised (their shake would stay in the motion).
@@ -148,10 +175,11 @@ impl Stabiliser {
         times_s: &[f64],
         centrelines: &mut [Vec<Option<Vec<[f64; 2]>>>],
     ) -> Stabilisation {
+        let rotations = &self.rotations[..];
         let frames = times_s.len();
         let mut report = Stabilisation {
             status: StabilisationStatus::Off,
-            samples: self.reference.as_ref().map_or(0, |r| r.len()),
+            samples: self.samples,
             frames_stabilised: 0,
             frames,
             shake_rms_deg: 0.0,
@@ -162,9 +190,14 @@ impl Stabiliser {
         if !self.cfg.enabled {
             return report;
         }
-        let measured: Vec<&FrameRotation> = self.rotations.iter().flatten().collect();
+        let measured: Vec<&FrameRotation> = rotations.iter().flatten().collect();
         report.frames_stabilised = measured.len();
-        let mut sig: Vec<f64> = measured.iter().skip(1).map(|r| r.sigma_px).collect();
+        // The reference frame's own zero error is not a measurement.
+        let mut sig: Vec<f64> = measured
+            .iter()
+            .map(|r| r.sigma_px)
+            .filter(|&s| s > 0.0)
+            .collect();
         sig.sort_by(f64::total_cmp);
         report.precision_px = sig.get(sig.len() / 2).copied().unwrap_or(0.0);
         if frames < 2 || (measured.len() as f64) < self.cfg.min_frame_share * frames as f64 {
@@ -172,12 +205,12 @@ impl Stabiliser {
             report.message = format!(
                 "too little static background to measure camera shake (its rotation fixed to {:.2} px on {} of {frames} frames): shake, if any, stays in the motion; frame a treeline, a building or a tower with the conductors",
                 self.cfg.max_sigma_px,
-                measured.len().saturating_sub(1) + usize::from(frames < 2),
+                sig.len() + usize::from(frames < 2),
             );
             return report;
         }
         let gimbal = gimbal_turns(sensors, times_s);
-        let shakes = shakes(&self.rotations, &gimbal);
+        let shakes = shakes(rotations, &gimbal);
         let deg = |r: &Rotation3<f64>| {
             let v = r.scaled_axis();
             v.x.hypot(v.y).to_degrees()
