@@ -25,6 +25,10 @@ enum Command {
     /// Measure amplitude, frequency and spacing from a capture, starting from taps on frame 0.
     #[command(after_help = cmd::verdict::EXIT_CODES)]
     Measure(cmd::measure::Args),
+    /// Measure live: a stream, a camera, a capture folder or the simulator, a rolling estimate
+    /// every few seconds, alarms.
+    #[command(after_help = cmd::verdict::EXIT_CODES)]
+    Monitor(cmd::monitor::Args),
     /// Score tracking and measurement against simulator truth.
     Eval(cmd::eval::Args),
     /// Simulate a built-in scene, tap its conductors, measure, and compare with the truth.
@@ -45,6 +49,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a).map(|()| 0),
         Command::Measure(a) => cmd::measure::run(a),
+        Command::Monitor(a) => cmd::monitor::run(a),
         Command::Eval(a) => cmd::eval::run(a).map(|()| 0),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a).map(|()| 0),

@@ -103,8 +103,10 @@ impl LiveSource for FollowedFolder {
         self.next += 1;
         self.wait_for(i)
     }
+    /// The recorder keeps every frame on disk: a monitor that falls behind catches up
+    /// rather than dropping any.
     fn is_live(&self) -> bool {
-        true
+        false
     }
 }
 

@@ -630,7 +630,7 @@ impl Run {
             frame_range: [h.indices[k], self.first_last[1]],
         };
         Ok(Window {
-            camera: self.meta.camera.clone(),
+            camera: self.meta.camera,
             sensors: self.sensors.clone(),
             measure: self.config.measure.clone(),
             names: self.config.names.clone(),

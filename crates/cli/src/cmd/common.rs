@@ -1,6 +1,6 @@
 //! Pieces several subcommands share: point parsing, the segmenter choice, run settings.
 
-use anyhow::bail;
+use anyhow::{bail, Context};
 use clap::ValueEnum;
 use gallop_capture::CaptureMeta;
 use gallop_geometry::{Mapping, PlaneSpec};
@@ -9,7 +9,7 @@ use gallop_report::report::AlarmThresholds;
 use gallop_segment::SegmenterFactory;
 use gallop_segment::{LineConfig, LineFactory};
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Parses `u,v` (pixels) from the command line.
 pub fn parse_point(s: &str) -> Result<[f64; 2], String> {
@@ -304,6 +304,28 @@ impl JobArgs {
             min_spacing_m: self.alarm_spacing_m,
         }
     }
+}
+
+/// Replaces a capture's (or a stream's) camera by an OpenCV calibration file's, checking that
+/// it was calibrated for images of this size.
+pub fn apply_calibration(meta: &mut CaptureMeta, path: &Path) -> anyhow::Result<()> {
+    let cal = gallop_camera::calibration::read_opencv(path)?;
+    let mut k = cal.intrinsics;
+    let (w, h) = (meta.camera.width, meta.camera.height);
+    if cal.has_image_size && (k.width, k.height) != (w, h) {
+        bail!(
+            "{}: calibrated for {}x{} images but the capture is {w}x{h}",
+            path.display(),
+            k.width,
+            k.height
+        );
+    }
+    k.width = w;
+    k.height = h;
+    k.validate()
+        .with_context(|| format!("{}", path.display()))?;
+    meta.camera = k;
+    Ok(())
 }
 
 /// A progress bar for frames (a spinner when the total is unknown).

@@ -2,7 +2,7 @@
 
 use super::common::{frame_bar, JobArgs};
 use super::out_dir::{OutDir, Replace, Request};
-use anyhow::{bail, Context};
+
 use gallop_capture::Capture;
 use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming};
 use gallop_pipeline::{report_of, OverlaySink};
@@ -41,22 +41,7 @@ pub struct Args {
 pub fn open_capture(dir: &Path, calibration: Option<&Path>) -> anyhow::Result<Capture> {
     let mut capture = Capture::open(dir)?;
     if let Some(path) = calibration {
-        let cal = gallop_camera::calibration::read_opencv(path)?;
-        let mut k = cal.intrinsics;
-        let (w, h) = (capture.meta.camera.width, capture.meta.camera.height);
-        if cal.has_image_size && (k.width, k.height) != (w, h) {
-            bail!(
-                "{}: calibrated for {}x{} images but the capture is {w}x{h}",
-                path.display(),
-                k.width,
-                k.height
-            );
-        }
-        k.width = w;
-        k.height = h;
-        k.validate()
-            .with_context(|| format!("{}", path.display()))?;
-        capture.meta.camera = k;
+        super::common::apply_calibration(&mut capture.meta, path)?;
     }
     Ok(capture)
 }

@@ -5,6 +5,7 @@ pub mod common;
 pub mod demo;
 pub mod eval;
 pub mod measure;
+pub mod monitor;
 pub mod out_dir;
 pub mod sam2;
 pub mod simulate;

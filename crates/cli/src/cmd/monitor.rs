@@ -1,0 +1,457 @@
+//! `gallop monitor`: live measurement of a span, a rolling estimate every `--every-s`.
+
+use super::common::JobArgs;
+use super::out_dir::{OutDir, Replace, Request};
+use anyhow::{bail, Context};
+use gallop_capture::{Capture, CaptureMeta, Frame, Pixels};
+use gallop_monitor::sensors::{FollowedFile, SensorSource, StoredLog, TcpLines, UdpLines};
+use gallop_monitor::sources::{CaptureFrames, FfmpegStream, FollowedFolder, Reconnect};
+use gallop_monitor::{
+    AlarmConfig, AlarmEdge, AlarmEvent, Alarms, DisplacementChunk, Estimate, Feed, LiveSource,
+    Monitor, MonitorConfig, MonitorSink, MonitorSummary, Note, Paced, SourceError,
+};
+use gallop_pipeline::{analysed, Run};
+use gallop_signal::Status;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Arguments of `gallop monitor`.
+#[derive(Debug, clap::Args, Serialize)]
+pub struct Args {
+    /// What to watch: a capture folder, `sim:PRESET` (the simulator), an `rtsp://` or
+    /// `http://` stream, a V4L2 device (`/dev/video0`) or a video file (the last three need
+    /// `--camera` and `--sensors`).
+    pub source: String,
+    /// Sensor readings: a `sensors.csv` (followed as it grows), `udp://ADDR:PORT` or
+    /// `tcp://ADDR:PORT` (lines `t_s,range_m,pitch_deg,yaw_deg`; see the README). Default: the
+    /// capture folder's own sensors.csv, or the simulator's log.
+    #[arg(long, value_name = "SOURCE")]
+    pub sensors: Option<String>,
+    /// The camera of a stream, device or video file: a capture.json (e.g. from `gallop
+    /// import` of a sample recording) giving the frame rate, the intrinsics and the span
+    /// azimuth.
+    #[arg(long, value_name = "CAPTURE_JSON")]
+    pub camera: Option<PathBuf>,
+    /// Source time between estimates, seconds.
+    #[arg(long, default_value_t = 2.0)]
+    pub every_s: f64,
+    /// Source time each estimate covers (the last N seconds).
+    #[arg(long, default_value_t = 40.0)]
+    pub window_s: f64,
+    /// Play a capture folder or a video file at its own frame rate (a live source drops
+    /// frames when the monitor falls behind; without it, frames are read as fast as they
+    /// decode and none is dropped).
+    #[arg(long)]
+    pub realtime: bool,
+    /// With `--realtime` or `sim:`: play this many times faster than real time.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// `sim:PRESET` as fast as it renders (no pacing, nothing dropped).
+    #[arg(long)]
+    pub fast: bool,
+    /// Follow a capture folder still being written: frames are read as they appear; the
+    /// stream ends after `--idle-s` without a new one.
+    #[arg(long)]
+    pub follow: bool,
+    /// With `--follow`, or a stream: how long without a frame before the folder is taken as
+    /// finished, or the stream as silent, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub idle_s: f64,
+    /// Stop when a stream has given no frame for this long, seconds (default: keep
+    /// reconnecting, as an unattended field box should).
+    #[arg(long, value_name = "S")]
+    pub give_up_s: Option<f64>,
+    /// Length of a `sim:` source, seconds of video.
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Seed of a `sim:` source.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Raise an alarm when a conductor's frequency lies in this band, `LOW,HIGH` Hz.
+    #[arg(long, value_name = "LOW,HIGH", value_delimiter = ',')]
+    pub alarm_frequency_hz: Vec<f64>,
+    /// Raise an alarm after this many consecutive estimates past its threshold.
+    #[arg(long, default_value_t = 2)]
+    pub alarm_raise_after: usize,
+    /// Clear an alarm when its value is this share back inside the threshold...
+    #[arg(long, default_value_t = 0.05)]
+    pub alarm_clear_margin: f64,
+    /// ... for this long, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    pub alarm_clear_hold_s: f64,
+    /// At the end, write the last estimate's report (report.json, displacement.csv, the
+    /// plots) into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Replace an earlier gallop output in --out.
+    #[arg(long)]
+    pub force: bool,
+    /// The taps, names, alarm thresholds and stage settings, as `gallop measure` takes them.
+    #[command(flatten)]
+    pub job: JobArgs,
+}
+
+/// Runs `gallop monitor`; returns the exit code.
+pub fn run(args: Args) -> anyhow::Result<u8> {
+    let Opened {
+        mut meta,
+        make,
+        mut sensors,
+    } = open_source(&args)?;
+    if let Some(path) = &args.job.calibration {
+        super::common::apply_calibration(&mut meta, path)?;
+    }
+    let (config, factory, taps) = args.job.setup(&meta)?;
+    let afps = config.analysis_fps.min(meta.fps);
+    let monitor_cfg = MonitorConfig {
+        every_s: args.every_s,
+        window_s: args.window_s,
+        silent_after_s: args.idle_s.min(30.0),
+        ..MonitorConfig::default()
+    };
+    monitor_cfg.validate().map_err(anyhow::Error::msg)?;
+    let alarms = Alarms::new(AlarmConfig {
+        amplitude_m: args.job.alarm_amplitude_m,
+        min_spacing_m: args.job.alarm_spacing_m,
+        frequency_band_hz: match args.alarm_frequency_hz.as_slice() {
+            [] => None,
+            [lo, hi] => Some([*lo, *hi]),
+            _ => bail!("--alarm-frequency-hz takes two numbers, LOW,HIGH"),
+        },
+        raise_after: args.alarm_raise_after,
+        clear_margin: args.alarm_clear_margin,
+        clear_hold_s: args.alarm_clear_hold_s,
+        ..AlarmConfig::default()
+    })
+    .map_err(anyhow::Error::msg)?;
+    let source = make(afps);
+    // A second of frames: an estimate or a slow frame is absorbed without a drop.
+    let feed = Feed::start(source, afps.ceil() as usize);
+    let run = Run::new(
+        &meta,
+        &gallop_capture::Sensors::default(),
+        factory,
+        taps,
+        config,
+    )?;
+    let mut sink = PrintSink::default();
+    errln!(
+        "monitoring {} ({}x{} at {} fps, analysed at {afps} fps); sensors from {}; an estimate every {} s over the last {} s",
+        feed.describe(),
+        meta.camera.width,
+        meta.camera.height,
+        meta.fps,
+        sensors.describe(),
+        args.every_s,
+        args.window_s
+    );
+    let monitor = Monitor {
+        config: monitor_cfg,
+        alarms,
+        thresholds: args.job.thresholds(),
+        source_name: args.source.clone(),
+        settings: serde_json::to_value(&args)?,
+        sink: &mut sink,
+    };
+    // Made before the run, so a bad --out is refused before hours of monitoring.
+    let out = match &args.out {
+        Some(path) => Some(OutDir::create(&Request {
+            option: "--out",
+            path,
+            kind: "monitor",
+            replace: Replace::force(args.force),
+            keep_clear_of: vec![("the source", Path::new(&args.source))],
+        })?),
+        None => None,
+    };
+    let summary = monitor.run(run, feed, sensors.as_mut(), &crate::cleanup::interrupted)?;
+    print_end(&summary);
+    if let (Some(out), Some(last)) = (out, &summary.last) {
+        last.report.write_all(out.path())?;
+        let path = out.commit()?;
+        outln!(
+            "wrote the last estimate's report ({:.1}-{:.1} s) to {}",
+            last.window_s[0],
+            last.window_s[1],
+            path.join("report.json").display()
+        );
+    }
+    Ok(exit_code(&summary, sink.raised))
+}
+
+/// 4 when any alarm was raised, else the last estimate's verdict (3 when some value is not
+/// ok), 3 with no estimate at all.
+fn exit_code(s: &MonitorSummary, raised: usize) -> u8 {
+    if raised > 0 {
+        return 4;
+    }
+    match &s.last {
+        Some(e) if e.report.status == Status::Ok => 0,
+        _ => 3,
+    }
+}
+
+fn print_end(s: &MonitorSummary) {
+    errln!(
+        "monitor ended: {} estimate(s) ({} skipped while one was measured), {} alarm event(s); {} analysed frame(s) read, {} dropped, {} reconnect(s)",
+        s.estimates,
+        s.estimates_skipped,
+        s.alarm_events,
+        s.feed.read,
+        s.feed.dropped,
+        s.feed.reconnects
+    );
+    if s.sensor_lines.refused > 0 || s.sensor_readings_refused > 0 {
+        errln!(
+            "sensor readings refused: {} line(s){}, {} out of time order",
+            s.sensor_lines.refused,
+            s.sensor_lines
+                .last
+                .as_ref()
+                .map(|l| format!(" (last: {l})"))
+                .unwrap_or_default(),
+            s.sensor_readings_refused
+        );
+    }
+}
+
+/// Prints estimates, alarms and notes as they come.
+#[derive(Default)]
+struct PrintSink {
+    raised: usize,
+}
+
+impl MonitorSink for PrintSink {
+    fn estimate(&mut self, e: &Estimate) {
+        outln!("{}", estimate_line(e));
+    }
+    fn alarm(&mut self, e: &AlarmEvent) {
+        if e.event == AlarmEdge::Raised {
+            self.raised += 1;
+        }
+        outln!("{}", e.message);
+    }
+    fn displacement(&mut self, _d: &DisplacementChunk) {}
+    fn note(&mut self, n: &Note) {
+        match n {
+            Note::Running => {}
+            Note::Degraded(why) => errln!("warning: {why}"),
+        }
+    }
+}
+
+/// One line per estimate: the window, each conductor's values, the closest pair, the feed.
+pub fn estimate_line(e: &Estimate) -> String {
+    let r = &e.report;
+    let mut parts = vec![format!("[{:7.1}-{:7.1} s]", e.window_s[0], e.window_s[1])];
+    let mark = |s: Status| match s {
+        Status::Ok => "",
+        Status::Suspect => "?",
+        Status::NotMeasurable => "",
+    };
+    for c in &r.conductors {
+        let a = c.amplitude_m.map_or("n/m".into(), |a| format!("{a:.3}"));
+        let f = c.frequency_hz.map_or("n/m".into(), |f| format!("{f:.3}"));
+        parts.push(format!(
+            "{} {a}{} m {f}{} Hz",
+            c.name,
+            mark(c.quality.of("amplitude_m")),
+            mark(c.quality.of("frequency_hz"))
+        ));
+    }
+    if let Some(m) = &r.min_spacing {
+        parts.push(format!(
+            "{}-{} {:.3} m",
+            m.conductors[0], m.conductors[1], m.min_spacing_m
+        ));
+    }
+    parts.push(format!(
+        "{} ({} frames, {} dropped, latency {:.2} s)",
+        r.status, e.frames, e.feed.dropped, e.latency_s
+    ));
+    parts.join(" | ")
+}
+
+/// A source opened: its camera, its frames (made at the analysis rate) and its sensors.
+struct Opened {
+    meta: CaptureMeta,
+    make: Box<dyn FnOnce(f64) -> Box<dyn LiveSource>>,
+    sensors: Box<dyn SensorSource>,
+}
+
+fn open_source(args: &Args) -> anyhow::Result<Opened> {
+    let speed = args.speed;
+    if let Some(preset) = args.source.strip_prefix("sim:") {
+        return open_sim(args, preset);
+    }
+    let dir = Path::new(&args.source);
+    if dir.join(gallop_capture::names::META).is_file() {
+        let capture = Capture::open(dir)?;
+        let meta = capture.meta.clone();
+        let sensors: Box<dyn SensorSource> = match &args.sensors {
+            Some(s) => sensor_source(s)?,
+            None if args.follow => Box::new(FollowedFile::new(dir.join("sensors.csv"), None)),
+            None => Box::new(StoredLog::of(
+                &capture.sensors,
+                &format!("{}/sensors.csv", dir.display()),
+            )),
+        };
+        let (follow, realtime, idle) = (args.follow, args.realtime, args.idle_s);
+        let fps = meta.fps;
+        let make: Box<dyn FnOnce(f64) -> Box<dyn LiveSource>> = Box::new(move |afps| {
+            if follow {
+                return Box::new(FollowedFolder::new(
+                    &capture.dir,
+                    fps,
+                    afps,
+                    Duration::from_secs_f64(idle),
+                ));
+            }
+            match CaptureFrames::open(&capture, afps) {
+                Ok(f) if realtime => Box::new(Paced::new(f, speed)),
+                Ok(f) => Box::new(f),
+                Err(e) => Box::new(Failed(Some(e))),
+            }
+        });
+        return Ok(Opened {
+            meta,
+            make,
+            sensors,
+        });
+    }
+    let Some(camera) = &args.camera else {
+        bail!(
+            "{}: not a capture folder (no capture.json); a stream, device or video file needs --camera CAPTURE_JSON (the frame rate and intrinsics, e.g. from `gallop import` of a sample recording)",
+            args.source
+        );
+    };
+    let meta = CaptureMeta::read(camera)?;
+    let Some(s) = &args.sensors else {
+        bail!(
+            "{} needs --sensors (a sensors.csv being written, udp://ADDR:PORT or tcp://ADDR:PORT)",
+            args.source
+        );
+    };
+    let sensors = sensor_source(s)?;
+    let url = args.source.clone();
+    let is_file = Path::new(&url).is_file();
+    let live = !is_file || args.realtime;
+    let size = [meta.camera.width, meta.camera.height];
+    let fps = meta.fps;
+    let give_up_after_s = args.give_up_s;
+    let make: Box<dyn FnOnce(f64) -> Box<dyn LiveSource>> = Box::new(move |afps| {
+        let reconnect = Reconnect {
+            enabled: !is_file,
+            give_up_after_s,
+            ..Reconnect::default()
+        };
+        let stream = FfmpegStream::new(&url, size, fps, afps, reconnect, live && !is_file);
+        if is_file && live {
+            Box::new(Paced::new(stream, speed))
+        } else {
+            Box::new(stream)
+        }
+    });
+    Ok(Opened {
+        meta,
+        make,
+        sensors,
+    })
+}
+
+fn sensor_source(s: &str) -> anyhow::Result<Box<dyn SensorSource>> {
+    let start_unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .ok()
+        .map(|d| d.as_secs_f64());
+    Ok(if let Some(addr) = s.strip_prefix("udp://") {
+        Box::new(UdpLines::bind(addr, start_unix_s).map_err(anyhow::Error::msg)?)
+    } else if let Some(addr) = s.strip_prefix("tcp://") {
+        Box::new(TcpLines::bind(addr, start_unix_s).map_err(anyhow::Error::msg)?)
+    } else if s.contains("://") {
+        bail!("--sensors {s}: give a file, udp://ADDR:PORT or tcp://ADDR:PORT");
+    } else {
+        Box::new(FollowedFile::new(PathBuf::from(s), start_unix_s))
+    })
+}
+
+/// A source that could not be opened: its one item is the error.
+struct Failed(Option<SourceError>);
+
+impl LiveSource for Failed {
+    fn describe(&self) -> String {
+        "a source that failed to open".into()
+    }
+    fn next_frame(&mut self) -> Option<Result<Frame, SourceError>> {
+        self.0.take().map(Err)
+    }
+    fn is_live(&self) -> bool {
+        false
+    }
+}
+
+/// The simulator rendering a preset, frame by frame.
+struct SimFrames {
+    sim: gallop_sim::Simulation,
+    preset: String,
+    next: usize,
+    analysis_fps: f64,
+}
+
+impl LiveSource for SimFrames {
+    fn describe(&self) -> String {
+        format!("sim:{}", self.preset)
+    }
+    fn next_frame(&mut self) -> Option<Result<Frame, SourceError>> {
+        let fps = self.sim.scene().fps;
+        while self.next < self.sim.frame_count() && !analysed(self.next, fps, self.analysis_fps) {
+            self.next += 1;
+        }
+        let i = self.next;
+        if i >= self.sim.frame_count() {
+            return None;
+        }
+        self.next += 1;
+        let mut rgb = image::RgbImage::new(0, 0);
+        self.sim.render(i, &mut rgb, None);
+        Some(Ok(Frame::new(i, self.sim.time_s(i), Pixels::Rgb8(rgb))))
+    }
+    fn is_live(&self) -> bool {
+        false
+    }
+}
+
+fn open_sim(args: &Args, preset: &str) -> anyhow::Result<Opened> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds = {} must be a number > 0", args.seconds);
+    }
+    let mut scene = gallop_sim::Scene::preset(preset, args.seed)
+        .with_context(|| format!("source sim:{preset}"))?;
+    scene.frames = (args.seconds * scene.fps).round().max(1.0) as usize;
+    let sim = gallop_sim::Simulation::new(&scene)?;
+    let meta = sim.meta();
+    let sensors = match &args.sensors {
+        Some(s) => sensor_source(s)?,
+        None => Box::new(StoredLog::new(sim.sensor_rows(), &format!("sim:{preset}"))),
+    };
+    let (fast, speed, preset) = (args.fast, args.speed, preset.to_string());
+    let make: Box<dyn FnOnce(f64) -> Box<dyn LiveSource>> = Box::new(move |afps| {
+        let frames = SimFrames {
+            sim,
+            preset,
+            next: 0,
+            analysis_fps: afps,
+        };
+        if fast {
+            Box::new(frames)
+        } else {
+            Box::new(Paced::new(frames, speed))
+        }
+    });
+    Ok(Opened {
+        meta,
+        make,
+        sensors,
+    })
+}

@@ -1,0 +1,268 @@
+//! `gallop monitor` end to end: on a stored capture its last estimate is `gallop measure`'s
+//! result; alarms are raised with hysteresis; a folder still being written is followed; a
+//! live source that outruns the monitor drops frames and says how many; bad sources and
+//! settings are named.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn gallop(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args(args)
+        .output()
+        .expect("the gallop binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn exits(code: i32, args: &[&str]) -> String {
+    let o = gallop(args);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(code), "gallop {args:?}:\n{t}");
+    assert!(!t.contains("panicked"), "gallop {args:?} panicked:\n{t}");
+    t
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// lianyungang's three stacked phases, 12 s (3.6 cycles at 0.3 Hz); made once.
+fn capture() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch("monitor-capture");
+        let d = dir.to_str().unwrap();
+        let args = [
+            "simulate",
+            "--preset",
+            "lianyungang",
+            "--out",
+            d,
+            "--frames",
+            "300",
+        ];
+        exits(0, &args);
+        dir
+    })
+}
+
+/// A tap 3 px below each conductor's truth centreline at mid-image, in truth order.
+fn taps(dir: &Path) -> Vec<String> {
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    truth["frames"][0]["centrelines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            let pts = c["points_px"].as_array().unwrap();
+            let p = pts
+                .iter()
+                .min_by(|a, b| {
+                    let da = (a[0].as_f64().unwrap() - 640.0).abs();
+                    let db = (b[0].as_f64().unwrap() - 640.0).abs();
+                    da.total_cmp(&db)
+                })
+                .unwrap();
+            format!(
+                "{:.1},{:.1}",
+                p[0].as_f64().unwrap(),
+                p[1].as_f64().unwrap() + 3.0
+            )
+        })
+        .collect()
+}
+
+fn job_args(dir: &Path) -> Vec<String> {
+    let mut a = Vec::new();
+    for t in taps(dir) {
+        a.push("--click".to_string());
+        a.push(t);
+    }
+    a.extend(["--laser-conductor", "1", "--monte-carlo", "40"].map(String::from));
+    a
+}
+
+fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+/// The values a grid engineer reads: per conductor and pair, value and interval.
+fn values(r: &serde_json::Value) -> Vec<(String, serde_json::Value)> {
+    let mut v = Vec::new();
+    for c in r["conductors"].as_array().unwrap() {
+        for k in [
+            "amplitude_m",
+            "amplitude_ci95_m",
+            "frequency_hz",
+            "frequency_ci95_hz",
+        ] {
+            v.push((format!("{} {k}", c["name"]), c[k].clone()));
+        }
+        v.push((
+            format!("{} status", c["name"]),
+            c["quality"]["status"].clone(),
+        ));
+    }
+    for p in r["pairs"].as_array().unwrap() {
+        for k in ["min_spacing_m", "min_spacing_ci95_m"] {
+            v.push((format!("{} {k}", p["conductors"]), p[k].clone()));
+        }
+    }
+    v
+}
+
+#[test]
+fn on_a_stored_capture_the_last_estimate_is_what_measure_gives() {
+    let cap = capture();
+    let job = job_args(cap);
+    let measured = scratch("monitor-measure");
+    let mut args = vec!["measure", cap.to_str().unwrap(), "--out"];
+    args.push(measured.to_str().unwrap());
+    args.extend(["--overlay-every", "0", "--alarm-spacing-m", "9.7"]);
+    args.extend(job.iter().map(String::as_str));
+    let m = exits(4, &args);
+    assert!(m.contains("ALARM"), "{m}");
+
+    let out = scratch("monitor-last");
+    let mut args = vec!["monitor", cap.to_str().unwrap(), "--window-s", "60"];
+    args.extend(["--every-s", "2", "--alarm-spacing-m", "9.7", "--out"]);
+    args.push(out.to_str().unwrap());
+    args.extend(job.iter().map(String::as_str));
+    let t = exits(4, &args);
+    let lines: Vec<&str> = t.lines().filter(|l| l.starts_with('[')).collect();
+    assert!(lines.len() >= 5, "an estimate every 2 s of 12 s:\n{t}");
+    assert!(
+        t.contains("0 dropped"),
+        "a stored capture loses no frame:\n{t}"
+    );
+    // Both pairs stay near 9.59 m, under the 9.7 m clearance: each raised once, on the
+    // second estimate (two in a row past it), never cleared.
+    let raised: Vec<&str> = t
+        .lines()
+        .filter(|l| l.starts_with("ALARM spacing"))
+        .collect();
+    assert_eq!(raised.len(), 2, "{t}");
+    assert!(
+        raised[0].contains("A and B") && raised[1].contains("B and C"),
+        "{t}"
+    );
+    assert!(raised.iter().all(|l| l.contains("t = 4.0 s")), "{t}");
+    assert!(!t.contains("cleared"), "{t}");
+    assert_eq!(values(&report(&out)), values(&report(&measured)));
+}
+
+#[test]
+fn a_folder_still_being_written_is_followed_to_its_last_frame() {
+    let cap = capture();
+    let live = scratch("monitor-followed");
+    std::fs::create_dir_all(live.join("frames")).unwrap();
+    for f in ["capture.json", "sensors.csv"] {
+        std::fs::copy(cap.join(f), live.join(f)).unwrap();
+    }
+    let frames: Vec<PathBuf> = {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(cap.join("frames"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        v
+    };
+    let n = frames.len();
+    let dest = live.join("frames");
+    // A recorder writing 250 fps: each file written beside, then renamed into place.
+    let writer = std::thread::spawn(move || {
+        for f in frames {
+            let name = f.file_name().unwrap();
+            let tmp = dest.join(format!(".{}", name.to_string_lossy()));
+            std::fs::copy(&f, &tmp).unwrap();
+            std::fs::rename(&tmp, dest.join(name)).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(4));
+        }
+    });
+    let mut args = vec![
+        "monitor",
+        live.to_str().unwrap(),
+        "--follow",
+        "--idle-s",
+        "3",
+        "--window-s",
+        "60",
+    ];
+    let job = job_args(cap);
+    args.extend(job.iter().map(String::as_str));
+    let t = exits(0, &args);
+    writer.join().unwrap();
+    assert!(
+        t.contains(&format!("{} analysed frame(s) read, 0 dropped", n / 2)),
+        "every analysed frame of {n}:\n{t}"
+    );
+}
+
+#[test]
+fn a_live_source_that_outruns_the_monitor_drops_frames_and_says_how_many() {
+    let cap = capture();
+    let mut args = vec![
+        "monitor",
+        cap.to_str().unwrap(),
+        "--realtime",
+        "--speed",
+        "40",
+        "--window-s",
+        "60",
+    ];
+    let job = job_args(cap);
+    args.extend(job.iter().map(String::as_str));
+    let o = gallop(&args);
+    let t = text(&o);
+    assert!(!t.contains("panicked"), "{t}");
+    let end = t
+        .lines()
+        .find(|l| l.starts_with("monitor ended"))
+        .unwrap_or_else(|| panic!("no end line:\n{t}"));
+    // "... 150 analysed frame(s) read, D dropped, ..."
+    let num_before = |what: &str| -> u64 {
+        let i = end.find(what).unwrap();
+        end[..i].split_whitespace().last().unwrap().parse().unwrap()
+    };
+    assert_eq!(num_before(" analysed frame(s) read"), 150, "{end}");
+    assert!(num_before(" dropped") > 0, "at 40x real time: {end}");
+}
+
+#[test]
+fn bad_sources_and_settings_are_named() {
+    let cap = capture();
+    let c = cap.to_str().unwrap();
+    let tap = ["--click", "640,100"];
+    let run = |extra: &[&str], needle: &str| {
+        let mut a = vec!["monitor"];
+        a.extend_from_slice(extra);
+        a.extend_from_slice(&tap);
+        let t = exits(1, &a);
+        assert!(
+            t.contains(needle),
+            "gallop {a:?}: expected `{needle}` in:\n{t}"
+        );
+    };
+    run(&["rtsp://127.0.0.1:9/cam"], "needs --camera");
+    let camera = format!("{c}/capture.json");
+    run(
+        &["rtsp://127.0.0.1:9/cam", "--camera", &camera],
+        "needs --sensors",
+    );
+    run(&[c, "--every-s", "0"], "--every-s = 0");
+    run(&[c, "--window-s", "1"], "shorter than --every-s");
+    run(&[c, "--sensors", "ftp://x:1"], "udp://ADDR:PORT");
+    run(&["sim:no-such-preset"], "no-such-preset");
+    run(&[c, "--alarm-frequency-hz", "0.5,0.2"], "band");
+}
