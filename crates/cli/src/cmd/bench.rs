@@ -3,6 +3,7 @@
 
 mod accuracy;
 mod measure;
+mod monitor;
 mod render;
 mod sam2;
 mod track;
@@ -29,6 +30,9 @@ enum Which {
     /// `gallop measure` end to end: wall, real-time factor, CPU, RSS and stage times, from PNG
     /// frames and from an H.264 video.mp4.
     Measure(measure::Args),
+    /// `gallop monitor` over a long simulated stream in accelerated time: RSS flat, estimate
+    /// latency, no drift.
+    Monitor(monitor::Args),
 }
 
 /// Runs `gallop bench`.
@@ -39,5 +43,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Which::Track(a) => track::run(a),
         Which::Sam2(a) => sam2::run(a),
         Which::Measure(a) => measure::run(a),
+        Which::Monitor(a) => monitor::run(a),
     }
 }

@@ -391,12 +391,25 @@ impl LiveSource for Failed {
     }
 }
 
-/// The simulator rendering a preset, frame by frame.
-struct SimFrames {
+/// The simulator rendering a preset, frame by frame (as fast as it renders; [`Paced`] plays
+/// it in real time).
+pub struct SimFrames {
     sim: gallop_sim::Simulation,
     preset: String,
     next: usize,
     analysis_fps: f64,
+}
+
+impl SimFrames {
+    /// The analysed frames of `sim` (made from `preset`) at `analysis_fps`.
+    pub fn new(sim: gallop_sim::Simulation, preset: &str, analysis_fps: f64) -> Self {
+        SimFrames {
+            sim,
+            preset: preset.to_string(),
+            next: 0,
+            analysis_fps,
+        }
+    }
 }
 
 impl LiveSource for SimFrames {
@@ -437,12 +450,7 @@ fn open_sim(args: &Args, preset: &str) -> anyhow::Result<Opened> {
     };
     let (fast, speed, preset) = (args.fast, args.speed, preset.to_string());
     let make: Box<dyn FnOnce(f64) -> Box<dyn LiveSource>> = Box::new(move |afps| {
-        let frames = SimFrames {
-            sim,
-            preset,
-            next: 0,
-            analysis_fps: afps,
-        };
+        let frames = SimFrames::new(sim, &preset, afps);
         if fast {
             Box::new(frames)
         } else {
