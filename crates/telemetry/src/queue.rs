@@ -281,7 +281,11 @@ impl DiskQueue {
     /// acknowledged one. An ack for a message the bound dropped meanwhile is ignored.
     pub fn ack(&mut self, kind: Kind, seq: u64) -> Result<(), TelemetryError> {
         let k = kind.index();
-        if !self.meta[k].iter().take(self.handed[k]).any(|&(s, _)| s == seq) {
+        if !self.meta[k]
+            .iter()
+            .take(self.handed[k])
+            .any(|&(s, _)| s == seq)
+        {
             return Ok(());
         }
         self.acked[k].insert(seq);

@@ -34,13 +34,19 @@ fn every_topic_round_trips_status_is_retained_and_the_last_will_says_offline() {
     assert_eq!(seqs, [1, 2, 3, 4]);
     assert!(sub.wait(T, |m| m.len() >= 4), "got {:?}", sub.messages());
     let got = sub.messages();
-    for (m, kind) in got.iter().zip(["status", "estimate", "alarm", "displacement"]) {
+    for (m, kind) in got
+        .iter()
+        .zip(["status", "estimate", "alarm", "displacement"])
+    {
         assert_eq!(m.topic, format!("gallop/testsite/dev1/{kind}"));
         assert_eq!(m.kind(), kind);
         assert_eq!(m.json["site"], "testsite");
         assert_valid(&m.json);
     }
-    assert_eq!(got.iter().map(Received::seq).collect::<Vec<_>>(), [1, 2, 3, 4]);
+    assert_eq!(
+        got.iter().map(Received::seq).collect::<Vec<_>>(),
+        [1, 2, 3, 4]
+    );
     let d = &got[3].json["d_m"];
     assert!(d[7].is_null() && d[8].is_number(), "lost samples are null");
 
@@ -67,14 +73,20 @@ fn every_topic_round_trips_status_is_retained_and_the_last_will_says_offline() {
         .unwrap();
     assert_valid(&will.json);
     assert_eq!(will.seq(), 0, "the will is outside the device's sequence");
-    assert_eq!(will.json["source"], "rtsp://camera/stream", "the will is the last status");
+    assert_eq!(
+        will.json["source"], "rtsp://camera/stream",
+        "the will is the last status"
+    );
 
     // Reconnected, the next publish restores the retained status (a new seq).
     assert!(wait_for(T, || connected(&t, 2)), "{:?}", t.health());
     assert_eq!(t.publish(estimate(10.0)).unwrap(), 5);
     assert!(sub.wait(T, |m| m.iter().any(|r| r.seq() == 6)));
     let again = sub.messages().into_iter().find(|r| r.seq() == 6).unwrap();
-    assert_eq!((again.kind(), &again.json["state"]), ("status", &"online".into()));
+    assert_eq!(
+        (again.kind(), &again.json["state"]),
+        ("status", &"online".into())
+    );
     assert_valid(&again.json);
 
     let report = t.close(Duration::from_secs(5)).unwrap();
@@ -117,7 +129,12 @@ fn a_broker_restart_mid_stream_loses_nothing() {
     }
     assert!(
         sub.wait(Duration::from_secs(30), |m| {
-            m.iter().map(Received::seq).collect::<BTreeSet<_>>().len() as u64 >= n
+            m.iter()
+                .map(Received::seq)
+                .filter(|&s| s > 0)
+                .collect::<BTreeSet<_>>()
+                .len() as u64
+                >= n
         }),
         "missing: {:?}",
         missing(&sub.messages(), n)
@@ -125,12 +142,18 @@ fn a_broker_restart_mid_stream_loses_nothing() {
     let got = sub.messages();
     let mut first_seen = Vec::new();
     let mut seen = BTreeSet::new();
-    for r in &got {
+    // Seq 0 is the broker's last will (mosquitto publishes it for the session it restored
+    // from its persistence while gallop is not yet back): not part of the sequence.
+    for r in got.iter().filter(|r| r.seq() > 0) {
         if seen.insert(r.seq()) {
             first_seen.push(r.seq());
         }
     }
-    assert_eq!(first_seen, (1..=n).collect::<Vec<_>>(), "in order of first delivery");
+    assert_eq!(
+        first_seen,
+        (1..=n).collect::<Vec<_>>(),
+        "in order of first delivery"
+    );
     for r in got.iter().step_by(17) {
         assert_valid(&r.json);
     }
@@ -150,8 +173,12 @@ fn at_the_bound_displacement_goes_first_alarms_stay_and_drops_are_counted() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(&format!("mqtt://127.0.0.1:{port}"), dir.path());
     cfg.queue_mb = 1;
-    let mut t = Telemetry::new("testsite", "dev1", vec![Box::new(Mqtt::connect(cfg).unwrap())])
-        .unwrap();
+    let mut t = Telemetry::new(
+        "testsite",
+        "dev1",
+        vec![Box::new(Mqtt::connect(cfg).unwrap())],
+    )
+    .unwrap();
     t.publish(status(State::Online)).unwrap();
     let mut alarms = Vec::new();
     let mut displacements = Vec::new();
@@ -167,9 +194,18 @@ fn at_the_bound_displacement_goes_first_alarms_stay_and_drops_are_counted() {
     let h = t.health()[0].clone();
     assert!(h.dropped.displacement > 0, "{h:?}");
     assert_eq!((h.dropped.alarm, h.dropped.status), (0, 0), "{h:?}");
-    assert_eq!(h.dropped.estimate, 0, "estimates go only after every displacement: {h:?}");
+    assert_eq!(
+        h.dropped.estimate, 0,
+        "estimates go only after every displacement: {h:?}"
+    );
     assert!(h.queued_bytes <= 1 << 20, "{h:?}");
-    assert!(!h.connected && h.last_error.as_deref().unwrap_or("").contains("connection refused"));
+    assert!(
+        !h.connected
+            && h.last_error
+                .as_deref()
+                .unwrap_or("")
+                .contains("connection refused")
+    );
 
     // The broker comes up: what is left is delivered, every alarm among it.
     let broker = Broker::start_on(port, "allow_anonymous true\n");
@@ -184,8 +220,15 @@ fn at_the_bound_displacement_goes_first_alarms_stay_and_drops_are_counted() {
     );
     let got = sub.messages();
     let seqs: BTreeSet<u64> = got.iter().map(Received::seq).collect();
-    assert!(alarms.iter().all(|a| seqs.contains(a)), "every alarm delivered");
-    let kept: Vec<u64> = displacements.iter().copied().filter(|d| seqs.contains(d)).collect();
+    assert!(
+        alarms.iter().all(|a| seqs.contains(a)),
+        "every alarm delivered"
+    );
+    let kept: Vec<u64> = displacements
+        .iter()
+        .copied()
+        .filter(|d| seqs.contains(d))
+        .collect();
     let newest = &displacements[displacements.len() - kept.len()..];
     assert_eq!(kept, newest, "the oldest displacements went");
     // The link is back: a degraded status reports the drops.
@@ -200,7 +243,10 @@ fn at_the_bound_displacement_goes_first_alarms_stay_and_drops_are_counted() {
         degraded.json["dropped"]["displacement"].as_u64().unwrap(),
         h.dropped.displacement
     );
-    assert!(degraded.json["detail"].as_str().unwrap().contains("dropped"));
+    assert!(degraded.json["detail"]
+        .as_str()
+        .unwrap()
+        .contains("dropped"));
 }
 
 #[test]
@@ -220,7 +266,11 @@ fn the_queue_survives_a_restart_of_the_publisher_and_seq_continues() {
     let broker = Broker::start_on(port, "allow_anonymous true\n");
     let sub = Subscriber::start(broker.port, "scada", false);
     let mut t = telemetry(&url, dir.path());
-    assert_eq!(t.publish(alarm(1.0)).unwrap(), 11, "seq continues from the queue");
+    assert_eq!(
+        t.publish(alarm(1.0)).unwrap(),
+        11,
+        "seq continues from the queue"
+    );
     assert!(sub.wait(T, |m| m.len() >= 11), "{:?}", sub.messages());
     let seqs: Vec<u64> = sub.messages().iter().map(Received::seq).collect();
     assert_eq!(seqs, (1..=11).collect::<Vec<_>>());
@@ -237,7 +287,10 @@ fn the_queue_survives_a_restart_of_the_publisher_and_seq_continues() {
 fn bad_urls_and_missing_files_are_errors_that_name_the_value() {
     let dir = tempfile::tempdir().unwrap();
     for url in ["mqtt://", "http://x:1883", "mqtt://broker", "broker:1883"] {
-        let e = Mqtt::connect(config(url, dir.path())).err().unwrap().to_string();
+        let e = Mqtt::connect(config(url, dir.path()))
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains(url) && e.contains("mqtt://HOST:PORT"), "{e}");
     }
     let e = Mqtt::connect(config("mqtts://127.0.0.1:8883", dir.path()))
@@ -253,7 +306,10 @@ fn bad_urls_and_missing_files_are_errors_that_name_the_value() {
     cfg.user = Some("gallop".into());
     cfg.password_file = Some(dir.path().join("no-such-password"));
     let e = Mqtt::connect(cfg).err().unwrap().to_string();
-    assert!(e.contains("no-such-password") && e.contains("--mqtt-password-file"), "{e}");
+    assert!(
+        e.contains("no-such-password") && e.contains("--mqtt-password-file"),
+        "{e}"
+    );
     let mut cfg = config("mqtt://127.0.0.1:1883", dir.path());
     cfg.device = "a/b".into();
     let e = Mqtt::connect(cfg).err().unwrap().to_string();
@@ -274,7 +330,10 @@ fn a_refused_connection_shows_in_health_and_publish_keeps_accepting() {
     assert_eq!(h.queued_messages, 5);
     let report = t.close(Duration::from_millis(200)).unwrap();
     assert!(!report.everything_delivered());
-    assert_eq!(report.outputs[0].queued_messages, 6, "left for the next start");
+    assert_eq!(
+        report.outputs[0].queued_messages, 6,
+        "left for the next start"
+    );
 }
 
 #[test]
@@ -291,7 +350,10 @@ fn a_wrong_password_says_not_authorised_and_the_right_one_delivers() {
     assert!(made.success());
     let broker = Broker::start_on(
         port,
-        &format!("allow_anonymous false\npassword_file {}\n", passwd.display()),
+        &format!(
+            "allow_anonymous false\npassword_file {}\n",
+            passwd.display()
+        ),
     );
     let url = broker.url();
     let wrong = dir.path().join("wrong");
@@ -302,8 +364,12 @@ fn a_wrong_password_says_not_authorised_and_the_right_one_delivers() {
     let mut cfg = config(&url, &dir.path().join("a"));
     cfg.user = Some("gallop".into());
     cfg.password_file = Some(wrong);
-    let mut t = Telemetry::new("testsite", "dev1", vec![Box::new(Mqtt::connect(cfg).unwrap())])
-        .unwrap();
+    let mut t = Telemetry::new(
+        "testsite",
+        "dev1",
+        vec![Box::new(Mqtt::connect(cfg).unwrap())],
+    )
+    .unwrap();
     t.publish(alarm(1.0)).unwrap();
     assert!(wait_for(T, || t.health()[0].last_error.is_some()));
     let e = t.health()[0].last_error.clone().unwrap();
@@ -318,8 +384,12 @@ fn a_wrong_password_says_not_authorised_and_the_right_one_delivers() {
     let mut cfg = config(&url, &dir.path().join("b"));
     cfg.user = Some("gallop".into());
     cfg.password_file = Some(right);
-    let mut t = Telemetry::new("testsite", "dev1", vec![Box::new(Mqtt::connect(cfg).unwrap())])
-        .unwrap();
+    let mut t = Telemetry::new(
+        "testsite",
+        "dev1",
+        vec![Box::new(Mqtt::connect(cfg).unwrap())],
+    )
+    .unwrap();
     t.publish(alarm(1.0)).unwrap();
     let report = t.close(Duration::from_secs(5)).unwrap();
     assert!(report.everything_delivered(), "{report:?}");

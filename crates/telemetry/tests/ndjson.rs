@@ -11,8 +11,12 @@ use std::time::Duration;
 fn ndjson_lines_parse_validate_and_seq_counts_across_kinds() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("out.ndjson");
-    let mut t = Telemetry::new("site-7", "cam-2", vec![Box::new(Ndjson::file(&path).unwrap())])
-        .unwrap();
+    let mut t = Telemetry::new(
+        "site-7",
+        "cam-2",
+        vec![Box::new(Ndjson::file(&path).unwrap())],
+    )
+    .unwrap();
     let payloads = [
         status(State::Online),
         estimate(0.0),
@@ -34,12 +38,22 @@ fn ndjson_lines_parse_validate_and_seq_counts_across_kinds() {
     let kinds: Vec<&str> = lines.iter().map(|l| l["kind"].as_str().unwrap()).collect();
     assert_eq!(
         kinds,
-        ["status", "estimate", "alarm", "displacement", "estimate", "status"]
+        [
+            "status",
+            "estimate",
+            "alarm",
+            "displacement",
+            "estimate",
+            "status"
+        ]
     );
     for (i, l) in lines.iter().enumerate() {
         assert_valid(l);
         assert_eq!(l["seq"], i as u64 + 1);
-        assert_eq!((l["site"].as_str(), l["device"].as_str()), (Some("site-7"), Some("cam-2")));
+        assert_eq!(
+            (l["site"].as_str(), l["device"].as_str()),
+            (Some("site-7"), Some("cam-2"))
+        );
         assert_eq!(l["schema"], SCHEMA);
         let time = l["time_utc"].as_str().unwrap();
         assert!(humantime::parse_rfc3339(time).is_ok(), "{time}");
@@ -99,25 +113,38 @@ fn an_estimate_from_a_report_keeps_names_order_values_nulls_and_quality() {
     for (c, r) in e.conductors.iter().zip(&report.conductors) {
         assert_eq!(c.amplitude_m, r.amplitude_m);
         assert_eq!(c.frequency_ci95_hz, r.frequency_ci95_hz);
-        assert_eq!((c.tracked_frames, c.frames), (r.track.tracked, r.track.frames));
+        assert_eq!(
+            (c.tracked_frames, c.frames),
+            (r.track.tracked, r.track.frames)
+        );
         assert_eq!(c.quality, r.quality);
     }
     for (p, r) in e.pairs.iter().zip(&report.pairs) {
-        assert_eq!((&p.conductors, p.min_spacing_m), (&r.conductors, r.min_spacing_m));
+        assert_eq!(
+            (&p.conductors, p.min_spacing_m),
+            (&r.conductors, r.min_spacing_m)
+        );
     }
     assert_eq!(e.min_spacing, report.min_spacing);
     assert!(e.pairs.iter().any(|p| p.min_spacing_m.is_some()));
-    assert!(e.conductors.iter().any(|c| c.frequency_hz.is_none()), "nulls survive");
+    assert!(
+        e.conductors.iter().any(|c| c.frequency_hz.is_none()),
+        "nulls survive"
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("e.ndjson");
-    let mut t =
-        Telemetry::new("s", "d", vec![Box::new(Ndjson::file(&path).unwrap())]).unwrap();
+    let mut t = Telemetry::new("s", "d", vec![Box::new(Ndjson::file(&path).unwrap())]).unwrap();
     t.publish(Payload::Estimate(e.clone())).unwrap();
     drop(t);
-    let line: Value =
-        serde_json::from_str(std::fs::read_to_string(&path).unwrap().lines().next().unwrap())
-            .unwrap();
+    let line: Value = serde_json::from_str(
+        std::fs::read_to_string(&path)
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
     assert_valid(&line);
     let back: Envelope = serde_json::from_value(line).unwrap();
     assert_eq!(back.payload, Payload::Estimate(e));
@@ -145,7 +172,10 @@ fn a_failing_output_is_counted_and_does_not_stop_the_others() {
     ];
     let mut t = Telemetry::new("s", "d", outputs).unwrap();
     let e = t.publish(alarm(1.0)).unwrap_err().to_string();
-    assert!(e.contains("ndjson:broken") && e.contains("message 1"), "{e}");
+    assert!(
+        e.contains("ndjson:broken") && e.contains("message 1"),
+        "{e}"
+    );
     let h = t.health();
     assert_eq!(h[0].dropped.alarm, 1);
     assert!(h[0].last_error.is_some());
@@ -156,7 +186,10 @@ fn a_failing_output_is_counted_and_does_not_stop_the_others() {
 #[test]
 fn site_and_device_must_be_topic_levels() {
     for (site, device) in [("", "d"), ("s", "a+b"), ("s/t", "d"), ("s", "#")] {
-        let e = Telemetry::new(site, device, vec![]).err().unwrap().to_string();
+        let e = Telemetry::new(site, device, vec![])
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("topic level"), "{e}");
     }
 }

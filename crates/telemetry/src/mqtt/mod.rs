@@ -68,7 +68,8 @@ pub(crate) struct Broker {
 /// accepted form is this narrow one, and a general URL parser would accept paths, queries and
 /// user info that mean nothing here.
 pub(crate) fn parse_url(url: &str) -> Result<Broker, TelemetryError> {
-    let wanted = "the form is mqtt://HOST:PORT or mqtts://HOST:PORT (e.g. mqtt://broker.local:1883)";
+    let wanted =
+        "the form is mqtt://HOST:PORT or mqtts://HOST:PORT (e.g. mqtt://broker.local:1883)";
     let bad = |why: &str| TelemetryError::Config(format!("--mqtt `{url}`: {why}; {wanted}"));
     let (tls, rest) = if let Some(r) = url.strip_prefix("mqtt://") {
         (false, r)
@@ -79,7 +80,9 @@ pub(crate) fn parse_url(url: &str) -> Result<Broker, TelemetryError> {
     };
     let rest = rest.strip_suffix('/').unwrap_or(rest);
     if rest.contains(['/', '?', '#', '@']) {
-        return Err(bad("paths, queries and user names do not belong in it (use --mqtt-user)"));
+        return Err(bad(
+            "paths, queries and user names do not belong in it (use --mqtt-user)",
+        ));
     }
     let (host, port) = match rest.strip_prefix('[') {
         Some(v6) => {
@@ -366,14 +369,27 @@ mod tests {
     #[test]
     fn urls() {
         let b = parse_url("mqtt://broker.local:1883").unwrap();
-        assert_eq!((b.tls, b.host.as_str(), b.port), (false, "broker.local", 1883));
+        assert_eq!(
+            (b.tls, b.host.as_str(), b.port),
+            (false, "broker.local", 1883)
+        );
         let b = parse_url("mqtts://[::1]:8883/").unwrap();
         assert_eq!((b.tls, b.host.as_str(), b.port), (true, "::1", 8883));
-        for bad in ["mqtt://", "http://x:1", "mqtt://x", "mqtt://x:0", "mqtt://x:99999", "x:1"] {
+        for bad in [
+            "mqtt://",
+            "http://x:1",
+            "mqtt://x",
+            "mqtt://x:0",
+            "mqtt://x:99999",
+            "x:1",
+        ] {
             let e = parse_url(bad).unwrap_err().to_string();
             assert!(e.contains(bad) && e.contains("mqtt://HOST:PORT"), "{e}");
         }
-        assert!(parse_url("mqtt://x").unwrap_err().to_string().contains("no port"));
+        assert!(parse_url("mqtt://x")
+            .unwrap_err()
+            .to_string()
+            .contains("no port"));
     }
 
     #[test]

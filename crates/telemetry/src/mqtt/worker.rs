@@ -38,9 +38,7 @@ pub(crate) fn tls_config(
     pem: &[u8],
 ) -> Result<Arc<rustls::ClientConfig>, TelemetryError> {
     use rustls::pki_types::{pem::PemObject, CertificateDer};
-    let bad = |why: String| {
-        TelemetryError::Config(format!("--mqtt-ca {}: {why}", path.display()))
-    };
+    let bad = |why: String| TelemetryError::Config(format!("--mqtt-ca {}: {why}", path.display()));
     let mut roots = rustls::RootCertStore::empty();
     for cert in CertificateDer::pem_slice_iter(pem) {
         let cert = cert.map_err(|e| bad(format!("not a PEM certificate file ({e})")))?;
@@ -228,8 +226,8 @@ async fn feed(shared: Arc<Shared>, client: AsyncClient) {
         let mut batch = Vec::new();
         let disconnect = {
             let mut inner = shared.lock();
-            let disconnect = inner.connected
-                && (inner.abort || (inner.closing && inner.queue.messages() == 0));
+            let disconnect =
+                inner.connected && (inner.abort || (inner.closing && inner.queue.messages() == 0));
             while inner.connected && !disconnect {
                 if inner.awaiting_pkid.len() + inner.inflight.len() >= WINDOW {
                     break;

@@ -83,7 +83,11 @@ impl Broker {
         self.child = Some(child);
         let port = self.port;
         assert!(
-            wait_for(Duration::from_secs(10), || TcpStream::connect(("127.0.0.1", port)).is_ok()),
+            wait_for(Duration::from_secs(10), || TcpStream::connect((
+                "127.0.0.1",
+                port
+            ))
+            .is_ok()),
             "mosquitto did not listen on {port}"
         );
     }
@@ -95,7 +99,9 @@ impl Broker {
                 .arg("-TERM")
                 .arg(c.id().to_string())
                 .status();
-            let gone = wait_for(Duration::from_secs(10), || matches!(c.try_wait(), Ok(Some(_))));
+            let gone = wait_for(Duration::from_secs(10), || {
+                matches!(c.try_wait(), Ok(Some(_)))
+            });
             if !gone {
                 let _ = c.kill();
                 let _ = c.wait();
@@ -257,7 +263,9 @@ impl Subscriber {
             stop,
         };
         assert!(
-            wait_for(Duration::from_secs(10), || s.subscribed.load(Ordering::SeqCst)),
+            wait_for(Duration::from_secs(10), || s
+                .subscribed
+                .load(Ordering::SeqCst)),
             "the subscriber did not subscribe"
         );
         s
@@ -311,7 +319,11 @@ pub fn schema_errors(msg: &Value) -> Vec<String> {
 
 pub fn assert_valid(msg: &Value) {
     let errors = schema_errors(msg);
-    assert!(errors.is_empty(), "{msg}\nbreaks its schema:\n{}", errors.join("\n"));
+    assert!(
+        errors.is_empty(),
+        "{msg}\nbreaks its schema:\n{}",
+        errors.join("\n")
+    );
 }
 
 pub fn status(state: State) -> Payload {
