@@ -93,20 +93,9 @@ async fn run(shared: Arc<Shared>, options: Options) {
             _ = aborted_while_down(&shared) => Outcome::Closed,
         };
         feeder.abort();
-        let mut inner = shared.lock();
-        let was_connected = inner.connected;
-        inner.connected = false;
-        inner.awaiting_pkid.clear();
-        inner.inflight.clear();
-        inner.queue.unhand_all();
-        match outcome {
-            Outcome::Closed => return,
-            Outcome::Failed(why) => inner.last_error = Some(why),
-        }
-        if inner.abort {
+        let Some(was_connected) = after_link(&shared, outcome) else {
             return;
-        }
-        drop(inner);
+        };
         if was_connected {
             backoff = BACKOFF_FIRST;
         }
@@ -116,6 +105,22 @@ async fn run(shared: Arc<Shared>, options: Options) {
         }
         backoff = (backoff * 2).min(BACKOFF_MAX);
     }
+}
+
+/// Resets the per-connection state after a link ended; `None` when the worker should stop,
+/// else whether the link had come up.
+fn after_link(shared: &Shared, outcome: Outcome) -> Option<bool> {
+    let mut inner = shared.lock();
+    let was_connected = inner.connected;
+    inner.connected = false;
+    inner.awaiting_pkid.clear();
+    inner.inflight.clear();
+    inner.queue.unhand_all();
+    match outcome {
+        Outcome::Closed => return None,
+        Outcome::Failed(why) => inner.last_error = Some(why),
+    }
+    (!inner.abort).then_some(was_connected)
 }
 
 /// Resolves once an abort is asked for and no connection is up to disconnect cleanly.
