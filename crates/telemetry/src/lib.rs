@@ -36,11 +36,13 @@
 //! counter and hands it to every [`Output`]; [`Telemetry::publish`] never waits for the
 //! network.
 
+mod defaults;
 mod mqtt;
 mod ndjson;
 mod payload;
 mod queue;
 
+pub use defaults::{default_device, default_queue_dir};
 pub use mqtt::{Mqtt, MqttConfig, DEFAULT_QUEUE_MB};
 pub use ndjson::Ndjson;
 pub use payload::{

@@ -8,4 +8,5 @@ pub mod measure;
 pub mod out_dir;
 pub mod sam2;
 pub mod simulate;
+pub mod telemetry_args;
 pub mod verdict;
