@@ -73,7 +73,13 @@ impl Broker {
     /// Starts it again (same port, config and persistence).
     pub fn restart(&mut self) {
         assert!(self.child.is_none(), "already running");
-        let child = Command::new("mosquitto")
+        // Debian installs it in /usr/sbin, which a non-root PATH may lack.
+        let exe = if Path::new("/usr/sbin/mosquitto").exists() {
+            "/usr/sbin/mosquitto"
+        } else {
+            "mosquitto"
+        };
+        let child = Command::new(exe)
             .arg("-c")
             .arg(self.dir.path().join("mosquitto.conf"))
             .stdout(Stdio::null())
