@@ -101,6 +101,7 @@ fn every_topic_round_trips_status_is_retained_and_the_last_will_says_offline() {
         1,
         "a clean disconnect sends no will"
     );
+    sub.messages().iter().for_each(|r| assert_valid(&r.json));
 }
 
 #[test]
@@ -154,7 +155,7 @@ fn a_broker_restart_mid_stream_loses_nothing() {
         (1..=n).collect::<Vec<_>>(),
         "in order of first delivery"
     );
-    for r in got.iter().step_by(17) {
+    for r in &got {
         assert_valid(&r.json);
     }
     assert!(wait_for(T, || t.health()[0].queued_messages == 0));
@@ -219,6 +220,7 @@ fn at_the_bound_displacement_goes_first_alarms_stay_and_drops_are_counted() {
         sub.messages().len()
     );
     let got = sub.messages();
+    got.iter().for_each(|r| assert_valid(&r.json));
     let seqs: BTreeSet<u64> = got.iter().map(Received::seq).collect();
     assert!(
         alarms.iter().all(|a| seqs.contains(a)),
@@ -274,6 +276,7 @@ fn the_queue_survives_a_restart_of_the_publisher_and_seq_continues() {
     assert!(sub.wait(T, |m| m.len() >= 11), "{:?}", sub.messages());
     let seqs: Vec<u64> = sub.messages().iter().map(Received::seq).collect();
     assert_eq!(seqs, (1..=11).collect::<Vec<_>>());
+    sub.messages().iter().for_each(|r| assert_valid(&r.json));
     let report = t.close(Duration::from_secs(5)).unwrap();
     assert!(report.everything_delivered(), "{report:?}");
 
@@ -394,4 +397,49 @@ fn a_wrong_password_says_not_authorised_and_the_right_one_delivers() {
     let report = t.close(Duration::from_secs(5)).unwrap();
     assert!(report.everything_delivered(), "{report:?}");
     assert_eq!(report.outputs[0].connects, 1);
+}
+
+#[test]
+fn mqtts_delivers_with_the_ca_and_fails_clearly_without_trust() {
+    // Test certificates valid to 2126 (tests/fixtures: a CA and a server certificate for
+    // 127.0.0.1 it signed; the CA's key is not kept).
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let port = free_port();
+    let broker = Broker::start_on(
+        port,
+        &format!(
+            "allow_anonymous true\ncafile {0}/ca.pem\ncertfile {0}/server.pem\nkeyfile {0}/server.key\n",
+            fixtures.display()
+        ),
+    );
+    let url = format!("mqtts://127.0.0.1:{}", broker.port);
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&url, &dir.path().join("a"));
+    cfg.ca_file = Some(fixtures.join("ca.pem"));
+    let mut t = Telemetry::new("testsite", "dev1", vec![Box::new(Mqtt::connect(cfg).unwrap())])
+        .unwrap();
+    t.publish(alarm(1.0)).unwrap();
+    let report = t.close(Duration::from_secs(5)).unwrap();
+    assert!(report.everything_delivered(), "{report:?}");
+
+    // A CA that did not sign the broker's certificate: the handshake fails, said so.
+    let other_ca = dir.path().join("other-ca.pem");
+    std::fs::write(&other_ca, include_str!("fixtures/server.pem")).unwrap();
+    let mut cfg = config(&url, &dir.path().join("b"));
+    cfg.ca_file = Some(other_ca);
+    let mut t = Telemetry::new("testsite", "dev1", vec![Box::new(Mqtt::connect(cfg).unwrap())])
+        .unwrap();
+    t.publish(alarm(1.0)).unwrap();
+    assert!(wait_for(T, || t.health()[0].last_error.is_some()));
+    let e = t.health()[0].last_error.clone().unwrap();
+    assert!(e.contains("TLS") || e.contains("certificate"), "{e}");
+    assert!(!t.health()[0].connected);
+
+    // A file that is not PEM is refused at once.
+    let junk = dir.path().join("junk.pem");
+    std::fs::write(&junk, "not a certificate\n").unwrap();
+    let mut cfg = config(&url, &dir.path().join("c"));
+    cfg.ca_file = Some(junk);
+    let e = Mqtt::connect(cfg).err().unwrap().to_string();
+    assert!(e.contains("junk.pem") && e.contains("--mqtt-ca"), "{e}");
 }

@@ -283,6 +283,9 @@ fn describe(broker: &Broker, e: &ConnectionError) -> String {
         ConnectionError::ConnectionRefused(code) => {
             format!("the broker at {at} refused the connection ({code:?}); messages are queued")
         }
+        ConnectionError::Tls(e) => format!(
+            "TLS with {at} failed ({e}): check that --mqtt-ca is the CA that signed the broker's certificate and that it names this host; messages are queued"
+        ),
         ConnectionError::NetworkTimeout => {
             format!("no answer from {at} (timed out); messages are queued")
         }
