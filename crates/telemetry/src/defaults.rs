@@ -5,7 +5,10 @@ use std::path::PathBuf;
 /// The host name as an MQTT topic level (`+`, `#`, `/` and control characters become `-`),
 /// or `gallop` when there is none.
 pub fn default_device() -> String {
-    let host = gethostname::gethostname().to_string_lossy().trim().to_string();
+    let host = gethostname::gethostname()
+        .to_string_lossy()
+        .trim()
+        .to_string();
     let level: String = host
         .chars()
         .map(|c| {

@@ -306,3 +306,66 @@ impl DiskQueue {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fill(dir: &Path, n: u64) {
+        let mut q = DiskQueue::open(dir, 1 << 20).unwrap();
+        for seq in 1..=n {
+            let json = format!("{{\"marker\":\"message-{seq:03}\"}}");
+            q.push(Kind::Estimate, seq, json.as_bytes()).unwrap();
+        }
+    }
+
+    fn seqs(q: &mut DiskQueue) -> Vec<u64> {
+        std::iter::from_fn(|| q.next_unsent().unwrap().map(|m| m.seq)).collect()
+    }
+
+    #[test]
+    fn a_torn_append_after_the_last_commit_is_ignored() {
+        let dir = tempfile::tempdir().unwrap();
+        fill(dir.path(), 5);
+        // What a crash in the middle of writing a sixth element leaves: bytes past the
+        // committed header's end.
+        let path = dir.path().join("estimate.queue");
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes.extend_from_slice(&[0xAB; 300]);
+        std::fs::write(&path, bytes).unwrap();
+        let mut q = DiskQueue::open(dir.path(), 1 << 20).unwrap();
+        assert_eq!(seqs(&mut q), [1, 2, 3, 4, 5]);
+        assert_eq!(q.last_seq(), 5);
+    }
+
+    #[test]
+    fn a_damaged_element_keeps_the_ones_before_and_counts_the_rest() {
+        let dir = tempfile::tempdir().unwrap();
+        fill(dir.path(), 5);
+        let path = dir.path().join("estimate.queue");
+        let mut bytes = std::fs::read(&path).unwrap();
+        let at = bytes.windows(11).position(|w| w == b"message-004").unwrap();
+        bytes[at] ^= 0xFF;
+        std::fs::write(&path, bytes).unwrap();
+        let mut q = DiskQueue::open(dir.path(), 1 << 20).unwrap();
+        assert_eq!(seqs(&mut q), [1, 2, 3]);
+        assert_eq!(q.dropped.estimate, 2);
+        assert!(q.notes[0].contains("damaged"), "{:?}", q.notes);
+    }
+
+    #[test]
+    fn acks_out_of_order_leave_in_order() {
+        let dir = tempfile::tempdir().unwrap();
+        fill(dir.path(), 3);
+        let mut q = DiskQueue::open(dir.path(), 1 << 20).unwrap();
+        assert_eq!(seqs(&mut q), [1, 2, 3]);
+        q.ack(Kind::Estimate, 2).unwrap();
+        assert_eq!(q.messages(), 3, "2 waits for 1");
+        q.ack(Kind::Estimate, 1).unwrap();
+        assert_eq!(q.messages(), 1);
+        q.ack(Kind::Estimate, 3).unwrap();
+        assert_eq!(q.messages(), 0);
+        drop(q);
+        assert_eq!(DiskQueue::open(dir.path(), 1 << 20).unwrap().last_seq(), 3);
+    }
+}

@@ -416,8 +416,12 @@ fn mqtts_delivers_with_the_ca_and_fails_clearly_without_trust() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(&url, &dir.path().join("a"));
     cfg.ca_file = Some(fixtures.join("ca.pem"));
-    let mut t = Telemetry::new("testsite", "dev1", vec![Box::new(Mqtt::connect(cfg).unwrap())])
-        .unwrap();
+    let mut t = Telemetry::new(
+        "testsite",
+        "dev1",
+        vec![Box::new(Mqtt::connect(cfg).unwrap())],
+    )
+    .unwrap();
     t.publish(alarm(1.0)).unwrap();
     let report = t.close(Duration::from_secs(5)).unwrap();
     assert!(report.everything_delivered(), "{report:?}");
@@ -427,8 +431,12 @@ fn mqtts_delivers_with_the_ca_and_fails_clearly_without_trust() {
     std::fs::write(&other_ca, include_str!("fixtures/server.pem")).unwrap();
     let mut cfg = config(&url, &dir.path().join("b"));
     cfg.ca_file = Some(other_ca);
-    let mut t = Telemetry::new("testsite", "dev1", vec![Box::new(Mqtt::connect(cfg).unwrap())])
-        .unwrap();
+    let mut t = Telemetry::new(
+        "testsite",
+        "dev1",
+        vec![Box::new(Mqtt::connect(cfg).unwrap())],
+    )
+    .unwrap();
     t.publish(alarm(1.0)).unwrap();
     assert!(wait_for(T, || t.health()[0].last_error.is_some()));
     let e = t.health()[0].last_error.clone().unwrap();

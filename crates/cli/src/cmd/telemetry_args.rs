@@ -116,14 +116,16 @@ mod tests {
         let a = parse(&["--ndjson", path.to_str().unwrap(), "--device", "cam1"]).unwrap();
         let mut t = a.open().unwrap().unwrap();
         let seq = t
-            .publish(gallop_telemetry::Payload::Status(gallop_telemetry::Status {
-                state: gallop_telemetry::State::Online,
-                version: "0".into(),
-                source: "x".into(),
-                conductors: vec![],
-                detail: None,
-                dropped: None,
-            }))
+            .publish(gallop_telemetry::Payload::Status(
+                gallop_telemetry::Status {
+                    state: gallop_telemetry::State::Online,
+                    version: "0".into(),
+                    source: "x".into(),
+                    conductors: vec![],
+                    detail: None,
+                    dropped: None,
+                },
+            ))
             .unwrap();
         assert_eq!(seq, 1);
         let line = std::fs::read_to_string(&path).unwrap();
@@ -132,11 +134,22 @@ mod tests {
 
     #[test]
     fn bad_settings_are_refused_with_the_value_named() {
-        let e = parse(&["--mqtt", "http://x:1"]).unwrap().open().err().unwrap();
+        let e = parse(&["--mqtt", "http://x:1"])
+            .unwrap()
+            .open()
+            .err()
+            .unwrap();
         assert!(format!("{e:#}").contains("http://x:1"), "{e:#}");
-        let e = parse(&["--ndjson", "-", "--site", "a/b"]).unwrap().open().err().unwrap();
+        let e = parse(&["--ndjson", "-", "--site", "a/b"])
+            .unwrap()
+            .open()
+            .err()
+            .unwrap();
         assert!(format!("{e:#}").contains("--site `a/b`"), "{e:#}");
-        assert!(parse(&["--mqtt-ca", "ca.pem"]).is_err(), "--mqtt-ca needs --mqtt");
+        assert!(
+            parse(&["--mqtt-ca", "ca.pem"]).is_err(),
+            "--mqtt-ca needs --mqtt"
+        );
         assert!(parse(&["--queue-mb", "0"]).is_err());
     }
 }
