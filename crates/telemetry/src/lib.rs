@@ -18,8 +18,8 @@
 //!   disconnect. After a reconnect the telemetry publishes the current status again (as
 //!   `degraded`, with the counts under `dropped`, if messages were dropped meanwhile).
 //! - **`seq`** starts at 1 and increases by exactly 1 per message across every kind and topic
-//!   of a device, and continues after a restart of gallop (the MQTT queue directory keeps the
-//!   last one). A gap in `seq` is a lost message (counted in the drop figures); a repeated `seq`
+//!   of a device, and continues after a restart of gallop (from the MQTT queue directory's
+//!   record, or the last line of an NDJSON file appended to; NDJSON to stdout starts at 1). A gap in `seq` is a lost message (counted in the drop figures); a repeated `seq`
 //!   is a duplicate of the same message.
 //! - **Delivery is at least once**: every MQTT message goes to an on-disk queue first and
 //!   leaves it only when the broker acknowledges it (PUBACK); after an outage or a restart the

@@ -2,7 +2,7 @@
 
 use crate::{Dropped, Envelope, Output, OutputHealth, TelemetryError};
 use std::fs::{File, OpenOptions};
-use std::io::{LineWriter, Write};
+use std::io::{LineWriter, Read, Seek, SeekFrom, Write};
 use std::path::Path;
 use std::time::Duration;
 
@@ -12,6 +12,8 @@ pub struct Ndjson {
     out: Box<dyn Write + Send>,
     dropped: Dropped,
     last_error: Option<String>,
+    /// The last `seq` of a file appended to (so the device's `seq` continues).
+    last_seq: Option<u64>,
 }
 
 impl Ndjson {
@@ -20,8 +22,9 @@ impl Ndjson {
         Ndjson::to_writer("ndjson:-", Box::new(LineWriter::new(std::io::stdout())))
     }
 
-    /// Appended to `path` (created when missing).
+    /// Appended to `path` (created when missing); `seq` continues from its last line.
     pub fn file(path: &Path) -> Result<Self, TelemetryError> {
+        let last_seq = last_seq_of(path);
         let file: File = OpenOptions::new()
             .create(true)
             .append(true)
@@ -30,10 +33,10 @@ impl Ndjson {
                 path: path.display().to_string(),
                 source,
             })?;
-        Ok(Ndjson::to_writer(
-            format!("ndjson:{}", path.display()),
-            Box::new(file),
-        ))
+        Ok(Ndjson {
+            last_seq,
+            ..Ndjson::to_writer(format!("ndjson:{}", path.display()), Box::new(file))
+        })
     }
 
     /// To any writer (`name` is what [`OutputHealth::name`] shows).
@@ -43,8 +46,23 @@ impl Ndjson {
             out,
             dropped: Dropped::default(),
             last_error: None,
+            last_seq: None,
         }
     }
+}
+
+/// The `seq` of the last complete line of an existing NDJSON file (its last MiB is read: a
+/// line is far shorter).
+fn last_seq_of(path: &Path) -> Option<u64> {
+    let mut f = File::open(path).ok()?;
+    let len = f.metadata().ok()?.len();
+    f.seek(SeekFrom::Start(len.saturating_sub(1 << 20))).ok()?;
+    let mut tail = Vec::new();
+    f.read_to_end(&mut tail).ok()?;
+    tail.split(|&b| b == b'\n')
+        .rev()
+        .filter_map(|line| serde_json::from_slice::<serde_json::Value>(line).ok())
+        .find_map(|v| v.get("seq").and_then(serde_json::Value::as_u64))
 }
 
 impl Output for Ndjson {
@@ -70,6 +88,10 @@ impl Output for Ndjson {
             last_error: self.last_error.clone(),
             ..OutputHealth::new(self.name.clone(), true)
         }
+    }
+
+    fn last_seq(&self) -> Option<u64> {
+        self.last_seq
     }
 
     fn close(&mut self, _timeout: Duration) -> Result<(), TelemetryError> {

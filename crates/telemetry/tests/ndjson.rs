@@ -63,6 +63,15 @@ fn ndjson_lines_parse_validate_and_seq_counts_across_kinds() {
     // Each line reads back into the same envelope.
     let back: Envelope = serde_json::from_value(lines[2].clone()).unwrap();
     assert_eq!(back.payload, alarm(4.0));
+
+    // A restart appending to the same file continues the sequence.
+    let mut t = Telemetry::new(
+        "site-7",
+        "cam-2",
+        vec![Box::new(Ndjson::file(&path).unwrap())],
+    )
+    .unwrap();
+    assert_eq!(t.publish(status(State::Online)).unwrap(), 7);
 }
 
 #[test]
