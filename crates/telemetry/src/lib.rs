@@ -158,7 +158,12 @@ pub struct Telemetry {
     last_status: Option<Status>,
     /// Per output: the `connects` and drop total already answered with a status.
     seen: Vec<(u64, u64)>,
+    /// When a status last answered new drops.
+    last_drop_status: Option<Instant>,
 }
+
+/// How often new drops alone bring a `degraded` status.
+const DROP_STATUS_EVERY: Duration = Duration::from_secs(60);
 
 impl Telemetry {
     /// Telemetry for `device` at `site` (both checked as MQTT topic levels: not empty, no
@@ -185,6 +190,7 @@ impl Telemetry {
             next_seq: last.unwrap_or(0) + 1,
             last_status: None,
             seen,
+            last_drop_status: None,
         })
     }
 
@@ -195,9 +201,11 @@ impl Telemetry {
         if let Payload::Status(s) = &p {
             self.last_status = Some(s.clone());
         }
-        let seq = self.send(p)?;
-        self.answer_reconnects()?;
-        Ok(seq)
+        let sent = self.send(p);
+        // Also when an output just failed: that is a drop to report on the others.
+        let answered = self.answer_reconnects();
+        let seq = sent?;
+        answered.map(|_| seq)
     }
 
     fn send(&mut self, p: Payload) -> Result<u64, TelemetryError> {
@@ -230,19 +238,31 @@ impl Telemetry {
         let Some(status) = self.last_status.clone() else {
             return Ok(());
         };
+        // New drops alone are answered at most once a minute: an output that keeps failing
+        // (a closed pipe) must not double every message with a status.
+        let drops_due = self
+            .last_drop_status
+            .is_none_or(|t| t.elapsed() >= DROP_STATUS_EVERY);
         let mut dropped = Dropped::default();
         let mut due = false;
+        let mut for_drops = false;
         for (o, seen) in self.outputs.iter().zip(&mut self.seen) {
             let h = o.health();
             let total = h.dropped.total();
-            if h.connected && (h.connects > seen.0 || total > seen.1) {
+            let reconnected = h.connects > seen.0;
+            let new_drops = total > seen.1 && drops_due;
+            if h.connected && (reconnected || new_drops) {
                 due = true;
+                for_drops |= !reconnected;
                 *seen = (h.connects, total);
             }
             dropped = dropped.max(&h.dropped);
         }
         if !due {
             return Ok(());
+        }
+        if for_drops {
+            self.last_drop_status = Some(Instant::now());
         }
         let status = if dropped.total() > 0 {
             Status {

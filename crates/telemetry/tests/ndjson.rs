@@ -190,6 +190,24 @@ fn a_failing_output_is_counted_and_does_not_stop_the_others() {
     assert!(h[0].last_error.is_some());
     assert_eq!(h[1].dropped.total(), 0);
     assert_eq!(std::fs::read_to_string(&path).unwrap().lines().count(), 1);
+
+    // With a status to report: one degraded status names the drops, not one per message.
+    assert!(t.publish(status(State::Online)).is_err());
+    for i in 0..3 {
+        assert!(t.publish(alarm(i as f64)).is_err());
+    }
+    let lines: Vec<Value> = std::fs::read_to_string(&path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let states: Vec<&str> = lines.iter().filter_map(|l| l["state"].as_str()).collect();
+    assert_eq!(states, ["online", "degraded"], "{lines:?}");
+    assert_eq!(lines.len(), 6);
+    let degraded = lines.iter().find(|l| l["state"] == "degraded").unwrap();
+    assert_valid(degraded);
+    assert_eq!(degraded["dropped"]["alarm"], 1);
+    assert_eq!(t.health()[0].dropped.total(), 6);
 }
 
 #[test]
