@@ -35,6 +35,9 @@ pub(crate) struct Queued {
 /// The queue (see the module doc).
 pub(crate) struct DiskQueue {
     dir: PathBuf,
+    /// Held while the queue is open: a second gallop on the same directory would interleave
+    /// its writes with ours.
+    _lock: std::fs::File,
     files: Vec<QueueFile>,
     /// Per kind, `(seq, bytes)` of every element, oldest first (the files' order).
     meta: [VecDeque<(u64, u64)>; 4],
@@ -68,8 +71,24 @@ impl DiskQueue {
     /// messages.
     pub fn open(dir: &Path, bound_bytes: u64) -> Result<Self, TelemetryError> {
         std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        let lock_path = dir.join("lock");
+        let lock = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)
+            .map_err(|e| io_err(&lock_path, e))?;
+        // Fully qualified: std's own `File::try_lock` (newer than this workspace's MSRV)
+        // would otherwise be picked.
+        if fs4::FileExt::try_lock(&lock).is_err() {
+            return Err(TelemetryError::Config(format!(
+                "--queue-dir {}: another gallop is using this queue (two monitors need their own --device or --queue-dir)",
+                dir.display()
+            )));
+        }
         let mut q = DiskQueue {
             dir: dir.to_path_buf(),
+            _lock: lock,
             files: Vec::new(),
             meta: Default::default(),
             handed: [0; 4],
@@ -351,6 +370,16 @@ mod tests {
         assert_eq!(seqs(&mut q), [1, 2, 3]);
         assert_eq!(q.dropped.estimate, 2);
         assert!(q.notes[0].contains("damaged"), "{:?}", q.notes);
+    }
+
+    #[test]
+    fn one_queue_one_user() {
+        let dir = tempfile::tempdir().unwrap();
+        let q = DiskQueue::open(dir.path(), 1 << 20).unwrap();
+        let e = DiskQueue::open(dir.path(), 1 << 20).err().unwrap().to_string();
+        assert!(e.contains("another gallop"), "{e}");
+        drop(q);
+        assert!(DiskQueue::open(dir.path(), 1 << 20).is_ok());
     }
 
     #[test]
