@@ -376,7 +376,10 @@ mod tests {
     fn one_queue_one_user() {
         let dir = tempfile::tempdir().unwrap();
         let q = DiskQueue::open(dir.path(), 1 << 20).unwrap();
-        let e = DiskQueue::open(dir.path(), 1 << 20).err().unwrap().to_string();
+        let e = DiskQueue::open(dir.path(), 1 << 20)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("another gallop"), "{e}");
         drop(q);
         assert!(DiskQueue::open(dir.path(), 1 << 20).is_ok());
