@@ -266,3 +266,67 @@ fn bad_sources_and_settings_are_named() {
     run(&["sim:no-such-preset"], "no-such-preset");
     run(&[c, "--alarm-frequency-hz", "0.5,0.2"], "band");
 }
+
+/// A free loopback TCP port.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn an_http_stream_is_measured_live_and_its_end_is_said() {
+    let cap = capture();
+    let work = scratch("monitor-http");
+    std::fs::create_dir_all(&work).unwrap();
+    let video = work.join("in.mp4");
+    let enc = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-framerate", "25", "-i"])
+        .arg(cap.join("frames/%06d.png"))
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-b:v", "4M"])
+        .arg(&video)
+        .status()
+        .expect("ffmpeg runs");
+    assert!(enc.success());
+    let port = free_port();
+    let url = format!("http://127.0.0.1:{port}/s.ts");
+    // The ffmpeg tool serves the clip once, in real time, to one client.
+    let mut server = Command::new("ffmpeg")
+        .args(["-v", "error", "-re", "-i"])
+        .arg(&video)
+        .args(["-c", "copy", "-f", "mpegts", "-listen", "1", &url])
+        .spawn()
+        .expect("ffmpeg serves");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let camera = cap.join("capture.json");
+    let sensors = cap.join("sensors.csv");
+    let mut args = vec![
+        "monitor".to_string(),
+        url.clone(),
+        "--camera".into(),
+        camera.to_string_lossy().into(),
+        "--sensors".into(),
+        sensors.to_string_lossy().into(),
+        "--give-up-s".into(),
+        "2".into(),
+        "--window-s".into(),
+        "60".into(),
+    ];
+    args.extend(job_args(cap));
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = gallop(&a);
+    let _ = server.kill();
+    let _ = server.wait();
+    let t = text(&o);
+    assert!(!t.contains("panicked"), "{t}");
+    let estimates: Vec<&str> = t.lines().filter(|l| l.starts_with('[')).collect();
+    assert!(
+        estimates.len() >= 4,
+        "estimates every 2 s of a 12 s stream:\n{t}"
+    );
+    // The stream ended and could not be reopened: said, with the address.
+    assert!(t.contains(&url) && t.contains("no frames"), "{t}");
+    assert!(t.contains("reconnect"), "{t}");
+}

@@ -9,4 +9,5 @@ pub mod monitor;
 pub mod out_dir;
 pub mod sam2;
 pub mod simulate;
+pub mod telemetry_args;
 pub mod verdict;
