@@ -13,6 +13,8 @@
 //! so the figures would change).
 
 pub use crate::probe::{probe_video, VideoProbe, FPS_TOLERANCE};
+pub use crate::range::FrameRange;
+use crate::range::RANGE_EPS_S;
 use crate::timing::{frame_times, RepeatDetector, TimingNotes, TimingReport};
 use crate::{meta::CaptureMeta, names, CaptureError, Frame, Pixels};
 use std::io::Read;
@@ -62,6 +64,10 @@ pub struct FrameSource {
     failed: bool,
     notes: TimingNotes,
     shown: Option<Shown>,
+    /// The first frame of the range ([`FrameSource::range`]; 0 without one).
+    first: usize,
+    /// Frames from this source time on are not read (infinite without a range).
+    until_s: f64,
 }
 
 impl std::fmt::Debug for FrameSource {
@@ -156,7 +162,20 @@ pub enum FrameFiles {
 impl FrameFiles {
     /// Finds `frames/` or, when there is none, `video.mp4`, and checks it against `meta`.
     pub fn open(dir: &Path, meta: &CaptureMeta) -> Result<Self, CaptureError> {
-        if dir.join(names::FRAMES).is_dir() {
+        if let Some(name) = &meta.video {
+            // Named in capture.json: that file, whatever else the folder holds.
+            let path = meta.video_path(dir);
+            if !path.is_file() {
+                return Err(CaptureError::invalid(
+                    &path,
+                    None,
+                    format!("no such video file (capture.json video = \"{name}\")"),
+                ));
+            }
+            let probe = probe_video(&path)?;
+            probe.check(&path, meta)?;
+            Ok(FrameFiles::Video { path, probe })
+        } else if dir.join(names::FRAMES).is_dir() {
             let pngs = list_frames(dir)?;
             // The first frame's header is enough to catch a capture.json written for another
             // camera before anything runs; every frame is checked again as it is decoded.
@@ -177,6 +196,17 @@ impl FrameFiles {
                     names::VIDEO
                 ),
             ))
+        }
+    }
+
+    /// Each frame's time from the first as the frame source will give it, from the video's
+    /// timestamps (`None`: the regular grid `i / fps`).
+    pub fn source_times_s(&self, fps: f64) -> Option<Vec<f64>> {
+        match self {
+            FrameFiles::Pngs(_) => None,
+            FrameFiles::Video { probe, .. } => {
+                frame_times(&probe.stamps_s, fps, &mut TimingReport::default())
+            }
         }
     }
 
@@ -268,7 +298,33 @@ impl FrameSource {
             failed: false,
             notes,
             shown: None,
+            first: 0,
+            until_s: f64::INFINITY,
         })
+    }
+
+    /// Yields only the frames of a time range: from the first frame at or after `from_s` up
+    /// to, not including, the first at or after `to_s` (source time, seconds from the
+    /// capture's first frame). [`FrameSource::keep`] then sees indexes counted from the
+    /// range's first frame, so the analysed frames are those of a capture cut to the range.
+    /// Frames before the range are still read (a video is decoded from its start: seeking
+    /// would lose the frame count and the repeat check), but never yielded.
+    pub fn range(mut self, range: FrameRange) -> Result<Self, String> {
+        let times = match &self.backend {
+            Backend::Video { times_s, .. } => times_s.clone(),
+            Backend::Pngs(_) => None,
+        };
+        self.first = range.first_frame(times.as_deref(), self.len_hint, self.fps)?;
+        self.until_s = range.to_s;
+        Ok(self)
+    }
+
+    /// Frame `index`'s time in the source, seconds from the first frame, before decoding.
+    fn source_time_s(&self, index: usize) -> f64 {
+        match &self.backend {
+            Backend::Video { times_s, .. } => stamped_time(times_s.as_deref(), index, self.fps),
+            Backend::Pngs(_) => index as f64 / self.fps,
+        }
     }
 
     /// What the video's timestamps and pictures say about its frames, shared with the
@@ -303,7 +359,8 @@ impl FrameSource {
             let index = self.next;
             let wanted = match &self.backend {
                 Backend::Pngs(p) if index >= p.len() => return None,
-                _ => (self.keep)(index),
+                _ if self.source_time_s(index) >= self.until_s - RANGE_EPS_S => return None,
+                _ => index >= self.first && (self.keep)(index - self.first),
             };
             self.next += 1;
             let t_s = index as f64 / self.fps;

@@ -17,14 +17,18 @@
 
 pub mod frame;
 pub mod frames;
+pub mod import;
 pub mod meta;
 mod probe;
+pub mod range;
 pub mod sensors;
+pub mod site;
 pub mod timing;
 pub mod truth;
 
 pub use frame::{Frame, LumaImage, Pixels};
 pub use meta::CaptureMeta;
+pub use range::FrameRange;
 pub use sensors::{SensorReading, SensorTrack, Sensors};
 
 use std::path::{Path, PathBuf};
@@ -96,8 +100,10 @@ pub struct Capture {
     pub meta: CaptureMeta,
     /// `sensors.csv`, ready to interpolate.
     pub sensors: Sensors,
-    /// `frames/` or `video.mp4`, checked against `capture.json`.
+    /// `frames/` or the video, checked against `capture.json`.
     files: frames::FrameFiles,
+    /// The time range measured ([`Capture::range`]); `None`: the whole capture.
+    range: Option<FrameRange>,
 }
 
 impl Capture {
@@ -138,7 +144,32 @@ impl Capture {
             meta,
             sensors,
             files,
+            range: None,
         })
+    }
+
+    /// The capture restricted to a time range: its frames (see [`FrameSource::range`]) and
+    /// the sensor readings over it ([`Sensors::window`]). Refused, naming the capture, when
+    /// the range starts after the clip's last frame or holds no frame.
+    ///
+    /// [`FrameSource::range`]: frames::FrameSource::range
+    pub fn range(mut self, range: FrameRange) -> Result<Self, CaptureError> {
+        let times = self.files.source_times_s(self.meta.fps);
+        let first = range
+            .first_frame(times.as_deref(), self.files.frame_count(), self.meta.fps)
+            .map_err(|m| CaptureError::invalid(&self.dir, None, m))?;
+        let t0 = times
+            .as_ref()
+            .and_then(|t| t.get(first).copied())
+            .unwrap_or(first as f64 / self.meta.fps);
+        self.sensors = self.sensors.window(t0, range.to_s);
+        self.range = Some(range);
+        Ok(self)
+    }
+
+    /// The time range measured, when [`Capture::range`] set one.
+    pub fn time_range(&self) -> Option<FrameRange> {
+        self.range
     }
 
     /// Number of frames: the PNGs in `frames/`, or the video's frame count from the probe
@@ -147,9 +178,15 @@ impl Capture {
         self.files.frame_count()
     }
 
-    /// Opens the frame stream (`frames/` or `video.mp4`).
+    /// Opens the frame stream (`frames/` or the video), over the range when one is set.
     pub fn frames(&self) -> Result<frames::FrameSource, CaptureError> {
-        frames::FrameSource::from_files(self.files.clone(), &self.meta)
+        let source = frames::FrameSource::from_files(self.files.clone(), &self.meta)?;
+        match self.range {
+            Some(r) => source
+                .range(r)
+                .map_err(|m| CaptureError::invalid(&self.dir, None, m)),
+            None => Ok(source),
+        }
     }
 }
 

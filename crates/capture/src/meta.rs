@@ -4,7 +4,9 @@ use crate::{num, quote, CaptureError};
 use gallop_camera::{Distortion, Intrinsics};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
+use time::format_description::well_known::Rfc3339;
+use time::OffsetDateTime;
 
 /// The format tag every `capture.json` carries.
 pub const FORMAT_TAG: &str = "gallop-capture/1";
@@ -39,6 +41,15 @@ pub struct CaptureMeta {
     /// from the vanishing point of the conductors.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub span_azimuth_deg: Option<f64>,
+    /// The video file, when the frames are a video: a path relative to the capture folder
+    /// that stays inside it (no `..`), or an absolute path (a recording archived elsewhere).
+    /// `None`: `video.mp4` (the captures written before this field existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub video: Option<String>,
+    /// When the recording started, RFC 3339 (e.g. `2026-01-12T08:30:00Z`), when known: the
+    /// origin that absolute sensor times and telemetry are aligned to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_utc: Option<String>,
 }
 
 impl CaptureMeta {
@@ -49,7 +60,23 @@ impl CaptureMeta {
             fps,
             camera,
             span_azimuth_deg,
+            video: None,
+            start_utc: None,
         }
+    }
+
+    /// The video file of a capture in `dir`: [`CaptureMeta::video`] resolved against the
+    /// folder, or `dir/video.mp4` when it is not given. Whether it exists is not checked here.
+    pub fn video_path(&self, dir: &Path) -> PathBuf {
+        match &self.video {
+            Some(name) => dir.join(name),
+            None => dir.join(crate::names::VIDEO),
+        }
+    }
+
+    /// [`CaptureMeta::start_utc`] as a time (checked when read, so `None` only when absent).
+    pub fn start_time(&self) -> Option<OffsetDateTime> {
+        self.start_utc.as_deref().and_then(|s| parse_utc(s).ok())
     }
 
     /// Reads and checks `capture.json`.
@@ -168,7 +195,35 @@ impl CaptureMeta {
             None | Some(Value::Null) => None,
             v => Some(number(v, "span_azimuth_deg", "degrees")?),
         };
+        let video = match top.get("video") {
+            None | Some(Value::Null) => None,
+            Some(Value::String(v)) => Some(v.clone()),
+            Some(other) => {
+                return Err((
+                    None,
+                    format!(
+                        "video = {} is {}, not a file name (e.g. \"recording.mkv\")",
+                        short(other),
+                        kind(other)
+                    ),
+                ))
+            }
+        };
+        let start_utc = match top.get("start_utc") {
+            None | Some(Value::Null) => None,
+            Some(Value::String(v)) => Some(v.clone()),
+            Some(other) => return Err((
+                None,
+                format!(
+                    "start_utc = {} is {}, not an RFC 3339 time (e.g. \"2026-01-12T08:30:00Z\")",
+                    short(other),
+                    kind(other)
+                ),
+            )),
+        };
         let meta = CaptureMeta {
+            video,
+            start_utc,
             format: FORMAT_TAG.to_string(),
             fps,
             camera: Intrinsics {
@@ -210,6 +265,12 @@ impl CaptureMeta {
                 return Err(format!("span_azimuth_deg = {a} must be finite"));
             }
         }
+        if let Some(v) = &self.video {
+            check_video_name(v)?;
+        }
+        if let Some(t) = &self.start_utc {
+            parse_utc(t).map_err(|e| format!("start_utc = \"{}\": {e}", quote(t)))?;
+        }
         Ok(())
     }
 
@@ -218,6 +279,40 @@ impl CaptureMeta {
         let text = serde_json::to_string_pretty(self).expect("metadata serialises");
         std::fs::write(path, text + "\n").map_err(|e| CaptureError::io(path, e))
     }
+}
+
+/// Checks `capture.json`'s `video`: a relative path must stay inside the capture folder, so a
+/// capture copied elsewhere does not silently read some other folder's file; an absolute
+/// path is taken as meant (a recording archived on another disk).
+fn check_video_name(v: &str) -> Result<(), String> {
+    let path = Path::new(v);
+    if v.trim().is_empty() {
+        return Err("video = \"\" is empty: name the video file, e.g. \"video.mp4\"".into());
+    }
+    if path.is_absolute() {
+        return Ok(());
+    }
+    if path.components().any(|c| c == Component::ParentDir) {
+        return Err(format!(
+            "video = \"{}\" leaves the capture folder (`..`): give a name inside it, or an absolute path",
+            quote(v)
+        ));
+    }
+    Ok(())
+}
+
+/// Parses an RFC 3339 time (`2026-01-12T08:30:00Z`, `2026-01-12T09:30:00.250+01:00`); the
+/// error says what the form is.
+pub fn parse_utc(text: &str) -> Result<OffsetDateTime, String> {
+    OffsetDateTime::parse(text.trim(), &Rfc3339)
+        .map_err(|e| format!("not an RFC 3339 time such as 2026-01-12T08:30:00Z ({e})"))
+}
+
+/// Writes a time as RFC 3339 in UTC.
+pub fn format_utc(t: OffsetDateTime) -> String {
+    t.to_offset(time::UtcOffset::UTC)
+        .format(&Rfc3339)
+        .unwrap_or_else(|_| t.unix_timestamp().to_string())
 }
 
 /// What a JSON value is, for messages.
@@ -415,6 +510,43 @@ mod tests {
         let (_, msg) = CaptureMeta::parse("[1, 2]").unwrap_err();
         assert!(msg.contains("an array"), "{msg}");
         assert!(CaptureMeta::parse(&with("span_azimuth_deg", "null")).is_ok());
+    }
+
+    #[test]
+    fn video_and_start_time_are_optional_and_checked() {
+        // Captures written before the fields existed read as before.
+        let m = CaptureMeta::parse(&serde_json::to_string(&meta()).unwrap()).unwrap();
+        assert_eq!(m.video, None);
+        assert_eq!(m.video_path(Path::new("/c")), Path::new("/c/video.mp4"));
+        let m = CaptureMeta::parse(&with("video", "\"clips/rec 1.mkv\"")).unwrap();
+        assert_eq!(
+            m.video_path(Path::new("/c")),
+            Path::new("/c/clips/rec 1.mkv")
+        );
+        assert!(CaptureMeta::parse(&with("video", "\"/archive/rec.mov\"")).is_ok());
+        let (_, msg) = CaptureMeta::parse(&with("video", "\"../other/rec.mkv\"")).unwrap_err();
+        assert!(
+            msg.contains("video = \"../other/rec.mkv\" leaves the capture folder"),
+            "{msg}"
+        );
+        let (_, msg) = CaptureMeta::parse(&with("video", "3")).unwrap_err();
+        assert!(msg.contains("video = 3 is a number"), "{msg}");
+        let m = CaptureMeta::parse(&with("start_utc", "\"2026-01-12T09:30:00.5+01:00\"")).unwrap();
+        let t = m.start_time().unwrap();
+        assert_eq!(format_utc(t), "2026-01-12T08:30:00.5Z");
+        let (_, msg) = CaptureMeta::parse(&with("start_utc", "\"12/01/2026 08:30\"")).unwrap_err();
+        assert!(
+            msg.contains("start_utc = \"12/01/2026 08:30\"") && msg.contains("RFC 3339"),
+            "{msg}"
+        );
+        // Written and read back.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("capture.json");
+        let mut m = meta();
+        m.video = Some("rec.ts".into());
+        m.start_utc = Some("2026-01-12T08:30:00Z".into());
+        m.write(&p).unwrap();
+        assert_eq!(CaptureMeta::read(&p).unwrap(), m);
     }
 
     #[test]

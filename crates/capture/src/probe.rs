@@ -24,6 +24,9 @@ pub struct VideoProbe {
     /// in the stream's time base, less those the container marks discarded); empty when the
     /// probe did not list them or a packet has none.
     pub stamps_s: Vec<f64>,
+    /// The container's (or else the stream's) `creation_time` tag as written, when it has
+    /// one: most cameras and phones write the recording's start there (ISO 8601, UTC).
+    pub creation_time: Option<String>,
 }
 
 /// Relative difference between capture.json's fps and the video's rate that is still the same
@@ -79,6 +82,13 @@ impl VideoProbe {
                 .or_else(|| count("nb_read_packets"))
                 .or(listed),
             stamps_s,
+            creation_time: v
+                .get("format")
+                .and_then(|f| f.get("tags"))
+                .and_then(|t| t.get("creation_time"))
+                .or_else(|| stream.get("tags")?.get("creation_time"))
+                .and_then(|t| t.as_str())
+                .map(str::to_string),
         })
     }
 
@@ -232,7 +242,7 @@ pub(crate) fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe,
             "-select_streams",
             "v:0",
             "-show_entries",
-            "stream=width,height,r_frame_rate,avg_frame_rate,nb_frames,time_base:stream_tags=rotate:stream_side_data=rotation:packet=pts,flags",
+            "stream=width,height,r_frame_rate,avg_frame_rate,nb_frames,time_base:stream_tags=rotate,creation_time:stream_side_data=rotation:format_tags=creation_time:packet=pts,flags",
             "-of",
             "json",
         ])
