@@ -25,6 +25,8 @@ enum Command {
     /// Measure amplitude, frequency and spacing from a capture, starting from taps on frame 0.
     #[command(after_help = cmd::verdict::EXIT_CODES)]
     Measure(cmd::measure::Args),
+    /// Turn a recording (any video the ffmpeg tool reads) and its sensor log into a capture.
+    Import(cmd::import::Args),
     /// Score tracking and measurement against simulator truth.
     Eval(cmd::eval::Args),
     /// Simulate a built-in scene, tap its conductors, measure, and compare with the truth.
@@ -45,6 +47,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a).map(|()| 0),
         Command::Measure(a) => cmd::measure::run(a),
+        Command::Import(a) => cmd::import::run(a).map(|()| 0),
         Command::Eval(a) => cmd::eval::run(a).map(|()| 0),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a).map(|()| 0),

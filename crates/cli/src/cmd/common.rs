@@ -262,6 +262,10 @@ pub struct JobArgs {
     /// counted among the phases' letters.
     #[arg(long, value_name = "N")]
     pub ground_wire: Option<usize>,
+    /// The site profile (site.toml: calibration, conductors' layout and names, alarm
+    /// thresholds); a flag given here wins over it. See docs/site.example.toml.
+    #[arg(long, value_name = "FILE")]
+    pub site: Option<PathBuf>,
     /// Stages 1-4.
     #[command(flatten)]
     pub pipeline: PipelineArgs,

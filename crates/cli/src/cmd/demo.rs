@@ -144,6 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         force: false,
         overlay_every: 5,
         json: None,
+        range: Default::default(),
         job: super::common::JobArgs {
             clicks: op.taps.clicks_px.clone(),
             negatives: Vec::new(),
@@ -152,6 +153,7 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
             alarm_spacing_m: None,
             names: Vec::new(),
             ground_wire: None,
+            site: None,
             pipeline,
         },
     };

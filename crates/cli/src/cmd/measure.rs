@@ -3,7 +3,7 @@
 use super::common::{frame_bar, JobArgs};
 use super::out_dir::{OutDir, Replace, Request};
 use anyhow::{bail, Context};
-use gallop_capture::Capture;
+use gallop_capture::{Capture, FrameRange};
 use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming};
 use gallop_pipeline::{report_of, OverlaySink};
 use gallop_report::report::Report;
@@ -31,10 +31,43 @@ pub struct Args {
     /// (`-`: stdout, and the human summary goes to stderr).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// The time range measured.
+    #[command(flatten)]
+    #[serde(flatten)]
+    pub range: RangeArgs,
     /// The taps and how to measure them (shared with `gallop monitor`).
     #[command(flatten)]
     #[serde(flatten)]
     pub job: JobArgs,
+}
+
+/// `--from-s A --to-s B`: a time range of the capture.
+#[derive(Debug, Clone, Default, clap::Args, Serialize)]
+pub struct RangeArgs {
+    /// Measure from the first frame at or after this time, seconds from the capture's first
+    /// frame (default: its start). That frame is frame 0 of the range: the taps (--click) are
+    /// on it; `gallop import ... --frame-at-s A` writes it as frameN.png to tap on.
+    #[arg(long, value_name = "A")]
+    pub from_s: Option<f64>,
+    /// Measure up to (not including) the first frame at or after this time, seconds from the
+    /// capture's first frame (default: its end). The sensor readings used are those of the
+    /// range.
+    #[arg(long, value_name = "B")]
+    pub to_s: Option<f64>,
+}
+
+impl RangeArgs {
+    /// The range asked for, checked; `None` for the whole capture.
+    pub fn range(&self) -> anyhow::Result<Option<FrameRange>> {
+        if self.from_s.is_none() && self.to_s.is_none() {
+            return Ok(None);
+        }
+        let from_s = self.from_s.unwrap_or(0.0);
+        let to_s = self.to_s.unwrap_or(f64::INFINITY);
+        FrameRange::new(from_s, to_s)
+            .map(Some)
+            .map_err(|m| anyhow::anyhow!("--from-s {from_s} --to-s {to_s}: {m}"))
+    }
 }
 
 /// Opens a capture, applying an OpenCV calibration file if given.
@@ -105,7 +138,15 @@ pub fn measure_into(
     tweak: impl FnOnce(&mut RunConfig),
 ) -> anyhow::Result<(Report, MeasureTiming)> {
     let start = Instant::now();
-    let capture = open_capture(&args.capture, args.job.calibration.as_deref())?;
+    let mut capture = open_capture(&args.capture, args.job.calibration.as_deref())?;
+    if let Some(range) = args.range.range()? {
+        capture = capture
+            .range(range)
+            .with_context(|| format!("--from-s/--to-s on {}", args.capture.display()))?;
+    }
+    let profile = super::site::load(args.job.site.as_deref())?;
+    capture.meta.span_azimuth_deg =
+        super::site::span_azimuth_deg(capture.meta.span_azimuth_deg, profile.as_ref());
     let (mut config, factory, taps) = args.job.setup(&capture.meta)?;
     tweak(&mut config);
     let mut overlay = if args.overlay_every > 0 {
@@ -280,7 +321,8 @@ fn write_reasons(out: &mut String, q: &Quality) {
 }
 
 /// Runs `gallop measure`; returns the exit code (see [`super::verdict::EXIT_CODES`]).
-pub fn run(args: Args) -> anyhow::Result<u8> {
+pub fn run(mut args: Args) -> anyhow::Result<u8> {
+    super::site::apply_from_command_line::<Args>("measure", &mut args.job)?;
     let (report, _) = measure_to_dir_timed(&args, |_| {})?;
     finish(&report, args.json.as_deref(), &args.out)
 }
