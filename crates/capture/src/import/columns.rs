@@ -160,10 +160,11 @@ fn separator(header: &str) -> u8 {
     }
 }
 
-/// One cell's time: seconds (relative), or an absolute time as Unix seconds.
+/// One cell's time: seconds (relative), or an absolute time as Unix nanoseconds (integers:
+/// an f64 of Unix seconds resolves only 0.2 us today, and RFC 3339 times are exact).
 enum Stamp {
     Relative(f64),
-    Absolute(f64),
+    Absolute(i128),
 }
 
 /// Converts a sensor log's text into gallop's rows. `start` is the video's start (for
@@ -212,7 +213,7 @@ pub fn convert_log(
         absolute: false,
         lines: Vec::new(),
     };
-    let start_unix_s = start.map(|t| t.unix_timestamp_nanos() as f64 * 1e-9);
+    let start_ns = start.map(|t| t.unix_timestamp_nanos());
     for rec in rdr.records() {
         let rec = rec.map_err(|e| bad(e.position().map(|p| p.line() as usize), e.to_string()))?;
         let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
@@ -249,7 +250,7 @@ pub fn convert_log(
             ));
         } else if let Some(t) = number(0).ok().flatten() {
             if t.abs() >= UNIX_TIME_MIN_S {
-                Stamp::Absolute(t)
+                Stamp::Absolute((t * 1e9).round() as i128)
             } else {
                 Stamp::Relative(t)
             }
@@ -264,7 +265,7 @@ pub fn convert_log(
                     ),
                 )
             })?;
-            Stamp::Absolute(t.unix_timestamp_nanos() as f64 * 1e-9)
+            Stamp::Absolute(t.unix_timestamp_nanos())
         };
         let absolute = matches!(stamp, Stamp::Absolute(_));
         if out.rows.is_empty() {
@@ -283,8 +284,8 @@ pub fn convert_log(
         }
         let t_s = match stamp {
             Stamp::Relative(t) => t + offset_s,
-            Stamp::Absolute(t) => match start_unix_s {
-                Some(s0) => t - s0 + offset_s,
+            Stamp::Absolute(t) => match start_ns {
+                Some(s0) => (t - s0) as f64 * 1e-9 + offset_s,
                 None => {
                     return Err(bad(
                         Some(line),

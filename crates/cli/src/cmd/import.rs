@@ -11,12 +11,14 @@ use std::path::{Path, PathBuf};
 
 /// Arguments of `gallop import`.
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Sensor log: a CSV with a header (comma, semicolon or tab separated); \
+#[command(
+    after_help = "Sensor log: a CSV with a header (comma, semicolon or tab separated); \
 --columns names its columns and units, e.g. --columns t=time,range=dist:mm,pitch=tilt:rad,yaw=pan:deg \
 (units: t s|ms, range m|cm|mm, angles deg|rad; a key left out is gallop's own t_s, range_m, \
 pitch_deg, yaw_deg). Times are seconds from the recording's start, or absolute (RFC 3339 or Unix \
 time), aligned with the video's start time (its creation_time, or --start-utc); \
---sensor-offset-s is added to every time after that.")]
+--sensor-offset-s is added to every time after that."
+)]
 pub struct Args {
     /// The recording (any container and codec the ffmpeg tool reads: mp4, mov, mkv, avi, ts;
     /// H.264, H.265, MJPEG, ...).
@@ -86,10 +88,12 @@ fn request(args: &Args, site: Option<&SiteProfile>) -> anyhow::Result<ImportRequ
         (None, Some(focal_mm), Some(pixel_um)) => CameraInput::Sensor { focal_mm, pixel_um },
         _ => match (site.and_then(SiteProfile::calibration_path), cam) {
             (Some(c), _) => CameraInput::Calibration(c),
-            (None, Some(c)) if c.focal_mm.is_some() && c.pixel_um.is_some() => CameraInput::Sensor {
-                focal_mm: c.focal_mm.unwrap_or_default(),
-                pixel_um: c.pixel_um.unwrap_or_default(),
-            },
+            (None, Some(c)) if c.focal_mm.is_some() && c.pixel_um.is_some() => {
+                CameraInput::Sensor {
+                    focal_mm: c.focal_mm.unwrap_or_default(),
+                    pixel_um: c.pixel_um.unwrap_or_default(),
+                }
+            }
             _ => bail!(NEED_CAMERA),
         },
     };

@@ -47,12 +47,12 @@ pub struct RangeArgs {
     /// Measure from the first frame at or after this time, seconds from the capture's first
     /// frame (default: its start). That frame is frame 0 of the range: the taps (--click) are
     /// on it; `gallop import ... --frame-at-s A` writes it as frameN.png to tap on.
-    #[arg(long, value_name = "A")]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     pub from_s: Option<f64>,
     /// Measure up to (not including) the first frame at or after this time, seconds from the
     /// capture's first frame (default: its end). The sensor readings used are those of the
     /// range.
-    #[arg(long, value_name = "B")]
+    #[arg(long, value_name = "B", allow_hyphen_values = true)]
     pub to_s: Option<f64>,
 }
 
@@ -140,9 +140,7 @@ pub fn measure_into(
     let start = Instant::now();
     let mut capture = open_capture(&args.capture, args.job.calibration.as_deref())?;
     if let Some(range) = args.range.range()? {
-        capture = capture
-            .range(range)
-            .with_context(|| format!("--from-s/--to-s on {}", args.capture.display()))?;
+        capture = capture.range(range).context("--from-s/--to-s")?;
     }
     let profile = super::site::load(args.job.site.as_deref())?;
     capture.meta.span_azimuth_deg =

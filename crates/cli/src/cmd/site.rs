@@ -61,7 +61,10 @@ pub fn apply_site(
         if names.len() != taps {
             return Err(misfit(
                 "conductors.names",
-                format!("has {} name(s) but {taps} conductor(s) were tapped", names.len()),
+                format!(
+                    "has {} name(s) but {taps} conductor(s) were tapped",
+                    names.len()
+                ),
             ));
         }
         job.names = names.clone();
@@ -104,7 +107,10 @@ pub fn apply_site(
             if o.len() != taps {
                 return Err(misfit(
                     "conductors.plane_offsets_m",
-                    format!("has {} offset(s) but {taps} conductor(s) were tapped", o.len()),
+                    format!(
+                        "has {} offset(s) but {taps} conductor(s) were tapped",
+                        o.len()
+                    ),
                 ));
             }
             p.plane_offsets_m = o.clone();
@@ -161,14 +167,27 @@ mod tests {
         assert_eq!(job.pipeline.phase_spacing_m, Some(9.5));
         assert_eq!(job.alarm_amplitude_m, Some(1.5));
         assert_eq!(job.alarm_spacing_m, Some(4.0));
-        assert_eq!(job.calibration.as_deref(), Some(Path::new("/sites/a/cam.yml")));
+        assert_eq!(
+            job.calibration.as_deref(),
+            Some(Path::new("/sites/a/cam.yml"))
+        );
     }
 
     #[test]
     fn a_flag_given_wins_over_the_profile() {
         let (mut job, m) = parse(&[
-            "--click", "1,2", "--click", "3,4", "--names", "X,Y", "--laser-conductor", "0",
-            "--arrangement", "vertical", "--alarm-amplitude-m", "2",
+            "--click",
+            "1,2",
+            "--click",
+            "3,4",
+            "--names",
+            "X,Y",
+            "--laser-conductor",
+            "0",
+            "--arrangement",
+            "vertical",
+            "--alarm-amplitude-m",
+            "2",
         ]);
         apply_site(&mut job, &profile(SITE), &m).unwrap();
         assert_eq!(job.names, ["X", "Y"]);
@@ -185,7 +204,9 @@ mod tests {
     #[test]
     fn a_profile_field_that_does_not_fit_names_the_profile_and_the_field() {
         let (mut job, m) = parse(&["--click", "1,2", "--click", "3,4", "--click", "5,6"]);
-        let e = apply_site(&mut job, &profile(SITE), &m).unwrap_err().to_string();
+        let e = apply_site(&mut job, &profile(SITE), &m)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("/sites/a/site.toml: conductors.names: has 2 name(s) but 3 conductor(s) were tapped"),
             "{e}"
@@ -193,7 +214,10 @@ mod tests {
         let (mut job, m) = parse(&["--click", "1,2"]);
         let p = profile("[conductors]\nplane_offsets_m = [0, 10]\n");
         let e = apply_site(&mut job, &p, &m).unwrap_err().to_string();
-        assert!(e.contains("conductors.plane_offsets_m: has 2 offset(s)"), "{e}");
+        assert!(
+            e.contains("conductors.plane_offsets_m: has 2 offset(s)"),
+            "{e}"
+        );
         let p = profile("[conductors]\nground_wire = 1\n");
         let e = apply_site(&mut job, &p, &m).unwrap_err().to_string();
         assert!(e.contains("conductors.ground_wire: is tap 1"), "{e}");
