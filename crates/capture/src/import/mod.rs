@@ -25,8 +25,8 @@ pub enum SensorInput {
     Log {
         /// The file.
         path: PathBuf,
-        /// Its columns.
-        columns: ColumnMap,
+        /// Its columns (boxed: four names and units beside a three-number variant).
+        columns: Box<ColumnMap>,
         /// Seconds added to every time once relative to the video's start.
         offset_s: f64,
     },

@@ -124,7 +124,7 @@ fn request(args: &Args, site: Option<&SiteProfile>) -> anyhow::Result<ImportRequ
             };
             SensorInput::Log {
                 path: path.clone(),
-                columns,
+                columns: Box::new(columns),
                 offset_s,
             }
         }
@@ -132,7 +132,7 @@ fn request(args: &Args, site: Option<&SiteProfile>) -> anyhow::Result<ImportRequ
             if !(range_m.is_finite() && range_m > 0.0) {
                 bail!("--range-m {range_m} must be a distance > 0 metres");
             }
-            if !(pitch_deg.is_finite() && pitch_deg.abs() <= 90.0) || !yaw_deg.is_finite() {
+            if !(pitch_deg.is_finite() && pitch_deg.abs() <= 90.0 && yaw_deg.is_finite()) {
                 bail!("--pitch-deg {pitch_deg} --yaw-deg {yaw_deg}: the pitch must be -90..90 degrees and the yaw finite");
             }
             SensorInput::Constant {
