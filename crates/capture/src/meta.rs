@@ -212,14 +212,16 @@ impl CaptureMeta {
         let start_utc = match top.get("start_utc") {
             None | Some(Value::Null) => None,
             Some(Value::String(v)) => Some(v.clone()),
-            Some(other) => return Err((
-                None,
-                format!(
+            Some(other) => {
+                return Err((
+                    None,
+                    format!(
                     "start_utc = {} is {}, not an RFC 3339 time (e.g. \"2026-01-12T08:30:00Z\")",
                     short(other),
                     kind(other)
                 ),
-            )),
+                ))
+            }
         };
         let meta = CaptureMeta {
             video,
