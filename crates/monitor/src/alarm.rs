@@ -97,68 +97,17 @@ impl AlarmConfig {
     }
 }
 
-/// What an alarm watches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AlarmKind {
-    /// A conductor's amplitude over the threshold.
-    Amplitude,
-    /// A pair's minimum spacing under the clearance.
-    Spacing,
-    /// A conductor's frequency in the band.
-    Frequency,
-    /// A conductor tracked on too few of the window's frames.
-    ConductorLost,
-    /// The laser or the gimbal silent.
-    SensorLost,
-}
+pub use gallop_telemetry::{AlarmChange as AlarmEdge, AlarmEvent, AlarmKind, Unit};
 
-impl AlarmKind {
-    /// The name used in messages and telemetry.
-    pub fn name(self) -> &'static str {
-        match self {
-            AlarmKind::Amplitude => "amplitude",
-            AlarmKind::Spacing => "spacing",
-            AlarmKind::Frequency => "frequency",
-            AlarmKind::ConductorLost => "conductor_lost",
-            AlarmKind::SensorLost => "sensor_lost",
-        }
+/// The name used in messages and telemetry.
+fn kind_name(k: AlarmKind) -> &'static str {
+    match k {
+        AlarmKind::Amplitude => "amplitude",
+        AlarmKind::Spacing => "spacing",
+        AlarmKind::Frequency => "frequency",
+        AlarmKind::ConductorLost => "conductor_lost",
+        AlarmKind::SensorLost => "sensor_lost",
     }
-}
-
-/// Raised or cleared.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AlarmEdge {
-    /// The condition held for `raise_after` estimates.
-    Raised,
-    /// The value was back inside for `clear_hold_s`.
-    Cleared,
-}
-
-/// One raised or cleared alarm, with its evidence.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct AlarmEvent {
-    /// Raised or cleared.
-    pub event: AlarmEdge,
-    /// What is watched.
-    pub alarm: AlarmKind,
-    /// The conductor, or the pair's two conductors, by name.
-    pub conductors: Vec<String>,
-    /// The value that raised or cleared it (`None` for a lost conductor or sensor).
-    pub value: Option<f64>,
-    /// Its 95 % interval.
-    pub ci95: Option<[f64; 2]>,
-    /// The threshold.
-    pub threshold: Option<f64>,
-    /// `m`, `Hz`, or none.
-    pub unit: Option<&'static str>,
-    /// Source time of the estimate's last frame, seconds.
-    pub t_s: f64,
-    /// Video frame index of the estimate's last frame.
-    pub frame: Option<usize>,
-    /// What a grid engineer reads.
-    pub message: String,
 }
 
 /// One alarm's condition in one estimate.
@@ -178,8 +127,8 @@ pub struct Reading {
     pub ci95: Option<[f64; 2]>,
     /// The threshold.
     pub threshold: Option<f64>,
-    /// The value's unit.
-    pub unit: Option<&'static str>,
+    /// The value's unit (none for a share or a time).
+    pub unit: Option<Unit>,
     /// Why the value is doubtful, when it is.
     pub suspect: Option<String>,
 }
@@ -295,7 +244,7 @@ impl Alarms {
             if let Some(thr) = c.amplitude_m {
                 let mut o = base(AlarmKind::Amplitude, names.clone());
                 o.threshold = Some(thr);
-                o.unit = Some("m");
+                o.unit = Some(Unit::M);
                 o.value = k.amplitude_m;
                 o.ci95 = k.amplitude_ci95_m;
                 o.over = k.amplitude_m.map(|a| a > thr);
@@ -308,7 +257,7 @@ impl Alarms {
             if let Some([lo, hi]) = c.frequency_band_hz {
                 let mut o = base(AlarmKind::Frequency, names.clone());
                 let m = c.clear_margin * (hi - lo);
-                o.unit = Some("Hz");
+                o.unit = Some(Unit::Hz);
                 o.value = k.frequency_hz;
                 o.ci95 = k.frequency_ci95_hz;
                 o.threshold = Some(lo);
@@ -329,7 +278,7 @@ impl Alarms {
             for p in r.pairs.iter().filter(|p| p.adjacent) {
                 let mut o = base(AlarmKind::Spacing, p.conductors.to_vec());
                 o.threshold = Some(clearance);
-                o.unit = Some("m");
+                o.unit = Some(Unit::M);
                 o.value = p.min_spacing_m;
                 o.ci95 = p.min_spacing_ci95_m;
                 o.over = p.min_spacing_m.map(|s| s < clearance);
@@ -344,7 +293,6 @@ impl Alarms {
         let mut o = base(AlarmKind::SensorLost, Vec::new());
         o.value = Some(sensor_silence_s);
         o.threshold = Some(c.sensor_silent_s);
-        o.unit = Some("s");
         o.over = Some(sensor_silence_s > c.sensor_silent_s);
         o.clear = sensor_silence_s <= c.sensor_silent_s;
         obs.push(o);
@@ -389,20 +337,26 @@ fn event(edge: AlarmEdge, o: &Reading, t_s: f64, frame: Option<usize>) -> AlarmE
     let message = match edge {
         AlarmEdge::Raised => format!(
             "ALARM {}: {who}: {what}{doubt} at t = {t_s:.1} s",
-            o.kind.name()
+            kind_name(o.kind)
         ),
-        AlarmEdge::Cleared => format!("cleared {}: {who}: {what} at t = {t_s:.1} s", o.kind.name()),
+        AlarmEdge::Cleared => format!(
+            "cleared {}: {who}: {what} at t = {t_s:.1} s",
+            kind_name(o.kind)
+        ),
     };
+    // A lost conductor or sensor has no value in the telemetry's sense (its share or
+    // silence is in the message).
+    let lost = matches!(o.kind, AlarmKind::ConductorLost | AlarmKind::SensorLost);
     AlarmEvent {
         event: edge,
         alarm: o.kind,
         conductors: o.conductors.clone(),
-        value: o.value,
+        value: if lost { None } else { o.value },
         ci95: o.ci95,
-        threshold: o.threshold,
+        threshold: if lost { None } else { o.threshold },
         unit: o.unit,
         t_s,
-        frame,
+        frame: frame.map(|f| f as u64),
         message,
     }
 }
@@ -420,7 +374,7 @@ mod tests {
             value,
             ci95: value.map(|v| [v - 0.05, v + 0.05]),
             threshold: Some(thr),
-            unit: Some("m"),
+            unit: Some(Unit::M),
             suspect: None,
         }
     }

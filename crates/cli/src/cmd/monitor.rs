@@ -2,6 +2,7 @@
 
 use super::common::JobArgs;
 use super::out_dir::{OutDir, Replace, Request};
+use super::telemetry_args::TelemetryArgs;
 use anyhow::{bail, Context};
 use gallop_capture::{Capture, CaptureMeta, Frame, Pixels};
 use gallop_monitor::sensors::{FollowedFile, SensorSource, StoredLog, TcpLines, UdpLines};
@@ -12,6 +13,9 @@ use gallop_monitor::{
 };
 use gallop_pipeline::{analysed, Run};
 use gallop_signal::Status;
+use gallop_telemetry::{
+    Displacement, Estimate as TelemetryEstimate, Payload, State, Status as DeviceStatus, Telemetry,
+};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -71,15 +75,17 @@ pub struct Args {
     /// Raise an alarm when a conductor's frequency lies in this band, `LOW,HIGH` Hz.
     #[arg(long, value_name = "LOW,HIGH", value_delimiter = ',')]
     pub alarm_frequency_hz: Vec<f64>,
-    /// Raise an alarm after this many consecutive estimates past its threshold.
-    #[arg(long, default_value_t = 2)]
-    pub alarm_raise_after: usize,
-    /// Clear an alarm when its value is this share back inside the threshold...
-    #[arg(long, default_value_t = 0.05)]
-    pub alarm_clear_margin: f64,
-    /// ... for this long, seconds.
-    #[arg(long, default_value_t = 30.0)]
-    pub alarm_clear_hold_s: f64,
+    /// Raise an alarm after this many consecutive estimates past its threshold (default 2,
+    /// or the site profile's).
+    #[arg(long, value_name = "N")]
+    pub alarm_raise_after: Option<usize>,
+    /// Clear an alarm when its value is this share back inside the threshold... (default
+    /// 0.05)
+    #[arg(long, value_name = "SHARE")]
+    pub alarm_clear_margin: Option<f64>,
+    /// ... for this long, seconds (default 30).
+    #[arg(long, value_name = "S")]
+    pub alarm_clear_hold_s: Option<f64>,
     /// At the end, write the last estimate's report (report.json, displacement.csv, the
     /// plots) into this folder.
     #[arg(long, value_name = "DIR")]
@@ -90,10 +96,16 @@ pub struct Args {
     /// The taps, names, alarm thresholds and stage settings, as `gallop measure` takes them.
     #[command(flatten)]
     pub job: JobArgs,
+    /// Where estimates and alarms are published.
+    #[command(flatten)]
+    pub telemetry: TelemetryArgs,
 }
 
 /// Runs `gallop monitor`; returns the exit code.
-pub fn run(args: Args) -> anyhow::Result<u8> {
+pub fn run(mut args: Args) -> anyhow::Result<u8> {
+    super::site::apply_from_command_line::<Args>("monitor", &mut args.job)?;
+    let profile = super::site::load(args.job.site.as_deref())?;
+    apply_site_telemetry(&mut args, profile.as_ref())?;
     let Opened {
         mut meta,
         make,
@@ -102,6 +114,11 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
     if let Some(path) = &args.job.calibration {
         super::common::apply_calibration(&mut meta, path)?;
     }
+    meta.span_azimuth_deg = super::site::span_azimuth_deg(meta.span_azimuth_deg, profile.as_ref());
+    let site_alarms = profile
+        .as_ref()
+        .map(|p| p.alarms.clone())
+        .unwrap_or_default();
     let (config, factory, taps) = args.job.setup(&meta)?;
     let afps = config.analysis_fps.min(meta.fps);
     let monitor_cfg = MonitorConfig {
@@ -111,18 +128,28 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         ..MonitorConfig::default()
     };
     monitor_cfg.validate().map_err(anyhow::Error::msg)?;
+    let defaults = AlarmConfig::default();
     let alarms = Alarms::new(AlarmConfig {
         amplitude_m: args.job.alarm_amplitude_m,
         min_spacing_m: args.job.alarm_spacing_m,
         frequency_band_hz: match args.alarm_frequency_hz.as_slice() {
-            [] => None,
+            [] => site_alarms.frequency_band_hz,
             [lo, hi] => Some([*lo, *hi]),
             _ => bail!("--alarm-frequency-hz takes two numbers, LOW,HIGH"),
         },
-        raise_after: args.alarm_raise_after,
-        clear_margin: args.alarm_clear_margin,
-        clear_hold_s: args.alarm_clear_hold_s,
-        ..AlarmConfig::default()
+        raise_after: args
+            .alarm_raise_after
+            .or(site_alarms.raise_after)
+            .unwrap_or(defaults.raise_after),
+        clear_margin: args
+            .alarm_clear_margin
+            .or(site_alarms.clear_margin)
+            .unwrap_or(defaults.clear_margin),
+        clear_hold_s: args
+            .alarm_clear_hold_s
+            .or(site_alarms.clear_hold_s)
+            .unwrap_or(defaults.clear_hold_s),
+        ..defaults
     })
     .map_err(anyhow::Error::msg)?;
     let source = make(afps);
@@ -135,7 +162,15 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         taps,
         config,
     )?;
-    let mut sink = PrintSink::default();
+    // Opened before the run: a malformed broker URL or a missing CA is refused at once.
+    let telemetry = args.telemetry.open()?;
+    let mut sink = PrintSink {
+        raised: 0,
+        ndjson_on_stdout: args.telemetry.ndjson.as_deref() == Some(Path::new("-")),
+        telemetry,
+        source: args.source.clone(),
+        health_said: Vec::new(),
+    };
     errln!(
         "monitoring {} ({}x{} at {} fps, analysed at {afps} fps); sensors from {}; an estimate every {} s over the last {} s",
         feed.describe(),
@@ -165,8 +200,11 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         })?),
         None => None,
     };
-    let summary = monitor.run(run, feed, sensors.as_mut(), &crate::cleanup::interrupted)?;
+    let summary = monitor.run(run, feed, sensors.as_mut(), &crate::cleanup::interrupted);
+    let closed = sink.close();
+    let summary = summary?;
     print_end(&summary);
+    closed?;
     if let (Some(out), Some(last)) = (out, &summary.last) {
         last.report.write_all(out.path())?;
         let path = out.commit()?;
@@ -216,29 +254,130 @@ fn print_end(s: &MonitorSummary) {
     }
 }
 
-/// Prints estimates, alarms and notes as they come.
-#[derive(Default)]
+/// Prints estimates, alarms and notes as they come, and publishes them.
 struct PrintSink {
     raised: usize,
+    /// The human lines go to stderr when NDJSON takes stdout.
+    ndjson_on_stdout: bool,
+    telemetry: Option<Telemetry>,
+    source: String,
+    /// The last health text said per output (said again only when it changes).
+    health_said: Vec<Option<String>>,
+}
+
+impl PrintSink {
+    fn say(&self, line: &str) {
+        if self.ndjson_on_stdout {
+            errln!("{line}");
+        } else {
+            outln!("{line}");
+        }
+    }
+
+    fn publish(&mut self, p: Payload) {
+        let Some(t) = self.telemetry.as_mut() else {
+            return;
+        };
+        if let Err(e) = t.publish(p) {
+            errln!("warning: telemetry: {e}");
+        }
+        // A broker that refuses or drops the link is said once per change, and measuring
+        // goes on (the queue keeps the messages).
+        let health = t.health();
+        self.health_said.resize(health.len(), None);
+        for (h, said) in health.iter().zip(self.health_said.iter_mut()) {
+            if h.last_error != *said {
+                if let Some(e) = &h.last_error {
+                    errln!("warning: telemetry {}: {e} (messages are queued)", h.name);
+                }
+                *said = h.last_error.clone();
+            }
+        }
+    }
+
+    fn status(&mut self, state: State, conductors: Vec<String>, detail: Option<String>) {
+        let source = self.source.clone();
+        self.publish(Payload::Status(DeviceStatus {
+            state,
+            version: env!("CARGO_PKG_VERSION").into(),
+            source,
+            conductors,
+            detail,
+            dropped: None,
+        }));
+    }
+
+    /// Publishes the offline status and flushes what the broker will take in 5 s.
+    fn close(&mut self) -> anyhow::Result<()> {
+        self.status(State::Offline, Vec::new(), Some("monitor stopped".into()));
+        let Some(t) = self.telemetry.take() else {
+            return Ok(());
+        };
+        let report = t.close(Duration::from_secs(5))?;
+        if !report.everything_delivered() {
+            errln!(
+                "warning: telemetry: not everything was delivered before exit; what is queued on disk is sent on the next start ({})",
+                report.errors.join("; ")
+            );
+        }
+        Ok(())
+    }
 }
 
 impl MonitorSink for PrintSink {
     fn estimate(&mut self, e: &Estimate) {
-        outln!("{}", estimate_line(e));
+        self.say(&estimate_line(e));
+        let window = gallop_telemetry::Window {
+            from_s: e.window_s[0],
+            to_s: e.window_s[1],
+            frames: e.frames,
+        };
+        self.publish(Payload::Estimate(TelemetryEstimate::from_report(
+            &e.report, window,
+        )));
     }
     fn alarm(&mut self, e: &AlarmEvent) {
         if e.event == AlarmEdge::Raised {
             self.raised += 1;
         }
-        outln!("{}", e.message);
+        self.say(&e.message);
+        self.publish(Payload::Alarm(e.clone()));
     }
-    fn displacement(&mut self, _d: &DisplacementChunk) {}
+    fn displacement(&mut self, d: &DisplacementChunk) {
+        self.publish(Payload::Displacement(Displacement {
+            conductor: d.conductor.clone(),
+            station_x_m: d.station_x_m,
+            t0_s: d.t0_s,
+            dt_s: d.dt_s,
+            d_m: d.d_m.clone(),
+        }));
+    }
     fn note(&mut self, n: &Note) {
         match n {
-            Note::Running => {}
-            Note::Degraded(why) => errln!("warning: {why}"),
+            Note::Running => self.status(State::Online, Vec::new(), None),
+            Note::Degraded(why) => {
+                errln!("warning: {why}");
+                self.status(State::Degraded, Vec::new(), Some(why.clone()));
+            }
         }
     }
+}
+
+/// The profile's telemetry names where the command line gave none.
+fn apply_site_telemetry(
+    args: &mut Args,
+    profile: Option<&gallop_capture::site::SiteProfile>,
+) -> anyhow::Result<()> {
+    let Some(p) = profile else { return Ok(()) };
+    let m = super::site::command_line::<Args>("monitor")?;
+    let given = |id: &str| m.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
+    if let (false, Some(site)) = (given("site"), &p.site) {
+        args.telemetry.site = site.clone();
+    }
+    if let (false, Some(device)) = (given("device"), &p.device) {
+        args.telemetry.device = device.clone();
+    }
+    Ok(())
 }
 
 /// One line per estimate: the window, each conductor's values, the closest pair, the feed.

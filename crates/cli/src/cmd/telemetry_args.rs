@@ -43,7 +43,6 @@ pub struct TelemetryArgs {
 
 // `gallop monitor` (written beside this, on the lead's branch) is the caller; until it is
 // merged nothing in the binary calls these.
-#[allow(dead_code)]
 impl TelemetryArgs {
     /// The queue directory in use.
     pub fn queue_dir(&self) -> PathBuf {
