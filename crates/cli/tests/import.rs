@@ -1,7 +1,7 @@
 //! `gallop import` on real files made by the ffmpeg tool from a simulated capture, with its
 //! sensor log rewritten in another logger's terms (other column names, mm and rad, absolute
 //! times, semicolons); `measure --from-s/--to-s` against a capture cut to the range; and
-//! `--site`.
+//! `--site-profile`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -396,7 +396,7 @@ fn import_refuses_what_it_cannot_use_and_says_why() {
         &with(
             &base,
             &[
-                "--site",
+                "--site-profile",
                 s(&site),
                 "--range-m",
                 "36",
@@ -572,7 +572,7 @@ fn measure_reads_the_site_profile_and_the_command_line_wins() {
         "--overlay-every",
         "0",
         "--force",
-        "--site",
+        "--site-profile",
         s(&site),
     ];
     let said = String::from_utf8_lossy(&gallop(&base).stdout).into_owned();

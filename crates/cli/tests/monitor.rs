@@ -326,6 +326,10 @@ fn an_http_stream_is_measured_live_and_its_end_is_said() {
         estimates.len() >= 4,
         "estimates every 2 s of a 12 s stream:\n{t}"
     );
+    // Timed by the stream's timestamps, not by arrival (a stream bursts its buffer when it
+    // connects): the true 0.3 Hz.
+    let last = estimates.last().unwrap();
+    assert!(last.contains("A 2.1") && last.contains("0.300 Hz"), "{t}");
     // The stream ended and could not be reopened: said, with the address.
     assert!(t.contains(&url) && t.contains("no frames"), "{t}");
     assert!(t.contains("reconnect"), "{t}");

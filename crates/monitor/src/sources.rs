@@ -5,9 +5,10 @@
 use crate::feed::{LiveSource, SourceError, SourceStats};
 use gallop_capture::{frames::frame_path, Capture, Frame, Pixels};
 use gallop_pipeline::analysed;
-use std::io::Read;
+use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::mpsc::{channel, Receiver};
 use std::time::{Duration, Instant};
 
 /// A stored capture folder's analysed frames, through the same reader as `gallop measure`.
@@ -135,8 +136,12 @@ impl Default for Reconnect {
 }
 
 /// Anything the ffmpeg tool opens, decoded to RGB at a known size. Frames are timed by the
-/// monitor's clock from the first frame (a live camera's own timestamps restart when it
-/// reconnects); the analysed ones are those at the analysis ticks.
+/// stream's own presentation timestamps (ffmpeg's `showinfo` filter reports each frame's on
+/// stderr): arrival times would be wrong, since a stream delivers its buffer in a burst when
+/// it connects (an HTTP stream played in 12 s of content arrived in under 7 s, and read by the
+/// clock the galloping frequency came out 1.9 times too high). A camera's timestamps restart
+/// when it reconnects, so each connection continues from the last frame's time plus the wall
+/// time of the outage. The analysed frames are those at the analysis ticks.
 pub struct FfmpegStream {
     url: String,
     width: u32,
@@ -145,9 +150,13 @@ pub struct FfmpegStream {
     analysis_fps: f64,
     reconnect: Reconnect,
     realtime_clock: bool,
-    child: Option<(Child, ChildStdout)>,
+    child: Option<(Child, ChildStdout, Receiver<f64>)>,
     start: Option<Instant>,
     read: usize,
+    /// This connection's first timestamp and the source time it maps to.
+    base: Option<(f64, f64)>,
+    /// The last frame's source time and when it arrived.
+    last: Option<(f64, Instant)>,
     last_tick: Option<i64>,
     stats: SourceStats,
     buf: Vec<u8>,
@@ -155,8 +164,9 @@ pub struct FfmpegStream {
 
 impl FfmpegStream {
     /// A stream at `url` (or a device, or a file) of `width` x `height` pixels and nominal
-    /// `fps`. With `realtime_clock` frames are timed by when they arrive (a camera); without,
-    /// by their count at `fps` (a file read as fast as it decodes).
+    /// `fps`. `realtime_clock`: the stream comes at the world's rate (a camera; frames are
+    /// then numbered by their time, and a monitor that falls behind drops some); without, a
+    /// file read as fast as it decodes (numbered by their count, none dropped).
     pub fn new(
         url: &str,
         size: [u32; 2],
@@ -176,15 +186,17 @@ impl FfmpegStream {
             child: None,
             start: None,
             read: 0,
+            base: None,
+            last: None,
             last_tick: None,
             stats: SourceStats::default(),
             buf: vec![0; size[0] as usize * size[1] as usize * 3],
         }
     }
 
-    fn spawn(&self) -> Result<(Child, ChildStdout), SourceError> {
+    fn spawn(&self) -> Result<(Child, ChildStdout, Receiver<f64>), SourceError> {
         let mut cmd = Command::new("ffmpeg");
-        cmd.args(["-v", "error", "-nostdin"]);
+        cmd.args(["-v", "info", "-nostats", "-nostdin"]);
         if self.url.starts_with("rtsp://") {
             cmd.args(["-rtsp_transport", "tcp"]);
         }
@@ -192,11 +204,12 @@ impl FfmpegStream {
             cmd.args(["-f", "v4l2"]);
         }
         let mut child = cmd
-            .args(["-i", &self.url, "-f", "rawvideo", "-pix_fmt", "rgb24", "-s"])
+            .args(["-i", &self.url, "-vf", "showinfo", "-f", "rawvideo"])
+            .args(["-pix_fmt", "rgb24", "-s"])
             .arg(format!("{}x{}", self.width, self.height))
             .arg("-")
             .stdout(Stdio::piped())
-            .stderr(Stdio::null())
+            .stderr(Stdio::piped())
             .spawn()
             .map_err(|e| {
                 SourceError::Stream(format!(
@@ -205,12 +218,24 @@ impl FfmpegStream {
                 ))
             })?;
         let out = child.stdout.take().expect("stdout was piped");
-        Ok((child, out))
+        let err = child.stderr.take().expect("stderr was piped");
+        let (tx, rx) = channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines() {
+                let Ok(line) = line else { break };
+                if let Some(t) = pts_time(&line) {
+                    if tx.send(t).is_err() {
+                        break;
+                    }
+                }
+            }
+        });
+        Ok((child, out, rx))
     }
 
     /// Reads one whole frame from the running ffmpeg; `None` when the stream ended or broke.
     fn read_one(&mut self) -> Option<()> {
-        let (_, out) = self.child.as_mut()?;
+        let (_, out, _) = self.child.as_mut()?;
         let mut got = 0;
         while got < self.buf.len() {
             match out.read(&mut self.buf[got..]) {
@@ -222,7 +247,8 @@ impl FfmpegStream {
     }
 
     fn close(&mut self) {
-        if let Some((mut child, _)) = self.child.take() {
+        self.base = None;
+        if let Some((mut child, _, _)) = self.child.take() {
             let _ = child.kill();
             let _ = child.wait();
         }
@@ -256,6 +282,29 @@ impl FfmpegStream {
             std::thread::sleep(Duration::from_secs_f64(wait_s));
             wait_s = (wait_s * 2.0).min(self.reconnect.max_wait_s);
         }
+    }
+
+    /// This frame's source time: its timestamp from the connection's first, after the last
+    /// connection's frames (and the outage between); `read / fps` if ffmpeg gave none.
+    fn frame_time(&mut self) -> f64 {
+        let now = Instant::now();
+        let pts = self
+            .child
+            .as_ref()
+            .and_then(|(_, _, rx)| rx.recv_timeout(Duration::from_secs(2)).ok());
+        let t = match (pts, self.base) {
+            (Some(p), Some((p0, t0))) => t0 + (p - p0),
+            (Some(p), None) => {
+                let t0 = self.last.map_or(0.0, |(t, at)| {
+                    t + (now - at).as_secs_f64().max(1.0 / self.fps)
+                });
+                self.base = Some((p, t0));
+                t0
+            }
+            (None, _) => self.last.map_or(0.0, |(t, _)| t + 1.0 / self.fps),
+        };
+        self.last = Some((t, now));
+        t
     }
 
     fn frame(&self, t_s: f64) -> Frame {
@@ -295,12 +344,8 @@ impl LiveSource for FfmpegStream {
                 continue;
             }
             self.read += 1;
-            let start = *self.start.get_or_insert_with(Instant::now);
-            let t_s = if self.realtime_clock {
-                start.elapsed().as_secs_f64()
-            } else {
-                (self.read - 1) as f64 / self.fps
-            };
+            self.start.get_or_insert_with(Instant::now);
+            let t_s = self.frame_time();
             let tick = (t_s * self.analysis_fps + 1e-9).floor() as i64;
             if self.last_tick == Some(tick) {
                 continue;
@@ -315,6 +360,16 @@ impl LiveSource for FfmpegStream {
     fn stats(&self) -> SourceStats {
         self.stats
     }
+}
+
+/// The `pts_time:` of a `showinfo` line.
+fn pts_time(line: &str) -> Option<f64> {
+    let rest = &line[line.find("pts_time:")? + "pts_time:".len()..];
+    rest.split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+        .filter(|t: &f64| t.is_finite())
 }
 
 impl Drop for FfmpegStream {

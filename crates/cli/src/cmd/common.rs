@@ -265,7 +265,7 @@ pub struct JobArgs {
     /// The site profile (site.toml: calibration, conductors' layout and names, alarm
     /// thresholds); a flag given here wins over it. See docs/site.example.toml.
     #[arg(long, value_name = "FILE")]
-    pub site: Option<PathBuf>,
+    pub site_profile: Option<PathBuf>,
     /// Stages 1-4.
     #[command(flatten)]
     pub pipeline: PipelineArgs,

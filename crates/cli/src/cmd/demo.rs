@@ -153,7 +153,7 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
             alarm_spacing_m: None,
             names: Vec::new(),
             ground_wire: None,
-            site: None,
+            site_profile: None,
             pipeline,
         },
     };

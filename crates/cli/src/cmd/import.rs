@@ -74,7 +74,7 @@ pub struct Args {
     /// The site profile (camera, span azimuth, the sensor log's columns); a flag given here
     /// wins over it.
     #[arg(long, value_name = "FILE")]
-    pub site: Option<PathBuf>,
+    pub site_profile: Option<PathBuf>,
 }
 
 /// What to do without intrinsics.
@@ -169,7 +169,7 @@ fn default_out(video: &Path) -> PathBuf {
 
 /// Runs `gallop import`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let site = super::site::load(args.site.as_deref())?;
+    let site = super::site::load(args.site_profile.as_deref())?;
     let req = request(&args, site.as_ref())?;
     let out_path = args.out.clone().unwrap_or_else(|| default_out(&args.video));
     let out = OutDir::create(&Request {
@@ -220,9 +220,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     outln!(
         "next: gallop measure {}{range} --click U,V [--click U,V ...]{} (a tap on each conductor in that image, pixels from its top-left corner)",
         dir.display(),
-        args.site
+        args.site_profile
             .as_ref()
-            .map(|s| format!(" --site {}", s.display()))
+            .map(|s| format!(" --site-profile {}", s.display()))
             .unwrap_or_default()
     );
     Ok(())

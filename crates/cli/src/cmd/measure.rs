@@ -128,7 +128,7 @@ pub fn measure_into(
     if let Some(range) = args.range.range()? {
         capture = capture.range(range).context("--from-s/--to-s")?;
     }
-    let profile = super::site::load(args.job.site.as_deref())?;
+    let profile = super::site::load(args.job.site_profile.as_deref())?;
     capture.meta.span_azimuth_deg =
         super::site::span_azimuth_deg(capture.meta.span_azimuth_deg, profile.as_ref());
     let (mut config, factory, taps) = args.job.setup(&capture.meta)?;

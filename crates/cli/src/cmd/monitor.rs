@@ -104,7 +104,7 @@ pub struct Args {
 /// Runs `gallop monitor`; returns the exit code.
 pub fn run(mut args: Args) -> anyhow::Result<u8> {
     super::site::apply_from_command_line::<Args>("monitor", &mut args.job)?;
-    let profile = super::site::load(args.job.site.as_deref())?;
+    let profile = super::site::load(args.job.site_profile.as_deref())?;
     apply_site_telemetry(&mut args, profile.as_ref())?;
     let Opened {
         mut meta,

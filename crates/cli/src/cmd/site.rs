@@ -1,4 +1,4 @@
-//! `--site site.toml` for the commands that measure (`measure`, `monitor`): the profile's
+//! `--site-profile site.toml` for the commands that measure (`measure`, `monitor`): the profile's
 //! conductors, alarms and calibration fill in what the command line did not give. A flag the
 //! user gave wins, silently; a profile field that does not fit the taps is an error naming
 //! the profile and the field.
@@ -11,7 +11,7 @@ use gallop_capture::site::{SiteArrangement, SiteProfile};
 use std::ffi::OsString;
 use std::path::Path;
 
-/// Reads the profile `--site` names, if any.
+/// Reads the profile `--site-profile` names, if any.
 pub fn load(path: Option<&Path>) -> anyhow::Result<Option<SiteProfile>> {
     path.map(|p| SiteProfile::read(p).map_err(anyhow::Error::from))
         .transpose()
@@ -124,15 +124,16 @@ pub fn span_azimuth_deg(capture: Option<f64>, profile: Option<&SiteProfile>) -> 
     capture.or(profile.and_then(|p| p.span_azimuth_deg))
 }
 
-/// Reads `--site` and applies it to `job` for subcommand `name` (whose clap struct is `A`).
+/// Reads `--site-profile` and applies it to `job` for subcommand `name` (whose clap struct is `A`).
 pub fn apply_from_command_line<A: clap::Args>(
     name: &'static str,
     job: &mut JobArgs,
 ) -> anyhow::Result<()> {
-    let Some(profile) = load(job.site.as_deref())? else {
+    let Some(profile) = load(job.site_profile.as_deref())? else {
         return Ok(());
     };
-    let matches = command_line::<A>(name).context("re-reading the command line for --site")?;
+    let matches =
+        command_line::<A>(name).context("re-reading the command line for --site-profile")?;
     apply_site(job, &profile, &matches)
 }
 

@@ -41,8 +41,6 @@ pub struct TelemetryArgs {
     pub queue_dir: Option<PathBuf>,
 }
 
-// `gallop monitor` (written beside this, on the lead's branch) is the caller; until it is
-// merged nothing in the binary calls these.
 impl TelemetryArgs {
     /// The queue directory in use.
     pub fn queue_dir(&self) -> PathBuf {
