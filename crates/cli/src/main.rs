@@ -28,7 +28,7 @@ enum Command {
     /// Measure live: a stream, a camera, a capture folder or the simulator, a rolling estimate
     /// every few seconds, alarms.
     #[command(after_help = cmd::verdict::EXIT_CODES)]
-    Monitor(cmd::monitor::Args),
+    Monitor(Box<cmd::monitor::Args>),
     /// Turn a recording (any video the ffmpeg tool reads) and its sensor log into a capture.
     Import(cmd::import::Args),
     /// Score tracking and measurement against simulator truth.
@@ -51,7 +51,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a).map(|()| 0),
         Command::Measure(a) => cmd::measure::run(a),
-        Command::Monitor(a) => cmd::monitor::run(a),
+        Command::Monitor(a) => cmd::monitor::run(*a),
         Command::Import(a) => cmd::import::run(a).map(|()| 0),
         Command::Eval(a) => cmd::eval::run(a).map(|()| 0),
         Command::Demo(a) => cmd::demo::run(a),
