@@ -29,7 +29,7 @@ const MIN_HEIGHT_M: f64 = 3.0;
 /// Below this (metres) two phases would have flashed over: the taps are not on two conductors.
 const MIN_PLAUSIBLE_SPACING_M: f64 = 0.3;
 
-/// What the checks saw of one conductor over the run.
+/// What the checks saw of one conductor over the frames judged.
 #[derive(Debug, Clone, Default)]
 pub struct TrackChecks {
     checked_frames: usize,
@@ -42,10 +42,22 @@ pub struct TrackChecks {
     contested_frames: usize,
 }
 
-/// The tracking checks of every conductor of a run.
+/// What the checks saw of one conductor on one analysed frame.
+#[derive(Debug, Clone, Copy, Default)]
+struct Seen {
+    contested: bool,
+    /// On a checked frame: the share of the centreline on a line and its longest gap.
+    support: Option<(f64, f64)>,
+}
+
+/// The tracking checks of every conductor of a run: a record per analysed frame, so a live
+/// run judges its window (a branch that crossed a wire an hour ago does not flag it now).
 #[derive(Debug, Clone, Default)]
 pub struct Checks {
-    conductors: Vec<TrackChecks>,
+    /// Per analysed frame held: its video index and what each conductor showed.
+    records: Vec<(usize, Vec<Seen>)>,
+    /// Each conductor's extent on the first frame it was checked on (the tap's own verdict).
+    first_extent: Vec<Option<f64>>,
     analysed: usize,
 }
 
@@ -57,46 +69,94 @@ impl Checks {
             .iter()
             .map(|cf| cf.centreline.as_ref().map(|cl| cl.points_px.as_slice()))
             .collect();
-        if self.conductors.len() < centrelines.len() {
-            self.conductors
-                .resize(centrelines.len(), TrackChecks::default());
+        if self.first_extent.len() < centrelines.len() {
+            self.first_extent.resize(centrelines.len(), None);
         }
-        for (c, cf) in self.conductors.iter_mut().zip(&result.conductors) {
-            let o = &cf.occlusion;
-            if o.gained_px > 0 || o.lost_px > 0 || o.duplicate || cf.centreline.is_none() {
-                c.contested_frames += 1;
-            }
-        }
+        let mut seen: Vec<Seen> = result
+            .conductors
+            .iter()
+            .map(|cf| {
+                let o = &cf.occlusion;
+                Seen {
+                    contested: o.gained_px > 0
+                        || o.lost_px > 0
+                        || o.duplicate
+                        || cf.centreline.is_none(),
+                    support: None,
+                }
+            })
+            .collect();
         let k = self.analysed;
         self.analysed += 1;
-        if !k.is_multiple_of(EVERY_FRAMES) {
-            return;
-        }
-        let width = frame.luma().width() as f64;
-        for ((c, pts), p) in self.conductors.iter_mut().zip(&centrelines).zip(prompts) {
-            let Some(pts) = pts else { continue };
-            if c.first_extent.is_none() && pts.len() >= 2 {
-                c.first_extent = Some((pts[pts.len() - 1][0] - pts[0][0]).abs() / width);
-            }
-            let s: Support = support(
-                frame.luma(),
-                pts,
-                &p.sub_offsets,
-                p.polarity,
-                p.width_px,
-                2.0,
-                4.0,
-            );
-            if s.points == 0 {
-                continue;
-            }
-            c.checked_frames += 1;
-            c.on_line_sum += s.on_line_fraction;
-            if s.longest_gap_fraction > c.worst_gap {
-                c.worst_gap = s.longest_gap_fraction;
-                c.worst_gap_frame = frame.index;
+        if k.is_multiple_of(EVERY_FRAMES) {
+            let width = frame.luma().width() as f64;
+            for (((c, pts), p), extent) in seen
+                .iter_mut()
+                .zip(&centrelines)
+                .zip(prompts)
+                .zip(self.first_extent.iter_mut())
+            {
+                let Some(pts) = pts else { continue };
+                if extent.is_none() && pts.len() >= 2 {
+                    *extent = Some((pts[pts.len() - 1][0] - pts[0][0]).abs() / width);
+                }
+                let s: Support = support(
+                    frame.luma(),
+                    pts,
+                    &p.sub_offsets,
+                    p.polarity,
+                    p.width_px,
+                    2.0,
+                    4.0,
+                );
+                if s.points > 0 {
+                    c.support = Some((s.on_line_fraction, s.longest_gap_fraction));
+                }
             }
         }
+        self.records.push((frame.index, seen));
+    }
+
+    /// The checks of the frames from the `k`-th held on (a window of a live run).
+    pub fn from_frame(&self, k: usize) -> Checks {
+        Checks {
+            records: self.records[k.min(self.records.len())..].to_vec(),
+            first_extent: self.first_extent.clone(),
+            analysed: self.analysed,
+        }
+    }
+
+    /// Forgets the first `k` frames' records.
+    pub fn forget(&mut self, k: usize) {
+        self.records.drain(..k.min(self.records.len()));
+    }
+
+    /// Each conductor's findings over the frames held, in frame order (so the sums are
+    /// those a single pass over the run makes).
+    fn conductors(&self) -> Vec<TrackChecks> {
+        let mut out: Vec<TrackChecks> = self
+            .first_extent
+            .iter()
+            .map(|&first_extent| TrackChecks {
+                first_extent,
+                ..TrackChecks::default()
+            })
+            .collect();
+        for (index, seen) in &self.records {
+            for (c, s) in out.iter_mut().zip(seen) {
+                c.contested_frames += usize::from(s.contested);
+                let Some((on_line, gap)) = s.support else {
+                    continue;
+                };
+                c.checked_frames += 1;
+                c.on_line_sum += on_line;
+                if gap > c.worst_gap {
+                    c.worst_gap = gap;
+                    c.worst_gap_frame = *index;
+                }
+            }
+        }
+        out
     }
 
     /// Adds the findings to `m`'s conductors (click order) and pairs; `prompts` give each
@@ -144,13 +204,13 @@ impl Checks {
                 m.flag_metric(code, message);
             }
         }
-        for (r, c) in m.conductors.iter_mut().zip(&self.conductors) {
+        let conductors = self.conductors();
+        for (r, c) in m.conductors.iter_mut().zip(&conductors) {
             flag_conductor(&mut r.quality, c);
         }
         // A tap on a branch or a tree does not only give a wrong line: the occlusion stage
         // shares pixels between it and the real conductors it touches.
-        let not_conductors: Vec<usize> = self
-            .conductors
+        let not_conductors: Vec<usize> = conductors
             .iter()
             .enumerate()
             .filter(|(_, c)| c.not_conductor_like() || c.off_ridge())
@@ -162,7 +222,7 @@ impl Checks {
                 .map(|c| format!("conductor {c}"))
                 .collect::<Vec<_>>()
                 .join(", ");
-            for (r, c) in m.conductors.iter_mut().zip(&self.conductors) {
+            for (r, c) in m.conductors.iter_mut().zip(&conductors) {
                 if not_conductors.contains(&r.conductor) || c.contested_frames == 0 {
                     continue;
                 }
@@ -235,5 +295,49 @@ fn flag_conductor(q: &mut Quality, c: &TrackChecks) {
                 100.0 * c.worst_gap
             ),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 40 frames of one conductor: its centreline left the wire on frames 0-19 (a branch
+    /// crossing it), and stayed on it after.
+    fn checks() -> Checks {
+        let records = (0..40)
+            .map(|i| {
+                let off = i < 20;
+                let support =
+                    (i % EVERY_FRAMES == 0).then_some(if off { (0.5, 0.4) } else { (0.98, 0.01) });
+                (
+                    2 * i,
+                    vec![Seen {
+                        contested: off,
+                        support,
+                    }],
+                )
+            })
+            .collect();
+        Checks {
+            records,
+            first_extent: vec![Some(0.9)],
+            analysed: 40,
+        }
+    }
+
+    #[test]
+    fn the_whole_run_remembers_what_a_later_window_has_forgotten() {
+        let all = checks().conductors().remove(0);
+        assert!(all.off_ridge(), "{all:?}");
+        assert_eq!((all.checked_frames, all.contested_frames), (4, 20));
+        assert_eq!(all.worst_gap_frame, 0);
+        let late = checks().from_frame(20).conductors().remove(0);
+        assert!(!late.off_ridge(), "{late:?}");
+        assert_eq!((late.checked_frames, late.contested_frames), (2, 0));
+        let mut c = checks();
+        c.forget(20);
+        assert_eq!(c.conductors().remove(0).checked_frames, 2);
+        assert!(!late.not_conductor_like(), "the tap's extent is kept");
     }
 }

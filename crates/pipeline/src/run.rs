@@ -601,7 +601,8 @@ impl Run {
     /// Measures the frames of the last `window_s` seconds (all held frames with `None`),
     /// without ending the run: a live run's rolling estimate. It is the same stage 4 as
     /// [`Run::finish`]; over every frame it gives exactly what `finish` gives. The tracking
-    /// self-checks (on a line, conductor-like) cover the whole run so far.
+    /// self-checks (on a line) judge the window too; whether the tap is conductor-like is
+    /// judged on the first frame.
     pub fn estimate(&self, window_s: Option<f64>) -> Result<Outcome, PipelineError> {
         self.window(window_s)?.measure()
     }
@@ -638,7 +639,7 @@ impl Run {
             times_s: h.times_s[k..].to_vec(),
             centrelines: h.lines_from(k),
             shake: self.stabiliser.record_from(k),
-            checks: self.checks.clone(),
+            checks: self.checks.from_frame(k),
             tracking,
         })
     }
@@ -651,6 +652,7 @@ impl Run {
         };
         let k = self.history.first_at(last - keep_s);
         self.stabiliser.forget(k);
+        self.checks.forget(k);
         if let Some(&t0) = self.history.times_s.get(k) {
             self.sensors.forget_before(t0);
         }
