@@ -118,7 +118,7 @@ impl Checks {
     }
 
     /// The checks of the frames from the `k`-th held on (a window of a live run).
-    pub fn from_frame(&self, k: usize) -> Checks {
+    pub fn window(&self, k: usize) -> Checks {
         Checks {
             records: self.records[k.min(self.records.len())..].to_vec(),
             first_extent: self.first_extent.clone(),
@@ -332,7 +332,7 @@ mod tests {
         assert!(all.off_ridge(), "{all:?}");
         assert_eq!((all.checked_frames, all.contested_frames), (4, 20));
         assert_eq!(all.worst_gap_frame, 0);
-        let late = checks().from_frame(20).conductors().remove(0);
+        let late = checks().window(20).conductors().remove(0);
         assert!(!late.off_ridge(), "{late:?}");
         assert_eq!((late.checked_frames, late.contested_frames), (2, 0));
         let mut c = checks();

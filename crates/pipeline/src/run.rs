@@ -639,7 +639,7 @@ impl Run {
             times_s: h.times_s[k..].to_vec(),
             centrelines: h.lines_from(k),
             shake: self.stabiliser.record_from(k),
-            checks: self.checks.from_frame(k),
+            checks: self.checks.window(k),
             tracking,
         })
     }
