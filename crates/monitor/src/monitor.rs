@@ -139,7 +139,8 @@ pub struct MonitorSummary {
 
 /// An estimate in flight on the worker.
 struct Job {
-    window: Window,
+    /// Taken by the worker (measured in place, not copied).
+    window: Option<Window>,
     span_s: [f64; 2],
     last_frame: usize,
     arrived: Instant,
@@ -162,8 +163,8 @@ impl Worker {
         let (tx, jobs) = channel::<Job>();
         let (done, rx) = channel::<Done>();
         let thread = std::thread::spawn(move || {
-            for job in jobs {
-                let w = job.window.clone();
+            for mut job in jobs {
+                let Some(w) = job.window.take() else { continue };
                 if done.send((w.measure(), job)).is_err() {
                     break;
                 }
@@ -347,7 +348,7 @@ impl Monitor<'_> {
             Ok(window) => {
                 let span_s = window.span_s().unwrap_or([t_s, t_s]);
                 worker.submit(Job {
-                    window,
+                    window: Some(window),
                     span_s,
                     last_frame,
                     arrived,
