@@ -288,7 +288,12 @@ impl PrintSink {
         for (h, said) in health.iter().zip(self.health_said.iter_mut()) {
             if h.last_error != *said {
                 if let Some(e) = &h.last_error {
-                    errln!("warning: telemetry {}: {e} (messages are queued)", h.name);
+                    let queued = if e.contains("queued") {
+                        ""
+                    } else {
+                        " (messages are queued)"
+                    };
+                    errln!("warning: telemetry {}: {e}{queued}", h.name);
                 }
                 *said = h.last_error.clone();
             }
@@ -315,9 +320,13 @@ impl PrintSink {
         };
         let report = t.close(Duration::from_secs(5))?;
         if !report.everything_delivered() {
+            let why = if report.errors.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", report.errors.join("; "))
+            };
             errln!(
-                "warning: telemetry: not everything was delivered before exit; what is queued on disk is sent on the next start ({})",
-                report.errors.join("; ")
+                "warning: telemetry: not everything was delivered before exit; what is queued on disk is sent on the next start{why}"
             );
         }
         Ok(())
