@@ -40,6 +40,9 @@ enum Command {
     Bench(cmd::bench::Args),
     /// SAM2 tools (reference runs for parity checks).
     Sam2(cmd::sam2::Args),
+    /// The operator's web terminal for the field tablet: choose a capture or upload a
+    /// recording, tap the conductors, watch the tracking and the results.
+    Serve(cmd::serve::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -57,6 +60,7 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a).map(|()| 0),
         Command::Sam2(a) => cmd::sam2::run(a).map(|()| 0),
+        Command::Serve(a) => cmd::serve::run(a).map(|()| 0),
     };
     cleanup::wait_if_interrupted();
     let result = result.and_then(|code| {

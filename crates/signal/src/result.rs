@@ -332,6 +332,20 @@ pub struct Spacing {
     /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
     /// switched off and the interval is the first-order one).
     pub monte_carlo: Option<McSummary>,
+    /// The spacing over time (the smallest over the shared stations at each sample), for the
+    /// spacing-time plot with the clearance line.
+    #[serde(default)]
+    pub series: Option<SpacingSeries>,
+}
+
+/// A pair's spacing over time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpacingSeries {
+    /// Sample times (uniform), seconds.
+    pub t_s: Vec<f64>,
+    /// The smallest distance over the shared stations, metres (`None`: the two are never
+    /// both tracked at one station at that time).
+    pub spacing_m: Vec<Option<f64>>,
 }
 
 /// How the intervals were made.

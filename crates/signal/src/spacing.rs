@@ -74,6 +74,32 @@ pub fn minimum(
     best
 }
 
+/// The smallest distance over `stations` at each sample (`None` where the two are never both
+/// tracked at one station): the spacing-time curve whose minimum [`minimum`] finds.
+pub fn over_time(
+    a: &Displacement,
+    smooth_a: &[Vec<f64>],
+    b: &Displacement,
+    smooth_b: &[Vec<f64>],
+    plane_offset_m: f64,
+    stations: &[f64],
+) -> Vec<Option<f64>> {
+    let n = a.grid.len.min(b.grid.len);
+    let dy2 = plane_offset_m * plane_offset_m;
+    (0..n)
+        .map(|j| {
+            stations
+                .iter()
+                .filter_map(|&x| {
+                    let (za, _) = height(a, smooth_a, x, j)?;
+                    let (zb, _) = height(b, smooth_b, x, j)?;
+                    Some((dy2 + (za - zb).powi(2)).sqrt())
+                })
+                .min_by(f64::total_cmp)
+        })
+        .collect()
+}
+
 /// The stations two conductors share: `n` equal steps over the overlap of their grids.
 pub fn common_stations(a: &Displacement, b: &Displacement, n: usize) -> Option<Vec<f64>> {
     let lo = a.stations_x_m.first()?.max(*b.stations_x_m.first()?);
@@ -128,6 +154,18 @@ mod tests {
         // Planes 5 m apart horizontally.
         let m5 = minimum(&a, &a.motion_m, &b, &b.motion_m, 5.0, &st).unwrap();
         assert!((m5.spacing_m - (25.0f64 + 36.0).sqrt()).abs() < 1e-6);
+        // The spacing-time curve: its smallest value is the minimum, at the same sample, and
+        // it never exceeds the widest the two can be apart (8 + 2 m).
+        let series = over_time(&a, &a.motion_m, &b, &b.motion_m, 0.0, &st);
+        assert_eq!(series.len(), 500);
+        let (j, min) = series
+            .iter()
+            .enumerate()
+            .filter_map(|(j, v)| v.map(|v| (j, v)))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .unwrap();
+        assert_eq!((j, min), (m.sample, m.spacing_m));
+        assert!(series.iter().all(|v| v.is_some_and(|v| v <= 10.0 + 1e-9)));
     }
 
     #[test]

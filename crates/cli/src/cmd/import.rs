@@ -5,7 +5,7 @@
 use super::out_dir::{OutDir, Replace, Request};
 use anyhow::bail;
 use gallop_capture::import::columns::ColumnMap;
-use gallop_capture::import::{import_into, CameraInput, ImportRequest, SensorInput};
+use gallop_capture::import::{import_into, CameraInput, ImportRequest, Imported, SensorInput};
 use gallop_capture::site::SiteProfile;
 use std::path::{Path, PathBuf};
 
@@ -167,10 +167,11 @@ fn default_out(video: &Path) -> PathBuf {
     PathBuf::from(format!("{stem}-capture"))
 }
 
-/// Runs `gallop import`.
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// Imports as `gallop import` does, into a temporary folder renamed into place at the end
+/// (nothing half-written is left at `--out`); returns the folder and what was imported.
+pub fn import_to_dir(args: &Args) -> anyhow::Result<(PathBuf, Imported)> {
     let site = super::site::load(args.site_profile.as_deref())?;
-    let req = request(&args, site.as_ref())?;
+    let req = request(args, site.as_ref())?;
     let out_path = args.out.clone().unwrap_or_else(|| default_out(&args.video));
     let out = OutDir::create(&Request {
         option: "--out",
@@ -180,7 +181,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         keep_clear_of: vec![("the video", &args.video)],
     })?;
     let imported = import_into(out.path(), &req)?;
-    let dir = out.commit()?;
+    Ok((out.commit()?, imported))
+}
+
+/// Runs `gallop import`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (dir, imported) = import_to_dir(&args)?;
     let m = &imported.meta;
     outln!(
         "wrote {}: {} frames at {} fps, {}x{}, {:.2} s{}; {} sensor row(s)",

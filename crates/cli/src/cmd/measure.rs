@@ -123,6 +123,18 @@ pub fn measure_into(
     dir: &Path,
     tweak: impl FnOnce(&mut RunConfig),
 ) -> anyhow::Result<(Report, MeasureTiming)> {
+    measure_into_with(args, dir, tweak, None, None)
+}
+
+/// [`measure_into`] with one more frame sink (the web terminal's live view) and the progress
+/// reported to `progress` instead of a progress bar.
+pub fn measure_into_with(
+    args: &Args,
+    dir: &Path,
+    tweak: impl FnOnce(&mut RunConfig),
+    extra: Option<&mut dyn FrameSink>,
+    mut progress: Option<&mut dyn FnMut(usize, Option<usize>)>,
+) -> anyhow::Result<(Report, MeasureTiming)> {
     let start = Instant::now();
     let mut capture = open_capture(&args.capture, args.job.calibration.as_deref())?;
     if let Some(range) = args.range.range()? {
@@ -142,9 +154,18 @@ pub fn measure_into(
     if let Some(o) = overlay.as_mut() {
         sinks.push(o);
     }
+    if let Some(e) = extra {
+        sinks.push(e);
+    }
     let bar = frame_bar(None, "measure");
+    if progress.is_some() {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
     let outcome =
         measure_capture_timed(&capture, factory, taps, config, &mut sinks, &mut |i, n| {
+            if let Some(p) = progress.as_mut() {
+                p(i, n);
+            }
             if let Some(n) = n {
                 bar.set_length(n as u64);
             }

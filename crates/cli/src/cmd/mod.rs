@@ -9,6 +9,7 @@ pub mod measure;
 pub mod monitor;
 pub mod out_dir;
 pub mod sam2;
+pub mod serve;
 pub mod simulate;
 pub mod site;
 pub mod telemetry_args;

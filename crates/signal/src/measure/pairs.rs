@@ -70,6 +70,7 @@ impl Report<'_> {
                 format!("conductors {a} and {b} are never both tracked at a shared station"),
             );
         };
+        let series = spacing::over_time(&da.disp, &da.smooth, &db.disp, &db.smooth, off, &st);
         let scale = pixel_scale_for_pair(results, a, b);
         let sigma_px = cfg
             .noise
@@ -144,6 +145,10 @@ impl Report<'_> {
             ),
             first_order,
             monte_carlo: mc,
+            series: Some(SpacingSeries {
+                t_s: (0..series.len()).map(|j| grid.t(j)).collect(),
+                spacing_m: series,
+            }),
         })
     }
 }

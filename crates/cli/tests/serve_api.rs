@@ -1,0 +1,434 @@
+//! `gallop serve`'s API and its defences, over raw HTTP (a client library would normalise
+//! the `..` and `%2e%2e` paths these tests must send as written): the token, every path
+//! parameter against traversal and symlinks, the upload limit, and a run's result equal to
+//! `gallop measure`'s.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+const TOKEN: &str = "test-token-0123456789";
+
+fn gallop() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gallop"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small capture (table5-30 at 640x360, 4 s), made once.
+fn small_capture() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("serve-api-capture");
+        let st = gallop()
+            .args(["simulate", "--preset", "table5-30", "--force", "--frames", "100"])
+            .args(["--no-masks", "--set", "camera.width_px=640", "--set", "camera.height_px=360"])
+            .args(["--set", "camera.pixel_um=11.72", "--out"])
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+        dir
+    })
+}
+
+/// A running `gallop serve`; stopped on drop.
+struct Server {
+    child: Child,
+    port: u16,
+    data: PathBuf,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let p = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &p);
+        } else {
+            std::fs::copy(e.path(), p).unwrap();
+        }
+    }
+}
+
+/// Starts a server on a free loopback port over a data folder holding the small capture as
+/// `cap`, and a capture outside it reachable only through the symlink `escape`.
+fn serve(name: &str, extra: &[&str]) -> Server {
+    let root = scratch(name);
+    let data = root.join("data");
+    copy_dir(small_capture(), &data.join("cap"));
+    copy_dir(small_capture(), &root.join("outside"));
+    std::os::unix::fs::symlink(root.join("outside"), data.join("escape")).unwrap();
+    let mut child = gallop()
+        .args(["serve", "--bind", "127.0.0.1:0", "--data"])
+        .arg(&data)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    let port = loop {
+        line.clear();
+        if out.read_line(&mut line).unwrap() == 0 {
+            let mut err = String::new();
+            child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+            panic!("gallop serve ended: {err}");
+        }
+        if let Some(addr) = line.trim().strip_prefix("gallop serve: listening on ") {
+            break addr.rsplit(':').next().unwrap().parse().unwrap();
+        }
+    };
+    // Keep reading its output so a full pipe never blocks it.
+    std::thread::spawn(move || {
+        let mut sink = String::new();
+        let _ = out.read_to_string(&mut sink);
+    });
+    Server { child, port, data }
+}
+
+/// One HTTP/1.1 exchange, the path sent exactly as given: (status, headers, body).
+fn http(port: u16, method: &str, path: &str, headers: &[&str], body: &[u8]) -> (u16, String, Vec<u8>) {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n");
+    for h in headers {
+        req.push_str(h);
+        req.push_str("\r\n");
+    }
+    if !headers.iter().any(|h| h.starts_with("Content-Length")) {
+        req.push_str(&format!("Content-Length: {}\r\n", body.len()));
+    }
+    req.push_str("\r\n");
+    s.write_all(req.as_bytes()).unwrap();
+    // A server may answer (413) before reading the whole body and close: not an error here.
+    let _ = s.write_all(body);
+    let mut raw = Vec::new();
+    let _ = s.read_to_end(&mut raw);
+    let text_end = raw.windows(4).position(|w| w == b"\r\n\r\n").expect("no HTTP head");
+    let head = String::from_utf8_lossy(&raw[..text_end]).to_string();
+    let status = head.split(' ').nth(1).unwrap().parse().unwrap();
+    let mut body = raw[text_end + 4..].to_vec();
+    if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+        body = dechunk(&body);
+    }
+    (status, head, body)
+}
+
+/// A POST whose body is written on another thread in chunks (no declared length) while the
+/// answer is read: the server may refuse it part way through.
+fn post_chunked(port: u16, path: &str, headers: &[&str], body: Vec<u8>) -> u16 {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+    let mut req = format!("POST {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\nTransfer-Encoding: chunked\r\n");
+    for h in headers {
+        req.push_str(h);
+        req.push_str("\r\n");
+    }
+    req.push_str("\r\n");
+    s.write_all(req.as_bytes()).unwrap();
+    let mut w = s.try_clone().unwrap();
+    let writer = std::thread::spawn(move || {
+        for part in body.chunks(64 << 10) {
+            if w.write_all(format!("{:x}\r\n", part.len()).as_bytes()).is_err()
+                || w.write_all(part).is_err()
+                || w.write_all(b"\r\n").is_err()
+            {
+                return;
+            }
+        }
+        let _ = w.write_all(b"0\r\n\r\n");
+    });
+    let mut head = Vec::new();
+    let mut byte = [0u8; 1];
+    while !head.ends_with(b"\r\n\r\n") && s.read(&mut byte).unwrap_or(0) == 1 {
+        head.push(byte[0]);
+    }
+    let _ = s.shutdown(std::net::Shutdown::Both);
+    let _ = writer.join();
+    String::from_utf8_lossy(&head).split(' ').nth(1).unwrap().parse().unwrap()
+}
+
+fn dechunk(mut b: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    loop {
+        let Some(eol) = b.windows(2).position(|w| w == b"\r\n") else { return out };
+        let n = usize::from_str_radix(std::str::from_utf8(&b[..eol]).unwrap().trim(), 16).unwrap();
+        if n == 0 {
+            return out;
+        }
+        out.extend_from_slice(&b[eol + 2..eol + 2 + n]);
+        b = &b[eol + 4 + n..];
+    }
+}
+
+fn auth() -> String {
+    format!("Authorization: Bearer {TOKEN}")
+}
+
+fn json(body: &[u8]) -> serde_json::Value {
+    serde_json::from_slice(body).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(body)))
+}
+
+#[test]
+fn a_non_loopback_bind_without_a_token_is_refused_at_start() {
+    let out = gallop()
+        .args(["serve", "--bind", "0.0.0.0:0", "--data", "."])
+        .env_remove("GALLOP_TOKEN")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--bind 0.0.0.0:0") && err.contains("--token"), "{err}");
+    let out = gallop()
+        .args(["serve", "--bind", "0.0.0.0:0", "--data", ".", "--token", "short"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--token: 12-128"));
+}
+
+#[test]
+fn every_request_needs_the_token() {
+    let s = serve("serve-token", &["--token", TOKEN]);
+    let p = s.port;
+    for path in ["/", "/api/captures", "/api/captures/cap/frames/0.jpg", "/assets/app.js", "/nowhere"] {
+        assert_eq!(http(p, "GET", path, &[], b"").0, 401, "{path} without a token");
+        assert_eq!(
+            http(p, "GET", path, &["Authorization: Bearer wrong-token-0123456"], b"").0,
+            401,
+            "{path} with a wrong token"
+        );
+    }
+    // The WebSocket too (a browser cannot set its headers: the cookie carries it).
+    let ws = ["Upgrade: websocket", "Connection: Upgrade", "Sec-WebSocket-Version: 13", "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ=="];
+    assert_eq!(http(p, "GET", "/api/runs/x/live", &ws, b"").0, 401);
+    assert_eq!(http(p, "GET", "/api/captures", &[&auth()], b"").0, 200);
+    // The printed URL's ?token= sets an HTTP-only cookie that works from then on.
+    let (st, head, _) = http(p, "GET", &format!("/?token={TOKEN}"), &[], b"");
+    assert_eq!(st, 200);
+    assert!(head.contains(&format!("gallop_token={TOKEN}; Path=/; HttpOnly")), "{head}");
+    let cookie = format!("Cookie: gallop_token={TOKEN}");
+    assert_eq!(http(p, "GET", "/api/captures", &[&cookie], b"").0, 200);
+    assert_eq!(http(p, "GET", "/api/captures", &["Cookie: gallop_token=nope"], b"").0, 401);
+}
+
+#[test]
+fn no_path_parameter_leaves_the_data_folder() {
+    let s = serve("serve-traversal", &[]);
+    let p = s.port;
+    let (st, _, body) = http(p, "GET", "/api/captures", &[], b"");
+    assert_eq!(st, 200);
+    let names: Vec<String> = json(&body)["captures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(names, ["cap"], "the symlink out of --data is not listed");
+    assert_eq!(http(p, "GET", "/api/captures/cap/frames/0.jpg", &[], b"").0, 200);
+    for bad in [
+        "/api/captures/../frames/0.jpg",
+        "/api/captures/%2e%2e/frames/0.jpg",
+        "/api/captures/..%2f..%2fetc/frames/0.jpg",
+        "/api/captures/%2fetc",
+        "/api/captures/%2Ftmp%2Fserve-traversal%2Foutside",
+        "/api/captures/escape",
+        "/api/captures/escape/frames/0.jpg",
+        "/api/captures/.gallop-runs",
+        "/api/captures/cap/frames/..%2f..%2fcapture.json",
+        "/api/runs/..%2fcap/files/report.json",
+        "/api/runs/x/files/..%2f..%2fcap%2fcapture.json",
+        "/assets/..%2f..%2fCargo.toml",
+    ] {
+        let (st, _, body) = http(p, "GET", bad, &[], b"");
+        assert!(st == 404 || st == 400, "{bad}: {st} {}", String::from_utf8_lossy(&body));
+        assert!(!String::from_utf8_lossy(&body).contains("\"fps\""), "{bad} leaked a capture");
+    }
+    // A job naming a calibration or site profile outside is refused by field.
+    let job = r#"{"taps": [[320, 180]], "settings": {"calibration": "../../outside/capture.json"}}"#;
+    let (st, _, body) = http(p, "POST", "/api/captures/cap/preview", &["Content-Type: application/json"], job.as_bytes());
+    assert_eq!(st, 400);
+    assert!(String::from_utf8_lossy(&body).contains("settings.calibration"));
+    let job = r#"{"taps": [[320, 180]], "settings": {"site_profile": "escape"}}"#;
+    let (st, _, _) = http(p, "POST", "/api/captures/cap/preview", &["Content-Type: application/json"], job.as_bytes());
+    assert_eq!(st, 400);
+    drop(s);
+}
+
+fn multipart(fields: &[(&str, Option<&str>, &[u8])]) -> (String, Vec<u8>) {
+    let boundary = "gallopboundary7MA4YWxkTrZu0gW";
+    let mut b = Vec::new();
+    for (name, file, data) in fields {
+        b.extend_from_slice(format!("--{boundary}\r\n").as_bytes());
+        match file {
+            Some(f) => b.extend_from_slice(
+                format!("Content-Disposition: form-data; name=\"{name}\"; filename=\"{f}\"\r\nContent-Type: application/octet-stream\r\n\r\n").as_bytes(),
+            ),
+            None => b.extend_from_slice(format!("Content-Disposition: form-data; name=\"{name}\"\r\n\r\n").as_bytes()),
+        }
+        b.extend_from_slice(data);
+        b.extend_from_slice(b"\r\n");
+    }
+    b.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
+    (format!("Content-Type: multipart/form-data; boundary={boundary}"), b)
+}
+
+fn uploads_left(data: &Path) -> Vec<String> {
+    std::fs::read_dir(data.join(".gallop-uploads"))
+        .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect())
+        .unwrap_or_default()
+}
+
+#[test]
+fn uploads_are_limited_imported_and_leave_nothing_when_refused() {
+    let s = serve("serve-upload", &["--max-upload-mb", "1"]);
+    let p = s.port;
+    // Over the limit, declared: 413 before the body is read.
+    let big = vec![7u8; 3 << 20];
+    let (ct, body) = multipart(&[("name", None, b"big"), ("video", Some("big.mp4"), &big)]);
+    let len = format!("Content-Length: {}", body.len());
+    let (st, _, msg) = http(p, "POST", "/api/uploads", &[&ct, &len], b"");
+    assert_eq!(st, 413, "{}", String::from_utf8_lossy(&msg));
+    // Over the limit, undeclared (streamed): 413 once it passes the limit.
+    assert_eq!(post_chunked(p, "/api/uploads", &[&ct], body), 413);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(!s.data.join("big").exists());
+    assert!(uploads_left(&s.data).is_empty(), "{:?}", uploads_left(&s.data));
+    // A bad name, a missing video, an unknown field: 400 naming it, nothing left.
+    let (ct, body) = multipart(&[("name", None, b"../evil"), ("video", Some("v.mp4"), b"x")]);
+    let (st, _, msg) = http(p, "POST", "/api/uploads", &[&ct], &body);
+    assert_eq!(st, 400);
+    assert!(String::from_utf8_lossy(&msg).contains("name:"), "{}", String::from_utf8_lossy(&msg));
+    let (ct, body) = multipart(&[("name", None, b"x"), ("shell", None, b"rm -rf /")]);
+    let (st, _, msg) = http(p, "POST", "/api/uploads", &[&ct], &body);
+    assert_eq!(st, 400);
+    assert!(String::from_utf8_lossy(&msg).contains("\\\"shell\\\""), "{}", String::from_utf8_lossy(&msg));
+    // A real recording: the small capture's frames as H.264, constant sensors, a lens.
+    let video = s.data.parent().unwrap().join("rec.mp4");
+    let enc = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-y", "-framerate", "25", "-i"])
+        .arg(small_capture().join("frames/%06d.png"))
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", "18"])
+        .arg(&video)
+        .status()
+        .unwrap();
+    assert!(enc.success());
+    let bytes = std::fs::read(&video).unwrap();
+    let (ct, body) = multipart(&[
+        ("name", None, b"field-1"),
+        ("video", Some("rec.mp4"), &bytes),
+        ("range_m", None, b"120"),
+        ("pitch_deg", None, b"30"),
+        ("yaw_deg", None, b"0"),
+        ("focal_mm", None, b"8"),
+        ("pixel_um", None, b"5.86"),
+    ]);
+    let (st, _, msg) = http(p, "POST", "/api/uploads", &[&ct], &body);
+    assert_eq!(st, 201, "{}", String::from_utf8_lossy(&msg));
+    assert_eq!(json(&msg)["capture"], "field-1");
+    assert!(s.data.join("field-1/capture.json").is_file());
+    assert!(uploads_left(&s.data).is_empty());
+    let (_, _, list) = http(p, "GET", "/api/captures", &[], b"");
+    let list = json(&list);
+    let c = list["captures"].as_array().unwrap().iter().find(|c| c["name"] == "field-1").unwrap();
+    assert_eq!((c["width_px"].as_u64(), c["frames"].as_u64()), (Some(640), Some(100)));
+    // The same name again is refused.
+    let (st, _, _) = http(p, "POST", "/api/uploads", &[&ct], &body);
+    assert_eq!(st, 400);
+}
+
+/// The frame-0 tap of table5-30 at 640x360: a point on its one conductor (from the truth).
+fn truth_tap(dir: &Path) -> [f64; 2] {
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    let pts = truth["frames"][0]["centrelines"][0]["points_px"].as_array().unwrap();
+    let p = &pts[pts.len() / 2];
+    [p[0].as_f64().unwrap().round(), p[1].as_f64().unwrap().round() + 2.0]
+}
+
+#[test]
+fn a_run_gives_measures_report_and_refuses_bad_jobs() {
+    let s = serve("serve-run", &[]);
+    let p = s.port;
+    let tap = truth_tap(small_capture());
+    let ctj = "Content-Type: application/json";
+    // A tap off every conductor: 422 naming the tap.
+    let (st, _, msg) = http(p, "POST", "/api/captures/cap/preview", &[ctj], br#"{"taps": [[5, 5]]}"#);
+    assert_eq!(st, 422, "{}", String::from_utf8_lossy(&msg));
+    assert!(String::from_utf8_lossy(&msg).contains("tap 0"));
+    let (st, _, msg) = http(p, "POST", "/api/runs", &[ctj], br#"{"capture": "cap", "job": {"taps": [[1, 2]], "names": ["A", "B"]}}"#);
+    assert_eq!(st, 400);
+    assert!(String::from_utf8_lossy(&msg).contains("names: 2 names for 1 taps"));
+    // The preview snaps the tap onto the wire and traces it across the image.
+    let job = format!(r#"{{"taps": [[{}, {}]], "names": ["$(touch PWNED)"]}}"#, tap[0], tap[1]);
+    let (st, _, body) = http(p, "POST", "/api/captures/cap/preview", &[ctj], job.as_bytes());
+    assert_eq!(st, 200, "{}", String::from_utf8_lossy(&body));
+    let pv = json(&body);
+    let c = &pv["conductors"][0];
+    assert_eq!(c["name"], "$(touch PWNED)");
+    assert!(c["moved_px"].as_f64().unwrap() < 4.0, "{c}");
+    let line = c["line_px"].as_array().unwrap();
+    let span = line.last().unwrap()[0].as_f64().unwrap() - line[0][0].as_f64().unwrap();
+    assert!(span > 400.0, "traced {span} px of 640");
+    // The run: same report as `gallop measure` with the same taps and names.
+    let body = format!(r#"{{"capture": "cap", "job": {job}}}"#);
+    let (st, _, started) = http(p, "POST", "/api/runs", &[ctj], body.as_bytes());
+    assert_eq!(st, 201, "{}", String::from_utf8_lossy(&started));
+    let id = json(&started)["id"].as_str().unwrap().to_string();
+    let t0 = Instant::now();
+    let state = loop {
+        let (_, _, b) = http(p, "GET", &format!("/api/runs/{id}"), &[], b"");
+        let st = json(&b);
+        if st["status"] != "running" {
+            break st;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(300), "run did not end");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(state["status"], "done", "{state}");
+    assert!(state["analysed"].as_u64().unwrap() >= 49);
+    let (st, _, report) = http(p, "GET", &format!("/api/runs/{id}/files/report.json"), &[], b"");
+    assert_eq!(st, 200);
+    let served = json(&report);
+    let out = s.data.parent().unwrap().join("measured");
+    let m = gallop()
+        .arg("measure")
+        .arg(small_capture())
+        .args(["--click", &format!("{},{}", tap[0], tap[1]), "--names", "$(touch PWNED)", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    // Its exit code says how good the result is; the report is what is compared.
+    assert!(out.join("report.json").is_file(), "{}", String::from_utf8_lossy(&m.stderr));
+    let measured: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    for key in ["status", "conductors", "pairs", "min_spacing", "alarms", "warnings"] {
+        assert_eq!(served[key], measured[key], "{key} differs");
+    }
+    assert!(!Path::new("PWNED").exists() && !s.data.join("PWNED").exists());
+    // The command line shown for it is measure's.
+    let line: Vec<String> = serde_json::from_value(state["command_line"].clone()).unwrap();
+    assert_eq!(&line[..2], ["gallop", "measure"]);
+    assert!(line.contains(&"--click".to_string()));
+    // Only the report files are served from the run's folder.
+    assert_eq!(http(p, "GET", &format!("/api/runs/{id}/files/displacement.csv"), &[], b"").0, 200);
+    assert_eq!(http(p, "GET", &format!("/api/runs/{id}/files/.gallop-output"), &[], b"").0, 404);
+}

@@ -1,0 +1,467 @@
+// gallop terminal: one page, three views (captures, setup, run), all state from the API.
+"use strict";
+
+const COLOURS = ["#0a58ca", "#d63384", "#e07000", "#198754", "#6f42c1", "#0dcaf0", "#795548", "#333"];
+const LONG_PRESS_MS = 600;
+const $ = (id) => document.getElementById(id);
+
+const S = {
+  capture: null, info: null, frame0: null,
+  taps: [], negatives: [], ground: null, laser: 0, scheme: "",
+  settings: { analysis_fps: null, alarm_amplitude_m: null, alarm_spacing_m: null, mapping: null },
+  preview: null, previewSeq: 0, history: [],
+  run: null, ws: null, liveImage: null, overlay: null, fetchingPreview: false, shownPreview: 0,
+};
+
+// ---------- helpers ----------
+function toast(msg, ms = 6000) {
+  const t = $("toast");
+  t.textContent = msg; t.hidden = false;
+  clearTimeout(toast.timer);
+  toast.timer = setTimeout(() => { t.hidden = true; }, ms);
+}
+async function api(path, opts = {}) {
+  const r = await fetch(path, { credentials: "same-origin", ...opts });
+  const ct = r.headers.get("content-type") || "";
+  const body = ct.includes("json") ? await r.json() : await r.text();
+  if (!r.ok) throw new Error((body && body.error) || String(body) || r.statusText);
+  return body;
+}
+function post(path, obj) {
+  return api(path, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(obj) });
+}
+function el(tag, attrs = {}, ...kids) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v;
+    else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else if (v !== null && v !== undefined) e.setAttribute(k, v);
+  }
+  for (const k of kids) e.append(k instanceof Node ? k : document.createTextNode(String(k)));
+  return e;
+}
+function fmt(v, digits) { return v === null || v === undefined ? "not measurable" : v.toFixed(digits); }
+function loadImage(src) {
+  return new Promise((ok, bad) => { const i = new Image(); i.onload = () => ok(i); i.onerror = () => bad(new Error("cannot load " + src)); i.src = src; });
+}
+function show(view) {
+  for (const v of ["captures", "setup", "run"]) $("view-" + v).hidden = v !== view;
+  $("home").hidden = view === "captures";
+}
+function setStatus(text, cls) { const s = $("status"); s.textContent = text || ""; s.className = "pill " + (cls || ""); }
+
+// ---------- routing: #/ , #/capture/NAME , #/run/ID ----------
+async function route() {
+  if (S.ws) { S.ws.close(); S.ws = null; }
+  const h = location.hash.replace(/^#\/?/, "").split("/");
+  try {
+    if (h[0] === "capture" && h[1]) await openCapture(decodeURIComponent(h[1]));
+    else if (h[0] === "run" && h[1]) await openRun(decodeURIComponent(h[1]));
+    else await openHome();
+  } catch (e) { toast(e.message); }
+}
+
+// ---------- captures ----------
+async function openHome() {
+  show("captures"); $("where").textContent = ""; setStatus("");
+  const { captures } = await api("/api/captures");
+  const list = $("capture-list"); list.replaceChildren();
+  for (const c of captures) {
+    const sub = c.error ? "cannot be opened: " + c.error
+      : `${c.width_px}×${c.height_px}, ${c.fps} fps` + (c.duration_s ? `, ${c.duration_s.toFixed(1)} s` : "");
+    list.append(el("button", { class: "tile", "data-capture": c.name, disabled: c.error ? "" : null,
+      onclick: () => { location.hash = "#/capture/" + encodeURIComponent(c.name); } }, c.name, el("small", {}, sub)));
+  }
+  if (!captures.length) list.append(el("p", {}, "No capture folders in the data folder yet: upload a recording."));
+  const { runs } = await api("/api/runs");
+  $("runs-title").hidden = !runs.length;
+  const rl = $("run-list"); rl.replaceChildren();
+  for (const r of runs.slice().reverse()) {
+    rl.append(el("button", { class: "tile", onclick: () => { location.hash = "#/run/" + r.id; } },
+      `${r.capture}: ${r.status}`, el("small", {}, r.id)));
+  }
+}
+
+$("upload-form").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  const form = new FormData(ev.target);
+  for (const [k, v] of [...form.entries()]) if ((v instanceof File && !v.size) || v === "") form.delete(k);
+  const xhr = new XMLHttpRequest();
+  const bar = $("upload-progress"); bar.hidden = false; bar.value = 0;
+  xhr.upload.onprogress = (e) => { if (e.lengthComputable) bar.value = e.loaded / e.total; };
+  xhr.onload = () => {
+    bar.hidden = true;
+    let body = {}; try { body = JSON.parse(xhr.responseText); } catch (_) { /* not JSON */ }
+    if (xhr.status === 201) { toast("imported " + body.capture); location.hash = "#/capture/" + encodeURIComponent(body.capture); }
+    else toast("upload refused: " + (body.error || xhr.status));
+  };
+  xhr.onerror = () => { bar.hidden = true; toast("upload failed: the link dropped"); };
+  xhr.open("POST", "/api/uploads"); xhr.send(form);
+});
+
+// ---------- setup: taps on frame 0 ----------
+async function openCapture(name) {
+  show("setup");
+  if (S.capture !== name) {
+    Object.assign(S, { capture: name, taps: [], negatives: [], ground: null, laser: 0, preview: null, history: [] });
+  }
+  $("where").textContent = name; setStatus("choose conductors");
+  S.info = await api("/api/captures/" + encodeURIComponent(name));
+  S.frame0 = await loadImage(`/api/captures/${encodeURIComponent(name)}/frames/0.jpg`);
+  const c = $("setup-canvas"); c.width = S.frame0.naturalWidth; c.height = S.frame0.naturalHeight;
+  renderSettings(); drawSetup(); renderConductors();
+  if (S.taps.length) refreshPreview();
+}
+
+function job() {
+  const n = S.taps.length;
+  let names = [];
+  if (S.scheme && S.preview && S.preview.conductors.length === n) {
+    const list = S.scheme.split(",");
+    const order = S.preview.conductors.map((c, i) => [c.prompt_px[1], i]).sort((a, b) => a[0] - b[0]);
+    names = new Array(n);
+    let k = 0;
+    for (const [, i] of order) names[i] = i === S.ground ? "G" : (list[k++] || `C${k}`);
+  }
+  const settings = {};
+  for (const [k, v] of Object.entries(S.settings)) if (v !== null) settings[k] = v;
+  if (n) settings.laser_conductor = Math.min(S.laser, n - 1);
+  return { taps: S.taps, negatives: S.negatives, names, ground_wire: S.ground, settings };
+}
+
+function pointOf(ev, canvas) {
+  const r = canvas.getBoundingClientRect();
+  return [ (ev.clientX - r.left) * canvas.width / r.width, (ev.clientY - r.top) * canvas.height / r.height ];
+}
+
+(function setupPointer() {
+  const c = $("setup-canvas");
+  let timer = null, longDone = false, at = null;
+  c.addEventListener("pointerdown", (ev) => {
+    ev.preventDefault(); at = pointOf(ev, c); longDone = false;
+    timer = setTimeout(() => { longDone = true; addPoint(at, "neg"); }, LONG_PRESS_MS);
+  });
+  const cancel = () => { clearTimeout(timer); timer = null; };
+  c.addEventListener("pointerleave", cancel);
+  c.addEventListener("pointerup", (ev) => {
+    ev.preventDefault(); cancel();
+    if (!longDone && at) addPoint(at, currentMode());
+    at = null;
+  });
+})();
+
+function currentMode() { return document.querySelector("#mode .on").dataset.mode; }
+for (const b of document.querySelectorAll("#mode button")) {
+  b.addEventListener("click", () => { for (const x of document.querySelectorAll("#mode button")) x.classList.toggle("on", x === b); });
+}
+for (const b of document.querySelectorAll("#names button")) {
+  b.addEventListener("click", () => {
+    for (const x of document.querySelectorAll("#names button")) x.classList.toggle("on", x === b);
+    S.scheme = b.dataset.names; refreshPreview();
+  });
+}
+
+function snapshot() { return JSON.stringify({ t: S.taps, n: S.negatives, g: S.ground, l: S.laser }); }
+function restore(s) { const o = JSON.parse(s); S.taps = o.t; S.negatives = o.n; S.ground = o.g; S.laser = o.l; }
+
+function addPoint(p, mode) {
+  S.history.push(snapshot());
+  const pt = [Math.round(p[0] * 10) / 10, Math.round(p[1] * 10) / 10];
+  if (mode === "neg") S.negatives.push(pt); else S.taps.push(pt);
+  refreshPreview(true);
+}
+$("undo").addEventListener("click", () => { if (S.history.length) { restore(S.history.pop()); refreshPreview(); } });
+$("clear").addEventListener("click", () => { S.history.push(snapshot()); Object.assign(S, { taps: [], negatives: [], ground: null, laser: 0 }); refreshPreview(); });
+
+async function refreshPreview(revertOnError = false) {
+  const seq = ++S.previewSeq;
+  if (!S.taps.length) { S.preview = null; drawSetup(); renderConductors(); return; }
+  drawSetup();
+  try {
+    const p = await post(`/api/captures/${encodeURIComponent(S.capture)}/preview`, job());
+    if (seq !== S.previewSeq) return;
+    S.preview = p;
+  } catch (e) {
+    if (seq !== S.previewSeq) return;
+    if (revertOnError && S.history.length) restore(S.history.pop());
+    toast("Tap refused: " + e.message, 9000);
+    if (revertOnError) return refreshPreview();
+    S.preview = null;
+  }
+  drawSetup(); renderConductors();
+}
+
+function drawLine(ctx, pts, colour, width) {
+  if (!pts || pts.length < 2) return;
+  ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.beginPath();
+  ctx.moveTo(pts[0][0], pts[0][1]);
+  for (const p of pts.slice(1)) ctx.lineTo(p[0], p[1]);
+  ctx.stroke();
+}
+function scaleOf(canvas) { return canvas.width / Math.max(1, canvas.getBoundingClientRect().width); }
+
+function drawSetup() {
+  const c = $("setup-canvas"), ctx = c.getContext("2d"), k = scaleOf(c);
+  if (!S.frame0) return;
+  ctx.drawImage(S.frame0, 0, 0, c.width, c.height);
+  const pv = S.preview ? S.preview.conductors : [];
+  pv.forEach((p, i) => {
+    const col = COLOURS[i % COLOURS.length];
+    drawLine(ctx, p.line_px, "#fff", 6 * k); drawLine(ctx, p.line_px, col, 3 * k);
+    ctx.strokeStyle = col; ctx.lineWidth = 3 * k; ctx.beginPath();
+    ctx.arc(p.prompt_px[0], p.prompt_px[1], 12 * k, 0, 2 * Math.PI); ctx.stroke();
+    ctx.font = `800 ${22 * k}px system-ui`; ctx.fillStyle = "#fff"; ctx.strokeStyle = "#000"; ctx.lineWidth = 4 * k;
+    ctx.strokeText(p.name, p.prompt_px[0] + 16 * k, p.prompt_px[1] - 14 * k);
+    ctx.fillText(p.name, p.prompt_px[0] + 16 * k, p.prompt_px[1] - 14 * k);
+  });
+  for (const t of S.taps) cross(ctx, t, "#ffeb3b", 7 * k, 2 * k);
+  for (const t of S.negatives) cross(ctx, t, "#ff1744", 12 * k, 4 * k);
+  $("start").disabled = !(S.preview && S.preview.conductors.length === S.taps.length && S.taps.length);
+}
+function cross(ctx, t, colour, r, w) {
+  ctx.strokeStyle = colour; ctx.lineWidth = w; ctx.beginPath();
+  ctx.moveTo(t[0] - r, t[1] - r); ctx.lineTo(t[0] + r, t[1] + r);
+  ctx.moveTo(t[0] + r, t[1] - r); ctx.lineTo(t[0] - r, t[1] + r); ctx.stroke();
+}
+
+function renderConductors() {
+  const ol = $("conductors"); ol.replaceChildren();
+  S.taps.forEach((t, i) => {
+    const p = S.preview && S.preview.conductors[i];
+    const info = p ? `width ${p.width_px.toFixed(1)} px${p.sub_conductors > 1 ? `, bundle of ${p.sub_conductors}` : ""}, snapped ${p.moved_px.toFixed(1)} px`
+      : "checking…";
+    const toggle = (label, on, f) => el("button", { class: on ? "on-btn primary" : "", onclick: f }, label);
+    ol.append(el("li", { "data-tap": i },
+      el("span", { class: "swatch", style: `background:${COLOURS[i % COLOURS.length]}` }),
+      el("span", { class: "name" }, p ? p.name : "…"),
+      el("span", { class: "info" }, info),
+      toggle("Laser", S.laser === i, () => { S.laser = i; refreshPreview(); }),
+      toggle("Ground", S.ground === i, () => { S.ground = S.ground === i ? null : i; refreshPreview(); }),
+      el("button", { onclick: () => { S.history.push(snapshot()); S.taps.splice(i, 1);
+        if (S.ground === i) S.ground = null; else if (S.ground > i) S.ground--;
+        if (S.laser >= S.taps.length) S.laser = 0; refreshPreview(); } }, "Remove")));
+  });
+  if (!S.taps.length) ol.append(el("li", {}, "No conductor yet: tap one on the image."));
+}
+
+const STEPS = [
+  { key: "analysis_fps", label: "Analysis rate", unit: "fps", step: 2.5, min: 2.5, max: 30, def: "default 12.5" },
+  { key: "alarm_amplitude_m", label: "Amplitude alarm", unit: "m", step: 0.5, min: 0.5, max: 20, def: "off" },
+  { key: "alarm_spacing_m", label: "Clearance alarm", unit: "m", step: 0.5, min: 0.5, max: 30, def: "off" },
+];
+function renderSettings() {
+  const box = $("settings"); box.replaceChildren();
+  for (const s of STEPS) {
+    const out = el("output", { id: "set-" + s.key }, S.settings[s.key] === null ? s.def : `${S.settings[s.key]} ${s.unit}`);
+    const change = (d) => {
+      let v = S.settings[s.key];
+      v = v === null ? (d > 0 ? (s.key === "analysis_fps" ? 12.5 + d : s.min) : null) : v + d;
+      if (v !== null && (v < s.min)) v = null;
+      if (v !== null) v = Math.min(s.max, Math.round(v * 100) / 100);
+      S.settings[s.key] = v; renderSettings();
+    };
+    box.append(el("div", { class: "row" }, el("span", { style: "min-width:170px" }, s.label),
+      el("span", { class: "stepper" }, el("button", { onclick: () => change(-s.step) }, "−"), out,
+        el("button", { onclick: () => change(s.step) }, "+"))));
+  }
+  const maps = [["span-plane", "Span plane"], ["ipm-elt", "IPM-ELT"], ["pixel", "Pixels"]];
+  const seg = el("div", { class: "seg" });
+  for (const [k, label] of maps) {
+    const on = (S.settings.mapping || "span-plane") === k;
+    seg.append(el("button", { class: on ? "on" : "", onclick: () => { S.settings.mapping = k === "span-plane" ? null : k; renderSettings(); } }, label));
+  }
+  box.append(el("div", { class: "row" }, el("span", { style: "min-width:170px" }, "Mapping"), seg));
+}
+
+$("start").addEventListener("click", async () => {
+  try {
+    const st = await post("/api/runs", { capture: S.capture, job: job() });
+    location.hash = "#/run/" + st.id;
+  } catch (e) { toast("Cannot start: " + e.message); }
+});
+$("home").addEventListener("click", () => { location.hash = "#/"; });
+
+// ---------- run: live view and result ----------
+async function openRun(id) {
+  show("run"); $("result").hidden = true; $("alarm").hidden = true;
+  S.overlay = null; S.liveImage = null; S.shownPreview = 0;
+  const st = await api("/api/runs/" + encodeURIComponent(id));
+  S.run = st;
+  $("where").textContent = st.capture;
+  const info = await api("/api/captures/" + encodeURIComponent(st.capture));
+  const c = $("live-canvas"); c.width = info.width_px; c.height = info.height_px;
+  S.liveImage = await loadImage(`/api/captures/${encodeURIComponent(st.capture)}/frames/0.jpg`).catch(() => null);
+  applyState(st);
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  const ws = new WebSocket(`${proto}//${location.host}/api/runs/${encodeURIComponent(id)}/live`);
+  S.ws = ws;
+  ws.onmessage = (m) => {
+    const ev = JSON.parse(m.data);
+    if (ev.type === "state") applyState(ev);
+    else if (ev.type === "overlay") {
+      S.overlay = ev; S.run.analysed = (S.run.analysed || 0) + 1; drawLive();
+      const c = $("live-canvas"); c.dataset.overlays = String(Number(c.dataset.overlays || 0) + 1);
+    }
+    else if (ev.type === "progress") { S.run.frames_read = ev.frames_read; S.run.frames_total = ev.frames_total; showProgress(); }
+    else if (ev.type === "preview") fetchPreview(ev.seq);
+  };
+  ws.onclose = () => { if (S.ws === ws && S.run && S.run.status === "running") toast("live view disconnected; reopen the run to reconnect"); };
+}
+
+function applyState(st) {
+  const wasDone = S.run && S.run.status === "done" && S.run.id === st.id && !$("result").hidden;
+  S.run = st;
+  setStatus(st.status, st.status);
+  if (st.overlay) S.overlay = st.overlay;
+  if (st.preview_seq) fetchPreview(st.preview_seq);
+  showProgress(); drawLive();
+  $("stop").hidden = st.status !== "running";
+  if (st.status === "failed" || st.status === "stopped") $("run-text").textContent = st.status + ": " + (st.error || "");
+  if (st.status === "done" && !wasDone) showResult(st);
+}
+
+function showProgress() {
+  const r = S.run; if (!r) return;
+  const bar = $("run-progress");
+  if (r.frames_total) { bar.max = r.frames_total; bar.value = r.frames_read; } else bar.removeAttribute("value");
+  if (r.status === "running") $("run-text").textContent = `frame ${r.frames_read}${r.frames_total ? " of " + r.frames_total : ""}`;
+}
+
+async function fetchPreview(seq) {
+  if (S.fetchingPreview || seq <= S.shownPreview || !S.run) return;
+  S.fetchingPreview = true;
+  try {
+    S.liveImage = await loadImage(`/api/runs/${encodeURIComponent(S.run.id)}/frame.jpg?seq=${seq}`);
+    S.shownPreview = seq; drawLive();
+  } catch (_) { /* the next preview will do */ } finally { S.fetchingPreview = false; }
+}
+
+function drawLive() {
+  const c = $("live-canvas"), ctx = c.getContext("2d"), k = scaleOf(c);
+  if (S.liveImage) ctx.drawImage(S.liveImage, 0, 0, c.width, c.height);
+  else { ctx.fillStyle = "#222"; ctx.fillRect(0, 0, c.width, c.height); }
+  const o = S.overlay; if (!o) return;
+  o.conductors.forEach((cd, i) => {
+    const col = COLOURS[i % COLOURS.length];
+    if (cd.line_px) { drawLine(ctx, cd.line_px, "#fff", 6 * k); drawLine(ctx, cd.line_px, col, 3 * k); }
+  });
+  const lost = o.conductors.map((cd, i) => (cd.line_px ? null : i)).filter((i) => i !== null);
+  ctx.font = `800 ${20 * k}px system-ui`; ctx.fillStyle = "#fff"; ctx.strokeStyle = "#000"; ctx.lineWidth = 4 * k;
+  const text = `t = ${o.t_s.toFixed(2)} s` + (lost.length ? `   lost: tap ${lost.join(", ")}` : "");
+  ctx.strokeText(text, 12 * k, 30 * k); ctx.fillText(text, 12 * k, 30 * k);
+}
+
+$("stop").addEventListener("click", async () => {
+  if (!S.run) return;
+  try { applyState(await post(`/api/runs/${encodeURIComponent(S.run.id)}/stop`, {})); } catch (e) { toast(e.message); }
+});
+$("new-run").addEventListener("click", () => { if (S.run) location.hash = "#/capture/" + encodeURIComponent(S.run.capture); });
+
+async function showResult(st) {
+  const base = `/api/runs/${encodeURIComponent(st.id)}/files/`;
+  let r;
+  try { r = await api(base + "report.json"); } catch (e) { toast("no report: " + e.message); return; }
+  $("run-text").textContent = `done in ${st.elapsed_s.toFixed(1)} s, ${st.analysed} frames analysed; overall ${r.status}`;
+  const t = $("summary"); t.replaceChildren();
+  t.append(el("tr", {}, ...["Conductor", "Status", "Amplitude m [95 %]", "Frequency Hz [95 %]", "Tracked"].map((h) => el("th", {}, h))));
+  for (const c of r.conductors) {
+    const q = c.quality, cls = (f) => (q.values && q.values[f]) || "";
+    const ci = (v, d) => (v ? ` [${v[0].toFixed(d)}, ${v[1].toFixed(d)}]` : "");
+    t.append(el("tr", { "data-conductor": c.name },
+      el("td", {}, c.name + (c.ground_wire ? " (ground)" : "")),
+      el("td", { "data-field": "status" }, q.status),
+      el("td", { class: cls("amplitude_m"), "data-field": "amplitude_m" }, fmt(c.amplitude_m, 3), el("span", { class: "small" }, ci(c.amplitude_ci95_m, 3))),
+      el("td", { class: cls("frequency_hz"), "data-field": "frequency_hz" }, fmt(c.frequency_hz, 5), el("span", { class: "small" }, ci(c.frequency_ci95_hz, 5))),
+      el("td", {}, `${c.track.tracked}/${c.track.frames}`)));
+    if (q.reasons && q.reasons.length) {
+      t.append(el("tr", {}, el("td", { colspan: 5, class: "reasons" }, q.reasons.map((x) => x.message || JSON.stringify(x)).join("; "))));
+    }
+  }
+  const pb = $("pairs-box"); pb.replaceChildren();
+  if (r.pairs.length) {
+    const pt = el("table", { class: "summary" }, el("tr", {}, ...["Pair", "Status", "Minimum spacing m [95 %]", "When"].map((h) => el("th", {}, h))));
+    for (const p of r.pairs) {
+      const cls = (p.quality.values && p.quality.values.min_spacing_m) || "";
+      pt.append(el("tr", { "data-pair": p.conductors.join("-") },
+        el("td", {}, p.conductors.join("–") + (p.adjacent ? "" : " (not adjacent)")),
+        el("td", {}, p.quality.status),
+        el("td", { class: cls, "data-field": "min_spacing_m" }, fmt(p.min_spacing_m, 3),
+          el("span", { class: "small" }, p.min_spacing_ci95_m ? ` [${p.min_spacing_ci95_m[0].toFixed(3)}, ${p.min_spacing_ci95_m[1].toFixed(3)}]` : "")),
+        el("td", {}, p.min_spacing_time_s === null ? "" : `t = ${p.min_spacing_time_s.toFixed(2)} s`)));
+    }
+    pb.append(el("h2", {}, "Spacing"), pt);
+  }
+  const alarms = r.alarms || [];
+  $("alarm").hidden = !alarms.length;
+  $("alarm").textContent = alarms.map((a) => "ALARM: " + a.message).join("  ·  ");
+  const w = $("warnings"); w.replaceChildren();
+  if (r.warnings.length) w.append(el("h2", {}, "Warnings"), el("ul", {}, ...r.warnings.map((x) => el("li", { class: "reasons" }, x))));
+  drawCharts(r);
+  const dl = $("downloads"); dl.replaceChildren();
+  for (const f of st.files) dl.append(el("a", { href: base + f, target: "_blank", download: f === "report.html" ? null : f },
+    el("button", { class: "tile" }, f === "report.html" ? "Open the report page" : "Download " + f)));
+  $("command-line").textContent = (st.command_line || []).join(" ");
+  $("result").hidden = false;
+}
+
+function drawCharts(r) {
+  const byTap = (i) => r.conductors.find((c) => c.tap === i);
+  const colourOf = (i) => COLOURS[i % COLOURS.length];
+  const disp = [], spec = [];
+  for (const d of r.details.conductors) {
+    const c = byTap(d.conductor); const name = c ? c.name : "tap " + d.conductor;
+    if (d.displacement) disp.push({ name, colour: colourOf(d.conductor), xs: d.displacement.t_s, ys: d.displacement.displacement_m });
+    const f = d.frequency && d.frequency.status === "measured" ? d.frequency : null;
+    if (f && f.spectrum) spec.push({ name, colour: colourOf(d.conductor), xs: f.spectrum.frequency_hz, ys: f.spectrum.amplitude_m });
+  }
+  const sp = [];
+  for (const p of r.details.pairs) {
+    const v = p.spacing && p.spacing.status === "measured" ? p.spacing : null;
+    if (!p.adjacent || !v || !v.series) continue;
+    const a = byTap(p.a), b = byTap(p.b);
+    sp.push({ name: `${a ? a.name : p.a}–${b ? b.name : p.b}`, colour: colourOf(p.b), xs: v.series.t_s, ys: v.series.spacing_m });
+  }
+  const clearance = r.settings && r.settings.alarm_spacing_m;
+  lineChart($("chart-amplitude"), disp, { xlabel: "t, s" });
+  lineChart($("chart-spectrum"), spec, { xlabel: "f, Hz", xmax: 3 });
+  lineChart($("chart-spacing"), sp, { xlabel: "t, s", hline: clearance || null });
+}
+
+// A small line chart: axes, ticks, one line per series (null values break the line).
+function lineChart(canvas, series, opt) {
+  const ctx = canvas.getContext("2d"), W = canvas.width, H = canvas.height, L = 56, R = 10, T = 10, B = 36;
+  ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, W, H);
+  const pts = series.flatMap((s) => s.xs.map((x, i) => [x, s.ys[i]])).filter((p) => p[1] !== null && (!opt.xmax || p[0] <= opt.xmax));
+  if (!pts.length) { ctx.fillStyle = "#000"; ctx.font = "600 16px system-ui"; ctx.fillText("nothing measured", L, H / 2); return; }
+  let [x0, x1] = [Math.min(...pts.map((p) => p[0])), Math.max(...pts.map((p) => p[0]))];
+  let [y0, y1] = [Math.min(...pts.map((p) => p[1])), Math.max(...pts.map((p) => p[1]))];
+  if (opt.hline !== null && opt.hline !== undefined) { y0 = Math.min(y0, opt.hline); y1 = Math.max(y1, opt.hline); }
+  if (x1 === x0) x1 = x0 + 1; if (y1 === y0) { y1 += 0.5; y0 -= 0.5; }
+  const pad = (y1 - y0) * 0.08; y0 -= pad; y1 += pad;
+  const X = (x) => L + (x - x0) / (x1 - x0) * (W - L - R), Y = (y) => T + (y1 - y) / (y1 - y0) * (H - T - B);
+  ctx.strokeStyle = "#000"; ctx.lineWidth = 1.5; ctx.strokeRect(L, T, W - L - R, H - T - B);
+  ctx.fillStyle = "#000"; ctx.font = "500 13px system-ui";
+  for (let k = 0; k <= 4; k++) {
+    const yv = y0 + (y1 - y0) * k / 4, xv = x0 + (x1 - x0) * k / 4;
+    ctx.fillText(yv.toFixed(2), 4, Y(yv) + 4); ctx.fillText(xv.toFixed(1), X(xv) - 10, H - B + 16);
+  }
+  ctx.fillText(opt.xlabel, W - R - 40, H - 4);
+  if (opt.hline !== null && opt.hline !== undefined) {
+    ctx.strokeStyle = "#d00"; ctx.lineWidth = 2; ctx.setLineDash([8, 5]); ctx.beginPath();
+    ctx.moveTo(L, Y(opt.hline)); ctx.lineTo(W - R, Y(opt.hline)); ctx.stroke(); ctx.setLineDash([]);
+  }
+  series.forEach((s, si) => {
+    ctx.strokeStyle = s.colour; ctx.lineWidth = 2; ctx.beginPath(); let pen = false;
+    s.xs.forEach((x, i) => {
+      const y = s.ys[i];
+      if (y === null || (opt.xmax && x > opt.xmax)) { pen = false; return; }
+      if (pen) ctx.lineTo(X(x), Y(y)); else { ctx.moveTo(X(x), Y(y)); pen = true; }
+    });
+    ctx.stroke();
+    ctx.fillStyle = s.colour; ctx.font = "700 14px system-ui"; ctx.fillText(s.name, W - R - 60, T + 18 + 16 * si);
+  });
+}
+
+window.addEventListener("hashchange", route);
+window.addEventListener("resize", () => { drawSetup(); drawLive(); });
+route();

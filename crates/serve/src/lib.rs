@@ -1,0 +1,204 @@
+//! `gallop serve`: the operator's terminal.
+//!
+//! The edge box on the tripod runs this server; the operator's tablet opens it in a browser
+//! over the box's Wi-Fi. Everything the page needs is in the binary (no CDN, no network beyond
+//! the tablet's link). The page is one client of a JSON API under `/api` (automation is
+//! another; every route is listed in the README):
+//!
+//! - `captures`: the capture folders under `--data`, frame N as JPEG ([`api::captures`]);
+//! - `preview`: the taps on frame 0 -> the adsorbed prompts and the line each conductor's
+//!   tracker will follow, through the same [`gallop_pipeline::Run`] a measurement uses
+//!   ([`api::preview`]);
+//! - `uploads`: a recording with its sensor log and calibration, streamed to disk under a size
+//!   limit and imported as `gallop import` does ([`api::upload`]);
+//! - `runs`: start and stop a measurement, a WebSocket of per-frame overlays (polylines in
+//!   image pixels, not re-encoded frames), progress and the result, and the report files
+//!   ([`runs`], [`api::runs`]).
+//!
+//! The measurement itself is not here: an [`Engine`] the binary provides runs exactly
+//! `gallop measure` (same argument parsing, same defaults, same files), so a number on the
+//! tablet is the number `gallop measure` prints with the same taps.
+//!
+//! Security: binding to anything but loopback needs a token ([`auth`]), checked on every
+//! request and WebSocket; every path parameter is checked against `--data` ([`data`]); no
+//! shell command is ever built (the engine gets an argument vector).
+
+pub mod api;
+pub mod auth;
+pub mod data;
+pub mod job;
+pub mod runs;
+mod assets;
+mod qr;
+
+pub use job::{Job, Settings, UploadForm};
+
+use anyhow::{bail, Context};
+use gallop_capture::CaptureMeta;
+use gallop_pipeline::{FrameSink, RunConfig, Taps};
+use gallop_report::report::Report;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// What the terminal asks of the binary: `gallop measure`'s and `gallop import`'s own code.
+pub trait Engine: Send + Sync + 'static {
+    /// The run's settings, segmenter and taps for `job` on a capture described by `meta`,
+    /// as `gallop measure` would build them (the tap preview runs frame 0 through them).
+    fn setup(
+        &self,
+        job: &Job,
+        capture: &Path,
+        meta: &CaptureMeta,
+    ) -> anyhow::Result<(RunConfig, Box<dyn gallop_segment::SegmenterFactory>, Taps)>;
+
+    /// Measures `job` on the capture folder `capture`, writing `gallop measure`'s files into
+    /// `out`; `sink` sees every analysed frame (it stops the run by returning an error) and
+    /// `progress` gets `(frames read, frames expected if known)`.
+    fn measure(
+        &self,
+        job: &Job,
+        capture: &Path,
+        out: &Path,
+        sink: &mut dyn FrameSink,
+        progress: &mut dyn FnMut(usize, Option<usize>),
+    ) -> anyhow::Result<Report>;
+
+    /// Imports an uploaded recording (files already on disk in `upload_dir`) into the new
+    /// capture folder `out`, as `gallop import` does.
+    fn import(&self, form: &UploadForm, upload_dir: &Path, out: &Path) -> anyhow::Result<()>;
+
+    /// The `gallop measure` command line that gives the same result (shown to the operator,
+    /// kept with the run): arguments, never a shell string.
+    fn command_line(&self, job: &Job, capture: &Path) -> Vec<String>;
+}
+
+/// How the server is started.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// Address to listen on.
+    pub bind: SocketAddr,
+    /// The access token; required unless `bind` is a loopback address.
+    pub token: Option<String>,
+    /// The folder holding the capture folders (uploads are imported into it; runs are kept
+    /// under its `.gallop-runs/`).
+    pub data: PathBuf,
+    /// The largest upload accepted, bytes.
+    pub max_upload_bytes: u64,
+    /// TLS certificate and key (PEM), when the tablet's link should be encrypted.
+    pub tls: Option<(PathBuf, PathBuf)>,
+}
+
+impl Config {
+    /// Checks the configuration before anything listens: a non-loopback address without a
+    /// token is refused, the data folder must exist, the token must be usable in a URL.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if !self.bind.ip().is_loopback() && self.token.is_none() {
+            bail!(
+                "--bind {}: serving beyond this machine needs --token T (every request and \
+                 WebSocket must carry it); bind 127.0.0.1 to serve only this machine",
+                self.bind
+            );
+        }
+        if let Some(t) = &self.token {
+            auth::check_token_shape(t)?;
+        }
+        if !self.data.is_dir() {
+            bail!("--data {}: not a folder", self.data.display());
+        }
+        if self.max_upload_bytes == 0 {
+            bail!("--max-upload-mb must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// The shared state every request sees.
+pub struct AppState {
+    /// The capture folders and the runs' folders.
+    pub data: data::DataDir,
+    /// `gallop measure` and `gallop import`.
+    pub engine: Arc<dyn Engine>,
+    /// The runs started since the server started.
+    pub runs: runs::Runs,
+    /// The access token, if any.
+    pub token: Option<String>,
+    /// The largest upload accepted, bytes.
+    pub max_upload_bytes: u64,
+    /// Captures kept open with frame 0 decoded, for the tap preview.
+    pub frames: api::captures::FrameCache,
+}
+
+/// Starts the server and serves until the process is stopped. Prints the URL to open (with
+/// the token, and as a QR code for the tablet's camera).
+pub fn serve(config: Config, engine: Arc<dyn Engine>) -> anyhow::Result<()> {
+    config.validate()?;
+    let data = data::DataDir::open(&config.data)?;
+    let state = Arc::new(AppState {
+        runs: runs::Runs::new(data.runs_dir()?),
+        data,
+        engine,
+        token: config.token.clone(),
+        max_upload_bytes: config.max_upload_bytes,
+        frames: Default::default(),
+    });
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the server's runtime")?;
+    rt.block_on(async move {
+        let app = api::router(state);
+        let std_listener = std::net::TcpListener::bind(config.bind)
+            .with_context(|| format!("--bind {}: cannot listen", config.bind))?;
+        std_listener.set_nonblocking(true)?;
+        let addr = std_listener.local_addr()?;
+        let scheme = if config.tls.is_some() { "https" } else { "http" };
+        announce(scheme, addr, config.token.as_deref());
+        match &config.tls {
+            Some((cert, key)) => {
+                // ring, as the telemetry's MQTT client uses (see there why not aws-lc); the
+                // axum-server acceptor takes the process default.
+                #[allow(deprecated)]
+                let _ = rustls::crypto::ring::default_provider().install_default();
+                let tls = axum_server::tls_rustls::RustlsConfig::from_pem_file(cert, key)
+                    .await
+                    .with_context(|| {
+                        format!(
+                            "--tls-cert {} --tls-key {}: cannot load",
+                            cert.display(),
+                            key.display()
+                        )
+                    })?;
+                axum_server::from_tcp_rustls(std_listener, tls)
+                    .serve(app.into_make_service())
+                    .await?;
+            }
+            None => {
+                let listener = tokio::net::TcpListener::from_std(std_listener)?;
+                axum::serve(listener, app).await?;
+            }
+        }
+        anyhow::Ok(())
+    })
+}
+
+/// Prints where to point the tablet; the `listening` line is what scripts and tests wait for.
+fn announce(scheme: &str, addr: SocketAddr, token: Option<&str>) {
+    let host = if addr.ip().is_unspecified() {
+        "THIS-BOX-ADDRESS".to_string()
+    } else {
+        addr.ip().to_string()
+    };
+    let url = match token {
+        Some(t) => format!("{scheme}://{host}:{}/?token={t}", addr.port()),
+        None => format!("{scheme}://{host}:{}/", addr.port()),
+    };
+    println!("gallop serve: listening on {addr}");
+    println!("open {url}");
+    if token.is_some() {
+        if let Some(code) = qr::render(&url) {
+            println!("{code}");
+        }
+    }
+}
