@@ -1,0 +1,252 @@
+//! Is a traced line a conductor? Its shape and its motion decide.
+//!
+//! Conductors are near-catenaries strung across the view: traced from any point they go on
+//! across most of the frame (or out of it at both ends, when the view is turned), they are one
+//! smooth curve (a penalised spline with a few knots follows a galloping loop or two to well
+//! under a pixel), they are followed over nearly every column, and they are never steep. A
+//! branch ends in the crown, a tower member or an insulator string is short or steep, a
+//! follower hopping along a tree crown is not one smooth curve. Motion ([`crate::motion`])
+//! then rules out what lines up by chance and what sways on its own.
+
+use crate::motion::{self, Motion, MotionVerdict};
+use crate::{DetectConfig, Detection, Label, Traced};
+use gallop_imgproc::curve::CurveModel;
+use gallop_imgproc::LumaImage;
+use serde::Serialize;
+
+/// The shape rules.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Shape {
+    /// A conductor spans at least this share of the width...
+    pub min_span_frac: f64,
+    /// ...or this share when it leaves the frame at both ends.
+    pub min_span_frac_edges: f64,
+    /// An end this close to the frame's border leaves the frame, px.
+    pub edge_margin_px: f64,
+    /// RMS residual of the smooth fit, at most, px.
+    pub max_fit_rms_px: f64,
+    /// Share of the spanned columns where the line was found, at least.
+    pub min_coverage: f64,
+    /// Mean |dv/du|, at most.
+    pub max_mean_slope: f64,
+}
+
+impl Default for Shape {
+    fn default() -> Self {
+        Shape {
+            min_span_frac: 0.5,
+            min_span_frac_edges: 0.25,
+            edge_margin_px: 12.0,
+            max_fit_rms_px: 1.5,
+            min_coverage: 0.6,
+            max_mean_slope: 1.0,
+        }
+    }
+}
+
+/// What was measured of one traced line.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Features {
+    /// Columns spanned as a share of the width.
+    pub span_frac: f64,
+    /// Whether both ends are at the frame's border.
+    pub leaves_frame: bool,
+    /// RMS residual of the smooth fit, px.
+    pub fit_rms_px: f64,
+    /// Share of the spanned columns where the line was found.
+    pub coverage: f64,
+    /// Mean |dv/du|.
+    pub mean_slope: f64,
+    /// Line strength at the seed, in noise standard deviations.
+    pub snr: f64,
+    /// Darkness (brightness) integrated across the line, luma x px, median along it.
+    pub ink: f64,
+    /// How it moves.
+    pub motion: Motion,
+}
+
+/// Measures a traced line and gives it its label (phase or not a conductor; the ground wire
+/// is told among the conductors afterwards), confidence and reason.
+pub(crate) fn describe(
+    frame0: &LumaImage,
+    frames: &[&LumaImage],
+    t: &Traced,
+    cfg: &DetectConfig,
+) -> Detection {
+    let (w, h) = (frame0.width() as f64, frame0.height() as f64);
+    let line = &t.line;
+    let (first, last) = (line[0], line[line.len() - 1]);
+    let span = last[0] - first[0];
+    let at_edge = |p: [f64; 2]| {
+        let m = cfg.shape.edge_margin_px;
+        p[0] <= m || p[0] >= w - 1.0 - m || p[1] <= m || p[1] >= h - 1.0 - m
+    };
+    let mean_slope = line
+        .windows(2)
+        .map(|s| ((s[1][1] - s[0][1]) / (s[1][0] - s[0][0]).max(1e-9)).abs())
+        .sum::<f64>()
+        / (line.len() - 1).max(1) as f64;
+    let mut f = Features {
+        span_frac: span / w,
+        leaves_frame: at_edge(first) && at_edge(last),
+        fit_rms_px: fit_rms_px(line),
+        coverage: line.len() as f64 / (span + 1.0),
+        mean_slope,
+        snr: t.adsorbed.snr,
+        ink: ink(frame0, line, t),
+        motion: Motion::default(),
+    };
+    let s = &cfg.shape;
+    let shape_fail = if f.mean_slope > s.max_mean_slope {
+        Some(format!("steep (mean |dv/du| {:.2})", f.mean_slope))
+    } else if f.span_frac < s.min_span_frac
+        && !(f.leaves_frame && f.span_frac >= s.min_span_frac_edges)
+    {
+        Some(format!(
+            "short: spans {:.0} % of the width{}",
+            100.0 * f.span_frac,
+            if f.leaves_frame {
+                ""
+            } else {
+                " and ends inside the frame"
+            }
+        ))
+    } else if f.fit_rms_px > s.max_fit_rms_px {
+        Some(format!(
+            "not one smooth curve (fit residual {:.1} px)",
+            f.fit_rms_px
+        ))
+    } else if f.coverage < s.min_coverage {
+        Some(format!(
+            "broken: found on {:.0} % of its columns",
+            100.0 * f.coverage
+        ))
+    } else {
+        None
+    };
+    if shape_fail.is_none() {
+        f.motion = motion::measure(line, &t.look, frames, &cfg.motion);
+    }
+    let (label, reason) = match (&shape_fail, f.motion.verdict) {
+        (Some(why), _) => (Label::NotConductor, why.clone()),
+        (None, MotionVerdict::Incoherent) => (
+            Label::NotConductor,
+            format!(
+                "does not move as one curve (residual {:.1} px over a {:.1} px motion, {:.0} % lost)",
+                f.motion.rough_px,
+                f.motion.range_px,
+                100.0 * f.motion.lost_share
+            ),
+        ),
+        (None, v) => (
+            Label::Phase,
+            format!(
+                "spans {:.0} % of the width, smooth to {:.2} px, {}",
+                100.0 * f.span_frac,
+                f.fit_rms_px,
+                match v {
+                    MotionVerdict::Coherent => {
+                        format!("moves as one curve ({:.1} px)", f.motion.range_px)
+                    }
+                    MotionVerdict::Still => "still over the motion frames".to_string(),
+                    _ => "motion not looked at".to_string(),
+                }
+            ),
+        ),
+    };
+    let confidence = confidence(&f, cfg, label);
+    let a = &t.adsorbed;
+    let centre = t.centre();
+    let step = (centre.len() / 200).max(1);
+    let mut centreline_px: Vec<[f64; 2]> = centre.iter().step_by(step).copied().collect();
+    if centreline_px.last() != centre.last() {
+        centreline_px.extend(centre.last());
+    }
+    Detection {
+        name: String::new(),
+        label,
+        sub_conductors: a.sub_offsets.len().max(1),
+        tap_px: a.centre_px,
+        centreline_px,
+        width_px: a.width_px,
+        confidence,
+        reason,
+        polarity: a.polarity,
+        features: f,
+    }
+}
+
+/// 0..1: how conductor-like the line is (for a conductor), or how far from one (for
+/// anything else).
+fn confidence(f: &Features, cfg: &DetectConfig, label: Label) -> f64 {
+    let s = &cfg.shape;
+    let span = (f.span_frac / 0.9)
+        .clamp(0.0, 1.0)
+        .max(if f.leaves_frame { 0.8 } else { 0.0 });
+    let smooth = (1.0 - f.fit_rms_px / (2.0 * s.max_fit_rms_px)).clamp(0.0, 1.0);
+    let snr = (f.snr / 12.0).clamp(0.0, 1.0);
+    let moving = match f.motion.verdict {
+        MotionVerdict::Coherent => 1.0,
+        MotionVerdict::Still => 0.6,
+        MotionVerdict::NotLooked => 0.7,
+        MotionVerdict::Incoherent => 0.1,
+    };
+    let like = 0.35 * span + 0.25 * smooth + 0.15 * snr + 0.25 * moving;
+    let c = if label == Label::NotConductor {
+        1.0 - like
+    } else {
+        like
+    };
+    (c * 1000.0).round() / 1000.0
+}
+
+/// RMS residual of a penalised spline with a few knots (a galloping loop or two) through the
+/// traced rows, px; infinite for a trace too short to fit.
+fn fit_rms_px(line: &[[f64; 2]]) -> f64 {
+    if line.len() < 12 {
+        return f64::INFINITY;
+    }
+    let u: Vec<f64> = line.iter().map(|p| p[0]).collect();
+    let v: Vec<f64> = line.iter().map(|p| p[1]).collect();
+    let wts = vec![1.0; u.len()];
+    let model = CurveModel::Spline {
+        intervals: 6,
+        smoothing: 1e-3,
+    };
+    let range = [u[0], u[u.len() - 1]];
+    let Some(curve) = model.fit(&u, &v, &wts, range) else {
+        return f64::INFINITY;
+    };
+    let ss: f64 = u
+        .iter()
+        .zip(&v)
+        .map(|(&uu, &vv)| (vv - curve.eval(uu)).powi(2))
+        .sum();
+    (ss / u.len() as f64).sqrt()
+}
+
+/// Darkness (brightness for a bright line) integrated across the followed line at 15 columns
+/// along it, median: it scales with the wire's diameter, whatever the blur.
+fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
+    let sign = t.look.polarity.sign() as f64;
+    let half = (t.adsorbed.width_px.max(t.look.width_px) + 3.0).ceil() as i64;
+    let (w, h) = (luma.width() as i64, luma.height() as i64);
+    let mut vals: Vec<f64> = Vec::new();
+    for k in 0..15 {
+        let p = line[((k as f64 + 0.5) / 15.0 * line.len() as f64) as usize];
+        let (u, c) = (p[0].round() as i64, p[1].round() as i64);
+        if u < 0 || u >= w || c - half - 3 < 0 || c + half + 3 >= h {
+            continue;
+        }
+        let at = |v: i64| luma.get_pixel(u as u32, v as u32)[0] as f64;
+        let mut bg: Vec<f64> = (1..=3)
+            .flat_map(|d| [at(c - half - d), at(c + half + d)])
+            .collect();
+        let bg = gallop_imgproc::stats::median_in_place(&mut bg);
+        vals.push((c - half..=c + half).map(|v| sign * (bg - at(v))).sum());
+    }
+    if vals.is_empty() {
+        return 0.0;
+    }
+    gallop_imgproc::stats::median_in_place(&mut vals)
+}

@@ -1,0 +1,510 @@
+//! Stage 1, automatic: the conductors found on frame 0 without a tap (issue 16).
+//!
+//! The paper names manual initialisation as its first limitation and plans a learned detector;
+//! no weights are needed for a first one, because conductors are the one kind of structure in
+//! these images that is long, thin, smooth and moving as a whole:
+//!
+//! 1. **seeds** ([`seeds`]): at a few columns across the frame, the detrended bar response
+//!    ([`gallop_imgproc::ridge::column_response`], widths 1 to 28 px, averaged along a few
+//!    columns) as signal-to-noise; its peaks are candidate line crossings;
+//! 2. **adsorb and trace**: each candidate not already on a traced line is moved onto its
+//!    line's centre by the operator's own adsorption ([`gallop_prompt::adsorb`]: the tangent,
+//!    the width, the polarity, a bundle's centre) and followed across the frame by the
+//!    tracker's follower ([`gallop_imgproc::trace::Follower`]);
+//! 3. **shape** ([`classify`]): a conductor spans much of the width (or leaves the frame at
+//!    both ends), is one smooth low-order curve (a cubic fits it to a pixel) and is not steep;
+//!    a branch, a tower member, a dropper or an insulator string fails one of these;
+//! 4. **motion** ([`motion`]): along each line, a few columns are followed through the first
+//!    analysed frames: a galloping conductor moves as one smooth curve, a tree sways locally
+//!    and a tower stays still;
+//! 5. **labels and names**: the topmost conductor clearly lighter in ink than the others (a
+//!    thinner earth wire) is the ground wire; the rest are phases, named A, B, C top down by
+//!    [`gallop_report::report::Naming`] as tapped conductors are.
+
+pub mod classify;
+pub mod motion;
+pub mod seeds;
+mod tap;
+
+use classify::{Features, Shape};
+use gallop_imgproc::adsorb::{look_of, AdsorbConfig, Adsorbed};
+use gallop_imgproc::ridge::Polarity;
+use gallop_imgproc::trace::{Follower, LineLook, TraceConfig};
+use gallop_imgproc::LumaImage;
+use gallop_report::report::Naming;
+use serde::Serialize;
+
+/// The default number of analysed frames whose motion is looked at (one second at 25 fps).
+pub const DEFAULT_MOTION_FRAMES: usize = 25;
+
+/// What a detected curve is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Label {
+    /// One phase: a single conductor or a bundle (measured at its centre).
+    Phase,
+    /// The earth wire / OPGW above the phases.
+    GroundWire,
+    /// A line-like structure that is not a conductor (branch, tower member, dropper, far line).
+    NotConductor,
+}
+
+impl Label {
+    /// As written in detect.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            Label::Phase => "phase",
+            Label::GroundWire => "ground_wire",
+            Label::NotConductor => "not_conductor",
+        }
+    }
+}
+
+/// One curve the detector found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Detection {
+    /// `A`, `B`, ... for phases (top down), `G` for the ground wire, `x1`, `x2`, ... for the
+    /// structures that are not conductors.
+    pub name: String,
+    /// What it is.
+    pub label: Label,
+    /// Sub-conductors of the bundle (1 for a single conductor).
+    pub sub_conductors: usize,
+    /// Where to tap it: on its line (the bundle's centre), where adsorption snaps back to it.
+    pub tap_px: [f64; 2],
+    /// The traced centreline `[u, v]` in pixels, ordered by column (every few columns).
+    pub centreline_px: Vec<[f64; 2]>,
+    /// Full width at half maximum of its cross-section at the tap, px.
+    pub width_px: f64,
+    /// How sure the label is, 0..1.
+    pub confidence: f64,
+    /// Why it got its label, in words.
+    pub reason: String,
+    /// Dark or bright.
+    #[serde(skip)]
+    pub polarity: Polarity,
+    /// The shape and motion measured.
+    #[serde(skip)]
+    pub features: Features,
+}
+
+/// What [`detect`] found, in spatial order (conductors top down, then the rest).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Detections {
+    /// Every curve found.
+    pub conductors: Vec<Detection>,
+    /// Image width and height, px.
+    #[serde(skip)]
+    pub image_size: [u32; 2],
+    /// Motion frames looked at.
+    #[serde(skip)]
+    pub motion_frames: usize,
+}
+
+impl Detections {
+    /// The phases, in spatial order.
+    pub fn phases(&self) -> impl Iterator<Item = &Detection> {
+        self.conductors.iter().filter(|d| d.label == Label::Phase)
+    }
+
+    /// The detection whose line passes within `radius_px` of `p` (the nearest), if any, among
+    /// those `keep` accepts.
+    pub fn near(
+        &self,
+        p: [f64; 2],
+        radius_px: f64,
+        keep: impl Fn(&Detection) -> bool,
+    ) -> Option<usize> {
+        self.conductors
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| keep(d))
+            .map(|(i, d)| (i, distance_to_polyline(p, &d.centreline_px)))
+            .filter(|(_, dist)| *dist <= radius_px)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
+    }
+}
+
+/// Settings of the detector.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectConfig {
+    /// Columns where seeds are looked for, as shares of the width (the first ones first).
+    pub seed_columns: Vec<f64>,
+    /// Bar widths of the seed search, px.
+    pub seed_widths_px: Vec<f64>,
+    /// A seed's bar response, in noise standard deviations, at least.
+    pub seed_snr: f32,
+    /// Seeds tried per column, strongest first.
+    pub max_seeds_per_column: usize,
+    /// Shape rules.
+    pub shape: Shape,
+    /// Motion rules.
+    pub motion: motion::MotionConfig,
+    /// The ground wire's ink (darkness integrated across it) relative to the lightest phase,
+    /// at most.
+    pub ground_wire_ink_ratio: f64,
+    /// Adsorption of seeds and taps (the operator's).
+    pub adsorb: AdsorbConfig,
+    /// The line follower (the tracker's).
+    pub trace: TraceConfig,
+}
+
+impl Default for DetectConfig {
+    fn default() -> Self {
+        DetectConfig {
+            seed_columns: vec![0.5, 0.3, 0.7, 0.15, 0.85],
+            seed_widths_px: vec![1.0, 2.0, 3.5, 6.0, 9.0, 14.0, 20.0, 28.0],
+            seed_snr: 6.0,
+            max_seeds_per_column: 24,
+            shape: Shape::default(),
+            motion: motion::MotionConfig::default(),
+            ground_wire_ink_ratio: 0.75,
+            adsorb: AdsorbConfig::default(),
+            trace: TraceConfig::default(),
+        }
+    }
+}
+
+/// Why nothing could be detected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DetectError {
+    /// The frame is too small to hold a conductor.
+    #[error("frame 0 is {width}x{height} px: too small to find conductors in (at least 64x64)")]
+    TooSmall {
+        /// Width, px.
+        width: u32,
+        /// Height, px.
+        height: u32,
+    },
+    /// A motion frame's size differs from frame 0's.
+    #[error("motion frame {index} is {got:?} px but frame 0 is {want:?} px")]
+    MotionSize {
+        /// Index among the motion frames (0 = the first after frame 0).
+        index: usize,
+        /// Its size.
+        got: [u32; 2],
+        /// Frame 0's size.
+        want: [u32; 2],
+    },
+}
+
+/// A line traced from one adsorbed seed.
+#[derive(Debug, Clone)]
+pub(crate) struct Traced {
+    pub(crate) adsorbed: Adsorbed,
+    pub(crate) look: LineLook,
+    /// The followed line (for a bundle: the sub-conductor the seed landed on), by column.
+    pub(crate) line: Vec<[f64; 2]>,
+    /// Row of the bundle centre minus the followed line's row.
+    pub(crate) centre_shift_px: f64,
+}
+
+impl Traced {
+    /// Row of the followed line at column `u`, if the trace covers it (nearest traced column
+    /// within 2).
+    fn line_v_at(&self, u: f64) -> Option<f64> {
+        let i = self.line.partition_point(|p| p[0] < u);
+        [i.checked_sub(1), Some(i)]
+            .into_iter()
+            .flatten()
+            .filter_map(|k| self.line.get(k))
+            .filter(|p| (p[0] - u).abs() <= 2.0)
+            .min_by(|a, b| (a[0] - u).abs().total_cmp(&(b[0] - u).abs()))
+            .map(|p| p[1])
+    }
+
+    /// Whether `(u, v)` lies on this line or its bundle.
+    fn covers(&self, u: f64, v: f64) -> bool {
+        let Some(lv) = self.line_v_at(u) else {
+            return false;
+        };
+        let centre = lv + self.centre_shift_px;
+        let subs = &self.adsorbed.sub_offsets;
+        let lo = subs.iter().copied().fold(0.0, f64::min);
+        let hi = subs.iter().copied().fold(0.0, f64::max);
+        let tol = 4.0f64.max(0.75 * self.adsorbed.width_px);
+        v >= centre + lo - tol && v <= centre + hi + tol
+    }
+
+    /// The bundle centre's rows along the trace.
+    pub(crate) fn centre(&self) -> Vec<[f64; 2]> {
+        self.line
+            .iter()
+            .map(|p| [p[0], p[1] + self.centre_shift_px])
+            .collect()
+    }
+}
+
+/// Finds the conductors on `frame0`, with the motion of `motion` (the next analysed frames,
+/// in order; may be empty, then motion is not used).
+pub fn detect(
+    frame0: &LumaImage,
+    motion: &[&LumaImage],
+    cfg: &DetectConfig,
+) -> Result<Detections, DetectError> {
+    let (w, h) = frame0.dimensions();
+    if w < 64 || h < 64 {
+        return Err(DetectError::TooSmall {
+            width: w,
+            height: h,
+        });
+    }
+    for (index, m) in motion.iter().enumerate() {
+        if m.dimensions() != (w, h) {
+            let (mw, mh) = m.dimensions();
+            return Err(DetectError::MotionSize {
+                index,
+                got: [mw, mh],
+                want: [w, h],
+            });
+        }
+    }
+    let traced = trace_all(frame0, cfg);
+    let mut found: Vec<Detection> = traced
+        .iter()
+        .map(|t| classify::describe(frame0, motion, t, cfg))
+        .collect();
+    // The same conductor reached from two seeds that adsorbed to different sub-lines.
+    dedupe(&mut found);
+    let taps: Vec<Option<[f64; 2]>> = (0..found.len())
+        .map(|i| {
+            let others: Vec<&[[f64; 2]]> = (0..found.len())
+                .filter(|&j| j != i)
+                .map(|j| found[j].centreline_px.as_slice())
+                .collect();
+            (found[i].label != Label::NotConductor)
+                .then(|| tap::place(frame0, &found[i], &others, cfg))
+        })
+        .collect();
+    for (d, t) in found.iter_mut().zip(taps) {
+        if let Some(t) = t {
+            d.tap_px = t;
+        }
+    }
+    let mut out = Detections {
+        conductors: found,
+        image_size: [w, h],
+        motion_frames: motion.len(),
+    };
+    label_and_name(&mut out, cfg);
+    Ok(out)
+}
+
+/// Seeds at each column, adsorbed and followed, skipping those on lines already traced.
+fn trace_all(luma: &LumaImage, cfg: &DetectConfig) -> Vec<Traced> {
+    let (w, _) = luma.dimensions();
+    let mut traced: Vec<Traced> = Vec::new();
+    for &frac in &cfg.seed_columns {
+        let u = (frac * w as f64).round().clamp(0.0, w as f64 - 1.0);
+        let candidates = seeds::column_seeds(luma, u as u32, cfg);
+        for c in candidates {
+            if traced.iter().any(|t| t.covers(u, c.v_px)) {
+                continue;
+            }
+            let Ok(a) = gallop_prompt::adsorb(luma, 0, [u, c.v_px], &[], &cfg.adsorb) else {
+                continue;
+            };
+            let on_known = |p: [f64; 2]| traced.iter().any(|t| t.covers(p[0], p[1]));
+            if on_known(a.centre_px) || on_known(a.line_px) {
+                continue;
+            }
+            if let Some(t) = follow(luma, a, &cfg.trace) {
+                traced.push(t);
+            }
+        }
+    }
+    traced
+}
+
+/// Follows an adsorbed seed's line both ways across the frame.
+fn follow(luma: &LumaImage, a: Adsorbed, cfg: &TraceConfig) -> Option<Traced> {
+    let look = look_of(luma, &a, a.line_px, cfg)?;
+    let f = Follower {
+        luma,
+        look: &look,
+        exclude: &[],
+        cfg,
+    };
+    let line = f.follow_both(a.line_px, a.slope());
+    (line.len() >= 2).then(|| Traced {
+        centre_shift_px: a.centre_px[1] - a.line_px[1],
+        adsorbed: a,
+        look,
+        line,
+    })
+}
+
+/// Two detections whose centrelines run within a few pixels of each other over most of their
+/// common columns are one: the better (conductor first, then the longer) is kept.
+fn dedupe(found: &mut Vec<Detection>) {
+    let mut keep = vec![true; found.len()];
+    for j in 0..found.len() {
+        for i in 0..j {
+            if !keep[i] || !keep[j] {
+                continue;
+            }
+            let (a, b) = (&found[i], &found[j]);
+            let tol = 3.0f64.max(0.5 * a.width_px.max(b.width_px));
+            if !same_line(&a.centreline_px, &b.centreline_px, tol) {
+                continue;
+            }
+            let rank = |d: &Detection| {
+                (
+                    d.label != Label::NotConductor,
+                    d.features.span_frac > 0.0,
+                    (d.features.span_frac * 1000.0) as i64,
+                )
+            };
+            if rank(b) > rank(a) {
+                keep[i] = false;
+            } else {
+                keep[j] = false;
+            }
+        }
+    }
+    let mut k = 0;
+    found.retain(|_| {
+        k += 1;
+        keep[k - 1]
+    });
+}
+
+/// Whether two polylines (ordered by u) are one line: over their common columns (at least 30
+/// of them), the rows differ by at most `tol_px` at four in five columns.
+pub fn same_line(a: &[[f64; 2]], b: &[[f64; 2]], tol_px: f64) -> bool {
+    let (Some(a0), Some(a1), Some(b0), Some(b1)) = (a.first(), a.last(), b.first(), b.last())
+    else {
+        return false;
+    };
+    let (lo, hi) = (a0[0].max(b0[0]), a1[0].min(b1[0]));
+    if hi - lo < 30.0 {
+        return false;
+    }
+    let (mut near, mut n) = (0usize, 0usize);
+    let mut u = lo;
+    while u <= hi {
+        if let (Some(va), Some(vb)) = (v_at(a, u), v_at(b, u)) {
+            n += 1;
+            if (va - vb).abs() <= tol_px {
+                near += 1;
+            }
+        }
+        u += 4.0;
+    }
+    n > 0 && near * 5 >= n * 4
+}
+
+/// Row of polyline `line` (ordered by u) at column `u`, interpolated; `None` outside it.
+pub fn v_at(line: &[[f64; 2]], u: f64) -> Option<f64> {
+    let i = line.partition_point(|p| p[0] < u);
+    if i == 0 {
+        return (line.first()?[0] == u).then(|| line[0][1]);
+    }
+    let (a, b) = (line[i - 1], *line.get(i)?);
+    let t = if b[0] > a[0] {
+        (u - a[0]) / (b[0] - a[0])
+    } else {
+        0.0
+    };
+    Some(a[1] + t * (b[1] - a[1]))
+}
+
+/// Distance from `p` to a polyline, px (infinite for an empty one).
+pub fn distance_to_polyline(p: [f64; 2], line: &[[f64; 2]]) -> f64 {
+    if line.len() == 1 {
+        return (p[0] - line[0][0]).hypot(p[1] - line[0][1]);
+    }
+    line.windows(2)
+        .map(|s| {
+            let (a, b) = (s[0], s[1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let l2 = dx * dx + dy * dy;
+            let t = if l2 > 0.0 {
+                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Each line's row at one reference column: the middle of the columns all lines share (or of
+/// all their columns when they share none); a line not reaching it takes its nearest end's
+/// row. The rule `gallop_signal`'s spatial order applies to tracked centrelines, so that the
+/// names given here are those a measurement of the same taps gives.
+pub fn reference_rows_px(lines: &[&[[f64; 2]]]) -> Vec<f64> {
+    let ends: Vec<[f64; 2]> = lines
+        .iter()
+        .filter_map(|l| Some([l.first()?[0], l.last()?[0]]))
+        .collect();
+    let lo = ends.iter().map(|e| e[0]).fold(f64::NEG_INFINITY, f64::max);
+    let hi = ends.iter().map(|e| e[1]).fold(f64::INFINITY, f64::min);
+    let u_ref = if lo <= hi {
+        0.5 * (lo + hi)
+    } else {
+        let a = ends.iter().map(|e| e[0]).fold(f64::INFINITY, f64::min);
+        let b = ends.iter().map(|e| e[1]).fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (a + b)
+    };
+    lines
+        .iter()
+        .map(|l| match (l.first(), l.last()) {
+            (Some(f), _) if u_ref <= f[0] => f[1],
+            (_, Some(e)) if u_ref >= e[0] => e[1],
+            _ => v_at(l, u_ref).unwrap_or(f64::NAN),
+        })
+        .collect()
+}
+
+/// Orders the detections (conductors top down, then the rest by row), marks the ground wire
+/// and names everything.
+fn label_and_name(out: &mut Detections, cfg: &DetectConfig) {
+    let found = &mut out.conductors;
+    let lines: Vec<&[[f64; 2]]> = found.iter().map(|d| d.centreline_px.as_slice()).collect();
+    let rows = reference_rows_px(&lines);
+    let mut idx: Vec<usize> = (0..found.len()).collect();
+    idx.sort_by(|&a, &b| {
+        let ca = found[a].label == Label::NotConductor;
+        let cb = found[b].label == Label::NotConductor;
+        ca.cmp(&cb).then(rows[a].total_cmp(&rows[b]))
+    });
+    let mut sorted: Vec<Detection> = idx.iter().map(|&i| found[i].clone()).collect();
+    let conductors = sorted
+        .iter()
+        .filter(|d| d.label != Label::NotConductor)
+        .count();
+    // The topmost conductor is the earth wire when it is clearly lighter than every phase
+    // below it (a thinner wire: its ink, darkness integrated across it, scales with its
+    // diameter). Two conductors alone are not enough to tell a thinner wire from a farther one.
+    if conductors >= 3 {
+        let top_ink = sorted[0].features.ink;
+        let lightest_below = sorted[1..conductors]
+            .iter()
+            .map(|d| d.features.ink)
+            .fold(f64::INFINITY, f64::min);
+        if top_ink < cfg.ground_wire_ink_ratio * lightest_below {
+            sorted[0].label = Label::GroundWire;
+            sorted[0].reason = format!(
+                "topmost conductor, its ink {:.2} is {:.0} % of the lightest phase's: a thinner earth wire",
+                top_ink,
+                100.0 * top_ink / lightest_below
+            );
+        }
+    }
+    let ground = (sorted.first().map(|d| d.label) == Some(Label::GroundWire)).then_some(0);
+    let order: Vec<usize> = (0..conductors).collect();
+    if let Ok(naming) = Naming::assign(&order, None, ground) {
+        for (d, name) in sorted.iter_mut().zip(naming.names) {
+            d.name = name;
+        }
+    }
+    for (k, d) in sorted[conductors..].iter_mut().enumerate() {
+        d.name = format!("x{}", k + 1);
+    }
+    *found = sorted;
+}
+
+#[cfg(test)]
+mod tests;

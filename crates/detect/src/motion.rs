@@ -1,0 +1,270 @@
+//! How a traced line moves over the first analysed frames.
+//!
+//! A galloping conductor moves as one curve: its displacement is a smooth function of the
+//! column (a loop or two of a standing wave across the span). A tree's branches sway each on
+//! its own, and a tower, a building or a ridge stands still. A few columns along the line are
+//! followed from frame to frame (the best bar response within a few pixels of where the line
+//! was, averaged over neighbouring columns along it); their displacements, fitted across the
+//! columns by a parabola at each frame, tell a coherent motion (small residual) from a local
+//! one, and a line whose columns are lost (it was a chance alignment) from a real one.
+
+use gallop_imgproc::ridge::{column_response, Bar};
+use gallop_imgproc::trace::LineLook;
+use gallop_imgproc::LumaImage;
+use serde::Serialize;
+
+/// Settings of the motion check.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionConfig {
+    /// Columns followed along each line.
+    pub samples: usize,
+    /// Rows searched around the previous position each frame, px.
+    pub search_px: i64,
+    /// Below this peak-to-peak displacement a line is still, px.
+    pub still_px: f64,
+    /// Residual of the across-column fit above this share of the displacement (and above
+    /// `min_rough_px`) is a local, incoherent motion.
+    pub max_rough_share: f64,
+    /// Residuals below this are coherent whatever the displacement, px.
+    pub min_rough_px: f64,
+    /// Share of lost sample-frames above which the line is not followed through the frames.
+    pub max_lost_share: f64,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        MotionConfig {
+            samples: 9,
+            search_px: 8,
+            still_px: 1.0,
+            max_rough_share: 0.35,
+            min_rough_px: 1.0,
+            max_lost_share: 0.3,
+        }
+    }
+}
+
+/// What the motion says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionVerdict {
+    /// No motion frames were given.
+    #[default]
+    NotLooked,
+    /// It does not move (a tower, a building; or a conductor on a calm day).
+    Still,
+    /// It moves as one smooth curve: a conductor.
+    Coherent,
+    /// Parts of it move on their own, or it cannot be followed: not a conductor.
+    Incoherent,
+}
+
+/// The motion measured along one line.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Motion {
+    /// The verdict.
+    pub verdict: MotionVerdict,
+    /// Largest peak-to-peak displacement of a sample column, px.
+    pub range_px: f64,
+    /// RMS residual of the across-column parabola, px.
+    pub rough_px: f64,
+    /// Share of sample-frames where the line was not found.
+    pub lost_share: f64,
+}
+
+/// The motion of the line `line` (ordered by u; its look `look`) through `frames`.
+pub fn measure(
+    line: &[[f64; 2]],
+    look: &LineLook,
+    frames: &[&LumaImage],
+    cfg: &MotionConfig,
+) -> Motion {
+    if frames.is_empty() || line.len() < cfg.samples.max(3) {
+        return Motion::default();
+    }
+    let n = cfg.samples.max(3);
+    let picks: Vec<[f64; 2]> = (0..n)
+        .map(|k| line[((k as f64 + 0.5) / n as f64 * line.len() as f64) as usize])
+        .collect();
+    let bar = Bar::for_width(look.width_px);
+    let slope = |k: usize| {
+        let i = ((k as f64 + 0.5) / n as f64 * line.len() as f64) as usize;
+        let (a, b) = (line[i.saturating_sub(5)], line[(i + 5).min(line.len() - 1)]);
+        if b[0] > a[0] {
+            (b[1] - a[1]) / (b[0] - a[0])
+        } else {
+            0.0
+        }
+    };
+    let threshold = 0.35 * look.contrast;
+    // disp[k][t]: displacement of sample k on frame t (None: lost).
+    let mut disp: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(frames.len()); n];
+    let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    for (k, p) in picks.iter().enumerate() {
+        let s = slope(k);
+        let mut v = p[1];
+        for f in frames {
+            let found = best_row(
+                f,
+                p[0],
+                v,
+                s,
+                bar,
+                look,
+                cfg.search_px,
+                &mut scratch,
+                &mut out,
+            );
+            match found {
+                Some((row, r)) if r >= threshold => {
+                    v = row;
+                    disp[k].push(Some(row - p[1]));
+                }
+                _ => disp[k].push(None),
+            }
+        }
+    }
+    summarise(&picks, &disp, cfg)
+}
+
+/// The row near `v` with the strongest bar response at column `u` (averaged over 2 columns
+/// each side along `slope`), and that response.
+#[allow(clippy::too_many_arguments)]
+fn best_row(
+    f: &LumaImage,
+    u: f64,
+    v: f64,
+    slope: f64,
+    bar: Bar,
+    look: &LineLook,
+    search: i64,
+    scratch: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) -> Option<(f64, f32)> {
+    let w = f.width() as i64;
+    let c = v.round() as i64;
+    let mut acc = vec![0.0f32; (2 * search + 1) as usize];
+    let mut n = 0.0;
+    for du in -2i64..=2 {
+        let uu = u.round() as i64 + du;
+        if uu < 0 || uu >= w {
+            continue;
+        }
+        let shift = (slope * du as f64).round() as i64;
+        column_response(
+            f,
+            uu as u32,
+            c - search + shift,
+            c + search + shift,
+            bar,
+            look.polarity,
+            scratch,
+            out,
+        );
+        for (a, o) in acc.iter_mut().zip(out.iter()) {
+            *a += o;
+        }
+        n += 1.0;
+    }
+    if n == 0.0 {
+        return None;
+    }
+    let (i, r) = acc
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(i, r)| (i, *r / n))?;
+    Some(((c - search + i as i64) as f64, r))
+}
+
+/// The verdict from the sample displacements.
+fn summarise(picks: &[[f64; 2]], disp: &[Vec<Option<f64>>], cfg: &MotionConfig) -> Motion {
+    let frames = disp.first().map_or(0, Vec::len);
+    let total = (disp.len() * frames).max(1);
+    let lost = disp.iter().flatten().filter(|d| d.is_none()).count();
+    let range_px = disp
+        .iter()
+        .map(|d| {
+            let vals = d.iter().flatten().copied().chain(std::iter::once(0.0));
+            let (lo, hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |a, x| {
+                (a.0.min(x), a.1.max(x))
+            });
+            hi - lo
+        })
+        .fold(0.0, f64::max);
+    // Per frame: the displacements across the columns fitted by a parabola.
+    let (u_lo, u_hi) = (picks[0][0], picks[picks.len() - 1][0]);
+    let span = (u_hi - u_lo).max(1.0);
+    let (mut ss, mut m) = (0.0, 0usize);
+    for t in 0..frames {
+        let pts: Vec<[f64; 2]> = picks
+            .iter()
+            .zip(disp)
+            .filter_map(|(p, d)| d[t].map(|x| [(p[0] - u_lo) / span, x]))
+            .collect();
+        if pts.len() < 5 {
+            continue;
+        }
+        if let Some(res) = parabola_residuals(&pts) {
+            ss += res.iter().map(|r| r * r).sum::<f64>();
+            m += res.len();
+        }
+    }
+    let rough_px = if m > 0 { (ss / m as f64).sqrt() } else { 0.0 };
+    let lost_share = lost as f64 / total as f64;
+    let verdict = if lost_share > cfg.max_lost_share {
+        MotionVerdict::Incoherent
+    } else if range_px < cfg.still_px {
+        MotionVerdict::Still
+    } else if rough_px > cfg.min_rough_px.max(cfg.max_rough_share * range_px) {
+        MotionVerdict::Incoherent
+    } else {
+        MotionVerdict::Coherent
+    };
+    Motion {
+        verdict,
+        range_px,
+        rough_px,
+        lost_share,
+    }
+}
+
+/// Residuals of the least-squares parabola through `pts` (x in 0..1), by the normal
+/// equations: a 3x3 system is not worth a linear-algebra dependency.
+fn parabola_residuals(pts: &[[f64; 2]]) -> Option<Vec<f64>> {
+    let mut s = [0.0f64; 5];
+    let mut t = [0.0f64; 3];
+    for p in pts {
+        let mut xk = 1.0;
+        for (k, sk) in s.iter_mut().enumerate() {
+            *sk += xk;
+            if k < 3 {
+                t[k] += xk * p[1];
+            }
+            xk *= p[0];
+        }
+    }
+    let m = [[s[0], s[1], s[2]], [s[1], s[2], s[3]], [s[2], s[3], s[4]]];
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&m);
+    if d.abs() < 1e-12 {
+        return None;
+    }
+    let mut c = [0.0; 3];
+    for (j, cj) in c.iter_mut().enumerate() {
+        let mut mj = m;
+        for (r, row) in mj.iter_mut().enumerate() {
+            row[j] = t[r];
+        }
+        *cj = det(&mj) / d;
+    }
+    Some(
+        pts.iter()
+            .map(|p| p[1] - (c[0] + c[1] * p[0] + c[2] * p[0] * p[0]))
+            .collect(),
+    )
+}

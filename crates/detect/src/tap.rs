@@ -1,0 +1,49 @@
+//! Where to tap a detected conductor: as the simulated operator does, where the other lines
+//! are clear of it, and only where adsorption snaps back onto it.
+
+use crate::{distance_to_polyline, v_at, DetectConfig, Detection};
+use gallop_imgproc::LumaImage;
+
+/// Shares of the width tried, the middle first.
+const COLUMNS: [f64; 7] = [0.5, 0.4, 0.6, 0.3, 0.7, 0.2, 0.8];
+
+/// The tap for `d`: the first column (middle first) where every other line is at least
+/// `CLEAR_PX` away and the point is 25 px inside the frame, else the most separated of them;
+/// a point whose adsorption lands off the line is passed over. The seed's adsorbed centre
+/// when none fits.
+pub(crate) fn place(
+    luma: &LumaImage,
+    d: &Detection,
+    others: &[&[[f64; 2]]],
+    cfg: &DetectConfig,
+) -> [f64; 2] {
+    const CLEAR_PX: f64 = 45.0;
+    let (w, h) = (luma.width() as f64, luma.height() as f64);
+    let line = &d.centreline_px;
+    let separation = |p: [f64; 2]| {
+        others
+            .iter()
+            .map(|l| distance_to_polyline(p, l))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let inside = |p: [f64; 2]| p[0] > 25.0 && p[0] < w - 25.0 && p[1] > 25.0 && p[1] < h - 25.0;
+    let mut cands: Vec<[f64; 2]> = COLUMNS
+        .iter()
+        .filter_map(|f| Some([(f * w).round(), v_at(line, (f * w).round())?]))
+        .filter(|p| inside(*p))
+        .collect();
+    // Clear ones first in the listed order, then the rest most separated first.
+    let (mut clear, mut rest): (Vec<_>, Vec<_>) =
+        cands.drain(..).partition(|p| separation(*p) >= CLEAR_PX);
+    rest.sort_by(|a, b| separation(*b).total_cmp(&separation(*a)));
+    clear.extend(rest);
+    for p in clear {
+        let Ok(a) = gallop_prompt::adsorb(luma, 0, p, &[], &cfg.adsorb) else {
+            continue;
+        };
+        if (a.centre_px[0] - p[0]).hypot(a.centre_px[1] - p[1]) <= 2.0 {
+            return p;
+        }
+    }
+    d.tap_px
+}
