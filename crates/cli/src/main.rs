@@ -25,6 +25,9 @@ enum Command {
     /// Measure amplitude, frequency and spacing from a capture, starting from taps on frame 0.
     #[command(after_help = cmd::verdict::EXIT_CODES)]
     Measure(cmd::measure::Args),
+    /// Find the conductors on frame 0 by themselves: phases, ground wire, and what is not a
+    /// conductor (prints a table, writes detect.json and detect.png).
+    Detect(cmd::detect::Args),
     /// Measure live: a stream, a camera, a capture folder or the simulator, a rolling estimate
     /// every few seconds, alarms.
     #[command(after_help = cmd::verdict::EXIT_CODES)]
@@ -51,6 +54,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a).map(|()| 0),
         Command::Measure(a) => cmd::measure::run(a),
+        Command::Detect(a) => cmd::detect::run(a).map(|()| 0),
         Command::Monitor(a) => cmd::monitor::run(*a),
         Command::Import(a) => cmd::import::run(a).map(|()| 0),
         Command::Eval(a) => cmd::eval::run(a).map(|()| 0),

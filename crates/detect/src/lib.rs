@@ -27,9 +27,9 @@ pub mod seeds;
 mod tap;
 
 use classify::{Features, Shape};
-use gallop_imgproc::adsorb::{look_of, AdsorbConfig, Adsorbed};
+use gallop_imgproc::adsorb::{AdsorbConfig, Adsorbed};
 use gallop_imgproc::ridge::Polarity;
-use gallop_imgproc::trace::{Follower, LineLook, TraceConfig};
+use gallop_imgproc::trace::{look_with_width, Follower, LineLook, TraceConfig};
 use gallop_imgproc::LumaImage;
 use gallop_report::report::Naming;
 use serde::Serialize;
@@ -267,19 +267,34 @@ pub fn detect(
         .collect();
     // The same conductor reached from two seeds that adsorbed to different sub-lines.
     dedupe(&mut found);
-    let taps: Vec<Option<[f64; 2]>> = (0..found.len())
+    let taps: Vec<Option<Adsorbed>> = (0..found.len())
         .map(|i| {
             let others: Vec<&[[f64; 2]]> = (0..found.len())
-                .filter(|&j| j != i)
+                .filter(|&j| j != i && found[j].label != Label::NotConductor)
                 .map(|j| found[j].centreline_px.as_slice())
                 .collect();
             (found[i].label != Label::NotConductor)
                 .then(|| tap::place(frame0, &found[i], &others, cfg))
+                .flatten()
         })
         .collect();
     for (d, t) in found.iter_mut().zip(taps) {
-        if let Some(t) = t {
-            d.tap_px = t;
+        if d.label == Label::NotConductor {
+            continue;
+        }
+        let Some(a) = t else {
+            // Every tap on it adsorbs onto another line: it is the wide bar's view of two
+            // lines side by side, not a line of its own.
+            d.label = Label::NotConductor;
+            d.reason = "a tap on it snaps onto another line (a wide bar's view of lines beside each other)".into();
+            continue;
+        };
+        {
+            // The operator's adsorption at the tap measures the cross-section properly (the
+            // seed's width is a matched bar's) and finds the bundle as a tap's would.
+            d.tap_px = a.centre_px;
+            d.width_px = a.width_px;
+            d.sub_conductors = a.sub_offsets.len().max(1);
         }
     }
     let mut out = Detections {
@@ -295,21 +310,39 @@ pub fn detect(
 fn trace_all(luma: &LumaImage, cfg: &DetectConfig) -> Vec<Traced> {
     let (w, _) = luma.dimensions();
     let mut traced: Vec<Traced> = Vec::new();
-    for &frac in &cfg.seed_columns {
-        let u = (frac * w as f64).round().clamp(0.0, w as f64 - 1.0);
-        let candidates = seeds::column_seeds(luma, u as u32, cfg);
-        for c in candidates {
+    let columns: Vec<(f64, Vec<seeds::Seed>)> = cfg
+        .seed_columns
+        .iter()
+        .map(|frac| {
+            let u = (frac * w as f64).round().clamp(0.0, w as f64 - 1.0);
+            (u, seeds::column_seeds(luma, u as u32, cfg))
+        })
+        .collect();
+    // Thin seeds everywhere first: a wide bar also answers beside a pair of thin lines, and
+    // its trace would cover (and hide) the thin lines' own seeds.
+    let thin = |s: &seeds::Seed| s.width_px <= cfg.adsorb.max_width_px;
+    let ordered = [true, false].into_iter().flat_map(|want_thin| {
+        columns.iter().flat_map(move |(u, seeds)| {
+            seeds
+                .iter()
+                .filter(move |s| thin(s) == want_thin)
+                .map(move |s| (*u, *s))
+        })
+    });
+    for (u, c) in ordered {
+        {
             if traced.iter().any(|t| t.covers(u, c.v_px)) {
                 continue;
             }
-            let Ok(a) = gallop_prompt::adsorb(luma, 0, [u, c.v_px], &[], &cfg.adsorb) else {
+            let Some((slope, look)) = long_enough(luma, u, &c, cfg) else {
                 continue;
             };
+            let a = seed_line(luma, [u, c.v_px], slope, &look);
             let on_known = |p: [f64; 2]| traced.iter().any(|t| t.covers(p[0], p[1]));
-            if on_known(a.centre_px) || on_known(a.line_px) {
+            if on_known(a.centre_px) {
                 continue;
             }
-            if let Some(t) = follow(luma, a, &cfg.trace) {
+            if let Some(t) = follow(luma, a, look, &cfg.trace) {
                 traced.push(t);
             }
         }
@@ -317,9 +350,70 @@ fn trace_all(luma: &LumaImage, cfg: &DetectConfig) -> Vec<Traced> {
     traced
 }
 
-/// Follows an adsorbed seed's line both ways across the frame.
-fn follow(luma: &LumaImage, a: Adsorbed, cfg: &TraceConfig) -> Option<Traced> {
-    let look = look_of(luma, &a, a.line_px, cfg)?;
+/// Whether the line through a seed can be followed over `PRECHECK_COLS` columns (both ways
+/// together) before anything costlier is spent on it: a tree crown holds dozens of seeds,
+/// each a branch that ends within a few dozen columns, and adsorbing each (the operator's
+/// careful search, tens of milliseconds) would cost seconds. The slope is the one along which
+/// the seed's line is strongest.
+fn long_enough(
+    luma: &LumaImage,
+    u: f64,
+    c: &seeds::Seed,
+    cfg: &DetectConfig,
+) -> Option<(f64, LineLook)> {
+    const PRECHECK_COLS: usize = 100;
+    let seed = [u, c.v_px];
+    let best = (-10..=10)
+        .filter_map(|k| {
+            let slope = 0.1 * k as f64;
+            look_with_width(luma, seed, slope, c.polarity, c.width_px, &cfg.trace)
+                .map(|l| (slope, l))
+        })
+        .max_by(|a, b| a.1.contrast.total_cmp(&b.1.contrast));
+    let (slope, look) = best?;
+    let f = Follower {
+        luma,
+        look: &look,
+        exclude: &[],
+        cfg: &cfg.trace,
+    };
+    let u0 = u.round() as i64;
+    let reach = PRECHECK_COLS as i64;
+    let right = f.follow(seed, slope, 1, Some(u0 + reach)).len();
+    let left = f.follow(seed, slope, -1, Some(u0 - reach)).len();
+    let w = luma.width() as usize;
+    // Near the frame's side the line cannot go on that way.
+    let room = (u0 as usize).min(PRECHECK_COLS) + (w - 1 - u0 as usize).min(PRECHECK_COLS);
+    (left + right >= (room * 3 / 5).min(PRECHECK_COLS)).then_some((slope, look))
+}
+
+/// The seed as a point on its line, in the form adsorption gives (the operator's careful
+/// search costs tens of milliseconds, and hundreds at a failed seed, while the seed is on its
+/// line already; the careful search is run once per conductor, at its tap): the line's
+/// sub-pixel row along the column, its bundle (the sub-lines beside it and their centre),
+/// tangent, width (the matched bar's) and strength.
+fn seed_line(luma: &LumaImage, seed: [f64; 2], slope: f64, look: &LineLook) -> Adsorbed {
+    let offsets = gallop_imgproc::bundle::detect_bundle(luma, seed, slope, look.polarity);
+    let mean = offsets.iter().sum::<f64>() / offsets.len().max(1) as f64;
+    let norm = slope.hypot(1.0);
+    Adsorbed {
+        tap: 0,
+        tap_px: seed,
+        init_px: seed,
+        centre_px: [seed[0], seed[1] + mean],
+        line_px: seed,
+        sub_offsets: offsets.iter().map(|o| o - mean).collect(),
+        tangent: [1.0 / norm, slope / norm],
+        polarity: look.polarity,
+        width_px: look.width_px,
+        edge_px: 1.0,
+        snr: (look.contrast / look.noise.max(1e-9)) as f64 / (2 * look.smooth_cols + 1) as f64,
+        moved_px: mean.abs(),
+    }
+}
+
+/// Follows a seed's line both ways across the frame.
+fn follow(luma: &LumaImage, a: Adsorbed, look: LineLook, cfg: &TraceConfig) -> Option<Traced> {
     let f = Follower {
         luma,
         look: &look,

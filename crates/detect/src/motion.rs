@@ -96,14 +96,21 @@ pub fn measure(
             0.0
         }
     };
-    let threshold = 0.35 * look.contrast;
+    let threshold = 0.2 * look.contrast;
     // disp[k][t]: displacement of sample k on frame t (None: lost).
     let mut disp: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(frames.len()); n];
     let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mut out_of_frame = 0usize;
     for (k, p) in picks.iter().enumerate() {
         let s = slope(k);
         let mut v = p[1];
         for f in frames {
+            // A line swinging out of the frame is not lost: that sample stops there.
+            let h = f.height() as f64;
+            if v < EDGE_PX || v > h - 1.0 - EDGE_PX {
+                out_of_frame += frames.len() - disp[k].len();
+                break;
+            }
             let found = best_row(
                 f,
                 p[0],
@@ -124,10 +131,16 @@ pub fn measure(
             }
         }
     }
-    summarise(&picks, &disp, cfg)
+    for d in disp.iter_mut() {
+        d.resize(frames.len(), None);
+    }
+    summarise(&picks, &disp, out_of_frame, cfg)
 }
 
-/// The row near `v` with the strongest bar response at column `u` (averaged over 2 columns
+/// Rows from the top or bottom edge where a followed sample stops, px.
+const EDGE_PX: f64 = 10.0;
+
+/// The row near `v` with the strongest bar response at column `u` (averaged over 4 columns
 /// each side along `slope`), and that response.
 #[allow(clippy::too_many_arguments)]
 fn best_row(
@@ -145,7 +158,7 @@ fn best_row(
     let c = v.round() as i64;
     let mut acc = vec![0.0f32; (2 * search + 1) as usize];
     let mut n = 0.0;
-    for du in -2i64..=2 {
+    for du in -4i64..=4 {
         let uu = u.round() as i64 + du;
         if uu < 0 || uu >= w {
             continue;
@@ -178,10 +191,20 @@ fn best_row(
 }
 
 /// The verdict from the sample displacements.
-fn summarise(picks: &[[f64; 2]], disp: &[Vec<Option<f64>>], cfg: &MotionConfig) -> Motion {
+fn summarise(
+    picks: &[[f64; 2]],
+    disp: &[Vec<Option<f64>>],
+    out_of_frame: usize,
+    cfg: &MotionConfig,
+) -> Motion {
     let frames = disp.first().map_or(0, Vec::len);
-    let total = (disp.len() * frames).max(1);
-    let lost = disp.iter().flatten().filter(|d| d.is_none()).count();
+    let total = (disp.len() * frames).saturating_sub(out_of_frame).max(1);
+    let lost = disp
+        .iter()
+        .flatten()
+        .filter(|d| d.is_none())
+        .count()
+        .saturating_sub(out_of_frame);
     let range_px = disp
         .iter()
         .map(|d| {

@@ -79,6 +79,21 @@ fn peaks(best: &[Option<Seed>], cfg: &DetectConfig) -> Vec<Seed> {
         .copied()
         .collect();
     cands.sort_by(|a, b| b.snr.total_cmp(&a.snr).then(a.v_px.total_cmp(&b.v_px)));
+    // The detrending lifts the sky beside a dark line into a bright one (and the reverse): a
+    // seed of the other polarity within a bar's reach of a dark line is its ghost, as the
+    // line measure's own ghost rule says. Dark lines win, as adsorption prefers them.
+    let dark: Vec<Seed> = cands
+        .iter()
+        .filter(|s| s.polarity == Polarity::Dark)
+        .copied()
+        .collect();
+    cands.retain(|s| {
+        s.polarity == Polarity::Dark
+            || dark.iter().all(|d| {
+                let reach = Bar::for_width(s.width_px).reach() as f64 + d.width_px;
+                (d.v_px - s.v_px).abs() > reach || d.snr < 0.5 * s.snr
+            })
+    });
     let mut out: Vec<Seed> = Vec::new();
     for c in cands {
         let clear = out

@@ -2,6 +2,7 @@
 //! are clear of it, and only where adsorption snaps back onto it.
 
 use crate::{distance_to_polyline, v_at, DetectConfig, Detection};
+use gallop_imgproc::adsorb::Adsorbed;
 use gallop_imgproc::LumaImage;
 
 /// Shares of the width tried, the middle first.
@@ -9,14 +10,14 @@ const COLUMNS: [f64; 7] = [0.5, 0.4, 0.6, 0.3, 0.7, 0.2, 0.8];
 
 /// The tap for `d`: the first column (middle first) where every other line is at least
 /// `CLEAR_PX` away and the point is 25 px inside the frame, else the most separated of them;
-/// a point whose adsorption lands off the line is passed over. The seed's adsorbed centre
-/// when none fits.
+/// a point whose adsorption lands off the line is passed over; its adsorption (`None` when
+/// every candidate's lands off the line).
 pub(crate) fn place(
     luma: &LumaImage,
     d: &Detection,
     others: &[&[[f64; 2]]],
     cfg: &DetectConfig,
-) -> [f64; 2] {
+) -> Option<Adsorbed> {
     const CLEAR_PX: f64 = 45.0;
     let (w, h) = (luma.width() as f64, luma.height() as f64);
     let line = &d.centreline_px;
@@ -42,8 +43,8 @@ pub(crate) fn place(
             continue;
         };
         if (a.centre_px[0] - p[0]).hypot(a.centre_px[1] - p[1]) <= 2.0 {
-            return p;
+            return Some(a);
         }
     }
-    d.tap_px
+    None
 }

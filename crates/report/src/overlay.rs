@@ -70,6 +70,33 @@ pub fn draw(frame: &RgbImage, items: &[OverlayItem<'_>]) -> RgbImage {
     out
 }
 
+/// Draws a polyline (a detected conductor's centreline) of `color`, `thick_px` wide (1 or
+/// more: drawn as parallel one-pixel lines, so it stands out on a busy frame).
+pub fn draw_polyline(img: &mut RgbImage, line: &[[f64; 2]], color: [u8; 3], thick_px: u32) {
+    for k in 0..thick_px.max(1) {
+        let dv = k as f32 - (thick_px.max(1) - 1) as f32 / 2.0;
+        for w in line.windows(2) {
+            imageproc::drawing::draw_line_segment_mut(
+                img,
+                (w[0][0] as f32, w[0][1] as f32 + dv),
+                (w[1][0] as f32, w[1][1] as f32 + dv),
+                Rgb(color),
+            );
+        }
+    }
+}
+
+/// Draws a hollow square of `half_px` around `p` (a tap point).
+pub fn draw_marker(img: &mut RgbImage, p: [f64; 2], color: [u8; 3], half_px: i32) {
+    let (x, y) = (p[0].round() as i32, p[1].round() as i32);
+    let side = (2 * half_px + 1).max(1) as u32;
+    for k in 0..2 {
+        let rect = imageproc::rect::Rect::at(x - half_px - k, y - half_px - k)
+            .of_size(side + 2 * k as u32, side + 2 * k as u32);
+        imageproc::drawing::draw_hollow_rect_mut(img, rect, Rgb(color));
+    }
+}
+
 /// Writes `img` to `path` as a JPEG of `quality` (1-100).
 pub fn write_jpeg(img: &RgbImage, path: &Path, quality: u8) -> Result<(), ReportError> {
     let (w, h) = img.dimensions();

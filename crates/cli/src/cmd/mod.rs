@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod common;
 pub mod demo;
+pub mod detect;
 pub mod eval;
 pub mod import;
 pub mod measure;

@@ -1,0 +1,190 @@
+//! `gallop detect`: the conductors found on frame 0 without a tap (issue 16). Everything is in
+//! `gallop_detect`; this module reads the frames, prints the table and writes `detect.json`
+//! and `detect.png`.
+
+use super::out_dir::{OutDir, Replace, Request};
+use anyhow::{bail, Context};
+use gallop_capture::{Capture, Frame};
+use gallop_detect::{DetectConfig, Detections, Label, DEFAULT_MOTION_FRAMES};
+use gallop_pipeline::{analysed, DEFAULT_ANALYSIS_FPS};
+use gallop_report::overlay;
+use gallop_report::plot::PALETTE;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `gallop detect`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The capture folder (capture.json, frames/ or video.mp4).
+    pub capture: PathBuf,
+    /// Analysed frames after frame 0 whose motion is looked at (galloping conductors move as
+    /// one curve, trees sway locally, towers stand still).
+    #[arg(long, default_value_t = DEFAULT_MOTION_FRAMES, value_name = "N")]
+    pub motion_frames: usize,
+    /// Frames per second analysed (which frames are the motion frames).
+    #[arg(long, default_value_t = DEFAULT_ANALYSIS_FPS)]
+    pub analysis_fps: f64,
+    /// Where to write detect.json and detect.png.
+    #[arg(long, default_value = "gallop-detect")]
+    pub out: PathBuf,
+    /// Replace an earlier gallop output in --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// What `detect_capture` found and how long it took.
+pub struct Detected {
+    /// The detections.
+    pub detections: Detections,
+    /// Frame 0 (for the picture).
+    pub frame0: Frame,
+    /// Reading the frames, seconds.
+    pub decode_s: f64,
+    /// The detector itself, seconds.
+    pub detect_s: f64,
+}
+
+/// Checks `--motion-frames`.
+pub fn check_motion_frames(n: usize) -> anyhow::Result<()> {
+    if n == 0 {
+        bail!(
+            "--motion-frames 0: the detector needs at least 1 frame after frame 0 to tell conductors (moving as one curve) from trees and towers; the default is {DEFAULT_MOTION_FRAMES}"
+        );
+    }
+    Ok(())
+}
+
+/// Reads frame 0 and the next `motion_frames` analysed frames of `capture` and detects.
+pub fn detect_capture(
+    capture: &Capture,
+    motion_frames: usize,
+    analysis_fps: f64,
+) -> anyhow::Result<Detected> {
+    check_motion_frames(motion_frames)?;
+    let t0 = Instant::now();
+    let fps = capture.meta.fps;
+    let mut frames = capture
+        .frames()?
+        .keep(move |i| analysed(i, fps, analysis_fps));
+    let mut read: Vec<Frame> = Vec::with_capacity(motion_frames + 1);
+    for f in frames.by_ref().take(motion_frames + 1) {
+        let f = f?;
+        f.luma();
+        read.push(f);
+    }
+    if read.is_empty() {
+        bail!("{}: the capture has no frames", capture.dir.display());
+    }
+    let decode_s = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let lumas: Vec<&gallop_capture::LumaImage> = read[1..].iter().map(|f| f.luma()).collect();
+    let detections = gallop_detect::detect(read[0].luma(), &lumas, &DetectConfig::default())
+        .with_context(|| format!("{}", capture.dir.display()))?;
+    let detect_s = t1.elapsed().as_secs_f64();
+    let frame0 = read.swap_remove(0);
+    Ok(Detected {
+        detections,
+        frame0,
+        decode_s,
+        detect_s,
+    })
+}
+
+/// detect.json.
+#[derive(Serialize)]
+struct DetectFile<'a> {
+    format: &'static str,
+    capture: String,
+    image_size_px: [u32; 2],
+    motion_frames: usize,
+    conductors: &'a [gallop_detect::Detection],
+}
+
+/// The table printed, one line per detection.
+pub fn table(d: &Detections) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<5} {:<14} {:>4} {:>16} {:>8} {:>6} {:>7}  why",
+        "name", "label", "subs", "tap (u, v) px", "width px", "conf", "span %"
+    );
+    for c in &d.conductors {
+        let _ = writeln!(
+            s,
+            "{:<5} {:<14} {:>4} {:>16} {:>8.1} {:>6.2} {:>7.0}  {}",
+            c.name,
+            c.label.name(),
+            c.sub_conductors,
+            format!("({:.1}, {:.1})", c.tap_px[0], c.tap_px[1]),
+            c.width_px,
+            c.confidence,
+            100.0 * c.features.span_frac,
+            c.reason
+        );
+    }
+    s
+}
+
+/// Writes detect.json and detect.png into `dir`.
+pub fn write_files(dir: &Path, capture: &Path, found: &Detected) -> anyhow::Result<()> {
+    let d = &found.detections;
+    let file = DetectFile {
+        format: "gallop-detect/1",
+        capture: capture.display().to_string(),
+        image_size_px: d.image_size,
+        motion_frames: d.motion_frames,
+        conductors: &d.conductors,
+    };
+    let json = dir.join("detect.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&file)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    let mut img = found.frame0.rgb8().into_owned();
+    let mut phase = 0usize;
+    for c in &d.conductors {
+        let (color, thick) = match c.label {
+            Label::Phase => {
+                let (r, g, b) = PALETTE[phase % PALETTE.len()];
+                phase += 1;
+                ([r, g, b], 3)
+            }
+            Label::GroundWire => ([255, 255, 255], 3),
+            Label::NotConductor => ([128, 128, 128], 1),
+        };
+        overlay::draw_polyline(&mut img, &c.centreline_px, color, thick);
+        if c.label != Label::NotConductor {
+            overlay::draw_marker(&mut img, c.tap_px, color, 6);
+        }
+    }
+    let png = dir.join("detect.png");
+    img.save(&png)
+        .with_context(|| format!("writing {}", png.display()))?;
+    Ok(())
+}
+
+/// Runs `gallop detect`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    check_motion_frames(args.motion_frames)?;
+    let capture = Capture::open(&args.capture)?;
+    let out = OutDir::create(&Request {
+        option: "--out",
+        path: &args.out,
+        kind: "detect",
+        replace: Replace::force(args.force),
+        keep_clear_of: vec![("the capture folder", &args.capture)],
+    })?;
+    let found = detect_capture(&capture, args.motion_frames, args.analysis_fps)?;
+    write_files(out.path(), &args.capture, &found)?;
+    out.commit()?;
+    out!("{}", table(&found.detections));
+    let phases = found.detections.phases().count();
+    outln!(
+        "{phases} phase conductor(s); detection {:.2} s on {} motion frame(s) (reading the frames {:.2} s)",
+        found.detect_s,
+        found.detections.motion_frames,
+        found.decode_s
+    );
+    outln!("wrote {}", args.out.join("detect.json").display());
+    Ok(())
+}
