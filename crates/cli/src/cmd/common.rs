@@ -232,10 +232,35 @@ pub struct JobArgs {
         long = "click",
         value_name = "U,V",
         value_parser = parse_point,
-        required = true,
+        required_unless_present = "auto",
         allow_hyphen_values = true
     )]
     pub clicks: Vec<[f64; 2]>,
+    /// Measure every phase conductor `gallop detect` finds on frame 0, as if tapped at its tap
+    /// point (top down, so `--laser-conductor` and `--names` count in that order, then any
+    /// --click that is not on a detected conductor). A --click within 20 px of a detected
+    /// conductor selects it (no duplicate); any other --click adds a conductor (`gallop
+    /// measure` only).
+    // Settings are recorded in report.json; these only when they were used, so a run without
+    // --auto records what it always did.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub auto: bool,
+    /// With --auto: drop the detected conductor whose line passes within 20 px of `u,v`
+    /// (--negative stays what it was: a negative prompt on something that is not a conductor).
+    #[arg(
+        long = "reject",
+        value_name = "U,V",
+        value_parser = parse_point,
+        requires = "auto",
+        allow_hyphen_values = true
+    )]
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub rejects: Vec<[f64; 2]>,
+    /// With --auto: analysed frames after frame 0 whose motion the detector looks at.
+    #[arg(long, default_value_t = gallop_detect::DEFAULT_MOTION_FRAMES, value_name = "N")]
+    #[serde(skip_serializing_if = "is_default_motion_frames")]
+    pub motion_frames: usize,
     /// A tap on something that is not a conductor (corrects a wrong pick), `u,v`.
     #[arg(
         long = "negative",
@@ -269,6 +294,10 @@ pub struct JobArgs {
     /// Stages 1-4.
     #[command(flatten)]
     pub pipeline: PipelineArgs,
+}
+
+fn is_default_motion_frames(n: &usize) -> bool {
+    *n == gallop_detect::DEFAULT_MOTION_FRAMES
 }
 
 impl JobArgs {

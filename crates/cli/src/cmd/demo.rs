@@ -147,6 +147,9 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         range: Default::default(),
         job: super::common::JobArgs {
             clicks: op.taps.clicks_px.clone(),
+            auto: false,
+            rejects: Vec::new(),
+            motion_frames: gallop_detect::DEFAULT_MOTION_FRAMES,
             negatives: Vec::new(),
             calibration: None,
             alarm_amplitude_m: None,

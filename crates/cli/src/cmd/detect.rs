@@ -2,6 +2,7 @@
 //! `gallop_detect`; this module reads the frames, prints the table and writes `detect.json`
 //! and `detect.png`.
 
+use super::common::JobArgs;
 use super::out_dir::{OutDir, Replace, Request};
 use anyhow::{bail, Context};
 use gallop_capture::{Capture, Frame};
@@ -187,4 +188,82 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     outln!("wrote {}", args.out.join("detect.json").display());
     Ok(())
+}
+
+/// How near a --click or --reject must be to a detected conductor's line to mean it, px.
+pub const SELECT_RADIUS_PX: f64 = 20.0;
+
+/// `--auto`: the job with its taps made from the detections on `capture`'s frame 0: every
+/// detected phase top down (less those `--reject` names), then each --click not within
+/// [`SELECT_RADIUS_PX`] of one of them. Refuses when nothing is left to measure.
+pub fn auto_job(job: &JobArgs, capture: &Capture) -> anyhow::Result<JobArgs> {
+    let found = detect_capture(capture, job.motion_frames, job.pipeline.analysis_fps)?;
+    let d = &found.detections;
+    let phases: Vec<usize> = (0..d.conductors.len())
+        .filter(|&i| d.conductors[i].label == Label::Phase)
+        .collect();
+    let is_phase = |c: &gallop_detect::Detection| c.label == Label::Phase;
+    let mut keep = vec![true; d.conductors.len()];
+    for r in &job.rejects {
+        let Some(i) = d.near(*r, SELECT_RADIUS_PX, is_phase) else {
+            bail!(
+                "--reject {},{}: no detected phase conductor within {SELECT_RADIUS_PX:.0} px (detected: {})",
+                r[0],
+                r[1],
+                listing(d)
+            );
+        };
+        keep[i] = false;
+    }
+    let mut clicks: Vec<[f64; 2]> = phases
+        .iter()
+        .filter(|&&i| keep[i])
+        .map(|&i| d.conductors[i].tap_px)
+        .collect();
+    for c in &job.clicks {
+        match d.near(*c, SELECT_RADIUS_PX, is_phase) {
+            // On a detected conductor: selects it (it is measured already), unless rejected.
+            Some(i) if keep[i] => {}
+            Some(_) => bail!(
+                "--click {},{} is on a detected conductor that --reject removes; give one or the other",
+                c[0],
+                c[1]
+            ),
+            None => clicks.push(*c),
+        }
+    }
+    if clicks.is_empty() {
+        bail!(
+            "--auto: no phase conductor was detected on frame 0 of {} (and no --click adds one): nothing to measure; tap the conductors with --click U,V, or see `gallop detect` ({})",
+            capture.dir.display(),
+            listing(d)
+        );
+    }
+    errln!(
+        "--auto: measuring {} conductor(s) at {} (detection {:.2} s)",
+        clicks.len(),
+        clicks
+            .iter()
+            .map(|p| format!("({:.0}, {:.0})", p[0], p[1]))
+            .collect::<Vec<_>>()
+            .join(", "),
+        found.detect_s
+    );
+    let mut out = job.clone();
+    out.clicks = clicks;
+    Ok(out)
+}
+
+/// The detections in a few words, for messages.
+fn listing(d: &Detections) -> String {
+    if d.conductors.is_empty() {
+        return "nothing line-like".into();
+    }
+    let count = |l: Label| d.conductors.iter().filter(|c| c.label == l).count();
+    format!(
+        "{} phase(s), {} ground wire(s), {} not conductor(s)",
+        count(Label::Phase),
+        count(Label::GroundWire),
+        count(Label::NotConductor)
+    )
 }

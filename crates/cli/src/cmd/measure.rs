@@ -131,7 +131,12 @@ pub fn measure_into(
     let profile = super::site::load(args.job.site_profile.as_deref())?;
     capture.meta.span_azimuth_deg =
         super::site::span_azimuth_deg(capture.meta.span_azimuth_deg, profile.as_ref());
-    let (mut config, factory, taps) = args.job.setup(&capture.meta)?;
+    let job = if args.job.auto {
+        super::detect::auto_job(&args.job, &capture)?
+    } else {
+        args.job.clone()
+    };
+    let (mut config, factory, taps) = job.setup(&capture.meta)?;
     tweak(&mut config);
     let mut overlay = if args.overlay_every > 0 {
         Some(OverlaySink::new(&dir.join("overlay"), args.overlay_every)?)

@@ -103,6 +103,13 @@ pub struct Args {
 
 /// Runs `gallop monitor`; returns the exit code.
 pub fn run(mut args: Args) -> anyhow::Result<u8> {
+    if args.job.auto {
+        // A live source has no frame 0 to detect on before it starts; detection is stage 1 of
+        // `gallop measure` (and of `gallop detect` on a recorded capture) for now.
+        anyhow::bail!(
+            "--auto is for `gallop measure` (and `gallop detect`): `gallop monitor` needs the conductors tapped with --click; `gallop detect` on a recording of the same view gives their tap points"
+        );
+    }
     super::site::apply_from_command_line::<Args>("monitor", &mut args.job)?;
     let profile = super::site::load(args.job.site_profile.as_deref())?;
     apply_site_telemetry(&mut args, profile.as_ref())?;
