@@ -1,0 +1,278 @@
+//! `gallop detect` and `gallop measure --auto` end to end (issue 16): the conductors found and
+//! named, detect.json against its schema, `--auto` measuring what the truth's taps measure,
+//! how --auto, --click and --reject combine, and bad input refused with a clear message.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn gallop(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args(args)
+        .output()
+        .expect("the gallop binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = gallop(args);
+    assert!(o.status.success(), "gallop {args:?} failed:\n{}", text(&o));
+    text(&o)
+}
+
+fn fails(args: &[&str], needle: &str) -> String {
+    let o = gallop(args);
+    let t = text(&o);
+    assert!(!o.status.success(), "gallop {args:?} should fail:\n{t}");
+    assert!(!t.contains("panicked"), "gallop {args:?} panicked:\n{t}");
+    assert!(
+        t.contains(needle),
+        "gallop {args:?}: expected `{needle}` in:\n{t}"
+    );
+    t
+}
+
+fn scratch(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join(name)
+}
+
+/// The lianyungang preset (three stacked phases, snow, trees), 300 frames: 12 s, the 3
+/// galloping cycles of its 0.3 Hz a measurement needs.
+fn lianyungang() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch("detect-lianyungang");
+        let _ = std::fs::remove_dir_all(&dir);
+        let d = dir.to_str().unwrap();
+        ok(&[
+            "simulate",
+            "--preset",
+            "lianyungang",
+            "--out",
+            d,
+            "--force",
+            "--frames",
+            "300",
+            "--no-masks",
+        ]);
+        dir
+    })
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn detect_finds_the_three_phases_names_them_and_writes_valid_files() {
+    let out = scratch("detect-out");
+    let o = out.to_str().unwrap();
+    let cap = lianyungang().to_str().unwrap();
+    let printed = ok(&["detect", cap, "--out", o, "--force"]);
+    assert!(printed.contains("3 phase conductor(s)"), "{printed}");
+    let schema = json(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas/gallop-detect-1.schema.json"),
+    );
+    let v = jsonschema::validator_for(&schema).expect("the schema compiles");
+    let d = json(&out.join("detect.json"));
+    let errors: Vec<String> = v
+        .iter_errors(&d)
+        .map(|e| format!("{e} at {}", e.instance_path))
+        .collect();
+    assert!(
+        errors.is_empty(),
+        "detect.json breaks the schema:\n{}",
+        errors.join("\n")
+    );
+    assert!(out.join("detect.png").is_file());
+    // Each phase on its true frame-0 centreline, named top down.
+    let truth = json(&lianyungang().join("truth.json"));
+    let lines = truth["frames"][0]["centrelines"].as_array().unwrap();
+    let phases: Vec<&serde_json::Value> = d["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["label"] == "phase")
+        .collect();
+    assert_eq!(phases.len(), 3);
+    for (c, (line, name)) in phases.iter().zip(lines.iter().zip(["A", "B", "C"])) {
+        assert_eq!(c["name"], name);
+        let tap = [
+            c["tap_px"][0].as_f64().unwrap(),
+            c["tap_px"][1].as_f64().unwrap(),
+        ];
+        let near = line["points_px"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| (p[0].as_f64().unwrap() - tap[0]).hypot(p[1].as_f64().unwrap() - tap[1]))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            near < 6.0,
+            "{name}'s tap {tap:?} is {near:.1} px from its truth line"
+        );
+    }
+}
+
+fn amplitudes(dir: &Path) -> Vec<(String, f64)> {
+    json(&dir.join("report.json"))["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            (
+                c["name"].as_str().unwrap().to_string(),
+                c["amplitude_m"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn measure_auto_measures_what_the_truths_taps_measure() {
+    let cap = lianyungang().to_str().unwrap();
+    let (a, t) = (scratch("auto-m"), scratch("tap-m"));
+    let common = [
+        "--laser-conductor",
+        "1",
+        "--force",
+        "--overlay-every",
+        "0",
+        "--monte-carlo",
+        "20",
+    ];
+    let mut auto = vec!["measure", cap, "--auto", "--out", a.to_str().unwrap()];
+    auto.extend(common);
+    ok(&auto);
+    let mut taps = vec![
+        "measure",
+        cap,
+        "--click",
+        "514,82",
+        "--click",
+        "513,356",
+        "--click",
+        "513,669",
+        "--out",
+        t.to_str().unwrap(),
+    ];
+    taps.extend(common);
+    ok(&taps);
+    let (x, y) = (amplitudes(&a), amplitudes(&t));
+    assert_eq!(x.len(), 3);
+    for ((na, va), (nt, vt)) in x.iter().zip(&y) {
+        assert_eq!(na, nt);
+        assert!(
+            (va - vt).abs() <= 0.01,
+            "{na}: --auto {va:.4} m, taps {vt:.4} m"
+        );
+    }
+    // A click on a detected conductor selects it (no duplicate); --reject drops one.
+    let c = scratch("auto-click");
+    let mut sel = vec![
+        "measure",
+        cap,
+        "--auto",
+        "--click",
+        "514,82",
+        "--out",
+        c.to_str().unwrap(),
+    ];
+    sel.extend(common);
+    ok(&sel);
+    assert_eq!(amplitudes(&c).len(), 3);
+    let mut rej = vec![
+        "measure",
+        cap,
+        "--auto",
+        "--reject",
+        "640,70",
+        "--out",
+        c.to_str().unwrap(),
+    ];
+    rej.extend(common);
+    ok(&rej);
+    let names: Vec<String> = amplitudes(&c).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(names, ["A", "B"]);
+}
+
+#[test]
+fn auto_combinations_and_bad_input_are_refused_clearly() {
+    let cap = lianyungang().to_str().unwrap();
+    let o = scratch("auto-bad");
+    let o = o.to_str().unwrap();
+    fails(
+        &["detect", cap, "--motion-frames", "0", "--out", o, "--force"],
+        "--motion-frames 0",
+    );
+    fails(
+        &[
+            "measure",
+            cap,
+            "--auto",
+            "--motion-frames",
+            "0",
+            "--out",
+            o,
+            "--force",
+        ],
+        "--motion-frames 0",
+    );
+    fails(
+        &[
+            "measure", cap, "--auto", "--reject", "640,200", "--out", o, "--force",
+        ],
+        "no detected phase conductor within 20 px",
+    );
+    fails(
+        &[
+            "measure", cap, "--auto", "--reject", "640,70", "--click", "600,72", "--out", o,
+            "--force",
+        ],
+        "that --reject removes",
+    );
+    fails(
+        &["measure", cap, "--reject", "640,70", "--out", o, "--force"],
+        "--auto",
+    );
+    // A capture of empty sky: nothing to measure, said so.
+    let sky = scratch("detect-sky");
+    let _ = std::fs::remove_dir_all(&sky);
+    ok(&[
+        "simulate",
+        "--preset",
+        "table5-30",
+        "--out",
+        sky.to_str().unwrap(),
+        "--force",
+        "--frames",
+        "30",
+        "--no-masks",
+        "--grey",
+    ]);
+    for f in std::fs::read_dir(sky.join("frames")).unwrap() {
+        let p = f.unwrap().path();
+        let (w, h) = image::image_dimensions(&p).unwrap();
+        image::GrayImage::from_pixel(w, h, image::Luma([180]))
+            .save(&p)
+            .unwrap();
+    }
+    fails(
+        &[
+            "measure",
+            sky.to_str().unwrap(),
+            "--auto",
+            "--out",
+            o,
+            "--force",
+        ],
+        "no phase conductor was detected",
+    );
+}
