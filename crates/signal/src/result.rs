@@ -332,6 +332,21 @@ pub struct Spacing {
     /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
     /// switched off and the interval is the first-order one).
     pub monte_carlo: Option<McSummary>,
+    /// The spacing over the clip at the minimum's station (the spacing-time curve).
+    #[serde(default)]
+    pub series: SpacingSeries,
+}
+
+/// A pair's spacing over time at one station, from the smoothed heights the minimum is read
+/// from.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SpacingSeries {
+    /// The station, metres from the laser's aim point.
+    pub station_x_m: f64,
+    /// Sample times, seconds from the first frame.
+    pub t_s: Vec<f64>,
+    /// The spacing, metres; `null` where either conductor is in a gap.
+    pub spacing_m: Vec<Option<f64>>,
 }
 
 /// How the intervals were made.

@@ -74,6 +74,27 @@ pub fn minimum(
     best
 }
 
+/// The spacing at station `x` on every sample, from the same smoothed heights [`minimum`]
+/// reads: the spacing-time curve through the minimum; `None` where either conductor is in a
+/// gap or `x` is outside its stations.
+pub fn at_station(
+    a: &Displacement,
+    smooth_a: &[Vec<f64>],
+    b: &Displacement,
+    smooth_b: &[Vec<f64>],
+    plane_offset_m: f64,
+    x: f64,
+) -> Vec<Option<f64>> {
+    let n = a.grid.len.min(b.grid.len);
+    (0..n)
+        .map(|j| {
+            let (za, _) = height(a, smooth_a, x, j)?;
+            let (zb, _) = height(b, smooth_b, x, j)?;
+            Some((plane_offset_m.powi(2) + (za - zb).powi(2)).sqrt())
+        })
+        .collect()
+}
+
 /// The stations two conductors share: `n` equal steps over the overlap of their grids.
 pub fn common_stations(a: &Displacement, b: &Displacement, n: usize) -> Option<Vec<f64>> {
     let lo = a.stations_x_m.first()?.max(*b.stations_x_m.first()?);
@@ -128,6 +149,13 @@ mod tests {
         // Planes 5 m apart horizontally.
         let m5 = minimum(&a, &a.motion_m, &b, &b.motion_m, 5.0, &st).unwrap();
         assert!((m5.spacing_m - (25.0f64 + 36.0).sqrt()).abs() < 1e-6);
+        // The curve through the minimum's station touches the minimum at its sample and
+        // never goes below it.
+        let curve = at_station(&a, &a.motion_m, &b, &b.motion_m, 0.0, m.x_m);
+        assert_eq!(curve.len(), 500);
+        assert!((curve[m.sample].unwrap() - m.spacing_m).abs() < 1e-12);
+        assert!(curve.iter().all(|d| d.unwrap() >= m.spacing_m - 1e-12));
+        assert!((curve[0].unwrap() - 8.0).abs() < 1e-9, "{:?}", curve[0]);
     }
 
     #[test]

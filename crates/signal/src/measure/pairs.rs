@@ -128,6 +128,12 @@ impl Report<'_> {
                 .and_then(|p| geo.pixel_at_station(a, f, p, m.x_m))
         });
         let rep = geo.report();
+        let curve = spacing::at_station(&da.disp, &da.smooth, &db.disp, &db.smooth, off, m.x_m);
+        let series = SpacingSeries {
+            station_x_m: m.x_m,
+            t_s: (0..curve.len()).map(|j| grid.t(j)).collect(),
+            spacing_m: curve,
+        };
         Quantity::Measured(Spacing {
             min_spacing_m: m.spacing_m,
             ci95_m: [ci[0].max(0.0), ci[1]],
@@ -144,6 +150,7 @@ impl Report<'_> {
             ),
             first_order,
             monte_carlo: mc,
+            series,
         })
     }
 }
