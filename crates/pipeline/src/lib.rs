@@ -26,5 +26,5 @@ pub use run::{
     FrameSink, Outcome, PipelineError, Run, RunConfig, RunTiming, SessionConfig, StageTiming, Taps,
     TrackSession, Tracking, Window, DEFAULT_ANALYSIS_FPS,
 };
-pub use sinks::{report_of, OverlaySink, OverlayStats};
+pub use sinks::{report_of, FirstFrameSink, OverlaySink, OverlayStats};
 pub use stabilise::StabiliseConfig;

@@ -160,6 +160,30 @@ impl Drop for OverlaySink {
     }
 }
 
+/// Keeps the first analysed frame and the centrelines fitted on it: frame 0 of
+/// `report.html`, annotated.
+#[derive(Debug, Default)]
+pub struct FirstFrameSink {
+    /// The first frame seen (`None` before one is).
+    pub frame: Option<RgbImage>,
+    /// Its centrelines, pixels, per conductor in click order (`None` where none was fitted).
+    pub centrelines_px: Vec<Option<Vec<[f64; 2]>>>,
+}
+
+impl FrameSink for FirstFrameSink {
+    fn frame(&mut self, frame: &Frame, result: &FrameResult) -> Result<(), PipelineError> {
+        if self.frame.is_none() {
+            self.frame = Some(frame.rgb8().into_owned());
+            self.centrelines_px = result
+                .conductors
+                .iter()
+                .map(|c| c.centreline.as_ref().map(|cl| cl.points_px.clone()))
+                .collect();
+        }
+        Ok(())
+    }
+}
+
 /// The report of a run: headline figures, tracking per conductor, alarms, and the full
 /// measurement.
 pub fn report_of(

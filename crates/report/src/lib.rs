@@ -1,9 +1,11 @@
 //! Where results leave gallop: `report.json`, `displacement.csv`, the amplitude and spectrum
-//! plots, and overlays of masks and fitted centrelines on the frames.
+//! plots, `report.html` (one self-contained page of it all), and overlays of masks and fitted
+//! centrelines on the frames.
 //!
 //! Plotting goes through [`plot`], which embeds its own font (DejaVu Sans) so charts render on
 //! a machine without fontconfig or system fonts.
 
+pub mod html;
 pub mod overlay;
 pub mod plot;
 pub mod report;

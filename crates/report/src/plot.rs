@@ -1,6 +1,7 @@
 //! Line charts as PNG (plotters, bitmap backend, embedded font).
 
 use crate::ReportError;
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
@@ -40,6 +41,17 @@ pub struct VLine {
     pub label: String,
 }
 
+/// A labelled horizontal line (e.g. a clearance or an alarm threshold).
+#[derive(Debug, Clone)]
+pub struct HLine {
+    /// Where, in y units.
+    pub y: f64,
+    /// Its label.
+    pub label: String,
+    /// RGB colour.
+    pub color: (u8, u8, u8),
+}
+
 /// A line chart.
 #[derive(Debug, Clone)]
 pub struct Chart {
@@ -53,6 +65,8 @@ pub struct Chart {
     pub series: Vec<Series>,
     /// Vertical marker lines.
     pub vlines: Vec<VLine>,
+    /// Horizontal lines across the plot (the automatic y range takes them in).
+    pub hlines: Vec<HLine>,
     /// Fixed x range; the data's range when `None`.
     pub x_range: Option<(f64, f64)>,
     /// Fixed y range; the data's range (with a margin) when `None`.
@@ -70,6 +84,7 @@ impl Chart {
             y_label: y_label.into(),
             series: Vec::new(),
             vlines: Vec::new(),
+            hlines: Vec::new(),
             x_range: None,
             y_range: None,
             size_px: (1000, 600),
@@ -99,7 +114,8 @@ impl Chart {
             .x_range
             .unwrap_or_else(|| fix(span(&mut finite().map(|p| p.0)), 0.0));
         let y = self.y_range.unwrap_or_else(|| {
-            let (lo, hi) = fix(span(&mut finite().map(|p| p.1)), 0.08);
+            let hlines = self.hlines.iter().map(|h| h.y).filter(|y| y.is_finite());
+            let (lo, hi) = fix(span(&mut finite().map(|p| p.1).chain(hlines)), 0.08);
             // Headroom above the data for the legend, so it never hides a curve.
             let rows = self.series.len() as f64;
             if rows > 1.0 {
@@ -114,11 +130,31 @@ impl Chart {
     /// Draws the chart into a PNG file.
     pub fn write_png(&self, path: &Path) -> Result<(), ReportError> {
         register_font();
-        let err = |e: &dyn std::fmt::Display| ReportError::write(path, e);
         let root = BitMapBackend::new(path, self.size_px).into_drawing_area();
+        self.draw(&root)
+            .and_then(|()| root.present().map_err(|e| e.to_string()))
+            .map_err(|e| ReportError::write(path, e))
+    }
+
+    /// The chart as an SVG document (text as text, so it stays sharp in print); the error is
+    /// plotters' message.
+    pub fn to_svg(&self) -> Result<String, String> {
+        register_font();
+        let mut out = String::new();
+        {
+            let root = SVGBackend::with_string(&mut out, self.size_px).into_drawing_area();
+            self.draw(&root)?;
+            root.present().map_err(|e| e.to_string())?;
+        }
+        Ok(out)
+    }
+
+    /// Draws the chart on any plotters backend.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let err = |e: &dyn std::fmt::Display| e.to_string();
         root.fill(&WHITE).map_err(|e| err(&e))?;
         let ((x0, x1), (y0, y1)) = self.ranges();
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(&self.title, ("sans-serif", 24))
             .margin(12)
             .x_label_area_size(44)
@@ -163,6 +199,22 @@ impl Chart {
                 }
             }
         }
+        for h in &self.hlines {
+            let color = RGBColor(h.color.0, h.color.1, h.color.2);
+            chart
+                .draw_series(LineSeries::new(
+                    vec![(x0, h.y), (x1, h.y)],
+                    ShapeStyle::from(&color).stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    h.label.clone(),
+                    (x0 + (x1 - x0) * 0.01, h.y),
+                    ("sans-serif", 16).into_font().color(&color),
+                )))
+                .map_err(|e| err(&e))?;
+        }
         for v in &self.vlines {
             chart
                 .draw_series(LineSeries::new(
@@ -188,7 +240,6 @@ impl Chart {
                 .draw()
                 .map_err(|e| err(&e))?;
         }
-        root.present().map_err(|e| err(&e))?;
         Ok(())
     }
 }

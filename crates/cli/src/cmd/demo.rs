@@ -142,6 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         capture: capture_dir.clone(),
         out: args.out.clone(),
         force: false,
+        no_html: false,
         overlay_every: 5,
         json: None,
         range: Default::default(),

@@ -6,7 +6,8 @@ use super::out_dir::{OutDir, Replace, Request};
 use anyhow::Context;
 use gallop_capture::{Capture, FrameRange};
 use gallop_pipeline::{measure_capture_timed, FrameSink, RunConfig, RunTiming};
-use gallop_pipeline::{report_of, OverlaySink};
+use gallop_pipeline::{report_of, FirstFrameSink, OverlaySink};
+use gallop_report::html::{write_html, Frame0, HtmlInputs};
 use gallop_report::report::Report;
 use gallop_signal::{Quality, Status};
 use serde::{Deserialize, Serialize};
@@ -18,13 +19,17 @@ use std::time::Instant;
 pub struct Args {
     /// The capture folder (capture.json, sensors.csv, frames/ or video.mp4).
     pub capture: PathBuf,
-    /// Where to write report.json, displacement.csv, the plots and overlays.
+    /// Where to write report.json, report.html, displacement.csv, the plots and overlays.
     #[arg(long, default_value = "gallop-out")]
     pub out: PathBuf,
     /// Replace an earlier gallop output in --out (only a folder gallop wrote, holding its
     /// `.gallop-output` marker and nothing else: any other non-empty folder is refused).
     #[arg(long)]
     pub force: bool,
+    /// Do not write report.html (the one-page report: summary, annotated frame 0, charts,
+    /// alarms, warnings, settings), written beside report.json by default.
+    #[arg(long)]
+    pub no_html: bool,
     /// Write an overlay of every N-th analysed frame (0: none).
     #[arg(long, default_value_t = 5)]
     pub overlay_every: usize,
@@ -93,6 +98,9 @@ pub struct MeasureTiming {
     pub overlay_wait_s: f64,
     /// `report.json`, `displacement.csv` and the plots.
     pub report_s: f64,
+    /// Rendering and writing `report.html` (0 with `--no-html`).
+    #[serde(default)]
+    pub html_s: f64,
     /// The whole command, from opening the capture to the last file.
     pub wall_s: f64,
 }
@@ -138,9 +146,13 @@ pub fn measure_into(
     } else {
         None
     };
+    let mut first = FirstFrameSink::default();
     let mut sinks: Vec<&mut dyn FrameSink> = Vec::new();
     if let Some(o) = overlay.as_mut() {
         sinks.push(o);
+    }
+    if !args.no_html {
+        sinks.push(&mut first);
     }
     let bar = frame_bar(None, "measure");
     let outcome =
@@ -169,6 +181,25 @@ pub fn measure_into(
     let t = Instant::now();
     report.write_all(dir)?;
     timing.report_s = t.elapsed().as_secs_f64();
+    if !args.no_html {
+        let t = Instant::now();
+        let frame0 = first.frame.as_ref().map(|rgb| Frame0 {
+            rgb,
+            centrelines_px: &first.centrelines_px,
+        });
+        let cam = &capture.meta.camera;
+        write_html(
+            &dir.join("report.html"),
+            &HtmlInputs {
+                report: &report,
+                frame0,
+                // The rangefinder is boresighted: its beam is the optical axis.
+                laser_aim_px: Some([cam.cx, cam.cy]),
+                thresholds: &thresholds,
+            },
+        )?;
+        timing.html_s = t.elapsed().as_secs_f64();
+    }
     timing.wall_s = start.elapsed().as_secs_f64();
     Ok((report, timing))
 }
