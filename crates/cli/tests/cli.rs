@@ -616,6 +616,7 @@ fn force_replaces_a_gallop_folder_whole() {
             ".gallop-output",
             "amplitude.png",
             "displacement.csv",
+            "report.html",
             "report.json",
             "spectrum.png"
         ]

@@ -9,8 +9,15 @@ use std::fmt::Write;
 /// The alarm threshold's colour on the charts.
 const THRESHOLD_RGB: (u8, u8, u8) = (176, 0, 32);
 
+/// The page's charts are wider than tall (the PNGs' 1000x600 would fill a tablet's screen).
+const SIZE_PX: (u32, u32) = (1200, 560);
+
 /// Writes `chart` as an inline `<svg>` with a caption, or says why it could not be drawn.
 fn inline(out: &mut String, chart: &Chart, caption: &str) {
+    let chart = &Chart {
+        size_px: SIZE_PX,
+        ..chart.clone()
+    };
     if chart.series.is_empty() {
         let _ = writeln!(
             out,
@@ -87,10 +94,7 @@ pub(super) fn profile(out: &mut String, inputs: &HtmlInputs<'_>) {
             markers: false,
         });
         c.series.push(Series {
-            name: format!(
-                "{name} amplitude station (x = {} m)",
-                num(a.station.x_m, 1)
-            ),
+            name: format!("{name} amplitude station (x = {} m)", num(a.station.x_m, 1)),
             points: vec![(a.station.x_m, a.amplitude_m)],
             color,
             markers: true,
@@ -112,7 +116,9 @@ pub(super) fn profile(out: &mut String, inputs: &HtmlInputs<'_>) {
     );
 }
 
-/// Spacing-time of each measured pair at its minimum's station, the clearance drawn.
+/// Spacing-time of each measured pair of neighbours at its minimum's station, the clearance
+/// drawn (a pair with a conductor between them is farther apart than either neighbour pair and
+/// would squash their curves; the table has its minimum).
 pub(super) fn spacing(out: &mut String, inputs: &HtmlInputs<'_>) {
     let r = inputs.report;
     if r.details.pairs.is_empty() {
@@ -125,7 +131,7 @@ pub(super) fn spacing(out: &mut String, inputs: &HtmlInputs<'_>) {
         "spacing (m)",
     );
     for (i, p) in r.details.pairs.iter().enumerate() {
-        let Some(s) = p.spacing.value() else {
+        let Some(s) = p.spacing.value().filter(|_| p.adjacent) else {
             continue;
         };
         let color = PALETTE[(i + 3) % PALETTE.len()];
@@ -160,8 +166,8 @@ pub(super) fn spacing(out: &mut String, inputs: &HtmlInputs<'_>) {
     inline(
         out,
         &c,
-        "Distance between each pair's centrelines over the clip (smoothed as the minimum is \
-         read), at the station of its minimum (dot); a pair without a measured spacing is \
-         not drawn (see the summary).",
+        "Distance between neighbouring conductors' centrelines over the clip (smoothed as \
+         the minimum is read), at the station of its minimum (dot); pairs that are not \
+         neighbours, and a pair without a measured spacing, are in the summary only.",
     );
 }

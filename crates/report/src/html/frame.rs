@@ -175,7 +175,9 @@ pub(super) fn write(out: &mut String, inputs: &HtmlInputs<'_>) {
             w4 = num(4.0 * unit, 1),
         );
     }
-    out.push_str("</g></svg>\n<figcaption>Ring: the operator's tap; dot: the prompt it snapped to; \
+    out.push_str(
+        "</g></svg>\n<figcaption>Ring: the operator's tap; dot: the prompt it snapped to; \
          line: the centreline traced on frame 0; diamond: where the amplitude was measured; \
-         red cross: where the laser rangefinder aims (the optical axis).</figcaption></figure>\n");
+         red cross: where the laser rangefinder aims (the optical axis).</figcaption></figure>\n",
+    );
 }

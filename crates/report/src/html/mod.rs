@@ -73,9 +73,12 @@ pub fn render(inputs: &HtmlInputs<'_>) -> String {
     );
     notes::alarm_banner(&mut out, r);
     section(&mut out, "summary", "Summary", |o| summary::write(o, r));
-    section(&mut out, "frame0", "Frame 0: taps, prompts, stations", |o| {
-        frame::write(o, inputs)
-    });
+    section(
+        &mut out,
+        "frame0",
+        "Frame 0: taps, prompts, stations",
+        |o| frame::write(o, inputs),
+    );
     section(&mut out, "amplitude", "Amplitude over time", |o| {
         charts::amplitude(o, inputs)
     });
@@ -141,7 +144,8 @@ fn color_of(tap: usize) -> String {
 }
 
 /// Big type and strong contrast for a tablet outdoors; one column under 900 px; charts and
-/// the frame scale to the width; print keeps sections whole and drops the backgrounds.
+/// the frame scale to the width; print keeps the status colours and starts no heading at a
+/// page's foot.
 const CSS: &str = "
 :root{--ok:#1b7f3b;--sus:#a85d00;--nm:#b00020;--ink:#111;--mute:#555;--line:#ccc}
 *{box-sizing:border-box}
@@ -164,9 +168,11 @@ td.suspect{background:#fff3e0}td.not_measurable,tr.lost td{background:#fde7ea}
 .alarm.uncertain{border-color:var(--sus);background:#fff3e0}
 figure{margin:6px 0}figcaption{color:var(--mute);font-size:15px}
 svg.chart,svg.frame{width:100%;height:auto;display:block}
-pre{background:#f6f6f6;padding:8px;overflow-x:auto;font-size:13px;white-space:pre-wrap;word-break:break-all}
+table.meta th,table.settings th{width:32%;font-weight:normal}
+table.settings{font-size:14px}table.settings td,table.settings th{padding:3px 8px}
+code{word-break:break-all}
 .missing{color:var(--nm)}
-@media print{body{max-width:none;font-size:12px}.alarm,td.suspect,td.not_measurable,tr.lost td,th,pre{-webkit-print-color-adjust:exact;print-color-adjust:exact}h2{break-after:avoid}}
+@media print{body{max-width:none;font-size:12px}.alarm,td.suspect,td.not_measurable,tr.lost td,th,table.settings{-webkit-print-color-adjust:exact;print-color-adjust:exact}h2{break-after:avoid}}
 ";
 
 #[cfg(test)]

@@ -33,11 +33,7 @@ pub(super) fn write(out: &mut String, r: &Report) {
                 esc(&a.conductors.join(", ")),
                 num(a.value_m, 3),
                 num(a.threshold_m, 3),
-                if a.certain {
-                    "certain"
-                } else {
-                    "not certain"
-                },
+                if a.certain { "certain" } else { "not certain" },
                 a.value_status,
                 esc(&a.message)
             );
@@ -71,7 +67,7 @@ pub(super) fn write(out: &mut String, r: &Report) {
         ),
     }
     if let Some(s) = &r.stabilisation {
-        let _ = write!(out, "<li>camera shake: {}</li>", esc(&s.message));
+        let _ = write!(out, "<li>stabilisation: {}</li>", esc(&s.message));
     }
     let _ = write!(
         out,
@@ -106,11 +102,34 @@ pub(super) fn settings(out: &mut String, r: &Report) {
         num(r.details.analysis_fps, 2),
         num(r.details.duration_s, 2),
     );
-    let json = serde_json::to_string_pretty(&r.settings)
-        .unwrap_or_else(|e| format!("(the settings could not be shown: {e})"));
-    let _ = writeln!(
-        out,
-        "<p>Settings as given:</p><pre class=\"settings\">{}</pre>",
-        esc(&json)
-    );
+    out.push_str("<p>Settings as given:</p><table class=\"settings\">");
+    let mut rows = Vec::new();
+    flatten("", &r.settings, &mut rows);
+    for (key, value) in rows {
+        let _ = write!(
+            out,
+            "<tr><th>{}</th><td><code>{}</code></td></tr>",
+            esc(&key),
+            esc(&value)
+        );
+    }
+    out.push_str("</table>\n");
+}
+
+/// One `(dotted.key, compact JSON)` row per setting: objects are opened, everything else
+/// (numbers, lists, null) is shown as the JSON has it.
+fn flatten(prefix: &str, v: &serde_json::Value, rows: &mut Vec<(String, String)>) {
+    match v {
+        serde_json::Value::Object(map) if !map.is_empty() => {
+            for (k, x) in map {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&key, x, rows);
+            }
+        }
+        other => rows.push((prefix.to_string(), other.to_string())),
+    }
 }

@@ -217,7 +217,11 @@ fn reasons(out: &mut String, who: &str, q: &Quality) {
         return;
     }
     let mut seen: Vec<(&str, &str)> = Vec::new();
-    let _ = write!(out, "<p class=\"who\">{}:</p><ul class=\"reasons\">", esc(who));
+    let _ = write!(
+        out,
+        "<p class=\"who\">{}:</p><ul class=\"reasons\">",
+        esc(who)
+    );
     for f in &q.reasons {
         if seen.contains(&(f.code.as_str(), f.message.as_str())) {
             continue;

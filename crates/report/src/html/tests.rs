@@ -11,10 +11,8 @@ use scraper::{Html, Selector};
 /// A real `report.json`: `gallop measure` on `gallop simulate --preset lianyungang --frames
 /// 100` with the three conductors tapped (see tests/fixtures/README.md).
 fn fixture() -> Report {
-    serde_json::from_str(include_str!(
-        "../../tests/fixtures/lianyungang-report.json"
-    ))
-    .expect("the fixture is a report.json")
+    serde_json::from_str(include_str!("../../tests/fixtures/lianyungang-report.json"))
+        .expect("the fixture is a report.json")
 }
 
 const THRESHOLDS: AlarmThresholds = AlarmThresholds {
@@ -76,6 +74,8 @@ fn non_finite_words(html: &str) -> Vec<String> {
 
 #[test]
 fn a_valid_self_contained_page() {
+    // The parser does report errors, so an empty list below means something.
+    assert!(!Html::parse_document("<p><b>x</p></i>").errors.is_empty());
     let r = fixture();
     let html = page(&r, true);
     let doc = parse(&html);
@@ -92,7 +92,9 @@ fn a_valid_self_contained_page() {
         }
     }
     let plain = without_data(&html);
-    for bad in ["http:", "https:", "<link", "<script", "@import", "url(", "//"] {
+    for bad in [
+        "http:", "https:", "<link", "<script", "@import", "url(", "//",
+    ] {
         assert!(!plain.contains(bad), "{bad} on the page");
     }
     assert!(non_finite_words(&html).is_empty());
@@ -102,7 +104,10 @@ fn a_valid_self_contained_page() {
             .count(),
         1
     );
-    assert_eq!(doc.select(&sel("svg.frame g.tap")).count(), r.conductors.len());
+    assert_eq!(
+        doc.select(&sel("svg.frame g.tap")).count(),
+        r.conductors.len()
+    );
     assert_eq!(
         doc.select(&sel("svg.frame circle.prompt")).count(),
         r.conductors.len()
@@ -133,8 +138,15 @@ fn a_valid_self_contained_page() {
         .any(|t| t.contains("alarm threshold 1.00 m")));
     // Settings and version.
     let meta = text(&doc, "section#settings table.meta td").join(" ");
-    assert!(meta.contains(&r.version) && meta.contains(&r.format), "{meta}");
-    assert_eq!(doc.select(&sel("pre.settings")).count(), 1);
+    assert!(
+        meta.contains(&r.version) && meta.contains(&r.format),
+        "{meta}"
+    );
+    let settings = text(&doc, "table.settings tr");
+    assert!(
+        settings.contains(&"pipeline.laser_conductor1".to_string()),
+        "{settings:?}"
+    );
 }
 
 #[test]
@@ -143,7 +155,10 @@ fn every_name_and_value_as_the_report_has_it() {
     let doc = parse(&page(&r, true));
     assert_eq!(
         text(&doc, "table.conductors b.name"),
-        r.conductors.iter().map(|c| c.name.clone()).collect::<Vec<_>>(),
+        r.conductors
+            .iter()
+            .map(|c| c.name.clone())
+            .collect::<Vec<_>>(),
         "in spatial order"
     );
     let cell = |row: &str, value: &str| {
@@ -219,7 +234,10 @@ fn suspect_lost_and_unmeasurable_values_say_so() {
     let html = page(&r, true);
     let doc = parse(&html);
     let row = |k: usize| format!("tr[data-conductor=\"{}\"]", r.conductors[k].name);
-    let sus = text(&doc, &format!("{} td.suspect[data-value=\"amplitude_m\"]", row(0)));
+    let sus = text(
+        &doc,
+        &format!("{} td.suspect[data-value=\"amplitude_m\"]", row(0)),
+    );
     assert_eq!(sus.len(), 1);
     assert!(sus[0].contains(&format!("{v0:.3} m")) && sus[0].contains("SUSPECT"));
     assert!(text(&doc, "ul.reasons li")
@@ -235,7 +253,11 @@ fn suspect_lost_and_unmeasurable_values_say_so() {
     assert!(nm[0].contains("not measurable") && nm[0].contains("lost on every frame"));
     let f = text(&doc, &format!("{} td[data-value=\"frequency_hz\"]", row(2)));
     assert!(!f[0].contains(&format!("{v2:.5}")) && f[0].contains("not a finite number"));
-    assert!(non_finite_words(&html).is_empty(), "{:?}", non_finite_words(&html));
+    assert!(
+        non_finite_words(&html).is_empty(),
+        "{:?}",
+        non_finite_words(&html)
+    );
 }
 
 #[test]
@@ -246,7 +268,10 @@ fn a_hostile_name_shows_as_text() {
     r.pairs[0].conductors[0] = evil.into();
     r.warnings.push(format!("conductor {evil} was odd"));
     let html = page(&r, true);
-    assert!(!html.contains("<script"), "markup from a name reached the page");
+    assert!(
+        !html.contains("<script"),
+        "markup from a name reached the page"
+    );
     let doc = parse(&html);
     assert_eq!(text(&doc, "table.conductors b.name")[0], evil);
     assert!(text(&doc, "ul.warnings li")
