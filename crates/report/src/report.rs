@@ -416,6 +416,15 @@ impl Report {
         }
     }
 
+    /// `text` with every "conductor N" (N a tap index) naming the conductor, as the report's
+    /// warnings and reasons do: for the texts of `details`, which speak of taps.
+    pub fn with_names(&self, text: &str) -> String {
+        let names: Vec<String> = (0..self.conductors.len())
+            .map(|t| self.name_of(t))
+            .collect();
+        named(text, &names)
+    }
+
     /// The name of tap `tap`.
     pub fn name_of(&self, tap: usize) -> String {
         self.conductors

@@ -85,7 +85,7 @@ pub(super) fn write(out: &mut String, r: &Report) {
              <th>when</th><th>where</th><th>basis</th></tr>\n",
         );
         for p in &r.pairs {
-            pair_row(out, p);
+            pair_row(out, r, p);
         }
         out.push_str("</table>\n");
         for p in &r.pairs {
@@ -179,7 +179,7 @@ fn conductor_row(out: &mut String, c: &ConductorReport) {
     );
 }
 
-fn pair_row(out: &mut String, p: &PairReport) {
+fn pair_row(out: &mut String, r: &Report, p: &PairReport) {
     let when = p
         .min_spacing_time_s
         .map(|t| format!("t = {} s", num(t, 2)))
@@ -206,7 +206,10 @@ fn pair_row(out: &mut String, p: &PairReport) {
             "m",
             3
         ),
-        p.basis.as_deref().map(esc).unwrap_or_default(),
+        p.basis
+            .as_deref()
+            .map(|b| esc(&r.with_names(b)))
+            .unwrap_or_default(),
     );
 }
 

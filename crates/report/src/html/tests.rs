@@ -204,6 +204,14 @@ fn every_name_and_value_as_the_report_has_it() {
     for w in &r.warnings {
         assert!(text(&doc, "ul.warnings li").contains(w), "{w}");
     }
+    // The pairs' basis (tap indices in `report.json`) names the conductors, as the warnings do.
+    let basis = text(&doc, "table.pairs tr[data-pair=\"A-B\"] td")
+        .pop()
+        .unwrap();
+    assert!(
+        basis.starts_with("conductor A (tap 0): assumed") && basis.contains("conductor B (tap 1)"),
+        "{basis}"
+    );
 }
 
 #[test]
