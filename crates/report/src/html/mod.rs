@@ -61,10 +61,10 @@ pub fn render(inputs: &HtmlInputs<'_>) -> String {
         esc(&r.capture),
         CSS
     );
-    let _ = write!(
+    let _ = writeln!(
         out,
         "<header><h1>Galloping report</h1><p class=\"sub\">{} &middot; {} conductor(s) &middot; \
-         segmenter {} &middot; mapping {} &middot; overall {}</p></header>\n",
+         segmenter {} &middot; mapping {} &middot; overall {}</p></header>",
         esc(&r.capture),
         r.conductors.len(),
         esc(&r.segmenter),

@@ -69,9 +69,9 @@ pub(super) fn write(out: &mut String, r: &Report) {
     if let Some(s) = &r.stabilisation {
         let _ = write!(out, "<li>stabilisation: {}</li>", esc(&s.message));
     }
-    let _ = write!(
+    let _ = writeln!(
         out,
-        "<li>intervals: {}</li></ul>\n",
+        "<li>intervals: {}</li></ul>",
         esc(&r.details.uncertainty.method)
     );
     out.push_str("<h3>Warnings</h3>\n");
