@@ -12,8 +12,9 @@ const THRESHOLD_RGB: (u8, u8, u8) = (176, 0, 32);
 /// The page's charts are wider than tall (the PNGs' 1000x600 would fill a tablet's screen).
 const SIZE_PX: (u32, u32) = (1200, 560);
 
-/// Writes `chart` as an inline `<svg>` with a caption, or says why it could not be drawn.
-fn inline(out: &mut String, chart: &Chart, caption: &str) {
+/// Writes `chart` as an inline `<svg>` with a caption, or says why it could not be drawn
+/// (`nothing`: what is missing when it has no curve).
+fn inline(out: &mut String, chart: &Chart, caption: &str, nothing: &str) {
     let chart = &Chart {
         size_px: SIZE_PX,
         ..chart.clone()
@@ -21,8 +22,8 @@ fn inline(out: &mut String, chart: &Chart, caption: &str) {
     if chart.series.is_empty() {
         let _ = writeln!(
             out,
-            "<p class=\"missing\">Nothing to draw: {}</p>",
-            esc(caption)
+            "<p class=\"missing\">Nothing to draw: {} (the summary says why).</p>",
+            esc(nothing)
         );
         return;
     }
@@ -59,6 +60,7 @@ pub(super) fn amplitude(out: &mut String, inputs: &HtmlInputs<'_>) {
         "Vertical displacement at each conductor's amplitude station over the clip (lines), \
          and each window's peak-to-trough as ±A/2 (dots); gaps are frames the conductor was \
          lost or bridged.",
+        "no conductor has a displacement series in metres",
     );
 }
 
@@ -69,6 +71,7 @@ pub(super) fn spectrum(out: &mut String, r: &Report) {
         &r.spectrum_chart(),
         "Spectrum of the displacement at the amplitude station, as peak-to-trough amplitude; \
          red lines mark each conductor's dominant frequency.",
+        "no conductor's frequency was measured",
     );
 }
 
@@ -113,6 +116,7 @@ pub(super) fn profile(out: &mut String, inputs: &HtmlInputs<'_>) {
         "Each conductor's peak-to-trough amplitude at each station it was seen at; the dot is \
          the station the amplitude is reported at. One camera sees the motion in the span's \
          vertical plane, not across it.",
+        "no conductor's amplitude was measured",
     );
 }
 
@@ -169,5 +173,6 @@ pub(super) fn spacing(out: &mut String, inputs: &HtmlInputs<'_>) {
         "Distance between neighbouring conductors' centrelines over the clip (smoothed as \
          the minimum is read), at the station of its minimum (dot); pairs that are not \
          neighbours, and a pair without a measured spacing, are in the summary only.",
+        "no pair of neighbours has a measured spacing",
     );
 }

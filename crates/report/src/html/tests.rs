@@ -353,3 +353,36 @@ fn sof_size(jpeg: &[u8]) -> (u32, u32) {
     let be = |k: usize| u32::from(jpeg[k]) << 8 | u32::from(jpeg[k + 1]);
     (be(i + 7), be(i + 5))
 }
+
+#[test]
+fn a_chart_with_nothing_measured_says_so() {
+    use gallop_signal::{Quantity, Reason};
+    let mut r = fixture();
+    for c in &mut r.details.conductors {
+        c.frequency = Quantity::not(Reason::TooFewCycles, "1.7 cycles");
+        c.amplitude = Quantity::not(Reason::TooFewCycles, "1.7 cycles");
+    }
+    for p in &mut r.details.pairs {
+        p.spacing = Quantity::not(Reason::NoCommonStations, "none shared");
+    }
+    let doc = parse(&page(&r, true));
+    for (id, why) in [
+        ("spectrum", "no conductor's frequency was measured"),
+        ("profile", "no conductor's amplitude was measured"),
+        ("spacing", "no pair of neighbours has a measured spacing"),
+    ] {
+        assert_eq!(
+            doc.select(&sel(&format!("section#{id} svg"))).count(),
+            0,
+            "{id}"
+        );
+        let p = text(&doc, &format!("section#{id} p.missing"));
+        assert_eq!(
+            p,
+            [format!("Nothing to draw: {why} (the summary says why).")],
+            "{id}"
+        );
+    }
+    // The displacement series are still there: amplitude-time is drawn.
+    assert_eq!(doc.select(&sel("section#amplitude svg.chart")).count(), 1);
+}
