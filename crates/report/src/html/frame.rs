@@ -3,6 +3,7 @@
 //! the laser's aim point. Text stays text (sharp on a tablet and in print, escaped).
 
 use super::{color_of, esc, num, HtmlInputs};
+use crate::report::{ConductorReport, Report};
 use base64::Engine;
 use image::RgbImage;
 use std::fmt::Write;
@@ -92,92 +93,102 @@ pub(super) fn write(out: &mut String, inputs: &HtmlInputs<'_>) {
         );
     }
     for c in &r.conductors {
-        let col = color_of(c.tap);
-        let [tu, tv] = c.track.click_px;
-        let [pu, pv] = c.track.prompt_px;
-        let s = 9.0 * unit;
-        // The tap: a hollow ring with a cross; the prompt: a filled dot with a white rim.
-        let _ = writeln!(
-            out,
-            "<g class=\"tap\" data-conductor=\"{name}\"><circle cx=\"{tu}\" cy=\"{tv}\" r=\"{s}\" \
-             fill=\"none\" stroke=\"#fff\" stroke-width=\"{w4}\"/><circle cx=\"{tu}\" cy=\"{tv}\" \
-             r=\"{s}\" fill=\"none\" stroke=\"{col}\" stroke-width=\"{w2}\"/>\
-             <circle class=\"prompt\" cx=\"{pu}\" cy=\"{pv}\" r=\"{r4}\" fill=\"{col}\" \
-             stroke=\"#fff\" stroke-width=\"{w1}\"/>\
-             <text x=\"{lx}\" y=\"{ly}\" fill=\"{col}\" stroke=\"#fff\" stroke-width=\"{w4}\" \
-             font-weight=\"bold\" font-size=\"{big}\">{name} (tap {tap})</text></g>",
-            name = esc(&c.name),
-            tap = c.tap,
-            tu = num(tu, 1),
-            tv = num(tv, 1),
-            pu = num(pu, 1),
-            pv = num(pv, 1),
-            s = num(s, 1),
-            r4 = num(4.0 * unit, 1),
-            w1 = num(1.5 * unit, 1),
-            w2 = num(2.5 * unit, 1),
-            w4 = num(4.0 * unit, 1),
-            lx = num(pu + 14.0 * unit, 1),
-            ly = num(pv - 12.0 * unit, 1),
-            big = num(24.0 * unit, 1),
-        );
-        if let Some([su, sv]) = c.amplitude_station_px {
-            // A diamond at the station, labelled with its place along the span.
-            let d = 10.0 * unit;
-            let _ = writeln!(
-                out,
-                "<g class=\"station\" data-conductor=\"{name}\"><path d=\"M{x} {y0} L{x1} {y} L{x} {y1} \
-                 L{x0} {y} Z\" fill=\"none\" stroke=\"#fff\" stroke-width=\"{w4}\"/><path \
-                 d=\"M{x} {y0} L{x1} {y} L{x} {y1} L{x0} {y} Z\" fill=\"none\" stroke=\"{col}\" \
-                 stroke-width=\"{w2}\"/><text x=\"{x}\" y=\"{ty}\" text-anchor=\"middle\" \
-                 fill=\"{col}\" stroke=\"#fff\" stroke-width=\"{w4}\">{name}: amplitude station{at}</text></g>",
-                name = esc(&c.name),
-                x = num(su, 1),
-                y = num(sv, 1),
-                x0 = num(su - d, 1),
-                x1 = num(su + d, 1),
-                y0 = num(sv - d, 1),
-                y1 = num(sv + d, 1),
-                ty = num(sv + d + 20.0 * unit, 1),
-                w2 = num(2.5 * unit, 1),
-                w4 = num(4.0 * unit, 1),
-                at = c
-                    .amplitude_station_x_m
-                    .map(|x| format!(" (x = {} m)", num(x, 1)))
-                    .unwrap_or_default(),
-            );
-        }
+        conductor_marks(out, c, unit);
     }
-    if let Some([lu, lv]) = inputs.laser_aim_px {
-        let target = r
-            .details
-            .geometry
-            .as_ref()
-            .map(|g| format!(" at {}", esc(&r.name_of(g.laser_conductor))))
-            .unwrap_or_default();
-        let s = 16.0 * unit;
-        let _ = writeln!(
-            out,
-            "<g class=\"laser\" stroke=\"#e00000\" stroke-width=\"{w2}\"><circle cx=\"{u}\" cy=\"{v}\" \
-             r=\"{r}\" fill=\"none\"/><path d=\"M{a} {v} H{b} M{u} {c} V{d}\"/>\
-             <text x=\"{tx}\" y=\"{ty}\" fill=\"#e00000\" stroke=\"#fff\" stroke-width=\"{w4}\">\
-             laser aim{target}</text></g>",
-            u = num(lu, 1),
-            v = num(lv, 1),
-            r = num(s * 0.6, 1),
-            a = num(lu - s, 1),
-            b = num(lu + s, 1),
-            c = num(lv - s, 1),
-            d = num(lv + s, 1),
-            tx = num(lu + s + 4.0 * unit, 1),
-            ty = num(lv + s, 1),
-            w2 = num(2.0 * unit, 1),
-            w4 = num(4.0 * unit, 1),
-        );
+    if let Some(px) = inputs.laser_aim_px {
+        laser_mark(out, r, px, unit);
     }
     out.push_str(
         "</g></svg>\n<figcaption>Ring: the operator's tap; dot: the prompt it snapped to; \
          line: the centreline traced on frame 0; diamond: where the amplitude was measured; \
          red cross: where the laser rangefinder aims (the optical axis).</figcaption></figure>\n",
+    );
+}
+
+/// A conductor's tap, prompt, name and amplitude station.
+fn conductor_marks(out: &mut String, c: &ConductorReport, unit: f64) {
+    let col = color_of(c.tap);
+    let [tu, tv] = c.track.click_px;
+    let [pu, pv] = c.track.prompt_px;
+    let s = 9.0 * unit;
+    // The tap: a hollow ring with a cross; the prompt: a filled dot with a white rim.
+    let _ = writeln!(
+        out,
+        "<g class=\"tap\" data-conductor=\"{name}\"><circle cx=\"{tu}\" cy=\"{tv}\" r=\"{s}\" \
+         fill=\"none\" stroke=\"#fff\" stroke-width=\"{w4}\"/><circle cx=\"{tu}\" cy=\"{tv}\" \
+         r=\"{s}\" fill=\"none\" stroke=\"{col}\" stroke-width=\"{w2}\"/>\
+         <circle class=\"prompt\" cx=\"{pu}\" cy=\"{pv}\" r=\"{r4}\" fill=\"{col}\" \
+         stroke=\"#fff\" stroke-width=\"{w1}\"/>\
+         <text x=\"{lx}\" y=\"{ly}\" fill=\"{col}\" stroke=\"#fff\" stroke-width=\"{w4}\" \
+         font-weight=\"bold\" font-size=\"{big}\">{name} (tap {tap})</text></g>",
+        name = esc(&c.name),
+        tap = c.tap,
+        tu = num(tu, 1),
+        tv = num(tv, 1),
+        pu = num(pu, 1),
+        pv = num(pv, 1),
+        s = num(s, 1),
+        r4 = num(4.0 * unit, 1),
+        w1 = num(1.5 * unit, 1),
+        w2 = num(2.5 * unit, 1),
+        w4 = num(4.0 * unit, 1),
+        lx = num(pu + 14.0 * unit, 1),
+        ly = num(pv - 12.0 * unit, 1),
+        big = num(24.0 * unit, 1),
+    );
+    if let Some([su, sv]) = c.amplitude_station_px {
+        // A diamond at the station, labelled with its place along the span.
+        let d = 10.0 * unit;
+        let _ = writeln!(
+            out,
+            "<g class=\"station\" data-conductor=\"{name}\"><path d=\"M{x} {y0} L{x1} {y} L{x} {y1} \
+             L{x0} {y} Z\" fill=\"none\" stroke=\"#fff\" stroke-width=\"{w4}\"/><path \
+             d=\"M{x} {y0} L{x1} {y} L{x} {y1} L{x0} {y} Z\" fill=\"none\" stroke=\"{col}\" \
+             stroke-width=\"{w2}\"/><text x=\"{x}\" y=\"{ty}\" text-anchor=\"middle\" \
+             fill=\"{col}\" stroke=\"#fff\" stroke-width=\"{w4}\">{name}: amplitude station{at}</text></g>",
+            name = esc(&c.name),
+            x = num(su, 1),
+            y = num(sv, 1),
+            x0 = num(su - d, 1),
+            x1 = num(su + d, 1),
+            y0 = num(sv - d, 1),
+            y1 = num(sv + d, 1),
+            ty = num(sv + d + 20.0 * unit, 1),
+            w2 = num(2.5 * unit, 1),
+            w4 = num(4.0 * unit, 1),
+            at = c
+                .amplitude_station_x_m
+                .map(|x| format!(" (x = {} m)", num(x, 1)))
+                .unwrap_or_default(),
+        );
+    }
+}
+
+/// The laser's aim point, a red cross-hair, naming the conductor it is aimed at.
+fn laser_mark(out: &mut String, r: &Report, [lu, lv]: [f64; 2], unit: f64) {
+    let target = r
+        .details
+        .geometry
+        .as_ref()
+        .map(|g| format!(" at {}", esc(&r.name_of(g.laser_conductor))))
+        .unwrap_or_default();
+    let s = 16.0 * unit;
+    let _ = writeln!(
+        out,
+        "<g class=\"laser\" stroke=\"#e00000\" stroke-width=\"{w2}\"><circle cx=\"{u}\" cy=\"{v}\" \
+         r=\"{r}\" fill=\"none\"/><path d=\"M{a} {v} H{b} M{u} {c} V{d}\"/>\
+         <text x=\"{tx}\" y=\"{ty}\" fill=\"#e00000\" stroke=\"#fff\" stroke-width=\"{w4}\">\
+         laser aim{target}</text></g>",
+        u = num(lu, 1),
+        v = num(lv, 1),
+        r = num(s * 0.6, 1),
+        a = num(lu - s, 1),
+        b = num(lu + s, 1),
+        c = num(lv - s, 1),
+        d = num(lv + s, 1),
+        tx = num(lu + s + 4.0 * unit, 1),
+        ty = num(lv + s, 1),
+        w2 = num(2.0 * unit, 1),
+        w4 = num(4.0 * unit, 1),
     );
 }
