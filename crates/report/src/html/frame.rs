@@ -111,7 +111,8 @@ fn conductor_marks(out: &mut String, c: &ConductorReport, unit: f64) {
     let [tu, tv] = c.track.click_px;
     let [pu, pv] = c.track.prompt_px;
     let s = 9.0 * unit;
-    // The tap: a hollow ring with a cross; the prompt: a filled dot with a white rim.
+    // The tap: a hollow ring (white under the colour, to show on any sky); the prompt: a
+    // filled dot with a white rim.
     let _ = writeln!(
         out,
         "<g class=\"tap\" data-conductor=\"{name}\"><circle cx=\"{tu}\" cy=\"{tv}\" r=\"{s}\" \
