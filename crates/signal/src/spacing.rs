@@ -74,28 +74,23 @@ pub fn minimum(
     best
 }
 
-/// The smallest distance over `stations` at each sample (`None` where the two are never both
-/// tracked at one station): the spacing-time curve whose minimum [`minimum`] finds.
-pub fn over_time(
+/// The spacing at station `x` on every sample, from the same smoothed heights [`minimum`]
+/// reads: the spacing-time curve through the minimum; `None` where either conductor is in a
+/// gap or `x` is outside its stations.
+pub fn at_station(
     a: &Displacement,
     smooth_a: &[Vec<f64>],
     b: &Displacement,
     smooth_b: &[Vec<f64>],
     plane_offset_m: f64,
-    stations: &[f64],
+    x: f64,
 ) -> Vec<Option<f64>> {
     let n = a.grid.len.min(b.grid.len);
-    let dy2 = plane_offset_m * plane_offset_m;
     (0..n)
         .map(|j| {
-            stations
-                .iter()
-                .filter_map(|&x| {
-                    let (za, _) = height(a, smooth_a, x, j)?;
-                    let (zb, _) = height(b, smooth_b, x, j)?;
-                    Some((dy2 + (za - zb).powi(2)).sqrt())
-                })
-                .min_by(f64::total_cmp)
+            let (za, _) = height(a, smooth_a, x, j)?;
+            let (zb, _) = height(b, smooth_b, x, j)?;
+            Some((plane_offset_m.powi(2) + (za - zb).powi(2)).sqrt())
         })
         .collect()
 }
@@ -154,18 +149,13 @@ mod tests {
         // Planes 5 m apart horizontally.
         let m5 = minimum(&a, &a.motion_m, &b, &b.motion_m, 5.0, &st).unwrap();
         assert!((m5.spacing_m - (25.0f64 + 36.0).sqrt()).abs() < 1e-6);
-        // The spacing-time curve: its smallest value is the minimum, at the same sample, and
-        // it never exceeds the widest the two can be apart (8 + 2 m).
-        let series = over_time(&a, &a.motion_m, &b, &b.motion_m, 0.0, &st);
-        assert_eq!(series.len(), 500);
-        let (j, min) = series
-            .iter()
-            .enumerate()
-            .filter_map(|(j, v)| v.map(|v| (j, v)))
-            .min_by(|x, y| x.1.total_cmp(&y.1))
-            .unwrap();
-        assert_eq!((j, min), (m.sample, m.spacing_m));
-        assert!(series.iter().all(|v| v.is_some_and(|v| v <= 10.0 + 1e-9)));
+        // The curve through the minimum's station touches the minimum at its sample and
+        // never goes below it.
+        let curve = at_station(&a, &a.motion_m, &b, &b.motion_m, 0.0, m.x_m);
+        assert_eq!(curve.len(), 500);
+        assert!((curve[m.sample].unwrap() - m.spacing_m).abs() < 1e-12);
+        assert!(curve.iter().all(|d| d.unwrap() >= m.spacing_m - 1e-12));
+        assert!((curve[0].unwrap() - 8.0).abs() < 1e-9, "{:?}", curve[0]);
     }
 
     #[test]
