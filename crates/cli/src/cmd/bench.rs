@@ -6,6 +6,7 @@ mod measure;
 mod monitor;
 mod render;
 mod sam2;
+mod serve;
 mod track;
 
 use clap::Subcommand;
@@ -33,6 +34,8 @@ enum Which {
     /// `gallop monitor` over a long simulated stream in accelerated time: RSS flat, estimate
     /// latency, no drift.
     Monitor(monitor::Args),
+    /// `gallop serve` against its targets: a tap's answer, overlay latency, the link it needs.
+    Serve(serve::Args),
 }
 
 /// Runs `gallop bench`.
@@ -44,5 +47,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Which::Sam2(a) => sam2::run(a),
         Which::Measure(a) => measure::run(a),
         Which::Monitor(a) => monitor::run(a),
+        Which::Serve(a) => serve::run(a),
     }
 }
