@@ -29,13 +29,30 @@ fn small_capture() -> &'static Path {
     DIR.get_or_init(|| {
         let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("serve-api-capture");
         let st = gallop()
-            .args(["simulate", "--preset", "table5-30", "--force", "--frames", "100"])
-            .args(["--no-masks", "--set", "camera.width_px=640", "--set", "camera.height_px=360"])
+            .args([
+                "simulate",
+                "--preset",
+                "table5-30",
+                "--force",
+                "--frames",
+                "100",
+            ])
+            .args([
+                "--no-masks",
+                "--set",
+                "camera.width_px=640",
+                "--set",
+                "camera.height_px=360",
+            ])
             .args(["--set", "camera.pixel_um=11.72", "--out"])
             .arg(&dir)
             .output()
             .unwrap();
-        assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+        assert!(
+            st.status.success(),
+            "{}",
+            String::from_utf8_lossy(&st.stderr)
+        );
         dir
     })
 }
@@ -89,7 +106,12 @@ fn serve(name: &str, extra: &[&str]) -> Server {
         line.clear();
         if out.read_line(&mut line).unwrap() == 0 {
             let mut err = String::new();
-            child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+            child
+                .stderr
+                .take()
+                .unwrap()
+                .read_to_string(&mut err)
+                .unwrap();
             panic!("gallop serve ended: {err}");
         }
         if let Some(addr) = line.trim().strip_prefix("gallop serve: listening on ") {
@@ -105,7 +127,13 @@ fn serve(name: &str, extra: &[&str]) -> Server {
 }
 
 /// One HTTP/1.1 exchange, the path sent exactly as given: (status, headers, body).
-fn http(port: u16, method: &str, path: &str, headers: &[&str], body: &[u8]) -> (u16, String, Vec<u8>) {
+fn http(
+    port: u16,
+    method: &str,
+    path: &str,
+    headers: &[&str],
+    body: &[u8],
+) -> (u16, String, Vec<u8>) {
     let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
     let mut req = format!("{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n");
@@ -122,11 +150,17 @@ fn http(port: u16, method: &str, path: &str, headers: &[&str], body: &[u8]) -> (
     let _ = s.write_all(body);
     let mut raw = Vec::new();
     let _ = s.read_to_end(&mut raw);
-    let text_end = raw.windows(4).position(|w| w == b"\r\n\r\n").expect("no HTTP head");
+    let text_end = raw
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("no HTTP head");
     let head = String::from_utf8_lossy(&raw[..text_end]).to_string();
     let status = head.split(' ').nth(1).unwrap().parse().unwrap();
     let mut body = raw[text_end + 4..].to_vec();
-    if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+    if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
         body = dechunk(&body);
     }
     (status, head, body)
@@ -147,7 +181,8 @@ fn post_chunked(port: u16, path: &str, headers: &[&str], body: Vec<u8>) -> u16 {
     let mut w = s.try_clone().unwrap();
     let writer = std::thread::spawn(move || {
         for part in body.chunks(64 << 10) {
-            if w.write_all(format!("{:x}\r\n", part.len()).as_bytes()).is_err()
+            if w.write_all(format!("{:x}\r\n", part.len()).as_bytes())
+                .is_err()
                 || w.write_all(part).is_err()
                 || w.write_all(b"\r\n").is_err()
             {
@@ -163,13 +198,20 @@ fn post_chunked(port: u16, path: &str, headers: &[&str], body: Vec<u8>) -> u16 {
     }
     let _ = s.shutdown(std::net::Shutdown::Both);
     let _ = writer.join();
-    String::from_utf8_lossy(&head).split(' ').nth(1).unwrap().parse().unwrap()
+    String::from_utf8_lossy(&head)
+        .split(' ')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap()
 }
 
 fn dechunk(mut b: &[u8]) -> Vec<u8> {
     let mut out = Vec::new();
     loop {
-        let Some(eol) = b.windows(2).position(|w| w == b"\r\n") else { return out };
+        let Some(eol) = b.windows(2).position(|w| w == b"\r\n") else {
+            return out;
+        };
         let n = usize::from_str_radix(std::str::from_utf8(&b[..eol]).unwrap().trim(), 16).unwrap();
         if n == 0 {
             return out;
@@ -184,7 +226,8 @@ fn auth() -> String {
 }
 
 fn json(body: &[u8]) -> serde_json::Value {
-    serde_json::from_slice(body).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(body)))
+    serde_json::from_slice(body)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(body)))
 }
 
 #[test]
@@ -196,9 +239,20 @@ fn a_non_loopback_bind_without_a_token_is_refused_at_start() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--bind 0.0.0.0:0") && err.contains("--token"), "{err}");
+    assert!(
+        err.contains("--bind 0.0.0.0:0") && err.contains("--token"),
+        "{err}"
+    );
     let out = gallop()
-        .args(["serve", "--bind", "0.0.0.0:0", "--data", ".", "--token", "short"])
+        .args([
+            "serve",
+            "--bind",
+            "0.0.0.0:0",
+            "--data",
+            ".",
+            "--token",
+            "short",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -209,25 +263,60 @@ fn a_non_loopback_bind_without_a_token_is_refused_at_start() {
 fn every_request_needs_the_token() {
     let s = serve("serve-token", &["--token", TOKEN]);
     let p = s.port;
-    for path in ["/", "/api/captures", "/api/captures/cap/frames/0.jpg", "/assets/app.js", "/nowhere"] {
-        assert_eq!(http(p, "GET", path, &[], b"").0, 401, "{path} without a token");
+    for path in [
+        "/",
+        "/api/captures",
+        "/api/captures/cap/frames/0.jpg",
+        "/assets/app.js",
+        "/nowhere",
+    ] {
         assert_eq!(
-            http(p, "GET", path, &["Authorization: Bearer wrong-token-0123456"], b"").0,
+            http(p, "GET", path, &[], b"").0,
+            401,
+            "{path} without a token"
+        );
+        assert_eq!(
+            http(
+                p,
+                "GET",
+                path,
+                &["Authorization: Bearer wrong-token-0123456"],
+                b""
+            )
+            .0,
             401,
             "{path} with a wrong token"
         );
     }
     // The WebSocket too (a browser cannot set its headers: the cookie carries it).
-    let ws = ["Upgrade: websocket", "Connection: Upgrade", "Sec-WebSocket-Version: 13", "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ=="];
+    let ws = [
+        "Upgrade: websocket",
+        "Connection: Upgrade",
+        "Sec-WebSocket-Version: 13",
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
+    ];
     assert_eq!(http(p, "GET", "/api/runs/x/live", &ws, b"").0, 401);
     assert_eq!(http(p, "GET", "/api/captures", &[&auth()], b"").0, 200);
     // The printed URL's ?token= sets an HTTP-only cookie that works from then on.
     let (st, head, _) = http(p, "GET", &format!("/?token={TOKEN}"), &[], b"");
     assert_eq!(st, 200);
-    assert!(head.contains(&format!("gallop_token={TOKEN}; Path=/; HttpOnly")), "{head}");
+    assert!(
+        head.contains(&format!("gallop_token={TOKEN}; Path=/; HttpOnly")),
+        "{head}"
+    );
     let cookie = format!("Cookie: gallop_token={TOKEN}");
     assert_eq!(http(p, "GET", "/api/captures", &[&cookie], b"").0, 200);
-    assert_eq!(http(p, "GET", "/api/captures", &["Cookie: gallop_token=nope"], b"").0, 401);
+    assert_eq!(
+        http(
+            p,
+            "GET",
+            "/api/captures",
+            &["Cookie: gallop_token=nope"],
+            b""
+        )
+        .0,
+        401
+    );
 }
 
 #[test]
@@ -243,7 +332,10 @@ fn no_path_parameter_leaves_the_data_folder() {
         .map(|c| c["name"].as_str().unwrap().to_string())
         .collect();
     assert_eq!(names, ["cap"], "the symlink out of --data is not listed");
-    assert_eq!(http(p, "GET", "/api/captures/cap/frames/0.jpg", &[], b"").0, 200);
+    assert_eq!(
+        http(p, "GET", "/api/captures/cap/frames/0.jpg", &[], b"").0,
+        200
+    );
     for bad in [
         "/api/captures/../frames/0.jpg",
         "/api/captures/%2e%2e/frames/0.jpg",
@@ -259,16 +351,36 @@ fn no_path_parameter_leaves_the_data_folder() {
         "/assets/..%2f..%2fCargo.toml",
     ] {
         let (st, _, body) = http(p, "GET", bad, &[], b"");
-        assert!(st == 404 || st == 400, "{bad}: {st} {}", String::from_utf8_lossy(&body));
-        assert!(!String::from_utf8_lossy(&body).contains("\"fps\""), "{bad} leaked a capture");
+        assert!(
+            st == 404 || st == 400,
+            "{bad}: {st} {}",
+            String::from_utf8_lossy(&body)
+        );
+        assert!(
+            !String::from_utf8_lossy(&body).contains("\"fps\""),
+            "{bad} leaked a capture"
+        );
     }
     // A job naming a calibration or site profile outside is refused by field.
-    let job = r#"{"taps": [[320, 180]], "settings": {"calibration": "../../outside/capture.json"}}"#;
-    let (st, _, body) = http(p, "POST", "/api/captures/cap/preview", &["Content-Type: application/json"], job.as_bytes());
+    let job =
+        r#"{"taps": [[320, 180]], "settings": {"calibration": "../../outside/capture.json"}}"#;
+    let (st, _, body) = http(
+        p,
+        "POST",
+        "/api/captures/cap/preview",
+        &["Content-Type: application/json"],
+        job.as_bytes(),
+    );
     assert_eq!(st, 400);
     assert!(String::from_utf8_lossy(&body).contains("settings.calibration"));
     let job = r#"{"taps": [[320, 180]], "settings": {"site_profile": "escape"}}"#;
-    let (st, _, _) = http(p, "POST", "/api/captures/cap/preview", &["Content-Type: application/json"], job.as_bytes());
+    let (st, _, _) = http(
+        p,
+        "POST",
+        "/api/captures/cap/preview",
+        &["Content-Type: application/json"],
+        job.as_bytes(),
+    );
     assert_eq!(st, 400);
     drop(s);
 }
@@ -288,12 +400,19 @@ fn multipart(fields: &[(&str, Option<&str>, &[u8])]) -> (String, Vec<u8>) {
         b.extend_from_slice(b"\r\n");
     }
     b.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
-    (format!("Content-Type: multipart/form-data; boundary={boundary}"), b)
+    (
+        format!("Content-Type: multipart/form-data; boundary={boundary}"),
+        b,
+    )
 }
 
 fn uploads_left(data: &Path) -> Vec<String> {
     std::fs::read_dir(data.join(".gallop-uploads"))
-        .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect())
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
         .unwrap_or_default()
 }
 
@@ -311,16 +430,28 @@ fn uploads_are_limited_imported_and_leave_nothing_when_refused() {
     assert_eq!(post_chunked(p, "/api/uploads", &[&ct], body), 413);
     std::thread::sleep(Duration::from_millis(300));
     assert!(!s.data.join("big").exists());
-    assert!(uploads_left(&s.data).is_empty(), "{:?}", uploads_left(&s.data));
+    assert!(
+        uploads_left(&s.data).is_empty(),
+        "{:?}",
+        uploads_left(&s.data)
+    );
     // A bad name, a missing video, an unknown field: 400 naming it, nothing left.
     let (ct, body) = multipart(&[("name", None, b"../evil"), ("video", Some("v.mp4"), b"x")]);
     let (st, _, msg) = http(p, "POST", "/api/uploads", &[&ct], &body);
     assert_eq!(st, 400);
-    assert!(String::from_utf8_lossy(&msg).contains("name:"), "{}", String::from_utf8_lossy(&msg));
+    assert!(
+        String::from_utf8_lossy(&msg).contains("name:"),
+        "{}",
+        String::from_utf8_lossy(&msg)
+    );
     let (ct, body) = multipart(&[("name", None, b"x"), ("shell", None, b"rm -rf /")]);
     let (st, _, msg) = http(p, "POST", "/api/uploads", &[&ct], &body);
     assert_eq!(st, 400);
-    assert!(String::from_utf8_lossy(&msg).contains("\\\"shell\\\""), "{}", String::from_utf8_lossy(&msg));
+    assert!(
+        String::from_utf8_lossy(&msg).contains("\\\"shell\\\""),
+        "{}",
+        String::from_utf8_lossy(&msg)
+    );
     // A real recording: the small capture's frames as H.264, constant sensors, a lens.
     let video = s.data.parent().unwrap().join("rec.mp4");
     let enc = Command::new("ffmpeg")
@@ -348,8 +479,16 @@ fn uploads_are_limited_imported_and_leave_nothing_when_refused() {
     assert!(uploads_left(&s.data).is_empty());
     let (_, _, list) = http(p, "GET", "/api/captures", &[], b"");
     let list = json(&list);
-    let c = list["captures"].as_array().unwrap().iter().find(|c| c["name"] == "field-1").unwrap();
-    assert_eq!((c["width_px"].as_u64(), c["frames"].as_u64()), (Some(640), Some(100)));
+    let c = list["captures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "field-1")
+        .unwrap();
+    assert_eq!(
+        (c["width_px"].as_u64(), c["frames"].as_u64()),
+        (Some(640), Some(100))
+    );
     // The same name again is refused.
     let (st, _, _) = http(p, "POST", "/api/uploads", &[&ct], &body);
     assert_eq!(st, 400);
@@ -359,9 +498,14 @@ fn uploads_are_limited_imported_and_leave_nothing_when_refused() {
 fn truth_tap(dir: &Path) -> [f64; 2] {
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
-    let pts = truth["frames"][0]["centrelines"][0]["points_px"].as_array().unwrap();
+    let pts = truth["frames"][0]["centrelines"][0]["points_px"]
+        .as_array()
+        .unwrap();
     let p = &pts[pts.len() / 2];
-    [p[0].as_f64().unwrap().round(), p[1].as_f64().unwrap().round() + 2.0]
+    [
+        p[0].as_f64().unwrap().round(),
+        p[1].as_f64().unwrap().round() + 2.0,
+    ]
 }
 
 #[test]
@@ -371,15 +515,36 @@ fn a_run_gives_measures_report_and_refuses_bad_jobs() {
     let tap = truth_tap(small_capture());
     let ctj = "Content-Type: application/json";
     // A tap off every conductor: 422 naming the tap.
-    let (st, _, msg) = http(p, "POST", "/api/captures/cap/preview", &[ctj], br#"{"taps": [[5, 5]]}"#);
+    let (st, _, msg) = http(
+        p,
+        "POST",
+        "/api/captures/cap/preview",
+        &[ctj],
+        br#"{"taps": [[5, 5]]}"#,
+    );
     assert_eq!(st, 422, "{}", String::from_utf8_lossy(&msg));
     assert!(String::from_utf8_lossy(&msg).contains("tap 0"));
-    let (st, _, msg) = http(p, "POST", "/api/runs", &[ctj], br#"{"capture": "cap", "job": {"taps": [[1, 2]], "names": ["A", "B"]}}"#);
+    let (st, _, msg) = http(
+        p,
+        "POST",
+        "/api/runs",
+        &[ctj],
+        br#"{"capture": "cap", "job": {"taps": [[1, 2]], "names": ["A", "B"]}}"#,
+    );
     assert_eq!(st, 400);
     assert!(String::from_utf8_lossy(&msg).contains("names: 2 names for 1 taps"));
     // The preview snaps the tap onto the wire and traces it across the image.
-    let job = format!(r#"{{"taps": [[{}, {}]], "names": ["$(touch PWNED)"]}}"#, tap[0], tap[1]);
-    let (st, _, body) = http(p, "POST", "/api/captures/cap/preview", &[ctj], job.as_bytes());
+    let job = format!(
+        r#"{{"taps": [[{}, {}]], "names": ["$(touch PWNED)"]}}"#,
+        tap[0], tap[1]
+    );
+    let (st, _, body) = http(
+        p,
+        "POST",
+        "/api/captures/cap/preview",
+        &[ctj],
+        job.as_bytes(),
+    );
     assert_eq!(st, 200, "{}", String::from_utf8_lossy(&body));
     let pv = json(&body);
     let c = &pv["conductors"][0];
@@ -405,22 +570,45 @@ fn a_run_gives_measures_report_and_refuses_bad_jobs() {
     };
     assert_eq!(state["status"], "done", "{state}");
     assert!(state["analysed"].as_u64().unwrap() >= 49);
-    let (st, _, report) = http(p, "GET", &format!("/api/runs/{id}/files/report.json"), &[], b"");
+    let (st, _, report) = http(
+        p,
+        "GET",
+        &format!("/api/runs/{id}/files/report.json"),
+        &[],
+        b"",
+    );
     assert_eq!(st, 200);
     let served = json(&report);
     let out = s.data.parent().unwrap().join("measured");
     let m = gallop()
         .arg("measure")
         .arg(small_capture())
-        .args(["--click", &format!("{},{}", tap[0], tap[1]), "--names", "$(touch PWNED)", "--out"])
+        .args([
+            "--click",
+            &format!("{},{}", tap[0], tap[1]),
+            "--names",
+            "$(touch PWNED)",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
     // Its exit code says how good the result is; the report is what is compared.
-    assert!(out.join("report.json").is_file(), "{}", String::from_utf8_lossy(&m.stderr));
+    assert!(
+        out.join("report.json").is_file(),
+        "{}",
+        String::from_utf8_lossy(&m.stderr)
+    );
     let measured: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    for key in ["status", "conductors", "pairs", "min_spacing", "alarms", "warnings"] {
+    for key in [
+        "status",
+        "conductors",
+        "pairs",
+        "min_spacing",
+        "alarms",
+        "warnings",
+    ] {
         assert_eq!(served[key], measured[key], "{key} differs");
     }
     assert!(!Path::new("PWNED").exists() && !s.data.join("PWNED").exists());
@@ -429,6 +617,26 @@ fn a_run_gives_measures_report_and_refuses_bad_jobs() {
     assert_eq!(&line[..2], ["gallop", "measure"]);
     assert!(line.contains(&"--click".to_string()));
     // Only the report files are served from the run's folder.
-    assert_eq!(http(p, "GET", &format!("/api/runs/{id}/files/displacement.csv"), &[], b"").0, 200);
-    assert_eq!(http(p, "GET", &format!("/api/runs/{id}/files/.gallop-output"), &[], b"").0, 404);
+    assert_eq!(
+        http(
+            p,
+            "GET",
+            &format!("/api/runs/{id}/files/displacement.csv"),
+            &[],
+            b""
+        )
+        .0,
+        200
+    );
+    assert_eq!(
+        http(
+            p,
+            "GET",
+            &format!("/api/runs/{id}/files/.gallop-output"),
+            &[],
+            b""
+        )
+        .0,
+        404
+    );
 }

@@ -32,7 +32,11 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// A tap 3 px below each conductor's truth centreline at mid-image, top down.
@@ -54,7 +58,10 @@ fn truth_taps(dir: &Path) -> Vec<[f64; 2]> {
                     da.total_cmp(&db)
                 })
                 .unwrap();
-            [p[0].as_f64().unwrap().round(), p[1].as_f64().unwrap().round() + 3.0]
+            [
+                p[0].as_f64().unwrap().round(),
+                p[1].as_f64().unwrap().round() + 3.0,
+            ]
         })
         .collect();
     taps.sort_by(|a, b| a[1].total_cmp(&b[1]));
@@ -95,7 +102,10 @@ fn start_chromedriver() -> (Kill, u16) {
         .expect("chromedriver (Debian chromium-driver; scripts/test installs it)");
     let t0 = Instant::now();
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(t0.elapsed() < Duration::from_secs(30), "chromedriver did not listen");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "chromedriver did not listen"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     (Kill(child), port)
@@ -136,7 +146,10 @@ async fn until(c: &Client, script: &str, what: &str, limit_s: u64) {
         if js(c, script).await == Value::Bool(true) {
             return;
         }
-        assert!(t0.elapsed() < Duration::from_secs(limit_s), "timed out waiting for {what}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(limit_s),
+            "timed out waiting for {what}"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
@@ -152,12 +165,22 @@ async fn tap(c: &Client, p: [f64; 2], hold_ms: u64) {
     let f = |i: usize| r[i].as_f64().unwrap();
     let (x, y) = (f(0) + p[0] * f(2), f(1) + p[1] * f(3));
     let mut m = MouseActions::new("finger".into())
-        .then(PointerAction::MoveTo { duration: None, x, y })
-        .then(PointerAction::Down { button: MOUSE_BUTTON_LEFT });
+        .then(PointerAction::MoveTo {
+            duration: None,
+            x,
+            y,
+        })
+        .then(PointerAction::Down {
+            button: MOUSE_BUTTON_LEFT,
+        });
     if hold_ms > 0 {
-        m = m.then(PointerAction::Pause { duration: Duration::from_millis(hold_ms) });
+        m = m.then(PointerAction::Pause {
+            duration: Duration::from_millis(hold_ms),
+        });
     }
-    m = m.then(PointerAction::Up { button: MOUSE_BUTTON_LEFT });
+    m = m.then(PointerAction::Up {
+        button: MOUSE_BUTTON_LEFT,
+    });
     c.perform_actions(m).await.unwrap();
     c.release_actions().await.unwrap();
 }
@@ -184,11 +207,23 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     let data = root.join("data");
     let cap = data.join("lianyungang");
     let st = Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args(["simulate", "--preset", "lianyungang", "--frames", "300", "--no-masks", "--out"])
+        .args([
+            "simulate",
+            "--preset",
+            "lianyungang",
+            "--frames",
+            "300",
+            "--no-masks",
+            "--out",
+        ])
         .arg(&cap)
         .output()
         .unwrap();
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     let taps = truth_taps(&cap);
     let (_serve, port) = start_serve(&data);
     let (_driver, dport) = start_chromedriver();
@@ -197,14 +232,37 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
 
     // The printed URL with its token; the page then works from the cookie.
     c.goto(&format!("{base}/?token={TOKEN}")).await.unwrap();
-    until(&c, "return !!document.querySelector('[data-capture=lianyungang]')", "the capture list", 60).await;
+    until(
+        &c,
+        "return !!document.querySelector('[data-capture=lianyungang]')",
+        "the capture list",
+        60,
+    )
+    .await;
     shot(&c, &shots, "1-captures").await;
-    c.find(Locator::Css("[data-capture=lianyungang]")).await.unwrap().click().await.unwrap();
-    until(&c, "return document.getElementById('setup-canvas').width === 1280", "frame 0", 60).await;
+    c.find(Locator::Css("[data-capture=lianyungang]"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        &c,
+        "return document.getElementById('setup-canvas').width === 1280",
+        "frame 0",
+        60,
+    )
+    .await;
 
     // A tap in the sky between two phases is refused, and said so; nothing is added.
     tap(&c, [640.0, 230.0], 0).await;
-    until(&c, "return !document.getElementById('toast').hidden", "the refusal", 30).await;
+    until(
+        &c,
+        "return !document.getElementById('toast').hidden",
+        "the refusal",
+        30,
+    )
+    .await;
     let toast = js(&c, "return document.getElementById('toast').textContent").await;
     assert!(toast.as_str().unwrap().contains("Tap refused"), "{toast}");
     assert_eq!(js(&c, "return S.taps.length").await, json!(0));
@@ -234,11 +292,29 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
         .click()
         .await
         .unwrap();
-    until(&c, "return S.laser === 1 && !document.getElementById('start').disabled", "laser on B", 30).await;
+    until(
+        &c,
+        "return S.laser === 1 && !document.getElementById('start').disabled && \
+         document.querySelector(\"#conductors li[data-tap='1'] button\").classList.contains('primary')",
+        "laser on B",
+        30,
+    )
+    .await;
     shot(&c, &shots, "3-taps").await;
 
-    c.find(Locator::Id("start")).await.unwrap().click().await.unwrap();
-    until(&c, "return location.hash.startsWith('#/run/')", "the run view", 30).await;
+    c.find(Locator::Id("start"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        &c,
+        "return location.hash.startsWith('#/run/')",
+        "the run view",
+        30,
+    )
+    .await;
     until(
         &c,
         "return Number(document.getElementById('live-canvas').dataset.overlays || 0) >= 5",
@@ -247,23 +323,56 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     )
     .await;
     shot(&c, &shots, "4-live").await;
-    until(&c, "return !document.getElementById('result').hidden", "the result", 600).await;
+    until(
+        &c,
+        "return !document.getElementById('result').hidden",
+        "the result",
+        600,
+    )
+    .await;
+    js(
+        &c,
+        "document.getElementById('result').scrollIntoView(); return true",
+    )
+    .await;
     shot(&c, &shots, "5-result").await;
     let page = shown(&c).await;
-    let id = js(&c, "return S.run.id").await.as_str().unwrap().to_string();
+    let id = js(&c, "return S.run.id")
+        .await
+        .as_str()
+        .unwrap()
+        .to_string();
 
     // `gallop measure` with the very arguments the run used (the page's taps in image pixels).
-    let line: Vec<String> = serde_json::from_value(js(&c, "return S.run.command_line").await).unwrap();
+    let line: Vec<String> =
+        serde_json::from_value(js(&c, "return S.run.command_line").await).unwrap();
     assert!(line.windows(2).any(|w| w[0] == "--negative"), "{line:?}");
-    assert!(line.windows(2).any(|w| w == ["--laser-conductor", "1"]), "{line:?}");
+    assert!(
+        line.windows(2).any(|w| w == ["--laser-conductor", "1"]),
+        "{line:?}"
+    );
     let out = root.join("measured");
-    let args: Vec<String> = line[2..]
+    let args: Vec<String> = line[1..]
         .iter()
-        .map(|a| if a == "OUT" { out.display().to_string() } else { a.clone() })
+        .map(|a| {
+            if a == "OUT" {
+                out.display().to_string()
+            } else {
+                a.clone()
+            }
+        })
         .collect();
-    let m = Command::new(env!("CARGO_BIN_EXE_gallop")).args(&args).output().unwrap();
-    assert!(out.join("report.json").is_file(), "{}", String::from_utf8_lossy(&m.stderr));
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let m = Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(
+        out.join("report.json").is_file(),
+        "{}",
+        String::from_utf8_lossy(&m.stderr)
+    );
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let f = |v: &Value, d: usize| match v.as_f64() {
         Some(x) => format!("{x:.d$}"),
         None => "not measurable".to_string(),
@@ -272,21 +381,44 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     for cd in r["conductors"].as_array().unwrap() {
         expected.insert(
             cd["name"].as_str().unwrap().into(),
-            json!([f(&cd["amplitude_m"], 3), f(&cd["frequency_hz"], 5), cd["quality"]["status"]]),
+            json!([
+                f(&cd["amplitude_m"], 3),
+                f(&cd["frequency_hz"], 5),
+                cd["quality"]["status"]
+            ]),
         );
     }
     for p in r["pairs"].as_array().unwrap() {
-        let pair = format!("pair {}-{}", p["conductors"][0].as_str().unwrap(), p["conductors"][1].as_str().unwrap());
+        let pair = format!(
+            "pair {}-{}",
+            p["conductors"][0].as_str().unwrap(),
+            p["conductors"][1].as_str().unwrap()
+        );
         expected.insert(pair, json!([f(&p["min_spacing_m"], 3)]));
     }
-    assert_eq!(page, Value::Object(expected), "the page against gallop measure");
+    assert_eq!(
+        page,
+        Value::Object(expected),
+        "the page against gallop measure"
+    );
     // Something was measured (not a table of "not measurable").
-    assert!(page["B"][0].as_str().unwrap().parse::<f64>().is_ok(), "{page}");
+    assert!(
+        page["B"][0].as_str().unwrap().parse::<f64>().is_ok(),
+        "{page}"
+    );
 
     // A second browser on the same run sees the same state and numbers.
     let c2 = browser(dport, &root.join("profile-2")).await;
-    c2.goto(&format!("{base}/?token={TOKEN}#/run/{id}")).await.unwrap();
-    until(&c2, "return !document.getElementById('result').hidden", "the result in browser 2", 120).await;
+    c2.goto(&format!("{base}/?token={TOKEN}#/run/{id}"))
+        .await
+        .unwrap();
+    until(
+        &c2,
+        "return !document.getElementById('result').hidden",
+        "the result in browser 2",
+        120,
+    )
+    .await;
     assert_eq!(shown(&c2).await, page);
     shot(&c2, &shots, "6-second-browser").await;
     // Without the token a fresh browser gets nothing.

@@ -34,6 +34,8 @@ function el(tag, attrs = {}, ...kids) {
   const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) {
     if (k === "class") e.className = v;
+    // Through the CSSOM: the page's CSP refuses inline style attributes.
+    else if (k === "css") Object.assign(e.style, v);
     else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
     else if (v !== null && v !== undefined) e.setAttribute(k, v);
   }
@@ -53,6 +55,7 @@ function setStatus(text, cls) { const s = $("status"); s.textContent = text || "
 // ---------- routing: #/ , #/capture/NAME , #/run/ID ----------
 async function route() {
   if (S.ws) { S.ws.close(); S.ws = null; }
+  $("toast").hidden = true;
   const h = location.hash.replace(/^#\/?/, "").split("/");
   try {
     if (h[0] === "capture" && h[1]) await openCapture(decodeURIComponent(h[1]));
@@ -181,6 +184,7 @@ async function refreshPreview(revertOnError = false) {
     const p = await post(`/api/captures/${encodeURIComponent(S.capture)}/preview`, job());
     if (seq !== S.previewSeq) return;
     S.preview = p;
+    $("toast").hidden = true;
   } catch (e) {
     if (seq !== S.previewSeq) return;
     if (revertOnError && S.history.length) restore(S.history.pop());
@@ -232,7 +236,7 @@ function renderConductors() {
       : "checking…";
     const toggle = (label, on, f) => el("button", { class: on ? "on-btn primary" : "", onclick: f }, label);
     ol.append(el("li", { "data-tap": i },
-      el("span", { class: "swatch", style: `background:${COLOURS[i % COLOURS.length]}` }),
+      el("span", { class: "swatch", css: { background: COLOURS[i % COLOURS.length] } }),
       el("span", { class: "name" }, p ? p.name : "…"),
       el("span", { class: "info" }, info),
       toggle("Laser", S.laser === i, () => { S.laser = i; refreshPreview(); }),
@@ -260,7 +264,7 @@ function renderSettings() {
       if (v !== null) v = Math.min(s.max, Math.round(v * 100) / 100);
       S.settings[s.key] = v; renderSettings();
     };
-    box.append(el("div", { class: "row" }, el("span", { style: "min-width:170px" }, s.label),
+    box.append(el("div", { class: "row" }, el("span", { class: "label" }, s.label),
       el("span", { class: "stepper" }, el("button", { onclick: () => change(-s.step) }, "−"), out,
         el("button", { onclick: () => change(s.step) }, "+"))));
   }
@@ -270,7 +274,7 @@ function renderSettings() {
     const on = (S.settings.mapping || "span-plane") === k;
     seg.append(el("button", { class: on ? "on" : "", onclick: () => { S.settings.mapping = k === "span-plane" ? null : k; renderSettings(); } }, label));
   }
-  box.append(el("div", { class: "row" }, el("span", { style: "min-width:170px" }, "Mapping"), seg));
+  box.append(el("div", { class: "row" }, el("span", { class: "label" }, "Mapping"), seg));
 }
 
 $("start").addEventListener("click", async () => {

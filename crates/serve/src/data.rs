@@ -151,11 +151,7 @@ impl DataDir {
     fn inside(&self, name: &str) -> Result<PathBuf, String> {
         check_component(name)?;
         let missing = || format!("no capture named {name:?}");
-        let c = self
-            .root
-            .join(name)
-            .canonicalize()
-            .map_err(|_| missing())?;
+        let c = self.root.join(name).canonicalize().map_err(|_| missing())?;
         if !c.starts_with(&self.root) || c == self.root {
             return Err(missing());
         }
@@ -226,7 +222,16 @@ mod tests {
         std::os::unix::fs::symlink(&outside, root.join("link")).unwrap();
         let d = DataDir::open(&root).unwrap();
         assert!(d.capture("cap").is_ok());
-        for bad in ["..", "../outside", "/etc", "%2e%2e", ".gallop-runs", "", "a/b", "link"] {
+        for bad in [
+            "..",
+            "../outside",
+            "/etc",
+            "%2e%2e",
+            ".gallop-runs",
+            "",
+            "a/b",
+            "link",
+        ] {
             assert!(d.capture(bad).is_err(), "{bad} was let through");
         }
         let cap = d.capture("cap").unwrap();

@@ -24,12 +24,12 @@
 //! shell command is ever built (the engine gets an argument vector).
 
 pub mod api;
+mod assets;
 pub mod auth;
 pub mod data;
 pub mod job;
-pub mod runs;
-mod assets;
 mod qr;
+pub mod runs;
 
 pub use job::{Job, Settings, UploadForm};
 
@@ -153,7 +153,11 @@ pub fn serve(config: Config, engine: Arc<dyn Engine>) -> anyhow::Result<()> {
             .with_context(|| format!("--bind {}: cannot listen", config.bind))?;
         std_listener.set_nonblocking(true)?;
         let addr = std_listener.local_addr()?;
-        let scheme = if config.tls.is_some() { "https" } else { "http" };
+        let scheme = if config.tls.is_some() {
+            "https"
+        } else {
+            "http"
+        };
         announce(scheme, addr, config.token.as_deref());
         match &config.tls {
             Some((cert, key)) => {

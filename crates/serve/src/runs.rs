@@ -378,7 +378,12 @@ pub fn overlay_of(result: &FrameResult) -> Overlay {
 
 /// Every k-th point, the last one always kept, rounded to 0.1 px.
 pub fn decimate(points: &[[f64; 2]]) -> Vec<[f32; 2]> {
-    let round = |p: &[f64; 2]| [(p[0] * 10.0).round() as f32 / 10.0, (p[1] * 10.0).round() as f32 / 10.0];
+    let round = |p: &[f64; 2]| {
+        [
+            (p[0] * 10.0).round() as f32 / 10.0,
+            (p[1] * 10.0).round() as f32 / 10.0,
+        ]
+    };
     if points.len() <= OVERLAY_POINTS {
         return points.iter().map(round).collect();
     }
@@ -392,7 +397,9 @@ pub fn decimate(points: &[[f64; 2]]) -> Vec<[f32; 2]> {
 mod tests {
     #[test]
     fn decimation_keeps_both_ends() {
-        let pts: Vec<[f64; 2]> = (0..200).map(|i| [i as f64, 0.5 * i as f64 + 0.04]).collect();
+        let pts: Vec<[f64; 2]> = (0..200)
+            .map(|i| [i as f64, 0.5 * i as f64 + 0.04])
+            .collect();
         let d = super::decimate(&pts);
         assert_eq!(d.len(), super::OVERLAY_POINTS);
         assert_eq!(d[0], [0.0, 0.0]);

@@ -136,7 +136,8 @@ impl gallop_serve::Engine for Engine {
     ) -> anyhow::Result<Report> {
         let args = measure_args(job, capture, out)?;
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        let (report, _) = measure::measure_into_with(&args, out, |_| {}, Some(sink), Some(progress))?;
+        let (report, _) =
+            measure::measure_into_with(&args, out, |_| {}, Some(sink), Some(progress))?;
         Ok(report)
     }
 

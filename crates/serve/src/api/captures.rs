@@ -23,7 +23,11 @@ const CACHED_FRAMES: usize = 8;
 
 impl FrameCache {
     /// The capture in `dir` and its video frame `index`, decoded once.
-    pub fn get(&self, dir: &std::path::Path, index: usize) -> Result<(Arc<Capture>, Arc<Frame>), ApiError> {
+    pub fn get(
+        &self,
+        dir: &std::path::Path,
+        index: usize,
+    ) -> Result<(Arc<Capture>, Arc<Frame>), ApiError> {
         let key = (dir.to_path_buf(), index);
         if let Some(hit) = self.open.lock().ok().and_then(|m| m.get(&key).cloned()) {
             return Ok(hit);
@@ -53,13 +57,19 @@ pub fn jpeg_of(frame: &Frame, max_width_px: Option<u32>, quality: u8) -> Option<
     let scaled;
     let img = match max_width_px {
         Some(w) if rgb.width() > w => {
-            let h = (rgb.height() as f64 * w as f64 / rgb.width() as f64).round().max(1.0) as u32;
-            scaled = image::imageops::resize(rgb.as_ref(), w, h, image::imageops::FilterType::Triangle);
+            let h = (rgb.height() as f64 * w as f64 / rgb.width() as f64)
+                .round()
+                .max(1.0) as u32;
+            scaled =
+                image::imageops::resize(rgb.as_ref(), w, h, image::imageops::FilterType::Triangle);
             &scaled
         }
         _ => rgb.as_ref(),
     };
-    let (w, h) = (u16::try_from(img.width()).ok()?, u16::try_from(img.height()).ok()?);
+    let (w, h) = (
+        u16::try_from(img.width()).ok()?,
+        u16::try_from(img.height()).ok()?,
+    );
     let mut bytes = Vec::with_capacity(img.as_raw().len() / 10);
     jpeg_encoder::Encoder::new(&mut bytes, quality)
         .encode(img.as_raw(), w, h, jpeg_encoder::ColorType::Rgb)
@@ -119,7 +129,8 @@ pub async fn frame(
     };
     let jpeg = blocking(move || {
         let (_, frame) = state.frames.get(&dir, index)?;
-        jpeg_of(&frame, width, 85).ok_or_else(|| ApiError::internal("the frame could not be encoded"))
+        jpeg_of(&frame, width, 85)
+            .ok_or_else(|| ApiError::internal("the frame could not be encoded"))
     })
     .await?;
     Ok(([(header::CONTENT_TYPE, "image/jpeg")], jpeg).into_response())

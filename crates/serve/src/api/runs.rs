@@ -40,7 +40,10 @@ pub async fn start(
     Json(mut req): Json<StartRun>,
 ) -> Result<Response, ApiError> {
     req.job.validate().map_err(ApiError::bad)?;
-    let dir = state.data.capture(&req.capture).map_err(ApiError::missing)?;
+    let dir = state
+        .data
+        .capture(&req.capture)
+        .map_err(ApiError::missing)?;
     state
         .data
         .resolve_files(&mut req.job, &dir)

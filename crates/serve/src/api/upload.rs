@@ -52,7 +52,11 @@ pub async fn upload(
         .map_err(|e| ApiError::internal(format!("{}: {e}", uploads.display())))?;
     let mut form = UploadForm::default();
     let mut received: u64 = 0;
-    while let Some(mut field) = multipart.next_field().await.map_err(multipart_error(limit))? {
+    while let Some(mut field) = multipart
+        .next_field()
+        .await
+        .map_err(multipart_error(limit))?
+    {
         let name = field.name().unwrap_or_default().to_string();
         if FILE_FIELDS.contains(&name.as_str()) {
             if name == "video" {
@@ -92,7 +96,10 @@ pub async fn upload(
     if !tmp.path().join("video").is_file() {
         return Err(ApiError::bad("the upload has no `video` file"));
     }
-    let out = state.data.new_capture(&form.name).map_err(|m| ApiError::bad(format!("name: {m}")))?;
+    let out = state
+        .data
+        .new_capture(&form.name)
+        .map_err(|m| ApiError::bad(format!("name: {m}")))?;
     let engine = state.engine.clone();
     let name = form.name.clone();
     blocking(move || {
@@ -106,7 +113,11 @@ pub async fn upload(
         r.map_err(|e| ApiError::refused(format!("{e:#}")))
     })
     .await?;
-    Ok((StatusCode::CREATED, Json(serde_json::json!({ "capture": name }))).into_response())
+    Ok((
+        StatusCode::CREATED,
+        Json(serde_json::json!({ "capture": name })),
+    )
+        .into_response())
 }
 
 fn multipart_error(limit: u64) -> impl Fn(axum::extract::multipart::MultipartError) -> ApiError {

@@ -88,7 +88,10 @@ fn http(port: u16, method: &str, path: &str, body: &str) -> anyhow::Result<(u16,
     let head = String::from_utf8_lossy(&raw[..end]).to_string();
     let status = head.split(' ').nth(1).unwrap_or("0").parse()?;
     let mut body = raw[end + 4..].to_vec();
-    if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+    if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
         body = dechunk(&body);
     }
     Ok((status, body))
@@ -120,12 +123,19 @@ fn truth_taps(dir: &Path) -> anyhow::Result<Vec<[f64; 2]>> {
         .and_then(|p| p[0].as_f64())
         .unwrap_or(1280.0);
     let mut taps = Vec::new();
-    for c in truth["frames"][0]["centrelines"].as_array().context("truth")? {
+    for c in truth["frames"][0]["centrelines"]
+        .as_array()
+        .context("truth")?
+    {
         let pts = c["points_px"].as_array().context("truth points")?;
         let p = pts
             .iter()
             .filter_map(|p| Some([p[0].as_f64()?, p[1].as_f64()?]))
-            .min_by(|a, b| (a[0] - width / 2.0).abs().total_cmp(&(b[0] - width / 2.0).abs()))
+            .min_by(|a, b| {
+                (a[0] - width / 2.0)
+                    .abs()
+                    .total_cmp(&(b[0] - width / 2.0).abs())
+            })
             .context("empty centreline")?;
         taps.push([p[0].round(), p[1].round() + 3.0]);
     }
@@ -179,8 +189,8 @@ async fn watch_run(port: u16, id: &str) -> anyhow::Result<Live> {
                 let seq = ev["seq"].as_u64().unwrap_or(0);
                 if seq > fetched {
                     let path = format!("/api/runs/{id}/frame.jpg");
-                    let (_, jpeg) = tokio::task::spawn_blocking(move || http(port, "GET", &path, ""))
-                        .await??;
+                    let (_, jpeg) =
+                        tokio::task::spawn_blocking(move || http(port, "GET", &path, "")).await??;
                     live.preview_bytes += jpeg.len();
                     live.previews += 1;
                     fetched = seq;
@@ -211,7 +221,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let data: PathBuf = tmp.path().join("data");
     let cap = data.join(&args.preset);
     let st = Command::new(std::env::current_exe()?)
-        .args(["simulate", "--preset", &args.preset, "--no-masks", "--frames"])
+        .args([
+            "simulate",
+            "--preset",
+            &args.preset,
+            "--no-masks",
+            "--frames",
+        ])
         .arg(args.frames.to_string())
         .arg("--out")
         .arg(&cap)
@@ -264,8 +280,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.previews,
         live.wall_s
     );
-    outln!("| {:<44} | {:>14} | {:>10} | verdict |", "measure", "value", "budget");
-    outln!("|{}|{}|{}|---------|", "-".repeat(46), "-".repeat(16), "-".repeat(12));
+    outln!(
+        "| {:<44} | {:>14} | {:>10} | verdict |",
+        "measure",
+        "value",
+        "budget"
+    );
+    outln!(
+        "|{}|{}|{}|---------|",
+        "-".repeat(46),
+        "-".repeat(16),
+        "-".repeat(12)
+    );
     let mut ok = true;
     outln!(
         "| {:<44} | {:>11.1} ms | {:>10} |      |",
