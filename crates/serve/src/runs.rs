@@ -159,7 +159,7 @@ impl RunHandle {
     }
 
     fn publish_state(&self) {
-        self.publish(&Event::State(self.state()));
+        self.publish(&Event::State(Box::new(self.state())));
     }
 }
 
@@ -168,7 +168,7 @@ impl RunHandle {
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Event {
     /// The whole state (on connecting, and when the status changes).
-    State(RunState),
+    State(Box<RunState>),
     /// One analysed frame's overlay.
     Overlay(Overlay),
     /// A new preview frame is ready at `frame.jpg`.

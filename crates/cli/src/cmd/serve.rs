@@ -194,6 +194,7 @@ impl gallop_serve::Engine for Engine {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use gallop_serve::Engine as _;
 
     #[test]
     fn a_job_becomes_measures_own_arguments() {

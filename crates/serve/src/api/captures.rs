@@ -15,19 +15,18 @@ use std::sync::{Arc, Mutex};
 /// tap's 200 ms: decoding a video's frame 0 through the ffmpeg tool alone can take that).
 #[derive(Default)]
 pub struct FrameCache {
-    open: Mutex<HashMap<(PathBuf, usize), (Arc<Capture>, Arc<Frame>)>>,
+    open: Mutex<HashMap<(PathBuf, usize), Opened>>,
 }
+
+/// A capture kept open and one of its frames, decoded.
+pub type Opened = (Arc<Capture>, Arc<Frame>);
 
 /// Frames kept decoded (each ~3 MB at 720p).
 const CACHED_FRAMES: usize = 8;
 
 impl FrameCache {
     /// The capture in `dir` and its video frame `index`, decoded once.
-    pub fn get(
-        &self,
-        dir: &std::path::Path,
-        index: usize,
-    ) -> Result<(Arc<Capture>, Arc<Frame>), ApiError> {
+    pub fn get(&self, dir: &std::path::Path, index: usize) -> Result<Opened, ApiError> {
         let key = (dir.to_path_buf(), index);
         if let Some(hit) = self.open.lock().ok().and_then(|m| m.get(&key).cloned()) {
             return Ok(hit);

@@ -147,6 +147,6 @@ async fn forward(mut socket: WebSocket, h: Arc<RunHandle>) {
 }
 
 async fn send_state(socket: &mut WebSocket, h: &RunHandle) -> Result<(), axum::Error> {
-    let text = serde_json::to_string(&Event::State(h.state())).unwrap_or_default();
+    let text = serde_json::to_string(&Event::State(Box::new(h.state()))).unwrap_or_default();
     socket.send(Message::Text(text.into())).await
 }
