@@ -209,7 +209,7 @@ async fn watch_run(port: u16, id: &str) -> anyhow::Result<Live> {
 
 fn row(what: &str, value: String, budget: String, pass: bool) -> bool {
     outln!(
-        "| {what:<44} | {value:>14} | {budget:>10} | {} |",
+        "| {what:<46} | {value:>14} | {budget:>10} | {} |",
         if pass { "PASS" } else { "FAIL" }
     );
     pass
@@ -281,7 +281,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         live.wall_s
     );
     outln!(
-        "| {:<44} | {:>14} | {:>10} | verdict |",
+        "| {:<46} | {:>14} | {:>10} | verdict |",
         "measure",
         "value",
         "budget"
@@ -294,7 +294,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let mut ok = true;
     outln!(
-        "| {:<44} | {:>11.1} ms | {:>10} |      |",
+        "| {:<46} | {:>11.1} ms | {:>10} |         |",
         "tap -> prompt + line, first (decodes frame 0)",
         cold_ms,
         ""
@@ -306,7 +306,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         q(&tap_ms, 0.95) <= args.tap_budget_ms,
     );
     outln!(
-        "| {:<44} | {:>11.1} ms | {:>10} |      |",
+        "| {:<46} | {:>11.1} ms | {:>10} |         |",
         "tap -> prompt + line, median",
         q(&tap_ms, 0.5),
         ""
@@ -319,7 +319,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         !lat.is_empty() && q(lat, 0.95) <= args.overlay_budget_ms,
     );
     outln!(
-        "| {:<44} | {:>11.1} ms | {:>10} |      |",
+        "| {:<46} | {:>11.1} ms | {:>10} |         |",
         "overlay after analysis, max",
         lat.iter().copied().fold(0.0, f64::max),
         ""
