@@ -616,6 +616,32 @@ fn a_run_gives_measures_report_and_refuses_bad_jobs() {
     let line: Vec<String> = serde_json::from_value(state["command_line"].clone()).unwrap();
     assert_eq!(&line[..2], ["gallop", "measure"]);
     assert!(line.contains(&"--click".to_string()));
+    // A run stopped by the operator ends as stopped, saying so.
+    let (st, _, started) = http(p, "POST", "/api/runs", &[ctj], body.as_bytes());
+    assert_eq!(st, 201);
+    let id2 = json(&started)["id"].as_str().unwrap().to_string();
+    assert_eq!(
+        http(p, "POST", &format!("/api/runs/{id2}/stop"), &[], b"").0,
+        200
+    );
+    let t0 = Instant::now();
+    let stopped = loop {
+        let (_, _, b) = http(p, "GET", &format!("/api/runs/{id2}"), &[], b"");
+        let st = json(&b);
+        if st["status"] != "running" {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "the stop was not heard"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(stopped["status"], "stopped", "{stopped}");
+    assert!(stopped["error"]
+        .as_str()
+        .unwrap()
+        .contains("stopped by the operator"));
     // Only the report files are served from the run's folder.
     assert_eq!(
         http(

@@ -286,7 +286,21 @@ fn run_thread(h: &RunHandle, engine: &dyn Engine, capture_dir: &Path) {
             frames_total: total,
         });
     };
-    let result = engine.measure(&job, capture_dir, &h.out, &mut sink, &mut progress);
+    // A panic in the run must end it as failed, not leave every browser watching a run that
+    // never ends.
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        engine.measure(&job, capture_dir, &h.out, &mut sink, &mut progress)
+    }))
+    .unwrap_or_else(|p| {
+        let what = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown".into());
+        Err(anyhow::anyhow!(
+            "internal error in the run ({what}); please report it"
+        ))
+    });
     {
         let mut s = h.lock();
         s.elapsed_s = h.started.elapsed().as_secs_f64();
@@ -395,6 +409,67 @@ pub fn decimate(points: &[[f64; 2]]) -> Vec<[f32; 2]> {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use crate::{Job, UploadForm};
+    use gallop_capture::CaptureMeta;
+    use gallop_pipeline::{RunConfig, Taps};
+
+    /// An engine whose measurement panics.
+    struct Panicky;
+    impl Engine for Panicky {
+        fn setup(
+            &self,
+            _: &Job,
+            _: &Path,
+            _: &CaptureMeta,
+        ) -> anyhow::Result<(RunConfig, Box<dyn gallop_segment::SegmenterFactory>, Taps)> {
+            anyhow::bail!("not used")
+        }
+        fn measure(
+            &self,
+            _: &Job,
+            _: &Path,
+            _: &Path,
+            _: &mut dyn FrameSink,
+            _: &mut dyn FnMut(usize, Option<usize>),
+        ) -> anyhow::Result<gallop_report::report::Report> {
+            panic!("a bug")
+        }
+        fn import(&self, _: &UploadForm, _: &Path, _: &Path) -> anyhow::Result<()> {
+            anyhow::bail!("not used")
+        }
+        fn command_line(&self, _: &Job, _: &Path) -> Vec<String> {
+            vec!["gallop".into(), "measure".into()]
+        }
+    }
+
+    #[test]
+    fn a_run_that_panics_ends_failed_and_says_so() {
+        let tmp = tempfile::tempdir().unwrap();
+        let runs = Runs::new(tmp.path().to_path_buf());
+        let job = Job {
+            taps: vec![[1.0, 2.0]],
+            ..Job::default()
+        };
+        let h = runs
+            .start(Arc::new(Panicky), "cap", tmp.path(), job)
+            .unwrap();
+        let t0 = Instant::now();
+        while h.state().status == RunStatus::Running {
+            assert!(t0.elapsed().as_secs() < 20, "the run never ended");
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        let s = h.state();
+        assert_eq!(s.status, RunStatus::Failed);
+        assert!(s
+            .error
+            .unwrap()
+            .contains("internal error in the run (a bug)"));
+        assert_eq!(runs.list().len(), 1);
+        assert!(h.file("report.json").is_none());
+        assert!(h.file("../etc/passwd").is_none());
+    }
+
     #[test]
     fn decimation_keeps_both_ends() {
         let pts: Vec<[f64; 2]> = (0..200)
