@@ -254,6 +254,33 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     )
     .await;
 
+    // Suggestions: "Find conductors" taps the three phases by itself; Clear takes them back.
+    c.find(Locator::Id("find"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        &c,
+        "return S.taps.length === 3 && S.preview !== null && S.preview.conductors.length === 3",
+        "the suggested conductors",
+        120,
+    )
+    .await;
+    assert_eq!(
+        js(&c, "return S.preview.conductors.map((p) => p.name)").await,
+        json!(["A", "B", "C"])
+    );
+    shot(&c, &shots, "2a-suggested").await;
+    c.find(Locator::Id("clear"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(&c, "return S.taps.length === 0", "the cleared taps", 30).await;
+
     // A tap in the sky between two phases is refused, and said so; nothing is added.
     tap(&c, [640.0, 230.0], 0).await;
     until(

@@ -176,6 +176,21 @@ function addPoint(p, mode) {
 $("undo").addEventListener("click", () => { if (S.history.length) { restore(S.history.pop()); refreshPreview(); } });
 $("clear").addEventListener("click", () => { S.history.push(snapshot()); Object.assign(S, { taps: [], negatives: [], ground: null, laser: 0 }); refreshPreview(); });
 
+// Suggestions: every phase `gallop detect` finds becomes a tap (Remove rejects one).
+$("find").addEventListener("click", async () => {
+  const b = $("find"); b.disabled = true;
+  try {
+    const { conductors } = await api(`/api/captures/${encodeURIComponent(S.capture)}/detect`);
+    const phases = conductors.filter((c) => c.label === "phase");
+    if (!phases.length) { toast("No conductor found by itself here: tap them."); return; }
+    S.history.push(snapshot());
+    const near = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1]) < 20;
+    for (const c of phases) if (!S.taps.some((t) => near(t, c.tap_px))) S.taps.push([Math.round(c.tap_px[0] * 10) / 10, Math.round(c.tap_px[1] * 10) / 10]);
+    toast(`${phases.length} conductor(s) found: check each line, Remove any that is wrong.`);
+    await refreshPreview(true);
+  } catch (e) { toast("Finding conductors failed: " + e.message); } finally { b.disabled = false; }
+});
+
 async function refreshPreview(revertOnError = false) {
   const seq = ++S.previewSeq;
   if (!S.taps.length) { S.preview = null; drawSetup(); renderConductors(); return; }

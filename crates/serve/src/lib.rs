@@ -68,6 +68,11 @@ pub trait Engine: Send + Sync + 'static {
     /// capture folder `out`, as `gallop import` does.
     fn import(&self, form: &UploadForm, upload_dir: &Path, out: &Path) -> anyhow::Result<()>;
 
+    /// Finds the conductors on the capture `capture` by themselves, as `gallop detect` does:
+    /// a JSON list of detections (`name`, `label`, `tap_px`, `width_px`, `confidence`, ...),
+    /// offered to the operator as suggestions.
+    fn detect(&self, capture: &Path) -> anyhow::Result<serde_json::Value>;
+
     /// The `gallop measure` command line that gives the same result (shown to the operator,
     /// kept with the run): arguments, never a shell string.
     fn command_line(&self, job: &Job, capture: &Path) -> Vec<String>;

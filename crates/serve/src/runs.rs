@@ -438,6 +438,9 @@ mod tests {
         fn import(&self, _: &UploadForm, _: &Path, _: &Path) -> anyhow::Result<()> {
             anyhow::bail!("not used")
         }
+        fn detect(&self, _: &Path) -> anyhow::Result<serde_json::Value> {
+            anyhow::bail!("not used")
+        }
         fn command_line(&self, _: &Job, _: &Path) -> Vec<String> {
             vec!["gallop".into(), "measure".into()]
         }

@@ -180,6 +180,16 @@ impl gallop_serve::Engine for Engine {
         Ok(())
     }
 
+    fn detect(&self, capture: &Path) -> anyhow::Result<serde_json::Value> {
+        let capture = gallop_capture::Capture::open(capture)?;
+        let found = super::detect::detect_capture(
+            &capture,
+            gallop_detect::DEFAULT_MOTION_FRAMES,
+            gallop_pipeline::DEFAULT_ANALYSIS_FPS,
+        )?;
+        Ok(serde_json::to_value(&found.detections.conductors)?)
+    }
+
     fn command_line(&self, job: &Job, capture: &Path) -> Vec<String> {
         let mut v = vec!["gallop".to_string(), "measure".to_string()];
         v.extend(

@@ -134,3 +134,19 @@ pub async fn frame(
     .await?;
     Ok(([(header::CONTENT_TYPE, "image/jpeg")], jpeg).into_response())
 }
+
+/// The conductors `gallop detect` finds on the capture, as suggestions for the taps.
+pub async fn detect(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+) -> Result<Response, ApiError> {
+    let dir = state.data.capture(&name).map_err(ApiError::missing)?;
+    let engine = state.engine.clone();
+    let found = blocking(move || {
+        engine
+            .detect(&dir)
+            .map_err(|e| ApiError::refused(format!("{e:#}")))
+    })
+    .await?;
+    Ok(Json(serde_json::json!({ "conductors": found })).into_response())
+}

@@ -65,6 +65,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/captures/{name}", get(captures::info))
         .route("/api/captures/{name}/frames/{file}", get(captures::frame))
         .route("/api/captures/{name}/preview", post(preview::preview))
+        .route("/api/captures/{name}/detect", get(captures::detect))
         .route(
             "/api/uploads",
             post(upload::upload).layer(DefaultBodyLimit::max(upload_limit)),
