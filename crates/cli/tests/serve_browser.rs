@@ -19,6 +19,11 @@ const TOKEN: &str = "browser-test-token-42";
 struct Kill(Child);
 impl Drop for Kill {
     fn drop(&mut self) {
+        // chromedriver's browsers are its children: a failed test never closes its sessions,
+        // and killing the driver alone would leave them running.
+        let _ = Command::new("pkill")
+            .args(["-TERM", "-P", &self.0.id().to_string()])
+            .status();
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
