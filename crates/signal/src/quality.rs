@@ -67,6 +67,23 @@ pub struct Quality {
 }
 
 impl Quality {
+    /// The reasons with a cause shared by several values once: each distinct (code, message)
+    /// in first-seen order, with the values it concerns (what the terminal summary and
+    /// report.html list).
+    pub fn grouped_reasons(&self) -> Vec<(Vec<&str>, &Finding)> {
+        let mut out: Vec<(Vec<&str>, &Finding)> = Vec::new();
+        for f in &self.reasons {
+            match out
+                .iter_mut()
+                .find(|(_, g)| g.code == f.code && g.message == f.message)
+            {
+                Some((values, _)) => values.push(f.value.as_str()),
+                None => out.push((vec![f.value.as_str()], f)),
+            }
+        }
+        out
+    }
+
     /// A verdict on `values`, all ok until a check says otherwise.
     pub fn new(values: &[&str]) -> Self {
         Quality {

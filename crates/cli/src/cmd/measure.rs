@@ -338,18 +338,7 @@ pub fn summary_text(r: &Report) -> String {
 /// The reasons behind a quality, one line each (a cause shared by several values once).
 fn write_reasons(out: &mut String, q: &Quality) {
     use std::fmt::Write;
-    let mut seen: Vec<(&str, &str)> = Vec::new();
-    for f in &q.reasons {
-        if seen.contains(&(f.code.as_str(), f.message.as_str())) {
-            continue;
-        }
-        seen.push((f.code.as_str(), f.message.as_str()));
-        let values: Vec<&str> = q
-            .reasons
-            .iter()
-            .filter(|g| g.code == f.code && g.message == f.message)
-            .map(|g| g.value.as_str())
-            .collect();
+    for (values, f) in q.grouped_reasons() {
         let _ = writeln!(
             out,
             "  {} {} ({}): {}",

@@ -219,23 +219,12 @@ fn reasons(out: &mut String, who: &str, q: &Quality) {
     if q.reasons.is_empty() {
         return;
     }
-    let mut seen: Vec<(&str, &str)> = Vec::new();
     let _ = write!(
         out,
         "<p class=\"who\">{}:</p><ul class=\"reasons\">",
         esc(who)
     );
-    for f in &q.reasons {
-        if seen.contains(&(f.code.as_str(), f.message.as_str())) {
-            continue;
-        }
-        seen.push((f.code.as_str(), f.message.as_str()));
-        let values: Vec<&str> = q
-            .reasons
-            .iter()
-            .filter(|g| g.code == f.code && g.message == f.message)
-            .map(|g| g.value.as_str())
-            .collect();
+    for (values, f) in q.grouped_reasons() {
         let _ = write!(
             out,
             "<li>{} {} <code>{}</code>: {}</li>",
