@@ -666,3 +666,208 @@ fn a_run_gives_measures_report_and_refuses_bad_jobs() {
         404
     );
 }
+
+/// Polls a run until it is no longer running.
+fn wait_for_end(p: u16, id: &str, limit: Duration) -> serde_json::Value {
+    let t0 = Instant::now();
+    loop {
+        let (_, _, b) = http(p, "GET", &format!("/api/runs/{id}"), &[], b"");
+        let st = json(&b);
+        if st["status"] != "running" {
+            return st;
+        }
+        assert!(t0.elapsed() < limit, "run {id} did not end: {st}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// The three lianyungang phases, tapped as `gallop demo` taps them.
+const LIANYUNGANG_TAPS: &str = "[[514, 82], [513, 356], [513, 669]]";
+
+#[test]
+fn a_live_source_is_tapped_on_its_snapshot_and_monitored_as_gallop_monitor_does() {
+    let s = serve("serve-live", &["--live", "sim:lianyungang"]);
+    let p = s.port;
+    let ctj = "Content-Type: application/json";
+    let (st, _, b) = http(p, "GET", "/api/live", &[], b"");
+    assert_eq!(st, 200);
+    assert_eq!(json(&b)["sources"][0]["name"], "sim:lianyungang");
+    // Only what the box was started with is opened: no other preset, no path, no URL.
+    for bad in [
+        "/api/live/sim:huaian",
+        "/api/live/rtsp:%2f%2f10.0.0.1%2fs",
+        "/api/live/..%2fcap",
+        "/api/live/%2fdev%2fvideo0/frame.jpg",
+    ] {
+        assert_eq!(http(p, "GET", bad, &[], b"").0, 404, "{bad}");
+    }
+    let (st, _, b) = http(p, "GET", "/api/live/sim:lianyungang", &[], b"");
+    assert_eq!(st, 200, "{}", String::from_utf8_lossy(&b));
+    let info = json(&b);
+    assert_eq!(
+        (info["width_px"].as_u64(), info["frame"].as_u64()),
+        (Some(1280), Some(0))
+    );
+    let (st, h, jpeg) = http(p, "GET", "/api/live/sim:lianyungang/frame.jpg", &[], b"");
+    assert_eq!(st, 200);
+    assert!(h.contains("image/jpeg") && jpeg.starts_with(&[0xff, 0xd8]));
+    // Taps on the snapshot: snapped and named top down; one in the sky is refused.
+    let job = format!(
+        r#"{{"taps": {LIANYUNGANG_TAPS}, "settings": {{"laser_conductor": 1, "alarm_amplitude_m": 1.5}}}}"#
+    );
+    let (st, _, b) = http(
+        p,
+        "POST",
+        "/api/live/sim:lianyungang/preview",
+        &[ctj],
+        job.as_bytes(),
+    );
+    assert_eq!(st, 200, "{}", String::from_utf8_lossy(&b));
+    let names: Vec<String> = json(&b)["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(names, ["A", "B", "C"]);
+    let (st, _, b) = http(
+        p,
+        "POST",
+        "/api/live/sim:lianyungang/preview",
+        &[ctj],
+        br#"{"taps": [[640, 230]]}"#,
+    );
+    assert_eq!(st, 422, "{}", String::from_utf8_lossy(&b));
+    // Bad starts name the field.
+    for (body, needle) in [
+        (
+            format!(
+                r#"{{"live": "sim:lianyungang", "job": {job}, "monitor": {{"every_s": 5, "window_s": 2}}}}"#
+            ),
+            "monitor.window_s",
+        ),
+        (
+            format!(r#"{{"live": "sim:lianyungang", "capture": "cap", "job": {job}}}"#),
+            "one of capture",
+        ),
+        (
+            format!(r#"{{"capture": "cap", "job": {job}, "monitor": {{"every_s": 2}}}}"#),
+            "monitor:",
+        ),
+        (
+            format!(
+                r#"{{"live": "sim:lianyungang", "job": {job}, "monitor": {{"every_s": 2, "shell": 1}}}}"#
+            ),
+            "unknown field",
+        ),
+    ] {
+        let (st, _, b) = http(p, "POST", "/api/runs", &[ctj], body.as_bytes());
+        let msg = String::from_utf8_lossy(&b);
+        assert!(
+            (400..=422).contains(&st) && msg.contains(needle),
+            "{st} {msg}"
+        );
+    }
+    // The run: rolling estimates, alarms, and the last estimate's report as its result (a
+    // 12 s window holds 3.6 cycles of the 0.3 Hz gallop; 3 are needed).
+    let monitor = r#"{"every_s": 2, "window_s": 12, "seconds": 16}"#;
+    let body = format!(r#"{{"live": "sim:lianyungang", "job": {job}, "monitor": {monitor}}}"#);
+    let (st, _, b) = http(p, "POST", "/api/runs", &[ctj], body.as_bytes());
+    assert_eq!(st, 201, "{}", String::from_utf8_lossy(&b));
+    let id = json(&b)["id"].as_str().unwrap().to_string();
+    // One monitor per source.
+    let (st, _, b) = http(p, "POST", "/api/runs", &[ctj], body.as_bytes());
+    assert_eq!(st, 409, "{}", String::from_utf8_lossy(&b));
+    let state = wait_for_end(p, &id, Duration::from_secs(120));
+    assert_eq!(state["status"], "done", "{state}");
+    assert!(state["live"].as_bool().unwrap());
+    let m = &state["monitor"];
+    assert!(m["estimates"].as_u64().unwrap() >= 5, "{m}");
+    assert_eq!(
+        m["history"].as_array().unwrap().len() as u64,
+        m["estimates"].as_u64().unwrap()
+    );
+    let latest = &m["latest"];
+    let active: Vec<&str> = m["active_alarms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["conductors"][0].as_str().unwrap())
+        .collect();
+    assert_eq!(active, ["A", "B", "C"], "amplitudes over 1.5 m alarm: {m}");
+    for d in m["displacement"].as_array().unwrap() {
+        let t = d["t_s"].as_array().unwrap();
+        let span = t.last().unwrap().as_f64().unwrap() - t[0].as_f64().unwrap();
+        assert!(span <= 12.0 + 1e-9 && span > 10.0, "{span}");
+    }
+    let (st, _, report) = http(
+        p,
+        "GET",
+        &format!("/api/runs/{id}/files/report.json"),
+        &[],
+        b"",
+    );
+    assert_eq!(st, 200);
+    let served = json(&report);
+    for (c, r) in latest["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(served["conductors"].as_array().unwrap())
+    {
+        assert_eq!(c["name"], r["name"]);
+        assert_eq!(c["amplitude_m"], r["amplitude_m"]);
+        assert_eq!(c["frequency_hz"], r["frequency_hz"]);
+    }
+    assert_eq!(
+        http(
+            p,
+            "GET",
+            &format!("/api/runs/{id}/files/report.html"),
+            &[],
+            b""
+        )
+        .0,
+        200
+    );
+    // ... and that report is `gallop monitor`'s with the command line the run shows (the
+    // simulator as fast as it renders: the same frames when the live run dropped none).
+    let line: Vec<String> = serde_json::from_value(state["command_line"].clone()).unwrap();
+    assert_eq!(&line[..3], ["gallop", "monitor", "sim:lianyungang"]);
+    let out = s.data.parent().unwrap().join("monitored");
+    let argv: Vec<String> = line[2..]
+        .iter()
+        .map(|a| {
+            if a == "OUT" {
+                out.display().to_string()
+            } else {
+                a.clone()
+            }
+        })
+        .collect();
+    let run = gallop()
+        .arg("monitor")
+        .args(&argv)
+        .arg("--fast")
+        .output()
+        .unwrap();
+    assert!(
+        out.join("report.json").is_file(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let cli: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    if m["dropped"] == 0 {
+        for key in ["status", "conductors", "pairs", "min_spacing", "alarms"] {
+            assert_eq!(served[key], cli[key], "{key} differs from gallop monitor's");
+        }
+    } else {
+        // Said, not failed: under load a live source drops frames by design.
+        let _ = writeln!(
+            std::io::stderr(),
+            "the live run dropped {} frames: not compared with gallop monitor --fast",
+            m["dropped"]
+        );
+    }
+}

@@ -6,6 +6,7 @@
 use crate::alarm::{AlarmEvent, Alarms};
 use crate::feed::{Feed, FeedStats, Next};
 use crate::sensors::{LineErrors, SensorSource};
+use gallop_capture::Frame;
 use gallop_pipeline::{report_of, FrameResult, Outcome, PipelineError, Run, Window};
 use gallop_report::report::{AlarmThresholds, Report};
 use std::path::Path;
@@ -106,8 +107,8 @@ pub enum Note {
 
 /// What the monitor produces, as it happens.
 pub trait MonitorSink {
-    /// Each analysed frame's result (a live view).
-    fn frame(&mut self, _result: &FrameResult) {}
+    /// Each analysed frame with its result (a live view; the first one for report.html).
+    fn frame(&mut self, _frame: &Frame, _result: &FrameResult) {}
     /// Each rolling estimate.
     fn estimate(&mut self, e: &Estimate);
     /// Each raised or cleared alarm.
@@ -270,7 +271,7 @@ impl Monitor<'_> {
                         self.sink.note(&Note::Running);
                     }
                     let result = run.push(&frame)?;
-                    self.sink.frame(&result);
+                    self.sink.frame(&frame, &result);
                     st.last_frame = Some((frame.index, frame.t_s, arrived));
                     let due = *st.next_due_s.get_or_insert(frame.t_s + self.config.every_s);
                     if frame.t_s + 1e-9 >= due {

@@ -1,4 +1,6 @@
-// gallop terminal: one page, three views (captures, setup, run), all state from the API.
+// gallop terminal: one page, three views (sources, setup, run), all state from the API.
+// A source is a capture folder (measured whole, as `gallop measure`) or one of the box's live
+// sources (monitored, as `gallop monitor`, with rolling estimates and alarms).
 "use strict";
 
 const COLOURS = ["#0a58ca", "#d63384", "#e07000", "#198754", "#6f42c1", "#0dcaf0", "#795548", "#333"];
@@ -6,7 +8,8 @@ const LONG_PRESS_MS = 600;
 const $ = (id) => document.getElementById(id);
 
 const S = {
-  capture: null, info: null, frame0: null,
+  capture: null, kind: "capture", info: null, frame0: null, frameSeq: 0,
+  monitor: { every_s: null, window_s: null, seconds: null },
   taps: [], negatives: [], ground: null, laser: 0, scheme: "",
   settings: { analysis_fps: null, alarm_amplitude_m: null, alarm_spacing_m: null, mapping: null },
   preview: null, previewSeq: 0, history: [],
@@ -50,6 +53,12 @@ function show(view) {
   for (const v of ["captures", "setup", "run"]) $("view-" + v).hidden = v !== view;
   $("home").hidden = view === "captures";
 }
+function srcBase(kind = S.kind, name = S.capture) {
+  return (kind === "live" ? "/api/live/" : "/api/captures/") + encodeURIComponent(name);
+}
+function frameUrl(kind = S.kind, name = S.capture) {
+  return kind === "live" ? `${srcBase(kind, name)}/frame.jpg?n=${++S.frameSeq}` : `${srcBase(kind, name)}/frames/0.jpg`;
+}
 function setStatus(text, cls) { const s = $("status"); s.textContent = text || ""; s.className = "pill " + (cls || ""); }
 
 // ---------- routing: #/ , #/capture/NAME , #/run/ID ----------
@@ -58,7 +67,8 @@ async function route() {
   $("toast").hidden = true;
   const h = location.hash.replace(/^#\/?/, "").split("/");
   try {
-    if (h[0] === "capture" && h[1]) await openCapture(decodeURIComponent(h[1]));
+    if (h[0] === "capture" && h[1]) await openCapture(decodeURIComponent(h[1]), "capture");
+    else if (h[0] === "live" && h[1]) await openCapture(decodeURIComponent(h[1]), "live");
     else if (h[0] === "run" && h[1]) await openRun(decodeURIComponent(h[1]));
     else await openHome();
   } catch (e) { toast(e.message); }
@@ -66,7 +76,14 @@ async function route() {
 
 // ---------- captures ----------
 async function openHome() {
-  show("captures"); $("where").textContent = ""; setStatus("");
+  show("captures"); $("where").textContent = ""; setStatus(""); $("note").hidden = true; $("alarm").hidden = true;
+  const { sources } = await api("/api/live");
+  $("live-title").hidden = !sources.length;
+  const ll = $("live-list"); ll.replaceChildren();
+  for (const src of sources) {
+    ll.append(el("button", { class: "tile", "data-live": src.name,
+      onclick: () => { location.hash = "#/live/" + encodeURIComponent(src.name); } }, src.name, el("small", {}, src.label)));
+  }
   const { captures } = await api("/api/captures");
   const list = $("capture-list"); list.replaceChildren();
   for (const c of captures) {
@@ -103,18 +120,27 @@ $("upload-form").addEventListener("submit", (ev) => {
 });
 
 // ---------- setup: taps on frame 0 ----------
-async function openCapture(name) {
+async function openCapture(name, kind) {
   show("setup");
-  if (S.capture !== name) {
-    Object.assign(S, { capture: name, taps: [], negatives: [], ground: null, laser: 0, preview: null, history: [] });
+  if (S.capture !== name || S.kind !== kind) {
+    Object.assign(S, { capture: name, kind, taps: [], negatives: [], ground: null, laser: 0, preview: null, history: [] });
   }
-  $("where").textContent = name; setStatus("choose conductors");
-  S.info = await api("/api/captures/" + encodeURIComponent(name));
-  S.frame0 = await loadImage(`/api/captures/${encodeURIComponent(name)}/frames/0.jpg`);
+  $("where").textContent = kind === "live" ? "live: " + name : name; setStatus("choose conductors");
+  $("find").hidden = kind === "live"; $("fresh").hidden = kind !== "live";
+  S.info = await api(srcBase());
+  S.frame0 = await loadImage(frameUrl());
   const c = $("setup-canvas"); c.width = S.frame0.naturalWidth; c.height = S.frame0.naturalHeight;
   renderSettings(); drawSetup(); renderConductors();
   if (S.taps.length) refreshPreview();
 }
+// A live source's taps go on a snapshot; a new one when the view changed.
+$("fresh").addEventListener("click", async () => {
+  try {
+    S.info = await api(srcBase() + "?fresh=1");
+    S.frame0 = await loadImage(frameUrl());
+    drawSetup(); if (S.taps.length) await refreshPreview();
+  } catch (e) { toast("No new frame: " + e.message); }
+});
 
 function job() {
   const n = S.taps.length;
@@ -196,7 +222,7 @@ async function refreshPreview(revertOnError = false) {
   if (!S.taps.length) { S.preview = null; drawSetup(); renderConductors(); return; }
   drawSetup();
   try {
-    const p = await post(`/api/captures/${encodeURIComponent(S.capture)}/preview`, job());
+    const p = await post(`${srcBase()}/preview`, job());
     if (seq !== S.previewSeq) return;
     S.preview = p;
     $("toast").hidden = true;
@@ -263,21 +289,28 @@ function renderConductors() {
   if (!S.taps.length) ol.append(el("li", {}, "No conductor yet: tap one on the image."));
 }
 
+// `first`: the value the first "+" gives (unset means the command's default).
 const STEPS = [
-  { key: "analysis_fps", label: "Analysis rate", unit: "fps", step: 2.5, min: 2.5, max: 30, def: "default 12.5" },
+  { key: "analysis_fps", label: "Analysis rate", unit: "fps", step: 2.5, min: 2.5, max: 30, def: "default 12.5", first: 15 },
   { key: "alarm_amplitude_m", label: "Amplitude alarm", unit: "m", step: 0.5, min: 0.5, max: 20, def: "off" },
   { key: "alarm_spacing_m", label: "Clearance alarm", unit: "m", step: 0.5, min: 0.5, max: 30, def: "off" },
+  { key: "every_s", group: "monitor", live: true, label: "Estimate every", unit: "s", step: 1, min: 1, max: 60, def: "default 2 s", first: 3 },
+  { key: "window_s", group: "monitor", live: true, label: "Window", unit: "s", step: 10, min: 10, max: 600, def: "default 40 s", first: 50 },
+  { key: "seconds", group: "monitor", sim: true, label: "Simulated length", unit: "s", step: 30, min: 30, max: 3600, def: "default 60 s", first: 90 },
 ];
 function renderSettings() {
   const box = $("settings"); box.replaceChildren();
+  const sim = S.kind === "live" && S.info && S.info.kind === "simulator";
   for (const s of STEPS) {
-    const out = el("output", { id: "set-" + s.key }, S.settings[s.key] === null ? s.def : `${S.settings[s.key]} ${s.unit}`);
+    if ((s.live && S.kind !== "live") || (s.sim && !sim)) continue;
+    const group = s.group === "monitor" ? S.monitor : S.settings;
+    const out = el("output", { id: "set-" + s.key }, group[s.key] === null ? s.def : `${group[s.key]} ${s.unit}`);
     const change = (d) => {
-      let v = S.settings[s.key];
-      v = v === null ? (d > 0 ? (s.key === "analysis_fps" ? 12.5 + d : s.min) : null) : v + d;
+      let v = group[s.key];
+      v = v === null ? (d > 0 ? (s.first || s.min) : null) : v + d;
       if (v !== null && (v < s.min)) v = null;
       if (v !== null) v = Math.min(s.max, Math.round(v * 100) / 100);
-      S.settings[s.key] = v; renderSettings();
+      group[s.key] = v; renderSettings();
     };
     box.append(el("div", { class: "row" }, el("span", { class: "label" }, s.label),
       el("span", { class: "stepper" }, el("button", { onclick: () => change(-s.step) }, "−"), out,
@@ -294,7 +327,13 @@ function renderSettings() {
 
 $("start").addEventListener("click", async () => {
   try {
-    const st = await post("/api/runs", { capture: S.capture, job: job() });
+    let body = { capture: S.capture, job: job() };
+    if (S.kind === "live") {
+      const monitor = {};
+      for (const [k, v] of Object.entries(S.monitor)) if (v !== null) monitor[k] = v;
+      body = { live: S.capture, job: job(), monitor };
+    }
+    const st = await post("/api/runs", body);
     location.hash = "#/run/" + st.id;
   } catch (e) { toast("Cannot start: " + e.message); }
 });
@@ -302,14 +341,17 @@ $("home").addEventListener("click", () => { location.hash = "#/"; });
 
 // ---------- run: live view and result ----------
 async function openRun(id) {
-  show("run"); $("result").hidden = true; $("alarm").hidden = true;
+  show("run"); $("result").hidden = true; $("alarm").hidden = true; $("note").hidden = true;
   S.overlay = null; S.liveImage = null; S.shownPreview = 0;
   const st = await api("/api/runs/" + encodeURIComponent(id));
   S.run = st;
-  $("where").textContent = st.capture;
-  const info = await api("/api/captures/" + encodeURIComponent(st.capture));
+  const kind = st.live ? "live" : "capture";
+  $("where").textContent = st.live ? "live: " + st.capture : st.capture;
+  $("dash").hidden = !st.live;
+  $("stop").textContent = st.live ? "Stop monitoring" : "Stop";
+  const info = await api(srcBase(kind, st.capture));
   const c = $("live-canvas"); c.width = info.width_px; c.height = info.height_px;
-  S.liveImage = await loadImage(`/api/captures/${encodeURIComponent(st.capture)}/frames/0.jpg`).catch(() => null);
+  S.liveImage = await loadImage(frameUrl(kind, st.capture)).catch(() => null);
   applyState(st);
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   const ws = new WebSocket(`${proto}//${location.host}/api/runs/${encodeURIComponent(id)}/live`);
@@ -323,6 +365,7 @@ async function openRun(id) {
     }
     else if (ev.type === "progress") { S.run.frames_read = ev.frames_read; S.run.frames_total = ev.frames_total; showProgress(); }
     else if (ev.type === "preview") fetchPreview(ev.seq);
+    else if (S.run.monitor) liveEvent(S.run.monitor, ev);
   };
   ws.onclose = () => { if (S.ws === ws && S.run && S.run.status === "running") toast("live view disconnected; reopen the run to reconnect"); };
 }
@@ -334,6 +377,7 @@ function applyState(st) {
   if (st.overlay) S.overlay = st.overlay;
   if (st.preview_seq) fetchPreview(st.preview_seq);
   showProgress(); drawLive();
+  if (st.monitor) renderDash();
   $("stop").hidden = st.status !== "running";
   if (st.status === "failed" || st.status === "stopped") $("run-text").textContent = st.status + ": " + (st.error || "");
   if (st.status === "done" && !wasDone) showResult(st);
@@ -374,7 +418,66 @@ $("stop").addEventListener("click", async () => {
   if (!S.run) return;
   try { applyState(await post(`/api/runs/${encodeURIComponent(S.run.id)}/stop`, {})); } catch (e) { toast(e.message); }
 });
-$("new-run").addEventListener("click", () => { if (S.run) location.hash = "#/capture/" + encodeURIComponent(S.run.capture); });
+$("new-run").addEventListener("click", () => { if (S.run) location.hash = (S.run.live ? "#/live/" : "#/capture/") + encodeURIComponent(S.run.capture); });
+
+// ---------- live runs: rolling estimates, alarms, displacement ----------
+function liveEvent(m, ev) {
+  if (ev.type === "estimate") {
+    m.latest = ev.estimate; m.latency_s = ev.latency_s; m.estimates += 1; m.history.push(ev.point);
+  } else if (ev.type === "alarm") {
+    const same = (a) => a.alarm === ev.alarm && a.conductors.join() === ev.conductors.join();
+    m.active_alarms = m.active_alarms.filter((a) => !same(a));
+    if (ev.event === "raised") m.active_alarms.push(ev);
+    m.alarm_log.push(ev);
+  } else if (ev.type === "displacement") {
+    let d = m.displacement.find((x) => x.conductor === ev.conductor);
+    if (!d) { d = { conductor: ev.conductor, t_s: [], d_m: [] }; m.displacement.push(d); }
+    ev.d_m.forEach((v, k) => { d.t_s.push(ev.t0_s + ev.dt_s * k); d.d_m.push(v); });
+    const from = d.t_s[d.t_s.length - 1] - (m.settings.window_s || 40);
+    while (d.t_s.length && d.t_s[0] < from) { d.t_s.shift(); d.d_m.shift(); }
+  } else if (ev.type === "note") m.degraded = ev.degraded;
+  else return;
+  // Charts at most twice a second: displacement arrives with every estimate, per conductor.
+  if (!liveEvent.pending) { liveEvent.pending = true; setTimeout(() => { liveEvent.pending = false; renderDash(); }, 300); }
+}
+
+function ciText(v, d) { return v ? ` [${v[0].toFixed(d)}, ${v[1].toFixed(d)}]` : ""; }
+
+function renderDash() {
+  const m = S.run && S.run.monitor; if (!m) return;
+  const note = $("note"); note.hidden = !m.degraded; note.textContent = m.degraded ? "Degraded: " + m.degraded : "";
+  if (S.run.status === "running") {
+    const al = $("alarm"); al.hidden = !m.active_alarms.length;
+    al.textContent = m.active_alarms.map((a) => "ALARM: " + a.message).join("  ·  ");
+  }
+  const e = m.latest, t = $("live-summary"); t.replaceChildren();
+  $("dash-window").textContent = e ? `${e.window.from_s.toFixed(1)}–${e.window.to_s.toFixed(1)} s, ${m.estimates} estimate(s), latency ${m.latency_s.toFixed(2)} s, overall ${e.status}` : "waiting for the first estimate…";
+  if (e) {
+    t.append(el("tr", {}, ...["Conductor", "Status", "Amplitude m [95 %]", "Frequency Hz [95 %]", "Tracked"].map((h) => el("th", {}, h))));
+    for (const c of e.conductors) {
+      const q = c.quality, cls = (f) => (q.values && q.values[f]) || "";
+      t.append(el("tr", { "data-conductor": c.name },
+        el("td", {}, c.name + (c.ground_wire ? " (ground)" : "")),
+        el("td", { "data-field": "status" }, q.status),
+        el("td", { class: cls("amplitude_m"), "data-field": "amplitude_m" }, fmt(c.amplitude_m, 3), el("span", { class: "small" }, ciText(c.amplitude_ci95_m, 3))),
+        el("td", { class: cls("frequency_hz"), "data-field": "frequency_hz" }, fmt(c.frequency_hz, 5), el("span", { class: "small" }, ciText(c.frequency_ci95_hz, 5))),
+        el("td", {}, `${c.tracked_frames}/${c.frames}`)));
+      if (q.reasons && q.reasons.length) t.append(el("tr", {}, el("td", { colspan: 5, class: "reasons" }, q.reasons.map((x) => x.message).join("; "))));
+    }
+  }
+  const ms = e && e.min_spacing;
+  $("live-spacing").textContent = ms ? `Smallest spacing ${ms.conductors.join("–")}: ${ms.min_spacing_m.toFixed(3)} m${ciText(ms.min_spacing_ci95_m, 3)}` : "";
+  const names = e ? e.conductors.map((c) => c.name) : [];
+  const colour = (n) => { const i = S.run.job.names.indexOf(n); return COLOURS[(i >= 0 ? i : names.indexOf(n)) % COLOURS.length]; };
+  const xs = m.history.map((p) => p.t_s);
+  const amp = names.map((n) => ({ name: n, colour: colour(n), xs,
+    ys: m.history.map((p) => { const c = p.conductors.find((x) => x.name === n); return c ? c.amplitude_m : null; }) }));
+  const st = S.run.job.settings || {};
+  lineChart($("chart-live-amplitude"), amp, { xlabel: "t, s", hline: st.alarm_amplitude_m || null });
+  lineChart($("chart-live-displacement"), m.displacement.map((d) => ({ name: d.conductor, colour: colour(d.conductor), xs: d.t_s, ys: d.d_m })), { xlabel: "t, s" });
+  lineChart($("chart-live-spacing"), [{ name: "min", colour: "#000", xs, ys: m.history.map((p) => p.min_spacing_m) }], { xlabel: "t, s", hline: st.alarm_spacing_m || null });
+  $("alarm-log").replaceChildren(...m.alarm_log.slice(-12).reverse().map((a) => el("li", {}, `${a.t_s.toFixed(1)} s ${a.event}: ${a.message}`)));
+}
 
 async function showResult(st) {
   const base = `/api/runs/${encodeURIComponent(st.id)}/files/`;

@@ -177,6 +177,55 @@ impl Settings {
     }
 }
 
+/// How a live run estimates; each maps to the `gallop monitor` flag of that name (unset:
+/// its defaults).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LiveSettings {
+    /// `--every-s`: source time between rolling estimates, seconds.
+    pub every_s: Option<f64>,
+    /// `--window-s`: the last seconds each estimate covers.
+    pub window_s: Option<f64>,
+    /// `--seconds`: the length of a `sim:` source, seconds of video.
+    pub seconds: Option<f64>,
+    /// `--speed`: play a `sim:` source this many times faster than real time.
+    pub speed: Option<f64>,
+}
+
+impl LiveSettings {
+    /// Checks the ranges; `sim` says whether the source is the simulator (only it has a
+    /// length and a speed).
+    pub fn validate(&self, sim: bool) -> Result<(), String> {
+        let range = |name: &str, v: Option<f64>, lo: f64, hi: f64| match v {
+            Some(v) if !(v.is_finite() && (lo..=hi).contains(&v)) => {
+                Err(format!("monitor.{name} = {v}: a number from {lo} to {hi}"))
+            }
+            _ => Ok(()),
+        };
+        range("every_s", self.every_s, 0.5, 600.0)?;
+        range("window_s", self.window_s, 2.0, 3600.0)?;
+        range("seconds", self.seconds, 1.0, 7.0 * 86400.0)?;
+        range("speed", self.speed, 0.1, 10.0)?;
+        if let (Some(e), Some(w)) = (self.every_s, self.window_s) {
+            if w < e {
+                return Err(format!(
+                    "monitor.window_s = {w} is shorter than monitor.every_s = {e}"
+                ));
+            }
+        }
+        if !sim {
+            for (name, v) in [("seconds", self.seconds), ("speed", self.speed)] {
+                if v.is_some() {
+                    return Err(format!(
+                        "monitor.{name}: only a sim: source has a length and a speed; a camera runs until stopped, in real time"
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The text fields of an upload; the files (`video`, `sensors`, `calibration`,
 /// `site_profile`) are saved beside it under their field names.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

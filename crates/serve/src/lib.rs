@@ -11,13 +11,17 @@
 //!   ([`api::preview`]);
 //! - `uploads`: a recording with its sensor log and calibration, streamed to disk under a size
 //!   limit and imported as `gallop import` does ([`api::upload`]);
-//! - `runs`: start and stop a measurement, a WebSocket of per-frame overlays (polylines in
-//!   image pixels, not re-encoded frames), progress and the result, and the report files
-//!   ([`runs`], [`api::runs`]).
+//! - `live`: the live sources the box was started with (its camera, `sim:` presets): a
+//!   current frame to tap on and the tap preview on it ([`api::live`]);
+//! - `runs`: start and stop a measurement of a capture or a live monitor of a source, a
+//!   WebSocket of per-frame overlays (polylines in image pixels, not re-encoded frames),
+//!   progress, rolling estimates, alarms and the result, and the report files ([`runs`],
+//!   [`api::runs`]).
 //!
 //! The measurement itself is not here: an [`Engine`] the binary provides runs exactly
-//! `gallop measure` (same argument parsing, same defaults, same files), so a number on the
-//! tablet is the number `gallop measure` prints with the same taps.
+//! `gallop measure` (same argument parsing, same defaults, same files), or `gallop monitor`
+//! for a live source, so a number on the tablet is the number the command prints with the
+//! same taps.
 //!
 //! Security: binding to anything but loopback needs a token ([`auth`]), checked on every
 //! request and WebSocket; every path parameter is checked against `--data` ([`data`]); no
@@ -31,12 +35,14 @@ pub mod job;
 mod qr;
 pub mod runs;
 
-pub use job::{Job, Settings, UploadForm};
+pub use job::{Job, LiveSettings, Settings, UploadForm};
 
 use anyhow::{bail, Context};
-use gallop_capture::CaptureMeta;
+use gallop_capture::{CaptureMeta, Frame};
+use gallop_monitor::MonitorSink;
 use gallop_pipeline::{FrameSink, RunConfig, Taps};
 use gallop_report::report::Report;
+use serde::Serialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -73,9 +79,56 @@ pub trait Engine: Send + Sync + 'static {
     /// offered to the operator as suggestions.
     fn detect(&self, capture: &Path) -> anyhow::Result<serde_json::Value>;
 
-    /// The `gallop measure` command line that gives the same result (shown to the operator,
-    /// kept with the run): arguments, never a shell string.
-    fn command_line(&self, job: &Job, capture: &Path) -> Vec<String>;
+    /// The live sources this box offers (from `gallop serve --live`).
+    fn live_sources(&self) -> Vec<LiveSourceInfo>;
+
+    /// The camera of live source `name` and its current frame, to tap on (the monitor's
+    /// stage 1 snaps the taps onto the conductors of its own first frame, as
+    /// `gallop monitor --click` does).
+    fn live_snapshot(&self, name: &str, job: &Job) -> anyhow::Result<(CaptureMeta, Frame)>;
+
+    /// Monitors `job` on live source `name` as `gallop monitor` does, until the source ends
+    /// or `stop` says so; `sink` sees every frame, estimate, alarm and note. The last
+    /// estimate's report files (`gallop monitor --out`) go into `out`; `None` when no estimate
+    /// was made.
+    fn monitor(
+        &self,
+        job: &Job,
+        name: &str,
+        settings: &LiveSettings,
+        out: &Path,
+        sink: &mut dyn MonitorSink,
+        stop: &dyn Fn() -> bool,
+    ) -> anyhow::Result<Option<Report>>;
+
+    /// The command line (`gallop measure` or `gallop monitor`) that gives the same result
+    /// (shown to the operator, kept with the run): arguments, never a shell string.
+    fn command_line(&self, job: &Job, source: &Source) -> Vec<String>;
+}
+
+/// What a run measures.
+#[derive(Debug, Clone, Copy)]
+pub enum Source<'a> {
+    /// A capture folder (`gallop measure`).
+    Capture(&'a Path),
+    /// A live source by name, with the monitor's settings (`gallop monitor`).
+    Live {
+        /// The source's name, as [`Engine::live_sources`] lists it.
+        name: &'a str,
+        /// How it estimates.
+        settings: &'a LiveSettings,
+    },
+}
+
+/// A live source the terminal offers.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LiveSourceInfo {
+    /// Its name in the API (`camera`, `sim:PRESET`).
+    pub name: String,
+    /// `camera` (a stream or device, real time, until stopped) or `simulator`.
+    pub kind: String,
+    /// What the operator reads (never a URL's credentials).
+    pub label: String,
 }
 
 /// How the server is started.
@@ -132,6 +185,8 @@ pub struct AppState {
     pub max_upload_bytes: u64,
     /// Captures kept open with frame 0 decoded, for the tap preview.
     pub frames: api::captures::FrameCache,
+    /// The frame each live source was last snapped at (what its taps are placed on).
+    pub snapshots: api::live::Snapshots,
 }
 
 /// Starts the server and serves until the process is stopped. Prints the URL to open (with
@@ -146,6 +201,7 @@ pub fn serve(config: Config, engine: Arc<dyn Engine>) -> anyhow::Result<()> {
         token: config.token.clone(),
         max_upload_bytes: config.max_upload_bytes,
         frames: Default::default(),
+        snapshots: Default::default(),
     });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -11,7 +11,8 @@ use gallop_monitor::{
     AlarmConfig, AlarmEdge, AlarmEvent, Alarms, DisplacementChunk, Estimate, Feed, LiveSource,
     Monitor, MonitorConfig, MonitorSink, MonitorSummary, Note, Paced, SourceError,
 };
-use gallop_pipeline::{analysed, Run};
+use gallop_pipeline::{analysed, FrameResult, Run};
+use gallop_report::html::{write_html, Frame0, HtmlInputs};
 use gallop_signal::Status;
 use gallop_telemetry::{
     Displacement, Estimate as TelemetryEstimate, Payload, State, Status as DeviceStatus, Telemetry,
@@ -93,6 +94,9 @@ pub struct Args {
     /// Replace an earlier gallop output in --out.
     #[arg(long)]
     pub force: bool,
+    /// With --out: do not write report.html.
+    #[arg(long)]
+    pub no_html: bool,
     /// The taps, names, alarm thresholds and stage settings, as `gallop measure` takes them.
     #[command(flatten)]
     pub job: JobArgs,
@@ -101,8 +105,39 @@ pub struct Args {
     pub telemetry: TelemetryArgs,
 }
 
+/// How a monitor is driven besides its arguments: from the command line (it prints each
+/// estimate) or from the terminal (`gallop serve`, which shows them).
+pub struct Drive<'a> {
+    /// Also sees every frame, estimate, alarm, displacement and note.
+    pub extra: Option<&'a mut dyn MonitorSink>,
+    /// Print nothing per estimate or alarm, and no end summary.
+    pub quiet: bool,
+    /// Ends the monitor at its next frame when it says so.
+    pub stop: &'a dyn Fn() -> bool,
+    /// The arguments as parsed (to tell a flag given from a default when a site profile
+    /// applies); `None`: this process's own command line.
+    pub matches: Option<&'a clap::ArgMatches>,
+}
+
 /// Runs `gallop monitor`; returns the exit code.
-pub fn run(mut args: Args) -> anyhow::Result<u8> {
+pub fn run(args: Args) -> anyhow::Result<u8> {
+    let (summary, raised) = monitor_with(
+        args,
+        Drive {
+            extra: None,
+            quiet: false,
+            stop: &crate::cleanup::interrupted,
+            matches: None,
+        },
+    )?;
+    Ok(exit_code(&summary, raised))
+}
+
+/// The source of `args` opened with its camera settled (calibration and site profile applied).
+fn open_settled(
+    args: &mut Args,
+    matches: Option<&clap::ArgMatches>,
+) -> anyhow::Result<(Opened, Option<gallop_capture::site::SiteProfile>)> {
     if args.job.auto {
         // A live source has no frame 0 to detect on before it starts; detection is stage 1 of
         // `gallop measure` (and of `gallop detect` on a recorded capture) for now.
@@ -110,18 +145,66 @@ pub fn run(mut args: Args) -> anyhow::Result<u8> {
             "--auto is for `gallop measure` (and `gallop detect`): `gallop monitor` needs the conductors tapped with --click; `gallop detect` on a recording of the same view gives their tap points"
         );
     }
-    super::site::apply_from_command_line::<Args>("monitor", &mut args.job)?;
     let profile = super::site::load(args.job.site_profile.as_deref())?;
-    apply_site_telemetry(&mut args, profile.as_ref())?;
-    let Opened {
-        mut meta,
-        make,
-        mut sensors,
-    } = open_source(&args)?;
-    if let Some(path) = &args.job.calibration {
-        super::common::apply_calibration(&mut meta, path)?;
+    if let Some(p) = &profile {
+        let own;
+        let m = match matches {
+            Some(m) => m,
+            None => {
+                own = super::site::command_line::<Args>("monitor")
+                    .context("re-reading the command line for --site-profile")?;
+                &own
+            }
+        };
+        super::site::apply_site(&mut args.job, p, m)?;
+        apply_site_telemetry(args, p, m);
     }
-    meta.span_azimuth_deg = super::site::span_azimuth_deg(meta.span_azimuth_deg, profile.as_ref());
+    let mut opened = open_source(args)?;
+    if let Some(path) = &args.job.calibration {
+        super::common::apply_calibration(&mut opened.meta, path)?;
+    }
+    opened.meta.span_azimuth_deg =
+        super::site::span_azimuth_deg(opened.meta.span_azimuth_deg, profile.as_ref());
+    Ok((opened, profile))
+}
+
+/// The source's camera and its current frame (the first one a `sim:` source or a stored
+/// capture gives; a live stream's next one), for choosing taps before monitoring; waits at
+/// most `wait` for it.
+pub fn snapshot(
+    mut args: Args,
+    matches: &clap::ArgMatches,
+    wait: Duration,
+) -> anyhow::Result<(CaptureMeta, Frame)> {
+    let (opened, _) = open_settled(&mut args, Some(matches))?;
+    let afps = args.job.pipeline.analysis_fps.min(opened.meta.fps);
+    let feed = Feed::start((opened.make)(afps), 1);
+    let t0 = std::time::Instant::now();
+    loop {
+        match feed.next(Duration::from_millis(100)) {
+            gallop_monitor::Next::Frame(f) => return Ok((opened.meta, *f)),
+            gallop_monitor::Next::Idle if t0.elapsed() < wait => {}
+            gallop_monitor::Next::Idle => bail!(
+                "{}: no frame in {:.0} s (is the camera on and reachable?)",
+                feed.describe(),
+                wait.as_secs_f64()
+            ),
+            gallop_monitor::Next::End => bail!("{}: ended before its first frame", feed.describe()),
+            gallop_monitor::Next::Failed(e) => bail!("{}: {e}", feed.describe()),
+        }
+    }
+}
+
+/// Runs the monitor of `args` as `drive` says; returns its summary and the alarms raised.
+pub fn monitor_with(mut args: Args, drive: Drive) -> anyhow::Result<(MonitorSummary, usize)> {
+    let (
+        Opened {
+            meta,
+            make,
+            mut sensors,
+        },
+        profile,
+    ) = open_settled(&mut args, drive.matches)?;
     let site_alarms = profile
         .as_ref()
         .map(|p| p.alarms.clone())
@@ -135,8 +218,105 @@ pub fn run(mut args: Args) -> anyhow::Result<u8> {
         ..MonitorConfig::default()
     };
     monitor_cfg.validate().map_err(anyhow::Error::msg)?;
+    let alarms = alarms_of(&args, &site_alarms)?;
+    let source = make(afps);
+    // A second of frames: an estimate or a slow frame is absorbed without a drop.
+    let feed = Feed::start(source, afps.ceil() as usize);
+    let run = Run::new(
+        &meta,
+        &gallop_capture::Sensors::default(),
+        factory,
+        taps,
+        config,
+    )?;
+    // Opened before the run: a malformed broker URL or a missing CA is refused at once.
+    let telemetry = args.telemetry.open()?;
+    let mut sink = PrintSink {
+        raised: 0,
+        ndjson_on_stdout: args.telemetry.ndjson.as_deref() == Some(Path::new("-")),
+        telemetry,
+        source: args.source.clone(),
+        health_said: Vec::new(),
+        quiet: drive.quiet,
+        extra: drive.extra,
+        first: None,
+    };
+    errln!(
+        "monitoring {} ({}x{} at {} fps, analysed at {afps} fps); sensors from {}; an estimate every {} s over the last {} s",
+        feed.describe(),
+        meta.camera.width,
+        meta.camera.height,
+        meta.fps,
+        sensors.describe(),
+        args.every_s,
+        args.window_s
+    );
+    let thresholds = args.job.thresholds();
+    let monitor = Monitor {
+        config: monitor_cfg,
+        alarms,
+        thresholds,
+        source_name: args.source.clone(),
+        settings: serde_json::to_value(&args)?,
+        sink: &mut sink,
+    };
+    // Made before the run, so a bad --out is refused before hours of monitoring.
+    let out = match &args.out {
+        Some(path) => Some(OutDir::create(&Request {
+            option: "--out",
+            path,
+            kind: "monitor",
+            replace: Replace::force(args.force),
+            keep_clear_of: vec![("the source", Path::new(&args.source))],
+        })?),
+        None => None,
+    };
+    let summary = monitor.run(run, feed, sensors.as_mut(), drive.stop);
+    let closed = sink.close();
+    let summary = summary?;
+    if !sink.quiet {
+        print_end(&summary);
+    }
+    closed?;
+    if let (Some(out), Some(last)) = (out, &summary.last) {
+        last.report.write_all(out.path())?;
+        if !args.no_html {
+            let frame0 = sink.first.as_ref().map(|(rgb, lines)| Frame0 {
+                rgb,
+                centrelines_px: lines,
+            });
+            let cam = &meta.camera;
+            write_html(
+                &out.path().join("report.html"),
+                &HtmlInputs {
+                    report: &last.report,
+                    frame0,
+                    // The rangefinder is boresighted: its beam is the optical axis.
+                    laser_aim_px: Some([cam.cx, cam.cy]),
+                    thresholds: &thresholds,
+                },
+            )?;
+        }
+        let path = out.commit()?;
+        if !sink.quiet {
+            outln!(
+                "wrote the last estimate's report ({:.1}-{:.1} s) to {}",
+                last.window_s[0],
+                last.window_s[1],
+                path.join("report.json").display()
+            );
+        }
+    }
+    Ok((summary, sink.raised))
+}
+
+/// The alarms of `args`, the site profile's settings where the command line gave none.
+fn alarms_of(
+    args: &Args,
+    site_alarms: &gallop_capture::site::AlarmProfile,
+) -> anyhow::Result<Alarms> {
     let defaults = AlarmConfig::default();
-    let alarms = Alarms::new(AlarmConfig {
+    Alarms::new(AlarmConfig {
         amplitude_m: args.job.alarm_amplitude_m,
         min_spacing_m: args.job.alarm_spacing_m,
         frequency_band_hz: match args.alarm_frequency_hz.as_slice() {
@@ -158,71 +338,7 @@ pub fn run(mut args: Args) -> anyhow::Result<u8> {
             .unwrap_or(defaults.clear_hold_s),
         ..defaults
     })
-    .map_err(anyhow::Error::msg)?;
-    let source = make(afps);
-    // A second of frames: an estimate or a slow frame is absorbed without a drop.
-    let feed = Feed::start(source, afps.ceil() as usize);
-    let run = Run::new(
-        &meta,
-        &gallop_capture::Sensors::default(),
-        factory,
-        taps,
-        config,
-    )?;
-    // Opened before the run: a malformed broker URL or a missing CA is refused at once.
-    let telemetry = args.telemetry.open()?;
-    let mut sink = PrintSink {
-        raised: 0,
-        ndjson_on_stdout: args.telemetry.ndjson.as_deref() == Some(Path::new("-")),
-        telemetry,
-        source: args.source.clone(),
-        health_said: Vec::new(),
-    };
-    errln!(
-        "monitoring {} ({}x{} at {} fps, analysed at {afps} fps); sensors from {}; an estimate every {} s over the last {} s",
-        feed.describe(),
-        meta.camera.width,
-        meta.camera.height,
-        meta.fps,
-        sensors.describe(),
-        args.every_s,
-        args.window_s
-    );
-    let monitor = Monitor {
-        config: monitor_cfg,
-        alarms,
-        thresholds: args.job.thresholds(),
-        source_name: args.source.clone(),
-        settings: serde_json::to_value(&args)?,
-        sink: &mut sink,
-    };
-    // Made before the run, so a bad --out is refused before hours of monitoring.
-    let out = match &args.out {
-        Some(path) => Some(OutDir::create(&Request {
-            option: "--out",
-            path,
-            kind: "monitor",
-            replace: Replace::force(args.force),
-            keep_clear_of: vec![("the source", Path::new(&args.source))],
-        })?),
-        None => None,
-    };
-    let summary = monitor.run(run, feed, sensors.as_mut(), &crate::cleanup::interrupted);
-    let closed = sink.close();
-    let summary = summary?;
-    print_end(&summary);
-    closed?;
-    if let (Some(out), Some(last)) = (out, &summary.last) {
-        last.report.write_all(out.path())?;
-        let path = out.commit()?;
-        outln!(
-            "wrote the last estimate's report ({:.1}-{:.1} s) to {}",
-            last.window_s[0],
-            last.window_s[1],
-            path.join("report.json").display()
-        );
-    }
-    Ok(exit_code(&summary, sink.raised))
+    .map_err(anyhow::Error::msg)
 }
 
 /// 4 when any alarm was raised, else the last estimate's verdict (3 when some value is not
@@ -261,9 +377,18 @@ fn print_end(s: &MonitorSummary) {
     }
 }
 
+/// The first analysed frame and its centrelines (pixels, per tap), for report.html.
+type FirstFrame = (image::RgbImage, Vec<Option<Vec<[f64; 2]>>>);
+
 /// Prints estimates, alarms and notes as they come, and publishes them.
-struct PrintSink {
+struct PrintSink<'a> {
     raised: usize,
+    /// Print nothing per estimate or alarm (the terminal shows them).
+    quiet: bool,
+    /// Also sees everything (the terminal).
+    extra: Option<&'a mut dyn MonitorSink>,
+    /// The first analysed frame and its centrelines, for report.html.
+    first: Option<FirstFrame>,
     /// The human lines go to stderr when NDJSON takes stdout.
     ndjson_on_stdout: bool,
     telemetry: Option<Telemetry>,
@@ -272,8 +397,11 @@ struct PrintSink {
     health_said: Vec<Option<String>>,
 }
 
-impl PrintSink {
+impl PrintSink<'_> {
     fn say(&self, line: &str) {
+        if self.quiet {
+            return;
+        }
         if self.ndjson_on_stdout {
             errln!("{line}");
         } else {
@@ -340,8 +468,24 @@ impl PrintSink {
     }
 }
 
-impl MonitorSink for PrintSink {
+impl MonitorSink for PrintSink<'_> {
+    fn frame(&mut self, frame: &Frame, result: &FrameResult) {
+        if self.first.is_none() {
+            let lines = result
+                .conductors
+                .iter()
+                .map(|c| c.centreline.as_ref().map(|cl| cl.points_px.clone()))
+                .collect();
+            self.first = Some((frame.rgb8().into_owned(), lines));
+        }
+        if let Some(x) = self.extra.as_mut() {
+            x.frame(frame, result);
+        }
+    }
     fn estimate(&mut self, e: &Estimate) {
+        if let Some(x) = self.extra.as_mut() {
+            x.estimate(e);
+        }
         self.say(&estimate_line(e));
         let window = gallop_telemetry::Window {
             from_s: e.window_s[0],
@@ -353,6 +497,9 @@ impl MonitorSink for PrintSink {
         )));
     }
     fn alarm(&mut self, e: &AlarmEvent) {
+        if let Some(x) = self.extra.as_mut() {
+            x.alarm(e);
+        }
         if e.event == AlarmEdge::Raised {
             self.raised += 1;
         }
@@ -360,6 +507,9 @@ impl MonitorSink for PrintSink {
         self.publish(Payload::Alarm(e.clone()));
     }
     fn displacement(&mut self, d: &DisplacementChunk) {
+        if let Some(x) = self.extra.as_mut() {
+            x.displacement(d);
+        }
         self.publish(Payload::Displacement(Displacement {
             conductor: d.conductor.clone(),
             station_x_m: d.station_x_m,
@@ -369,10 +519,15 @@ impl MonitorSink for PrintSink {
         }));
     }
     fn note(&mut self, n: &Note) {
+        if let Some(x) = self.extra.as_mut() {
+            x.note(n);
+        }
         match n {
             Note::Running => self.status(State::Online, Vec::new(), None),
             Note::Degraded(why) => {
-                errln!("warning: {why}");
+                if !self.quiet {
+                    errln!("warning: {why}");
+                }
                 self.status(State::Degraded, Vec::new(), Some(why.clone()));
             }
         }
@@ -382,10 +537,9 @@ impl MonitorSink for PrintSink {
 /// The profile's telemetry names where the command line gave none.
 fn apply_site_telemetry(
     args: &mut Args,
-    profile: Option<&gallop_capture::site::SiteProfile>,
-) -> anyhow::Result<()> {
-    let Some(p) = profile else { return Ok(()) };
-    let m = super::site::command_line::<Args>("monitor")?;
+    p: &gallop_capture::site::SiteProfile,
+    m: &clap::ArgMatches,
+) {
     let given = |id: &str| m.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
     if let (false, Some(site)) = (given("site"), &p.site) {
         args.telemetry.site = site.clone();
@@ -393,7 +547,6 @@ fn apply_site_telemetry(
     if let (false, Some(device)) = (given("device"), &p.device) {
         args.telemetry.device = device.clone();
     }
-    Ok(())
 }
 
 /// One line per estimate: the window, each conductor's values, the closest pair, the feed.

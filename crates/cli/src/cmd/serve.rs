@@ -5,14 +5,16 @@
 //! (parsed in-process by the same clap definition, never by a shell), so its defaults, its
 //! checks, the site profile's rules and the files it writes are the command's own.
 
-use super::{import, measure, site};
+use super::telemetry_args::TelemetryArgs;
+use super::{import, measure, monitor, site};
 use anyhow::Context;
 use clap::{Args as _, FromArgMatches};
-use gallop_capture::CaptureMeta;
+use gallop_capture::{CaptureMeta, Frame};
+use gallop_monitor::MonitorSink;
 use gallop_pipeline::{FrameSink, RunConfig, Taps};
 use gallop_report::report::Report;
 use gallop_segment::SegmenterFactory;
-use gallop_serve::{Job, UploadForm};
+use gallop_serve::{Job, LiveSettings, LiveSourceInfo, Source, UploadForm};
 use std::ffi::OsString;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -42,6 +44,22 @@ pub struct Args {
     /// TLS private key (PEM).
     #[arg(long, value_name = "FILE", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// A live source the terminal may monitor, as `gallop monitor` takes it: the box's
+    /// camera (`rtsp://...`, `http://...`, `/dev/video0`), or `sim:PRESET` (the simulator in
+    /// real time, for training and demonstrations). May be given several times.
+    #[arg(long, value_name = "SOURCE")]
+    pub live: Vec<String>,
+    /// The sensor readings of the camera sources (`gallop monitor --sensors`: a sensors.csv
+    /// being written, `udp://ADDR:PORT` or `tcp://ADDR:PORT`).
+    #[arg(long, value_name = "SOURCE")]
+    pub live_sensors: Option<String>,
+    /// The camera's capture.json (`gallop monitor --camera`: frame rate, intrinsics, span
+    /// azimuth).
+    #[arg(long, value_name = "CAPTURE_JSON")]
+    pub live_camera: Option<PathBuf>,
+    /// Where live runs publish their estimates and alarms (as `gallop monitor`).
+    #[command(flatten)]
+    pub telemetry: TelemetryArgs,
 }
 
 /// Runs `gallop serve` until it is stopped.
@@ -53,15 +71,142 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_upload_bytes: args.max_upload_mb.saturating_mul(1 << 20),
         tls: args.tls_cert.zip(args.tls_key),
     };
-    gallop_serve::serve(config, Arc::new(Engine))
+    let engine = Engine::new(
+        args.live,
+        args.live_sensors,
+        args.live_camera,
+        args.telemetry,
+    )?;
+    gallop_serve::serve(config, Arc::new(engine))
 }
 
-/// `gallop measure` and `gallop import`, for the terminal.
-pub struct Engine;
+/// `gallop measure`, `gallop monitor` and `gallop import`, for the terminal.
+pub struct Engine {
+    /// The live sources offered.
+    live: Vec<Live>,
+    /// Where live runs publish.
+    telemetry: TelemetryArgs,
+}
+
+/// A live source: its name in the API and what `gallop monitor` is given.
+struct Live {
+    name: String,
+    kind: &'static str,
+    source: String,
+    sensors: Option<String>,
+    camera: Option<PathBuf>,
+}
+
+impl Engine {
+    /// The engine of a server offering `live` sources (none: captures only).
+    pub fn new(
+        live: Vec<String>,
+        sensors: Option<String>,
+        camera: Option<PathBuf>,
+        telemetry: TelemetryArgs,
+    ) -> anyhow::Result<Self> {
+        let cameras = live.iter().filter(|s| !s.starts_with("sim:")).count();
+        let mut out: Vec<Live> = Vec::new();
+        for (k, source) in live.into_iter().enumerate() {
+            let l = if let Some(preset) = source.strip_prefix("sim:") {
+                gallop_sim::Scene::preset(preset, 1).with_context(|| format!("--live {source}"))?;
+                Live {
+                    name: source.clone(),
+                    kind: "simulator",
+                    source,
+                    sensors: None,
+                    camera: None,
+                }
+            } else {
+                if camera.is_none() || sensors.is_none() {
+                    anyhow::bail!(
+                        "--live {}: a camera source needs --live-camera CAPTURE_JSON and --live-sensors SOURCE (as gallop monitor's --camera and --sensors)",
+                        redact(&source)
+                    );
+                }
+                Live {
+                    name: if cameras == 1 {
+                        "camera".into()
+                    } else {
+                        format!("camera-{}", k + 1)
+                    },
+                    kind: "camera",
+                    source,
+                    sensors: sensors.clone(),
+                    camera: camera.clone(),
+                }
+            };
+            if out.iter().any(|o| o.name == l.name) {
+                anyhow::bail!("--live {}: given twice", l.name);
+            }
+            out.push(l);
+        }
+        Ok(Engine {
+            live: out,
+            telemetry,
+        })
+    }
+
+    fn live(&self, name: &str) -> anyhow::Result<&Live> {
+        self.live
+            .iter()
+            .find(|l| l.name == name)
+            .ok_or_else(|| anyhow::anyhow!("no live source {name:?}"))
+    }
+}
+
+/// A URL with its user and password (`rtsp://user:pass@host/...`) masked, for what the
+/// tablet shows.
+fn redact(source: &str) -> String {
+    match (source.find("://"), source.find('@')) {
+        (Some(s), Some(at)) if at > s && !source[s + 3..at].contains('/') => {
+            format!("{}://***@{}", &source[..s], &source[at + 1..])
+        }
+        _ => source.to_string(),
+    }
+}
 
 /// `gallop measure`'s arguments for `job` on `capture`, writing into `out`.
 fn measure_argv(job: &Job, capture: &Path, out: &Path) -> Vec<OsString> {
     let mut a: Vec<OsString> = vec![capture.into(), "--out".into(), out.into()];
+    a.extend(job_argv(job));
+    a
+}
+
+/// `gallop monitor`'s arguments for `job` on live source `l`, writing into `out` if given.
+fn monitor_argv(job: &Job, l: &Live, settings: &LiveSettings, out: Option<&Path>) -> Vec<OsString> {
+    let mut a: Vec<OsString> = vec![l.source.clone().into()];
+    let mut flag = |name: &str, value: OsString| {
+        a.push(format!("--{name}").into());
+        a.push(value);
+    };
+    if let Some(s) = &l.sensors {
+        flag("sensors", s.into());
+    }
+    if let Some(c) = &l.camera {
+        flag("camera", c.into());
+    }
+    if let Some(o) = out {
+        flag("out", o.into());
+    }
+    for (name, v) in [
+        ("every-s", settings.every_s),
+        ("window-s", settings.window_s),
+        ("seconds", settings.seconds),
+        ("speed", settings.speed),
+    ] {
+        if let Some(v) = v {
+            flag(name, v.to_string().into());
+        }
+    }
+    a.extend(job_argv(job));
+    a
+}
+
+/// The taps, names and settings of `job` as the flags `gallop measure` and `gallop monitor`
+/// share.
+fn job_argv(job: &Job) -> Vec<OsString> {
+    let mut a: Vec<OsString> = Vec::new();
     let mut flag = |name: &str, value: String| {
         a.push(format!("--{name}").into());
         a.push(value.into());
@@ -101,6 +246,15 @@ fn measure_argv(job: &Job, capture: &Path, out: &Path) -> Vec<OsString> {
         flag("plane-offsets-m", v.join(","));
     }
     a
+}
+
+/// Parses `argv` as `gallop monitor` does (the site profile is applied by the monitor, with
+/// these matches).
+fn monitor_args(argv: &[OsString]) -> anyhow::Result<(monitor::Args, clap::ArgMatches)> {
+    let cmd = monitor::Args::augment_args(clap::Command::new("monitor").no_binary_name(true));
+    let m = cmd.try_get_matches_from(argv)?;
+    let args = monitor::Args::from_arg_matches(&m)?;
+    Ok((args, m))
 }
 
 /// Parses `argv` as `gallop measure` does, the site profile applied where no flag was given.
@@ -190,13 +344,67 @@ impl gallop_serve::Engine for Engine {
         Ok(serde_json::to_value(&found.detections.conductors)?)
     }
 
-    fn command_line(&self, job: &Job, capture: &Path) -> Vec<String> {
-        let mut v = vec!["gallop".to_string(), "measure".to_string()];
-        v.extend(
-            measure_argv(job, capture, Path::new("OUT"))
-                .into_iter()
-                .map(|a| a.to_string_lossy().into_owned()),
-        );
+    fn live_sources(&self) -> Vec<LiveSourceInfo> {
+        self.live
+            .iter()
+            .map(|l| LiveSourceInfo {
+                name: l.name.clone(),
+                kind: l.kind.into(),
+                label: match l.kind {
+                    "simulator" => format!("simulator, preset {}", &l.source[4..]),
+                    _ => format!("camera {}", redact(&l.source)),
+                },
+            })
+            .collect()
+    }
+
+    fn live_snapshot(&self, name: &str, job: &Job) -> anyhow::Result<(CaptureMeta, Frame)> {
+        let l = self.live(name)?;
+        // A snapshot is taken before the operator has tapped, and does not depend on the
+        // taps; monitor's parser wants one (a run's job is checked to have them).
+        let mut job = job.clone();
+        if job.taps.is_empty() {
+            job.taps.push([0.0, 0.0]);
+        }
+        let (args, m) = monitor_args(&monitor_argv(&job, l, &LiveSettings::default(), None))?;
+        monitor::snapshot(args, &m, std::time::Duration::from_secs(15))
+    }
+
+    fn monitor(
+        &self,
+        job: &Job,
+        name: &str,
+        settings: &LiveSettings,
+        out: &Path,
+        sink: &mut dyn MonitorSink,
+        stop: &dyn Fn() -> bool,
+    ) -> anyhow::Result<Option<Report>> {
+        let l = self.live(name)?;
+        let (mut args, m) = monitor_args(&monitor_argv(job, l, settings, Some(out)))?;
+        args.telemetry = self.telemetry.clone();
+        let drive = monitor::Drive {
+            extra: Some(sink),
+            quiet: true,
+            stop,
+            matches: Some(&m),
+        };
+        let (summary, _) = monitor::monitor_with(args, drive)?;
+        Ok(summary.last.map(|e| e.report))
+    }
+
+    fn command_line(&self, job: &Job, source: &Source) -> Vec<String> {
+        let (cmd, argv) = match source {
+            Source::Capture(capture) => ("measure", measure_argv(job, capture, Path::new("OUT"))),
+            Source::Live { name, settings } => match self.live(name) {
+                Ok(l) => (
+                    "monitor",
+                    monitor_argv(job, l, settings, Some(Path::new("OUT"))),
+                ),
+                Err(_) => ("monitor", Vec::new()),
+            },
+        };
+        let mut v = vec!["gallop".to_string(), cmd.to_string()];
+        v.extend(argv.into_iter().map(|a| redact(&a.to_string_lossy())));
         v
     }
 }
@@ -205,6 +413,66 @@ impl gallop_serve::Engine for Engine {
 mod tests {
     use super::*;
     use gallop_serve::Engine as _;
+
+    /// `gallop serve`'s telemetry defaults (nothing published).
+    fn no_telemetry() -> TelemetryArgs {
+        let cmd = Args::augment_args(clap::Command::new("serve").no_binary_name(true));
+        let m = cmd.try_get_matches_from(Vec::<String>::new()).unwrap();
+        Args::from_arg_matches(&m).unwrap().telemetry
+    }
+
+    #[test]
+    fn a_live_job_becomes_monitors_own_arguments_and_hides_credentials() {
+        let live = vec![
+            "sim:lianyungang".to_string(),
+            "rtsp://op:secret@10.0.0.9/s1".to_string(),
+        ];
+        let cam = PathBuf::from("cam.json");
+        let engine = Engine::new(
+            live,
+            Some("udp://0.0.0.0:9000".into()),
+            Some(cam),
+            no_telemetry(),
+        )
+        .unwrap();
+        let names: Vec<String> = engine.live_sources().into_iter().map(|s| s.name).collect();
+        assert_eq!(names, ["sim:lianyungang", "camera"]);
+        assert!(engine
+            .live_sources()
+            .iter()
+            .all(|s| !s.label.contains("secret")));
+        let job = Job {
+            taps: vec![[514.0, 82.0]],
+            ..Job::default()
+        };
+        let settings = LiveSettings {
+            every_s: Some(1.0),
+            window_s: Some(8.0),
+            ..LiveSettings::default()
+        };
+        let l = engine.live("camera").unwrap();
+        let (args, _) =
+            monitor_args(&monitor_argv(&job, l, &settings, Some(Path::new("o")))).unwrap();
+        assert_eq!(args.source, "rtsp://op:secret@10.0.0.9/s1");
+        assert_eq!(args.sensors.as_deref(), Some("udp://0.0.0.0:9000"));
+        assert_eq!((args.every_s, args.window_s), (1.0, 8.0));
+        assert_eq!(args.job.clicks, vec![[514.0, 82.0]]);
+        let line = engine.command_line(
+            &job,
+            &Source::Live {
+                name: "camera",
+                settings: &settings,
+            },
+        );
+        assert_eq!(&line[..3], &["gallop", "monitor", "rtsp://***@10.0.0.9/s1"]);
+        assert!(!line.join(" ").contains("secret"));
+        // A camera needs its sensors and intrinsics; a preset must exist.
+        let e = Engine::new(vec!["rtsp://h/s".into()], None, None, no_telemetry())
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("--live-camera"), "{e}");
+        assert!(Engine::new(vec!["sim:nope".into()], None, None, no_telemetry()).is_err());
+    }
 
     #[test]
     fn a_job_becomes_measures_own_arguments() {
@@ -223,7 +491,8 @@ mod tests {
         // Everything else is measure's own default.
         assert_eq!(args.job.pipeline.memory, 6);
         assert_eq!(args.overlay_every, 5);
-        let line = Engine.command_line(&job, Path::new("cap"));
+        let engine = Engine::new(Vec::new(), None, None, no_telemetry()).unwrap();
+        let line = engine.command_line(&job, &Source::Capture(Path::new("cap")));
         assert_eq!(&line[..4], &["gallop", "measure", "cap", "--out"]);
         assert!(line.windows(2).any(|w| w == ["--names", "L1,L 2"]));
     }

@@ -1,6 +1,7 @@
 //! The JSON API under `/api`, the page and its assets (every route is listed in the README).
 
 pub mod captures;
+pub mod live;
 pub mod preview;
 pub mod runs;
 pub mod upload;
@@ -26,6 +27,10 @@ impl ApiError {
     /// 404: no such capture, run or file.
     pub fn missing(msg: impl Into<String>) -> Self {
         ApiError(StatusCode::NOT_FOUND, msg.into())
+    }
+    /// 409: the source is busy (a live source being monitored by another run).
+    pub fn conflict(msg: impl Into<String>) -> Self {
+        ApiError(StatusCode::CONFLICT, msg.into())
     }
     /// 422: well formed, but the pipeline refused it (a tap off every conductor, ...).
     pub fn refused(msg: impl Into<String>) -> Self {
@@ -70,6 +75,10 @@ pub fn router(state: Arc<AppState>) -> Router {
             "/api/uploads",
             post(upload::upload).layer(DefaultBodyLimit::max(upload_limit)),
         )
+        .route("/api/live", get(live::list))
+        .route("/api/live/{name}", get(live::info))
+        .route("/api/live/{name}/frame.jpg", get(live::frame))
+        .route("/api/live/{name}/preview", post(live::preview))
         .route("/api/runs", get(runs::list).post(runs::start))
         .route("/api/runs/{id}", get(runs::state))
         .route("/api/runs/{id}/stop", post(runs::stop))

@@ -62,45 +62,66 @@ pub async fn preview(
     let p = blocking(move || {
         let t0 = Instant::now();
         let (capture, frame) = state.frames.get(&dir, 0)?;
-        let (mut config, factory, taps) = state
-            .engine
-            .setup(&job, &dir, &capture.meta)
-            .map_err(|e| ApiError::refused(format!("{e:#}")))?;
-        // The shake is measured from frame 1 on; starting its reference here would only
-        // slow the answer down.
-        config.stabilise.enabled = false;
-        let mut run = Run::new(&capture.meta, &capture.sensors, factory, taps, config)
-            .map_err(|e| ApiError::refused(e.to_string()))?;
-        let result = run
-            .push(&frame)
-            .map_err(|e| ApiError::refused(e.to_string()))?;
-        let prompts = run.prompts();
-        let mut order: Vec<usize> = (0..prompts.len()).collect();
-        order.sort_by(|&a, &b| prompts[a].centre_px[1].total_cmp(&prompts[b].centre_px[1]));
-        let given = (!job.names.is_empty()).then_some(job.names.as_slice());
-        let naming = Naming::assign(&order, given, job.ground_wire).map_err(ApiError::bad)?;
-        let conductors = prompts
-            .iter()
-            .zip(&result.conductors)
-            .map(|(p, c)| PreviewConductor {
-                tap: p.tap,
-                name: naming.of(p.tap),
-                tap_px: p.tap_px,
-                prompt_px: p.centre_px,
-                moved_px: p.moved_px,
-                width_px: p.width_px,
-                sub_conductors: p.sub_offsets.len().max(1),
-                line_px: c
-                    .centreline
-                    .as_ref()
-                    .map(|cl| crate::runs::decimate(&cl.points_px)),
-            })
-            .collect();
-        Ok(Preview {
-            conductors,
-            took_ms: t0.elapsed().as_secs_f64() * 1e3,
-        })
+        preview_on(
+            state.engine.as_ref(),
+            &job,
+            &dir,
+            &capture.meta,
+            &capture.sensors,
+            &frame,
+            t0,
+        )
     })
     .await?;
     Ok(Json(p))
+}
+
+/// The preview of `job` on `frame` (the first frame of the run to come): the run built by
+/// the engine as the measurement (or monitor) will build it, and that frame pushed through.
+pub(crate) fn preview_on(
+    engine: &dyn crate::Engine,
+    job: &Job,
+    source: &std::path::Path,
+    meta: &gallop_capture::CaptureMeta,
+    sensors: &gallop_capture::Sensors,
+    frame: &gallop_capture::Frame,
+    t0: Instant,
+) -> Result<Preview, ApiError> {
+    let (mut config, factory, taps) = engine
+        .setup(job, source, meta)
+        .map_err(|e| ApiError::refused(format!("{e:#}")))?;
+    // The shake is measured from frame 1 on; starting its reference here would only slow
+    // the answer down.
+    config.stabilise.enabled = false;
+    let mut run = Run::new(meta, sensors, factory, taps, config)
+        .map_err(|e| ApiError::refused(e.to_string()))?;
+    let result = run
+        .push(frame)
+        .map_err(|e| ApiError::refused(e.to_string()))?;
+    let prompts = run.prompts();
+    let mut order: Vec<usize> = (0..prompts.len()).collect();
+    order.sort_by(|&a, &b| prompts[a].centre_px[1].total_cmp(&prompts[b].centre_px[1]));
+    let given = (!job.names.is_empty()).then_some(job.names.as_slice());
+    let naming = Naming::assign(&order, given, job.ground_wire).map_err(ApiError::bad)?;
+    let conductors = prompts
+        .iter()
+        .zip(&result.conductors)
+        .map(|(p, c)| PreviewConductor {
+            tap: p.tap,
+            name: naming.of(p.tap),
+            tap_px: p.tap_px,
+            prompt_px: p.centre_px,
+            moved_px: p.moved_px,
+            width_px: p.width_px,
+            sub_conductors: p.sub_offsets.len().max(1),
+            line_px: c
+                .centreline
+                .as_ref()
+                .map(|cl| crate::runs::decimate(&cl.points_px)),
+        })
+        .collect();
+    Ok(Preview {
+        conductors,
+        took_ms: t0.elapsed().as_secs_f64() * 1e3,
+    })
 }

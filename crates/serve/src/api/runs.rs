@@ -2,7 +2,7 @@
 
 use super::ApiError;
 use crate::runs::{Event, RunHandle};
-use crate::{AppState, Job};
+use crate::{AppState, Job, LiveSettings};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State};
 use axum::http::header;
@@ -12,14 +12,21 @@ use serde::Deserialize;
 use std::sync::Arc;
 use tokio::sync::broadcast::error::RecvError;
 
-/// `POST /api/runs`'s body.
+/// `POST /api/runs`'s body: a capture to measure or a live source to monitor.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StartRun {
-    /// The capture folder's name.
-    pub capture: String,
+    /// The capture folder's name (`gallop measure`).
+    #[serde(default)]
+    pub capture: Option<String>,
+    /// The live source's name (`gallop monitor`).
+    #[serde(default)]
+    pub live: Option<String>,
     /// Taps, names and settings.
     pub job: Job,
+    /// How a live run estimates.
+    #[serde(default)]
+    pub monitor: Option<LiveSettings>,
 }
 
 fn run_of(state: &AppState, id: &str) -> Result<Arc<RunHandle>, ApiError> {
@@ -34,24 +41,48 @@ pub async fn list(State(state): State<Arc<AppState>>) -> Response {
     Json(serde_json::json!({ "runs": state.runs.list() })).into_response()
 }
 
-/// Starts a measurement; answers with its state (its `id` names it from now on).
+/// Starts a measurement or a live monitor; answers with its state (its `id` names it from
+/// now on).
 pub async fn start(
     State(state): State<Arc<AppState>>,
     Json(mut req): Json<StartRun>,
 ) -> Result<Response, ApiError> {
     req.job.validate().map_err(ApiError::bad)?;
-    let dir = state
-        .data
-        .capture(&req.capture)
-        .map_err(ApiError::missing)?;
-    state
-        .data
-        .resolve_files(&mut req.job, &dir)
-        .map_err(ApiError::bad)?;
-    let h = state
-        .runs
-        .start(state.engine.clone(), &req.capture, &dir, req.job)
-        .map_err(|e| ApiError::internal(format!("{e:#}")))?;
+    let h = match (&req.capture, &req.live) {
+        (Some(capture), None) => {
+            if req.monitor.is_some() {
+                return Err(ApiError::bad(
+                    "monitor: settings of a live run; a capture is measured whole",
+                ));
+            }
+            let dir = state.data.capture(capture).map_err(ApiError::missing)?;
+            state
+                .data
+                .resolve_files(&mut req.job, &dir)
+                .map_err(ApiError::bad)?;
+            state
+                .runs
+                .start(state.engine.clone(), capture, &dir, req.job)
+        }
+        (None, Some(live)) => {
+            let settings = req.monitor.unwrap_or_default();
+            super::live::check_start(&state, live, &mut req.job, &settings)?;
+            if let Some(busy) = state.runs.live_run_on(live) {
+                return Err(ApiError::conflict(format!(
+                    "{live} is being monitored by run {busy}: stop it first"
+                )));
+            }
+            state
+                .runs
+                .start_live(state.engine.clone(), live, settings, req.job)
+        }
+        _ => {
+            return Err(ApiError::bad(
+                "give one of capture (a capture folder's name) or live (a live source's name)",
+            ))
+        }
+    }
+    .map_err(|e| ApiError::internal(format!("{e:#}")))?;
     Ok((axum::http::StatusCode::CREATED, Json(h.state())).into_response())
 }
 

@@ -1,12 +1,15 @@
-//! Measurements started from the terminal: each runs `gallop measure`'s code on its own
-//! thread, and everything it does is shared state that every browser sees the same way.
+//! Measurements started from the terminal: each runs `gallop measure`'s code (a capture) or
+//! `gallop monitor`'s (a live source, [`live`]) on its own thread, and everything it does is
+//! shared state that every browser sees the same way.
 //!
 //! A run's thread publishes events (per-frame overlays, progress, a preview frame now and
 //! then, the end) on a broadcast channel that each WebSocket forwards; the run's state (the
 //! last overlay, progress, the result) is kept beside it, so a browser that connects late, or
 //! a second browser, starts from the same picture as the first.
 
-use crate::{Engine, Job};
+pub mod live;
+
+use crate::{Engine, Job, LiveSettings, Source};
 use gallop_capture::Frame;
 use gallop_pipeline::{FrameResult, FrameSink, PipelineError};
 use serde::Serialize;
@@ -67,8 +70,12 @@ pub struct OverlayLine {
 pub struct RunState {
     /// The run's id.
     pub id: String,
-    /// The capture measured.
+    /// The capture measured, or the live source monitored.
     pub capture: String,
+    /// A live monitor (`gallop monitor`) rather than a capture's measurement.
+    pub live: bool,
+    /// A live run's rolling estimates, alarms and notes.
+    pub monitor: Option<live::LiveState>,
     /// Where the run is.
     pub status: RunStatus,
     /// Taps, names and settings.
@@ -178,6 +185,17 @@ pub enum Event {
         /// Its video frame index.
         frame: usize,
     },
+    /// A live run's rolling estimate.
+    Estimate(Box<live::EstimateEvent>),
+    /// A live run's alarm raised or cleared.
+    Alarm(gallop_telemetry::AlarmEvent),
+    /// New displacement samples of a live run, at a conductor's amplitude station.
+    Displacement(live::DisplacementEvent),
+    /// A live run's health changed: `None` when all is well, else what is wrong.
+    Note {
+        /// What is wrong (source silent, sensors missing, an estimate that failed).
+        degraded: Option<String>,
+    },
     /// Frames read.
     Progress {
         /// Video frames read.
@@ -218,6 +236,14 @@ impl Runs {
         runs.iter().map(|r| r.state()).collect()
     }
 
+    /// The running live run on source `name`, if any.
+    pub fn live_run_on(&self, name: &str) -> Option<String> {
+        self.list()
+            .into_iter()
+            .find(|r| r.live && r.capture == name && r.status == RunStatus::Running)
+            .map(|r| r.id)
+    }
+
     /// Starts measuring `job` on `capture_dir` (named `capture`) on a thread of its own.
     pub fn start(
         &self,
@@ -226,6 +252,53 @@ impl Runs {
         capture_dir: &Path,
         job: Job,
     ) -> anyhow::Result<Arc<RunHandle>> {
+        let line = engine.command_line(&job, &Source::Capture(capture_dir));
+        let handle = self.register(capture, line, job, None);
+        let h = handle.clone();
+        let capture_dir = capture_dir.to_path_buf();
+        let name = h.lock().id.clone();
+        std::thread::Builder::new()
+            .name(name)
+            .spawn(move || run_thread(&h, engine.as_ref(), &capture_dir))?;
+        Ok(handle)
+    }
+
+    /// Starts monitoring `job` on the live source `name` on a thread of its own.
+    pub fn start_live(
+        &self,
+        engine: Arc<dyn Engine>,
+        name: &str,
+        settings: LiveSettings,
+        job: Job,
+    ) -> anyhow::Result<Arc<RunHandle>> {
+        // One monitor per source: a camera's stream (and its sensor port) is opened once.
+        if let Some(id) = self.live_run_on(name) {
+            anyhow::bail!("{name} is being monitored by run {id}: stop it first");
+        }
+        let line = engine.command_line(
+            &job,
+            &Source::Live {
+                name,
+                settings: &settings,
+            },
+        );
+        let handle = self.register(name, line, job, Some(settings));
+        let h = handle.clone();
+        let source = name.to_string();
+        let id = h.lock().id.clone();
+        std::thread::Builder::new()
+            .name(id)
+            .spawn(move || live::run_thread(&h, engine.as_ref(), &source))?;
+        Ok(handle)
+    }
+
+    fn register(
+        &self,
+        source: &str,
+        command_line: Vec<String>,
+        job: Job,
+        live: Option<LiveSettings>,
+    ) -> Arc<RunHandle> {
         let n = self.next.fetch_add(1, Ordering::Relaxed);
         let stamp = SystemTime::now()
             .duration_since(UNIX_EPOCH)
@@ -237,9 +310,11 @@ impl Runs {
         let handle = Arc::new(RunHandle {
             state: Mutex::new(RunState {
                 id: id.clone(),
-                capture: capture.to_string(),
+                capture: source.to_string(),
+                live: live.is_some(),
+                monitor: live.map(live::LiveState::new),
                 status: RunStatus::Running,
-                command_line: engine.command_line(&job, capture_dir),
+                command_line,
                 job,
                 frames_read: 0,
                 frames_total: None,
@@ -254,18 +329,13 @@ impl Runs {
             stop: AtomicBool::new(false),
             preview: Mutex::new(None),
             preview_seq: AtomicUsize::new(0),
-            out: out.clone(),
+            out,
             started: Instant::now(),
         });
         if let Ok(mut r) = self.runs.lock() {
-            r.insert(id.clone(), handle.clone());
+            r.insert(id, handle.clone());
         }
-        let h = handle.clone();
-        let capture_dir = capture_dir.to_path_buf();
-        std::thread::Builder::new()
-            .name(id)
-            .spawn(move || run_thread(&h, engine.as_ref(), &capture_dir))?;
-        Ok(handle)
+        handle
     }
 }
 
@@ -286,12 +356,15 @@ fn run_thread(h: &RunHandle, engine: &dyn Engine, capture_dir: &Path) {
             frames_total: total,
         });
     };
-    // A panic in the run must end it as failed, not leave every browser watching a run that
-    // never ends.
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        engine.measure(&job, capture_dir, &h.out, &mut sink, &mut progress)
-    }))
-    .unwrap_or_else(|p| {
+    let result =
+        catch_panic(|| engine.measure(&job, capture_dir, &h.out, &mut sink, &mut progress));
+    h.finish(result.map(|_| ()));
+}
+
+/// Runs `f`; a panic in it becomes an error, so the run ends as failed with the reason
+/// instead of leaving every browser watching a run that never ends.
+fn catch_panic<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
         let what = p
             .downcast_ref::<&str>()
             .map(|s| s.to_string())
@@ -300,30 +373,71 @@ fn run_thread(h: &RunHandle, engine: &dyn Engine, capture_dir: &Path) {
         Err(anyhow::anyhow!(
             "internal error in the run ({what}); please report it"
         ))
-    });
-    {
-        let mut s = h.lock();
-        s.elapsed_s = h.started.elapsed().as_secs_f64();
-        match result {
-            Ok(_) => {
-                s.status = RunStatus::Done;
-                s.files = FILES
-                    .iter()
-                    .filter(|(n, _)| h.out.join(n).is_file())
-                    .map(|(n, _)| n.to_string())
-                    .collect();
+    })
+}
+
+impl RunHandle {
+    /// Ends the run: done with its files, stopped by the operator, or failed with the reason.
+    fn finish(&self, result: anyhow::Result<()>) {
+        {
+            let mut s = self.lock();
+            s.elapsed_s = self.started.elapsed().as_secs_f64();
+            match result {
+                Ok(()) => {
+                    s.status = RunStatus::Done;
+                    s.files = FILES
+                        .iter()
+                        .filter(|(n, _)| self.out.join(n).is_file())
+                        .map(|(n, _)| n.to_string())
+                        .collect();
+                }
+                Err(e) if self.stop.load(Ordering::Relaxed) => {
+                    s.status = RunStatus::Stopped;
+                    s.error = Some(format!("{e:#}"));
+                }
+                Err(e) => {
+                    s.status = RunStatus::Failed;
+                    s.error = Some(format!("{e:#}"));
+                }
             }
-            Err(e) if h.stop.load(Ordering::Relaxed) => {
-                s.status = RunStatus::Stopped;
-                s.error = Some(format!("{e:#}"));
+        }
+        self.publish_state();
+    }
+
+    /// Whether the operator asked the run to stop.
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Publishes a frame's overlay, and a preview frame every [`PREVIEW_EVERY_S`] of video
+    /// (`last_preview` is the time of the last one).
+    fn show_frame(&self, frame: &Frame, result: &FrameResult, last_preview: &mut Option<f64>) {
+        let overlay = overlay_of(result);
+        {
+            let mut s = self.lock();
+            s.analysed += 1;
+            if s.live {
+                s.frames_read = frame.index + 1;
             }
-            Err(e) => {
-                s.status = RunStatus::Failed;
-                s.error = Some(format!("{e:#}"));
+            s.overlay = Some(overlay.clone());
+        }
+        self.publish(&Event::Overlay(overlay));
+        let due = last_preview.is_none_or(|t| frame.t_s - t >= PREVIEW_EVERY_S);
+        if due {
+            *last_preview = Some(frame.t_s);
+            if let Some(jpeg) = crate::api::captures::jpeg_of(frame, Some(PREVIEW_WIDTH_PX), 70) {
+                if let Ok(mut p) = self.preview.lock() {
+                    *p = Some(jpeg);
+                }
+                let seq = self.preview_seq.fetch_add(1, Ordering::Relaxed) + 1;
+                self.lock().preview_seq = seq;
+                self.publish(&Event::Preview {
+                    seq,
+                    frame: frame.index,
+                });
             }
         }
     }
-    h.publish_state();
 }
 
 /// The frame sink of a terminal run: overlays and preview frames out, the stop switch in.
@@ -334,36 +448,13 @@ struct LiveSink<'a> {
 
 impl FrameSink for LiveSink<'_> {
     fn frame(&mut self, frame: &Frame, result: &FrameResult) -> Result<(), PipelineError> {
-        if self.h.stop.load(Ordering::Relaxed) {
+        if self.h.stopping() {
             return Err(PipelineError::Sink(format!(
                 "stopped by the operator at frame {}",
                 frame.index
             )));
         }
-        let overlay = overlay_of(result);
-        {
-            let mut s = self.h.lock();
-            s.analysed += 1;
-            s.overlay = Some(overlay.clone());
-        }
-        self.h.publish(&Event::Overlay(overlay));
-        let due = self
-            .last_preview
-            .is_none_or(|t| frame.t_s - t >= PREVIEW_EVERY_S);
-        if due {
-            self.last_preview = Some(frame.t_s);
-            if let Some(jpeg) = crate::api::captures::jpeg_of(frame, Some(PREVIEW_WIDTH_PX), 70) {
-                if let Ok(mut p) = self.h.preview.lock() {
-                    *p = Some(jpeg);
-                }
-                let seq = self.h.preview_seq.fetch_add(1, Ordering::Relaxed) + 1;
-                self.h.lock().preview_seq = seq;
-                self.h.publish(&Event::Preview {
-                    seq,
-                    frame: frame.index,
-                });
-            }
-        }
+        self.h.show_frame(frame, result, &mut self.last_preview);
         Ok(())
     }
 }
@@ -441,7 +532,24 @@ mod tests {
         fn detect(&self, _: &Path) -> anyhow::Result<serde_json::Value> {
             anyhow::bail!("not used")
         }
-        fn command_line(&self, _: &Job, _: &Path) -> Vec<String> {
+        fn live_sources(&self) -> Vec<crate::LiveSourceInfo> {
+            Vec::new()
+        }
+        fn live_snapshot(&self, _: &str, _: &Job) -> anyhow::Result<(CaptureMeta, Frame)> {
+            anyhow::bail!("not used")
+        }
+        fn monitor(
+            &self,
+            _: &Job,
+            _: &str,
+            _: &LiveSettings,
+            _: &Path,
+            _: &mut dyn gallop_monitor::MonitorSink,
+            _: &dyn Fn() -> bool,
+        ) -> anyhow::Result<Option<gallop_report::report::Report>> {
+            panic!("a live bug")
+        }
+        fn command_line(&self, _: &Job, _: &Source) -> Vec<String> {
             vec!["gallop".into(), "measure".into()]
         }
     }
