@@ -73,10 +73,11 @@ fn truth_taps(dir: &Path) -> Vec<[f64; 2]> {
     taps
 }
 
-fn start_serve(data: &Path) -> (Kill, u16) {
+fn start_serve(data: &Path, extra: &[&str]) -> (Kill, u16) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_gallop"))
         .args(["serve", "--bind", "127.0.0.1:0", "--token", TOKEN, "--data"])
         .arg(data)
+        .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -190,18 +191,31 @@ async fn tap(c: &Client, p: [f64; 2], hold_ms: u64) {
     c.release_actions().await.unwrap();
 }
 
+/// Clicks the element `css`.
+async fn click(c: &Client, css: &str) {
+    c.find(Locator::Css(css))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+}
+
 /// The result table as the page shows it: per conductor, name -> (amplitude, frequency).
 async fn shown(c: &Client) -> Value {
-    js(
-        c,
-        "const out = {}; for (const tr of document.querySelectorAll('#summary tr[data-conductor]')) { \
+    shown_in(c, "#summary").await
+}
+
+/// The table `table` as the page shows it: per conductor, name -> (amplitude, frequency,
+/// status), and each pair's spacing.
+async fn shown_in(c: &Client, table: &str) -> Value {
+    let script = "const out = {}; for (const tr of document.querySelectorAll('TABLE tr[data-conductor]')) { \
            const v = (f) => tr.querySelector(`td[data-field=${f}]`).firstChild.textContent; \
            out[tr.dataset.conductor] = [v('amplitude_m'), v('frequency_hz'), v('status')]; } \
-         for (const tr of document.querySelectorAll('tr[data-pair]')) { \
+         if ('TABLE' === '#summary') for (const tr of document.querySelectorAll('tr[data-pair]')) { \
            out['pair ' + tr.dataset.pair] = [tr.querySelector('td[data-field=min_spacing_m]').firstChild.textContent]; } \
-         return out;",
-    )
-    .await
+         return out;";
+    js(c, &script.replace("TABLE", table)).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -230,7 +244,7 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
         String::from_utf8_lossy(&st.stderr)
     );
     let taps = truth_taps(&cap);
-    let (_serve, port) = start_serve(&data);
+    let (_serve, port) = start_serve(&data, &[]);
     let (_driver, dport) = start_chromedriver();
     let c = browser(dport, &root.join("profile-1")).await;
     let base = format!("http://127.0.0.1:{port}");
@@ -461,4 +475,204 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     for cl in [c, c2, c3] {
         cl.close().await.unwrap();
     }
+}
+
+/// A live source in the browser: the simulator as the box's camera, tapped on its snapshot,
+/// monitored with an amplitude alarm; the dashboard's rolling estimate, the alarm banner and
+/// then, once stopped, the result are the run's own report.json.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_alarm() {
+    let root = tmp("serve-browser-live");
+    let shots = root.join("screenshots");
+    std::fs::create_dir_all(&shots).unwrap();
+    let data = root.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    // The simulator's frame 0 and its truth, for where the taps go.
+    let first = root.join("frame0");
+    let st = Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args([
+            "simulate",
+            "--preset",
+            "lianyungang",
+            "--frames",
+            "1",
+            "--no-masks",
+            "--out",
+        ])
+        .arg(&first)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let taps = truth_taps(&first);
+    let (_serve, port) = start_serve(&data, &["--live", "sim:lianyungang"]);
+    let (_driver, dport) = start_chromedriver();
+    let c = browser(dport, &root.join("profile")).await;
+    let base = format!("http://127.0.0.1:{port}");
+    c.goto(&format!("{base}/?token={TOKEN}")).await.unwrap();
+    until(
+        &c,
+        "return !!document.querySelector('[data-live=\"sim:lianyungang\"]')",
+        "the live source",
+        60,
+    )
+    .await;
+    shot(&c, &shots, "1-sources").await;
+    click(&c, "[data-live=\"sim:lianyungang\"]").await;
+    until(
+        &c,
+        "return document.getElementById('setup-canvas').width === 1280",
+        "the snapshot",
+        60,
+    )
+    .await;
+    assert_eq!(
+        js(&c, "return document.getElementById('find').hidden").await,
+        json!(true)
+    );
+    for (k, t) in taps.iter().enumerate() {
+        tap(&c, *t, 0).await;
+        let ready = format!(
+            "return S.preview !== null && S.preview.conductors.length === {} && \
+             S.preview.conductors.every((p) => p.line_px && p.line_px.length > 10)",
+            k + 1
+        );
+        until(&c, &ready, "the preview of a tap", 30).await;
+    }
+    assert_eq!(
+        js(&c, "return S.preview.conductors.map((p) => p.name)").await,
+        json!(["A", "B", "C"])
+    );
+    click(&c, "#conductors li[data-tap='1'] button").await;
+    // Touch controls only: an amplitude alarm at 1.5 m, a 20 s window, 30 s of simulation.
+    for _ in 0..3 {
+        click(&c, "[data-setting=alarm_amplitude_m] .plus").await;
+    }
+    for _ in 0..2 {
+        click(&c, "[data-setting=window_s] .minus").await;
+    }
+    click(&c, "[data-setting=seconds] .minus").await;
+    assert_eq!(
+        js(
+            &c,
+            "return [S.settings.alarm_amplitude_m, S.monitor.window_s, S.monitor.seconds, S.laser]"
+        )
+        .await,
+        json!([1.5, 20, 30, 1])
+    );
+    shot(&c, &shots, "2-taps").await;
+    click(&c, "#start").await;
+    until(
+        &c,
+        "return location.hash.startsWith('#/run/') && !document.getElementById('dash').hidden",
+        "the live view",
+        30,
+    )
+    .await;
+    until(
+        &c,
+        "return Number(document.getElementById('live-canvas').dataset.overlays || 0) >= 5",
+        "live overlays",
+        60,
+    )
+    .await;
+    // The gallop is 2.2-2.3 m: past 1.5 m in two estimates in a row, the alarm is raised.
+    until(&c, "return !document.getElementById('alarm').hidden && S.run.monitor.active_alarms.length === 3", "the alarm banner", 90).await;
+    let banner = js(&c, "return document.getElementById('alarm').textContent").await;
+    assert!(
+        banner
+            .as_str()
+            .unwrap()
+            .contains("ALARM amplitude: conductor B"),
+        "{banner}"
+    );
+    let live = shown_in(&c, "#live-summary").await;
+    assert!(
+        live["B"][0].as_str().unwrap().parse::<f64>().unwrap() > 1.5,
+        "{live}"
+    );
+    shot(&c, &shots, "3-dashboard").await;
+    js(&c, "document.getElementById('dash').scrollIntoView(); return true").await;
+    shot(&c, &shots, "3b-dashboard-panel").await;
+    // Stop: the last estimate becomes the result.
+    click(&c, "#stop").await;
+    until(
+        &c,
+        "return !document.getElementById('result').hidden",
+        "the result",
+        120,
+    )
+    .await;
+    js(
+        &c,
+        "document.getElementById('result').scrollIntoView(); return true",
+    )
+    .await;
+    shot(&c, &shots, "4-result").await;
+    let id = js(&c, "return S.run.id")
+        .await
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert_eq!(js(&c, "return S.run.status").await, json!("done"));
+    let line: Vec<String> =
+        serde_json::from_value(js(&c, "return S.run.command_line").await).unwrap();
+    assert_eq!(&line[..3], ["gallop", "monitor", "sim:lianyungang"]);
+    for w in [
+        ["--window-s", "20"],
+        ["--seconds", "30"],
+        ["--alarm-amplitude-m", "1.5"],
+        ["--laser-conductor", "1"],
+    ] {
+        assert!(line.windows(2).any(|x| x == w), "{w:?} in {line:?}");
+    }
+    // The run's report.json, fetched as the page fetched it.
+    let report = js(
+        &c,
+        &format!("return fetch('/api/runs/{id}/files/report.json').then((r) => r.json())"),
+    )
+    .await;
+    let f = |v: &Value, d: usize| match v.as_f64() {
+        Some(x) => format!("{x:.d$}"),
+        None => "not measurable".to_string(),
+    };
+    let mut expected = serde_json::Map::new();
+    for cd in report["conductors"].as_array().unwrap() {
+        expected.insert(
+            cd["name"].as_str().unwrap().into(),
+            json!([
+                f(&cd["amplitude_m"], 3),
+                f(&cd["frequency_hz"], 5),
+                cd["quality"]["status"]
+            ]),
+        );
+    }
+    let result = shown_in(&c, "#summary").await;
+    let conductors: serde_json::Map<String, Value> = result
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| !k.starts_with("pair "))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    assert_eq!(
+        Value::Object(conductors),
+        Value::Object(expected.clone()),
+        "the result against report.json"
+    );
+    // The dashboard's last estimate is that same report.
+    assert_eq!(
+        shown_in(&c, "#live-summary").await,
+        Value::Object(expected),
+        "the last estimate against report.json"
+    );
+    assert!(
+        report["alarms"].as_array().unwrap().len() >= 3,
+        "{}",
+        report["alarms"]
+    );
+    c.close().await.unwrap();
 }

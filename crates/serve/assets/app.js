@@ -289,14 +289,15 @@ function renderConductors() {
   if (!S.taps.length) ol.append(el("li", {}, "No conductor yet: tap one on the image."));
 }
 
-// `first`: the value the first "+" gives (unset means the command's default).
+// Unset means the command's default: `base` (that default) is where the first step starts;
+// without one (the alarms, off by default) the first "+" gives `min`.
 const STEPS = [
-  { key: "analysis_fps", label: "Analysis rate", unit: "fps", step: 2.5, min: 2.5, max: 30, def: "default 12.5", first: 15 },
+  { key: "analysis_fps", label: "Analysis rate", unit: "fps", step: 2.5, min: 2.5, max: 30, def: "default 12.5", base: 12.5 },
   { key: "alarm_amplitude_m", label: "Amplitude alarm", unit: "m", step: 0.5, min: 0.5, max: 20, def: "off" },
   { key: "alarm_spacing_m", label: "Clearance alarm", unit: "m", step: 0.5, min: 0.5, max: 30, def: "off" },
-  { key: "every_s", group: "monitor", live: true, label: "Estimate every", unit: "s", step: 1, min: 1, max: 60, def: "default 2 s", first: 3 },
-  { key: "window_s", group: "monitor", live: true, label: "Window", unit: "s", step: 10, min: 10, max: 600, def: "default 40 s", first: 50 },
-  { key: "seconds", group: "monitor", sim: true, label: "Simulated length", unit: "s", step: 30, min: 30, max: 3600, def: "default 60 s", first: 90 },
+  { key: "every_s", group: "monitor", live: true, label: "Estimate every", unit: "s", step: 1, min: 1, max: 60, def: "default 2 s", base: 2 },
+  { key: "window_s", group: "monitor", live: true, label: "Window", unit: "s", step: 10, min: 10, max: 600, def: "default 40 s", base: 40 },
+  { key: "seconds", group: "monitor", sim: true, label: "Simulated length", unit: "s", step: 30, min: 30, max: 3600, def: "default 60 s", base: 60 },
 ];
 function renderSettings() {
   const box = $("settings"); box.replaceChildren();
@@ -307,14 +308,16 @@ function renderSettings() {
     const out = el("output", { id: "set-" + s.key }, group[s.key] === null ? s.def : `${group[s.key]} ${s.unit}`);
     const change = (d) => {
       let v = group[s.key];
-      v = v === null ? (d > 0 ? (s.first || s.min) : null) : v + d;
-      if (v !== null && (v < s.min)) v = null;
+      if (v === null) v = s.base !== undefined ? s.base + d : (d > 0 ? s.min : null);
+      else v += d;
+      // Below the least: an alarm goes off; a setting stays at its least.
+      if (v !== null && v < s.min) v = s.base !== undefined ? s.min : null;
       if (v !== null) v = Math.min(s.max, Math.round(v * 100) / 100);
       group[s.key] = v; renderSettings();
     };
-    box.append(el("div", { class: "row" }, el("span", { class: "label" }, s.label),
-      el("span", { class: "stepper" }, el("button", { onclick: () => change(-s.step) }, "−"), out,
-        el("button", { onclick: () => change(s.step) }, "+"))));
+    box.append(el("div", { class: "row", "data-setting": s.key }, el("span", { class: "label" }, s.label),
+      el("span", { class: "stepper" }, el("button", { class: "minus", onclick: () => change(-s.step) }, "−"), out,
+        el("button", { class: "plus", onclick: () => change(s.step) }, "+"))));
   }
   const maps = [["span-plane", "Span plane"], ["ipm-elt", "IPM-ELT"], ["pixel", "Pixels"]];
   const seg = el("div", { class: "seg" });
@@ -448,7 +451,7 @@ function renderDash() {
   const note = $("note"); note.hidden = !m.degraded; note.textContent = m.degraded ? "Degraded: " + m.degraded : "";
   if (S.run.status === "running") {
     const al = $("alarm"); al.hidden = !m.active_alarms.length;
-    al.textContent = m.active_alarms.map((a) => "ALARM: " + a.message).join("  ·  ");
+    al.textContent = m.active_alarms.map((a) => a.message).join("  ·  ");
   }
   const e = m.latest, t = $("live-summary"); t.replaceChildren();
   $("dash-window").textContent = e ? `${e.window.from_s.toFixed(1)}–${e.window.to_s.toFixed(1)} s, ${m.estimates} estimate(s), latency ${m.latency_s.toFixed(2)} s, overall ${e.status}` : "waiting for the first estimate…";
@@ -562,10 +565,12 @@ function lineChart(canvas, series, opt) {
   const pad = (y1 - y0) * 0.08; y0 -= pad; y1 += pad;
   const X = (x) => L + (x - x0) / (x1 - x0) * (W - L - R), Y = (y) => T + (y1 - y) / (y1 - y0) * (H - T - B);
   ctx.strokeStyle = "#000"; ctx.lineWidth = 1.5; ctx.strokeRect(L, T, W - L - R, H - T - B);
+  // Enough decimals that the five tick labels differ (a spacing varies by centimetres).
+  const ydig = Math.max(1, Math.min(4, Math.ceil(-Math.log10((y1 - y0) / 4)) + 1));
   ctx.fillStyle = "#000"; ctx.font = "500 13px system-ui";
   for (let k = 0; k <= 4; k++) {
     const yv = y0 + (y1 - y0) * k / 4, xv = x0 + (x1 - x0) * k / 4;
-    ctx.fillText(yv.toFixed(2), 4, Y(yv) + 4); ctx.fillText(xv.toFixed(1), X(xv) - 10, H - B + 16);
+    ctx.fillText(yv.toFixed(ydig), 4, Y(yv) + 4); ctx.fillText(xv.toFixed(1), X(xv) - (k === 4 ? 30 : 10), H - B + 16);
   }
   ctx.fillText(opt.xlabel, W - R - 40, H - 4);
   if (opt.hline !== null && opt.hline !== undefined) {
