@@ -871,3 +871,102 @@ fn a_live_source_is_tapped_on_its_snapshot_and_monitored_as_gallop_monitor_does(
         );
     }
 }
+
+/// One HTTPS exchange with a client trusting only `root`: the status line and the body, or
+/// the TLS error.
+fn https(
+    port: u16,
+    path: &str,
+    headers: &[&str],
+    root: &rcgen::Certificate,
+) -> Result<(u16, String), String> {
+    use std::sync::Arc;
+    let mut roots = rustls::RootCertStore::empty();
+    roots.add(root.der().clone()).unwrap();
+    let config = rustls::ClientConfig::builder_with_provider(Arc::new(
+        rustls::crypto::ring::default_provider(),
+    ))
+    .with_safe_default_protocol_versions()
+    .unwrap()
+    .with_root_certificates(roots)
+    .with_no_client_auth();
+    let name = rustls::pki_types::ServerName::try_from("localhost").unwrap();
+    let conn = rustls::ClientConnection::new(Arc::new(config), name).unwrap();
+    let sock = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let mut tls = rustls::StreamOwned::new(conn, sock);
+    let mut req = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n");
+    for h in headers {
+        req.push_str(h);
+        req.push_str("\r\n");
+    }
+    req.push_str("\r\n");
+    tls.write_all(req.as_bytes()).map_err(|e| e.to_string())?;
+    let mut buf = Vec::new();
+    // A server closing without close_notify ends the read with an error after the response.
+    if let Err(e) = tls.read_to_end(&mut buf) {
+        if buf.is_empty() {
+            return Err(e.to_string());
+        }
+    }
+    let text = String::from_utf8_lossy(&buf).into_owned();
+    let status = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| format!("not HTTP: {text:?}"))?;
+    Ok((status, text))
+}
+
+#[test]
+fn tls_serves_https_with_the_token_and_nothing_in_the_clear() {
+    let key = rcgen::KeyPair::generate().unwrap();
+    let params = rcgen::CertificateParams::new(vec!["localhost".to_string()]).unwrap();
+    let cert = params.self_signed(&key).unwrap();
+    let dir = scratch("serve-tls-keys");
+    let (cert_pem, key_pem) = (dir.join("box.pem"), dir.join("box.key"));
+    std::fs::write(&cert_pem, cert.pem()).unwrap();
+    std::fs::write(&key_pem, key.serialize_pem()).unwrap();
+    let s = serve(
+        "serve-tls",
+        &[
+            "--token",
+            TOKEN,
+            "--tls-cert",
+            cert_pem.to_str().unwrap(),
+            "--tls-key",
+            key_pem.to_str().unwrap(),
+        ],
+    );
+    let (st, body) = https(s.port, "/api/health", &[&auth()], &cert).unwrap();
+    assert_eq!(st, 200, "{body}");
+    assert!(body.contains("\"status\":\"ok\""), "{body}");
+    assert_eq!(https(s.port, "/api/captures", &[], &cert).unwrap().0, 401);
+    // A client that does not trust this certificate gets no connection at all.
+    let other_key = rcgen::KeyPair::generate().unwrap();
+    let other = rcgen::CertificateParams::new(vec!["localhost".to_string()])
+        .unwrap()
+        .self_signed(&other_key)
+        .unwrap();
+    let e = https(s.port, "/api/health", &[&auth()], &other).unwrap_err();
+    assert!(e.to_lowercase().contains("certificate"), "{e}");
+    // Plain HTTP to the https port gets no HTTP answer.
+    let mut plain = TcpStream::connect(("127.0.0.1", s.port)).unwrap();
+    plain
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    plain
+        .write_all(
+            format!(
+                "GET /api/health HTTP/1.1\r\nHost: x\r\n{}\r\nConnection: close\r\n\r\n",
+                auth()
+            )
+            .as_bytes(),
+        )
+        .unwrap();
+    let mut buf = Vec::new();
+    let _ = plain.read_to_end(&mut buf);
+    assert!(!String::from_utf8_lossy(&buf).contains("\"status\":\"ok\""));
+    assert!(!buf.starts_with(b"HTTP/1.1 200"));
+}

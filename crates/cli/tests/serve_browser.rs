@@ -595,7 +595,11 @@ async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_ala
         "{live}"
     );
     shot(&c, &shots, "3-dashboard").await;
-    js(&c, "document.getElementById('dash').scrollIntoView(); return true").await;
+    js(
+        &c,
+        "document.getElementById('dash').scrollIntoView(); return true",
+    )
+    .await;
     shot(&c, &shots, "3b-dashboard-panel").await;
     // Stop: the last estimate becomes the result.
     click(&c, "#stop").await;
@@ -674,5 +678,141 @@ async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_ala
         "{}",
         report["alarms"]
     );
+    c.close().await.unwrap();
+}
+
+/// Types `text` into the form field `name`.
+async fn fill(c: &Client, name: &str, text: &str) {
+    c.find(Locator::Css(&format!("#upload-form input[name={name}]")))
+        .await
+        .unwrap()
+        .send_keys(text)
+        .await
+        .unwrap();
+}
+
+/// The upload form in a browser: a field recording (H.264) with a constant attitude and a lens
+/// instead of a calibration, imported as `gallop import` does and opened for tapping; the
+/// same name again is refused, and said so.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_uploaded_through_the_form_is_imported_and_opened() {
+    let root = tmp("serve-browser-upload");
+    let shots = root.join("screenshots");
+    std::fs::create_dir_all(&shots).unwrap();
+    let data = root.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    let sim = root.join("sim");
+    let st = Command::new(env!("CARGO_BIN_EXE_gallop"))
+        .args([
+            "simulate",
+            "--preset",
+            "table5-30",
+            "--frames",
+            "50",
+            "--no-masks",
+        ])
+        .args([
+            "--set",
+            "camera.width_px=640",
+            "--set",
+            "camera.height_px=360",
+            "--out",
+        ])
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let video = root.join("field recording.mp4");
+    let enc = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-y", "-framerate", "25", "-i"])
+        .arg(sim.join("frames/%06d.png"))
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-b:v", "2M"])
+        .arg(&video)
+        .status()
+        .unwrap();
+    assert!(enc.success());
+    let (_serve, port) = start_serve(&data, &[]);
+    let (_driver, dport) = start_chromedriver();
+    let c = browser(dport, &root.join("profile")).await;
+    c.goto(&format!("http://127.0.0.1:{port}/?token={TOKEN}"))
+        .await
+        .unwrap();
+    until(
+        &c,
+        "return !!document.getElementById('upload-box')",
+        "the home page",
+        60,
+    )
+    .await;
+    click(&c, "#upload-box summary").await;
+    fill(&c, "name", "field-1").await;
+    c.find(Locator::Css("#upload-form input[name=video]"))
+        .await
+        .unwrap()
+        .send_keys(video.to_str().unwrap())
+        .await
+        .unwrap();
+    for (name, v) in [
+        ("range_m", "120"),
+        ("pitch_deg", "30"),
+        ("yaw_deg", "0"),
+        ("focal_mm", "8"),
+        ("pixel_um", "5.86"),
+    ] {
+        fill(&c, name, v).await;
+    }
+    shot(&c, &shots, "1-form").await;
+    click(&c, "#upload-form button[type=submit]").await;
+    until(
+        &c,
+        "return location.hash === '#/capture/field-1' && document.getElementById('setup-canvas').width === 640",
+        "the imported capture's frame 0",
+        120,
+    )
+    .await;
+    shot(&c, &shots, "2-imported").await;
+    assert!(data.join("field-1/capture.json").is_file());
+    let meta: Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("field-1/capture.json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["fps"], json!(25.0));
+    // The same name again: refused, with the reason on the page; nothing is replaced.
+    c.goto(&format!("http://127.0.0.1:{port}/#/"))
+        .await
+        .unwrap();
+    until(
+        &c,
+        "return !!document.querySelector('[data-capture=field-1]')",
+        "the capture list",
+        60,
+    )
+    .await;
+    click(&c, "#upload-box summary").await;
+    fill(&c, "name", "field-1").await;
+    c.find(Locator::Css("#upload-form input[name=video]"))
+        .await
+        .unwrap()
+        .send_keys(video.to_str().unwrap())
+        .await
+        .unwrap();
+    fill(&c, "range_m", "120").await;
+    click(&c, "#upload-form button[type=submit]").await;
+    until(
+        &c,
+        "return !document.getElementById('toast').hidden && document.getElementById('toast').textContent.includes('upload refused')",
+        "the refusal",
+        60,
+    )
+    .await;
+    let toast = js(&c, "return document.getElementById('toast').textContent").await;
+    assert!(
+        toast.as_str().unwrap().contains("exists already"),
+        "{toast}"
+    );
+    shot(&c, &shots, "3-refused").await;
     c.close().await.unwrap();
 }
