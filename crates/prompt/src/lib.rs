@@ -55,10 +55,17 @@ pub fn adsorb_all(
     for (i, &t) in taps_px.iter().enumerate() {
         check_inside(luma, i, t)?;
     }
-    let mut out: Vec<Adsorbed> = Vec::with_capacity(taps_px.len());
-    for (i, &t) in taps_px.iter().enumerate() {
-        out.push(adsorb(luma, i, t, negatives, cfg)?);
-    }
+    // Each tap's search is independent and costs tens of milliseconds (the ridge measure over
+    // its disc at every width, slope and polarity): on the pool, so a terminal's tap preview
+    // with several conductors answers within a tap's budget. The first refused tap in click
+    // order is the one reported, as in a sequential pass.
+    use rayon::prelude::*;
+    let found: Vec<Result<Adsorbed, _>> = taps_px
+        .par_iter()
+        .enumerate()
+        .map(|(i, &t)| adsorb(luma, i, t, negatives, cfg))
+        .collect();
+    let out = found.into_iter().collect::<Result<Vec<Adsorbed>, _>>()?;
     for j in 1..out.len() {
         for i in 0..j {
             if same_conductor(luma, &out[i], &out[j]) {
