@@ -12,16 +12,8 @@ use std::time::{Duration, Instant};
 
 const TOKEN: &str = "test-token-0123456789";
 
-fn gallop() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gallop"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{gallop, scratch, with_out};
 
 /// A small capture (table5-30 at 640x360, 4 s), made once.
 fn small_capture() -> &'static Path {
@@ -558,16 +550,7 @@ fn a_run_gives_measures_report_and_refuses_bad_jobs() {
     let (st, _, started) = http(p, "POST", "/api/runs", &[ctj], body.as_bytes());
     assert_eq!(st, 201, "{}", String::from_utf8_lossy(&started));
     let id = json(&started)["id"].as_str().unwrap().to_string();
-    let t0 = Instant::now();
-    let state = loop {
-        let (_, _, b) = http(p, "GET", &format!("/api/runs/{id}"), &[], b"");
-        let st = json(&b);
-        if st["status"] != "running" {
-            break st;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(300), "run did not end");
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    let state = wait_for_end(p, &id, Duration::from_secs(300));
     assert_eq!(state["status"], "done", "{state}");
     assert!(state["analysed"].as_u64().unwrap() >= 49);
     let (st, _, report) = http(
@@ -835,22 +818,8 @@ fn a_live_source_is_tapped_on_its_snapshot_and_monitored_as_gallop_monitor_does(
     let line: Vec<String> = serde_json::from_value(state["command_line"].clone()).unwrap();
     assert_eq!(&line[..3], ["gallop", "monitor", "sim:lianyungang"]);
     let out = s.data.parent().unwrap().join("monitored");
-    let argv: Vec<String> = line[2..]
-        .iter()
-        .map(|a| {
-            if a == "OUT" {
-                out.display().to_string()
-            } else {
-                a.clone()
-            }
-        })
-        .collect();
-    let run = gallop()
-        .arg("monitor")
-        .args(&argv)
-        .arg("--fast")
-        .output()
-        .unwrap();
+    let argv = with_out(&line, &out);
+    let run = gallop().args(&argv).arg("--fast").output().unwrap();
     assert!(
         out.join("report.json").is_file(),
         "{}",

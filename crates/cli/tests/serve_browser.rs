@@ -14,6 +14,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::{simulate, with_out};
+
 const TOKEN: &str = "browser-test-token-42";
 
 struct Kill(Child);
@@ -225,24 +228,7 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     std::fs::create_dir_all(&shots).unwrap();
     let data = root.join("data");
     let cap = data.join("lianyungang");
-    let st = Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args([
-            "simulate",
-            "--preset",
-            "lianyungang",
-            "--frames",
-            "300",
-            "--no-masks",
-            "--out",
-        ])
-        .arg(&cap)
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    simulate("lianyungang", 300, &[], &cap);
     let taps = truth_taps(&cap);
     let (_serve, port) = start_serve(&data, &[]);
     let (_driver, dport) = start_chromedriver();
@@ -398,16 +384,7 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
         "{line:?}"
     );
     let out = root.join("measured");
-    let args: Vec<String> = line[1..]
-        .iter()
-        .map(|a| {
-            if a == "OUT" {
-                out.display().to_string()
-            } else {
-                a.clone()
-            }
-        })
-        .collect();
+    let args = with_out(&line, &out);
     let m = Command::new(env!("CARGO_BIN_EXE_gallop"))
         .args(&args)
         .output()
@@ -489,24 +466,7 @@ async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_ala
     std::fs::create_dir_all(&data).unwrap();
     // The simulator's frame 0 and its truth, for where the taps go.
     let first = root.join("frame0");
-    let st = Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args([
-            "simulate",
-            "--preset",
-            "lianyungang",
-            "--frames",
-            "1",
-            "--no-masks",
-            "--out",
-        ])
-        .arg(&first)
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    simulate("lianyungang", 1, &[], &first);
     let taps = truth_taps(&first);
     let (_serve, port) = start_serve(&data, &["--live", "sim:lianyungang"]);
     let (_driver, dport) = start_chromedriver();
@@ -691,6 +651,25 @@ async fn fill(c: &Client, name: &str, text: &str) {
         .unwrap();
 }
 
+/// Opens the upload form, gives it `video` and the text `fields`, (a screenshot into
+/// `shots`) and submits it.
+async fn upload(c: &Client, video: &Path, fields: &[(&str, &str)], shots: Option<&Path>) {
+    click(c, "#upload-box summary").await;
+    c.find(Locator::Css("#upload-form input[name=video]"))
+        .await
+        .unwrap()
+        .send_keys(video.to_str().unwrap())
+        .await
+        .unwrap();
+    for (name, v) in fields {
+        fill(c, name, v).await;
+    }
+    if let Some(dir) = shots {
+        shot(c, dir, "1-form").await;
+    }
+    click(c, "#upload-form button[type=submit]").await;
+}
+
 /// The upload form in a browser: a field recording (H.264) with a constant attitude and a lens
 /// instead of a calibration, imported as `gallop import` does and opened for tapping; the
 /// same name again is refused, and said so.
@@ -702,29 +681,16 @@ async fn a_recording_uploaded_through_the_form_is_imported_and_opened() {
     let data = root.join("data");
     std::fs::create_dir_all(&data).unwrap();
     let sim = root.join("sim");
-    let st = Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args([
-            "simulate",
-            "--preset",
-            "table5-30",
-            "--frames",
-            "50",
-            "--no-masks",
-        ])
-        .args([
+    simulate(
+        "table5-30",
+        50,
+        &[
             "--set",
             "camera.width_px=640",
             "--set",
             "camera.height_px=360",
-            "--out",
-        ])
-        .arg(&sim)
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
+        ],
+        &sim,
     );
     let video = root.join("field recording.mp4");
     let enc = Command::new("ffmpeg")
@@ -748,25 +714,15 @@ async fn a_recording_uploaded_through_the_form_is_imported_and_opened() {
         60,
     )
     .await;
-    click(&c, "#upload-box summary").await;
-    fill(&c, "name", "field-1").await;
-    c.find(Locator::Css("#upload-form input[name=video]"))
-        .await
-        .unwrap()
-        .send_keys(video.to_str().unwrap())
-        .await
-        .unwrap();
-    for (name, v) in [
+    let fields = [
+        ("name", "field-1"),
         ("range_m", "120"),
         ("pitch_deg", "30"),
         ("yaw_deg", "0"),
         ("focal_mm", "8"),
         ("pixel_um", "5.86"),
-    ] {
-        fill(&c, name, v).await;
-    }
-    shot(&c, &shots, "1-form").await;
-    click(&c, "#upload-form button[type=submit]").await;
+    ];
+    upload(&c, &video, &fields, Some(&shots)).await;
     until(
         &c,
         "return location.hash === '#/capture/field-1' && document.getElementById('setup-canvas').width === 640",
@@ -791,16 +747,7 @@ async fn a_recording_uploaded_through_the_form_is_imported_and_opened() {
         60,
     )
     .await;
-    click(&c, "#upload-box summary").await;
-    fill(&c, "name", "field-1").await;
-    c.find(Locator::Css("#upload-form input[name=video]"))
-        .await
-        .unwrap()
-        .send_keys(video.to_str().unwrap())
-        .await
-        .unwrap();
-    fill(&c, "range_m", "120").await;
-    click(&c, "#upload-form button[type=submit]").await;
+    upload(&c, &video, &fields[..2], None).await;
     until(
         &c,
         "return !document.getElementById('toast').hidden && document.getElementById('toast').textContent.includes('upload refused')",
