@@ -694,6 +694,17 @@ fn a_live_source_is_tapped_on_its_snapshot_and_monitored_as_gallop_monitor_does(
     let (st, h, jpeg) = http(p, "GET", "/api/live/sim:lianyungang/frame.jpg", &[], b"");
     assert_eq!(st, 200);
     assert!(h.contains("image/jpeg") && jpeg.starts_with(&[0xff, 0xd8]));
+    // The detector on the source: the three phases, on a new snapshot.
+    let (st, _, b) = http(p, "GET", "/api/live/sim:lianyungang/detect", &[], b"");
+    assert_eq!(st, 200, "{}", String::from_utf8_lossy(&b));
+    let found = json(&b);
+    let phases = found["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["label"] == "phase")
+        .count();
+    assert_eq!(phases, 3, "{found}");
     // Taps on the snapshot: snapped and named top down; one in the sky is refused.
     let job = format!(
         r#"{{"taps": {LIANYUNGANG_TAPS}, "settings": {{"laser_conductor": 1, "alarm_amplitude_m": 1.5}}}}"#

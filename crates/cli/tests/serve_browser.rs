@@ -489,10 +489,22 @@ async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_ala
         60,
     )
     .await;
+    // Suggestions on a live source: found on a new snapshot and a second of motion after it.
+    click(&c, "#find").await;
+    until(
+        &c,
+        "return S.taps.length === 3 && S.preview !== null && S.preview.conductors.length === 3",
+        "the suggested conductors",
+        120,
+    )
+    .await;
     assert_eq!(
-        js(&c, "return document.getElementById('find').hidden").await,
-        json!(true)
+        js(&c, "return S.preview.conductors.map((p) => p.name)").await,
+        json!(["A", "B", "C"])
     );
+    shot(&c, &shots, "1b-suggested").await;
+    click(&c, "#clear").await;
+    until(&c, "return S.taps.length === 0", "the cleared taps", 30).await;
     for (k, t) in taps.iter().enumerate() {
         tap(&c, *t, 0).await;
         let ready = format!(

@@ -126,7 +126,7 @@ async function openCapture(name, kind) {
     Object.assign(S, { capture: name, kind, taps: [], negatives: [], ground: null, laser: 0, preview: null, history: [] });
   }
   $("where").textContent = kind === "live" ? "live: " + name : name; setStatus("choose conductors");
-  $("find").hidden = kind === "live"; $("fresh").hidden = kind !== "live";
+  $("fresh").hidden = kind !== "live";
   S.info = await api(srcBase());
   S.frame0 = await loadImage(frameUrl());
   const c = $("setup-canvas"); c.width = S.frame0.naturalWidth; c.height = S.frame0.naturalHeight;
@@ -206,7 +206,9 @@ $("clear").addEventListener("click", () => { S.history.push(snapshot()); Object.
 $("find").addEventListener("click", async () => {
   const b = $("find"); b.disabled = true;
   try {
-    const { conductors } = await api(`/api/captures/${encodeURIComponent(S.capture)}/detect`);
+    const { conductors } = await api(`${srcBase()}/detect`);
+    // A live source's suggestions are on a new snapshot: the frame they were found on.
+    if (S.kind === "live") { S.frame0 = await loadImage(frameUrl()); drawSetup(); }
     const phases = conductors.filter((c) => c.label === "phase");
     if (!phases.length) { toast("No conductor found by itself here: tap them."); return; }
     S.history.push(snapshot());

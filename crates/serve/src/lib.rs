@@ -87,6 +87,15 @@ pub trait Engine: Send + Sync + 'static {
     /// `gallop monitor --click` does).
     fn live_snapshot(&self, name: &str, job: &Job) -> anyhow::Result<(CaptureMeta, Frame)>;
 
+    /// Finds the conductors on live source `name` by themselves, as `gallop detect` does on
+    /// a capture: on its next frame and a second of motion after it. Returns that frame (the
+    /// new snapshot the suggestions are drawn on) with the detections.
+    fn live_detect(
+        &self,
+        name: &str,
+        job: &Job,
+    ) -> anyhow::Result<(CaptureMeta, Frame, serde_json::Value)>;
+
     /// Monitors `job` on live source `name` as `gallop monitor` does, until the source ends
     /// or `stop` says so; `sink` sees every frame, estimate, alarm and note. The last
     /// estimate's report files (`gallop monitor --out`) go into `out`; `None` when no estimate

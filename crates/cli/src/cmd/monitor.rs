@@ -168,31 +168,39 @@ fn open_settled(
     Ok((opened, profile))
 }
 
-/// The source's camera and its current frame (the first one a `sim:` source or a stored
-/// capture gives; a live stream's next one), for choosing taps before monitoring; waits at
-/// most `wait` for it.
-pub fn snapshot(
+/// The source's camera and its next `n` analysed frames (a `sim:` source's or a stored
+/// capture's first ones; a live stream's next ones), for choosing taps before monitoring (and
+/// for finding the conductors, which needs a second of motion); waits at most `wait` for
+/// each.
+pub fn first_frames(
     mut args: Args,
     matches: &clap::ArgMatches,
+    n: usize,
     wait: Duration,
-) -> anyhow::Result<(CaptureMeta, Frame)> {
+) -> anyhow::Result<(CaptureMeta, Vec<Frame>)> {
     let (opened, _) = open_settled(&mut args, Some(matches))?;
     let afps = args.job.pipeline.analysis_fps.min(opened.meta.fps);
-    let feed = Feed::start((opened.make)(afps), 1);
-    let t0 = std::time::Instant::now();
-    loop {
+    let feed = Feed::start((opened.make)(afps), n.max(1));
+    let mut frames = Vec::with_capacity(n);
+    let mut t0 = std::time::Instant::now();
+    while frames.len() < n.max(1) {
         match feed.next(Duration::from_millis(100)) {
-            gallop_monitor::Next::Frame(f) => return Ok((opened.meta, *f)),
+            gallop_monitor::Next::Frame(f) => {
+                frames.push(*f);
+                t0 = std::time::Instant::now();
+            }
             gallop_monitor::Next::Idle if t0.elapsed() < wait => {}
             gallop_monitor::Next::Idle => bail!(
                 "{}: no frame in {:.0} s (is the camera on and reachable?)",
                 feed.describe(),
                 wait.as_secs_f64()
             ),
+            gallop_monitor::Next::End if !frames.is_empty() => break,
             gallop_monitor::Next::End => bail!("{}: ended before its first frame", feed.describe()),
             gallop_monitor::Next::Failed(e) => bail!("{}: {e}", feed.describe()),
         }
     }
+    Ok((opened.meta, frames))
 }
 
 /// Runs the monitor of `args` as `drive` says; returns its summary and the alarms raised.

@@ -155,6 +155,9 @@ impl Engine {
     }
 }
 
+/// How long a live source may take to give a frame before the terminal says it gave none.
+const SNAPSHOT_WAIT: std::time::Duration = std::time::Duration::from_secs(15);
+
 /// A URL with its user and password (`rtsp://user:pass@host/...`) masked, for what the
 /// tablet shows.
 fn redact(source: &str) -> String {
@@ -367,7 +370,33 @@ impl gallop_serve::Engine for Engine {
             job.taps.push([0.0, 0.0]);
         }
         let (args, m) = monitor_args(&monitor_argv(&job, l, &LiveSettings::default(), None))?;
-        monitor::snapshot(args, &m, std::time::Duration::from_secs(15))
+        let (meta, mut frames) = monitor::first_frames(args, &m, 1, SNAPSHOT_WAIT)?;
+        Ok((meta, frames.swap_remove(0)))
+    }
+
+    fn live_detect(
+        &self,
+        name: &str,
+        job: &Job,
+    ) -> anyhow::Result<(CaptureMeta, Frame, serde_json::Value)> {
+        let l = self.live(name)?;
+        let mut job = job.clone();
+        if job.taps.is_empty() {
+            job.taps.push([0.0, 0.0]);
+        }
+        let (args, m) = monitor_args(&monitor_argv(&job, l, &LiveSettings::default(), None))?;
+        // The first frame and a second of motion after it, as `gallop detect` reads a capture.
+        let n = 1 + gallop_detect::DEFAULT_MOTION_FRAMES;
+        let (meta, mut frames) = monitor::first_frames(args, &m, n, SNAPSHOT_WAIT)?;
+        let lumas: Vec<&gallop_capture::LumaImage> = frames[1..].iter().map(|f| f.luma()).collect();
+        let found = gallop_detect::detect(
+            frames[0].luma(),
+            &lumas,
+            &gallop_detect::DetectConfig::default(),
+        )
+        .with_context(|| format!("live source {name}"))?;
+        let value = serde_json::to_value(&found.conductors)?;
+        Ok((meta, frames.swap_remove(0), value))
     }
 
     fn monitor(

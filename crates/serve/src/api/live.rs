@@ -34,6 +34,13 @@ pub struct Snapshots {
 }
 
 impl Snapshots {
+    /// Keeps `snap` as the snapshot of `name`.
+    fn put(&self, name: &str, snap: Snapshot) {
+        if let Ok(mut m) = self.taken.lock() {
+            m.insert(name.to_string(), Arc::new(snap));
+        }
+    }
+
     /// The kept snapshot of `name`, or a new one when there is none or `fresh`.
     fn get(
         &self,
@@ -134,6 +141,27 @@ pub async fn frame(
     })
     .await?;
     Ok(([(header::CONTENT_TYPE, "image/jpeg")], jpeg).into_response())
+}
+
+/// The conductors the detector finds on the source's next frame and a second of motion
+/// after it; that frame becomes the snapshot (the page reloads it), so the suggested taps are
+/// on the frame shown.
+pub async fn detect(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+) -> Result<Response, ApiError> {
+    source_of(&state, &name)?;
+    let body = blocking(move || {
+        let (meta, frame, found) = state
+            .engine
+            .live_detect(&name, &Job::default())
+            .map_err(|e| ApiError::refused(format!("{e:#}")))?;
+        let index = frame.index;
+        state.snapshots.put(&name, Snapshot { meta, frame });
+        Ok(serde_json::json!({ "conductors": found, "frame": index }))
+    })
+    .await?;
+    Ok(Json(body).into_response())
 }
 
 /// Taps on the snapshot -> the snapped prompts and the traced lines, as for a capture.

@@ -79,6 +79,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/live/{name}", get(live::info))
         .route("/api/live/{name}/frame.jpg", get(live::frame))
         .route("/api/live/{name}/preview", post(live::preview))
+        .route("/api/live/{name}/detect", get(live::detect))
         .route("/api/runs", get(runs::list).post(runs::start))
         .route("/api/runs/{id}", get(runs::state))
         .route("/api/runs/{id}/stop", post(runs::stop))

@@ -538,6 +538,13 @@ mod tests {
         fn live_snapshot(&self, _: &str, _: &Job) -> anyhow::Result<(CaptureMeta, Frame)> {
             anyhow::bail!("not used")
         }
+        fn live_detect(
+            &self,
+            _: &str,
+            _: &Job,
+        ) -> anyhow::Result<(CaptureMeta, Frame, serde_json::Value)> {
+            anyhow::bail!("not used")
+        }
         fn monitor(
             &self,
             _: &Job,
