@@ -561,6 +561,18 @@ async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_ala
             .contains("ALARM amplitude: conductor B"),
         "{banner}"
     );
+    // The dashboard's spectrum: each conductor's, peaking at the 0.3 Hz gallop.
+    let peaks = js(
+        &c,
+        "return S.run.monitor.spectrum.map((s) => s.frequency_hz[s.amplitude_m.indexOf(Math.max(...s.amplitude_m))])",
+    )
+    .await;
+    let peaks = peaks.as_array().unwrap();
+    assert_eq!(peaks.len(), 3, "{peaks:?}");
+    assert!(
+        peaks.iter().all(|f| (f.as_f64().unwrap() - 0.3).abs() < 0.06),
+        "{peaks:?}"
+    );
     let live = shown_in(&c, "#live-summary").await;
     assert!(
         live["B"][0].as_str().unwrap().parse::<f64>().unwrap() > 1.5,

@@ -429,11 +429,13 @@ $("new-run").addEventListener("click", () => { if (S.run) location.hash = (S.run
 function liveEvent(m, ev) {
   if (ev.type === "estimate") {
     m.latest = ev.estimate; m.latency_s = ev.latency_s; m.estimates += 1; m.history.push(ev.point);
+    m.spectrum = ev.spectrum; m.dropped = ev.dropped;
+    if (m.history.length > 1800) m.history.shift();
   } else if (ev.type === "alarm") {
     const same = (a) => a.alarm === ev.alarm && a.conductors.join() === ev.conductors.join();
     m.active_alarms = m.active_alarms.filter((a) => !same(a));
     if (ev.event === "raised") m.active_alarms.push(ev);
-    m.alarm_log.push(ev);
+    m.alarm_log.push(ev); if (m.alarm_log.length > 100) m.alarm_log.shift();
   } else if (ev.type === "displacement") {
     let d = m.displacement.find((x) => x.conductor === ev.conductor);
     if (!d) { d = { conductor: ev.conductor, t_s: [], d_m: [] }; m.displacement.push(d); }
@@ -456,7 +458,7 @@ function renderDash() {
     al.textContent = m.active_alarms.map((a) => a.message).join("  ·  ");
   }
   const e = m.latest, t = $("live-summary"); t.replaceChildren();
-  $("dash-window").textContent = e ? `${e.window.from_s.toFixed(1)}–${e.window.to_s.toFixed(1)} s, ${m.estimates} estimate(s), latency ${m.latency_s.toFixed(2)} s, overall ${e.status}` : "waiting for the first estimate…";
+  $("dash-window").textContent = e ? `${e.window.from_s.toFixed(1)}–${e.window.to_s.toFixed(1)} s, ${m.estimates} estimate(s), latency ${m.latency_s.toFixed(2)} s, ${m.dropped} frame(s) dropped, overall ${e.status}` : "waiting for the first estimate…";
   if (e) {
     t.append(el("tr", {}, ...["Conductor", "Status", "Amplitude m [95 %]", "Frequency Hz [95 %]", "Tracked"].map((h) => el("th", {}, h))));
     for (const c of e.conductors) {
@@ -480,6 +482,7 @@ function renderDash() {
   const st = S.run.job.settings || {};
   lineChart($("chart-live-amplitude"), amp, { xlabel: "t, s", hline: st.alarm_amplitude_m || null });
   lineChart($("chart-live-displacement"), m.displacement.map((d) => ({ name: d.conductor, colour: colour(d.conductor), xs: d.t_s, ys: d.d_m })), { xlabel: "t, s" });
+  lineChart($("chart-live-spectrum"), m.spectrum.map((d) => ({ name: d.conductor, colour: colour(d.conductor), xs: d.frequency_hz, ys: d.amplitude_m })), { xlabel: "f, Hz" });
   lineChart($("chart-live-spacing"), [{ name: "min", colour: "#000", xs, ys: m.history.map((p) => p.min_spacing_m) }], { xlabel: "t, s", hline: st.alarm_spacing_m || null });
   $("alarm-log").replaceChildren(...m.alarm_log.slice(-12).reverse().map((a) => el("li", {}, `${a.t_s.toFixed(1)} s ${a.event}: ${a.message}`)));
 }

@@ -21,6 +21,8 @@ pub const HISTORY: usize = 1800;
 pub const ALARM_LOG: usize = 100;
 /// `gallop monitor`'s default window, seconds (the displacement chart's span when unset).
 const DEFAULT_WINDOW_S: f64 = 40.0;
+/// The spectrum is shown up to here, Hz (galloping is 0.1-3 Hz).
+const SPECTRUM_MAX_HZ: f64 = 3.0;
 
 /// What the dashboard of a live run shows.
 #[derive(Debug, Clone, Serialize)]
@@ -39,6 +41,8 @@ pub struct LiveState {
     pub history: VecDeque<HistoryPoint>,
     /// Each conductor's displacement at its amplitude station over the last window.
     pub displacement: Vec<DisplacementSeries>,
+    /// The last estimate's spectrum of each conductor with a measured frequency.
+    pub spectrum: Vec<SpectrumSeries>,
     /// The alarms raised and not yet cleared.
     pub active_alarms: Vec<AlarmEvent>,
     /// The last alarm events, oldest first (at most [`ALARM_LOG`]).
@@ -82,6 +86,18 @@ pub struct DisplacementSeries {
     pub d_m: Vec<f64>,
 }
 
+/// A conductor's spectrum over an estimate's window, up to [`SPECTRUM_MAX_HZ`].
+#[derive(Debug, Clone, Serialize)]
+pub struct SpectrumSeries {
+    /// The conductor's name.
+    pub conductor: String,
+    /// Bin frequencies, Hz.
+    pub frequency_hz: Vec<f64>,
+    /// Peak-to-trough amplitude per bin, metres (the convention of every amplitude gallop
+    /// reports, as spectrum.png).
+    pub amplitude_m: Vec<f64>,
+}
+
 /// The WebSocket's `estimate` event.
 #[derive(Debug, Clone, Serialize)]
 pub struct EstimateEvent {
@@ -93,6 +109,8 @@ pub struct EstimateEvent {
     pub dropped: u64,
     /// Its point on the time charts.
     pub point: HistoryPoint,
+    /// Its spectra.
+    pub spectrum: Vec<SpectrumSeries>,
 }
 
 /// The WebSocket's `displacement` event: samples new since the last one.
@@ -119,6 +137,7 @@ impl LiveState {
             dropped: 0,
             history: VecDeque::new(),
             displacement: Vec::new(),
+            spectrum: Vec::new(),
             active_alarms: Vec::new(),
             alarm_log: VecDeque::new(),
             degraded: None,
@@ -134,6 +153,7 @@ impl LiveState {
         self.latency_s = Some(e.latency_s);
         self.dropped = e.dropped;
         self.estimates += 1;
+        self.spectrum = e.spectrum.clone();
         self.history.push_back(e.point.clone());
         while self.history.len() > HISTORY {
             self.history.pop_front();
@@ -177,6 +197,31 @@ impl LiveState {
         series.t_s.drain(..old);
         series.d_m.drain(..old);
     }
+}
+
+/// Each conductor's spectrum in `r` (Hann-windowed, as `gallop measure` plots it).
+fn spectra_of(r: &gallop_report::report::Report) -> Vec<SpectrumSeries> {
+    r.details
+        .conductors
+        .iter()
+        .filter_map(|d| {
+            let f = d.frequency.value()?;
+            let (hz, amp): (Vec<f64>, Vec<f64>) = f
+                .spectrum
+                .frequency_hz
+                .iter()
+                .zip(&f.spectrum.amplitude_m)
+                .filter(|(hz, _)| **hz <= SPECTRUM_MAX_HZ)
+                // Sinusoid amplitudes are half peak-to-trough.
+                .map(|(hz, a)| (*hz, 2.0 * a))
+                .unzip();
+            Some(SpectrumSeries {
+                conductor: r.name_of(d.conductor),
+                frequency_hz: hz,
+                amplitude_m: amp,
+            })
+        })
+        .collect()
 }
 
 /// The estimate's point on the time charts.
@@ -227,6 +272,7 @@ impl MonitorSink for View<'_> {
             },
         );
         let ev = EstimateEvent {
+            spectrum: spectra_of(&e.report),
             point: point_of(&estimate),
             estimate,
             latency_s: e.latency_s,
