@@ -30,6 +30,7 @@ use classify::{Features, Shape};
 use gallop_imgproc::adsorb::{AdsorbConfig, Adsorbed};
 use gallop_imgproc::ridge::Polarity;
 use gallop_imgproc::trace::{look_with_width, Follower, LineLook, TraceConfig};
+use gallop_imgproc::polyline::{distance_to_polyline, same_line, v_at};
 use gallop_imgproc::LumaImage;
 use gallop_report::report::Naming;
 use serde::Serialize;
@@ -462,66 +463,6 @@ fn dedupe(found: &mut Vec<Detection>) {
         k += 1;
         keep[k - 1]
     });
-}
-
-/// Whether two polylines (ordered by u) are one line: over their common columns (at least 30
-/// of them), the rows differ by at most `tol_px` at four in five columns.
-pub fn same_line(a: &[[f64; 2]], b: &[[f64; 2]], tol_px: f64) -> bool {
-    let (Some(a0), Some(a1), Some(b0), Some(b1)) = (a.first(), a.last(), b.first(), b.last())
-    else {
-        return false;
-    };
-    let (lo, hi) = (a0[0].max(b0[0]), a1[0].min(b1[0]));
-    if hi - lo < 30.0 {
-        return false;
-    }
-    let (mut near, mut n) = (0usize, 0usize);
-    let mut u = lo;
-    while u <= hi {
-        if let (Some(va), Some(vb)) = (v_at(a, u), v_at(b, u)) {
-            n += 1;
-            if (va - vb).abs() <= tol_px {
-                near += 1;
-            }
-        }
-        u += 4.0;
-    }
-    n > 0 && near * 5 >= n * 4
-}
-
-/// Row of polyline `line` (ordered by u) at column `u`, interpolated; `None` outside it.
-pub fn v_at(line: &[[f64; 2]], u: f64) -> Option<f64> {
-    let i = line.partition_point(|p| p[0] < u);
-    if i == 0 {
-        return (line.first()?[0] == u).then(|| line[0][1]);
-    }
-    let (a, b) = (line[i - 1], *line.get(i)?);
-    let t = if b[0] > a[0] {
-        (u - a[0]) / (b[0] - a[0])
-    } else {
-        0.0
-    };
-    Some(a[1] + t * (b[1] - a[1]))
-}
-
-/// Distance from `p` to a polyline, px (infinite for an empty one).
-pub fn distance_to_polyline(p: [f64; 2], line: &[[f64; 2]]) -> f64 {
-    if line.len() == 1 {
-        return (p[0] - line[0][0]).hypot(p[1] - line[0][1]);
-    }
-    line.windows(2)
-        .map(|s| {
-            let (a, b) = (s[0], s[1]);
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            let l2 = dx * dx + dy * dy;
-            let t = if l2 > 0.0 {
-                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// Each line's row at one reference column: the middle of the columns all lines share (or of

@@ -1,7 +1,8 @@
 //! Where to tap a detected conductor: as the simulated operator does, where the other lines
 //! are clear of it, and only where adsorption snaps back onto it.
 
-use crate::{distance_to_polyline, v_at, DetectConfig, Detection};
+use crate::{DetectConfig, Detection};
+use gallop_imgproc::polyline::{distance_to_polyline, v_at};
 use gallop_imgproc::adsorb::Adsorbed;
 use gallop_imgproc::LumaImage;
 

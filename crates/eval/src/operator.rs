@@ -18,6 +18,7 @@
 use crate::error::{EvalError, TruthError};
 use gallop_capture::truth::{ProjectedCentreline, Truth};
 use gallop_geometry::PlaneSpec;
+pub use gallop_imgproc::polyline::distance_to_polyline;
 use gallop_pipeline::Taps;
 use gallop_sim::rng::hash_u64;
 use gallop_sim::{Scene, Simulation};
@@ -347,28 +348,6 @@ fn clear_tap(
 pub fn unit(seed: u64, purpose: u64, k: u64) -> f64 {
     let h = hash_u64(seed ^ hash_u64(purpose ^ hash_u64(k.wrapping_add(0x7a95))));
     (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// Distance from `p` to a polyline (its segments).
-pub fn distance_to_polyline(p: [f64; 2], line: &[[f64; 2]]) -> f64 {
-    match line.len() {
-        0 => f64::INFINITY,
-        1 => (p[0] - line[0][0]).hypot(p[1] - line[0][1]),
-        _ => line
-            .windows(2)
-            .map(|s| {
-                let (a, b) = (s[0], s[1]);
-                let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-                let l2 = dx * dx + dy * dy;
-                let t = if l2 > 0.0 {
-                    (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
-            })
-            .fold(f64::INFINITY, f64::min),
-    }
 }
 
 /// The point of a polyline nearest to column `u` and the unit normal there (pointing down

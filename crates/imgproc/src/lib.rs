@@ -14,6 +14,8 @@
 //! - [`columns`]: a binary mask as runs per column, with 8-connected components;
 //! - [`curve`]: smooth `v = f(u)` fits (Chebyshev polynomial or penalised cubic spline) with
 //!   robust reweighting;
+//! - [`polyline`]: a point's distance from a polyline, its row at a column, whether two are
+//!   one line;
 //! - [`register`]: a frame registered to a reference under a small camera rotation (the
 //!   stabilisation's measurement of tripod shake on the static background);
 //! - [`stats`]: the median and MAD-based spreads;
@@ -24,6 +26,7 @@ pub mod adsorb;
 pub mod bundle;
 pub mod columns;
 pub mod curve;
+pub mod polyline;
 pub mod register;
 pub mod ridge;
 pub mod stats;
