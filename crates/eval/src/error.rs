@@ -35,6 +35,9 @@ pub enum EvalError {
         /// The first variant's rate, frames/s.
         others_fps: f64,
     },
+    /// The detector refused the clip's frames.
+    #[error("detection: {0}")]
+    Detect(String),
     /// The conductor the laser is aimed at is not a phase the operator could tap on frame 0.
     #[error("the laser conductor {conductor} is not a phase in view on frame 0: nothing to range")]
     LaserNotInView {

@@ -52,6 +52,10 @@
 //! them in parallel; [`EvalReport`] holds the tables with the issue's targets and prints them
 //! ([`EvalReport::to_text`]).
 //!
+//! **Detection** ([`detect`], `gallop eval --detect`): the automatic detector of issue 16 on
+//! every preset's frame 0 and first motion frames, scored against the true centrelines: phases
+//! found and missed, false conductors, labels, names out of order, time.
+//!
 //! **Trust** ([`trust`], `gallop eval --trust`): nominal and misused captures (taps on trees or
 //! in the wrong order, logs in the wrong unit, a wrong azimuth, partial sensors) measured as
 //! `gallop measure` measures them, every value classed ok-and-right, ok-and-wrong (the defect)
@@ -65,6 +69,7 @@
 pub mod accuracy;
 mod assemble;
 mod clip;
+pub mod detect;
 mod error;
 pub mod metrics;
 mod operator;

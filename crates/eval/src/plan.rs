@@ -281,7 +281,7 @@ pub struct Plan {
 }
 
 /// Checks preset names, naming the bad one and listing the good ones.
-fn check_presets(names: &[String]) -> Result<(), EvalError> {
+pub(crate) fn check_presets(names: &[String]) -> Result<(), EvalError> {
     let known = gallop_sim::preset_names();
     for n in names {
         if !known.contains(&n.as_str()) {

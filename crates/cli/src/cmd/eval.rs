@@ -65,6 +65,12 @@ pub struct Args {
     /// classed ok-and-right, ok-and-wrong or flagged against the truth.
     #[arg(long)]
     pub trust: bool,
+    /// The automatic-detection table instead (issue 16): `gallop detect` on frame 0 and the
+    /// first 25 motion frames of every preset (or --presets, --seeds, capture folders),
+    /// scored against the true centrelines: phases found and missed, false conductors, labels,
+    /// names out of order, time, and the issue's targets.
+    #[arg(long, conflicts_with_all = ["ablation", "trust", "checkpoint"])]
+    pub detect: bool,
 }
 
 fn after_help() -> String {
@@ -143,17 +149,87 @@ fn run_trust(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `gallop eval --detect`: the scenes one after the other (so that one scene's detection time
+/// is not another's load), a line on standard error as each is done.
+fn run_detect(args: &Args) -> anyhow::Result<()> {
+    use gallop_eval::detect::{evaluate_detect, DetectRequest};
+    check_analysis_fps(args.analysis_fps)?;
+    let req = DetectRequest {
+        presets: args.presets.clone(),
+        seeds: args.seeds,
+        captures: args.captures.clone(),
+        analysis_fps: args.analysis_fps,
+    };
+    check_json_path(args)?;
+    let started = std::time::Instant::now();
+    let report = evaluate_detect(&req, &|done, total, scene, r| match r {
+        Ok(row) => errln!(
+            "[{done}/{total}] {scene}: {} of {} phase(s) found, {} false, {:.2} s",
+            row.score.found,
+            row.score.phases,
+            row.score.false_conductors.len(),
+            row.detect_s
+        ),
+        Err(why) => errln!("[{done}/{total}] {scene}: FAILED: {why}"),
+    })?;
+    out!("{}", report.to_text());
+    outln!(
+        "\ngallop eval --detect: {} scene(s) in {:.0} s",
+        report.rows.len(),
+        started.elapsed().as_secs_f64()
+    );
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report)? + "\n";
+        super::out_dir::write_file_atomic("--json", path, text.as_bytes())?;
+        outln!("wrote {}", path.display());
+    }
+    if !report.failed.is_empty() {
+        bail!("{} scene(s) could not be evaluated", report.failed.len());
+    }
+    if args.strict {
+        let failed = report.targets.iter().filter(|t| !t.pass).count();
+        if failed > 0 {
+            bail!("{failed} target check(s) failed (--strict)");
+        }
+    }
+    Ok(())
+}
+
+fn check_analysis_fps(fps: f64) -> anyhow::Result<()> {
+    if !(fps.is_finite() && fps > 0.0) {
+        bail!("--analysis-fps = {fps} must be a number > 0");
+    }
+    Ok(())
+}
+
+/// Checked before minutes of evaluation rather than after.
+fn check_json_path(args: &Args) -> anyhow::Result<()> {
+    if let Some(path) = &args.json {
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
+        if path.is_dir() || parent.is_some_and(|p| !p.is_dir()) {
+            bail!(
+                "--json {}: {}; give a file in an existing folder",
+                path.display(),
+                if path.is_dir() {
+                    "is a folder"
+                } else {
+                    "its folder does not exist"
+                }
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Runs `gallop eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.trust {
         return run_trust(&args);
     }
-    if !(args.analysis_fps.is_finite() && args.analysis_fps > 0.0) {
-        bail!(
-            "--analysis-fps = {} must be a number > 0",
-            args.analysis_fps
-        );
+    if args.detect {
+        return run_detect(&args);
     }
+    check_analysis_fps(args.analysis_fps)?;
     if args.monte_carlo < 20 {
         bail!("--monte-carlo = {} must be at least 20", args.monte_carlo);
     }
@@ -176,21 +252,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ..EvalOptions::default()
         },
     };
-    if let Some(path) = &args.json {
-        // Checked now rather than after minutes of evaluation.
-        let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
-        if path.is_dir() || parent.is_some_and(|p| !p.is_dir()) {
-            bail!(
-                "--json {}: {}; give a file in an existing folder",
-                path.display(),
-                if path.is_dir() {
-                    "is a folder"
-                } else {
-                    "its folder does not exist"
-                }
-            );
-        }
-    }
+    check_json_path(&args)?;
     let started = std::time::Instant::now();
     let view = ProgressView::new();
     let report = evaluate(&req, &|p| view.show(p))?;
