@@ -35,7 +35,7 @@ impl Default for MotionConfig {
     fn default() -> Self {
         MotionConfig {
             samples: 9,
-            search_px: 8,
+            search_px: 16,
             still_px: 1.0,
             max_rough_share: 0.35,
             min_rough_px: 1.0,
@@ -104,6 +104,11 @@ pub fn measure(
     for (k, p) in picks.iter().enumerate() {
         let s = slope(k);
         let mut v = p[1];
+        // Rows per frame at the last two finds: a conductor galloping at 0.5 Hz moves ten
+        // pixels and more between analysed frames, more than the search reaches, but its
+        // speed changes little from one frame to the next.
+        let mut speed = 0.0f64;
+        let mut last_found = true;
         for f in frames {
             // A line swinging out of the frame is not lost: that sample stops there.
             let h = f.height() as f64;
@@ -111,10 +116,11 @@ pub fn measure(
                 out_of_frame += frames.len() - disp[k].len();
                 break;
             }
+            let predicted = v + speed;
             let found = best_row(
                 f,
                 p[0],
-                v,
+                predicted,
                 s,
                 bar,
                 look,
@@ -124,10 +130,19 @@ pub fn measure(
             );
             match found {
                 Some((row, r)) if r >= threshold => {
+                    if last_found {
+                        speed = row - v;
+                    }
                     v = row;
+                    last_found = true;
                     disp[k].push(Some(row - p[1]));
                 }
-                _ => disp[k].push(None),
+                _ => {
+                    // Lost: the next frame is searched where the speed would take it.
+                    v = predicted;
+                    last_found = false;
+                    disp[k].push(None);
+                }
             }
         }
     }

@@ -50,6 +50,25 @@ pub struct DetectRow {
     pub detect_s: f64,
     /// The score.
     pub score: SceneScore,
+    /// Every detection, in the detector's order.
+    pub found: Vec<Found>,
+}
+
+/// One detection, as the JSON lists it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Found {
+    /// Its name (A, B, G, x1...).
+    pub name: String,
+    /// Its label.
+    pub label: gallop_detect::Label,
+    /// Where it would be tapped, px.
+    pub tap_px: [f64; 2],
+    /// Its width, px.
+    pub width_px: f64,
+    /// Why it got its label.
+    pub reason: String,
+    /// The scene id of the true conductor it matches, if any.
+    pub matches: Option<usize>,
 }
 
 /// Everything `gallop eval --detect` found.
@@ -167,14 +186,34 @@ pub fn detect_scene(spec: &ClipSpec, analysis_fps: f64) -> Result<DetectRow, Eva
     Ok(row(scene, seed, &found, detect_s, &truth))
 }
 
-fn row(scene: String, seed: u64, found: &Detections, detect_s: f64, truth: &[TruthLine]) -> DetectRow {
+fn row(
+    scene: String,
+    seed: u64,
+    found: &Detections,
+    detect_s: f64,
+    truth: &[TruthLine],
+) -> DetectRow {
+    let score = score_scene(truth, found);
     DetectRow {
         scene,
         seed,
         image_size: found.image_size,
         motion_frames: found.motion_frames,
         detect_s,
-        score: score_scene(truth, found),
+        found: found
+            .conductors
+            .iter()
+            .zip(&score.matched)
+            .map(|(d, m)| Found {
+                name: d.name.clone(),
+                label: d.label,
+                tap_px: d.tap_px,
+                width_px: d.width_px,
+                reason: d.reason.clone(),
+                matches: *m,
+            })
+            .collect(),
+        score,
     }
 }
 
