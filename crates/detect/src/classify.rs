@@ -11,6 +11,7 @@
 use crate::motion::{self, Motion, MotionVerdict};
 use crate::{DetectConfig, Detection, Label, Traced};
 use gallop_imgproc::curve::CurveModel;
+use gallop_imgproc::polyline::v_at;
 use gallop_imgproc::LumaImage;
 use serde::Serialize;
 
@@ -59,7 +60,8 @@ pub struct Features {
     pub mean_slope: f64,
     /// Line strength at the seed, in noise standard deviations.
     pub snr: f64,
-    /// Darkness (brightness) integrated across the line, luma x px, median along it.
+    /// Darkness (brightness) integrated across the line relative to the background's, px,
+    /// median along it.
     pub ink: f64,
     /// How it moves.
     pub motion: Motion,
@@ -173,6 +175,7 @@ pub(crate) fn describe(
         reason,
         polarity: a.polarity,
         features: f,
+        look: t.look,
     }
 }
 
@@ -225,25 +228,50 @@ fn fit_rms_px(line: &[[f64; 2]]) -> f64 {
     (ss / u.len() as f64).sqrt()
 }
 
-/// Darkness (brightness for a bright line) integrated across the followed line at 15 columns
-/// along it, median: it scales with the wire's diameter, whatever the blur.
+/// Darkness (brightness for a bright line) integrated across the followed line at 40 places
+/// along it (each the mean profile of 7 columns along the line: at night one column's profile
+/// is mostly noise), as a share of the background's brightness (of the room above it),
+/// median: it scales with the wire's diameter, whatever the blur and the sky.
 fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
+    const PLACES: usize = 40;
+    const HALF_COLS: i64 = 3;
     let sign = t.look.polarity.sign() as f64;
-    let half = (t.adsorbed.width_px.max(t.look.width_px) + 3.0).ceil() as i64;
+    let half = (t.adsorbed.width_px.max(t.look.width_px) + 2.0).ceil() as i64;
+    let reach = half + 3;
     let (w, h) = (luma.width() as i64, luma.height() as i64);
     let mut vals: Vec<f64> = Vec::new();
-    for k in 0..15 {
-        let p = line[((k as f64 + 0.5) / 15.0 * line.len() as f64) as usize];
-        let (u, c) = (p[0].round() as i64, p[1].round() as i64);
-        if u < 0 || u >= w || c - half - 3 < 0 || c + half + 3 >= h {
+    let mut profile = vec![0.0f64; (2 * reach + 1) as usize];
+    for k in 0..PLACES {
+        let p = line[((k as f64 + 0.5) / PLACES as f64 * line.len() as f64) as usize];
+        profile.iter_mut().for_each(|x| *x = 0.0);
+        let mut n = 0.0;
+        for du in -HALF_COLS..=HALF_COLS {
+            let u = p[0].round() as i64 + du;
+            let Some(v) = v_at(line, u as f64) else {
+                continue;
+            };
+            let c = v.round() as i64;
+            if u < 0 || u >= w || c - reach < 0 || c + reach >= h {
+                continue;
+            }
+            for (i, x) in profile.iter_mut().enumerate() {
+                *x += luma.get_pixel(u as u32, (c - reach + i as i64) as u32)[0] as f64;
+            }
+            n += 1.0;
+        }
+        if n == 0.0 {
             continue;
         }
-        let at = |v: i64| luma.get_pixel(u as u32, v as u32)[0] as f64;
-        let mut bg: Vec<f64> = (1..=3)
-            .flat_map(|d| [at(c - half - d), at(c + half + d)])
-            .collect();
+        profile.iter_mut().for_each(|x| *x /= n);
+        let last = profile.len() - 1;
+        let mut bg: Vec<f64> = (0..3).flat_map(|d| [profile[d], profile[last - d]]).collect();
         let bg = gallop_imgproc::stats::median_in_place(&mut bg);
-        vals.push((c - half..=c + half).map(|v| sign * (bg - at(v))).sum());
+        // Relative to what the wire hides (the sky's brightness behind a dark wire, the room
+        // left above it for a bright one): a wire's share of the light it blocks scales with
+        // its diameter whatever the sky's brightness, which changes from the zenith down.
+        let room = if sign > 0.0 { bg } else { 1.0 - bg }.max(0.03);
+        let across: f64 = profile[3..=last - 3].iter().map(|x| sign * (bg - x)).sum();
+        vals.push(across / room);
     }
     if vals.is_empty() {
         return 0.0;

@@ -21,6 +21,7 @@
 //!    thinner earth wire) is the ground wire; the rest are phases, named A, B, C top down by
 //!    [`gallop_report::report::Naming`] as tapped conductors are.
 
+mod bundle;
 pub mod classify;
 pub mod motion;
 pub mod seeds;
@@ -87,6 +88,9 @@ pub struct Detection {
     /// The shape and motion measured.
     #[serde(skip)]
     pub features: Features,
+    /// How the line looked where it was traced from (for following it through the frames).
+    #[serde(skip)]
+    pub look: LineLook,
 }
 
 /// What [`detect`] found, in spatial order (conductors top down, then the rest).
@@ -298,6 +302,7 @@ pub fn detect(
             d.sub_conductors = a.sub_offsets.len().max(1);
         }
     }
+    bundle::group(&mut found, motion, cfg);
     let mut out = Detections {
         conductors: found,
         image_size: [w, h],

@@ -86,70 +86,124 @@ pub fn measure(
     let picks: Vec<[f64; 2]> = (0..n)
         .map(|k| line[((k as f64 + 0.5) / n as f64 * line.len() as f64) as usize])
         .collect();
-    let bar = Bar::for_width(look.width_px);
     let slope = |k: usize| {
         let i = ((k as f64 + 0.5) / n as f64 * line.len() as f64) as usize;
-        let (a, b) = (line[i.saturating_sub(5)], line[(i + 5).min(line.len() - 1)]);
-        if b[0] > a[0] {
-            (b[1] - a[1]) / (b[0] - a[0])
-        } else {
-            0.0
-        }
+        slope_at(line, i)
     };
-    let threshold = 0.2 * look.contrast;
     // disp[k][t]: displacement of sample k on frame t (None: lost).
-    let mut disp: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(frames.len()); n];
-    let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mut disp: Vec<Vec<Option<f64>>> = Vec::with_capacity(n);
     let mut out_of_frame = 0usize;
     for (k, p) in picks.iter().enumerate() {
-        let s = slope(k);
-        let mut v = p[1];
-        // Rows per frame at the last two finds: a conductor galloping at 0.5 Hz moves ten
-        // pixels and more between analysed frames, more than the search reaches, but its
-        // speed changes little from one frame to the next.
-        let mut speed = 0.0f64;
-        let mut last_found = true;
-        for f in frames {
-            // A line swinging out of the frame is not lost: that sample stops there.
-            let h = f.height() as f64;
-            if v < EDGE_PX || v > h - 1.0 - EDGE_PX {
-                out_of_frame += frames.len() - disp[k].len();
-                break;
+        let (d, out) = follow_sample(*p, slope(k), look, frames, cfg);
+        out_of_frame += out;
+        disp.push(d);
+    }
+    summarise(&picks, &disp, out_of_frame, cfg)
+}
+
+/// The line's slope around its point `i` (over 5 points each side).
+fn slope_at(line: &[[f64; 2]], i: usize) -> f64 {
+    let (a, b) = (line[i.saturating_sub(5)], line[(i + 5).min(line.len() - 1)]);
+    if b[0] > a[0] {
+        (b[1] - a[1]) / (b[0] - a[0])
+    } else {
+        0.0
+    }
+}
+
+/// The displacement of the line at its point `p` (slope `slope`) on each frame (`None`:
+/// lost, or out of the frame), and the number of frames after it swung out of the frame.
+fn follow_sample(
+    p: [f64; 2],
+    slope: f64,
+    look: &LineLook,
+    frames: &[&LumaImage],
+    cfg: &MotionConfig,
+) -> (Vec<Option<f64>>, usize) {
+    let bar = Bar::for_width(look.width_px);
+    let threshold = 0.2 * look.contrast;
+    let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mut disp = Vec::with_capacity(frames.len());
+    let mut v = p[1];
+    // Rows per frame at the last two finds: a conductor galloping at 0.5 Hz moves ten
+    // pixels and more between analysed frames, more than the search reaches, but its
+    // speed changes little from one frame to the next.
+    let mut speed = 0.0f64;
+    let mut last_found = true;
+    for f in frames {
+        // A line swinging out of the frame is not lost: that sample stops there.
+        let h = f.height() as f64;
+        if v < EDGE_PX || v > h - 1.0 - EDGE_PX {
+            let gone = frames.len() - disp.len();
+            disp.resize(frames.len(), None);
+            return (disp, gone);
+        }
+        let predicted = v + speed;
+        let found = best_row(
+            f,
+            p[0],
+            predicted,
+            slope,
+            bar,
+            look,
+            cfg.search_px,
+            &mut scratch,
+            &mut out,
+        );
+        match found {
+            Some((row, r)) if r >= threshold => {
+                if last_found {
+                    speed = row - v;
+                }
+                v = row;
+                last_found = true;
+                disp.push(Some(row - p[1]));
             }
-            let predicted = v + speed;
-            let found = best_row(
-                f,
-                p[0],
-                predicted,
-                s,
-                bar,
-                look,
-                cfg.search_px,
-                &mut scratch,
-                &mut out,
-            );
-            match found {
-                Some((row, r)) if r >= threshold => {
-                    if last_found {
-                        speed = row - v;
-                    }
-                    v = row;
-                    last_found = true;
-                    disp[k].push(Some(row - p[1]));
-                }
-                _ => {
-                    // Lost: the next frame is searched where the speed would take it.
-                    v = predicted;
-                    last_found = false;
-                    disp[k].push(None);
-                }
+            _ => {
+                // Lost: the next frame is searched where the speed would take it.
+                v = predicted;
+                last_found = false;
+                disp.push(None);
             }
         }
     }
-    for d in disp.iter_mut() {
-        d.resize(frames.len(), None);
+    (disp, 0)
+}
+
+/// How two lines move relative to each other: at up to `cfg.samples` columns they share,
+/// each followed through `frames`, the RMS of the difference of their displacements and the
+/// largest displacement, px; `None` when they share too few columns or are lost too often.
+/// The sub-conductors of a bundle move as one (the difference is noise); two phases gallop
+/// with a phase lag and amplitudes of their own.
+pub fn relative_motion_px(
+    a: (&[[f64; 2]], &LineLook),
+    b: (&[[f64; 2]], &LineLook),
+    frames: &[&LumaImage],
+    cfg: &MotionConfig,
+) -> Option<(f64, f64)> {
+    let (lo, hi) = (a.0.first()?[0].max(b.0.first()?[0]), a.0.last()?[0].min(b.0.last()?[0]));
+    if hi - lo < 30.0 || frames.is_empty() {
+        return None;
     }
-    summarise(&picks, &disp, out_of_frame, cfg)
+    let n = cfg.samples.max(3);
+    let (mut ss, mut m, mut range) = (0.0f64, 0usize, 0.0f64);
+    for k in 0..n {
+        let u = lo + (hi - lo) * (k as f64 + 0.5) / n as f64;
+        let mut ds = Vec::with_capacity(2);
+        for (line, look) in [a, b] {
+            let i = line.partition_point(|p| p[0] < u).min(line.len() - 1);
+            let (d, _) = follow_sample(line[i], slope_at(line, i), look, frames, cfg);
+            ds.push(d);
+        }
+        for (x, y) in ds[0].iter().zip(&ds[1]) {
+            if let (Some(x), Some(y)) = (x, y) {
+                ss += (x - y).powi(2);
+                m += 1;
+                range = range.max(x.abs()).max(y.abs());
+            }
+        }
+    }
+    (m * 2 >= n * frames.len()).then(|| ((ss / m as f64).sqrt(), range))
 }
 
 /// Rows from the top or bottom edge where a followed sample stops, px.
@@ -197,12 +251,18 @@ fn best_row(
     if n == 0.0 {
         return None;
     }
-    let (i, r) = acc
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .map(|(i, r)| (i, *r / n))?;
-    Some(((c - search + i as i64) as f64, r))
+    // The peak nearest the predicted row among those at least half the strongest: another
+    // line within the search (a crossing conductor, the next phase close by, a bundle's
+    // other sub-conductor) may be stronger, but it is farther from where this one should be.
+    let strongest = acc.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let centre = search as usize;
+    let is_peak = |i: usize| {
+        (i == 0 || acc[i] >= acc[i - 1]) && (i + 1 == acc.len() || acc[i] >= acc[i + 1])
+    };
+    let i = (0..acc.len())
+        .filter(|&i| is_peak(i) && acc[i] >= 0.5 * strongest)
+        .min_by_key(|&i| i.abs_diff(centre))?;
+    Some(((c - search + i as i64) as f64, acc[i] / n))
 }
 
 /// The verdict from the sample displacements.
