@@ -9,7 +9,7 @@
 //! operator's tap and adsorption land on the bundle) and the others are labelled sub-lines.
 
 use crate::motion::relative_motion_px;
-use crate::{DetectConfig, Detection, Label};
+use crate::{reference_rows_px, DetectConfig, Detection, Label};
 use gallop_imgproc::polyline::v_at;
 use gallop_imgproc::LumaImage;
 
@@ -17,8 +17,10 @@ use gallop_imgproc::LumaImage;
 /// 0.02-0.03 m wire, with room for perspective. Phases are 3 m and more apart.
 const MAX_SPACING_WIDTHS: f64 = 30.0;
 
-/// The distance between two sub-lines varies by at most this across the view, px.
+/// The distance between two sub-lines varies across the view by at most this, px, or this
+/// share of it (perspective: one end of the bundle is nearer than the other)...
 const MAX_SPACING_SPREAD_PX: f64 = 2.0;
+const MAX_SPACING_SPREAD_SHARE: f64 = 0.15;
 
 /// Two sub-lines' displacements differ by at most this RMS, px...
 const MAX_RELATIVE_RMS_PX: f64 = 1.0;
@@ -59,7 +61,9 @@ pub(crate) fn group(found: &mut [Detection], frames: &[&LumaImage], cfg: &Detect
         }
     }
     for g in groups.into_iter().filter(|g| g.len() > 1) {
-        let rows: Vec<f64> = g.iter().map(|&i| found[i].tap_px[1]).collect();
+        // Rows at one column they share (the naming rule's), not at their taps.
+        let lines: Vec<&[[f64; 2]]> = g.iter().map(|&i| found[i].centreline_px.as_slice()).collect();
+        let rows = reference_rows_px(&lines);
         let mean = rows.iter().sum::<f64>() / rows.len() as f64;
         let keep = g[(0..g.len())
             .min_by(|&a, &b| (rows[a] - mean).abs().total_cmp(&(rows[b] - mean).abs()))
@@ -119,10 +123,12 @@ fn one_bundle(a: &Detection, b: &Detection, frames: &[&LumaImage], cfg: &DetectC
             (l.min(*g), h.max(*g))
         });
     let spacing = gaps.iter().map(|g| g.abs()).sum::<f64>() / gaps.len() as f64;
-    if max - min > MAX_SPACING_SPREAD_PX || spacing > MAX_SPACING_WIDTHS * wa.max(wb) {
+    let spread = MAX_SPACING_SPREAD_PX.max(MAX_SPACING_SPREAD_SHARE * spacing);
+    if max - min > spread || spacing > MAX_SPACING_WIDTHS * wa.max(wb) {
         return false;
     }
-    match relative_motion_px((la, &a.look), (lb, &b.look), frames, &cfg.motion) {
+    let r = relative_motion_px((la, &a.look), (lb, &b.look), frames, &cfg.motion);
+    match r {
         Some((rms, range)) => rms <= MAX_RELATIVE_RMS_PX && range >= MIN_RANGE_PX,
         None => false,
     }

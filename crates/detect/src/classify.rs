@@ -127,7 +127,7 @@ pub(crate) fn describe(
         None
     };
     if shape_fail.is_none() {
-        f.motion = motion::measure(line, &t.look, frames, &cfg.motion);
+        f.motion = motion::measure(line, &t.looks, frames, &cfg.motion);
     }
     let (label, reason) = match (&shape_fail, f.motion.verdict) {
         (Some(why), _) => (Label::NotConductor, why.clone()),

@@ -22,6 +22,7 @@
 //!    [`gallop_report::report::Naming`] as tapped conductors are.
 
 mod bundle;
+mod join;
 pub mod classify;
 pub mod motion;
 pub mod seeds;
@@ -199,6 +200,9 @@ pub enum DetectError {
 pub(crate) struct Traced {
     pub(crate) adsorbed: Adsorbed,
     pub(crate) look: LineLook,
+    /// Its look from each column on (one entry from the start; more where pieces of other
+    /// looks were joined on).
+    pub(crate) looks: Vec<(f64, LineLook)>,
     /// The followed line (for a bundle: the sub-conductor the seed landed on), by column.
     pub(crate) line: Vec<[f64; 2]>,
     /// Row of the bundle centre minus the followed line's row.
@@ -265,7 +269,8 @@ pub fn detect(
             });
         }
     }
-    let traced = trace_all(frame0, cfg);
+    let mut traced = trace_all(frame0, cfg);
+    join::join_pieces(&mut traced, w as f64);
     let mut found: Vec<Detection> = traced
         .iter()
         .map(|t| classify::describe(frame0, motion, t, cfg))
@@ -431,6 +436,7 @@ fn follow(luma: &LumaImage, a: Adsorbed, look: LineLook, cfg: &TraceConfig) -> O
         centre_shift_px: a.centre_px[1] - a.line_px[1],
         adsorbed: a,
         look,
+        looks: vec![(f64::NEG_INFINITY, look)],
         line,
     })
 }

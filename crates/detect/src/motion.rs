@@ -72,16 +72,22 @@ pub struct Motion {
     pub lost_share: f64,
 }
 
-/// The motion of the line `line` (ordered by u; its look `look`) through `frames`.
+/// The motion of the line `line` (ordered by u) through `frames`; `looks` holds its look from
+/// each column on (`(u_from, look)` in order of `u_from`, the first from the line's start: a
+/// line joined across a change of polarity has two).
 pub fn measure(
     line: &[[f64; 2]],
-    look: &LineLook,
+    looks: &[(f64, LineLook)],
     frames: &[&LumaImage],
     cfg: &MotionConfig,
 ) -> Motion {
-    if frames.is_empty() || line.len() < cfg.samples.max(3) {
+    if frames.is_empty() || looks.is_empty() || line.len() < cfg.samples.max(3) {
         return Motion::default();
     }
+    let look_at = |u: f64| {
+        let i = looks.partition_point(|l| l.0 <= u).max(1);
+        &looks[i - 1].1
+    };
     let n = cfg.samples.max(3);
     let picks: Vec<[f64; 2]> = (0..n)
         .map(|k| line[((k as f64 + 0.5) / n as f64 * line.len() as f64) as usize])
@@ -94,7 +100,7 @@ pub fn measure(
     let mut disp: Vec<Vec<Option<f64>>> = Vec::with_capacity(n);
     let mut out_of_frame = 0usize;
     for (k, p) in picks.iter().enumerate() {
-        let (d, out) = follow_sample(*p, slope(k), look, frames, cfg);
+        let (d, out) = follow_sample(*p, slope(k), look_at(p[0]), frames, cfg);
         out_of_frame += out;
         disp.push(d);
     }
@@ -171,8 +177,8 @@ fn follow_sample(
 }
 
 /// How two lines move relative to each other: at up to `cfg.samples` columns they share,
-/// each followed through `frames`, the RMS of the difference of their displacements and the
-/// largest displacement, px; `None` when they share too few columns or are lost too often.
+/// each followed through `frames`, the RMS of the difference of their displacements (the
+/// median over the columns) and the largest displacement, px; `None` when they share too few columns or are lost too often.
 /// The sub-conductors of a bundle move as one (the difference is noise); two phases gallop
 /// with a phase lag and amplitudes of their own.
 pub fn relative_motion_px(
@@ -186,7 +192,7 @@ pub fn relative_motion_px(
         return None;
     }
     let n = cfg.samples.max(3);
-    let (mut ss, mut m, mut range) = (0.0f64, 0usize, 0.0f64);
+    let (mut per_sample, mut range) = (Vec::with_capacity(n), 0.0f64);
     for k in 0..n {
         let u = lo + (hi - lo) * (k as f64 + 0.5) / n as f64;
         let mut ds = Vec::with_capacity(2);
@@ -195,6 +201,7 @@ pub fn relative_motion_px(
             let (d, _) = follow_sample(line[i], slope_at(line, i), look, frames, cfg);
             ds.push(d);
         }
+        let (mut ss, mut m) = (0.0f64, 0usize);
         for (x, y) in ds[0].iter().zip(&ds[1]) {
             if let (Some(x), Some(y)) = (x, y) {
                 ss += (x - y).powi(2);
@@ -202,8 +209,14 @@ pub fn relative_motion_px(
                 range = range.max(x.abs()).max(y.abs());
             }
         }
+        if m * 2 >= frames.len() {
+            per_sample.push((ss / m as f64).sqrt());
+        }
     }
-    (m * 2 >= n * frames.len()).then(|| ((ss / m as f64).sqrt(), range))
+    // The median over the columns: a fitting on one of the lines (a spacer, a damper) loses
+    // or misleads the sample there, not the others.
+    (per_sample.len() * 2 > n)
+        .then(|| (gallop_imgproc::stats::median_in_place(&mut per_sample), range))
 }
 
 /// Rows from the top or bottom edge where a followed sample stops, px.
