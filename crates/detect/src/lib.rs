@@ -35,6 +35,7 @@ use gallop_imgproc::trace::{look_with_width, Follower, LineLook, TraceConfig};
 use gallop_imgproc::polyline::{distance_to_polyline, same_line, v_at};
 use gallop_imgproc::LumaImage;
 use gallop_report::report::Naming;
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// The default number of analysed frames whose motion is looked at (one second at 25 fps).
@@ -277,7 +278,10 @@ pub fn detect(
         .collect();
     // The same conductor reached from two seeds that adsorbed to different sub-lines.
     dedupe(&mut found);
+    // Each tap is checked by the operator's adsorption, the costliest step: one line each on
+    // the rayon pool.
     let taps: Vec<Option<Adsorbed>> = (0..found.len())
+        .into_par_iter()
         .map(|i| {
             let others: Vec<&[[f64; 2]]> = (0..found.len())
                 .filter(|&j| j != i && found[j].label != Label::NotConductor)

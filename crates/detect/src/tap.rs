@@ -6,6 +6,13 @@ use gallop_imgproc::polyline::{distance_to_polyline, v_at};
 use gallop_imgproc::adsorb::Adsorbed;
 use gallop_imgproc::LumaImage;
 
+/// Search radius of the adsorption that checks a tap, px (at least the line's width and a
+/// margin).
+const TAP_CHECK_RADIUS_PX: f64 = 20.0;
+
+/// Places tried per line, at most.
+const MAX_TRIES: usize = 4;
+
 /// Shares of the width tried, the middle first.
 const COLUMNS: [f64; 7] = [0.5, 0.4, 0.6, 0.3, 0.7, 0.2, 0.8];
 
@@ -39,8 +46,20 @@ pub(crate) fn place(
         cands.drain(..).partition(|p| separation(*p) >= CLEAR_PX);
     rest.sort_by(|a, b| separation(*b).total_cmp(&separation(*a)));
     clear.extend(rest);
-    for p in clear {
-        let Ok(a) = gallop_prompt::adsorb(luma, 0, p, &[], &cfg.adsorb) else {
+    // The point is on the line already: the check needs the search to reach across the line
+    // and the bundle, not the operator's 40 px (a quarter of the pixels to measure). A failed
+    // adsorption looks four times as far for a hint of where to tap instead, which costs more
+    // than the adsorption itself and says nothing the detector needs.
+    let radius_px = TAP_CHECK_RADIUS_PX.max(d.width_px + 6.0).min(cfg.adsorb.radius_px);
+    let adsorb_cfg = gallop_imgproc::adsorb::AdsorbConfig {
+        radius_px,
+        hint_radius_px: radius_px,
+        ..cfg.adsorb.clone()
+    };
+    // A line whose first few places all fail is no line a tap holds (each failure costs a
+    // careful search).
+    for p in clear.into_iter().take(MAX_TRIES) {
+        let Ok(a) = gallop_prompt::adsorb(luma, 0, p, &[], &adsorb_cfg) else {
             continue;
         };
         if (a.centre_px[0] - p[0]).hypot(a.centre_px[1] - p[1]) <= 2.0 {
