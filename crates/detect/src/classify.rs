@@ -278,3 +278,60 @@ fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
     }
     gallop_imgproc::stats::median_in_place(&mut vals)
 }
+
+/// A galloping line moves, this much at least, px, for the stillness rule to apply.
+const GALLOPING_PX: f64 = 10.0;
+
+/// A line still to within this share of the galloping phases' median motion (and under 3 px)
+/// is not one of them.
+const STILL_SHARE: f64 = 0.1;
+
+/// A line with less ink than this share of the heaviest phase's is not one of them: the
+/// phases of one line have one diameter and lie within a factor of two in distance (a near and
+/// a far phase of a horizontal arrangement seen from close by: 0.58 in `wide-telephoto`), the
+/// earth wire is a little thinner (0.7 in `huaian`), a line a few hundred metres behind is a
+/// fraction of a pixel.
+const FAR_INK_SHARE: f64 = 0.35;
+
+/// Labels `NotConductor` the phases that are not of the line being measured: those standing
+/// still while the others gallop (the phases of one span gallop together, the earth wire too
+/// if less: a still line among them is another line behind, sheltered, or a building's wire),
+/// and those much fainter than the others (a line far behind).
+pub(crate) fn not_of_this_line(found: &mut [Detection]) {
+    let phase = |d: &&Detection| d.label == Label::Phase;
+    let heaviest = found
+        .iter()
+        .filter(phase)
+        .map(|d| d.features.ink)
+        .fold(0.0, f64::max);
+    let mut moving: Vec<f64> = found
+        .iter()
+        .filter(phase)
+        .filter(|d| d.features.motion.verdict == MotionVerdict::Coherent)
+        .map(|d| d.features.motion.range_px)
+        .filter(|r| *r >= GALLOPING_PX)
+        .collect();
+    let median = if moving.is_empty() {
+        None
+    } else {
+        Some(gallop_imgproc::stats::median_in_place(&mut moving))
+    };
+    for d in found.iter_mut().filter(|d| d.label == Label::Phase) {
+        let r = d.features.motion.range_px;
+        let ink = d.features.ink;
+        if ink < FAR_INK_SHARE * heaviest {
+            d.label = Label::NotConductor;
+            d.reason = format!(
+                "faint: its ink {ink:.2} is {:.0} % of the heaviest phase's (a line far behind)",
+                100.0 * ink / heaviest
+            );
+        } else if let Some(m) = median.filter(|m| {
+            d.features.motion.verdict != MotionVerdict::NotLooked && r < (STILL_SHARE * m).min(3.0)
+        }) {
+            d.label = Label::NotConductor;
+            d.reason = format!(
+                "still ({r:.1} px) while the line's conductors gallop ({m:.0} px): a line behind, not part of this one"
+            );
+        }
+    }
+}

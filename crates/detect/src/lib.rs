@@ -312,6 +312,7 @@ pub fn detect(
         }
     }
     bundle::group(&mut found, motion, cfg);
+    classify::not_of_this_line(&mut found);
     let mut out = Detections {
         conductors: found,
         image_size: [w, h],

@@ -128,10 +128,13 @@ fn follow_sample(
 ) -> (Vec<Option<f64>>, usize) {
     let bar = Bar::for_width(look.width_px);
     let threshold = 0.2 * look.contrast;
+    // A wide line is near: it moves more pixels per frame, and lines are as far apart.
+    let search = cfg.search_px.max((1.5 * look.width_px).ceil() as i64);
     let (mut scratch, mut out) = (Vec::new(), Vec::new());
     let mut disp = Vec::with_capacity(frames.len());
     let mut v = p[1];
-    // Rows per frame at the last two finds: a conductor galloping at 0.5 Hz moves ten
+    // Rows per frame, averaged over the last finds (the tripod shakes the rows by pixels
+    // from frame to frame): a conductor galloping at 0.5 Hz moves ten
     // pixels and more between analysed frames, more than the search reaches, but its
     // speed changes little from one frame to the next.
     let mut speed = 0.0f64;
@@ -152,14 +155,14 @@ fn follow_sample(
             slope,
             bar,
             look,
-            cfg.search_px,
+            search,
             &mut scratch,
             &mut out,
         );
         match found {
             Some((row, r)) if r >= threshold => {
                 if last_found {
-                    speed = row - v;
+                    speed = 0.5 * (speed + row - v);
                 }
                 v = row;
                 last_found = true;
@@ -219,6 +222,9 @@ pub fn relative_motion_px(
         .then(|| (gallop_imgproc::stats::median_in_place(&mut per_sample), range))
 }
 
+/// A sample's peak is at least this share of the line's bar response on frame 0.
+const PEAK_SHARE: f32 = 0.35;
+
 /// Rows from the top or bottom edge where a followed sample stops, px.
 const EDGE_PX: f64 = 10.0;
 
@@ -264,16 +270,18 @@ fn best_row(
     if n == 0.0 {
         return None;
     }
-    // The peak nearest the predicted row among those at least half the strongest: another
-    // line within the search (a crossing conductor, the next phase close by, a bundle's
-    // other sub-conductor) may be stronger, but it is farther from where this one should be.
-    let strongest = acc.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    // The peak nearest the predicted row among those at least `PEAK_SHARE` as strong as this
+    // line is: another line within the search (a crossing conductor, the next phase close by, a
+    // bundle's other sub-conductor, a near phase passing a faint far wire) may be stronger,
+    // but it is farther from where this one should be.
     let centre = search as usize;
     let is_peak = |i: usize| {
         (i == 0 || acc[i] >= acc[i - 1]) && (i + 1 == acc.len() || acc[i] >= acc[i + 1])
     };
+    // None such is lost: not the strongest peak instead, which is another line's.
+    let strong = PEAK_SHARE * look.contrast * n;
     let i = (0..acc.len())
-        .filter(|&i| is_peak(i) && acc[i] >= 0.5 * strongest)
+        .filter(|&i| is_peak(i) && acc[i] >= strong)
         .min_by_key(|&i| i.abs_diff(centre))?;
     Some(((c - search + i as i64) as f64, acc[i] / n))
 }

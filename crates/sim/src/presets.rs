@@ -28,6 +28,12 @@
 //! | `wide-telephoto` | 2 | 0.35 m | 0.8 Hz | 50 mm lens on the 1/2.8" sensor: conductors 17 and 29 px wide |
 //! | `wide-fittings` | 2 (one 4-bundle) | 0.5 m | 0.6 Hz | ~10 px wires, bright sky: clamp and dropper at the tap, Stockbridge dampers, a warning sphere, spacer dampers |
 //! | `bright-wire` | 3 | 1.5 m | 0.45 Hz | lit wires brighter than a dusk sky; one goes from bright on dark to dark on bright along its length |
+//! | `clutter-trees` | 3 | 2.0 m | 0.45 Hz | tall bare trees whose crowns reach the lower phases |
+//! | `clutter-tower` | 3 | 1.5 m | 0.5 Hz | tower A 30 m away at the left edge: lattice, cross-arms, insulator strings |
+//! | `clutter-far-line` | 3 | 2.0 m | 0.45 Hz | a still second line 150 m behind, thin wires between the phases (not in the truth) |
+//! | `clutter-birds` | 3 | 2.0 m | 0.45 Hz | birds perched on the phases, a dozen on the middle one |
+//! | `clutter-droppers` | 3 | 2.0 m | 0.45 Hz | dropper loops 2-3 m deep every 17 m on each phase |
+//! | `clutter-snow-branches` | 3 | 2.0 m | 0.45 Hz | winter dusk, snow falling and lying on tall trees' branches |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
@@ -37,6 +43,8 @@ use crate::{SimError, Simulation};
 
 // issue 13: the wide-conductor and fitting presets.
 mod wide;
+// issue 16: clutter for the automatic detector.
+mod clutter;
 
 /// The names of the built-in scenes, in the order of the table above.
 pub fn preset_names() -> &'static [&'static str] {
@@ -75,6 +83,13 @@ pub fn preset_names() -> &'static [&'static str] {
         "wide-telephoto",
         "wide-fittings",
         "bright-wire",
+        // issue 16: clutter for the automatic detector
+        "clutter-trees",
+        "clutter-tower",
+        "clutter-far-line",
+        "clutter-birds",
+        "clutter-droppers",
+        "clutter-snow-branches",
     ]
 }
 
@@ -115,6 +130,13 @@ impl Scene {
             "wide-telephoto" => wide::wide_telephoto(),
             "wide-fittings" => wide::wide_fittings(),
             "bright-wire" => wide::bright_wire(),
+            // issue 16: clutter for the automatic detector
+            "clutter-trees" => clutter::trees(),
+            "clutter-tower" => clutter::tower(),
+            "clutter-far-line" => clutter::far_line(),
+            "clutter-birds" => clutter::birds(),
+            "clutter-droppers" => clutter::droppers(),
+            "clutter-snow-branches" => clutter::snow_branches(),
             _ => {
                 return Err(SimError::UnknownPreset {
                     name: name.to_string(),

@@ -67,6 +67,10 @@ pub struct Found {
     pub width_px: f64,
     /// Why it got its label.
     pub reason: String,
+    /// Its ink (darkness across it relative to the sky's), px.
+    pub ink: f64,
+    /// Its motion over the motion frames, px (peak to peak).
+    pub motion_px: f64,
     /// The scene id of the true conductor it matches, if any.
     pub matches: Option<usize>,
 }
@@ -210,6 +214,8 @@ fn row(
                 tap_px: d.tap_px,
                 width_px: d.width_px,
                 reason: d.reason.clone(),
+                ink: d.features.ink,
+                motion_px: d.features.motion.range_px,
                 matches: *m,
             })
             .collect(),

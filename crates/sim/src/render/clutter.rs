@@ -13,8 +13,15 @@ use nalgebra::Point3;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-/// Bare trees rising from below the bottom edge, as coverage (the caller colours them).
-pub fn draw_trees(sim: &Simulation, cov: &mut Coverage, margin: f32, blur_px: f32) {
+/// Bare trees rising from below the bottom edge, as coverage (the caller colours them), and
+/// into `snow` (when given) the snow lying on their branches.
+pub fn draw_trees(
+    sim: &Simulation,
+    cov: &mut Coverage,
+    mut snow: Option<&mut Coverage>,
+    margin: f32,
+    blur_px: f32,
+) {
     let scene = sim.scene();
     let (w, h) = (
         sim.intrinsics().width as f32,
@@ -28,8 +35,12 @@ pub fn draw_trees(sim: &Simulation, cov: &mut Coverage, margin: f32, blur_px: f3
         let height = scene.clutter.tree_height_frac as f32 * h * (0.65 + 0.35 * r.random::<f32>());
         let trunk_w = (height * 0.035).clamp(2.0, 14.0);
         let lean = 0.1 * (r.random::<f32>() - 0.5);
+        let mut layers = Layers {
+            wood: &mut *cov,
+            snow: snow.as_deref_mut().map(|s| (s, scene.clutter.tree_snow as f32)),
+        };
         branch(
-            cov,
+            &mut layers,
             &mut r,
             base,
             -std::f32::consts::FRAC_PI_2 + lean,
@@ -41,10 +52,42 @@ pub fn draw_trees(sim: &Simulation, cov: &mut Coverage, margin: f32, blur_px: f3
     }
 }
 
+/// Where a tree is drawn: its wood, and the snow on it with the layer's thickness as a share
+/// of the branch's.
+struct Layers<'a> {
+    wood: &'a mut Coverage,
+    snow: Option<(&'a mut Coverage, f32)>,
+}
+
+impl Layers<'_> {
+    /// A piece of branch; the snow (no random draw, so a tree is the same with or without it)
+    /// lies on its upper side where it is not steep.
+    fn segment(&mut self, p: [f32; 2], q: [f32; 2], w0: f32, w1: f32, blur_px: f32) {
+        self.wood.segment(p, q, w0, w1, blur_px, 1.0);
+        let Some((snow, share)) = self.snow.as_mut() else {
+            return;
+        };
+        let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+        let len = dx.hypot(dy).max(1e-6);
+        // |sin| of the branch's angle from horizontal: snow slides off steep branches.
+        let steep = (dy / len).abs();
+        if steep > 0.8 {
+            return;
+        }
+        let t0 = *share * w0 * (1.0 - steep);
+        let t1 = *share * w1 * (1.0 - steep);
+        // Up the image, on the branch's top edge.
+        let lift = |w: f32, t: f32| 0.5 * (w + t);
+        let a = [p[0], p[1] - lift(w0, t0)];
+        let b = [q[0], q[1] - lift(w1, t1)];
+        snow.segment(a, b, t0, t1, blur_px, 1.0);
+    }
+}
+
 /// One branch and, recursively, its children (a simple L-system with random angles).
 #[allow(clippy::too_many_arguments)]
 fn branch(
-    cov: &mut Coverage,
+    cov: &mut Layers<'_>,
     r: &mut ChaCha8Rng,
     start: [f32; 2],
     angle: f32,
@@ -65,7 +108,7 @@ fn branch(
         let q = [p[0] + step * a.cos(), p[1] + step * a.sin()];
         let w0 = width * (1.0 - 0.3 * (i as f32 / pieces as f32));
         let w1 = width * (1.0 - 0.3 * f);
-        cov.segment(p, q, w0, w1, blur_px, 1.0);
+        cov.segment(p, q, w0, w1, blur_px);
         p = q;
     }
     if depth >= 6 || width < 0.25 {

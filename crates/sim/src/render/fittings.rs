@@ -1,6 +1,6 @@
 //! The hardware on a conductor, drawn as tubes (polylines with a physical diameter) through
 //! the same optical line profile as the conductor: clamps, dropper loops, spacer dampers,
-//! Stockbridge dampers and aircraft-warning spheres.
+//! Stockbridge dampers, aircraft-warning spheres, and birds perched on the wire.
 //!
 //! Each fitting hangs at its span station and moves with the conductor (its points are the
 //! conductor's galloping position there plus fixed offsets). On a bundle, a spacer damper
@@ -17,6 +17,9 @@ use nalgebra::{Point3, Vector3};
 
 /// Orange paint of a warning sphere (linear RGB), when the scene gives no colour.
 const SPHERE_RGB: Rgb = [0.85, 0.28, 0.04];
+
+/// A bird's feathers (linear RGB), when the scene gives no colour.
+const BIRD_RGB: Rgb = [0.09, 0.07, 0.05];
 
 /// How far below the wire a Stockbridge damper's messenger cable hangs, metres.
 const STOCKBRIDGE_DROP_M: f64 = 0.12;
@@ -47,6 +50,7 @@ pub fn draws(sim: &Simulation, cam: &Camera, c: usize, t_s: f64, distance_m: f64
         let rgb = match (fit.rgb, fit.kind) {
             (Some(rgb), _) => rgb.map(|v| v as f32),
             (None, FittingKind::WarningSphere) => SPHERE_RGB,
+            (None, FittingKind::Bird) => BIRD_RGB,
             (None, _) => metal,
         };
         let rgb = fogged(sim, rgb, distance_m);
@@ -149,6 +153,23 @@ fn tubes(sim: &Simulation, c: usize, t_s: f64, fit: &FittingSpec) -> Vec<Tube> {
                 points: vec![p, p + Vector3::new(1e-4, 0.0, 0.0)],
                 diameter_m: size,
             }]
+        }
+        FittingKind::Bird => {
+            // The body a rounded tube lying on the wire, the head a disc above its front end
+            // (a negative drop is above the wire).
+            let body_d = 0.4 * size;
+            let lift = 0.5 * (d_m + body_d);
+            let head = on_wire(x0 + 0.45 * size, -(lift + 0.3 * size));
+            vec![
+                Tube {
+                    points: along(x0 - 0.5 * size, x0 + 0.4 * size, -lift, 3),
+                    diameter_m: body_d,
+                },
+                Tube {
+                    points: vec![head, head + Vector3::new(1e-4, 0.0, 0.0)],
+                    diameter_m: 0.28 * size,
+                },
+            ]
         }
     }
 }

@@ -19,6 +19,7 @@
 pub mod canvas;
 pub mod clutter;
 pub mod conductors;
+pub mod far_line;
 pub mod fittings;
 pub mod noise;
 pub mod occluders;
@@ -112,11 +113,22 @@ impl StaticLayers {
                 rgb[2] + (horizon[2] - rgb[2]) * f,
             ]
         };
+        if scene.clutter.far_line.is_some() {
+            let mut cov = Coverage::new(stride, rows);
+            if let Some(d) = far_line::draw(sim, &mut cov, margin as f32, blur_px) {
+                let rgb = scene.look.conductor_rgb.map(|v| v as f32);
+                composite(&cov, fogged(rgb, d));
+            }
+        }
         if scene.clutter.trees > 0 {
             let mut cov = Coverage::new(stride, rows);
-            clutter::draw_trees(sim, &mut cov, margin as f32, blur_px);
+            let mut snow = (scene.clutter.tree_snow > 0.0).then(|| Coverage::new(stride, rows));
+            clutter::draw_trees(sim, &mut cov, snow.as_mut(), margin as f32, blur_px);
             // Trees stand beyond the corridor, a couple of hundred metres away.
             composite(&cov, fogged([0.20, 0.18, 0.17], 250.0));
+            if let Some(snow) = &snow {
+                composite(snow, fogged(weather::FLAKE_RGB, 250.0));
+            }
         }
         if scene.clutter.towers {
             let mut cov = Coverage::new(stride, rows);

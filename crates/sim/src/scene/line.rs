@@ -84,6 +84,9 @@ pub enum FittingKind {
     StockbridgeDamper,
     /// An aircraft-warning sphere threaded on the wire, `size_m` in diameter (default 0.7 m).
     WarningSphere,
+    /// A bird perched on the wire: a body `size_m` long (default 0.3 m) sitting on top of it
+    /// and a head at its front end (dark brown unless the scene gives a colour).
+    Bird,
 }
 
 /// One fitting on a conductor.
@@ -122,6 +125,7 @@ impl FittingKind {
             FittingKind::SpacerDamper => 0.05,
             FittingKind::StockbridgeDamper => 0.6,
             FittingKind::WarningSphere => 0.7,
+            FittingKind::Bird => 0.3,
         }
     }
 }

@@ -26,7 +26,7 @@ mod tests;
 pub use line::{ConductorSpec, FittingKind, FittingSpec, GallopSpec, ModeSpec, SpanSpec};
 pub use overrides::merge_json;
 pub use recording::{
-    CameraSpec, ClutterSpec, LookSpec, OccluderSpec, RecordingSpec, SensorSpec, ShakeSpec,
+    CameraSpec, ClutterSpec, FarLineSpec, LookSpec, OccluderSpec, RecordingSpec, SensorSpec, ShakeSpec,
     TargetSpec, VideoCodec, WeatherSpec,
 };
 

@@ -140,6 +140,53 @@ pub struct ClutterSpec {
     pub trees: usize,
     /// Height of the tallest tree as a fraction of the image height.
     pub tree_height_frac: f64,
+    /// Snow lying on the trees' branches, 0 (none) to 1 (a layer as thick as the branch):
+    /// bright lines on the upper side of every branch that is not steep.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub tree_snow: f64,
+    /// A second line behind this one (another circuit's span), not galloping: thin, far
+    /// wires that are not phases of the measured line.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub far_line: Option<FarLineSpec>,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// The wires of a second, farther line: parallel to the span, `behind_m` farther from the
+/// camera, strung between towers at the same stations (those towers are not drawn), one above
+/// the other. Each hangs as a parabola of `sag_m` (a catenary to well under a pixel at these
+/// sags) and does not move: the detector must tell it from the line being measured, and the
+/// truth does not list it (it is not a conductor to measure).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FarLineSpec {
+    /// How much farther from the camera than the span's own plane (y = 0), metres.
+    pub behind_m: f64,
+    /// Number of wires.
+    pub wires: usize,
+    /// Attachment height of the lowest wire, metres (world z).
+    pub lowest_z_m: f64,
+    /// Vertical distance between wires, metres.
+    pub spacing_m: f64,
+    /// Sag of each wire, metres.
+    pub sag_m: f64,
+    /// Wire diameter, metres.
+    pub diameter_m: f64,
+}
+
+impl Default for FarLineSpec {
+    fn default() -> Self {
+        FarLineSpec {
+            behind_m: 150.0,
+            wires: 3,
+            lowest_z_m: 20.0,
+            spacing_m: 6.0,
+            sag_m: 8.0,
+            diameter_m: 0.0216,
+        }
+    }
 }
 
 /// An object that covers part of a conductor for a while (a near branch cluster).
@@ -293,6 +340,8 @@ impl Default for ClutterSpec {
             ridge_height_deg: 4.0,
             trees: 0,
             tree_height_frac: 0.35,
+            tree_snow: 0.0,
+            far_line: None,
         }
     }
 }

@@ -276,6 +276,17 @@ fn check_weather(scene: &Scene, c: &mut Checker) {
         0.0,
         1.0,
     );
+    c.range("clutter.tree_snow", scene.clutter.tree_snow, 0.0, 1.0);
+    if let Some(f) = &scene.clutter.far_line {
+        c.range("clutter.far_line.behind_m", f.behind_m, 1.0, 5000.0);
+        if !(1..=12).contains(&f.wires) {
+            c.fail("clutter.far_line.wires", f.wires, "1 to 12");
+        }
+        c.range("clutter.far_line.lowest_z_m", f.lowest_z_m, 1.0, 500.0);
+        c.range("clutter.far_line.spacing_m", f.spacing_m, 0.0, 100.0);
+        c.range("clutter.far_line.sag_m", f.sag_m, 0.0, 100.0);
+        c.range("clutter.far_line.diameter_m", f.diameter_m, 0.001, 0.2);
+    }
 }
 
 /// The occluders.
