@@ -276,3 +276,93 @@ fn auto_combinations_and_bad_input_are_refused_clearly() {
         "no phase conductor was detected",
     );
 }
+
+/// A short clip of `preset` (frame 0 and the 25 motion frames `gallop eval --detect` looks
+/// at), with its truth.
+fn short_capture(name: &str, preset: &str) -> PathBuf {
+    let dir = scratch(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    ok(&[
+        "simulate",
+        "--preset",
+        preset,
+        "--out",
+        dir.to_str().unwrap(),
+        "--force",
+        "--frames",
+        "60",
+        "--no-masks",
+    ]);
+    dir
+}
+
+#[test]
+fn eval_detect_scores_presets_and_captures_and_fails_a_target_with_strict() {
+    // Two presets: one conductor on a clear sky, and three phases with a still line behind
+    // them whose wires must not be taken for phases.
+    let j = scratch("eval-detect.json");
+    let printed = ok(&[
+        "eval",
+        "--detect",
+        "--presets",
+        "table5-30,clutter-far-line",
+        "--json",
+        j.to_str().unwrap(),
+    ]);
+    assert!(printed.contains("Targets (issue 16)"), "{printed}");
+    assert!(
+        printed.contains("PASS  >= 99 % of phase conductors found"),
+        "{printed}"
+    );
+    let report = json(&j);
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for (row, phases) in rows.iter().zip([1, 3]) {
+        let s = &row["score"];
+        assert_eq!(s["phases"], phases, "{row}");
+        assert_eq!(s["found"], phases, "{row}");
+        assert_eq!(s["false_conductors"].as_array().unwrap().len(), 0, "{row}");
+        assert_eq!(s["misordered"], 0, "{row}");
+    }
+    // The far line is seen, and labelled not a conductor.
+    let far: Vec<&serde_json::Value> = rows[1]["found"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["reason"].as_str().unwrap().contains("far behind"))
+        .collect();
+    assert!(!far.is_empty(), "{}", rows[1]);
+    assert!(far.iter().all(|f| f["label"] == "not_conductor"));
+
+    // A capture whose truth puts conductor 0 60 px lower than it is drawn: the detection is
+    // then on no true conductor (a false one) and the true one is missed; --strict fails.
+    let cap = short_capture("eval-detect-moved", "table5-30");
+    let truth_path = cap.join("truth.json");
+    let mut truth = json(&truth_path);
+    for p in truth["frames"][0]["centrelines"][0]["points_px"]
+        .as_array_mut()
+        .unwrap()
+    {
+        let v = p[1].as_f64().unwrap();
+        p[1] = serde_json::json!(v + 60.0);
+    }
+    std::fs::write(&truth_path, serde_json::to_string(&truth).unwrap()).unwrap();
+    let c = cap.to_str().unwrap();
+    let o = gallop(&["eval", "--detect", c]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(t.contains("FAIL  >= 99 % of phase conductors found"), "{t}");
+    assert!(
+        t.contains("FAIL  <= 1 false conductor per 20 scenes"),
+        "{t}"
+    );
+    let t = fails(
+        &["eval", "--detect", c, "--strict"],
+        "target check(s) failed",
+    );
+    assert!(t.contains("0 of 1 (0.0 %)"), "{t}");
+    fails(
+        &["eval", "--detect", "--presets", "table5-31"],
+        "unknown preset `table5-31`",
+    );
+}

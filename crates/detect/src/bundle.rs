@@ -62,7 +62,10 @@ pub(crate) fn group(found: &mut [Detection], frames: &[&LumaImage], cfg: &Detect
     }
     for g in groups.into_iter().filter(|g| g.len() > 1) {
         // Rows at one column they share (the naming rule's), not at their taps.
-        let lines: Vec<&[[f64; 2]]> = g.iter().map(|&i| found[i].centreline_px.as_slice()).collect();
+        let lines: Vec<&[[f64; 2]]> = g
+            .iter()
+            .map(|&i| found[i].centreline_px.as_slice())
+            .collect();
         let rows = reference_rows_px(&lines);
         let mean = rows.iter().sum::<f64>() / rows.len() as f64;
         let keep = g[(0..g.len())

@@ -264,7 +264,9 @@ fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
         }
         profile.iter_mut().for_each(|x| *x /= n);
         let last = profile.len() - 1;
-        let mut bg: Vec<f64> = (0..3).flat_map(|d| [profile[d], profile[last - d]]).collect();
+        let mut bg: Vec<f64> = (0..3)
+            .flat_map(|d| [profile[d], profile[last - d]])
+            .collect();
         let bg = gallop_imgproc::stats::median_in_place(&mut bg);
         // Relative to what the wire hides (the sky's brightness behind a dark wire, the room
         // left above it for a bright one): a wire's share of the light it blocks scales with

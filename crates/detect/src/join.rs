@@ -50,7 +50,8 @@ pub(crate) fn join_pieces(traced: &mut Vec<Traced>, width_px: f64) {
         if right.look != left.look {
             left.looks.push((end, right.look));
         }
-        left.line.extend(right.line.into_iter().filter(|p| p[0] > end));
+        left.line
+            .extend(right.line.into_iter().filter(|p| p[0] > end));
     }
 }
 
@@ -82,8 +83,7 @@ fn fits(a: &Traced, b: &Traced, width_px: f64) -> Option<f64> {
     let u: Vec<f64> = pts.iter().map(|p| p[0]).collect();
     let v: Vec<f64> = pts.iter().map(|p| p[1]).collect();
     let wts = vec![1.0; u.len()];
-    let curve =
-        CurveModel::Polynomial { order: 4 }.fit(&u, &v, &wts, [u[0], u[u.len() - 1]])?;
+    let curve = CurveModel::Polynomial { order: 4 }.fit(&u, &v, &wts, [u[0], u[u.len() - 1]])?;
     let res = |p: &[f64; 2]| (p[1] - curve.eval(p[0])).powi(2);
     let rms = |it: &mut dyn Iterator<Item = &[f64; 2]>| {
         let (s, n) = it.fold((0.0, 0usize), |(s, n), p| (s + res(p), n + 1));

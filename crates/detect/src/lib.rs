@@ -22,17 +22,17 @@
 //!    [`gallop_report::report::Naming`] as tapped conductors are.
 
 mod bundle;
-mod join;
 pub mod classify;
+mod join;
 pub mod motion;
 pub mod seeds;
 mod tap;
 
 use classify::{Features, Shape};
 use gallop_imgproc::adsorb::{AdsorbConfig, Adsorbed};
+use gallop_imgproc::polyline::{distance_to_polyline, same_line, v_at};
 use gallop_imgproc::ridge::Polarity;
 use gallop_imgproc::trace::{look_with_width, Follower, LineLook, TraceConfig};
-use gallop_imgproc::polyline::{distance_to_polyline, same_line, v_at};
 use gallop_imgproc::LumaImage;
 use gallop_report::report::Naming;
 use rayon::prelude::*;

@@ -190,7 +190,10 @@ pub fn relative_motion_px(
     frames: &[&LumaImage],
     cfg: &MotionConfig,
 ) -> Option<(f64, f64)> {
-    let (lo, hi) = (a.0.first()?[0].max(b.0.first()?[0]), a.0.last()?[0].min(b.0.last()?[0]));
+    let (lo, hi) = (
+        a.0.first()?[0].max(b.0.first()?[0]),
+        a.0.last()?[0].min(b.0.last()?[0]),
+    );
     if hi - lo < 30.0 || frames.is_empty() {
         return None;
     }
@@ -218,8 +221,12 @@ pub fn relative_motion_px(
     }
     // The median over the columns: a fitting on one of the lines (a spacer, a damper) loses
     // or misleads the sample there, not the others.
-    (per_sample.len() * 2 > n)
-        .then(|| (gallop_imgproc::stats::median_in_place(&mut per_sample), range))
+    (per_sample.len() * 2 > n).then(|| {
+        (
+            gallop_imgproc::stats::median_in_place(&mut per_sample),
+            range,
+        )
+    })
 }
 
 /// A sample's peak is at least this share of the line's bar response on frame 0.
@@ -275,9 +282,8 @@ fn best_row(
     // bundle's other sub-conductor, a near phase passing a faint far wire) may be stronger,
     // but it is farther from where this one should be.
     let centre = search as usize;
-    let is_peak = |i: usize| {
-        (i == 0 || acc[i] >= acc[i - 1]) && (i + 1 == acc.len() || acc[i] >= acc[i + 1])
-    };
+    let is_peak =
+        |i: usize| (i == 0 || acc[i] >= acc[i - 1]) && (i + 1 == acc.len() || acc[i] >= acc[i + 1]);
     // None such is lost: not the strongest peak instead, which is another line's.
     let strong = PEAK_SHARE * look.contrast * n;
     let i = (0..acc.len())

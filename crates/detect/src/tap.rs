@@ -2,8 +2,8 @@
 //! are clear of it, and only where adsorption snaps back onto it.
 
 use crate::{DetectConfig, Detection};
-use gallop_imgproc::polyline::{distance_to_polyline, v_at};
 use gallop_imgproc::adsorb::Adsorbed;
+use gallop_imgproc::polyline::{distance_to_polyline, v_at};
 use gallop_imgproc::LumaImage;
 
 /// Search radius of the adsorption that checks a tap, px (at least the line's width and a
@@ -50,7 +50,9 @@ pub(crate) fn place(
     // and the bundle, not the operator's 40 px (a quarter of the pixels to measure). A failed
     // adsorption looks four times as far for a hint of where to tap instead, which costs more
     // than the adsorption itself and says nothing the detector needs.
-    let radius_px = TAP_CHECK_RADIUS_PX.max(d.width_px + 6.0).min(cfg.adsorb.radius_px);
+    let radius_px = TAP_CHECK_RADIUS_PX
+        .max(d.width_px + 6.0)
+        .min(cfg.adsorb.radius_px);
     let adsorb_cfg = gallop_imgproc::adsorb::AdsorbConfig {
         radius_px,
         hint_radius_px: radius_px,

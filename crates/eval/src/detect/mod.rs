@@ -235,7 +235,9 @@ pub fn truth_lines(truth: &Truth, [w, h]: [u32; 2]) -> Result<Vec<TruthLine>, Ev
                 .map(|l| l.points_px.clone())
                 .unwrap_or_default()
                 .into_iter()
-                .filter(|p| p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= w as f64 - 1.0 && p[1] <= h as f64 - 1.0)
+                .filter(|p| {
+                    p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= w as f64 - 1.0 && p[1] <= h as f64 - 1.0
+                })
                 .collect();
             points.sort_by(|a, b| a[0].total_cmp(&b[0]));
             TruthLine {

@@ -148,7 +148,10 @@ fn misordered(truth: &[TruthLine], found: &Detections, matched: &[Option<usize>]
         .filter_map(|(_, m)| *m)
         .filter(|&t| !truth[t].ground_wire)
         .collect();
-    let lines: Vec<&[[f64; 2]]> = hits.iter().map(|&t| truth[t].points_px.as_slice()).collect();
+    let lines: Vec<&[[f64; 2]]> = hits
+        .iter()
+        .map(|&t| truth[t].points_px.as_slice())
+        .collect();
     let rows = reference_rows_px(&lines);
     let mut order: Vec<usize> = (0..hits.len()).collect();
     order.sort_by(|&a, &b| rows[a].total_cmp(&rows[b]));
@@ -157,4 +160,118 @@ fn misordered(truth: &[TruthLine], found: &Detections, matched: &[Option<usize>]
         .enumerate()
         .filter(|(rank, &k)| *rank != k)
         .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gallop_detect::classify::Features;
+    use gallop_detect::Detection;
+    use gallop_imgproc::ridge::Polarity;
+    use gallop_imgproc::trace::LineLook;
+
+    fn line(v0: f64, from: f64, to: f64) -> Vec<[f64; 2]> {
+        let mut u = from;
+        let mut out = Vec::new();
+        while u <= to {
+            out.push([u, v0 + 1e-4 * (u - 640.0).powi(2)]);
+            u += 8.0;
+        }
+        out
+    }
+
+    fn truth(id: usize, label: &str, ground_wire: bool, v0: f64) -> TruthLine {
+        TruthLine {
+            id,
+            label: label.into(),
+            ground_wire,
+            points_px: line(v0, 0.0, 1279.0),
+        }
+    }
+
+    fn found(name: &str, label: Label, centreline_px: Vec<[f64; 2]>) -> Detection {
+        Detection {
+            name: name.into(),
+            label,
+            sub_conductors: 1,
+            tap_px: centreline_px[centreline_px.len() / 2],
+            centreline_px,
+            width_px: 2.0,
+            confidence: 0.9,
+            reason: String::new(),
+            polarity: Polarity::Dark,
+            features: Features::default(),
+            look: LineLook {
+                polarity: Polarity::Dark,
+                width_px: 2.0,
+                contrast: 0.1,
+                noise: 0.01,
+                smooth_cols: 2,
+            },
+        }
+    }
+
+    fn detections(d: Vec<Detection>) -> Detections {
+        Detections {
+            conductors: d,
+            image_size: [1280, 720],
+            motion_frames: 25,
+        }
+    }
+
+    #[test]
+    fn exact_detections_are_all_found_and_none_is_false() {
+        let t = vec![
+            truth(0, "A", false, 100.0),
+            truth(1, "B", false, 300.0),
+            truth(2, "ground", true, 40.0),
+        ];
+        let d = detections(vec![
+            found("G", Label::GroundWire, line(41.0, 0.0, 1279.0)),
+            found("A", Label::Phase, line(102.0, 0.0, 1279.0)),
+            found("B", Label::Phase, line(299.0, 30.0, 1200.0)),
+            // A branch in a corner: no conductor there, rightly not one.
+            found("x1", Label::NotConductor, line(650.0, 0.0, 200.0)),
+        ]);
+        let s = score_scene(&t, &d);
+        assert_eq!((s.phases, s.found, s.missed.len()), (2, 2, 0), "{s:?}");
+        assert!(s.false_conductors.is_empty(), "{s:?}");
+        assert_eq!((s.ground_wires, s.ground_wires_found), (1, 1));
+        assert_eq!((s.labels_right, s.detections), (4, 4));
+        assert_eq!(s.misordered, 0);
+        assert_eq!(s.matched, vec![Some(2), Some(0), Some(1), None]);
+    }
+
+    #[test]
+    fn pieces_offsets_wrong_labels_and_swapped_names_are_counted() {
+        let t = vec![
+            truth(0, "A", false, 100.0),
+            truth(1, "B", false, 300.0),
+            truth(2, "C", false, 500.0),
+        ];
+        let d = detections(vec![
+            // B and C named in the wrong order (C's line named first).
+            found("A", Label::Phase, line(500.0, 0.0, 1279.0)),
+            found("B", Label::Phase, line(300.0, 0.0, 1279.0)),
+            // Half of A: a piece is not A.
+            found("C", Label::Phase, line(100.0, 0.0, 600.0)),
+            // 9 px under A all along: not on it.
+            found("D", Label::Phase, line(109.0, 0.0, 1279.0)),
+        ]);
+        let s = score_scene(&t, &d);
+        assert_eq!(s.found, 2, "{s:?}");
+        assert_eq!(s.missed, vec!["A".to_string()]);
+        assert_eq!(s.false_conductors.len(), 2);
+        assert_eq!(s.labels_right, 2);
+        assert_eq!(s.misordered, 2);
+        // A conductor labelled as something else is missed, and that label is wrong.
+        let d = detections(vec![found(
+            "x1",
+            Label::NotConductor,
+            line(300.0, 0.0, 1279.0),
+        )]);
+        let s = score_scene(&t[1..2], &d);
+        assert_eq!((s.found, s.missed.len(), s.labels_right), (0, 1, 0));
+        assert!(s.false_conductors.is_empty());
+    }
 }

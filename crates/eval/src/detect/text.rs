@@ -17,7 +17,16 @@ impl DetectReport {
         let _ = writeln!(
             out,
             "{:<20} {:>4} {:>6} {:>5} {:>6} {:>5} {:>5} {:>9} {:>6} {:>7}  notes",
-            "scene", "seed", "phases", "found", "missed", "false", "gw", "labels", "order", "time s"
+            "scene",
+            "seed",
+            "phases",
+            "found",
+            "missed",
+            "false",
+            "gw",
+            "labels",
+            "order",
+            "time s"
         );
         for r in &self.rows {
             let s = &r.score;

@@ -37,7 +37,9 @@ pub fn draw_trees(
         let lean = 0.1 * (r.random::<f32>() - 0.5);
         let mut layers = Layers {
             wood: &mut *cov,
-            snow: snow.as_deref_mut().map(|s| (s, scene.clutter.tree_snow as f32)),
+            snow: snow
+                .as_deref_mut()
+                .map(|s| (s, scene.clutter.tree_snow as f32)),
         };
         branch(
             &mut layers,

@@ -37,8 +37,9 @@ pub fn draw(sim: &Simulation, cov: &mut Coverage, margin: f32, blur_px: f32) -> 
                 (px, cam.intrinsics.fx * spec.diameter_m / r)
             });
             if let (Some((a, wa)), Some((b, wb))) = (prev, cur) {
-                let inside =
-                    |q: [f64; 2]| q[0] > -20.0 && q[1] > -20.0 && q[0] < w + 20.0 && q[1] < h + 20.0;
+                let inside = |q: [f64; 2]| {
+                    q[0] > -20.0 && q[1] > -20.0 && q[0] < w + 20.0 && q[1] < h + 20.0
+                };
                 if inside(a) || inside(b) {
                     let off = |q: [f64; 2]| [q[0] as f32 + margin, q[1] as f32 + margin];
                     cov.segment(off(a), off(b), wa as f32, wb as f32, blur_px, 1.0);

@@ -26,8 +26,8 @@ mod tests;
 pub use line::{ConductorSpec, FittingKind, FittingSpec, GallopSpec, ModeSpec, SpanSpec};
 pub use overrides::merge_json;
 pub use recording::{
-    CameraSpec, ClutterSpec, FarLineSpec, LookSpec, OccluderSpec, RecordingSpec, SensorSpec, ShakeSpec,
-    TargetSpec, VideoCodec, WeatherSpec,
+    CameraSpec, ClutterSpec, FarLineSpec, LookSpec, OccluderSpec, RecordingSpec, SensorSpec,
+    ShakeSpec, TargetSpec, VideoCodec, WeatherSpec,
 };
 
 use crate::SimError;
