@@ -16,7 +16,7 @@ impl DetectReport {
         );
         let _ = writeln!(
             out,
-            "{:<20} {:>4} {:>6} {:>5} {:>6} {:>5} {:>5} {:>9} {:>6} {:>7}  notes",
+            "{:<22} {:>4} {:>6} {:>5} {:>6} {:>5} {:>5} {:>9} {:>6} {:>7}  notes",
             "scene",
             "seed",
             "phases",
@@ -49,7 +49,7 @@ impl DetectReport {
             }
             let _ = writeln!(
                 out,
-                "{:<20} {:>4} {:>6} {:>5} {:>6} {:>5} {:>5} {:>9} {:>6} {:>7.2}  {}",
+                "{:<22} {:>4} {:>6} {:>5} {:>6} {:>5} {:>5} {:>9} {:>6} {:>7.2}  {}",
                 r.scene,
                 r.seed,
                 s.phases,
@@ -64,14 +64,14 @@ impl DetectReport {
             );
         }
         for (scene, why) in &self.failed {
-            let _ = writeln!(out, "{scene:<20} FAILED: {why}");
+            let _ = writeln!(out, "{scene:<22} FAILED: {why}");
         }
         let sum = |f: &dyn Fn(&super::DetectRow) -> usize| self.rows.iter().map(f).sum::<usize>();
         let mut times: Vec<f64> = self.rows.iter().map(|r| r.detect_s).collect();
         times.sort_by(f64::total_cmp);
         let _ = writeln!(
             out,
-            "{:<20} {:>4} {:>6} {:>5} {:>6} {:>5} {:>5} {:>9} {:>6} {:>7}  median {:.2} s",
+            "{:<22} {:>4} {:>6} {:>5} {:>6} {:>5} {:>5} {:>9} {:>6} {:>7}  median {:.2} s",
             "total",
             "",
             sum(&|r| r.score.phases),
