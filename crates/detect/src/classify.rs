@@ -288,7 +288,7 @@ const GALLOPING_PX: f64 = 10.0;
 /// is not one of them.
 const STILL_SHARE: f64 = 0.1;
 
-/// A line with less ink than this share of the heaviest phase's is not one of them: the
+/// A line with less ink than this share of the phases' median is not one of them: the
 /// phases of one line have one diameter and lie within a factor of two in distance (a near and
 /// a far phase of a horizontal arrangement seen from close by: 0.58 in `wide-telephoto`), the
 /// earth wire is a little thinner (0.7 in `huaian`), a line a few hundred metres behind is a
@@ -301,11 +301,13 @@ const FAR_INK_SHARE: f64 = 0.35;
 /// and those much fainter than the others (a line far behind).
 pub(crate) fn not_of_this_line(found: &mut [Detection]) {
     let phase = |d: &&Detection| d.label == Label::Phase;
-    let heaviest = found
-        .iter()
-        .filter(phase)
-        .map(|d| d.features.ink)
-        .fold(0.0, f64::max);
+    // The median, not the heaviest: a false phase in a tree crown can carry a lot of ink.
+    let mut inks: Vec<f64> = found.iter().filter(phase).map(|d| d.features.ink).collect();
+    let typical = if inks.is_empty() {
+        0.0
+    } else {
+        gallop_imgproc::stats::median_in_place(&mut inks)
+    };
     let mut moving: Vec<f64> = found
         .iter()
         .filter(phase)
@@ -321,11 +323,11 @@ pub(crate) fn not_of_this_line(found: &mut [Detection]) {
     for d in found.iter_mut().filter(|d| d.label == Label::Phase) {
         let r = d.features.motion.range_px;
         let ink = d.features.ink;
-        if ink < FAR_INK_SHARE * heaviest {
+        if ink < FAR_INK_SHARE * typical {
             d.label = Label::NotConductor;
             d.reason = format!(
-                "faint: its ink {ink:.2} is {:.0} % of the heaviest phase's (a line far behind)",
-                100.0 * ink / heaviest
+                "faint: its ink {ink:.2} is {:.0} % of the phases' median (a line far behind)",
+                100.0 * ink / typical
             );
         } else if let Some(m) = median.filter(|m| {
             d.features.motion.verdict != MotionVerdict::NotLooked && r < (STILL_SHARE * m).min(3.0)

@@ -166,7 +166,7 @@ impl Default for DetectConfig {
             max_seeds_per_column: 24,
             shape: Shape::default(),
             motion: motion::MotionConfig::default(),
-            ground_wire_ink_ratio: 0.75,
+            ground_wire_ink_ratio: 0.82,
             adsorb: AdsorbConfig::default(),
             trace: TraceConfig::default(),
         }
