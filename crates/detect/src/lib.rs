@@ -21,17 +21,21 @@
 //!    thinner earth wire) is the ground wire; the rest are phases, named A, B, C top down by
 //!    [`gallop_report::report::Naming`] as tapped conductors are.
 
+mod bundle;
 pub mod classify;
+mod join;
 pub mod motion;
 pub mod seeds;
 mod tap;
 
 use classify::{Features, Shape};
 use gallop_imgproc::adsorb::{AdsorbConfig, Adsorbed};
+use gallop_imgproc::polyline::{distance_to_polyline, same_line, v_at};
 use gallop_imgproc::ridge::Polarity;
 use gallop_imgproc::trace::{look_with_width, Follower, LineLook, TraceConfig};
 use gallop_imgproc::LumaImage;
 use gallop_report::report::Naming;
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// The default number of analysed frames whose motion is looked at (one second at 25 fps).
@@ -86,6 +90,9 @@ pub struct Detection {
     /// The shape and motion measured.
     #[serde(skip)]
     pub features: Features,
+    /// How the line looked where it was traced from (for following it through the frames).
+    #[serde(skip)]
+    pub look: LineLook,
 }
 
 /// What [`detect`] found, in spatial order (conductors top down, then the rest).
@@ -159,7 +166,7 @@ impl Default for DetectConfig {
             max_seeds_per_column: 24,
             shape: Shape::default(),
             motion: motion::MotionConfig::default(),
-            ground_wire_ink_ratio: 0.75,
+            ground_wire_ink_ratio: 0.82,
             adsorb: AdsorbConfig::default(),
             trace: TraceConfig::default(),
         }
@@ -194,6 +201,9 @@ pub enum DetectError {
 pub(crate) struct Traced {
     pub(crate) adsorbed: Adsorbed,
     pub(crate) look: LineLook,
+    /// Its look from each column on (one entry from the start; more where pieces of other
+    /// looks were joined on).
+    pub(crate) looks: Vec<(f64, LineLook)>,
     /// The followed line (for a bundle: the sub-conductor the seed landed on), by column.
     pub(crate) line: Vec<[f64; 2]>,
     /// Row of the bundle centre minus the followed line's row.
@@ -260,14 +270,18 @@ pub fn detect(
             });
         }
     }
-    let traced = trace_all(frame0, cfg);
+    let mut traced = trace_all(frame0, cfg);
+    join::join_pieces(&mut traced, w as f64);
     let mut found: Vec<Detection> = traced
         .iter()
         .map(|t| classify::describe(frame0, motion, t, cfg))
         .collect();
     // The same conductor reached from two seeds that adsorbed to different sub-lines.
     dedupe(&mut found);
+    // Each tap is checked by the operator's adsorption, the costliest step: one line each on
+    // the rayon pool.
     let taps: Vec<Option<Adsorbed>> = (0..found.len())
+        .into_par_iter()
         .map(|i| {
             let others: Vec<&[[f64; 2]]> = (0..found.len())
                 .filter(|&j| j != i && found[j].label != Label::NotConductor)
@@ -297,6 +311,8 @@ pub fn detect(
             d.sub_conductors = a.sub_offsets.len().max(1);
         }
     }
+    bundle::group(&mut found, motion, cfg);
+    classify::not_of_this_line(&mut found);
     let mut out = Detections {
         conductors: found,
         image_size: [w, h],
@@ -425,6 +441,7 @@ fn follow(luma: &LumaImage, a: Adsorbed, look: LineLook, cfg: &TraceConfig) -> O
         centre_shift_px: a.centre_px[1] - a.line_px[1],
         adsorbed: a,
         look,
+        looks: vec![(f64::NEG_INFINITY, look)],
         line,
     })
 }
@@ -462,66 +479,6 @@ fn dedupe(found: &mut Vec<Detection>) {
         k += 1;
         keep[k - 1]
     });
-}
-
-/// Whether two polylines (ordered by u) are one line: over their common columns (at least 30
-/// of them), the rows differ by at most `tol_px` at four in five columns.
-pub fn same_line(a: &[[f64; 2]], b: &[[f64; 2]], tol_px: f64) -> bool {
-    let (Some(a0), Some(a1), Some(b0), Some(b1)) = (a.first(), a.last(), b.first(), b.last())
-    else {
-        return false;
-    };
-    let (lo, hi) = (a0[0].max(b0[0]), a1[0].min(b1[0]));
-    if hi - lo < 30.0 {
-        return false;
-    }
-    let (mut near, mut n) = (0usize, 0usize);
-    let mut u = lo;
-    while u <= hi {
-        if let (Some(va), Some(vb)) = (v_at(a, u), v_at(b, u)) {
-            n += 1;
-            if (va - vb).abs() <= tol_px {
-                near += 1;
-            }
-        }
-        u += 4.0;
-    }
-    n > 0 && near * 5 >= n * 4
-}
-
-/// Row of polyline `line` (ordered by u) at column `u`, interpolated; `None` outside it.
-pub fn v_at(line: &[[f64; 2]], u: f64) -> Option<f64> {
-    let i = line.partition_point(|p| p[0] < u);
-    if i == 0 {
-        return (line.first()?[0] == u).then(|| line[0][1]);
-    }
-    let (a, b) = (line[i - 1], *line.get(i)?);
-    let t = if b[0] > a[0] {
-        (u - a[0]) / (b[0] - a[0])
-    } else {
-        0.0
-    };
-    Some(a[1] + t * (b[1] - a[1]))
-}
-
-/// Distance from `p` to a polyline, px (infinite for an empty one).
-pub fn distance_to_polyline(p: [f64; 2], line: &[[f64; 2]]) -> f64 {
-    if line.len() == 1 {
-        return (p[0] - line[0][0]).hypot(p[1] - line[0][1]);
-    }
-    line.windows(2)
-        .map(|s| {
-            let (a, b) = (s[0], s[1]);
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            let l2 = dx * dx + dy * dy;
-            let t = if l2 > 0.0 {
-                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// Each line's row at one reference column: the middle of the columns all lines share (or of

@@ -35,7 +35,7 @@ impl Default for MotionConfig {
     fn default() -> Self {
         MotionConfig {
             samples: 9,
-            search_px: 8,
+            search_px: 16,
             still_px: 1.0,
             max_rough_share: 0.35,
             min_rough_px: 1.0,
@@ -72,70 +72,165 @@ pub struct Motion {
     pub lost_share: f64,
 }
 
-/// The motion of the line `line` (ordered by u; its look `look`) through `frames`.
+/// The motion of the line `line` (ordered by u) through `frames`; `looks` holds its look from
+/// each column on (`(u_from, look)` in order of `u_from`, the first from the line's start: a
+/// line joined across a change of polarity has two).
 pub fn measure(
     line: &[[f64; 2]],
-    look: &LineLook,
+    looks: &[(f64, LineLook)],
     frames: &[&LumaImage],
     cfg: &MotionConfig,
 ) -> Motion {
-    if frames.is_empty() || line.len() < cfg.samples.max(3) {
+    if frames.is_empty() || looks.is_empty() || line.len() < cfg.samples.max(3) {
         return Motion::default();
     }
+    let look_at = |u: f64| {
+        let i = looks.partition_point(|l| l.0 <= u).max(1);
+        &looks[i - 1].1
+    };
     let n = cfg.samples.max(3);
     let picks: Vec<[f64; 2]> = (0..n)
         .map(|k| line[((k as f64 + 0.5) / n as f64 * line.len() as f64) as usize])
         .collect();
-    let bar = Bar::for_width(look.width_px);
     let slope = |k: usize| {
         let i = ((k as f64 + 0.5) / n as f64 * line.len() as f64) as usize;
-        let (a, b) = (line[i.saturating_sub(5)], line[(i + 5).min(line.len() - 1)]);
-        if b[0] > a[0] {
-            (b[1] - a[1]) / (b[0] - a[0])
-        } else {
-            0.0
-        }
+        slope_at(line, i)
     };
-    let threshold = 0.2 * look.contrast;
     // disp[k][t]: displacement of sample k on frame t (None: lost).
-    let mut disp: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(frames.len()); n];
-    let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mut disp: Vec<Vec<Option<f64>>> = Vec::with_capacity(n);
     let mut out_of_frame = 0usize;
     for (k, p) in picks.iter().enumerate() {
-        let s = slope(k);
-        let mut v = p[1];
-        for f in frames {
-            // A line swinging out of the frame is not lost: that sample stops there.
-            let h = f.height() as f64;
-            if v < EDGE_PX || v > h - 1.0 - EDGE_PX {
-                out_of_frame += frames.len() - disp[k].len();
-                break;
-            }
-            let found = best_row(
-                f,
-                p[0],
-                v,
-                s,
-                bar,
-                look,
-                cfg.search_px,
-                &mut scratch,
-                &mut out,
-            );
-            match found {
-                Some((row, r)) if r >= threshold => {
-                    v = row;
-                    disp[k].push(Some(row - p[1]));
-                }
-                _ => disp[k].push(None),
-            }
-        }
-    }
-    for d in disp.iter_mut() {
-        d.resize(frames.len(), None);
+        let (d, out) = follow_sample(*p, slope(k), look_at(p[0]), frames, cfg);
+        out_of_frame += out;
+        disp.push(d);
     }
     summarise(&picks, &disp, out_of_frame, cfg)
 }
+
+/// The line's slope around its point `i` (over 5 points each side).
+fn slope_at(line: &[[f64; 2]], i: usize) -> f64 {
+    let (a, b) = (line[i.saturating_sub(5)], line[(i + 5).min(line.len() - 1)]);
+    if b[0] > a[0] {
+        (b[1] - a[1]) / (b[0] - a[0])
+    } else {
+        0.0
+    }
+}
+
+/// The displacement of the line at its point `p` (slope `slope`) on each frame (`None`:
+/// lost, or out of the frame), and the number of frames after it swung out of the frame.
+fn follow_sample(
+    p: [f64; 2],
+    slope: f64,
+    look: &LineLook,
+    frames: &[&LumaImage],
+    cfg: &MotionConfig,
+) -> (Vec<Option<f64>>, usize) {
+    let bar = Bar::for_width(look.width_px);
+    let threshold = 0.2 * look.contrast;
+    // A wide line is near: it moves more pixels per frame, and lines are as far apart.
+    let search = cfg.search_px.max((1.5 * look.width_px).ceil() as i64);
+    let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mut disp = Vec::with_capacity(frames.len());
+    let mut v = p[1];
+    // Rows per frame, averaged over the last finds (the tripod shakes the rows by pixels
+    // from frame to frame): a conductor galloping at 0.5 Hz moves ten
+    // pixels and more between analysed frames, more than the search reaches, but its
+    // speed changes little from one frame to the next.
+    let mut speed = 0.0f64;
+    let mut last_found = true;
+    for f in frames {
+        // A line swinging out of the frame is not lost: that sample stops there.
+        let h = f.height() as f64;
+        if v < EDGE_PX || v > h - 1.0 - EDGE_PX {
+            let gone = frames.len() - disp.len();
+            disp.resize(frames.len(), None);
+            return (disp, gone);
+        }
+        let predicted = v + speed;
+        let found = best_row(
+            f,
+            p[0],
+            predicted,
+            slope,
+            bar,
+            look,
+            search,
+            &mut scratch,
+            &mut out,
+        );
+        match found {
+            Some((row, r)) if r >= threshold => {
+                if last_found {
+                    speed = 0.5 * (speed + row - v);
+                }
+                v = row;
+                last_found = true;
+                disp.push(Some(row - p[1]));
+            }
+            _ => {
+                // Lost: the next frame is searched where the speed would take it.
+                v = predicted;
+                last_found = false;
+                disp.push(None);
+            }
+        }
+    }
+    (disp, 0)
+}
+
+/// How two lines move relative to each other: at up to `cfg.samples` columns they share,
+/// each followed through `frames`, the RMS of the difference of their displacements (the
+/// median over the columns) and the largest displacement, px; `None` when they share too few columns or are lost too often.
+/// The sub-conductors of a bundle move as one (the difference is noise); two phases gallop
+/// with a phase lag and amplitudes of their own.
+pub fn relative_motion_px(
+    a: (&[[f64; 2]], &LineLook),
+    b: (&[[f64; 2]], &LineLook),
+    frames: &[&LumaImage],
+    cfg: &MotionConfig,
+) -> Option<(f64, f64)> {
+    let (lo, hi) = (
+        a.0.first()?[0].max(b.0.first()?[0]),
+        a.0.last()?[0].min(b.0.last()?[0]),
+    );
+    if hi - lo < 30.0 || frames.is_empty() {
+        return None;
+    }
+    let n = cfg.samples.max(3);
+    let (mut per_sample, mut range) = (Vec::with_capacity(n), 0.0f64);
+    for k in 0..n {
+        let u = lo + (hi - lo) * (k as f64 + 0.5) / n as f64;
+        let mut ds = Vec::with_capacity(2);
+        for (line, look) in [a, b] {
+            let i = line.partition_point(|p| p[0] < u).min(line.len() - 1);
+            let (d, _) = follow_sample(line[i], slope_at(line, i), look, frames, cfg);
+            ds.push(d);
+        }
+        let (mut ss, mut m) = (0.0f64, 0usize);
+        for (x, y) in ds[0].iter().zip(&ds[1]) {
+            if let (Some(x), Some(y)) = (x, y) {
+                ss += (x - y).powi(2);
+                m += 1;
+                range = range.max(x.abs()).max(y.abs());
+            }
+        }
+        if m * 2 >= frames.len() {
+            per_sample.push((ss / m as f64).sqrt());
+        }
+    }
+    // The median over the columns: a fitting on one of the lines (a spacer, a damper) loses
+    // or misleads the sample there, not the others.
+    (per_sample.len() * 2 > n).then(|| {
+        (
+            gallop_imgproc::stats::median_in_place(&mut per_sample),
+            range,
+        )
+    })
+}
+
+/// A sample's peak is at least this share of the line's bar response on frame 0.
+const PEAK_SHARE: f32 = 0.35;
 
 /// Rows from the top or bottom edge where a followed sample stops, px.
 const EDGE_PX: f64 = 10.0;
@@ -182,12 +277,19 @@ fn best_row(
     if n == 0.0 {
         return None;
     }
-    let (i, r) = acc
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .map(|(i, r)| (i, *r / n))?;
-    Some(((c - search + i as i64) as f64, r))
+    // The peak nearest the predicted row among those at least `PEAK_SHARE` as strong as this
+    // line is: another line within the search (a crossing conductor, the next phase close by, a
+    // bundle's other sub-conductor, a near phase passing a faint far wire) may be stronger,
+    // but it is farther from where this one should be.
+    let centre = search as usize;
+    let is_peak =
+        |i: usize| (i == 0 || acc[i] >= acc[i - 1]) && (i + 1 == acc.len() || acc[i] >= acc[i + 1]);
+    // None such is lost: not the strongest peak instead, which is another line's.
+    let strong = PEAK_SHARE * look.contrast * n;
+    let i = (0..acc.len())
+        .filter(|&i| is_peak(i) && acc[i] >= strong)
+        .min_by_key(|&i| i.abs_diff(centre))?;
+    Some(((c - search + i as i64) as f64, acc[i] / n))
 }
 
 /// The verdict from the sample displacements.
