@@ -570,7 +570,9 @@ async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_ala
     let peaks = peaks.as_array().unwrap();
     assert_eq!(peaks.len(), 3, "{peaks:?}");
     assert!(
-        peaks.iter().all(|f| (f.as_f64().unwrap() - 0.3).abs() < 0.06),
+        peaks
+            .iter()
+            .all(|f| (f.as_f64().unwrap() - 0.3).abs() < 0.06),
         "{peaks:?}"
     );
     let live = shown_in(&c, "#live-summary").await;
