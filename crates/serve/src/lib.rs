@@ -33,9 +33,11 @@ pub mod auth;
 pub mod data;
 pub mod job;
 mod qr;
+pub mod redact;
 pub mod runs;
 
 pub use job::{Job, LiveSettings, Settings, UploadForm};
+pub use redact::redact;
 
 use anyhow::{bail, Context};
 use gallop_capture::{CaptureMeta, Frame};

@@ -158,16 +158,7 @@ impl Engine {
 /// How long a live source may take to give a frame before the terminal says it gave none.
 const SNAPSHOT_WAIT: std::time::Duration = std::time::Duration::from_secs(15);
 
-/// A URL with its user and password (`rtsp://user:pass@host/...`) masked, for what the
-/// tablet shows.
-fn redact(source: &str) -> String {
-    match (source.find("://"), source.find('@')) {
-        (Some(s), Some(at)) if at > s && !source[s + 3..at].contains('/') => {
-            format!("{}://***@{}", &source[..s], &source[at + 1..])
-        }
-        _ => source.to_string(),
-    }
-}
+use gallop_serve::redact;
 
 /// `gallop measure`'s arguments for `job` on `capture`, writing into `out`.
 fn measure_argv(job: &Job, capture: &Path, out: &Path) -> Vec<OsString> {

@@ -57,7 +57,7 @@ impl Snapshots {
         let (meta, frame) = state
             .engine
             .live_snapshot(name, job)
-            .map_err(|e| ApiError::refused(format!("{e:#}")))?;
+            .map_err(|e| ApiError::refused(crate::redact(&format!("{e:#}"))))?;
         let snap = Arc::new(Snapshot { meta, frame });
         if let Ok(mut m) = self.taken.lock() {
             m.insert(name.to_string(), snap.clone());
@@ -155,7 +155,7 @@ pub async fn detect(
         let (meta, frame, found) = state
             .engine
             .live_detect(&name, &Job::default())
-            .map_err(|e| ApiError::refused(format!("{e:#}")))?;
+            .map_err(|e| ApiError::refused(crate::redact(&format!("{e:#}"))))?;
         let index = frame.index;
         state.snapshots.put(&name, Snapshot { meta, frame });
         Ok(serde_json::json!({ "conductors": found, "frame": index }))

@@ -301,7 +301,7 @@ impl MonitorSink for View<'_> {
     fn note(&mut self, n: &Note) {
         let degraded = match n {
             Note::Running => None,
-            Note::Degraded(why) => Some(why.clone()),
+            Note::Degraded(why) => Some(crate::redact(why)),
         };
         self.update(|m| m.degraded = degraded.clone());
         self.h.publish(&Event::Note { degraded });
@@ -330,7 +330,7 @@ pub(super) fn run_thread(h: &RunHandle, engine: &dyn Engine, source: &str) {
         Ok(None) => Err(anyhow::anyhow!(
             "{source} ended before the first estimate (no report)"
         )),
-        Err(e) => Err(e),
+        Err(e) => Err(anyhow::anyhow!("{}", crate::redact(&format!("{e:#}")))),
     };
     h.finish(result);
     debug_assert!(h.state().status != RunStatus::Running);
