@@ -194,6 +194,40 @@ async fn tap(c: &Client, p: [f64; 2], hold_ms: u64) {
     c.release_actions().await.unwrap();
 }
 
+/// Taps each of `taps` on the setup canvas, waiting for each one's snapped prompt and traced
+/// line.
+async fn tap_each(c: &Client, taps: &[[f64; 2]]) {
+    for (k, t) in taps.iter().enumerate() {
+        tap(c, *t, 0).await;
+        let ready = format!(
+            "return S.preview !== null && S.preview.conductors.length === {} && \
+             S.preview.conductors.every((p) => p.line_px && p.line_px.length > 10)",
+            k + 1
+        );
+        until(c, &ready, "the preview of a tap", 30).await;
+    }
+}
+
+/// "Find conductors": the three lianyungang phases suggested as A, B, C (a screenshot
+/// `name`), then taken back with Clear.
+async fn suggest_and_clear(c: &Client, shots: &Path, name: &str) {
+    click(c, "#find").await;
+    until(
+        c,
+        "return S.taps.length === 3 && S.preview !== null && S.preview.conductors.length === 3",
+        "the suggested conductors",
+        120,
+    )
+    .await;
+    assert_eq!(
+        js(c, "return S.preview.conductors.map((p) => p.name)").await,
+        json!(["A", "B", "C"])
+    );
+    shot(c, shots, name).await;
+    click(c, "#clear").await;
+    until(c, "return S.taps.length === 0", "the cleared taps", 30).await;
+}
+
 /// Clicks the element `css`.
 async fn click(c: &Client, css: &str) {
     c.find(Locator::Css(css))
@@ -260,31 +294,7 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     .await;
 
     // Suggestions: "Find conductors" taps the three phases by itself; Clear takes them back.
-    c.find(Locator::Id("find"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    until(
-        &c,
-        "return S.taps.length === 3 && S.preview !== null && S.preview.conductors.length === 3",
-        "the suggested conductors",
-        120,
-    )
-    .await;
-    assert_eq!(
-        js(&c, "return S.preview.conductors.map((p) => p.name)").await,
-        json!(["A", "B", "C"])
-    );
-    shot(&c, &shots, "2a-suggested").await;
-    c.find(Locator::Id("clear"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    until(&c, "return S.taps.length === 0", "the cleared taps", 30).await;
+    suggest_and_clear(&c, &shots, "2a-suggested").await;
 
     // A tap in the sky between two phases is refused, and said so; nothing is added.
     tap(&c, [640.0, 230.0], 0).await;
@@ -306,15 +316,7 @@ async fn the_field_flow_in_a_browser_gives_measures_numbers() {
     assert_eq!(js(&c, "return S.negatives.length").await, json!(1));
 
     // The three phases, top down; each tap's snapped prompt and traced line appear.
-    for (k, t) in taps.iter().enumerate() {
-        tap(&c, *t, 0).await;
-        let ready = format!(
-            "return S.preview !== null && S.preview.conductors.length === {} && \
-             S.preview.conductors.every((p) => p.line_px && p.line_px.length > 10)",
-            k + 1
-        );
-        until(&c, &ready, "the preview of a tap", 30).await;
-    }
+    tap_each(&c, &taps).await;
     let names = js(&c, "return S.preview.conductors.map((p) => p.name)").await;
     assert_eq!(names, json!(["A", "B", "C"]));
     // The rangefinder is aimed at the middle phase.
@@ -490,30 +492,8 @@ async fn a_live_source_in_the_browser_shows_rolling_estimates_and_raises_the_ala
     )
     .await;
     // Suggestions on a live source: found on a new snapshot and a second of motion after it.
-    click(&c, "#find").await;
-    until(
-        &c,
-        "return S.taps.length === 3 && S.preview !== null && S.preview.conductors.length === 3",
-        "the suggested conductors",
-        120,
-    )
-    .await;
-    assert_eq!(
-        js(&c, "return S.preview.conductors.map((p) => p.name)").await,
-        json!(["A", "B", "C"])
-    );
-    shot(&c, &shots, "1b-suggested").await;
-    click(&c, "#clear").await;
-    until(&c, "return S.taps.length === 0", "the cleared taps", 30).await;
-    for (k, t) in taps.iter().enumerate() {
-        tap(&c, *t, 0).await;
-        let ready = format!(
-            "return S.preview !== null && S.preview.conductors.length === {} && \
-             S.preview.conductors.every((p) => p.line_px && p.line_px.length > 10)",
-            k + 1
-        );
-        until(&c, &ready, "the preview of a tap", 30).await;
-    }
+    suggest_and_clear(&c, &shots, "1b-suggested").await;
+    tap_each(&c, &taps).await;
     assert_eq!(
         js(&c, "return S.preview.conductors.map((p) => p.name)").await,
         json!(["A", "B", "C"])
