@@ -86,6 +86,18 @@ pub struct Engine {
     live: Vec<Live>,
     /// Where live runs publish.
     telemetry: TelemetryArgs,
+    /// A live run holds the box's telemetry (one MQTT client id, one on-disk queue, one
+    /// NDJSON file per device): a second concurrent one is refused rather than interleaved.
+    publishing: std::sync::atomic::AtomicBool,
+}
+
+/// Releases the telemetry when a live run ends, however it ends.
+struct Publishing<'a>(&'a std::sync::atomic::AtomicBool);
+
+impl Drop for Publishing<'_> {
+    fn drop(&mut self) {
+        self.0.store(false, std::sync::atomic::Ordering::SeqCst);
+    }
 }
 
 /// A live source: its name in the API and what `gallop monitor` is given.
@@ -144,6 +156,7 @@ impl Engine {
         Ok(Engine {
             live: out,
             telemetry,
+            publishing: std::sync::atomic::AtomicBool::new(false),
         })
     }
 
@@ -401,6 +414,19 @@ impl gallop_serve::Engine for Engine {
     ) -> anyhow::Result<Option<Report>> {
         let l = self.live(name)?;
         let (mut args, m) = monitor_args(&monitor_argv(job, l, settings, Some(out)))?;
+        let _held = if self.telemetry.mqtt.is_some() || self.telemetry.ndjson.is_some() {
+            if self
+                .publishing
+                .swap(true, std::sync::atomic::Ordering::SeqCst)
+            {
+                anyhow::bail!(
+                    "another live run is publishing this box's telemetry (one MQTT client and queue per device): stop it first"
+                );
+            }
+            Some(Publishing(&self.publishing))
+        } else {
+            None
+        };
         args.telemetry = self.telemetry.clone();
         let drive = monitor::Drive {
             extra: Some(sink),
