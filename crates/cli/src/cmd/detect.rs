@@ -79,9 +79,7 @@ pub fn detect_capture(
     }
     let decode_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let lumas: Vec<&gallop_capture::LumaImage> = read[1..].iter().map(|f| f.luma()).collect();
-    let detections = gallop_detect::detect(read[0].luma(), &lumas, &DetectConfig::default())
-        .with_context(|| format!("{}", capture.dir.display()))?;
+    let detections = detect_frames(&read).with_context(|| format!("{}", capture.dir.display()))?;
     let detect_s = t1.elapsed().as_secs_f64();
     let frame0 = read.swap_remove(0);
     Ok(Detected {
@@ -90,6 +88,20 @@ pub fn detect_capture(
         decode_s,
         detect_s,
     })
+}
+
+/// The detector on `frames[0]`, with the frames after it as its motion (a capture's first
+/// frames, or a live source's next ones).
+pub fn detect_frames(frames: &[Frame]) -> anyhow::Result<gallop_detect::Detections> {
+    let Some((first, motion)) = frames.split_first() else {
+        bail!("no frames to detect on");
+    };
+    let lumas: Vec<&gallop_capture::LumaImage> = motion.iter().map(|f| f.luma()).collect();
+    Ok(gallop_detect::detect(
+        first.luma(),
+        &lumas,
+        &DetectConfig::default(),
+    )?)
 }
 
 /// detect.json.

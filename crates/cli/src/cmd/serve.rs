@@ -160,6 +160,25 @@ impl Engine {
         })
     }
 
+    /// The camera of live source `name` and its next `n` analysed frames, opened as
+    /// `gallop monitor` would open it for `job`.
+    fn live_frames(
+        &self,
+        name: &str,
+        job: &Job,
+        n: usize,
+    ) -> anyhow::Result<(CaptureMeta, Vec<Frame>)> {
+        let l = self.live(name)?;
+        // Frames are taken before the operator has tapped, and do not depend on the taps;
+        // monitor's parser wants one (a run's job is checked to have them).
+        let mut job = job.clone();
+        if job.taps.is_empty() {
+            job.taps.push([0.0, 0.0]);
+        }
+        let (args, m) = monitor_args(&monitor_argv(&job, l, &LiveSettings::default(), None))?;
+        monitor::first_frames(args, &m, n, SNAPSHOT_WAIT)
+    }
+
     fn live(&self, name: &str) -> anyhow::Result<&Live> {
         self.live
             .iter()
@@ -366,15 +385,7 @@ impl gallop_serve::Engine for Engine {
     }
 
     fn live_snapshot(&self, name: &str, job: &Job) -> anyhow::Result<(CaptureMeta, Frame)> {
-        let l = self.live(name)?;
-        // A snapshot is taken before the operator has tapped, and does not depend on the
-        // taps; monitor's parser wants one (a run's job is checked to have them).
-        let mut job = job.clone();
-        if job.taps.is_empty() {
-            job.taps.push([0.0, 0.0]);
-        }
-        let (args, m) = monitor_args(&monitor_argv(&job, l, &LiveSettings::default(), None))?;
-        let (meta, mut frames) = monitor::first_frames(args, &m, 1, SNAPSHOT_WAIT)?;
+        let (meta, mut frames) = self.live_frames(name, job, 1)?;
         Ok((meta, frames.swap_remove(0)))
     }
 
@@ -383,22 +394,11 @@ impl gallop_serve::Engine for Engine {
         name: &str,
         job: &Job,
     ) -> anyhow::Result<(CaptureMeta, Frame, serde_json::Value)> {
-        let l = self.live(name)?;
-        let mut job = job.clone();
-        if job.taps.is_empty() {
-            job.taps.push([0.0, 0.0]);
-        }
-        let (args, m) = monitor_args(&monitor_argv(&job, l, &LiveSettings::default(), None))?;
         // The first frame and a second of motion after it, as `gallop detect` reads a capture.
         let n = 1 + gallop_detect::DEFAULT_MOTION_FRAMES;
-        let (meta, mut frames) = monitor::first_frames(args, &m, n, SNAPSHOT_WAIT)?;
-        let lumas: Vec<&gallop_capture::LumaImage> = frames[1..].iter().map(|f| f.luma()).collect();
-        let found = gallop_detect::detect(
-            frames[0].luma(),
-            &lumas,
-            &gallop_detect::DetectConfig::default(),
-        )
-        .with_context(|| format!("live source {name}"))?;
+        let (meta, mut frames) = self.live_frames(name, job, n)?;
+        let found =
+            super::detect::detect_frames(&frames).with_context(|| format!("live source {name}"))?;
         let value = serde_json::to_value(&found.conductors)?;
         Ok((meta, frames.swap_remove(0), value))
     }
