@@ -162,6 +162,40 @@ fn on_a_stored_capture_the_last_estimate_is_what_measure_gives() {
     assert_eq!(values(&report(&out)), values(&report(&measured)));
 }
 
+/// `--auto` detects on the feed's first frames and gives them back to the run: on a stored
+/// capture its taps, so its last estimate, are `measure --auto`'s; a --click on a detected
+/// conductor selects it rather than adding a fourth.
+#[test]
+fn monitor_auto_finds_the_conductors_as_measure_auto_does() {
+    let cap = capture();
+    let c = cap.to_str().unwrap();
+    let job = ["--auto", "--laser-conductor", "1", "--monte-carlo", "40"];
+    let measured = scratch("monitor-auto-measure");
+    let mut args = vec!["measure", c, "--overlay-every", "0", "--out"];
+    args.push(measured.to_str().unwrap());
+    args.extend(job);
+    exits(0, &args);
+
+    let out = scratch("monitor-auto-last");
+    let mut args = vec!["monitor", c, "--window-s", "60", "--every-s", "6", "--out"];
+    args.push(out.to_str().unwrap());
+    args.extend(job);
+    let tap_b = taps(cap)[1].clone();
+    args.extend(["--click", tap_b.as_str()]);
+    let t = exits(0, &args);
+    assert!(
+        t.contains("--auto: monitoring 3 conductor(s)") && t.contains("25 motion frame(s)"),
+        "{t}"
+    );
+    assert!(
+        t.contains("150 analysed frame(s) read, 0 dropped"),
+        "the detection frames are measured too:\n{t}"
+    );
+    let m = report(&measured);
+    assert_eq!(m["conductors"].as_array().unwrap().len(), 3);
+    assert_eq!(values(&report(&out)), values(&m));
+}
+
 #[test]
 fn a_folder_still_being_written_is_followed_to_its_last_frame() {
     let cap = capture();

@@ -7,9 +7,10 @@
 //! from a file read as fast as it decodes nothing is dropped (the reader waits).
 
 use gallop_capture::Frame;
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -131,6 +132,8 @@ pub struct Feed {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
     describe: String,
+    /// Frames taken and given back (`put_back`), served before the queue.
+    returned: Mutex<VecDeque<Frame>>,
 }
 
 impl Feed {
@@ -170,11 +173,30 @@ impl Feed {
             stop,
             thread: Some(thread),
             describe,
+            returned: Mutex::new(VecDeque::new()),
+        }
+    }
+
+    /// Gives `frames` (taken from this feed, in order) back: the next calls to `next` return
+    /// them first. The detector of `gallop monitor --auto` reads a source's first second
+    /// before the run can start, and the run must still begin on the frame detected on.
+    pub fn put_back(&self, frames: Vec<Frame>) {
+        let mut q = self.returned.lock().unwrap_or_else(|e| e.into_inner());
+        for f in frames.into_iter().rev() {
+            q.push_front(f);
         }
     }
 
     /// The next frame, waiting at most `wait`.
     pub fn next(&self, wait: Duration) -> Next {
+        let returned = self
+            .returned
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .pop_front();
+        if let Some(f) = returned {
+            return Next::Frame(Box::new(f));
+        }
         match self.rx.recv_timeout(wait) {
             Ok(Ok(f)) => Next::Frame(Box::new(f)),
             Ok(Err(e)) => Next::Failed(e),
@@ -270,6 +292,28 @@ mod tests {
         let got = drain(&feed, Duration::from_millis(2));
         assert_eq!(got, (0..40).map(|i| 2 * i).collect::<Vec<_>>());
         assert_eq!(feed.stats().dropped, 0);
+    }
+
+    #[test]
+    fn frames_put_back_come_first_and_in_order() {
+        let feed = Feed::start(
+            Box::new(Counting {
+                n: 10,
+                next: 0,
+                live: false,
+            }),
+            2,
+        );
+        let mut taken = Vec::new();
+        for _ in 0..3 {
+            match feed.next(Duration::from_secs(5)) {
+                Next::Frame(f) => taken.push(*f),
+                _ => panic!("the source stalled"),
+            }
+        }
+        feed.put_back(taken);
+        let got = drain(&feed, Duration::ZERO);
+        assert_eq!(got, (0..10).map(|i| 2 * i).collect::<Vec<_>>());
     }
 
     #[test]

@@ -210,7 +210,25 @@ pub const SELECT_RADIUS_PX: f64 = 20.0;
 /// [`SELECT_RADIUS_PX`] of one of them. Refuses when nothing is left to measure.
 pub fn auto_job(job: &JobArgs, capture: &Capture) -> anyhow::Result<JobArgs> {
     let found = detect_capture(capture, job.motion_frames, job.pipeline.analysis_fps)?;
-    let d = &found.detections;
+    let clicks = auto_clicks(
+        job,
+        &found.detections,
+        &format!("frame 0 of {}", capture.dir.display()),
+    )?;
+    errln!(
+        "--auto: measuring {} conductor(s) at {} (detection {:.2} s)",
+        clicks.len(),
+        taps_text(&clicks),
+        found.detect_s
+    );
+    let mut out = job.clone();
+    out.clicks = clicks;
+    Ok(out)
+}
+
+/// The taps `--auto` makes of detections `d` (found on `on`, said in errors): every detected
+/// phase, less those `--reject` removes, plus each `--click` that is not on a detected phase.
+pub fn auto_clicks(job: &JobArgs, d: &Detections, on: &str) -> anyhow::Result<Vec<[f64; 2]>> {
     let phases: Vec<usize> = (0..d.conductors.len())
         .filter(|&i| d.conductors[i].label == Label::Phase)
         .collect();
@@ -246,24 +264,20 @@ pub fn auto_job(job: &JobArgs, capture: &Capture) -> anyhow::Result<JobArgs> {
     }
     if clicks.is_empty() {
         bail!(
-            "--auto: no phase conductor was detected on frame 0 of {} (and no --click adds one): nothing to measure; tap the conductors with --click U,V, or see `gallop detect` ({})",
-            capture.dir.display(),
+            "--auto: no phase conductor was detected on {on} (and no --click adds one): nothing to measure; tap the conductors with --click U,V, or see `gallop detect` ({})",
             listing(d)
         );
     }
-    errln!(
-        "--auto: measuring {} conductor(s) at {} (detection {:.2} s)",
-        clicks.len(),
-        clicks
-            .iter()
-            .map(|p| format!("({:.0}, {:.0})", p[0], p[1]))
-            .collect::<Vec<_>>()
-            .join(", "),
-        found.detect_s
-    );
-    let mut out = job.clone();
-    out.clicks = clicks;
-    Ok(out)
+    Ok(clicks)
+}
+
+/// Taps as `(u, v), ...` for a log line.
+pub fn taps_text(clicks: &[[f64; 2]]) -> String {
+    clicks
+        .iter()
+        .map(|p| format!("({:.0}, {:.0})", p[0], p[1]))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The detections in a few words, for messages.

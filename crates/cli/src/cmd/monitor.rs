@@ -138,13 +138,6 @@ fn open_settled(
     args: &mut Args,
     matches: Option<&clap::ArgMatches>,
 ) -> anyhow::Result<(Opened, Option<gallop_capture::site::SiteProfile>)> {
-    if args.job.auto {
-        // A live source has no frame 0 to detect on before it starts; detection is stage 1 of
-        // `gallop measure` (and of `gallop detect` on a recorded capture) for now.
-        anyhow::bail!(
-            "--auto is for `gallop measure` (and `gallop detect`): `gallop monitor` needs the conductors tapped with --click; `gallop detect` on a recording of the same view gives their tap points"
-        );
-    }
     let profile = super::site::load(args.job.site_profile.as_deref())?;
     if let Some(p) = &profile {
         let own;
@@ -181,9 +174,24 @@ pub fn first_frames(
     let (opened, _) = open_settled(&mut args, Some(matches))?;
     let afps = args.job.pipeline.analysis_fps.min(opened.meta.fps);
     let feed = Feed::start((opened.make)(afps), n.max(1));
-    let mut frames = Vec::with_capacity(n);
+    let frames = take_frames(&feed, n, wait, &|| false)?;
+    Ok((opened.meta, frames))
+}
+
+/// The next `n` (at least 1) frames of `feed`, fewer when it ends; waits at most `wait` for
+/// each. Refuses a feed that fails, stays silent or ends before its first frame.
+fn take_frames(
+    feed: &Feed,
+    n: usize,
+    wait: Duration,
+    stop: &dyn Fn() -> bool,
+) -> anyhow::Result<Vec<Frame>> {
+    let mut frames = Vec::with_capacity(n.max(1));
     let mut t0 = std::time::Instant::now();
     while frames.len() < n.max(1) {
+        if stop() {
+            bail!("{}: stopped before the first frames came", feed.describe());
+        }
         match feed.next(Duration::from_millis(100)) {
             gallop_monitor::Next::Frame(f) => {
                 frames.push(*f);
@@ -200,7 +208,34 @@ pub fn first_frames(
             gallop_monitor::Next::Failed(e) => bail!("{}: {e}", feed.describe()),
         }
     }
-    Ok((opened.meta, frames))
+    Ok(frames)
+}
+
+/// `--auto`: the conductors detected on the feed's next frame (with the second of motion
+/// after it) become the job's taps, as `gallop measure --auto` makes them on frame 0. The
+/// frames read go back into the feed, so the run starts on the frame detected on: on a stored
+/// capture the taps, and so the estimates, are those of `measure --auto`.
+fn auto_taps(job: &mut JobArgs, feed: &Feed, stop: &dyn Fn() -> bool) -> anyhow::Result<()> {
+    super::detect::check_motion_frames(job.motion_frames)?;
+    let frames = take_frames(feed, job.motion_frames + 1, Duration::from_secs(30), stop)?;
+    let t0 = std::time::Instant::now();
+    let d = super::detect::detect_frames(&frames)
+        .with_context(|| format!("--auto on {}", feed.describe()))?;
+    let on = format!(
+        "the first frame of {} (t = {:.2} s)",
+        feed.describe(),
+        frames[0].t_s
+    );
+    job.clicks = super::detect::auto_clicks(job, &d, &on)?;
+    errln!(
+        "--auto: monitoring {} conductor(s) at {} detected on {on} with {} motion frame(s) (detection {:.2} s)",
+        job.clicks.len(),
+        super::detect::taps_text(&job.clicks),
+        frames.len() - 1,
+        t0.elapsed().as_secs_f64()
+    );
+    feed.put_back(frames);
+    Ok(())
 }
 
 /// Runs the monitor of `args` as `drive` says; returns its summary and the alarms raised.
@@ -217,8 +252,6 @@ pub fn monitor_with(mut args: Args, drive: Drive) -> anyhow::Result<(MonitorSumm
         .as_ref()
         .map(|p| p.alarms.clone())
         .unwrap_or_default();
-    let (config, factory, taps) = args.job.setup(&meta)?;
-    let afps = config.analysis_fps.min(meta.fps);
     let monitor_cfg = MonitorConfig {
         every_s: args.every_s,
         window_s: args.window_s,
@@ -227,9 +260,20 @@ pub fn monitor_with(mut args: Args, drive: Drive) -> anyhow::Result<(MonitorSumm
     };
     monitor_cfg.validate().map_err(anyhow::Error::msg)?;
     let alarms = alarms_of(&args, &site_alarms)?;
-    let source = make(afps);
+    let afps = args.job.pipeline.analysis_fps.min(meta.fps);
     // A second of frames: an estimate or a slow frame is absorbed without a drop.
-    let feed = Feed::start(source, afps.ceil() as usize);
+    let depth = afps.ceil() as usize;
+    // With --auto the feed is read before the run is set up (the taps come from its first
+    // frames); without, a bad tap or setting is refused before the source is opened.
+    let (feed, (config, factory, taps)) = if args.job.auto {
+        let feed = Feed::start(make(afps), depth);
+        auto_taps(&mut args.job, &feed, drive.stop)?;
+        let setup = args.job.setup(&meta)?;
+        (feed, setup)
+    } else {
+        let setup = args.job.setup(&meta)?;
+        (Feed::start(make(afps), depth), setup)
+    };
     let run = Run::new(
         &meta,
         &gallop_capture::Sensors::default(),
