@@ -201,6 +201,32 @@ fn measure_auto_measures_what_the_truths_taps_measure() {
     ok(&rej);
     let names: Vec<String> = amplitudes(&c).into_iter().map(|(n, _)| n).collect();
     assert_eq!(names, ["A", "B"]);
+    // A site profile's names and laser conductor count in the detected conductors' order.
+    let site = scratch("auto-site").join("site.toml");
+    std::fs::create_dir_all(site.parent().unwrap()).unwrap();
+    std::fs::write(
+        &site,
+        "[conductors]\nlaser_conductor = 1\nnames = [\"L1\", \"L2\", \"L3\"]\n",
+    )
+    .unwrap();
+    let mut prof = vec!["measure", cap, "--auto", "--site-profile"];
+    prof.push(site.to_str().unwrap());
+    prof.extend(["--out", c.to_str().unwrap()]);
+    prof.extend(&common[2..]);
+    ok(&prof);
+    let y: Vec<(String, f64)> = y
+        .iter()
+        .map(|(n, v)| {
+            (
+                n.replace('A', "L1").replace('B', "L2").replace('C', "L3"),
+                *v,
+            )
+        })
+        .collect();
+    for ((na, va), (nt, vt)) in amplitudes(&c).iter().zip(&y) {
+        assert_eq!(na, nt);
+        assert!((va - vt).abs() <= 0.01, "{na}: {va:.4} m, taps {vt:.4} m");
+    }
 }
 
 #[test]
@@ -241,6 +267,28 @@ fn auto_combinations_and_bad_input_are_refused_clearly() {
     fails(
         &["measure", cap, "--reject", "640,70", "--out", o, "--force"],
         "--auto",
+    );
+    // A site profile's per-tap fields are checked against what --auto found.
+    let site = scratch("auto-bad-site").join("site.toml");
+    std::fs::create_dir_all(site.parent().unwrap()).unwrap();
+    std::fs::write(&site, "[conductors]\nnames = [\"L1\", \"L2\"]\n").unwrap();
+    let s = site.to_str().unwrap();
+    fails(
+        &[
+            "measure",
+            cap,
+            "--auto",
+            "--site-profile",
+            s,
+            "--out",
+            o,
+            "--force",
+        ],
+        "site.toml: conductors.names: has 2 name(s) but 3 conductor(s) were found by --auto",
+    );
+    fails(
+        &["monitor", cap, "--auto", "--site-profile", s],
+        "site.toml: conductors.names: has 2 name(s) but 3 conductor(s) were found by --auto",
     );
     // A capture of empty sky: nothing to measure, said so.
     let sky = scratch("detect-sky");

@@ -152,7 +152,11 @@ pub fn measure_into_with(
     capture.meta.span_azimuth_deg =
         super::site::span_azimuth_deg(capture.meta.span_azimuth_deg, profile.as_ref());
     let job = if args.job.auto {
-        super::detect::auto_job(&args.job, &capture)?
+        let job = super::detect::auto_job(&args.job, &capture)?;
+        if let Some(p) = &profile {
+            super::site::check_taps(&job, p)?;
+        }
+        job
     } else {
         args.job.clone()
     };

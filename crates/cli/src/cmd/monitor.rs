@@ -215,7 +215,12 @@ fn take_frames(
 /// after it) become the job's taps, as `gallop measure --auto` makes them on frame 0. The
 /// frames read go back into the feed, so the run starts on the frame detected on: on a stored
 /// capture the taps, and so the estimates, are those of `measure --auto`.
-fn auto_taps(job: &mut JobArgs, feed: &Feed, stop: &dyn Fn() -> bool) -> anyhow::Result<()> {
+fn auto_taps(
+    job: &mut JobArgs,
+    profile: Option<&gallop_capture::site::SiteProfile>,
+    feed: &Feed,
+    stop: &dyn Fn() -> bool,
+) -> anyhow::Result<()> {
     super::detect::check_motion_frames(job.motion_frames)?;
     let frames = take_frames(feed, job.motion_frames + 1, Duration::from_secs(30), stop)?;
     let t0 = std::time::Instant::now();
@@ -227,6 +232,9 @@ fn auto_taps(job: &mut JobArgs, feed: &Feed, stop: &dyn Fn() -> bool) -> anyhow:
         frames[0].t_s
     );
     job.clicks = super::detect::auto_clicks(job, &d, &on)?;
+    if let Some(p) = profile {
+        super::site::check_taps(job, p)?;
+    }
     errln!(
         "--auto: monitoring {} conductor(s) at {} detected on {on} with {} motion frame(s) (detection {:.2} s)",
         job.clicks.len(),
@@ -267,7 +275,7 @@ pub fn monitor_with(mut args: Args, drive: Drive) -> anyhow::Result<(MonitorSumm
     // frames); without, a bad tap or setting is refused before the source is opened.
     let (feed, (config, factory, taps)) = if args.job.auto {
         let feed = Feed::start(make(afps), depth);
-        auto_taps(&mut args.job, &feed, drive.stop)?;
+        auto_taps(&mut args.job, profile.as_ref(), &feed, drive.stop)?;
         let setup = args.job.setup(&meta)?;
         (feed, setup)
     } else {

@@ -42,8 +42,6 @@ pub fn apply_site(
     profile: &SiteProfile,
     matches: &ArgMatches,
 ) -> anyhow::Result<()> {
-    let taps = job.clicks.len();
-    let misfit = |field: &str, msg: String| anyhow::Error::from(profile.misfit(field, msg));
     let c = &profile.conductors;
     let a = &profile.alarms;
     if !given(matches, "calibration") {
@@ -58,34 +56,13 @@ pub fn apply_site(
         job.alarm_spacing_m = a.min_spacing_m;
     }
     if let (false, Some(names)) = (given(matches, "names"), &c.names) {
-        if names.len() != taps {
-            return Err(misfit(
-                "conductors.names",
-                format!(
-                    "has {} name(s) but {taps} conductor(s) were tapped",
-                    names.len()
-                ),
-            ));
-        }
         job.names = names.clone();
     }
     if let (false, Some(g)) = (given(matches, "ground_wire"), c.ground_wire) {
-        if g >= taps {
-            return Err(misfit(
-                "conductors.ground_wire",
-                format!("is tap {g} but only {taps} conductor(s) were tapped (taps count from 0)"),
-            ));
-        }
         job.ground_wire = Some(g);
     }
     let p = &mut job.pipeline;
     if let (false, Some(l)) = (given(matches, "laser_conductor"), c.laser_conductor) {
-        if l >= taps {
-            return Err(misfit(
-                "conductors.laser_conductor",
-                format!("is tap {l} but only {taps} conductor(s) were tapped (taps count from 0)"),
-            ));
-        }
         p.laser_conductor = l;
     }
     // The planes: a layout given on the command line replaces the profile's whole layout
@@ -104,16 +81,75 @@ pub fn apply_site(
             p.phase_spacing_m = p.phase_spacing_m.or(c.phase_spacing_m);
         }
         if let Some(o) = &c.plane_offsets_m {
-            if o.len() != taps {
-                return Err(misfit(
-                    "conductors.plane_offsets_m",
-                    format!(
-                        "has {} offset(s) but {taps} conductor(s) were tapped",
-                        o.len()
-                    ),
-                ));
-            }
             p.plane_offsets_m = o.clone();
+        }
+    }
+    // With --auto the conductors are known only once detected: `check_taps` then.
+    if !job.auto {
+        check_taps(job, profile)?;
+    }
+    Ok(())
+}
+
+/// Checks the profile's per-tap fields that `job` took from it (names, ground wire, laser
+/// conductor, plane offsets) against the job's taps, naming the profile's field: after
+/// [`apply_site`], or once `--auto` has made the taps.
+pub fn check_taps(job: &JobArgs, profile: &SiteProfile) -> anyhow::Result<()> {
+    let taps = job.clicks.len();
+    let tapped = if job.auto {
+        "found by --auto"
+    } else {
+        "tapped"
+    };
+    let misfit = |field: &str, msg: String| Err(anyhow::Error::from(profile.misfit(field, msg)));
+    let c = &profile.conductors;
+    if let Some(names) = c.names.as_ref().filter(|n| **n == job.names) {
+        if names.len() != taps {
+            return misfit(
+                "conductors.names",
+                format!(
+                    "has {} name(s) but {taps} conductor(s) were {tapped}",
+                    names.len()
+                ),
+            );
+        }
+    }
+    if let Some(g) = c.ground_wire.filter(|g| Some(*g) == job.ground_wire) {
+        if g >= taps {
+            return misfit(
+                "conductors.ground_wire",
+                format!(
+                    "is tap {g} but only {taps} conductor(s) were {tapped} (taps count from 0)"
+                ),
+            );
+        }
+    }
+    if let Some(l) = c
+        .laser_conductor
+        .filter(|l| *l == job.pipeline.laser_conductor)
+    {
+        if l >= taps {
+            return misfit(
+                "conductors.laser_conductor",
+                format!(
+                    "is tap {l} but only {taps} conductor(s) were {tapped} (taps count from 0)"
+                ),
+            );
+        }
+    }
+    if let Some(o) = c
+        .plane_offsets_m
+        .as_ref()
+        .filter(|o| **o == job.pipeline.plane_offsets_m)
+    {
+        if o.len() != taps {
+            return misfit(
+                "conductors.plane_offsets_m",
+                format!(
+                    "has {} offset(s) but {taps} conductor(s) were {tapped}",
+                    o.len()
+                ),
+            );
         }
     }
     Ok(())
