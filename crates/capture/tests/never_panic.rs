@@ -765,7 +765,9 @@ fn base_video() -> &'static [u8] {
         let status = std::process::Command::new("ffmpeg")
             .args(["-v", "error", "-y", "-framerate", "25", "-i"])
             .arg(dir.path().join("%06d.png"))
-            .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
+            .args([
+                "-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p",
+            ])
             .arg(&out)
             .status()
             .expect("ffmpeg must be installed for the video tests (scripts/test installs it)");

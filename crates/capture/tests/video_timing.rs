@@ -58,7 +58,9 @@ fn encode(dir: &Path, pictures: &[usize], stamps_s: &[f64], quality: [&str; 2]) 
             "-v", "error", "-nostdin", "-y", "-f", "concat", "-safe", "0", "-i",
         ])
         .arg(&list_path)
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .args([
+            "-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p",
+        ])
         .args(quality)
         .args(["-vsync", "passthrough", "-video_track_timescale", "90000"])
         .arg(dir.join(names::VIDEO))

@@ -2,16 +2,11 @@
 //! case is one error (exit 1, never a panic or an abort) naming the file, the field and both
 //! values, in one sentence.
 
+mod common;
+use common::output;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
-
-fn gallop(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args(args)
-        .output()
-        .expect("the gallop binary runs")
-}
 
 /// Runs `gallop measure DIR --click ...` (plus `extra`) and returns its stderr, checking that
 /// it failed with exit 1 and said `needles`.
@@ -26,7 +21,7 @@ fn refused(dir: &Path, extra: &[&str], needles: &[&str]) -> String {
         out.path().to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    let o = gallop(&args);
+    let o = output(&args);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(1), "gallop {args:?}:\n{err}");
     assert!(!err.contains("panicked"), "{err}");
@@ -45,7 +40,7 @@ fn capture() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("capture-messages");
-        let o = gallop(&[
+        let o = output(&[
             "simulate",
             "--preset",
             "table5-30",
@@ -103,7 +98,9 @@ fn with_video(fps: f64, width: u32, height: u32) -> tempfile::TempDir {
         .args(["-v", "error", "-y", "-framerate", &fps.to_string(), "-i"])
         .arg(capture().join("frames/%06d.png"))
         .args(["-vf", &format!("scale={width}:{height}")])
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .args([
+            "-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p",
+        ])
         .arg(to.path().join("video.mp4"))
         .status()
         .expect("ffmpeg must be installed for the video tests (scripts/test installs it)");

@@ -1,51 +1,11 @@
 //! The `gallop` binary end to end: simulate a small capture, measure it, and every kind of bad
 //! input a field user can give, each a clear error naming what is wrong (never a panic).
 
+mod common;
+use common::{exits, fails, ok, text};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
-
-fn gallop(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args(args)
-        .output()
-        .expect("the gallop binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = gallop(args);
-    assert!(o.status.success(), "gallop {args:?} failed:\n{}", text(&o));
-    text(&o)
-}
-
-/// Runs gallop and checks its exit code; returns stdout and stderr.
-fn exits(code: i32, args: &[&str]) -> String {
-    let o = gallop(args);
-    let t = text(&o);
-    assert_eq!(o.status.code(), Some(code), "gallop {args:?}:\n{t}");
-    assert!(!t.contains("panicked"), "gallop {args:?} panicked:\n{t}");
-    t
-}
-
-fn fails(args: &[&str], needle: &str) -> String {
-    let o = gallop(args);
-    let t = text(&o);
-    assert!(!o.status.success(), "gallop {args:?} should fail:\n{t}");
-    assert!(!t.contains("panicked"), "gallop {args:?} panicked:\n{t}");
-    assert!(
-        t.contains(needle),
-        "gallop {args:?}: expected `{needle}` in:\n{t}"
-    );
-    t
-}
 
 /// Reads `report.json` in `dir` and checks it against the repository's JSON Schema.
 fn valid_report(dir: &Path) -> serde_json::Value {

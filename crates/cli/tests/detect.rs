@@ -2,42 +2,10 @@
 //! named, detect.json against its schema, `--auto` measuring what the truth's taps measure,
 //! how --auto, --click and --reject combine, and bad input refused with a clear message.
 
+mod common;
+use common::{fails, json, ok, output, text};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
-
-fn gallop(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args(args)
-        .output()
-        .expect("the gallop binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = gallop(args);
-    assert!(o.status.success(), "gallop {args:?} failed:\n{}", text(&o));
-    text(&o)
-}
-
-fn fails(args: &[&str], needle: &str) -> String {
-    let o = gallop(args);
-    let t = text(&o);
-    assert!(!o.status.success(), "gallop {args:?} should fail:\n{t}");
-    assert!(!t.contains("panicked"), "gallop {args:?} panicked:\n{t}");
-    assert!(
-        t.contains(needle),
-        "gallop {args:?}: expected `{needle}` in:\n{t}"
-    );
-    t
-}
 
 fn scratch(name: &str) -> PathBuf {
     Path::new(env!("CARGO_TARGET_TMPDIR")).join(name)
@@ -64,10 +32,6 @@ fn lianyungang() -> &'static Path {
         ]);
         dir
     })
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
@@ -396,7 +360,7 @@ fn eval_detect_scores_presets_and_captures_and_fails_a_target_with_strict() {
     }
     std::fs::write(&truth_path, serde_json::to_string(&truth).unwrap()).unwrap();
     let c = cap.to_str().unwrap();
-    let o = gallop(&["eval", "--detect", c]);
+    let o = output(&["eval", "--detect", c]);
     assert!(o.status.success(), "{}", text(&o));
     let t = text(&o);
     assert!(t.contains("FAIL  >= 99 % of phase conductors found"), "{t}");

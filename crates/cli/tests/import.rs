@@ -3,30 +3,14 @@
 //! times, semicolons); `measure --from-s/--to-s` against a capture cut to the range; and
 //! `--site-profile`.
 
+mod common;
+use common::{ok, output};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
-fn gallop(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args(args)
-        .output()
-        .expect("the gallop binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = gallop(args);
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    assert!(o.status.success(), "gallop {args:?}:\n{text}");
-    text
-}
-
 fn refused(args: &[&str], needles: &[&str]) {
-    let o = gallop(args);
+    let o = output(args);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "gallop {args:?}:\n{err}");
     assert!(!err.contains("panicked"), "{err}");
@@ -157,10 +141,16 @@ fn close(a: &[f64], b: &[f64], tol: f64, what: &str) {
     }
 }
 
-const H264: &[&str] = &["-c:v", "libx264", "-crf", "12", "-pix_fmt", "yuv420p"];
+const H264: &[&str] = &[
+    "-c:v", "libx264", "-preset", "veryfast", "-crf", "12", "-pix_fmt", "yuv420p",
+];
 const H265: &[&str] = &[
     "-c:v",
     "libx265",
+    // The encoder's fastest settings: a default H.265 encode of these 300 frames took a
+    // minute of the test run; the stream is no less H.265 for it.
+    "-preset",
+    "ultrafast",
     "-crf",
     "14",
     "-pix_fmt",
@@ -414,7 +404,7 @@ fn import_refuses_what_it_cannot_use_and_says_why() {
         "time,dist,tilt,pan\n2026-01-12T09:30:00Z,36000,0.5,0\n",
     )
     .unwrap();
-    let o = gallop(&with(
+    let o = output(&with(
         &base,
         &[
             "--focal-mm",
@@ -575,10 +565,10 @@ fn measure_reads_the_site_profile_and_the_command_line_wins() {
         "--site-profile",
         s(&site),
     ];
-    let said = String::from_utf8_lossy(&gallop(&base).stdout).into_owned();
+    let said = String::from_utf8_lossy(&output(&base).stdout).into_owned();
     assert!(said.contains("L1: ") && said.contains("ALARM"), "{said}");
     let said = String::from_utf8_lossy(
-        &gallop(&[&base[..], &["--names", "top", "--alarm-amplitude-m", "9"]].concat()).stdout,
+        &output(&[&base[..], &["--names", "top", "--alarm-amplitude-m", "9"]].concat()).stdout,
     )
     .into_owned();
     assert!(said.contains("top: ") && !said.contains("ALARM"), "{said}");

@@ -3,32 +3,11 @@
 //! live source that outruns the monitor drops frames and says how many; bad sources and
 //! settings are named.
 
+mod common;
+use common::{exits, output, text};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
-
-fn gallop(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gallop"))
-        .args(args)
-        .output()
-        .expect("the gallop binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn exits(code: i32, args: &[&str]) -> String {
-    let o = gallop(args);
-    let t = text(&o);
-    assert_eq!(o.status.code(), Some(code), "gallop {args:?}:\n{t}");
-    assert!(!t.contains("panicked"), "gallop {args:?} panicked:\n{t}");
-    t
-}
 
 fn scratch(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
@@ -257,7 +236,7 @@ fn a_live_source_that_outruns_the_monitor_drops_frames_and_says_how_many() {
     ];
     let job = job_args(cap);
     args.extend(job.iter().map(String::as_str));
-    let o = gallop(&args);
+    let o = output(&args);
     let t = text(&o);
     assert!(!t.contains("panicked"), "{t}");
     let end = t
@@ -319,7 +298,9 @@ fn an_http_stream_is_measured_live_and_its_end_is_said() {
     let enc = Command::new("ffmpeg")
         .args(["-v", "error", "-y", "-framerate", "25", "-i"])
         .arg(cap.join("frames/%06d.png"))
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-b:v", "4M"])
+        .args([
+            "-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p", "-b:v", "4M",
+        ])
         .arg(&video)
         .status()
         .expect("ffmpeg runs");
@@ -350,7 +331,7 @@ fn an_http_stream_is_measured_live_and_its_end_is_said() {
     ];
     args.extend(job_args(cap));
     let a: Vec<&str> = args.iter().map(String::as_str).collect();
-    let o = gallop(&a);
+    let o = output(&a);
     let _ = server.kill();
     let _ = server.wait();
     let t = text(&o);

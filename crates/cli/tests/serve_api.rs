@@ -449,7 +449,9 @@ fn uploads_are_limited_imported_and_leave_nothing_when_refused() {
     let enc = Command::new("ffmpeg")
         .args(["-loglevel", "error", "-y", "-framerate", "25", "-i"])
         .arg(small_capture().join("frames/%06d.png"))
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", "18"])
+        .args([
+            "-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p", "-crf", "18",
+        ])
         .arg(&video)
         .status()
         .unwrap();

@@ -702,7 +702,9 @@ async fn a_recording_uploaded_through_the_form_is_imported_and_opened() {
     let enc = Command::new("ffmpeg")
         .args(["-loglevel", "error", "-y", "-framerate", "25", "-i"])
         .arg(sim.join("frames/%06d.png"))
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-b:v", "2M"])
+        .args([
+            "-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p", "-b:v", "2M",
+        ])
         .arg(&video)
         .status()
         .unwrap();
