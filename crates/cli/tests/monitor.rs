@@ -233,7 +233,10 @@ fn a_live_source_that_outruns_the_monitor_drops_frames_and_says_how_many() {
         "40",
         "--window-s",
         "60",
+        "--out",
     ];
+    let out = scratch("monitor-outrun");
+    args.push(out.to_str().unwrap());
     let job = job_args(cap);
     args.extend(job.iter().map(String::as_str));
     let o = output(&args);
@@ -249,7 +252,42 @@ fn a_live_source_that_outruns_the_monitor_drops_frames_and_says_how_many() {
         end[..i].split_whitespace().last().unwrap().parse().unwrap()
     };
     assert_eq!(num_before(" analysed frame(s) read"), 150, "{end}");
-    assert!(num_before(" dropped") > 0, "at 40x real time: {end}");
+    let dropped = num_before(" dropped");
+    assert!(dropped > 15, "at 40x real time: {end}");
+    // More than a tenth of the window missing: every amplitude and spacing still given is
+    // suspect, saying why.
+    let r = report(&out);
+    let values = r["conductors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (&c["quality"], "amplitude_m"))
+        .chain(
+            r["pairs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| (&p["quality"], "min_spacing_m")),
+        );
+    for (q, value) in values {
+        if q["values"][value] == "not_measurable" {
+            continue;
+        }
+        assert_eq!(q["values"][value], "suspect", "{q}");
+        let why = q["reasons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["code"] == "frames_dropped" && r["value"] == value)
+            .unwrap_or_else(|| panic!("{q}"));
+        assert!(
+            why["message"]
+                .as_str()
+                .unwrap()
+                .contains("fell behind its source"),
+            "{why}"
+        );
+    }
 }
 
 #[test]

@@ -364,7 +364,7 @@ impl Monitor<'_> {
 
     fn publish(&mut self, done: Done, run: &Run, st: &mut State, summary: &mut MonitorSummary) {
         let (outcome, job) = done;
-        let outcome = match outcome {
+        let mut outcome = match outcome {
             Ok(o) => o,
             Err(e) => {
                 let why = format!(
@@ -381,6 +381,7 @@ impl Monitor<'_> {
         if st.degraded.take().is_some() {
             self.sink.note(&Note::Running);
         }
+        flag_dropped(&mut outcome, job.span_s, run.analysis_fps());
         let report = report_of(
             &outcome,
             Path::new(&self.source_name),
@@ -415,6 +416,29 @@ impl Monitor<'_> {
         summary.estimates += 1;
         summary.last = Some(estimate);
     }
+}
+
+/// Share of a window's analysed frames that must be there for its amplitudes and spacings to
+/// stand: a monitor that fell behind its source dropped the rest, and a crest or the closest
+/// approach may be among them (the estimate reads low; its interval does not know).
+const MIN_HELD_FRACTION: f64 = 0.9;
+
+/// Marks the metric values of a window that lost too many frames suspect, saying how many.
+fn flag_dropped(outcome: &mut gallop_pipeline::Outcome, span_s: [f64; 2], analysis_fps: f64) {
+    let expected = ((span_s[1] - span_s[0]) * analysis_fps).round() as usize + 1;
+    let held = outcome.tracking.frames.min(expected);
+    if (held as f64) >= MIN_HELD_FRACTION * expected as f64 {
+        return;
+    }
+    outcome.measurement.flag_metric(
+        "frames_dropped",
+        &format!(
+            "{} of the {expected} analysed frames of {:.1}-{:.1} s are missing: the monitor fell behind its source and dropped them, and a crest or the closest approach may be among them",
+            expected - held,
+            span_s[0],
+            span_s[1]
+        ),
+    );
 }
 
 /// How long the quietest sensor has been silent at `t_s`, seconds.
