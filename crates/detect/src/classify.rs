@@ -123,6 +123,11 @@ pub(crate) fn describe(
             "broken: found on {:.0} % of its columns",
             100.0 * f.coverage
         ))
+    } else if f.ink < MIN_INK {
+        Some(format!(
+            "blocks no light: its ink is {:.2} (the sky between two lines, lifted by the detrending)",
+            f.ink
+        ))
     } else {
         None
     };
@@ -228,9 +233,9 @@ fn fit_rms_px(line: &[[f64; 2]]) -> f64 {
     (ss / u.len() as f64).sqrt()
 }
 
-/// Darkness (brightness for a bright line) integrated across the followed line at 40 places
-/// along it (each the mean profile of 7 columns along the line: at night one column's profile
-/// is mostly noise), as a share of the background's brightness (of the room above it),
+/// Darkness (brightness for a bright line) integrated across the followed line (its whole
+/// bundle) at 40 places along it (each the mean profile of 7 columns along the line: at
+/// night one column's profile is mostly noise), as a share of the background's brightness (of the room above it),
 /// median: it scales with the wire's diameter, whatever the blur and the sky.
 fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
     const PLACES: usize = 40;
@@ -238,9 +243,16 @@ fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
     let sign = t.look.polarity.sign() as f64;
     let half = (t.adsorbed.width_px.max(t.look.width_px) + 2.0).ceil() as i64;
     let reach = half + 3;
+    // Across the whole bundle: the followed sub-line alone holds one, two or three of a
+    // bundle's sub-conductors in its window depending on which it is, and two bundles of
+    // one line would differ in ink by a factor of several.
+    let subs = &t.adsorbed.sub_offsets;
+    let lo = subs.iter().copied().fold(0.0, f64::min) + t.centre_shift_px;
+    let hi = subs.iter().copied().fold(0.0, f64::max) + t.centre_shift_px;
+    let (top, bottom) = (lo.round() as i64 - reach, hi.round() as i64 + reach);
     let (w, h) = (luma.width() as i64, luma.height() as i64);
     let mut vals: Vec<f64> = Vec::new();
-    let mut profile = vec![0.0f64; (2 * reach + 1) as usize];
+    let mut profile = vec![0.0f64; (bottom - top + 1) as usize];
     for k in 0..PLACES {
         let p = line[((k as f64 + 0.5) / PLACES as f64 * line.len() as f64) as usize];
         profile.iter_mut().for_each(|x| *x = 0.0);
@@ -251,11 +263,11 @@ fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
                 continue;
             };
             let c = v.round() as i64;
-            if u < 0 || u >= w || c - reach < 0 || c + reach >= h {
+            if u < 0 || u >= w || c + top < 0 || c + bottom >= h {
                 continue;
             }
             for (i, x) in profile.iter_mut().enumerate() {
-                *x += luma.get_pixel(u as u32, (c - reach + i as i64) as u32)[0] as f64;
+                *x += luma.get_pixel(u as u32, (c + top + i as i64) as u32)[0] as f64;
             }
             n += 1.0;
         }
@@ -280,6 +292,11 @@ fn ink(luma: &LumaImage, line: &[[f64; 2]], t: &Traced) -> f64 {
     }
     gallop_imgproc::stats::median_in_place(&mut vals)
 }
+
+/// A conductor's ink (see [`ink`]: its apparent diameter times its contrast) is this at least,
+/// px: the faintest phase in the simulator's haze and snow has 0.23, while the sky between two
+/// dark lines (which the detrended bar response sees as a bright line) has none.
+const MIN_INK: f64 = 0.1;
 
 /// A galloping line moves, this much at least, px, for the stillness rule to apply.
 const GALLOPING_PX: f64 = 10.0;

@@ -358,7 +358,7 @@ fn trace_all(luma: &LumaImage, cfg: &DetectConfig) -> Vec<Traced> {
             if on_known(a.centre_px) {
                 continue;
             }
-            if let Some(t) = follow(luma, a, look, &cfg.trace) {
+            if let Some(t) = follow(luma, a, look, cfg) {
                 traced.push(t);
             }
         }
@@ -369,8 +369,8 @@ fn trace_all(luma: &LumaImage, cfg: &DetectConfig) -> Vec<Traced> {
 /// Whether the line through a seed can be followed over `PRECHECK_COLS` columns (both ways
 /// together) before anything costlier is spent on it: a tree crown holds dozens of seeds,
 /// each a branch that ends within a few dozen columns, and adsorbing each (the operator's
-/// careful search, tens of milliseconds) would cost seconds. The slope is the one along which
-/// the seed's line is strongest.
+/// careful search, tens of milliseconds) would cost seconds. The slope is the one near the
+/// seed's along which its line is strongest.
 fn long_enough(
     luma: &LumaImage,
     u: f64,
@@ -379,9 +379,10 @@ fn long_enough(
 ) -> Option<(f64, LineLook)> {
     const PRECHECK_COLS: usize = 100;
     let seed = [u, c.v_px];
-    let best = (-10..=10)
+    // The seed's own slope and its neighbours (the seed search's steps are 1/12).
+    let best = (-2..=2)
         .filter_map(|k| {
-            let slope = 0.1 * k as f64;
+            let slope = c.slope + 0.04 * k as f64;
             look_with_width(luma, seed, slope, c.polarity, c.width_px, &cfg.trace)
                 .map(|l| (slope, l))
         })
@@ -395,12 +396,18 @@ fn long_enough(
     };
     let u0 = u.round() as i64;
     let reach = PRECHECK_COLS as i64;
-    let right = f.follow(seed, slope, 1, Some(u0 + reach)).len();
-    let left = f.follow(seed, slope, -1, Some(u0 - reach)).len();
+    let right = f.follow(seed, slope, 1, Some(u0 + reach));
+    let mut line = f.follow(seed, slope, -1, Some(u0 - reach));
+    line.reverse();
+    line.push(seed);
+    line.extend(right);
+    // A seed where the follower turns within its first columns is on a branch or an edge,
+    // or where one crosses the line: the line is seeded again at other columns.
+    let line = unbent(line, u);
     let w = luma.width() as usize;
     // Near the frame's side the line cannot go on that way.
     let room = (u0 as usize).min(PRECHECK_COLS) + (w - 1 - u0 as usize).min(PRECHECK_COLS);
-    (left + right >= (room * 3 / 5).min(PRECHECK_COLS)).then_some((slope, look))
+    (line.len() > (room * 3 / 5).min(PRECHECK_COLS)).then_some((slope, look))
 }
 
 /// The seed as a point on its line, in the form adsorption gives (the operator's careful
@@ -428,15 +435,23 @@ fn seed_line(luma: &LumaImage, seed: [f64; 2], slope: f64, look: &LineLook) -> A
     }
 }
 
-/// Follows a seed's line both ways across the frame.
-fn follow(luma: &LumaImage, a: Adsorbed, look: LineLook, cfg: &TraceConfig) -> Option<Traced> {
+/// Follows a seed's line both ways across the frame. A thin line's trace is kept only where
+/// it bends nowhere ([`unbent`]): a thin line's follower leaves it for a branch or a twig
+/// crossing it; a wide bar (a near conductor) does not fit a twig, and what a wide bar
+/// traces in the sky is left whole for the shape rules to judge.
+fn follow(luma: &LumaImage, a: Adsorbed, look: LineLook, cfg: &DetectConfig) -> Option<Traced> {
     let f = Follower {
         luma,
         look: &look,
         exclude: &[],
-        cfg,
+        cfg: &cfg.trace,
     };
     let line = f.follow_both(a.line_px, a.slope());
+    let line = if look.width_px <= cfg.adsorb.max_width_px {
+        unbent(line, a.line_px[0])
+    } else {
+        line
+    };
     (line.len() >= 2).then(|| Traced {
         centre_shift_px: a.centre_px[1] - a.line_px[1],
         adsorbed: a,
@@ -444,6 +459,71 @@ fn follow(luma: &LumaImage, a: Adsorbed, look: LineLook, cfg: &TraceConfig) -> O
         looks: vec![(f64::NEG_INFINITY, look)],
         line,
     })
+}
+
+/// Half length of the stretches whose slopes are compared for a bend, px.
+const BEND_HALF_PX: f64 = 60.0;
+
+/// A change of slope between two adjacent stretches above this is a bend no conductor
+/// makes: a catenary and a galloping loop or two change the slope by 0.015 at most over
+/// 30 px (`rapid-deformation`'s two-loop mode), while a follower that has left the line for a
+/// branch or a cloud's edge turns by tenths.
+const MAX_BEND: f64 = 0.15;
+
+/// The part of a followed line around column `seed_u` that bends nowhere (see [`MAX_BEND`]):
+/// where the follower left the line, the rest is another structure's, and it would hide the
+/// seeds of the line beyond it; those seeds trace the line's other pieces, joined by
+/// [`join::join_pieces`].
+fn unbent(line: Vec<[f64; 2]>, seed_u: f64) -> Vec<[f64; 2]> {
+    let slope = |lo: f64, hi: f64| -> Option<f64> {
+        let a = line.partition_point(|p| p[0] < lo);
+        let b = line.partition_point(|p| p[0] <= hi);
+        let pts = &line[a..b];
+        if pts.len() < 10 {
+            return None;
+        }
+        let n = pts.len() as f64;
+        let (mu, mv) = pts
+            .iter()
+            .fold((0.0, 0.0), |(su, sv), p| (su + p[0] / n, sv + p[1] / n));
+        let (mut suv, mut suu) = (0.0, 0.0);
+        for p in pts {
+            suv += (p[0] - mu) * (p[1] - mv);
+            suu += (p[0] - mu).powi(2);
+        }
+        (suu > 0.0).then(|| suv / suu)
+    };
+    let bent = |u: f64| match (slope(u - BEND_HALF_PX, u), slope(u, u + BEND_HALF_PX)) {
+        (Some(l), Some(r)) => (r - l).abs() > MAX_BEND,
+        _ => false,
+    };
+    let (Some(first), Some(last)) = (line.first(), line.last()) else {
+        return line;
+    };
+    let (u0, u1) = (first[0], last[0]);
+    // Every 4 columns out from the seed, each way, up to the first bend.
+    let step = 4.0;
+    let mut lo = u0;
+    let mut u = seed_u - step;
+    while u > u0 + BEND_HALF_PX {
+        if bent(u) {
+            lo = u;
+            break;
+        }
+        u -= step;
+    }
+    let mut hi = u1;
+    let mut u = seed_u + step;
+    while u < u1 - BEND_HALF_PX {
+        if bent(u) {
+            hi = u;
+            break;
+        }
+        u += step;
+    }
+    line.into_iter()
+        .filter(|p| p[0] >= lo && p[0] <= hi)
+        .collect()
 }
 
 /// Two detections whose centrelines run within a few pixels of each other over most of their

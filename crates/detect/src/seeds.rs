@@ -22,23 +22,48 @@ pub struct Seed {
     pub width_px: f64,
     /// Dark or bright.
     pub polarity: Polarity,
+    /// The slope `dv/du` along which the response is strongest.
+    pub slope: f64,
 }
 
-/// Columns each side averaged with the seed column.
-const HALF_COLS: i64 = 4;
+/// Columns each side averaged with the seed column: a conductor runs straight over 25
+/// columns, so their average is its response at 5 times the single column's signal-to-noise
+/// (a phase at night is about 1 noise deviation on one column), while a flake or a twig is
+/// diluted.
+const HALF_COLS: i64 = 12;
+
+/// The average is taken along digital lines of these slopes (steps of `1 / HALF_COLS`, so
+/// that the ends are off by at most half a pixel): a sloping line averaged straight down the
+/// columns would be smeared over rows.
+const MAX_SLOPE: f64 = 1.0;
+
+/// The standard deviation of 8-bit quantisation, in luma units (1 / 255 / sqrt 12).
+const QUANTISATION_NOISE: f32 = 1.0 / (255.0 * 3.464_101_6);
+
+/// A wide seed this many times stronger than a thin one within its width is the line there.
+const WIDE_WINS: f32 = 2.0;
 
 /// The candidates on column `u`, strongest first, at most `cfg.max_seeds_per_column`.
 pub fn column_seeds(luma: &LumaImage, u: u32, cfg: &DetectConfig) -> Vec<Seed> {
     let (w, h) = (luma.width() as i64, luma.height() as i64);
     let u = u as i64;
-    let noise = pixel_noise(luma, [(u - 24).max(0), 0, (u + 24).min(w - 1), h - 1]);
-    let cols: Vec<u32> = (u - HALF_COLS..=u + HALF_COLS)
+    // A compressed video has lost its sensor noise (the robust estimate goes to nothing,
+    // and every ripple of cloud would be a seed): the 8-bit quantisation is the least noise a
+    // frame holds.
+    let noise =
+        pixel_noise(luma, [(u - 24).max(0), 0, (u + 24).min(w - 1), h - 1]).max(QUANTISATION_NOISE);
+    let cols: Vec<i64> = (u - HALF_COLS..=u + HALF_COLS)
         .filter(|c| (0..w).contains(c))
-        .map(|c| c as u32)
         .collect();
     let n = cols.len() as f32;
-    let mut best: Vec<Option<Seed>> = vec![None; h as usize];
+    let steps = (MAX_SLOPE * HALF_COLS as f64).round() as i64;
+    // Thin and wide bars are searched apart: over cloud texture a wide bar's response at a
+    // thin line's row can be the stronger one, and the thin line would be seeded as the
+    // wide structure beside it.
+    let thin = |width_px: f64| width_px <= cfg.adsorb.max_width_px;
+    let mut best: [Vec<Option<Seed>>; 2] = [vec![None; h as usize], vec![None; h as usize]];
     let (mut scratch, mut out) = (Vec::new(), Vec::new());
+    let mut responses: Vec<Vec<f32>> = vec![Vec::new(); cols.len()];
     let mut acc = vec![0.0f32; h as usize];
     for polarity in [Polarity::Dark, Polarity::Bright] {
         for &width_px in &cfg.seed_widths_px {
@@ -46,27 +71,61 @@ pub fn column_seeds(luma: &LumaImage, u: u32, cfg: &DetectConfig) -> Vec<Seed> {
             let per_col =
                 noise * (1.0 / (2 * bar.half_inner + 1) as f32 + 1.0 / bar.side as f32).sqrt();
             let sigma = (per_col / n.sqrt()).max(1e-7);
-            acc.iter_mut().for_each(|a| *a = 0.0);
-            for &c in &cols {
-                column_response(luma, c, 0, h - 1, bar, polarity, &mut scratch, &mut out);
-                for (a, o) in acc.iter_mut().zip(&out) {
-                    *a += o;
-                }
+            // Each column's response over the rows a line of the steepest slope can come
+            // from, then the averages along each slope.
+            let reach = steps;
+            for (r, &c) in responses.iter_mut().zip(&cols) {
+                column_response(
+                    luma,
+                    c as u32,
+                    -reach,
+                    h - 1 + reach,
+                    bar,
+                    polarity,
+                    &mut scratch,
+                    &mut out,
+                );
+                std::mem::swap(r, &mut out);
             }
-            for (v, a) in acc.iter().enumerate() {
-                let snr = a / n / sigma;
-                if best[v].is_none_or(|b| snr > b.snr) {
-                    best[v] = Some(Seed {
-                        v_px: v as f64,
-                        snr,
-                        width_px,
-                        polarity,
-                    });
+            let class = &mut best[usize::from(!thin(width_px))];
+            for k in -steps..=steps {
+                let slope = k as f64 / HALF_COLS as f64;
+                acc.iter_mut().for_each(|a| *a = 0.0);
+                for (r, &c) in responses.iter().zip(&cols) {
+                    let shift = reach + (slope * (c - u) as f64).round() as i64;
+                    let row = &r[shift as usize..shift as usize + h as usize];
+                    for (a, o) in acc.iter_mut().zip(row) {
+                        *a += o;
+                    }
+                }
+                for (v, a) in acc.iter().enumerate() {
+                    let snr = a / n / sigma;
+                    if class[v].is_none_or(|b| snr > b.snr) {
+                        class[v] = Some(Seed {
+                            v_px: v as f64,
+                            snr,
+                            width_px,
+                            polarity,
+                            slope,
+                        });
+                    }
                 }
             }
         }
     }
-    peaks(&best, cfg)
+    let [thin_best, wide_best] = best;
+    let wide = peaks(&wide_best, cfg);
+    let mut seeds = peaks(&thin_best, cfg);
+    // A thin bar also answers at a wide wire's edges and in its texture: where a wide bar
+    // answers across it far more strongly, the thin seed is the wide wire's.
+    seeds.retain(|t| {
+        !wide
+            .iter()
+            .any(|s| (s.v_px - t.v_px).abs() <= 0.5 * s.width_px + 1.0 && s.snr > WIDE_WINS * t.snr)
+    });
+    seeds.extend(wide);
+    seeds.sort_by(|a, b| b.snr.total_cmp(&a.snr).then(a.v_px.total_cmp(&b.v_px)));
+    seeds
 }
 
 /// Local maxima of the best response per row above the threshold, one per line (a peak

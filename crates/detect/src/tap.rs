@@ -19,7 +19,7 @@ const COLUMNS: [f64; 7] = [0.5, 0.4, 0.6, 0.3, 0.7, 0.2, 0.8];
 /// The tap for `d`: the first column (middle first) where every other line is at least
 /// `CLEAR_PX` away and the point is 25 px inside the frame, else the most separated of them;
 /// a point whose adsorption lands off the line is passed over; its adsorption (`None` when
-/// every candidate's lands off the line).
+/// every candidate's lands off the line and off its bundle).
 pub(crate) fn place(
     luma: &LumaImage,
     d: &Detection,
@@ -60,13 +60,31 @@ pub(crate) fn place(
     };
     // A line whose first few places all fail is no line a tap holds (each failure costs a
     // careful search).
+    // On a bundle, adsorption may see three of its four sub-conductors (one hidden behind a
+    // spacer, or too faint) and put the centre a few pixels off: it landed on the bundle
+    // all the same when its centre is within half the bundle's extent. Of such landings the
+    // one that sees the most sub-conductors is kept.
+    let mut on_bundle: Option<Adsorbed> = None;
     for p in clear.into_iter().take(MAX_TRIES) {
         let Ok(a) = gallop_prompt::adsorb(luma, 0, p, &[], &adsorb_cfg) else {
             continue;
         };
-        if (a.centre_px[0] - p[0]).hypot(a.centre_px[1] - p[1]) <= 2.0 {
+        let off = (a.centre_px[0] - p[0]).hypot(a.centre_px[1] - p[1]);
+        if off <= LANDED_PX {
             return Some(a);
         }
+        let (lo, hi) = a
+            .sub_offsets
+            .iter()
+            .fold((0.0f64, 0.0f64), |(l, h), o| (l.min(*o), h.max(*o)));
+        let more = |b: &Adsorbed| a.sub_offsets.len() > b.sub_offsets.len();
+        if a.sub_offsets.len() > 1 && off <= 0.5 * (hi - lo) && on_bundle.as_ref().is_none_or(more)
+        {
+            on_bundle = Some(a);
+        }
     }
-    None
+    on_bundle
 }
+
+/// An adsorption whose centre is this close to the tap landed on the tapped line, px.
+const LANDED_PX: f64 = 2.0;

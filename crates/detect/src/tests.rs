@@ -54,3 +54,53 @@ fn a_line_hidden_for_a_stretch_is_joined_into_one_phase() {
     assert_eq!(b.name, "B");
     assert!(b.features.span_frac > 0.9, "{b:?}");
 }
+
+#[test]
+fn a_faint_line_at_night_is_seeded() {
+    // Contrast 0.02 on a 0.3 sky under 0.02 noise: about one noise deviation per pixel, as
+    // a phase at night; the seed search's 25-column average lifts it well above threshold.
+    let mut line = Line::straight(0.05, 120.0, 1.5);
+    line.contrast = 0.07;
+    let img = draw_scene(640, 300, &[line.clone()], 0.02, 0.3, 11);
+    let seeds = seeds::column_seeds(&img, 320, &DetectConfig::default());
+    let v = line.v_at(320.0);
+    assert!(
+        seeds.iter().any(|s| (s.v_px - v).abs() <= 1.5),
+        "no seed near row {v}: {seeds:?}"
+    );
+}
+
+#[test]
+fn a_trace_is_cut_where_it_bends_off_the_line() {
+    // Straight at row 100 to column 300, then up a branch at slope -0.5.
+    let line: Vec<[f64; 2]> = (0..600)
+        .map(|u| {
+            let u = u as f64;
+            [
+                u,
+                if u <= 300.0 {
+                    100.0
+                } else {
+                    100.0 - 0.5 * (u - 300.0)
+                },
+            ]
+        })
+        .collect();
+    let kept = unbent(line, 150.0);
+    let (first, last) = (kept[0][0], kept[kept.len() - 1][0]);
+    assert_eq!(first, 0.0);
+    assert!((last - 300.0).abs() <= 20.0, "kept up to {last}");
+    // A sagging, galloping conductor is kept whole.
+    let sag: Vec<[f64; 2]> = (0..1280)
+        .map(|u| {
+            let u = u as f64;
+            [
+                u,
+                300.0
+                    + 4e-4 * (u - 640.0).powi(2)
+                    + 40.0 * (u / 1280.0 * std::f64::consts::TAU).sin(),
+            ]
+        })
+        .collect();
+    assert_eq!(unbent(sag, 640.0).len(), 1280);
+}
