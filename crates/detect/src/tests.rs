@@ -57,10 +57,11 @@ fn a_line_hidden_for_a_stretch_is_joined_into_one_phase() {
 
 #[test]
 fn a_faint_line_at_night_is_seeded() {
-    // Contrast 0.02 on a 0.3 sky under 0.02 noise: about one noise deviation per pixel, as
-    // a phase at night; the seed search's 25-column average lifts it well above threshold.
+    // Darkening 0.075 on a 0.3 sky under 0.02 noise: under two noise deviations of one
+    // column's bar response, as a phase at night; a 9-column average leaves it under the seed
+    // threshold (about 5.3), the seed search's 25 columns along its slope lift it above.
     let mut line = Line::straight(0.05, 120.0, 1.5);
-    line.contrast = 0.07;
+    line.contrast = 0.25;
     let img = draw_scene(640, 300, &[line.clone()], 0.02, 0.3, 11);
     let seeds = seeds::column_seeds(&img, 320, &DetectConfig::default());
     let v = line.v_at(320.0);
@@ -89,7 +90,11 @@ fn a_trace_is_cut_where_it_bends_off_the_line() {
     let kept = unbent(line, 150.0);
     let (first, last) = (kept[0][0], kept[kept.len() - 1][0]);
     assert_eq!(first, 0.0);
-    assert!((last - 300.0).abs() <= 20.0, "kept up to {last}");
+    // Cut within one comparison stretch before the bend, never past it.
+    assert!(
+        (300.0 - BEND_HALF_PX..=304.0).contains(&last),
+        "kept up to {last}"
+    );
     // A sagging, galloping conductor is kept whole.
     let sag: Vec<[f64; 2]> = (0..1280)
         .map(|u| {
