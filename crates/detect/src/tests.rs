@@ -62,7 +62,7 @@ fn a_faint_line_at_night_is_seeded() {
     // threshold (about 5.3), the seed search's 25 columns along its slope lift it above.
     let mut line = Line::straight(0.05, 120.0, 1.5);
     line.contrast = 0.25;
-    let img = draw_scene(640, 300, &[line.clone()], 0.02, 0.3, 11);
+    let img = draw_scene(640, 300, &[line], 0.02, 0.3, 11);
     let seeds = seeds::column_seeds(&img, 320, &DetectConfig::default());
     let v = line.v_at(320.0);
     assert!(
