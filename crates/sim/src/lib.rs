@@ -249,7 +249,8 @@ impl Simulation {
         &self.intrinsics
     }
 
-    /// The gimbal's pose: where the camera is aimed, without tripod shake.
+    /// The gimbal's pose at the first frame: where the camera is aimed, without tripod shake
+    /// (and without the gimbal's drift, see [`Self::gimbal_pose_at`]).
     pub fn gimbal_pose(&self) -> Pose {
         self.pose
     }
@@ -259,17 +260,95 @@ impl Simulation {
         self.camera_at_time(self.time_s(frame))
     }
 
-    /// The true camera at time `t_s`, tripod shake included.
+    /// The true camera at time `t_s`: the gimbal's pose (with its drift), tripod shake and
+    /// focus breathing's change of scale included.
     pub fn camera_at_time(&self, t_s: f64) -> Camera {
+        let gimbal = self.gimbal_pose_at(t_s);
         let pose = if self.shake.is_still() {
-            self.pose
+            gimbal
         } else {
-            self.pose.perturbed(&self.shake.rotation(t_s))
+            gimbal.perturbed(&self.shake.rotation(t_s))
         };
-        Camera {
-            intrinsics: self.intrinsics,
-            pose,
+        let mut intrinsics = self.intrinsics;
+        if self.scene.camera.focus.magnification != 0.0 {
+            // Breathing changes the focal length: the image scales about the principal point.
+            let scale = 1.0 + self.scene.camera.focus.magnification * self.focus_phase(t_s);
+            intrinsics.fx *= scale;
+            intrinsics.fy *= scale;
         }
+        Camera { intrinsics, pose }
+    }
+
+    /// The gimbal's pose at `t_s`: where it is aimed, its drift included, without tripod
+    /// shake (what its encoders report).
+    pub fn gimbal_pose_at(&self, t_s: f64) -> Pose {
+        let cam = &self.scene.camera;
+        let duration_s = self.scene.duration_s();
+        if !cam.drift.is_on() || duration_s <= 0.0 {
+            return self.pose;
+        }
+        let f = t_s / duration_s;
+        Pose::from_angles(
+            self.pose.position_m,
+            (cam.yaw_deg + cam.drift.pan_deg * f).to_radians(),
+            (cam.elevation_deg + cam.drift.tilt_deg * f).to_radians(),
+            cam.roll_deg.to_radians(),
+        )
+    }
+
+    /// How far focus breathing has gone at `t_s`, 0..1: `(1 - cos(2 pi t / period)) / 2`.
+    pub fn focus_phase(&self, t_s: f64) -> f64 {
+        let period_s = self.scene.camera.focus.period_s;
+        0.5 * (1.0 - (std::f64::consts::TAU * t_s / period_s).cos())
+    }
+
+    /// The extra defocus blur at `t_s`, Gaussian standard deviation in pixels.
+    pub fn defocus_px(&self, t_s: f64) -> f64 {
+        let d = self.scene.camera.focus.defocus_px;
+        if d > 0.0 {
+            d * self.focus_phase(t_s)
+        } else {
+            0.0
+        }
+    }
+
+    /// The rolling shutter's readout time from the top row to the bottom one, seconds (0 =
+    /// global shutter).
+    pub fn readout_s(&self) -> f64 {
+        self.scene.camera.readout_ms / 1000.0
+    }
+
+    /// When image row `v` (pixel centres at integer rows) of a frame taken at `frame_t_s` is
+    /// exposed: the frame's time is its top row's, the bottom row comes `readout_s` later.
+    pub fn row_time_s(&self, frame_t_s: f64, v: f64) -> f64 {
+        let rows = (self.intrinsics.height.max(2) - 1) as f64;
+        frame_t_s + self.readout_s() * v / rows
+    }
+
+    /// Where the world point `point(t)` (a point that moves with time) is imaged on the frame
+    /// taken at `frame_t_s`: with a global shutter the true camera's projection at that
+    /// time; with a rolling shutter the pixel whose row was exposed at the time the point was
+    /// there, `v = proj_v(point(t(v)))` (solved by fixed-point iteration: within one readout
+    /// a point moves a few pixels at most, so each step shrinks the error by a factor of a
+    /// hundred or more).
+    pub fn imaged_px(
+        &self,
+        frame_t_s: f64,
+        point: impl Fn(f64) -> Point3<f64>,
+    ) -> Option<[f64; 2]> {
+        let mut px = self.camera_at_time(frame_t_s).project(&point(frame_t_s))?;
+        if self.readout_s() > 0.0 {
+            for _ in 0..6 {
+                let t = self.row_time_s(frame_t_s, px[1]);
+                let next = self.camera_at_time(t).project(&point(t))?;
+                let moved = (next[1] - px[1]).abs();
+                px = next;
+                if moved < 1e-9 {
+                    break;
+                }
+            }
+        }
+        Some(px)
     }
 
     /// Number of conductors.
@@ -325,12 +404,20 @@ impl Simulation {
 
     /// The conductor's centreline as imaged on `frame` (distorted pixels, true pose), at the
     /// stations whose point lies inside the image, ordered by station.
+    /// With a rolling shutter each point is where the conductor was when its row was exposed
+    /// ([`Self::imaged_px`]).
     pub fn true_centreline(&self, conductor: usize, frame: usize) -> ProjectedCentreline {
         let cam = self.camera_at(frame);
         let t = self.time_s(frame);
+        let rolling = self.readout_s() > 0.0;
         let mut out = ProjectedCentreline::default();
         for &x in &self.conductors[conductor].stations_x_m {
-            if let Some(px) = cam.project(&self.conductor_world(conductor, t, x)) {
+            let px = if rolling {
+                self.imaged_px(t, |tp| self.conductor_world(conductor, tp, x))
+            } else {
+                cam.project(&self.conductor_world(conductor, t, x))
+            };
+            if let Some(px) = px {
                 if self.intrinsics.contains(px) {
                     out.x_m.push(x);
                     out.points_px.push(px);
@@ -380,10 +467,18 @@ impl Simulation {
         }
     }
 
-    /// The gimbal's noise-free yaw reading (its own frame), degrees.
+    /// The gimbal's noise-free yaw reading (its own frame) at the first frame, degrees.
     pub fn gimbal_yaw_deg(&self) -> f64 {
         sensors::gimbal_yaw_deg(
             self.pose.azimuth_rad().to_degrees(),
+            self.scene.sensors.span_azimuth_deg,
+        )
+    }
+
+    /// The gimbal's noise-free yaw reading at `t_s` (its drift included), degrees.
+    pub fn gimbal_yaw_deg_at(&self, t_s: f64) -> f64 {
+        sensors::gimbal_yaw_deg(
+            self.gimbal_pose_at(t_s).azimuth_rad().to_degrees(),
             self.scene.sensors.span_azimuth_deg,
         )
     }

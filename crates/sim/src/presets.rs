@@ -34,6 +34,13 @@
 //! | `clutter-birds` | 3 | 2.0 m | 0.45 Hz | birds perched on the phases, a dozen on the middle one |
 //! | `clutter-droppers` | 3 | 2.0 m | 0.45 Hz | dropper loops 2-3 m deep every 17 m on each phase |
 //! | `clutter-snow-branches` | 3 | 2.0 m | 0.45 Hz | winter dusk, snow falling and lying on tall trees' branches |
+//! | `fog-20` | 3 | 2.33 m | 0.30 Hz | `lianyungang` in fog: the laser phase keeps 20 % contrast against the grey sky (visibility solved for it) |
+//! | `rain` | 3 | 2.33 m | 0.30 Hz | `lianyungang` in rain: 1500 thin, fast, near-vertical streaks ~100 px long, overcast |
+//! | `glare` | 3 | 2.33 m | 0.30 Hz | `lianyungang` with a low sun beyond the left edge: bloom and veiling glare wash out the left half |
+//! | `exposure-steps` | 2 | 2.0 m | 0.5 Hz | `shake-still` with auto-exposure jumps (-30 %..+20 %) and ramps, white balance warm and cool |
+//! | `focus-breathing` | 2 | 2.0 m | 0.5 Hz | `shake-still` with the lens breathing: scale +0.4 % and 1.2 px defocus blur at mid-clip |
+//! | `rolling-shutter` | 2 | 2.0 m | 0.5 Hz | `shake-0.1` read out top to bottom in 30 ms: the truth of each row at its own time |
+//! | `gimbal-drift` | 2 | 2.0 m | 0.5 Hz | `shake-still` with the gimbal drifting 0.5 deg in pan and -0.3 deg in tilt, recorded in sensors.csv |
 //!
 //! Amplitudes are exact by construction (the simulation scales the modes); the field sites'
 //! minimum spacings are met by solving the static phase spacing for them.
@@ -45,6 +52,9 @@ use crate::{SimError, Simulation};
 mod wide;
 // issue 16: clutter for the automatic detector.
 mod clutter;
+// issue 13: weather and camera effects.
+mod camera;
+mod weather;
 
 /// The names of the built-in scenes, in the order of the table above.
 pub fn preset_names() -> &'static [&'static str] {
@@ -90,6 +100,14 @@ pub fn preset_names() -> &'static [&'static str] {
         "clutter-birds",
         "clutter-droppers",
         "clutter-snow-branches",
+        // issue 13: weather and camera effects
+        "fog-20",
+        "rain",
+        "glare",
+        "exposure-steps",
+        "focus-breathing",
+        "rolling-shutter",
+        "gimbal-drift",
     ]
 }
 
@@ -137,6 +155,14 @@ impl Scene {
             "clutter-birds" => clutter::birds(),
             "clutter-droppers" => clutter::droppers(),
             "clutter-snow-branches" => clutter::snow_branches(),
+            // issue 13: weather and camera effects
+            "fog-20" => weather::fog()?,
+            "rain" => weather::rain()?,
+            "glare" => weather::glare()?,
+            "exposure-steps" => camera::exposure_steps(),
+            "focus-breathing" => camera::focus_breathing(),
+            "rolling-shutter" => camera::rolling_shutter(),
+            "gimbal-drift" => camera::gimbal_drift(),
             _ => {
                 return Err(SimError::UnknownPreset {
                     name: name.to_string(),

@@ -4,8 +4,8 @@
 //!   plane of the aimed conductor at rest. Galloping moves the conductor within that plane
 //!   (mostly), so the range is the stable depth of the target, as a field rangefinder aimed at
 //!   a galloping line reports; plus a constant bias, Gaussian noise and random dropouts.
-//! - **Angles**: the gimbal's encoders report its pose (not the tripod shake, which rocks the
-//!   encoders' base too), plus a constant mounting bias and Gaussian noise. Yaw is in the
+//! - **Angles**: the gimbal's encoders report its pose, its slow drift included (not the
+//!   tripod shake, which rocks the encoders' base too), plus a constant mounting bias and Gaussian noise. Yaw is in the
 //!   gimbal's own frame: `yaw = world_azimuth + span_azimuth - 90 deg`, the inverse of
 //!   [`gallop_camera::world_azimuth_rad`].
 
@@ -56,9 +56,18 @@ pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
     }
 
     let mut gimbal_rng = crate::rng::stream(seed, "gimbal");
-    let pose = sim.gimbal_pose();
-    let pitch_true = pose.pitch_rad().to_degrees();
-    let yaw_true = sim.gimbal_yaw_deg();
+    let drifts = scene.camera.drift.is_on();
+    let pitch_yaw_at = |t: f64| {
+        if drifts {
+            let pose = sim.gimbal_pose_at(t);
+            (pose.pitch_rad().to_degrees(), sim.gimbal_yaw_deg_at(t))
+        } else {
+            (
+                sim.gimbal_pose().pitch_rad().to_degrees(),
+                sim.gimbal_yaw_deg(),
+            )
+        }
+    };
     let sigma_deg = spec.angle_sigma_arcsec / 3600.0;
     let mut gimbal: Vec<(f64, f64, f64)> = Vec::new();
     let mut j = 0usize;
@@ -67,6 +76,7 @@ pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
         if t > t_end + 1e-9 {
             break;
         }
+        let (pitch_true, yaw_true) = pitch_yaw_at(t);
         let np: f64 = StandardNormal.sample(&mut gimbal_rng);
         let ny: f64 = StandardNormal.sample(&mut gimbal_rng);
         gimbal.push((

@@ -68,7 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.set,
     )?;
     if args.print_scene {
-        outln!("{}", serde_json::to_string_pretty(&scene.to_value())?);
+        outln!("{}", serde_json::to_string_pretty(&scene.to_full_value())?);
         return Ok(());
     }
     let Some(out) = args.out else {

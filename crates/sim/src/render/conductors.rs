@@ -110,11 +110,13 @@ pub fn fogged(sim: &Simulation, rgb: Rgb, distance_m: f64) -> Rgb {
 }
 
 /// Every (sub-)conductor line of a frame seen by `cam` at `t_s`, and the fittings on them,
-/// far first (a conductor's fittings just after it).
+/// far first (a conductor's fittings just after it). Under a rolling shutter each point of a
+/// line is where its row saw it ([`Simulation::imaged_px`]); fittings are drawn as at `t_s`.
 pub fn lines(sim: &Simulation, layers: &StaticLayers, cam: &Camera, t_s: f64) -> Vec<LineDraw> {
     let scene = sim.scene();
     let fx = cam.intrinsics.fx;
     let span_m = scene.span.length_m;
+    let rolling = sim.readout_s() > 0.0;
     let mut out = Vec::new();
     for c in 0..sim.conductor_count() {
         let spec = &scene.conductors[c];
@@ -127,9 +129,15 @@ pub fn lines(sim: &Simulation, layers: &StaticLayers, cam: &Camera, t_s: f64) ->
             let mut widths_px = Vec::new();
             let mut tints = Vec::new();
             let mut dists = Vec::new();
+            let offset = Vector3::new(0.0, oy, oz);
             for &x in &layers.draw_stations[c] {
-                let p = sim.conductor_world(c, t_s, x) + Vector3::new(0.0, oy, oz);
-                if let Some(px) = cam.project(&p) {
+                let p = sim.conductor_world(c, t_s, x) + offset;
+                let px = if rolling {
+                    sim.imaged_px(t_s, |tp| sim.conductor_world(c, tp, x) + offset)
+                } else {
+                    cam.project(&p)
+                };
+                if let Some(px) = px {
                     let r = (p - cam.pose.position_m).norm();
                     points.push([px[0] as f32, px[1] as f32]);
                     widths_px.push((fx * d_m / r) as f32);

@@ -9,6 +9,12 @@
 //! drawn near-white over whatever is behind it (in dim scenes the exposure darkens it with
 //! the rest).
 //!
+//! **Rain**: each drop has a depth class and a start position like a flake, and falls in a
+//! straight line, slanted by the wind, fast enough (thousands of pixels per second for the
+//! nearest) that within the exposure it is a streak tens of pixels long and one or two wide:
+//! nearer drops faster, wider and more opaque. It is drawn with the snow's capsule, in the
+//! colour of the bright sky it refracts.
+//!
 //! **Fog**: an object at distance d keeps `exp(-3.912 d / V)` of its contrast for a
 //! meteorological visibility V (Koschmieder); the rest is replaced by the horizon sky colour.
 
@@ -18,6 +24,10 @@ use rand::Rng;
 
 /// Radiance of a snowflake (grey-white).
 pub const FLAKE_RGB: [f32; 3] = [0.97, 0.97, 1.0];
+
+/// Radiance of a rain streak: a drop is a wide-angle lens onto the bright sky and the ground,
+/// a little lighter than an overcast sky.
+pub const RAIN_RGB: [f32; 3] = [0.90, 0.92, 0.95];
 
 /// Extra area around the image over which flakes wrap, pixels.
 const WRAP_MARGIN_PX: f32 = 24.0;
@@ -45,6 +55,8 @@ pub struct FlakeDraw {
     pub sigma_px: f32,
     /// Peak opacity.
     pub opacity: f32,
+    /// Colour.
+    pub rgb: [f32; 3],
 }
 
 impl FlakeDraw {
@@ -118,6 +130,61 @@ pub fn flake_draws(scene: &Scene, flakes: &[Flake], t_s: f64, exposure_s: f64) -
                 b,
                 sigma_px,
                 opacity,
+                rgb: FLAKE_RGB,
+            }
+        })
+        .collect()
+}
+
+/// One raindrop's constant parameters: start position and depth (0 = nearest, 1 = farthest).
+#[derive(Debug, Clone, Copy)]
+pub struct Drop {
+    u0: f32,
+    v0: f32,
+    depth: f32,
+}
+
+/// The raindrops of a scene.
+pub fn drops(scene: &Scene) -> Vec<Drop> {
+    let mut r = rng::stream(scene.seed, "rain");
+    let (w, h) = (scene.camera.width_px as f32, scene.camera.height_px as f32);
+    (0..scene.weather.rain.drops)
+        .map(|_| Drop {
+            u0: r.random::<f32>() * (w + 2.0 * WRAP_MARGIN_PX),
+            v0: r.random::<f32>() * (h + 2.0 * WRAP_MARGIN_PX),
+            depth: r.random::<f32>().sqrt(),
+        })
+        .collect()
+}
+
+/// The rain streaks as drawn at time `t_s` (exposure `exposure_s`).
+pub fn rain_draws(scene: &Scene, drops: &[Drop], t_s: f64, exposure_s: f64) -> Vec<FlakeDraw> {
+    let rain = &scene.weather.rain;
+    let (w, h) = (scene.camera.width_px as f32, scene.camera.height_px as f32);
+    let (pw, ph) = (w + 2.0 * WRAP_MARGIN_PX, h + 2.0 * WRAP_MARGIN_PX);
+    let (sin, cos) = (rain.slant_deg as f32).to_radians().sin_cos();
+    let t = t_s as f32;
+    let half = 0.5 * exposure_s as f32;
+    drops
+        .iter()
+        .map(|d| {
+            let near = 1.0 - d.depth;
+            let speed = rain.fall_px_s as f32 * (0.3 + 0.7 * near);
+            let (vu, vv) = (speed * sin, speed * cos);
+            let centre = [
+                (d.u0 + vu * t).rem_euclid(pw) - WRAP_MARGIN_PX,
+                (d.v0 + vv * t).rem_euclid(ph) - WRAP_MARGIN_PX,
+            ];
+            // Straight and uniform: the streak is the centre -+ half the exposure's travel.
+            let a = [centre[0] - vu * half, centre[1] - vv * half];
+            let b = [centre[0] + vu * half, centre[1] + vv * half];
+            let sigma_px = (0.5 * rain.width_px as f32 * (0.35 + 0.65 * near)).max(0.3);
+            FlakeDraw {
+                a,
+                b,
+                sigma_px,
+                opacity: rain.opacity as f32 * (0.3 + 0.7 * near),
+                rgb: RAIN_RGB,
             }
         })
         .collect()

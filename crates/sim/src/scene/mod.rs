@@ -26,7 +26,8 @@ mod tests;
 pub use line::{ConductorSpec, FittingKind, FittingSpec, GallopSpec, ModeSpec, SpanSpec};
 pub use overrides::merge_json;
 pub use recording::{
-    CameraSpec, ClutterSpec, FarLineSpec, LookSpec, OccluderSpec, RecordingSpec, SensorSpec,
+    exposure_factors_at, CameraSpec, ClutterSpec, ExposureChange, FarLineSpec, FocusSpec,
+    GimbalDriftSpec, GlareSpec, LookSpec, OccluderSpec, RainSpec, RecordingSpec, SensorSpec,
     ShakeSpec, TargetSpec, VideoCodec, WeatherSpec,
 };
 
@@ -72,6 +73,22 @@ pub struct Scene {
     pub recording: RecordingSpec,
 }
 
+/// Parameter groups added after the first scenes (issue 13's camera and weather effects): left
+/// out of [`Scene::to_value`] while they hold their default, off, value.
+pub const OFF_BY_DEFAULT: &[&str] = &[
+    "camera.readout_ms",
+    "camera.focus",
+    "camera.drift",
+    "look.glare",
+    "look.exposure_changes",
+    "weather.rain",
+];
+
+/// A JSON pointer (`/camera/focus`) for a dotted path.
+fn pointer(dotted: &str) -> String {
+    format!("/{}", dotted.replace('.', "/"))
+}
+
 impl Default for Scene {
     /// The paper's benchmark condition (Table 7): one conductor, 2.0 m at 0.5 Hz, 30 deg
     /// elevation, clear weather.
@@ -98,8 +115,26 @@ impl Default for Scene {
 }
 
 impl Scene {
-    /// The scene as a JSON tree (what truth.json's `scene` holds).
+    /// The scene as a JSON tree (what truth.json's `scene` holds). The groups of
+    /// [`OFF_BY_DEFAULT`] are left out while they are off, so the scenes made before they
+    /// existed write the same truth.json byte for byte.
     pub fn to_value(&self) -> serde_json::Value {
+        let mut tree = self.to_full_value();
+        let defaults = Scene::default().to_full_value();
+        for path in OFF_BY_DEFAULT {
+            let (parent, key) = path.rsplit_once('.').expect("dotted");
+            let off = defaults.pointer(&pointer(parent)).and_then(|p| p.get(key));
+            if let Some(serde_json::Value::Object(map)) = tree.pointer_mut(&pointer(parent)) {
+                if map.get(key) == off {
+                    map.remove(key);
+                }
+            }
+        }
+        tree
+    }
+
+    /// The scene as a JSON tree with every parameter, off or not (what `--set` edits).
+    pub fn to_full_value(&self) -> serde_json::Value {
         serde_json::to_value(self).expect("a scene serialises")
     }
 
@@ -118,7 +153,7 @@ impl Scene {
     /// `{"loops":2}`), else as a string. A key must name an existing parameter (array
     /// elements by index; index = length appends a default element, copied from the last).
     pub fn with_overrides(&self, overrides: &[String]) -> Result<Self, SimError> {
-        let mut tree = self.to_value();
+        let mut tree = self.to_full_value();
         for item in overrides {
             apply_override(&mut tree, item)?;
         }

@@ -32,6 +32,66 @@ pub struct CameraSpec {
     pub roll_deg: f64,
     /// Height of the camera centre above the ground, metres.
     pub tripod_height_m: f64,
+    /// Rolling-shutter readout time from the top row to the bottom row, milliseconds (0 = a
+    /// global shutter). Row v (pixel centres at integer v) is exposed at
+    /// `t_frame + readout_ms / 1000 * v / (height_px - 1)`: the frame's time is its top row's.
+    pub readout_ms: f64,
+    /// Slow focus breathing: the image scale and the defocus blur wander during the clip.
+    pub focus: FocusSpec,
+    /// Slow drift of the gimbal over the clip (the gimbal's own turning, which its encoders
+    /// see and `sensors.csv` records, unlike tripod shake).
+    pub drift: GimbalDriftSpec,
+}
+
+/// Focus breathing: the lens refocuses slowly (an autofocus hunting in fog or a lens warming
+/// up), its focal length and so the image scale change by a few tenths of a percent about the
+/// principal point, and the image goes a little out of focus. Both follow
+/// `p(t) = (1 - cos(2 pi t / period_s)) / 2`, 0 at the start of the clip.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FocusSpec {
+    /// Peak relative change of the focal length (image scale), e.g. 0.004 = 0.4 % (0 = none;
+    /// negative shrinks the image).
+    pub magnification: f64,
+    /// Peak extra defocus blur, Gaussian standard deviation in pixels (0 = always sharp).
+    pub defocus_px: f64,
+    /// Period of the refocusing cycle, seconds.
+    pub period_s: f64,
+}
+
+impl Default for FocusSpec {
+    fn default() -> Self {
+        FocusSpec {
+            magnification: 0.0,
+            defocus_px: 0.0,
+            period_s: 20.0,
+        }
+    }
+}
+
+impl FocusSpec {
+    /// Whether the focus breathes at all.
+    pub fn is_on(&self) -> bool {
+        self.magnification != 0.0 || self.defocus_px > 0.0
+    }
+}
+
+/// A slow, steady turn of the gimbal over the clip: pan (azimuth) and tilt (pitch) grow
+/// linearly from 0 at the first frame to the given totals at the last.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GimbalDriftSpec {
+    /// Total pan over the clip, degrees (+ clockwise seen from above, as azimuths).
+    pub pan_deg: f64,
+    /// Total tilt over the clip, degrees (+ up).
+    pub tilt_deg: f64,
+}
+
+impl GimbalDriftSpec {
+    /// Whether the gimbal drifts at all.
+    pub fn is_on(&self) -> bool {
+        self.pan_deg != 0.0 || self.tilt_deg != 0.0
+    }
 }
 
 /// The laser target: a point of one conductor at rest, on the optical axis.
@@ -107,6 +167,99 @@ pub struct LookSpec {
     pub psf_sigma_px: f64,
     /// Darkening of the image corners, 0 = none.
     pub vignetting: f64,
+    /// Glare of a low sun near the image: bloom and veiling glare added to the image.
+    pub glare: GlareSpec,
+    /// Auto-exposure and white-balance changes during the clip, in time order.
+    pub exposure_changes: Vec<ExposureChange>,
+}
+
+/// Low-sun glare: light scattered inside the lens from a sun just outside (or at the edge of)
+/// the view, added to every pixel's radiance before the sensor: a bright Gaussian bloom
+/// around the sun and a broad veiling glare falling off as `1 / (1 + (r / (3 R))^2)`. Both add
+/// the same light to the conductor and to the sky behind it, so they lower the contrast
+/// there, and where sky plus glare passes full scale the sensor clips.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GlareSpec {
+    /// Peak radiance the bloom adds at its centre, in the units of the sky's (0 = no bloom).
+    pub bloom: f64,
+    /// Radiance the veiling glare adds at the bloom's centre (0 = none).
+    pub veil: f64,
+    /// Centre of the glare as fractions of the image width and height (outside 0..1: the sun
+    /// is beyond that edge).
+    pub centre: [f64; 2],
+    /// Gaussian radius R of the bloom, as a fraction of the image width.
+    pub radius: f64,
+    /// Colour of the glare (warm low sun), linear RGB multipliers of the radiances above.
+    pub rgb: [f64; 3],
+}
+
+impl Default for GlareSpec {
+    fn default() -> Self {
+        GlareSpec {
+            bloom: 0.0,
+            veil: 0.0,
+            centre: [0.0, 0.4],
+            radius: 0.15,
+            rgb: [1.0, 0.93, 0.8],
+        }
+    }
+}
+
+impl GlareSpec {
+    /// Whether there is any glare.
+    pub fn is_on(&self) -> bool {
+        self.bloom > 0.0 || self.veil > 0.0
+    }
+}
+
+/// One auto-exposure or white-balance change: from `t_s` for `ramp_s` the exposure factor
+/// and the white-balance gains go linearly from their values before (1 at the start of the
+/// clip) to these. A jump (`ramp_s` = 0) lands between two frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExposureChange {
+    /// When the change starts, seconds from the first frame.
+    pub t_s: f64,
+    /// How long it takes, seconds (0 = a step).
+    pub ramp_s: f64,
+    /// Exposure factor reached, relative to `look.exposure` (scales all the light the sensor
+    /// collects, so the noise follows physically).
+    pub gain: f64,
+    /// White-balance gains reached, red, green, blue.
+    pub wb_rgb: [f64; 3],
+}
+
+impl Default for ExposureChange {
+    fn default() -> Self {
+        ExposureChange {
+            t_s: 0.0,
+            ramp_s: 0.0,
+            gain: 1.0,
+            wb_rgb: [1.0; 3],
+        }
+    }
+}
+
+/// The exposure factor and white-balance gains of `changes` at `t_s` (1 and [1, 1, 1] before
+/// the first change), per channel: `gain * wb`.
+pub fn exposure_factors_at(changes: &[ExposureChange], t_s: f64) -> [f64; 3] {
+    let (mut gain, mut wb) = (1.0, [1.0; 3]);
+    for c in changes {
+        if t_s <= c.t_s {
+            break;
+        }
+        let f = if c.ramp_s > 0.0 {
+            ((t_s - c.t_s) / c.ramp_s).min(1.0)
+        } else {
+            1.0
+        };
+        gain += (c.gain - gain) * f;
+        for k in 0..3 {
+            wb[k] += (c.wb_rgb[k] - wb[k]) * f;
+        }
+    }
+    [gain * wb[0], gain * wb[1], gain * wb[2]]
 }
 
 /// Snow and fog.
@@ -124,6 +277,39 @@ pub struct WeatherSpec {
     /// Meteorological visibility in fog or falling snow, metres (0 = clear air): contrast
     /// decays as exp(-3.912 d / visibility) with distance d.
     pub visibility_m: f64,
+    /// Falling rain: thin, fast, motion-blurred streaks in front of everything.
+    pub rain: RainSpec,
+}
+
+/// Rain: drops close to the lens fall fast enough that each is a long, thin, faint streak
+/// within one exposure (half a frame interval), nearly vertical, slanted by the wind. Nearer
+/// drops are faster, wider and more opaque; a drop refracts the bright sky, so its streak is
+/// lighter than a conductor and a little lighter than the sky.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RainSpec {
+    /// Number of drops in view at any time (0 = no rain).
+    pub drops: usize,
+    /// Speed of the nearest drops across the image, pixels per second.
+    pub fall_px_s: f64,
+    /// Slant of the fall from vertical, degrees (+: falling towards the right).
+    pub slant_deg: f64,
+    /// Width of the nearest streaks, pixels (Gaussian profile, sigma = width / 2).
+    pub width_px: f64,
+    /// Peak opacity of the nearest streaks, 0..1.
+    pub opacity: f64,
+}
+
+impl Default for RainSpec {
+    fn default() -> Self {
+        RainSpec {
+            drops: 0,
+            fall_px_s: 5000.0,
+            slant_deg: 6.0,
+            width_px: 1.6,
+            opacity: 0.3,
+        }
+    }
 }
 
 /// Clutter that looks like lines.
@@ -264,6 +450,9 @@ impl Default for CameraSpec {
             yaw_deg: 0.0,
             roll_deg: 0.0,
             tripod_height_m: 1.5,
+            readout_ms: 0.0,
+            focus: FocusSpec::default(),
+            drift: GimbalDriftSpec::default(),
         }
     }
 }
@@ -316,6 +505,8 @@ impl Default for LookSpec {
             shot_noise: 0.01,
             psf_sigma_px: 0.7,
             vignetting: 0.15,
+            glare: GlareSpec::default(),
+            exposure_changes: Vec::new(),
         }
     }
 }
@@ -328,6 +519,7 @@ impl Default for WeatherSpec {
             snow_fall_px_s: 260.0,
             snow_drift_px_s: 60.0,
             visibility_m: 0.0,
+            rain: RainSpec::default(),
         }
     }
 }

@@ -76,6 +76,26 @@ fn validation_names_the_parameter() {
         (vec!["occluders.0.conductor=0"], "occluders"),
         (vec!["conductors.0.diameter_m=0"], "conductors.0.diameter_m"),
         (vec!["look.sky_zenith_rgb=[2,0,0]"], "look.sky_zenith_rgb.0"),
+        // Issue 13's weather and camera effects.
+        (vec!["camera.readout_ms=50"], "camera.readout_ms"),
+        (
+            vec!["camera.focus.magnification=0.2"],
+            "camera.focus.magnification",
+        ),
+        (vec!["camera.focus.period_s=0"], "camera.focus.period_s"),
+        (vec!["camera.drift.pan_deg=5"], "camera.drift.pan_deg"),
+        (vec!["look.glare.radius=0"], "look.glare.radius"),
+        (vec!["look.glare.bloom=-1"], "look.glare.bloom"),
+        (
+            vec![r#"look.exposure_changes=[{"t_s":5},{"t_s":1}]"#],
+            "time order",
+        ),
+        (
+            vec![r#"look.exposure_changes=[{"t_s":1,"wb_rgb":[1,9,1]}]"#],
+            "look.exposure_changes.0.wb_rgb.1",
+        ),
+        (vec!["weather.rain.opacity=2"], "weather.rain.opacity"),
+        (vec!["weather.rain.width_px=0"], "weather.rain.width_px"),
     ];
     for (sets, needle) in cases {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -138,4 +158,38 @@ fn partial_files_merge_onto_a_base() {
     assert_eq!(s.seed, 9);
     let e = Scene::from_value(serde_json::json!({"camra": {}}), "f.json").unwrap_err();
     assert!(e.to_string().contains("f.json") && e.to_string().contains("camra"));
+}
+
+#[test]
+fn the_new_effects_are_settable_and_left_out_while_off() {
+    let s = Scene::default()
+        .with_overrides(&[
+            "weather.rain.drops=1200".into(),
+            "camera.readout_ms=30".into(),
+            "camera.drift.pan_deg=0.5".into(),
+            "look.glare.bloom=0.4".into(),
+            r#"look.exposure_changes=[{"t_s":2,"gain":1.3}]"#.into(),
+        ])
+        .unwrap();
+    s.validate().unwrap();
+    assert_eq!(s.weather.rain.drops, 1200);
+    assert_eq!(s.camera.readout_ms, 30.0);
+    assert_eq!(
+        s.look.exposure_changes[0].wb_rgb, [1.0; 3],
+        "missing fields default"
+    );
+    let tree = s.to_value();
+    for key in [
+        "/weather/rain",
+        "/camera/readout_ms",
+        "/camera/drift",
+        "/look/glare",
+    ] {
+        assert!(tree.pointer(key).is_some(), "{key}");
+    }
+    // The focus is still off, so it is left out, and the default scene has none of them.
+    assert!(tree.pointer("/camera/focus").is_none());
+    let plain = Scene::default().to_value();
+    assert!(plain.pointer("/weather/rain").is_none() && plain.pointer("/look/glare").is_none());
+    assert_eq!(Scene::from_value(tree, "t").unwrap(), s);
 }

@@ -184,6 +184,24 @@ fn check_camera(scene: &Scene, c: &mut Checker) {
     c.range("camera.yaw_deg", cam.yaw_deg, -75.0, 75.0);
     c.range("camera.roll_deg", cam.roll_deg, -45.0, 45.0);
     c.non_negative("camera.tripod_height_m", cam.tripod_height_m);
+    // A readout longer than the frame interval would overlap the next frame's.
+    let frame_ms = if scene.fps > 0.0 {
+        1000.0 / scene.fps
+    } else {
+        0.0
+    };
+    c.range("camera.readout_ms", cam.readout_ms, 0.0, frame_ms.max(0.0));
+    c.range(
+        "camera.focus.magnification",
+        cam.focus.magnification,
+        -0.05,
+        0.05,
+    );
+    c.range("camera.focus.defocus_px", cam.focus.defocus_px, 0.0, 5.0);
+    c.positive("camera.focus.period_s", cam.focus.period_s);
+    // The static background is drawn with a margin of at most 96 px round the view.
+    c.range("camera.drift.pan_deg", cam.drift.pan_deg, -2.0, 2.0);
+    c.range("camera.drift.tilt_deg", cam.drift.tilt_deg, -2.0, 2.0);
     if scene.laser_target.conductor >= scene.conductors.len() {
         c.fail(
             "laser_target.conductor",
@@ -244,6 +262,34 @@ fn check_look(scene: &Scene, c: &mut Checker) {
     c.range("look.shot_noise", l.shot_noise, 0.0, 0.5);
     c.range("look.psf_sigma_px", l.psf_sigma_px, 0.3, 5.0);
     c.range("look.vignetting", l.vignetting, 0.0, 0.9);
+    let g = &l.glare;
+    c.range("look.glare.bloom", g.bloom, 0.0, 10.0);
+    c.range("look.glare.veil", g.veil, 0.0, 10.0);
+    for (k, v) in g.centre.iter().enumerate() {
+        c.range(&format!("look.glare.centre.{k}"), *v, -2.0, 3.0);
+    }
+    c.range("look.glare.radius", g.radius, 0.01, 2.0);
+    for (k, v) in g.rgb.iter().enumerate() {
+        c.range(&format!("look.glare.rgb.{k}"), *v, 0.0, 1.0);
+    }
+    let mut last_end_s = f64::NEG_INFINITY;
+    for (k, e) in l.exposure_changes.iter().enumerate() {
+        let p = |f: &str| format!("look.exposure_changes.{k}.{f}");
+        c.finite(&p("t_s"), e.t_s);
+        if e.t_s.is_finite() && e.t_s < last_end_s {
+            c.fail(
+                &p("t_s"),
+                e.t_s,
+                format!("the changes must be in time order, each after the last one ends ({last_end_s} s)"),
+            );
+        }
+        c.non_negative(&p("ramp_s"), e.ramp_s);
+        c.range(&p("gain"), e.gain, 0.05, 20.0);
+        for (j, v) in e.wb_rgb.iter().enumerate() {
+            c.range(&p(&format!("wb_rgb.{j}")), *v, 0.2, 5.0);
+        }
+        last_end_s = e.t_s + e.ramp_s;
+    }
 }
 
 /// Snow, fog and clutter.
@@ -261,6 +307,13 @@ fn check_weather(scene: &Scene, c: &mut Checker) {
         5000.0,
     );
     c.non_negative("weather.visibility_m", w.visibility_m);
+    if w.rain.drops > 200_000 {
+        c.fail("weather.rain.drops", w.rain.drops, "at most 200000");
+    }
+    c.range("weather.rain.fall_px_s", w.rain.fall_px_s, 10.0, 50_000.0);
+    c.range("weather.rain.slant_deg", w.rain.slant_deg, -45.0, 45.0);
+    c.range("weather.rain.width_px", w.rain.width_px, 0.3, 10.0);
+    c.range("weather.rain.opacity", w.rain.opacity, 0.0, 1.0);
     c.range(
         "clutter.ridge_height_deg",
         scene.clutter.ridge_height_deg,
