@@ -5,9 +5,9 @@
 //!   (mostly), so the range is the stable depth of the target, as a field rangefinder aimed at
 //!   a galloping line reports; plus a constant bias, Gaussian noise and random dropouts.
 //! - **Angles**: the gimbal's encoders report its pose, its slow drift included (not the
-//!   tripod shake, which rocks the encoders' base too), plus a constant mounting bias and Gaussian noise. Yaw is in the
-//!   gimbal's own frame: `yaw = world_azimuth + span_azimuth - 90 deg`, the inverse of
-//!   [`gallop_camera::world_azimuth_rad`].
+//!   tripod shake, which rocks the encoders' base too), plus a constant mounting bias and
+//!   Gaussian noise. Yaw is in the gimbal's own frame: `yaw = world_azimuth + span_azimuth -
+//!   90 deg`, the inverse of [`gallop_camera::world_azimuth_rad`].
 
 use crate::Simulation;
 use gallop_capture::sensors::SensorRow;

@@ -255,8 +255,8 @@ pub fn exposure_factors_at(changes: &[ExposureChange], t_s: f64) -> [f64; 3] {
             1.0
         };
         gain += (c.gain - gain) * f;
-        for k in 0..3 {
-            wb[k] += (c.wb_rgb[k] - wb[k]) * f;
+        for (w, target) in wb.iter_mut().zip(c.wb_rgb) {
+            *w += (target - *w) * f;
         }
     }
     [gain * wb[0], gain * wb[1], gain * wb[2]]
