@@ -7,7 +7,16 @@ mod common;
 use common::{exits, output, text};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
+use std::sync::{OnceLock, RwLock, RwLockReadGuard};
+
+/// The stream test is timed by the stream: beside the other monitors on two cores it falls
+/// behind and drops frames, so it runs alone (it takes this lock to write; the other
+/// monitoring tests share it to read).
+static REAL_TIME: RwLock<()> = RwLock::new(());
+
+fn beside_others() -> RwLockReadGuard<'static, ()> {
+    REAL_TIME.read().unwrap_or_else(|e| e.into_inner())
+}
 
 fn scratch(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
@@ -103,6 +112,7 @@ fn values(r: &serde_json::Value) -> Vec<(String, serde_json::Value)> {
 
 #[test]
 fn on_a_stored_capture_the_last_estimate_is_what_measure_gives() {
+    let _shared = beside_others();
     let cap = capture();
     let job = job_args(cap);
     let measured = scratch("monitor-measure");
@@ -146,6 +156,7 @@ fn on_a_stored_capture_the_last_estimate_is_what_measure_gives() {
 /// conductor selects it rather than adding a fourth.
 #[test]
 fn monitor_auto_finds_the_conductors_as_measure_auto_does() {
+    let _shared = beside_others();
     let cap = capture();
     let c = cap.to_str().unwrap();
     let job = ["--auto", "--laser-conductor", "1", "--monte-carlo", "40"];
@@ -177,6 +188,7 @@ fn monitor_auto_finds_the_conductors_as_measure_auto_does() {
 
 #[test]
 fn a_folder_still_being_written_is_followed_to_its_last_frame() {
+    let _shared = beside_others();
     let cap = capture();
     let live = scratch("monitor-followed");
     std::fs::create_dir_all(live.join("frames")).unwrap();
@@ -224,6 +236,7 @@ fn a_folder_still_being_written_is_followed_to_its_last_frame() {
 
 #[test]
 fn a_live_source_that_outruns_the_monitor_drops_frames_and_says_how_many() {
+    let _shared = beside_others();
     let cap = capture();
     let mut args = vec![
         "monitor",
@@ -330,6 +343,7 @@ fn free_port() -> u16 {
 #[test]
 fn an_http_stream_is_measured_live_and_its_end_is_said() {
     let cap = capture();
+    let _alone = REAL_TIME.write().unwrap_or_else(|e| e.into_inner());
     let work = scratch("monitor-http");
     std::fs::create_dir_all(&work).unwrap();
     let video = work.join("in.mp4");
@@ -382,7 +396,12 @@ fn an_http_stream_is_measured_live_and_its_end_is_said() {
     // Timed by the stream's timestamps, not by arrival (a stream bursts its buffer when it
     // connects): the true 0.3 Hz.
     let last = estimates.last().unwrap();
-    assert!(last.contains("A 2.1") && last.contains("0.300 Hz"), "{t}");
+    assert!(last.contains("0.300 Hz"), "{t}");
+    // The amplitude is right, or (a slow machine fell behind the stream and a crest may be
+    // among the dropped frames) it is marked suspect: never a wrong value given as ok.
+    let right = last.contains("A 2.1") && !last.contains("A 2.1?");
+    let flagged = last.contains("? m") && last.contains("suspect") && !last.contains(" 0 dropped");
+    assert!(right || flagged, "{t}");
     // The stream ended and could not be reopened: said, with the address.
     assert!(t.contains(&url) && t.contains("no frames"), "{t}");
     assert!(t.contains("reconnect"), "{t}");

@@ -410,7 +410,8 @@ fn uploads_left(data: &Path) -> Vec<String> {
 
 #[test]
 fn uploads_are_limited_imported_and_leave_nothing_when_refused() {
-    let s = serve("serve-upload", &["--max-upload-mb", "1"]);
+    // 2 MB: the 3 MiB body below is over it, the 1.2 MB recording under it.
+    let s = serve("serve-upload", &["--max-upload-mb", "2"]);
     let p = s.port;
     // Over the limit, declared: 413 before the body is read.
     let big = vec![7u8; 3 << 20];
@@ -457,6 +458,11 @@ fn uploads_are_limited_imported_and_leave_nothing_when_refused() {
         .unwrap();
     assert!(enc.success());
     let bytes = std::fs::read(&video).unwrap();
+    assert!(
+        bytes.len() < 1_900_000,
+        "the test recording grew to {} bytes, near the 2 MB limit",
+        bytes.len()
+    );
     let (ct, body) = multipart(&[
         ("name", None, b"field-1"),
         ("video", Some("rec.mp4"), &bytes),
