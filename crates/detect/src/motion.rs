@@ -27,8 +27,11 @@ pub struct MotionConfig {
     pub max_rough_share: f64,
     /// Residuals below this are coherent whatever the displacement, px.
     pub min_rough_px: f64,
-    /// Share of lost sample-frames above which the line is not followed through the frames.
+    /// Share of lost sample-frames above which the line is not followed through the frames...
     pub max_lost_share: f64,
+    /// ...unless it is at most this share and the frames where it was found fit one curve
+    /// to under `min_rough_px`: a conductor behind heavy snow.
+    pub max_lost_share_smooth: f64,
 }
 
 impl Default for MotionConfig {
@@ -40,6 +43,7 @@ impl Default for MotionConfig {
             max_rough_share: 0.35,
             min_rough_px: 1.0,
             max_lost_share: 0.3,
+            max_lost_share_smooth: 0.5,
         }
     }
 }
@@ -235,8 +239,13 @@ const PEAK_SHARE: f32 = 0.35;
 /// Rows from the top or bottom edge where a followed sample stops, px.
 const EDGE_PX: f64 = 10.0;
 
-/// The row near `v` with the strongest bar response at column `u` (averaged over 4 columns
-/// each side along `slope`), and that response.
+/// Columns each side of a sample averaged along the line's slope: as for the seeds, a
+/// conductor runs straight over 25 columns, and flakes and noise average out over them (over
+/// 9, a sample behind heavy snow hops between flakes by tens of pixels).
+const ALONG_COLS: i64 = 12;
+
+/// The row near `v` with the strongest bar response at column `u` (averaged over
+/// `ALONG_COLS` columns each side along `slope`), and that response.
 #[allow(clippy::too_many_arguments)]
 fn best_row(
     f: &LumaImage,
@@ -253,7 +262,7 @@ fn best_row(
     let c = v.round() as i64;
     let mut acc = vec![0.0f32; (2 * search + 1) as usize];
     let mut n = 0.0;
-    for du in -4i64..=4 {
+    for du in -ALONG_COLS..=ALONG_COLS {
         let uu = u.round() as i64 + du;
         if uu < 0 || uu >= w {
             continue;
@@ -320,7 +329,7 @@ fn summarise(
     // Per frame: the displacements across the columns fitted by a parabola.
     let (u_lo, u_hi) = (picks[0][0], picks[picks.len() - 1][0]);
     let span = (u_hi - u_lo).max(1.0);
-    let (mut ss, mut m) = (0.0, 0usize);
+    let (mut ss, mut m, mut fitted) = (0.0, 0usize, 0usize);
     for t in 0..frames {
         let pts: Vec<[f64; 2]> = picks
             .iter()
@@ -333,11 +342,19 @@ fn summarise(
         if let Some(res) = parabola_residuals(&pts) {
             ss += res.iter().map(|r| r * r).sum::<f64>();
             m += res.len();
+            fitted += 1;
         }
     }
     let rough_px = if m > 0 { (ss / m as f64).sqrt() } else { 0.0 };
     let lost_share = lost as f64 / total as f64;
-    let verdict = if lost_share > cfg.max_lost_share {
+    // Heavy snow hides a thin conductor on a third of the sample-frames; where it is seen it
+    // still moves as one curve to a fraction of a pixel, as nothing found by chance does (a
+    // cloud's texture, a branch) over most of the frames.
+    let hidden_but_smooth = lost_share <= cfg.max_lost_share_smooth
+        && 2 * fitted >= frames
+        && rough_px <= cfg.min_rough_px
+        && range_px >= cfg.still_px;
+    let verdict = if lost_share > cfg.max_lost_share && !hidden_but_smooth {
         MotionVerdict::Incoherent
     } else if range_px < cfg.still_px {
         MotionVerdict::Still
@@ -392,4 +409,53 @@ fn parabola_residuals(pts: &[[f64; 2]]) -> Option<Vec<f64>> {
             .map(|p| p[1] - (c[0] + c[1] * p[0] + c[2] * p[0] * p[0]))
             .collect(),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Nine samples across the frame, 25 frames of a one-loop gallop of up to 30 px; sample
+    /// `k` on frame `t` is hidden when `hidden(k, t)`, and `jitter(k, t)` px is added to it.
+    fn displacements(
+        hidden: impl Fn(usize, usize) -> bool,
+        jitter: impl Fn(usize, usize) -> f64,
+    ) -> (Vec<[f64; 2]>, Vec<Vec<Option<f64>>>) {
+        let picks: Vec<[f64; 2]> = (0..9).map(|k| [100.0 + 125.0 * k as f64, 300.0]).collect();
+        let disp = (0..9)
+            .map(|k| {
+                let x = k as f64 / 8.0;
+                (0..25)
+                    .map(|t| {
+                        let d = 30.0 * (0.25 * t as f64).sin() * 4.0 * x * (1.0 - x);
+                        (!hidden(k, t)).then(|| d + jitter(k, t))
+                    })
+                    .collect()
+            })
+            .collect();
+        (picks, disp)
+    }
+
+    #[test]
+    fn a_conductor_hidden_by_snow_on_two_frames_in_five_still_moves_as_one_curve() {
+        let cfg = MotionConfig::default();
+        let snow = |k: usize, t: usize| (3 * k + t) % 5 < 2;
+        let (picks, disp) = displacements(snow, |_, _| 0.0);
+        let m = summarise(&picks, &disp, 0, &cfg);
+        assert!((m.lost_share - 0.4).abs() < 0.02, "{m:?}");
+        assert_eq!(m.verdict, MotionVerdict::Coherent, "{m:?}");
+        // Found as often but hopping by pixels from frame to frame: not one curve.
+        let hops = |k: usize, t: usize| if (k + t).is_multiple_of(2) { 4.0 } else { -4.0 };
+        let (picks, disp) = displacements(snow, hops);
+        assert_eq!(
+            summarise(&picks, &disp, 0, &cfg).verdict,
+            MotionVerdict::Incoherent
+        );
+        // Smooth where found, but lost on three frames in five: not followed.
+        let (picks, disp) = displacements(|k, t| (3 * k + t) % 5 < 3, |_, _| 0.0);
+        assert_eq!(
+            summarise(&picks, &disp, 0, &cfg).verdict,
+            MotionVerdict::Incoherent
+        );
+    }
 }

@@ -13,6 +13,9 @@ const TAP_CHECK_RADIUS_PX: f64 = 20.0;
 /// Places tried per line, at most.
 const MAX_TRIES: usize = 4;
 
+/// Places where adsorption finds nothing at all, at most, before the line is given up.
+const MAX_EMPTY: usize = 2;
+
 /// Shares of the width tried, the middle first.
 const COLUMNS: [f64; 7] = [0.5, 0.4, 0.6, 0.3, 0.7, 0.2, 0.8];
 
@@ -39,7 +42,7 @@ pub(crate) fn place(
     let mut cands: Vec<[f64; 2]> = COLUMNS
         .iter()
         .filter_map(|f| Some([(f * w).round(), v_at(line, (f * w).round())?]))
-        .filter(|p| inside(*p))
+        .filter(|p| inside(*p) && !in_gap(line, p[0]))
         .collect();
     // Clear ones first in the listed order, then the rest most separated first.
     let (mut clear, mut rest): (Vec<_>, Vec<_>) =
@@ -65,8 +68,17 @@ pub(crate) fn place(
     // all the same when its centre is within half the bundle's extent. Of such landings the
     // one that sees the most sub-conductors is kept.
     let mut on_bundle: Option<Adsorbed> = None;
+    let mut empty = 0;
     for p in clear.into_iter().take(MAX_TRIES) {
         let Ok(a) = gallop_prompt::adsorb(luma, 0, p, &[], &adsorb_cfg) else {
+            // Nothing line-like within reach of a point on the line: a place hidden by a
+            // flake or a branch, or a line that is not there for a tap. A failed search is
+            // the costliest (every retry for faint and snowy lines is run: 0.2 s at 720p,
+            // where a landing takes 0.04 s), and two say enough.
+            empty += 1;
+            if empty >= MAX_EMPTY {
+                break;
+            }
             continue;
         };
         let off = (a.centre_px[0] - p[0]).hypot(a.centre_px[1] - p[1]);
@@ -88,3 +100,20 @@ pub(crate) fn place(
 
 /// An adsorption whose centre is this close to the tap landed on the tapped line, px.
 const LANDED_PX: f64 = 2.0;
+
+/// Whether column `u` falls in a stretch where the line was not seen (bridged by a join: a
+/// crown or a flake in front of it), where a tap finds nothing: its neighbouring points are
+/// more than three times the line's usual spacing apart.
+fn in_gap(line: &[[f64; 2]], u: f64) -> bool {
+    if line.len() < 3 {
+        return false;
+    }
+    let mut steps: Vec<f64> = line.windows(2).map(|s| s[1][0] - s[0][0]).collect();
+    let i = line.partition_point(|p| p[0] < u);
+    if i == 0 || i == line.len() {
+        return false;
+    }
+    let around = line[i][0] - line[i - 1][0];
+    let usual = gallop_imgproc::stats::median_in_place(&mut steps);
+    around > 3.0 * usual.max(1.0)
+}
