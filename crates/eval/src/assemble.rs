@@ -5,7 +5,7 @@ use crate::clip::{eval_jobs, ClipEval, Progress, RunEval, Variant};
 use crate::error::EvalError;
 use crate::plan::{EvalRequest, Plan};
 use crate::prompt::PromptAccuracy;
-use crate::score::ConductorEval;
+use crate::score::{ConductorEval, ParamError};
 use crate::source::ClipSpec;
 use crate::tables::{
     fmt_opt, mean, AblationBlock, AblationRow, ConditionRow, EvalReport, MethodRow, MethodsBlock,
@@ -153,7 +153,58 @@ impl Targets {
     }
 }
 
+/// Issue 12's band for the share of 95 % intervals that hold the truth: not narrower (an
+/// interval that misses too often is overconfident) and not inflated far beyond.
+pub const COVERAGE_BAND: [f64; 2] = [0.93, 0.99];
+
 impl Targets {
+    /// Issue 12's coverage target: per preset and quantity, the share of the intervals
+    /// (over every seed and conductor or pair) that hold the truth lies in [`COVERAGE_BAND`].
+    fn coverage(&mut self, presets: &[String], rows: &[ParamRow]) {
+        type Pick = fn(&ParamRow) -> Option<&ParamError>;
+        let quantities: [(&str, Pick); 3] = [
+            ("amplitude", |r| r.amplitude_m.as_ref()),
+            ("frequency", |r| r.frequency_hz.as_ref()),
+            ("spacing", |r| r.min_spacing_m.as_ref()),
+        ];
+        for p in presets {
+            for (what, pick) in quantities {
+                let values: Vec<&ParamError> = rows
+                    .iter()
+                    .filter(|r| &r.preset == p)
+                    .filter_map(pick)
+                    .collect();
+                if values.is_empty() {
+                    continue;
+                }
+                let judged: Vec<bool> = values.iter().filter_map(|v| v.covered).collect();
+                let held = judged.iter().filter(|c| **c).count();
+                let unmeasured = values.len() - judged.len();
+                let share = held as f64 / judged.len().max(1) as f64;
+                let seeds: HashSet<u64> = rows
+                    .iter()
+                    .filter(|r| &r.preset == p)
+                    .map(|r| r.seed)
+                    .collect();
+                self.check(
+                    "95 % intervals hold the truth in 93-99 % (issue 12)",
+                    format!("{p} {what}, {} seed(s)", seeds.len()),
+                    format!(
+                        "{held} of {} ({:.1} %){}",
+                        judged.len(),
+                        100.0 * share,
+                        if unmeasured > 0 {
+                            format!(", {unmeasured} not measurable")
+                        } else {
+                            String::new()
+                        }
+                    ),
+                    !judged.is_empty() && share >= COVERAGE_BAND[0] && share <= COVERAGE_BAND[1],
+                );
+            }
+        }
+    }
+
     /// Issue 13's stabilisation targets: each shaken clip's amplitude within 1 % + 0.02 m of
     /// the same scene filmed by a still camera (`shake-still`, same seed and conductor), and
     /// `suqian` and `tripod-shake` within 1 % of the truth.
@@ -445,7 +496,13 @@ fn assemble(
         None => Vec::new(),
     };
     let params = match &plan.params {
-        Some(presets) => params(&clips, presets, &seeds, &dkey, &mut targets),
+        Some(presets) => {
+            let rows = params(&clips, presets, &seeds, &dkey, &mut targets);
+            if req.intervals {
+                targets.coverage(presets, &rows);
+            }
+            rows
+        }
         None => Vec::new(),
     };
     let prompt = prompt_rows(&clips, plan.ablation.is_none(), &mut targets);
@@ -532,5 +589,55 @@ impl CmpOpt for Option<f64> {
     fn total_cmp_opt(&self, other: &Self) -> std::cmp::Ordering {
         self.unwrap_or(f64::INFINITY)
             .total_cmp(&other.unwrap_or(f64::INFINITY))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` amplitude rows of preset `p` (three per seed), the first `held` holding the truth.
+    fn rows(p: &str, n: usize, held: usize) -> Vec<ParamRow> {
+        (0..n)
+            .map(|i| ParamRow {
+                preset: p.into(),
+                seed: 1 + (i / 3) as u64,
+                what: ["A", "B", "C"][i % 3].into(),
+                amplitude_m: Some(ParamError {
+                    truth: 2.0,
+                    measured: Some(2.0),
+                    ci95: Some([1.9, 2.1]),
+                    error: Some(0.0),
+                    rel_error: Some(0.0),
+                    covered: Some(i < held),
+                    reason: None,
+                }),
+                frequency_hz: None,
+                min_spacing_m: None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn coverage_must_be_neither_narrow_nor_inflated() {
+        let mut t = Targets::default();
+        let mut all = rows("right", 60, 57);
+        all.extend(rows("wide", 60, 60));
+        all.extend(rows("narrow", 60, 50));
+        let presets: Vec<String> = ["right", "wide", "narrow"].map(String::from).to_vec();
+        t.coverage(&presets, &all);
+        let got: Vec<(&str, &str, bool)> = t
+            .checks
+            .iter()
+            .map(|c| (c.scope.as_str(), c.value.as_str(), c.pass))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("right amplitude, 20 seed(s)", "57 of 60 (95.0 %)", true),
+                ("wide amplitude, 20 seed(s)", "60 of 60 (100.0 %)", false),
+                ("narrow amplitude, 20 seed(s)", "50 of 60 (83.3 %)", false),
+            ]
+        );
     }
 }

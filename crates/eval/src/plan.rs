@@ -84,6 +84,9 @@ pub struct EvalRequest {
     pub captures: Vec<PathBuf>,
     /// Run the ablation instead of Tables 3, 4 and the parameter table.
     pub ablation: bool,
+    /// Run only the parameter table (the default variant) and check its intervals'
+    /// coverage per preset and quantity.
+    pub intervals: bool,
     /// Further methods for Table 3 (SAM2 with a checkpoint).
     pub extra_methods: Vec<(String, MakeFactory)>,
     /// The run settings of the default variant (`RunConfig::default()` with the caller's
@@ -103,6 +106,7 @@ impl std::fmt::Debug for EvalRequest {
             .field("frames", &self.frames)
             .field("captures", &self.captures)
             .field("ablation", &self.ablation)
+            .field("intervals", &self.intervals)
             .finish()
     }
 }
@@ -115,6 +119,7 @@ impl Default for EvalRequest {
             frames: None,
             captures: Vec::new(),
             ablation: false,
+            intervals: false,
             extra_methods: Vec::new(),
             base: RunConfig::default(),
             tap_miss_px: DEFAULT_TAP_MISS_PX,
@@ -337,6 +342,10 @@ impl Plan {
             let rows = ablation_variants(req);
             jobs.extend(preset_jobs(&presets, req, &rows));
             plan.ablation = Some((presets, rows));
+        } else if req.intervals {
+            let params = req.presets.clone().unwrap_or_else(|| own(PARAM_PRESETS));
+            jobs.extend(preset_jobs(&params, req, std::slice::from_ref(&d)));
+            plan.params = Some(params);
         } else {
             let run_presets = req.presets.is_some() || req.captures.is_empty();
             if run_presets {

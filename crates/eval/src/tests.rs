@@ -204,6 +204,20 @@ fn plans_share_clips_and_runs_and_check_names() {
         }),
         Err(EvalError::Request(RequestError::NoSeeds))
     ));
+    // The coverage run: the parameter table alone, on the default variant only.
+    let plan = Plan::new(&EvalRequest {
+        presets: Some(vec!["lianyungang".into()]),
+        intervals: true,
+        ..EvalRequest::default()
+    })
+    .unwrap();
+    assert!(plan.methods.is_none() && plan.conditions.is_none());
+    assert_eq!(
+        plan.params.as_deref(),
+        Some(&["lianyungang".to_string()][..])
+    );
+    assert_eq!(plan.jobs.len(), 1);
+    assert_eq!(plan.jobs[0].variants.len(), 1);
     // Ablation rows equal to the default (N = 6, Z = 3) are one run.
     let rows = ablation_variants(&EvalRequest::default());
     let keys: std::collections::HashSet<String> = rows.iter().map(|v| v.key()).collect();

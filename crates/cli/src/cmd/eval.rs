@@ -71,6 +71,12 @@ pub struct Args {
     /// names out of order, time, and the issue's targets.
     #[arg(long, conflicts_with_all = ["ablation", "trust", "checkpoint"])]
     pub detect: bool,
+    /// Interval coverage instead (issue 12): only the parameter table, with the default
+    /// line backend and no prompt trial, on the parameter presets (or --presets), and per
+    /// preset and quantity the share of the 95 % intervals that hold the truth, against
+    /// 93-99 % (use --seeds 20 or more).
+    #[arg(long, conflicts_with_all = ["ablation", "trust", "detect", "checkpoint"])]
+    pub intervals: bool,
 }
 
 fn after_help() -> String {
@@ -244,11 +250,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         frames: args.frames,
         captures: args.captures.clone(),
         ablation: args.ablation,
+        intervals: args.intervals,
         extra_methods: sam2_method(&args)?.into_iter().collect(),
         base,
         tap_miss_px: args.tap_miss_px,
         options: EvalOptions {
-            prompt_taps: args.prompt_taps,
+            prompt_taps: if args.intervals { 0 } else { args.prompt_taps },
             ..EvalOptions::default()
         },
     };
