@@ -199,7 +199,7 @@ impl Targets {
                             String::new()
                         }
                     ),
-                    !judged.is_empty() && share >= COVERAGE_BAND[0] && share <= COVERAGE_BAND[1],
+                    !judged.is_empty() && (COVERAGE_BAND[0]..=COVERAGE_BAND[1]).contains(&share),
                 );
             }
         }
