@@ -102,57 +102,45 @@ pub fn check_taps(job: &JobArgs, profile: &SiteProfile) -> anyhow::Result<()> {
         "tapped"
     };
     let misfit = |field: &str, msg: String| Err(anyhow::Error::from(profile.misfit(field, msg)));
+    // A per-conductor list must have one entry per conductor, an index must name one.
+    let count = |field: &str, what: &str, n: Option<usize>| match n {
+        Some(n) if n != taps => misfit(
+            field,
+            format!("has {n} {what}(s) but {taps} conductor(s) were {tapped}"),
+        ),
+        _ => Ok(()),
+    };
+    let index = |field: &str, i: Option<usize>| match i {
+        Some(i) if i >= taps => misfit(
+            field,
+            format!("is tap {i} but only {taps} conductor(s) were {tapped} (taps count from 0)"),
+        ),
+        _ => Ok(()),
+    };
+    // Only the fields the profile set (a command-line flag overrides the profile's).
     let c = &profile.conductors;
-    if let Some(names) = c.names.as_ref().filter(|n| **n == job.names) {
-        if names.len() != taps {
-            return misfit(
-                "conductors.names",
-                format!(
-                    "has {} name(s) but {taps} conductor(s) were {tapped}",
-                    names.len()
-                ),
-            );
-        }
-    }
-    if let Some(g) = c.ground_wire.filter(|g| Some(*g) == job.ground_wire) {
-        if g >= taps {
-            return misfit(
-                "conductors.ground_wire",
-                format!(
-                    "is tap {g} but only {taps} conductor(s) were {tapped} (taps count from 0)"
-                ),
-            );
-        }
-    }
-    if let Some(l) = c
-        .laser_conductor
-        .filter(|l| *l == job.pipeline.laser_conductor)
-    {
-        if l >= taps {
-            return misfit(
-                "conductors.laser_conductor",
-                format!(
-                    "is tap {l} but only {taps} conductor(s) were {tapped} (taps count from 0)"
-                ),
-            );
-        }
-    }
-    if let Some(o) = c
-        .plane_offsets_m
-        .as_ref()
-        .filter(|o| **o == job.pipeline.plane_offsets_m)
-    {
-        if o.len() != taps {
-            return misfit(
-                "conductors.plane_offsets_m",
-                format!(
-                    "has {} offset(s) but {taps} conductor(s) were {tapped}",
-                    o.len()
-                ),
-            );
-        }
-    }
-    Ok(())
+    count(
+        "conductors.names",
+        "name",
+        c.names.as_ref().filter(|n| **n == job.names).map(Vec::len),
+    )?;
+    index(
+        "conductors.ground_wire",
+        c.ground_wire.filter(|g| Some(*g) == job.ground_wire),
+    )?;
+    index(
+        "conductors.laser_conductor",
+        c.laser_conductor
+            .filter(|l| *l == job.pipeline.laser_conductor),
+    )?;
+    count(
+        "conductors.plane_offsets_m",
+        "offset",
+        c.plane_offsets_m
+            .as_ref()
+            .filter(|o| **o == job.pipeline.plane_offsets_m)
+            .map(Vec::len),
+    )
 }
 
 /// `measure`'s span azimuth: capture.json's, else the profile's.
