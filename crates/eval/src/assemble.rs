@@ -12,6 +12,7 @@ use crate::tables::{
     ParamRow, PromptRow, TargetCheck,
 };
 use gallop_contour::ContourConfig;
+use gallop_signal::Status;
 use std::collections::HashSet;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -179,6 +180,11 @@ impl Targets {
                 }
                 let judged: Vec<bool> = values.iter().filter_map(|v| v.covered).collect();
                 let held = judged.iter().filter(|c| **c).count();
+                // A miss the self-checks passed is a wrong value given as right.
+                let ok_misses = values
+                    .iter()
+                    .filter(|v| v.covered == Some(false) && v.quality == Some(Status::Ok))
+                    .count();
                 let unmeasured = values.len() - judged.len();
                 let share = held as f64 / judged.len().max(1) as f64;
                 let seeds: HashSet<u64> = rows
@@ -198,7 +204,7 @@ impl Targets {
                         } else {
                             String::new()
                         }
-                    ),
+                    ) + &format!("; misses marked ok: {ok_misses}"),
                     !judged.is_empty() && (COVERAGE_BAND[0]..=COVERAGE_BAND[1]).contains(&share),
                 );
             }
@@ -611,6 +617,7 @@ mod tests {
                     rel_error: Some(0.0),
                     covered: Some(i < held),
                     reason: None,
+                    quality: Some(Status::Ok),
                 }),
                 frequency_hz: None,
                 min_spacing_m: None,
@@ -634,9 +641,21 @@ mod tests {
         assert_eq!(
             got,
             [
-                ("right amplitude, 20 seed(s)", "57 of 60 (95.0 %)", true),
-                ("wide amplitude, 20 seed(s)", "60 of 60 (100.0 %)", false),
-                ("narrow amplitude, 20 seed(s)", "50 of 60 (83.3 %)", false),
+                (
+                    "right amplitude, 20 seed(s)",
+                    "57 of 60 (95.0 %); misses marked ok: 3",
+                    true
+                ),
+                (
+                    "wide amplitude, 20 seed(s)",
+                    "60 of 60 (100.0 %); misses marked ok: 0",
+                    false
+                ),
+                (
+                    "narrow amplitude, 20 seed(s)",
+                    "50 of 60 (83.3 %); misses marked ok: 10",
+                    false
+                ),
             ]
         );
     }

@@ -9,6 +9,7 @@ use crate::metrics::{
 use gallop_capture::truth::{FrameTruth, Truth};
 use gallop_pipeline::{FrameResult, Outcome};
 use gallop_signal::Quantity;
+use gallop_signal::{Quality, Status};
 use image::GrayImage;
 use serde::Serialize;
 
@@ -60,9 +61,19 @@ pub struct ParamError {
     pub covered: Option<bool>,
     /// Why it was not measured.
     pub reason: Option<String>,
+    /// The run's self-checks on the value (`None` when the run did not measure it).
+    pub quality: Option<Status>,
 }
 
 impl ParamError {
+    /// With the self-checks' status of `value` in `q`, when measured.
+    fn checked(self, q: Option<&Quality>, value: &str) -> Self {
+        ParamError {
+            quality: q.filter(|_| self.measured.is_some()).map(|q| q.of(value)),
+            ..self
+        }
+    }
+
     fn new<T>(truth: f64, q: Option<&Quantity<T>>, value: impl Fn(&T) -> (f64, [f64; 2])) -> Self {
         match q {
             Some(Quantity::Measured(v)) => {
@@ -75,6 +86,7 @@ impl ParamError {
                     rel_error: (truth.abs() > 0.0).then(|| (m - truth).abs() / truth.abs()),
                     covered: Some(ci[0] <= truth && truth <= ci[1]),
                     reason: None,
+                    quality: None,
                 }
             }
             Some(Quantity::NotMeasurable(n)) => Self::missing(truth, n.to_string()),
@@ -91,6 +103,7 @@ impl ParamError {
             rel_error: None,
             covered: None,
             reason: Some(reason),
+            quality: None,
         }
     }
 }
@@ -414,10 +427,12 @@ impl RunScorer {
                     recovery_frames: s.recovery.recoveries(),
                     amplitude_m: ParamError::new(t.amplitude_m, res.map(|r| &r.amplitude), |a| {
                         (a.amplitude_m, a.ci95_m)
-                    }),
+                    })
+                    .checked(res.map(|r| &r.quality), "amplitude_m"),
                     frequency_hz: ParamError::new(t.frequency_hz, res.map(|r| &r.frequency), |f| {
                         (f.frequency_hz, f.ci95_hz)
-                    }),
+                    })
+                    .checked(res.map(|r| &r.quality), "frequency_hz"),
                 }
             })
             .collect();
@@ -429,18 +444,19 @@ impl RunScorer {
                     taps.iter().position(|&c| c == sp.a)?,
                     taps.iter().position(|&c| c == sp.b)?,
                 );
-                let q = m.and_then(|m| {
+                let pair = m.and_then(|m| {
                     m.pairs
                         .iter()
                         .find(|p| (p.a, p.b) == (ka, kb) || (p.a, p.b) == (kb, ka))
-                        .map(|p| &p.spacing)
                 });
+                let q = pair.map(|p| &p.spacing);
                 let err = match (m, q) {
                     (Some(_), None) => ParamError::missing(
                         sp.min_spacing_m,
                         format!("the run did not measure taps {ka} and {kb} as a pair"),
                     ),
-                    _ => ParamError::new(sp.min_spacing_m, q, |s| (s.min_spacing_m, s.ci95_m)),
+                    _ => ParamError::new(sp.min_spacing_m, q, |s| (s.min_spacing_m, s.ci95_m))
+                        .checked(pair.map(|p| &p.quality), "min_spacing_m"),
                 };
                 Some(PairEval {
                     conductors: [sp.a, sp.b],

@@ -63,8 +63,15 @@ fn param_cell(p: &Option<ParamError>, digits: usize) -> [String; 4] {
             p.error
                 .map(|e| format!("{e:+.digits$} ({:.1}%)", 100.0 * p.rel_error.unwrap_or(0.0)))
                 .unwrap_or_default(),
-            p.covered
-                .map_or("".into(), |c| if c { "yes" } else { "no" }.into()),
+            // `?`: the run's self-checks marked the value suspect.
+            p.covered.map_or("".into(), |c| {
+                let suspect = p.quality == Some(gallop_signal::Status::Suspect);
+                format!(
+                    "{}{}",
+                    if c { "yes" } else { "no" },
+                    if suspect { "?" } else { "" }
+                )
+            }),
         ],
     }
 }

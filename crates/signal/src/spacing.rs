@@ -23,6 +23,16 @@ pub struct MinSpacing {
     pub static_m: f64,
 }
 
+/// Whether the grid stations around `x` have no gap on any sample.
+fn seen_always(d: &Displacement, x: f64) -> bool {
+    let xs = &d.stations_x_m;
+    if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
+        return false;
+    }
+    let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
+    !d.gap[i - 1].iter().chain(&d.gap[i]).any(|g| *g)
+}
+
 /// Height (static + smoothed motion) of a conductor at station `x` and sample `j`, by linear
 /// interpolation between its grid stations; `None` outside its stations or in a gap.
 fn height(d: &Displacement, smooth: &[Vec<f64>], x: f64, j: usize) -> Option<(f64, f64)> {
@@ -53,6 +63,21 @@ pub fn minimum(
     let n = a.grid.len.min(b.grid.len);
     let dy2 = plane_offset_m * plane_offset_m;
     let mut best: Option<MinSpacing> = None;
+    // A station a conductor is not seen at on every frame is at the end of its view (a camera
+    // turning carries it out, a line's visible end wanders across it) or behind something:
+    // its series is bridged and held there, and the model fitted through that bends over the
+    // cycles beside the gap (gimbal-drift: 5.85 m at the end station for 6.32 m at every
+    // other). The minimum is searched on the stations both show throughout, when there are.
+    let seen_throughout: Vec<f64> = stations
+        .iter()
+        .copied()
+        .filter(|&x| seen_always(a, x) && seen_always(b, x))
+        .collect();
+    let stations = if seen_throughout.is_empty() {
+        stations
+    } else {
+        &seen_throughout
+    };
     for &x in stations {
         for j in 0..n {
             let (Some((za, sa)), Some((zb, sb))) =
@@ -156,6 +181,33 @@ mod tests {
         assert!((curve[m.sample].unwrap() - m.spacing_m).abs() < 1e-12);
         assert!(curve.iter().all(|d| d.unwrap() >= m.spacing_m - 1e-12));
         assert!((curve[0].unwrap() - 8.0).abs() < 1e-9, "{:?}", curve[0]);
+    }
+
+    #[test]
+    fn a_station_not_seen_throughout_is_left_out_of_the_minimum() {
+        // The upper phase's end station (x = -20) leaves the view for the last 60 samples, and
+        // the model bent through the hold there brings it 1.5 m down before the gap.
+        let xs: Vec<f64> = (-20..=20).map(|k| k as f64).collect();
+        let fs = 16.0;
+        let mut a = curve(30.0, 1.0, std::f64::consts::PI, 500, fs, &xs);
+        let b = curve(22.0, 1.0, 0.0, 500, fs, &xs);
+        for j in 440..500 {
+            a.gap[0][j] = true;
+        }
+        let mut smooth_a = a.motion_m.clone();
+        for v in &mut smooth_a[0][400..440] {
+            *v -= 1.5;
+        }
+        let st = common_stations(&a, &b, 41).unwrap();
+        let m = minimum(&a, &smooth_a, &b, &b.motion_m, 0.0, &st).unwrap();
+        assert!((m.spacing_m - 6.0).abs() < 1e-6, "{m:?}");
+        assert!(m.x_m.abs() < 1e-9);
+        // Where no station is seen throughout, every station is searched.
+        for g in a.gap.iter_mut() {
+            g[499] = true;
+        }
+        let m = minimum(&a, &smooth_a, &b, &b.motion_m, 0.0, &st).unwrap();
+        assert!(m.spacing_m < 6.0 && m.x_m < -19.0, "{m:?}");
     }
 
     #[test]
