@@ -320,6 +320,12 @@ fn pairs_and_names_follow_space_whatever_the_click_order() {
         "--set",
         "conductors.2.b_z_m=25",
     ]);
+    // A tap on the sky between clouds says where the nearest conductor is (A, 133 px up),
+    // past the cloud edges nearer to it.
+    fails(
+        &["measure", c.to_str().unwrap(), "--click", "300,220"],
+        "the nearest line-like structure is at (299.9, 87.",
+    );
     let out = tempfile::tempdir().unwrap();
     let o = out.path().join("m");
     let json = out.path().join("summary.json");

@@ -420,6 +420,11 @@ fn find(
                 radius,
                 cfg,
                 [min_width, max_width],
+                if pass == Pass::Hint {
+                    MAX_HINT_REJECTIONS
+                } else {
+                    MAX_WIDE_REJECTIONS
+                },
             )
         })
     };
@@ -445,6 +450,7 @@ fn find_in(
     radius: f64,
     cfg: &AdsorbConfig,
     [min_width, max_width]: [f64; 2],
+    max_rejections: usize,
 ) -> Option<Adsorbed> {
     // The structures the negative taps mark, as lines (centre and tangent).
     let mut excluded: Vec<Excluded> = negatives
@@ -462,7 +468,7 @@ fn find_in(
     // The first pick that looks like a conductor across but cannot be followed along (a
     // branch, a cloud's texture): taken only if nothing longer is near.
     let mut short: Option<Adsorbed> = None;
-    for _ in 0..MAX_WIDE_REJECTIONS {
+    for _ in 0..max_rejections {
         let Some(p) = pick(m, pol, tap_px, &excluded, radius, cfg) else {
             break;
         };
@@ -685,6 +691,10 @@ fn with_bundle(luma: &LumaImage, mut a: Adsorbed) -> Adsorbed {
 
 /// How many too-wide picks one tap may set aside before giving up.
 const MAX_WIDE_REJECTIONS: usize = 6;
+
+/// The same for the hint of a failed tap, which searches four times as far: a tap on the sky
+/// has a dozen cloud edges nearer than the conductor it should point to.
+const MAX_HINT_REJECTIONS: usize = 24;
 
 /// Refuses a tap that is not a finite point inside the image (pixel-centre convention: pixel
 /// 0 covers -0.5..0.5).
