@@ -130,9 +130,19 @@ impl Chart {
     /// Draws the chart into a PNG file.
     pub fn write_png(&self, path: &Path) -> Result<(), ReportError> {
         register_font();
-        let root = BitMapBackend::new(path, self.size_px).into_drawing_area();
-        self.draw(&root)
-            .and_then(|()| root.present().map_err(|e| e.to_string()))
+        let (w, h) = self.size_px;
+        // Drawn into a buffer and encoded by the workspace's `image`: plotters' own encoder
+        // would pull in a second, older `image` (and its PNG stack) just to write the file.
+        let mut rgb = vec![0u8; w as usize * h as usize * 3];
+        {
+            let root = BitMapBackend::with_buffer(&mut rgb, self.size_px).into_drawing_area();
+            self.draw(&root)
+                .and_then(|()| root.present().map_err(|e| e.to_string()))
+                .map_err(|e| ReportError::write(path, e))?;
+        }
+        let img = image::RgbImage::from_raw(w, h, rgb)
+            .ok_or_else(|| ReportError::write(path, "chart buffer has the wrong size"))?;
+        img.save_with_format(path, image::ImageFormat::Png)
             .map_err(|e| ReportError::write(path, e))
     }
 
