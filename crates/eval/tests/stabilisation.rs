@@ -1,6 +1,7 @@
 //! The stabilisation end to end on simulated clips: a tripod rocked by 0.2 deg RMS in front of
 //! a treeline measures what the still camera measures; against a clear sky the shake cannot
-//! be seen, and the report says so, marks the amplitude suspect and widens its interval.
+//! be seen, and the report says so, marks the amplitude suspect and widens its interval; and a
+//! still camera's galloping conductor is not taken for shake.
 
 use gallop_eval::{ClipSpec, OpenClip, Operator, Sighting};
 use gallop_geometry::{PlaneSpec, StabilisationStatus};
@@ -12,9 +13,13 @@ use gallop_sim::Simulation;
 const FRAMES: usize = 200;
 
 fn measure(preset: &str, stabilise: bool) -> Outcome {
+    measure_seed(preset, 1, stabilise)
+}
+
+fn measure_seed(preset: &str, seed: u64, stabilise: bool) -> Outcome {
     let spec = ClipSpec::Preset {
         name: preset.into(),
-        seed: 1,
+        seed,
         frames: Some(FRAMES),
     };
     let clip = OpenClip::open(&spec).unwrap();
@@ -112,6 +117,26 @@ fn a_clear_sky_cannot_show_the_shake_and_the_report_says_so() {
             "{} m [{:?}] misses the truth",
             a.amplitude_m,
             a.ci95_m
+        );
+    }
+}
+
+/// On `table5-30` seed 2 the sky has just enough cloud texture to be registered, and with the
+/// old 6 px margin the wire's blurred edge reached the samples beside it: the galloping
+/// itself was "removed" as 0.025 deg of shake and the amplitude read +3.8 %, marked ok.
+#[test]
+fn a_still_cameras_galloping_conductor_is_not_taken_for_shake() {
+    let stabilised = measure_seed("table5-30", 2, true);
+    let raw = measure_seed("table5-30", 2, false);
+    let s = &stabilised.stabilisation;
+    assert!(
+        s.status != StabilisationStatus::Applied || s.shake_rms_deg < 0.005,
+        "a still camera was stabilised by {s:?}"
+    );
+    for (a, r) in amplitudes(&stabilised).iter().zip(amplitudes(&raw)) {
+        assert!(
+            (a - r).abs() <= 0.005 && (a - 2.0).abs() <= 0.02,
+            "stabilised {a:.3} m, unstabilised {r:.3} m, truth 2.000 m"
         );
     }
 }

@@ -21,6 +21,12 @@ use nalgebra::{Matrix5, Rotation3, Vector3, Vector5};
 /// Reduction factor of the registered images.
 const SCALE: usize = 4;
 
+/// How far from a sample's centre, in full-resolution pixels, a pixel can still move its value
+/// or gradient: half a reduced pixel for the block, then one reduced pixel each for the 3x3
+/// median, the central-difference gradient and the bilinear look-up in the registered frame.
+/// A conductor nearer than this to a sample leaks its own motion into the fitted rotation.
+pub const FOOTPRINT_PX: f64 = 3.5 * SCALE as f64;
+
 /// Smallest brightness residual assumed (luma 0..1).
 const NOISE_FLOOR: f64 = 0.002;
 

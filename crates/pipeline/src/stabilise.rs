@@ -31,7 +31,8 @@ pub struct StabiliseConfig {
     /// Share of the analysed frames that must be stabilised for the clip to count as
     /// stabilised; below it the shake is reported as not removed.
     pub min_frame_share: f64,
-    /// Pixels kept clear across each conductor's line (besides half its width).
+    /// Pixels kept clear across each conductor's line (besides half its width and how far it
+    /// moved since the frame before).
     pub margin_px: f64,
 }
 
@@ -41,7 +42,11 @@ impl Default for StabiliseConfig {
             enabled: true,
             max_sigma_px: 0.08,
             min_frame_share: 0.8,
-            margin_px: 6.0,
+            // A sample's reach on the reduced image, and 2 px for the wire's blurred edge: with
+            // 6 px the wire's edge reached the samples beside it, and on a sky with little
+            // texture of its own its galloping became the "shake" (table5-30 seed 2: +3.8 %
+            // amplitude, marked ok).
+            margin_px: gallop_imgproc::register::FOOTPRINT_PX + 2.0,
         }
     }
 }
