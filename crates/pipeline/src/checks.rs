@@ -235,6 +235,15 @@ impl Checks {
                 );
             }
         }
+        let tracks: Vec<(usize, &Quality)> = m
+            .conductors
+            .iter()
+            .map(|r| (r.conductor, &r.quality))
+            .collect();
+        let tainted = suspect_tracks(&tracks);
+        for p in &mut m.pairs {
+            taint_pair(&tainted, p.a, p.b, &mut p.quality);
+        }
         for p in &mut m.pairs {
             if let Some(s) = p.spacing.value() {
                 if s.min_spacing_m < MIN_PLAUSIBLE_SPACING_M {
@@ -250,6 +259,42 @@ impl Checks {
                 }
             }
         }
+    }
+}
+
+/// Findings on a conductor that say its track may not be the conductor at all.
+const TRACK_CODES: [&str; 3] = [
+    "not_conductor_like",
+    "off_ridge",
+    "disturbed_by_non_conductor",
+];
+
+/// The conductors whose track is suspect, with the first such finding's code.
+fn suspect_tracks(tracks: &[(usize, &Quality)]) -> Vec<(usize, &'static str)> {
+    tracks
+        .iter()
+        .filter_map(|(c, q)| {
+            TRACK_CODES
+                .iter()
+                .find(|code| q.reasons.iter().any(|f| f.code == **code))
+                .map(|code| (*c, *code))
+        })
+        .collect()
+}
+
+/// A spacing is only as good as the two tracks it is measured between: a pair with a
+/// conductor whose track left the wire, is no conductor, or was disturbed by one is suspect
+/// too (huaian seed 15: C tracked a tree, and B-C read 7.275 m for 8.054, marked ok).
+fn taint_pair(tainted: &[(usize, &'static str)], a: usize, b: usize, q: &mut Quality) {
+    for &(c, code) in tainted.iter().filter(|(c, _)| *c == a || *c == b) {
+        q.flag(
+            "min_spacing_m",
+            Status::Suspect,
+            code,
+            format!(
+                "conductor {c}'s track is suspect ({code}, see that conductor): the spacing is measured to a line that may not be the conductor"
+            ),
+        );
     }
 }
 
@@ -324,6 +369,25 @@ mod tests {
             first_extent: vec![Some(0.9)],
             analysed: 40,
         }
+    }
+
+    #[test]
+    fn a_pair_with_a_suspect_track_is_suspect_and_says_whose() {
+        let mut off = Quality::new(&["amplitude_m"]);
+        off.flag_all("off_ridge", "left the wire");
+        let mut noisy = Quality::new(&["amplitude_m"]);
+        noisy.flag("amplitude_m", Status::Suspect, "motion_noise", "noisy");
+        let fine = Quality::new(&["amplitude_m"]);
+        let tainted = suspect_tracks(&[(0, &fine), (1, &noisy), (2, &off)]);
+        // Motion noise is the amplitude's problem, not the track's.
+        assert_eq!(tainted, vec![(2, "off_ridge")]);
+        let mut ab = Quality::new(&["min_spacing_m"]);
+        taint_pair(&tainted, 0, 1, &mut ab);
+        assert_eq!(ab.of("min_spacing_m"), Status::Ok);
+        let mut bc = Quality::new(&["min_spacing_m"]);
+        taint_pair(&tainted, 1, 2, &mut bc);
+        assert_eq!(bc.of("min_spacing_m"), Status::Suspect);
+        assert!(bc.reasons[0].message.contains("conductor 2"), "{bc:?}");
     }
 
     #[test]
