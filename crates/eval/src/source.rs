@@ -223,7 +223,7 @@ impl OpenClip {
                             let mut labels = GrayImage::new(0, 0);
                             sim.render(i, &mut rgb, Some(&mut labels));
                             Ok((
-                                Frame::new(i, sim.time_s(i), Pixels::Rgb8(rgb)),
+                                Frame::new(i, sim.stamp_s(i), Pixels::Rgb8(rgb)),
                                 Some(labels),
                             ))
                         }),

@@ -355,7 +355,7 @@ impl TrackBench {
             |k| {
                 self.analysed.get(k).map(|&idx| {
                     sim.render(idx, &mut rgb, None);
-                    Frame::new(idx, sim.time_s(idx), Pixels::Rgb8(rgb.clone()))
+                    Frame::new(idx, sim.stamp_s(idx), Pixels::Rgb8(rgb.clone()))
                 })
             },
         )?;

@@ -231,6 +231,16 @@ impl Simulation {
         }
     }
 
+    /// The timestamp the camera puts on frame `frame`, seconds from the first frame, on its
+    /// own clock (what a reader of the recording sees; [`Simulation::time_s`] is the true
+    /// time of the picture). Past the clip's end, `frame / fps`.
+    pub fn stamp_s(&self, frame: usize) -> f64 {
+        match self.timing.stamp_s.get(frame) {
+            Some(&t) => t,
+            None => frame as f64 / self.scene.fps,
+        }
+    }
+
     /// The timing of every frame: picture times, video timestamps, repeated pictures.
     pub fn timing(&self) -> &timing::FrameTiming {
         &self.timing

@@ -34,7 +34,10 @@ pub fn gimbal_yaw_deg(world_azimuth_deg: f64, span_azimuth_deg: f64) -> f64 {
 pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
     let scene = sim.scene();
     let spec = &scene.sensors;
-    let t_end = sim.time_s(sim.frame_count() - 1);
+    // The log is stamped by the recorder's clock, as the video is: it runs to the last
+    // frame's stamp, and each reading is of the true time of its stamp.
+    let timing = sim.timing();
+    let t_end = timing.stamp_s.last().copied().unwrap_or(0.0);
     let seed = scene.seed;
 
     let mut laser_rng = crate::rng::stream(seed, "laser");
@@ -48,7 +51,9 @@ pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
         let dropped = laser_rng.random::<f64>() < spec.range_dropout;
         let n: f64 = StandardNormal.sample(&mut laser_rng);
         let value = (!dropped).then(|| {
-            let r = sim.true_range_m(t) + spec.range_bias_m + spec.range_sigma_m * n;
+            let r = sim.true_range_m(timing.true_time_s(t))
+                + spec.range_bias_m
+                + spec.range_sigma_m * n;
             (r * 1000.0).round() / 1000.0
         });
         laser.push((t, value));
@@ -76,7 +81,7 @@ pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
         if t > t_end + 1e-9 {
             break;
         }
-        let (pitch_true, yaw_true) = pitch_yaw_at(t);
+        let (pitch_true, yaw_true) = pitch_yaw_at(timing.true_time_s(t));
         let np: f64 = StandardNormal.sample(&mut gimbal_rng);
         let ny: f64 = StandardNormal.sample(&mut gimbal_rng);
         gimbal.push((

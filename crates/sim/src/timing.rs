@@ -6,11 +6,14 @@
 //! timestamp) and stamps frames with a wandering clock (variable frame rate). The scene's
 //! [`RecordingSpec`] says which; this module turns it into two exact lists per frame: the
 //! time the picture was taken (what `truth.json` and the renderer use) and the timestamp the
-//! video carries (what the encoder writes). They differ only on duplicated frames.
+//! video carries (what the encoder writes). They differ on duplicated frames, and by the
+//! camera clock's rate error (`recording.clock_sigma_ppm`, drawn per seed) everywhere: the
+//! picture times are true times, the stamps the camera's.
 
 use crate::rng;
 use crate::scene::{RecordingSpec, Scene};
 use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
 
 /// The timing of every frame of a clip.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,6 +24,9 @@ pub struct FrameTiming {
     pub stamp_s: Vec<f64>,
     /// The frame whose picture frame `i` shows: `i`, or an earlier frame it repeats.
     pub picture_of: Vec<usize>,
+    /// How fast the camera's clock runs, parts per million: a stamp is `(1 + ε)` times the
+    /// true time since the first frame.
+    pub clock_error_ppm: f64,
 }
 
 impl FrameTiming {
@@ -54,12 +60,29 @@ impl FrameTiming {
                 }
             }
         }
-        let picture_time_s = picture_of.iter().map(|&p| stamp_s[p]).collect();
-        FrameTiming {
-            picture_time_s,
+        let clock_error_ppm = if r.clock_sigma_ppm > 0.0 {
+            let n: f64 = StandardNormal.sample(&mut rng::stream(scene.seed, "camera-clock"));
+            r.clock_sigma_ppm * n
+        } else {
+            0.0
+        };
+        let mut t = FrameTiming {
+            picture_time_s: Vec::new(),
             stamp_s,
             picture_of,
-        }
+            clock_error_ppm,
+        };
+        t.picture_time_s = t
+            .picture_of
+            .iter()
+            .map(|&p| t.true_time_s(t.stamp_s[p]))
+            .collect();
+        t
+    }
+
+    /// The true time of a stamp on the recorder's clock (the video's and the sensor log's).
+    pub fn true_time_s(&self, stamp_s: f64) -> f64 {
+        stamp_s / (1.0 + self.clock_error_ppm * 1e-6)
     }
 
     /// Whether every frame shows its own picture at exactly `i / fps`.
@@ -85,7 +108,30 @@ mod tests {
         s.recording.drop_every = drop;
         s.recording.duplicate_every = dup;
         s.recording.jitter_ms = jitter_ms;
+        s.recording.clock_sigma_ppm = 0.0;
         s
+    }
+
+    #[test]
+    fn a_camera_clock_off_by_parts_per_million_stretches_the_picture_times_only() {
+        let mut s = scene(0, 0, 0.0);
+        s.recording.clock_sigma_ppm = 50.0;
+        let errors: Vec<f64> = (1..=400)
+            .map(|seed| {
+                s.seed = seed;
+                let t = FrameTiming::new(&s);
+                assert!(t.is_regular(25.0), "the stamps stay i / fps");
+                let e = t.clock_error_ppm;
+                let want = t.stamp_s[11] / (1.0 + e * 1e-6);
+                assert_eq!(t.true_time_s(t.stamp_s[11]), t.picture_time_s[11]);
+                assert!((t.picture_time_s[11] - want).abs() < 1e-15);
+                assert_eq!(t, FrameTiming::new(&s), "deterministic");
+                e
+            })
+            .collect();
+        let sd = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        assert!((42.0..58.0).contains(&sd), "{sd} ppm");
+        assert!(errors.iter().any(|e| *e > 0.0) && errors.iter().any(|e| *e < 0.0));
     }
 
     #[test]

@@ -796,7 +796,7 @@ impl LiveSource for SimFrames {
         self.next += 1;
         let mut rgb = image::RgbImage::new(0, 0);
         self.sim.render(i, &mut rgb, None);
-        Some(Ok(Frame::new(i, self.sim.time_s(i), Pixels::Rgb8(rgb))))
+        Some(Ok(Frame::new(i, self.sim.stamp_s(i), Pixels::Rgb8(rgb))))
     }
     fn is_live(&self) -> bool {
         false

@@ -423,6 +423,12 @@ pub struct RecordingSpec {
     /// Timestamp jitter, milliseconds: each frame is taken and stamped up to this far (uniform)
     /// before or after its nominal slot (0 = a constant frame rate; at most a quarter frame).
     pub jitter_ms: f64,
+    /// The camera's frame clock is off by a constant rate error drawn per seed (normal, this
+    /// standard deviation, parts per million): a crystal running fast by ε stamps `i / fps`
+    /// on a picture taken at `i / (fps (1 + ε))`, and every frequency reads off by ε. Camera
+    /// crystals hold ±20-100 ppm; 50 is the measurement's own prior (`noise.clock_ppm`), so
+    /// the frequency intervals are tried against the error they allow for. 0: an exact clock.
+    pub clock_sigma_ppm: f64,
 }
 
 impl Default for RecordingSpec {
@@ -433,6 +439,7 @@ impl Default for RecordingSpec {
             drop_every: 0,
             duplicate_every: 0,
             jitter_ms: 0.0,
+            clock_sigma_ppm: 50.0,
         }
     }
 }

@@ -373,6 +373,7 @@ fn check_recording(scene: &Scene, c: &mut Checker) {
     use super::VideoCodec;
     let r = &scene.recording;
     c.range("recording.bitrate_mbps", r.bitrate_mbps, 0.1, 100.0);
+    c.range("recording.clock_sigma_ppm", r.clock_sigma_ppm, 0.0, 1000.0);
     let quarter_ms = 250.0 / scene.fps;
     if scene.fps.is_finite() && scene.fps > 0.0 {
         c.range("recording.jitter_ms", r.jitter_ms, 0.0, quarter_ms);
