@@ -239,6 +239,17 @@ pub fn ablation_variants(req: &EvalRequest) -> Vec<Variant> {
 }
 
 fn preset_jobs(names: &[String], req: &EvalRequest, variants: &[Variant]) -> Vec<ClipJob> {
+    // The frequency interval's largest term is the camera clock's rate error, which the
+    // simulator leaves exact unless told: the coverage is tried with the clock off by what the
+    // measurement allows for (`noise.clock_ppm`), drawn per seed.
+    let sets: Vec<String> = if req.intervals {
+        vec![format!(
+            "recording.clock_sigma_ppm={}",
+            gallop_signal::uncertainty::NoiseModel::default().clock_ppm
+        )]
+    } else {
+        Vec::new()
+    };
     let mut jobs = Vec::new();
     for name in names {
         for seed in 1..=req.seeds.max(1) {
@@ -247,6 +258,7 @@ fn preset_jobs(names: &[String], req: &EvalRequest, variants: &[Variant]) -> Vec
                     name: name.clone(),
                     seed,
                     frames: req.frames,
+                    sets: sets.clone(),
                 },
                 variants: variants.to_vec(),
             });

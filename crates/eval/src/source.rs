@@ -33,6 +33,9 @@ pub enum ClipSpec {
         seed: u64,
         /// Clip length in video frames (`None`: the preset's).
         frames: Option<usize>,
+        /// Scene settings changed from the preset's, as `gallop simulate --set` takes them.
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        sets: Vec<String>,
     },
     /// A capture folder written by `gallop simulate` (with `truth.json`).
     Capture {
@@ -100,8 +103,13 @@ impl OpenClip {
     /// Opens a clip: builds the simulation (a preset) or reads and checks the capture folder.
     pub fn open(spec: &ClipSpec) -> Result<Self, EvalError> {
         match spec {
-            ClipSpec::Preset { name, seed, frames } => {
-                let scene = Scene::compose(Some(name), None, Some(*seed), *frames, &[])?;
+            ClipSpec::Preset {
+                name,
+                seed,
+                frames,
+                sets,
+            } => {
+                let scene = Scene::compose(Some(name), None, Some(*seed), *frames, sets)?;
                 let sim = Simulation::new(&scene)?;
                 if scene.recording.codec != VideoCodec::Png {
                     return Self::written(spec, scene, &sim);

@@ -6,7 +6,7 @@ use crate::error::{EvalError, RequestError, TruthError};
 use crate::operator::TapError;
 use crate::options::EvalOptions;
 use crate::plan::{ablation_variants, EvalRequest, Plan};
-use crate::source::ClipSpec;
+use crate::source::{ClipSpec, OpenClip};
 use gallop_pipeline::RunConfig;
 use gallop_segment::LineConfig;
 
@@ -24,6 +24,7 @@ fn preset(name: &str, frames: usize) -> ClipSpec {
         name: name.into(),
         seed: 1,
         frames: Some(frames),
+        sets: Vec::new(),
     }
 }
 
@@ -95,7 +96,10 @@ fn a_short_clip_scores_within_sane_bounds() {
 #[test]
 fn a_capture_folder_scores_exactly_like_the_same_preset_in_memory() {
     let spec = preset("crossing", 8);
-    let ClipSpec::Preset { name, seed, frames } = &spec else {
+    let ClipSpec::Preset {
+        name, seed, frames, ..
+    } = &spec
+    else {
         unreachable!()
     };
     let scene = gallop_sim::Scene::compose(Some(name), None, Some(*seed), *frames, &[]).unwrap();
@@ -218,6 +222,23 @@ fn plans_share_clips_and_runs_and_check_names() {
     );
     assert_eq!(plan.jobs.len(), 1);
     assert_eq!(plan.jobs[0].variants.len(), 1);
+    // ... with the camera clock off by what the frequency interval allows for, which the
+    // other tables leave exact; and it reaches the simulated recording.
+    let ClipSpec::Preset { sets, .. } = &plan.jobs[0].clip else {
+        panic!("{:?}", plan.jobs[0].clip)
+    };
+    assert_eq!(sets, &["recording.clock_sigma_ppm=50".to_string()]);
+    let clip = OpenClip::open(&plan.jobs[0].clip).unwrap();
+    assert_eq!(clip.scene.recording.clock_sigma_ppm, 50.0);
+    let plain = Plan::new(&EvalRequest {
+        presets: Some(vec!["lianyungang".into()]),
+        ..EvalRequest::default()
+    })
+    .unwrap();
+    assert!(plain
+        .jobs
+        .iter()
+        .all(|j| matches!(&j.clip, ClipSpec::Preset { sets, .. } if sets.is_empty())));
     // Ablation rows equal to the default (N = 6, Z = 3) are one run.
     let rows = ablation_variants(&EvalRequest::default());
     let keys: std::collections::HashSet<String> = rows.iter().map(|v| v.key()).collect();

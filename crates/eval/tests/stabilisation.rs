@@ -21,6 +21,7 @@ fn measure_seed(preset: &str, seed: u64, stabilise: bool) -> Outcome {
         name: preset.into(),
         seed,
         frames: Some(FRAMES),
+        sets: Vec::new(),
     };
     let clip = OpenClip::open(&spec).unwrap();
     let sim = Simulation::new(&clip.scene).unwrap();

@@ -21,6 +21,7 @@ fn a_29_px_wire_is_tapped_tracked_and_scored_at_its_centre() {
         name: "wide-telephoto".into(),
         seed: 1,
         frames: Some(40),
+        sets: Vec::new(),
     };
     let e = eval_clip(&spec, &[variant], &opts).unwrap();
     let p = e.prompt.as_ref().unwrap();

@@ -112,6 +112,7 @@ fn scenes(req: &DetectRequest) -> Result<Vec<ClipSpec>, EvalError> {
                 name: name.clone(),
                 seed,
                 frames: Some(frames),
+                sets: Vec::new(),
             })
         })
         .collect();

@@ -426,8 +426,9 @@ pub struct RecordingSpec {
     /// The camera's frame clock is off by a constant rate error drawn per seed (normal, this
     /// standard deviation, parts per million): a crystal running fast by ε stamps `i / fps`
     /// on a picture taken at `i / (fps (1 + ε))`, and every frequency reads off by ε. Camera
-    /// crystals hold ±20-100 ppm; 50 is the measurement's own prior (`noise.clock_ppm`), so
-    /// the frequency intervals are tried against the error they allow for. 0: an exact clock.
+    /// crystals hold ±20-100 ppm, and the measurement allows for 50 (`noise.clock_ppm`).
+    /// 0 (the default): an exact clock, so every other figure is free of it; `gallop eval
+    /// --intervals` draws it at 50 ppm to try the frequency intervals against it.
     pub clock_sigma_ppm: f64,
 }
 
@@ -439,7 +440,7 @@ impl Default for RecordingSpec {
             drop_every: 0,
             duplicate_every: 0,
             jitter_ms: 0.0,
-            clock_sigma_ppm: 50.0,
+            clock_sigma_ppm: 0.0,
         }
     }
 }
