@@ -269,15 +269,26 @@ const TRACK_CODES: [&str; 3] = [
     "disturbed_by_non_conductor",
 ];
 
-/// The conductors whose track is suspect, with the first such finding's code.
+/// The code for a conductor that shows no galloping while another in the span does.
+const NO_GALLOP: &str = "no_galloping_seen";
+
+/// The conductors whose track is suspect, with the first such finding's code. Besides the
+/// track findings: the phases of a span gallop together, so a conductor whose frequency is
+/// not measurable while another's is has a track that did not follow its conductor (huaian
+/// seed 9: C's line slid at 0.025 Hz while A and B galloped at 0.370 Hz, and B-C read 6.199 m
+/// for 8.054, marked ok). When none gallops (a calm day) no one is singled out.
 fn suspect_tracks(tracks: &[(usize, &Quality)]) -> Vec<(usize, &'static str)> {
+    let measurable = |q: &Quality| q.of("frequency_hz") != Status::NotMeasurable;
+    let any_gallops = tracks.iter().any(|(_, q)| measurable(q));
     tracks
         .iter()
         .filter_map(|(c, q)| {
             TRACK_CODES
                 .iter()
-                .find(|code| q.reasons.iter().any(|f| f.code == **code))
-                .map(|code| (*c, *code))
+                .copied()
+                .find(|code| q.reasons.iter().any(|f| f.code == *code))
+                .or_else(|| (any_gallops && !measurable(q)).then_some(NO_GALLOP))
+                .map(|code| (*c, code))
         })
         .collect()
 }
@@ -291,9 +302,15 @@ fn taint_pair(tainted: &[(usize, &'static str)], a: usize, b: usize, q: &mut Qua
             "min_spacing_m",
             Status::Suspect,
             code,
-            format!(
-                "conductor {c}'s track is suspect ({code}, see that conductor): the spacing is measured to a line that may not be the conductor"
-            ),
+            if code == NO_GALLOP {
+                format!(
+                    "conductor {c} shows no galloping while the span's other conductors do (see that conductor): its track probably did not follow it, and the spacing is measured to that track"
+                )
+            } else {
+                format!(
+                    "conductor {c}'s track is suspect ({code}, see that conductor): the spacing is measured to a line that may not be the conductor"
+                )
+            },
         );
     }
 }
@@ -381,6 +398,19 @@ mod tests {
         let tainted = suspect_tracks(&[(0, &fine), (1, &noisy), (2, &off)]);
         // Motion noise is the amplitude's problem, not the track's.
         assert_eq!(tainted, vec![(2, "off_ridge")]);
+        // A conductor that shows no galloping while the others gallop; on a calm day, none.
+        let mut still = Quality::new(&["frequency_hz"]);
+        still.flag(
+            "frequency_hz",
+            Status::NotMeasurable,
+            "too_few_cycles",
+            "0.5 cycles",
+        );
+        assert_eq!(
+            suspect_tracks(&[(0, &fine), (1, &still)]),
+            vec![(1, NO_GALLOP)]
+        );
+        assert!(suspect_tracks(&[(0, &still), (1, &still)]).is_empty());
         let mut ab = Quality::new(&["min_spacing_m"]);
         taint_pair(&tainted, 0, 1, &mut ab);
         assert_eq!(ab.of("min_spacing_m"), Status::Ok);
