@@ -239,14 +239,8 @@ pub fn ablation_variants(req: &EvalRequest) -> Vec<Variant> {
 }
 
 fn preset_jobs(names: &[String], req: &EvalRequest, variants: &[Variant]) -> Vec<ClipJob> {
-    // The frequency interval's largest term is the camera clock's rate error, which the
-    // simulator leaves exact unless told: the coverage is tried with the clock off by what the
-    // measurement allows for (`noise.clock_ppm`), drawn per seed.
-    let sets: Vec<String> = if req.intervals {
-        vec![format!(
-            "recording.clock_sigma_ppm={}",
-            gallop_signal::uncertainty::NoiseModel::default().clock_ppm
-        )]
+    let sets = if req.intervals {
+        instrument_error_sets()
     } else {
         Vec::new()
     };
@@ -265,6 +259,31 @@ fn preset_jobs(names: &[String], req: &EvalRequest, variants: &[Variant]) -> Vec
         }
     }
     jobs
+}
+
+/// The `--set`s that give a simulated recording the instrument errors the measurement allows
+/// for (`NoiseModel::default()`), drawn per seed: the camera clock's rate error, the laser's
+/// accuracy-class bias, the gimbal's mounting biases and the span azimuth's survey error. The
+/// simulator leaves all of them exact or fixed unless told, which keeps every other table free
+/// of them; a coverage trial without them would find the intervals wide for the wrong reason
+/// (they are sized for errors the clips do not have).
+pub fn instrument_error_sets() -> Vec<String> {
+    let noise = gallop_signal::uncertainty::NoiseModel::default();
+    vec![
+        format!("recording.clock_sigma_ppm={}", noise.clock_ppm),
+        format!("sensors.range_bias_sigma_m={}", noise.range_bias_sigma_m),
+        // The drawn mounting biases replace the scene's fixed ones.
+        "sensors.pitch_bias_deg=0".to_string(),
+        "sensors.yaw_bias_deg=0".to_string(),
+        format!(
+            "sensors.angle_bias_sigma_deg={}",
+            noise.angle_bias_sigma_deg
+        ),
+        format!(
+            "sensors.span_azimuth_survey_sigma_deg={}",
+            noise.span_azimuth_sigma_deg
+        ),
+    ]
 }
 
 /// Merges jobs on the same clip (their variants are deduplicated when run).

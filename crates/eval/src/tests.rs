@@ -227,9 +227,18 @@ fn plans_share_clips_and_runs_and_check_names() {
     let ClipSpec::Preset { sets, .. } = &plan.jobs[0].clip else {
         panic!("{:?}", plan.jobs[0].clip)
     };
-    assert_eq!(sets, &["recording.clock_sigma_ppm=50".to_string()]);
+    assert_eq!(sets, &crate::plan::instrument_error_sets());
     let clip = OpenClip::open(&plan.jobs[0].clip).unwrap();
-    assert_eq!(clip.scene.recording.clock_sigma_ppm, 50.0);
+    let noise = gallop_signal::uncertainty::NoiseModel::default();
+    assert_eq!(clip.scene.recording.clock_sigma_ppm, noise.clock_ppm);
+    let sensors = &clip.scene.sensors;
+    assert_eq!(sensors.range_bias_sigma_m, noise.range_bias_sigma_m);
+    assert_eq!(sensors.angle_bias_sigma_deg, noise.angle_bias_sigma_deg);
+    assert_eq!(
+        sensors.span_azimuth_survey_sigma_deg,
+        noise.span_azimuth_sigma_deg
+    );
+    assert_eq!((sensors.pitch_bias_deg, sensors.yaw_bias_deg), (0.0, 0.0));
     let plain = Plan::new(&EvalRequest {
         presets: Some(vec!["lianyungang".into()]),
         ..EvalRequest::default()

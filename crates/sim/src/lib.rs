@@ -205,13 +205,14 @@ impl Simulation {
     }
 
     /// `capture.json`'s content: frame rate, intrinsics and (when the scene reveals it) the
-    /// span azimuth in the gimbal's frame.
+    /// span azimuth in the gimbal's frame, as surveyed (off by the survey's error).
     pub fn meta(&self) -> CaptureMeta {
         let s = &self.scene.sensors;
+        let surveyed = s.span_azimuth_deg + sensors::SensorBiases::of(&self.scene).span_azimuth_deg;
         CaptureMeta::new(
             self.scene.fps,
             self.intrinsics,
-            s.reveal_span_azimuth.then_some(s.span_azimuth_deg),
+            s.reveal_span_azimuth.then_some(surveyed),
         )
     }
 

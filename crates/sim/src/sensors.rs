@@ -29,6 +29,42 @@ pub fn gimbal_yaw_deg(world_azimuth_deg: f64, span_azimuth_deg: f64) -> f64 {
     wrap_deg(world_azimuth_deg + span_azimuth_deg - 90.0)
 }
 
+/// The constant errors of one recording's sensors: the scene's fixed biases plus the per-seed
+/// draws of their spreads (all 0 unless the scene asks for them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorBiases {
+    /// Laser range bias, metres.
+    pub range_m: f64,
+    /// Gimbal pitch bias, degrees.
+    pub pitch_deg: f64,
+    /// Gimbal yaw bias, degrees.
+    pub yaw_deg: f64,
+    /// The surveyed span azimuth's error (written minus true), degrees.
+    pub span_azimuth_deg: f64,
+}
+
+impl SensorBiases {
+    /// The biases of `scene`'s sensors. Each spread draws from its own stream, so turning one
+    /// on leaves the others' values where they were.
+    pub fn of(scene: &crate::Scene) -> Self {
+        let s = &scene.sensors;
+        let draw = |name: &str, sigma: f64| {
+            if sigma > 0.0 {
+                let n: f64 = StandardNormal.sample(&mut crate::rng::stream(scene.seed, name));
+                sigma * n
+            } else {
+                0.0
+            }
+        };
+        SensorBiases {
+            range_m: s.range_bias_m + draw("laser-bias", s.range_bias_sigma_m),
+            pitch_deg: s.pitch_bias_deg + draw("pitch-bias", s.angle_bias_sigma_deg),
+            yaw_deg: s.yaw_bias_deg + draw("yaw-bias", s.angle_bias_sigma_deg),
+            span_azimuth_deg: draw("span-survey", s.span_azimuth_survey_sigma_deg),
+        }
+    }
+}
+
 /// The noisy sensor rows of a simulation, sorted by time; rows where only one sensor has a
 /// reading leave the other cells empty.
 pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
@@ -39,6 +75,7 @@ pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
     let timing = sim.timing();
     let t_end = timing.stamp_s.last().copied().unwrap_or(0.0);
     let seed = scene.seed;
+    let bias = SensorBiases::of(scene);
 
     let mut laser_rng = crate::rng::stream(seed, "laser");
     let mut laser: Vec<(f64, Option<f64>)> = Vec::new();
@@ -51,9 +88,7 @@ pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
         let dropped = laser_rng.random::<f64>() < spec.range_dropout;
         let n: f64 = StandardNormal.sample(&mut laser_rng);
         let value = (!dropped).then(|| {
-            let r = sim.true_range_m(timing.true_time_s(t))
-                + spec.range_bias_m
-                + spec.range_sigma_m * n;
+            let r = sim.true_range_m(timing.true_time_s(t)) + bias.range_m + spec.range_sigma_m * n;
             (r * 1000.0).round() / 1000.0
         });
         laser.push((t, value));
@@ -86,8 +121,8 @@ pub fn sensor_rows(sim: &Simulation) -> Vec<SensorRow> {
         let ny: f64 = StandardNormal.sample(&mut gimbal_rng);
         gimbal.push((
             t,
-            pitch_true + spec.pitch_bias_deg + sigma_deg * np,
-            wrap_deg(yaw_true + spec.yaw_bias_deg + sigma_deg * ny),
+            pitch_true + bias.pitch_deg + sigma_deg * np,
+            wrap_deg(yaw_true + bias.yaw_deg + sigma_deg * ny),
         ));
         j += 1;
     }

@@ -42,6 +42,68 @@ fn rates_noise_and_bias_are_as_specified() {
 }
 
 #[test]
+fn drawn_biases_spread_as_specified_and_reach_the_readings_and_the_survey() {
+    use gallop_sim::sensors::SensorBiases;
+    let spread = |seed: u64| {
+        let mut scene = Scene::preset("table5-30", seed).unwrap();
+        scene.sensors.range_bias_m = 0.1;
+        scene.sensors.range_bias_sigma_m = 0.3;
+        scene.sensors.angle_bias_sigma_deg = 0.05;
+        scene.sensors.span_azimuth_survey_sigma_deg = 0.2;
+        scene
+    };
+    let draws: Vec<SensorBiases> = (1..=400).map(|s| SensorBiases::of(&spread(s))).collect();
+    let col = |f: fn(&SensorBiases) -> f64| draws.iter().map(f).collect::<Vec<f64>>();
+    // 400 draws: the sample SD is within ~7 % of the spread (3.5 standard errors).
+    for (values, mean, sd) in [
+        (col(|b| b.range_m), 0.1, 0.3),
+        (col(|b| b.pitch_deg), 0.02, 0.05),
+        (col(|b| b.yaw_deg), -0.03, 0.05),
+        (col(|b| b.span_azimuth_deg), 0.0, 0.2),
+    ] {
+        let (m, s) = stats(&values);
+        assert!((m - mean).abs() < 3.5 * sd / 20.0, "{m} vs {mean}");
+        assert!((s / sd - 1.0).abs() < 0.125, "{s} vs {sd}");
+    }
+    // Pitch and yaw are drawn independently.
+    let (p, y) = (col(|b| b.pitch_deg), col(|b| b.yaw_deg));
+    let r = p
+        .iter()
+        .zip(&y)
+        .map(|(a, b)| (a - 0.02) * (b + 0.03))
+        .sum::<f64>()
+        / (400.0 * 0.05 * 0.05);
+    assert!(r.abs() < 0.2, "{r}");
+    // Without spreads the biases are the scene's fixed ones (the other tables' clips).
+    let fixed = SensorBiases::of(&Scene::preset("table5-30", 3).unwrap());
+    assert_eq!(
+        (
+            fixed.range_m,
+            fixed.pitch_deg,
+            fixed.yaw_deg,
+            fixed.span_azimuth_deg
+        ),
+        (0.0, 0.02, -0.03, 0.0)
+    );
+    // One seed's draw reaches the laser readings and capture.json's surveyed azimuth.
+    let mut scene = spread(7);
+    scene.frames = 2500;
+    let b = SensorBiases::of(&scene);
+    // (this seed's draw is far enough from the fixed 0.1 m to tell them apart)
+    assert!((b.range_m - 0.1).abs() > 0.05, "{b:?}");
+    let sim = Simulation::new(&scene).unwrap();
+    let ranges: Vec<f64> = sim.sensor_rows().iter().filter_map(|r| r.range_m).collect();
+    let (m, _) = stats(&ranges);
+    // 1000 readings of 0.3 m noise: the mean is good to 0.01 m.
+    assert!(
+        (m - (sim.truth().laser_target.range_m + b.range_m)).abs() < 0.03,
+        "{m}"
+    );
+    let surveyed = sim.meta().span_azimuth_deg.unwrap();
+    assert!((surveyed - (scene.sensors.span_azimuth_deg + b.span_azimuth_deg)).abs() < 1e-9);
+}
+
+#[test]
 fn dropouts_leave_gaps_and_hidden_azimuth_is_absent() {
     let mut scene = Scene::preset("huaian", 5).unwrap();
     scene.sensors.range_dropout = 0.3;

@@ -130,6 +130,17 @@ pub struct SensorSpec {
     /// Write `span_azimuth_deg` into `capture.json` (the site survey knows it); when false the
     /// pipeline must estimate it.
     pub reveal_span_azimuth: bool,
+    /// The laser's accuracy class as a spread: a constant bias drawn per seed (normal, this
+    /// standard deviation, metres) is added to `range_bias_m`. 0 (the default) leaves the bias
+    /// fixed; `gallop eval --intervals` draws it with what the measurement allows for
+    /// (`noise.range_bias_sigma_m`), so the intervals meet the error they claim to cover.
+    pub range_bias_sigma_m: f64,
+    /// The gimbal's mounting tolerance as a spread: pitch and yaw biases drawn per seed
+    /// (normal, this standard deviation, degrees, each) are added to the fixed ones.
+    pub angle_bias_sigma_deg: f64,
+    /// The site survey's error: the `span_azimuth_deg` written into `capture.json` is off the
+    /// true one by a draw per seed (normal, this standard deviation, degrees).
+    pub span_azimuth_survey_sigma_deg: f64,
 }
 
 /// Tripod shake: a small random rotation of the camera (whole-image motion).
@@ -487,6 +498,9 @@ impl Default for SensorSpec {
             yaw_bias_deg: -0.03,
             span_azimuth_deg: 112.0,
             reveal_span_azimuth: true,
+            range_bias_sigma_m: 0.0,
+            angle_bias_sigma_deg: 0.0,
+            span_azimuth_survey_sigma_deg: 0.0,
         }
     }
 }

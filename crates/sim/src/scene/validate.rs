@@ -239,6 +239,24 @@ fn check_sensors(scene: &Scene, c: &mut Checker) {
         -360.0,
         360.0,
     );
+    c.range(
+        "sensors.range_bias_sigma_m",
+        s.range_bias_sigma_m,
+        0.0,
+        10.0,
+    );
+    c.range(
+        "sensors.angle_bias_sigma_deg",
+        s.angle_bias_sigma_deg,
+        0.0,
+        2.0,
+    );
+    c.range(
+        "sensors.span_azimuth_survey_sigma_deg",
+        s.span_azimuth_survey_sigma_deg,
+        0.0,
+        10.0,
+    );
     c.range("shake.rms_deg", scene.shake.rms_deg, 0.0, 2.0);
     c.positive("shake.bandwidth_hz", scene.shake.bandwidth_hz);
 }
