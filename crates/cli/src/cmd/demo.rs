@@ -4,9 +4,8 @@
 
 use super::common::PipelineArgs;
 use super::measure::{measure_into, print_summary};
-use super::out_dir::{OutDir, Replace, Request};
-use crate::cleanup;
-use anyhow::{bail, Context};
+use super::out_dir::{OutDir, Replace, Request, Scratch};
+use anyhow::bail;
 use gallop_capture::truth::Truth;
 use gallop_eval::{Operator, Sighting};
 use gallop_report::report::Report;
@@ -73,32 +72,14 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
             .map(|k| ("the --keep-capture folder", k.as_path()))
             .collect(),
     })?;
-    let temp;
-    let _temp_registered;
-    let mut kept = None;
-    let capture_dir = match &args.keep_capture {
-        Some(dir) => {
-            let k = OutDir::create(&Request {
-                option: "--keep-capture",
-                path: dir,
-                kind: "demo --keep-capture",
-                replace: Replace::SameKind,
-                keep_clear_of: Vec::new(),
-            })?;
-            let p = k.path().to_path_buf();
-            kept = Some(k);
-            p
-        }
-        None => {
-            temp = tempfile::Builder::new()
-                .prefix("gallop-demo-")
-                .tempdir()
-                .context("cannot create a temporary folder for the simulated capture")?;
-            // Removed on SIGINT/SIGTERM too (it is 180 MB at 500 frames).
-            _temp_registered = cleanup::register(temp.path());
-            temp.path().to_path_buf()
-        }
-    };
+    // A temporary capture is removed on SIGINT/SIGTERM too (it is 180 MB at 500 frames).
+    let mut capture = Scratch::new(
+        args.keep_capture.as_deref(),
+        "--keep-capture",
+        "demo --keep-capture",
+        "gallop-demo-",
+    )?;
+    let capture_dir = capture.path().to_path_buf();
     outln!(
         "simulating `{}` (seed {}, {} frames) into {}",
         args.preset,
@@ -118,10 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         &mut |done, _| bar.set_position(done as u64),
     )?;
     bar.finish_and_clear();
-    let capture_dir = match kept {
-        Some(k) => k.commit()?,
-        None => capture_dir,
-    };
+    let capture_dir = capture.commit()?;
     let truth = Truth::read(&capture_dir.join(gallop_capture::names::TRUTH))?;
     let clicks: Vec<String> = op
         .taps

@@ -246,6 +246,74 @@ impl Drop for OutDir {
     }
 }
 
+/// A working folder for a command's intermediate files (demo's simulated capture, bench
+/// measure's captures and outputs): the folder the user asked to keep, written like any
+/// output (an [`OutDir`], renamed into place by [`Scratch::commit`]), or a temporary folder
+/// removed when the scratch is dropped, and on SIGINT and SIGTERM.
+pub struct Scratch {
+    path: PathBuf,
+    kept: Option<OutDir>,
+    // Declared in drop order: the folder is removed while it is still registered, so a
+    // signal during the removal finishes it rather than leaving it.
+    _temp: Option<tempfile::TempDir>,
+    _registered: Option<Registered>,
+}
+
+impl Scratch {
+    /// `keep`'s folder (asked for by `option`, marked as written by `kind`, replacing only
+    /// its own earlier content) or, without one, a new temporary folder named `prefix...`.
+    pub fn new(
+        keep: Option<&Path>,
+        option: &'static str,
+        kind: &'static str,
+        prefix: &str,
+    ) -> anyhow::Result<Self> {
+        Ok(match keep {
+            Some(dir) => {
+                let k = OutDir::create(&Request {
+                    option,
+                    path: dir,
+                    kind,
+                    replace: Replace::SameKind,
+                    keep_clear_of: Vec::new(),
+                })?;
+                Scratch {
+                    path: k.path().to_path_buf(),
+                    kept: Some(k),
+                    _temp: None,
+                    _registered: None,
+                }
+            }
+            None => {
+                let temp = tempfile::Builder::new()
+                    .prefix(prefix)
+                    .tempdir()
+                    .context("cannot create a temporary folder")?;
+                Scratch {
+                    path: temp.path().to_path_buf(),
+                    kept: None,
+                    _registered: Some(cleanup::register(temp.path())),
+                    _temp: Some(temp),
+                }
+            }
+        })
+    }
+
+    /// Where to write now.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Puts a kept folder in place and returns where it now is; a temporary folder stays
+    /// where it is (and is still removed on drop).
+    pub fn commit(&mut self) -> anyhow::Result<PathBuf> {
+        if let Some(k) = self.kept.take() {
+            self.path = k.commit()?;
+        }
+        Ok(self.path.clone())
+    }
+}
+
 /// Writes a file by writing a temporary file beside it and renaming it into place, so an
 /// interrupted or failed write leaves the earlier file whole (`eval --json`).
 pub fn write_file_atomic(option: &str, path: &Path, bytes: &[u8]) -> anyhow::Result<()> {

@@ -7,7 +7,7 @@
 //! cost compares the run with one that writes none.
 
 use super::super::measure::{measure_to_dir_timed, MeasureTiming};
-use super::super::out_dir::{OutDir, Replace, Request};
+use super::super::out_dir::Scratch;
 use anyhow::{bail, ensure, Context};
 use gallop_capture::names;
 use gallop_eval::{Operator, Sighting};
@@ -95,32 +95,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--seconds must be at least 2, got {}",
         args.seconds
     );
-    let temp;
-    let _temp_registered;
-    let mut kept = None;
-    let work = match &args.keep {
-        Some(dir) => {
-            let k = OutDir::create(&Request {
-                option: "--keep",
-                path: dir,
-                kind: "bench measure --keep",
-                // As before, a re-run replaces its own earlier folder (and now only that).
-                replace: Replace::SameKind,
-                keep_clear_of: Vec::new(),
-            })?;
-            let p = k.path().to_path_buf();
-            kept = Some(k);
-            p
-        }
-        None => {
-            temp = tempfile::Builder::new()
-                .prefix("gallop-bench-measure-")
-                .tempdir()
-                .context("cannot create a temporary folder")?;
-            _temp_registered = crate::cleanup::register(temp.path());
-            temp.path().to_path_buf()
-        }
-    };
+    // As before, a re-run with --keep replaces its own earlier folder (and now only that).
+    let mut scratch = Scratch::new(
+        args.keep.as_deref(),
+        "--keep",
+        "bench measure --keep",
+        "gallop-bench-measure-",
+    )?;
+    let work = scratch.path().to_path_buf();
     let mut scene = Scene::preset(&args.preset, args.seed)?;
     scene.frames = (args.seconds * scene.fps).round() as usize;
     let sim = Simulation::new(&scene)?;
@@ -203,9 +185,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.compare_serial {
         rows.push(run("PNG, one thread", &png, clip_s, &[], true)?);
     }
-    if let Some(k) = kept {
+    if args.keep.is_some() {
         // Kept even when a target is missed below: that is when it is looked at.
-        outln!("captures and outputs kept in {}", k.commit()?.display());
+        outln!(
+            "captures and outputs kept in {}",
+            scratch.commit()?.display()
+        );
     }
     print_table(&rows);
     let pass = print_verdicts(&rows);
