@@ -458,3 +458,41 @@ fn without_a_metric_scale_only_the_frequency_is_measured() {
         "{e}"
     );
 }
+
+#[test]
+fn a_range_error_widens_the_amplitude_interval_equally_both_ways() {
+    // One conductor whose only sizeable error is the laser's: the amplitude scales with the
+    // range, so its interval is 1.96 A σ_R / R each way. Replicates that kept their stations
+    // fixed in metres lost the end stations under a shorter range, read low there, and the
+    // basic interval came out about a third as wide below as above.
+    let scene = Scene::preset("table5-30", 5).unwrap();
+    let (sim, clip) = common::clip(&scene, 2, 0.05, 5);
+    let mut cfg = config(
+        &clip,
+        Mapping::SpanPlane,
+        PlaneSpec::vertical_arrangement(1, 0),
+    );
+    cfg.geometry.laser_conductor = 0;
+    cfg.noise = NoiseModel {
+        range_sigma_m: Some(0.0),
+        range_bias_sigma_m: 0.3,
+        angle_sigma_deg: 0.0,
+        angle_bias_sigma_deg: 0.0,
+        span_azimuth_sigma_deg: 0.0,
+        clock_ppm: 0.0,
+        ..NoiseModel::default()
+    };
+    cfg.monte_carlo = 200;
+    let m = measure(&clip.input(), &cfg).unwrap();
+    let a = m.conductors[0].amplitude.value().unwrap();
+    let want = 1.96 * a.amplitude_m * 0.3 / sim.truth().laser_target.range_m;
+    let (below, above) = (a.amplitude_m - a.ci95_m[0], a.ci95_m[1] - a.amplitude_m);
+    for (side, h) in [("below", below), ("above", above)] {
+        assert!(
+            (0.75 * want..1.3 * want).contains(&h),
+            "{side}: {h:.4} m, want {want:.4} m ({:?} around {:.4})",
+            a.ci95_m,
+            a.amplitude_m
+        );
+    }
+}

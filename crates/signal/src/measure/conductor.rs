@@ -76,6 +76,8 @@ pub(super) fn profile_degree(stations: usize) -> usize {
 pub(super) struct Data {
     /// The displacement series on the station grid.
     pub(super) disp: Displacement,
+    /// The stretch of span seen in most frames, metres (the stations span it).
+    pub(super) interval: [f64; 2],
     /// The most-moving stations, most first (the frequency is taken from them).
     pub(super) ref_idx: Vec<usize>,
     pub(super) freq: Result<FreqInfo, NotMeasurable>,
@@ -225,9 +227,10 @@ impl Conductor {
         });
         // The replicates' station subset: evenly spaced, plus the amplitude and reference
         // stations so their nominal values are reproduced exactly.
-        let m = cfg.mc_stations.min(stations.len());
+        let (first, last) = trusted_ends(&disp, &smooth);
+        let m = cfg.mc_stations.min(last - first + 1);
         let mut subset: Vec<usize> = (0..m)
-            .map(|i| i * (stations.len() - 1) / (m - 1).max(1))
+            .map(|i| first + i * (last - first) / (m - 1).max(1))
             .chain(ref_idx.iter().copied())
             .chain(amp.as_ref().map(|a| a.2))
             .collect();
@@ -238,6 +241,7 @@ impl Conductor {
             mapped_count,
             data: Ok(Data {
                 disp,
+                interval,
                 ref_idx,
                 freq,
                 smoother,
@@ -246,6 +250,47 @@ impl Conductor {
                 subset,
             }),
         }
+    }
+}
+
+/// How far a station's series may depart from its smooth model, as a multiple of the median
+/// station's departure, and still be one of the replicates' stations.
+const END_RESIDUAL_RATIO: f64 = 5.0;
+
+/// The first and last stations whose series depart from their smooth models no more than
+/// [`END_RESIDUAL_RATIO`] times the median station's: the Monte-Carlo subset is taken between
+/// them.
+///
+/// Why: the centreline reaches the stations at the ends of the stretch seen in only part of
+/// the frames (the stretch is where most frames reach), and the frames between are filled in
+/// across the short gaps, so there the series departs from the galloping by tens of times the
+/// pixel noise. Resampled into every frame of a replicate, that departure inflated the
+/// maximum over stations: the replicates read high against their reference, and the basic
+/// interval, taking that for a bias of the estimator, came out shifted low.
+fn trusted_ends(disp: &Displacement, smooth: &[Vec<f64>]) -> (usize, usize) {
+    let n = disp.stations_x_m.len();
+    let rms: Vec<f64> = (0..n)
+        .map(|k| {
+            let (s, c) = disp.motion_m[k]
+                .iter()
+                .zip(&smooth[k])
+                .zip(&disp.gap[k])
+                .filter(|(_, gap)| !**gap)
+                .fold((0.0, 0usize), |(s, c), ((a, b), _)| {
+                    (s + (a - b).powi(2), c + 1)
+                });
+            (s / c.max(1) as f64).sqrt()
+        })
+        .collect();
+    let mut sorted = rms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let limit = END_RESIDUAL_RATIO * sorted[n / 2];
+    let first = rms.iter().position(|r| *r <= limit).unwrap_or(0);
+    let last = rms.iter().rposition(|r| *r <= limit).unwrap_or(n - 1);
+    if last > first {
+        (first, last)
+    } else {
+        (0, n - 1)
     }
 }
 

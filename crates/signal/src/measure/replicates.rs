@@ -27,6 +27,8 @@ const H_PITCH_RAD: f64 = 1e-3;
 /// Everything a replicate needs about one conductor, fixed by the nominal analysis.
 pub(super) struct Sub {
     pub(super) stations_x: Vec<f64>,
+    /// The nominal stretch of span seen, which the stations span.
+    pub(super) interval: [f64; 2],
     /// Positions of the reference stations in the subset.
     pub(super) refs: Vec<usize>,
     /// Residuals about the low-pass model at the subset stations.
@@ -65,12 +67,34 @@ impl Sub {
         let kept = d.smoother.kept(d.disp.grid.len, fs);
         Sub {
             stations_x: d.subset.iter().map(|&k| d.disp.stations_x_m[k]).collect(),
+            interval: d.interval,
             refs: d.ref_idx.iter().map(|&k| pos(k)).collect(),
             residual,
             pool,
             scale: 1.0 / (1.0 - kept).sqrt(),
             smoother: d.smoother.clone(),
             freq: d.freq.as_ref().ok().cloned(),
+        }
+    }
+
+    /// The stations for a run whose geometry mapped the centrelines to `mapped`.
+    ///
+    /// Why not the nominal ones: a sensor draw rescales the span coordinates (a longer range
+    /// spreads the same image over more metres), so stations fixed in metres would look at
+    /// other image columns in each replicate, and those at the ends of the stretch seen
+    /// would fall outside it under a shorter range and drop out. Where the amplitude peaks
+    /// near an end, that gave the replicates a long low tail which the basic interval turns
+    /// into a long high one. The nominal estimate takes its stations across the stretch its
+    /// own geometry sees; so does each run here, at the same shares of it.
+    fn stations_on(&self, mapped: &[Option<Vec<gallop_geometry::SpanPoint>>]) -> Vec<f64> {
+        let [lo, hi] = self.interval;
+        match series::common_interval(mapped) {
+            Some(iv) if iv != self.interval && hi > lo => self
+                .stations_x
+                .iter()
+                .map(|x| iv[0] + (x - lo) * (iv[1] - iv[0]) / (hi - lo))
+                .collect(),
+            _ => self.stations_x.clone(),
         }
     }
 }
@@ -117,10 +141,11 @@ fn run_conductor(
         .as_ref()
         .expect("runs only conductors with data");
     let mapped = map_all(geo, input, c);
+    let stations = sub.stations_on(&mapped);
     let mut d = series::build(
         &mapped,
         input.frame_times_s,
-        &sub.stations_x,
+        &stations,
         grid,
         cfg.static_shape,
     );
