@@ -75,6 +75,14 @@ pub enum RequestError {
         /// The miss asked for, px.
         px: f64,
     },
+    /// Capture folders given to a table that runs only the simulator's presets.
+    #[error("{option} runs the simulator's presets only (it draws each seed's own scene) and cannot score capture folders such as {first}; score captures with `gallop eval CAPTURE...` without {option}, or pick presets with --presets")]
+    CapturesNotScored {
+        /// The option (`--intervals`, `--ablation`).
+        option: &'static str,
+        /// The first capture folder given.
+        first: String,
+    },
 }
 
 /// A clip's truth is missing or does not fit its capture.

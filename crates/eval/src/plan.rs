@@ -368,6 +368,16 @@ impl Plan {
             jobs: Vec::new(),
         };
         let mut jobs = Vec::new();
+        let preset_only = [(req.ablation, "--ablation"), (req.intervals, "--intervals")];
+        if let (Some((_, option)), Some(first)) =
+            (preset_only.iter().find(|(on, _)| *on), req.captures.first())
+        {
+            return Err(RequestError::CapturesNotScored {
+                option,
+                first: first.display().to_string(),
+            }
+            .into());
+        }
         if req.ablation {
             let presets = req.presets.clone().unwrap_or_else(|| own(ABLATION_PRESETS));
             let rows = ablation_variants(req);

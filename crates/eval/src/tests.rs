@@ -208,6 +208,22 @@ fn plans_share_clips_and_runs_and_check_names() {
         }),
         Err(EvalError::Request(RequestError::NoSeeds))
     ));
+    // The preset-only tables refuse capture folders rather than leave them out unscored.
+    for (intervals, ablation, option) in [(true, false, "--intervals"), (false, true, "--ablation")]
+    {
+        let err = Plan::new(&EvalRequest {
+            intervals,
+            ablation,
+            captures: vec!["field/span-7".into()],
+            ..EvalRequest::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains(option) && err.contains("field/span-7"),
+            "{err}"
+        );
+    }
     // The coverage run: the parameter table alone, on the default variant only.
     let plan = Plan::new(&EvalRequest {
         presets: Some(vec!["lianyungang".into()]),
