@@ -35,7 +35,7 @@ pub struct Args {
     /// Scene seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Clip length, seconds.
+    /// Clip length, seconds (at least 4: its first half is measured too).
     #[arg(long, default_value_t = 12.0)]
     seconds: f64,
     /// H.264 bit rate of video.mp4 (a field camera's 2-8 Mbit/s), as ffmpeg's `-b:v` takes it.
@@ -91,8 +91,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return child(out, args.child_serial, &args.measure_args);
     }
     ensure!(
-        args.seconds.is_finite() && args.seconds >= 2.0,
-        "--seconds must be at least 2, got {}",
+        // The first half is measured too, and a measurement needs 16 analysed frames: at
+        // the default 12.5 fps that is 1.3 s, so a half of 2 s.
+        args.seconds.is_finite() && args.seconds >= 4.0,
+        "--seconds must be at least 4 (the bench also measures the clip's first half, which needs 16 analysed frames), got {}",
         args.seconds
     );
     // As before, a re-run with --keep replaces its own earlier folder (and now only that).
