@@ -226,20 +226,22 @@ impl Simulation {
     /// the repeated frame's time on a duplicated frame (see [`timing`]). Past the clip's end,
     /// `frame / fps`.
     pub fn time_s(&self, frame: usize) -> f64 {
-        match self.timing.picture_time_s.get(frame) {
-            Some(&t) => t,
-            None => frame as f64 / self.scene.fps,
-        }
+        self.or_nominal(&self.timing.picture_time_s, frame)
     }
 
     /// The timestamp the camera puts on frame `frame`, seconds from the first frame, on its
     /// own clock (what a reader of the recording sees; [`Simulation::time_s`] is the true
     /// time of the picture). Past the clip's end, `frame / fps`.
     pub fn stamp_s(&self, frame: usize) -> f64 {
-        match self.timing.stamp_s.get(frame) {
-            Some(&t) => t,
-            None => frame as f64 / self.scene.fps,
-        }
+        self.or_nominal(&self.timing.stamp_s, frame)
+    }
+
+    /// `times[frame]`, or `frame / fps` past the clip's end.
+    fn or_nominal(&self, times: &[f64], frame: usize) -> f64 {
+        times
+            .get(frame)
+            .copied()
+            .unwrap_or(frame as f64 / self.scene.fps)
     }
 
     /// The timing of every frame: picture times, video timestamps, repeated pictures.
