@@ -18,6 +18,19 @@ pub fn stream(seed: u64, name: &str) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(hash_u64(seed ^ h))
 }
 
+/// One constant error of a scene: a normal draw of standard deviation `sigma` from the
+/// stream `name`, or exactly 0 when `sigma` is 0 (so a spread left off leaves every value as
+/// it was, not merely close).
+pub fn constant_error(seed: u64, name: &str, sigma: f64) -> f64 {
+    use rand_distr::{Distribution, StandardNormal};
+    if sigma > 0.0 {
+        let n: f64 = StandardNormal.sample(&mut stream(seed, name));
+        sigma * n
+    } else {
+        0.0
+    }
+}
+
 /// SplitMix64's finaliser: a fast, well-mixed 64-bit hash. Hand-written because it is three
 /// multiplies and shifts and must be inlined into the per-pixel loop; counter-based noise from
 /// it passes the usual avalanche tests (Steele et al., 2014).

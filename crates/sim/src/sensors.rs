@@ -48,14 +48,7 @@ impl SensorBiases {
     /// on leaves the others' values where they were.
     pub fn of(scene: &crate::Scene) -> Self {
         let s = &scene.sensors;
-        let draw = |name: &str, sigma: f64| {
-            if sigma > 0.0 {
-                let n: f64 = StandardNormal.sample(&mut crate::rng::stream(scene.seed, name));
-                sigma * n
-            } else {
-                0.0
-            }
-        };
+        let draw = |name: &str, sigma: f64| crate::rng::constant_error(scene.seed, name, sigma);
         SensorBiases {
             range_m: s.range_bias_m + draw("laser-bias", s.range_bias_sigma_m),
             pitch_deg: s.pitch_bias_deg + draw("pitch-bias", s.angle_bias_sigma_deg),

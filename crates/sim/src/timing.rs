@@ -13,7 +13,6 @@
 use crate::rng;
 use crate::scene::{RecordingSpec, Scene};
 use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 /// The timing of every frame of a clip.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,12 +59,7 @@ impl FrameTiming {
                 }
             }
         }
-        let clock_error_ppm = if r.clock_sigma_ppm > 0.0 {
-            let n: f64 = StandardNormal.sample(&mut rng::stream(scene.seed, "camera-clock"));
-            r.clock_sigma_ppm * n
-        } else {
-            0.0
-        };
+        let clock_error_ppm = rng::constant_error(scene.seed, "camera-clock", r.clock_sigma_ppm);
         let mut t = FrameTiming {
             picture_time_s: Vec::new(),
             stamp_s,
