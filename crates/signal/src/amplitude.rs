@@ -306,6 +306,7 @@ mod tests {
                 .collect(),
             static_z_m: vec![0.0; stations],
             gap: vec![vec![false; n]; stations],
+            outside_share: vec![0.0; stations],
         }
     }
 

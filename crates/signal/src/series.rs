@@ -107,6 +107,11 @@ pub struct Displacement {
     pub static_z_m: Vec<f64>,
     /// `gap[k][j]`: sample j of station k was interpolated across a gap.
     pub gap: Vec<Vec<bool>>,
+    /// `outside_share[k]`: share of the frames the conductor was mapped on where station k lay
+    /// beyond its mapped centreline. Near the stations' ends the line's visible end wanders
+    /// across a station with the galloping, so such a station misses the same phase of every
+    /// cycle; the bridges are short enough not to be gaps, but they cut the peaks off.
+    pub outside_share: Vec<f64>,
 }
 
 /// Heights of one mapped centreline at the stations (`None` outside its extent).
@@ -183,6 +188,8 @@ pub fn build(
             }
         }
     }
+    let mapped = frames.iter().flatten().count().max(1) as f64;
+    let outside_share = obs.iter().map(|o| 1.0 - o.len() as f64 / mapped).collect();
     let max_gap = MAX_GAP_FRAMES / grid.fs_hz;
     let mut motion = Vec::with_capacity(k_n);
     let mut gaps = Vec::with_capacity(k_n);
@@ -200,6 +207,7 @@ pub fn build(
         motion_m: motion,
         static_z_m: statics,
         gap: gaps,
+        outside_share,
     }
 }
 

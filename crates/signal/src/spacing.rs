@@ -23,14 +23,24 @@ pub struct MinSpacing {
     pub static_m: f64,
 }
 
-/// Whether the grid stations around `x` have no gap on any sample.
+/// Largest share of a conductor's mapped frames a station may lie beyond its centreline on and
+/// still count as seen throughout: a frame or two whose centreline stops short (an occluded
+/// end) bridge one frame each, while a station the line's visible end wanders across misses
+/// a run of frames every cycle (huaian: a fifth of the frames at the end station, 6 % nine
+/// stations in).
+pub const MAX_OUTSIDE_SHARE: f64 = 0.02;
+
+/// Whether the grid stations around `x` were on the mapped centreline on all but
+/// [`MAX_OUTSIDE_SHARE`] of the frames the conductor was mapped on, and have no gap.
 fn seen_always(d: &Displacement, x: f64) -> bool {
     let xs = &d.stations_x_m;
     if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
         return false;
     }
     let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
-    !d.gap[i - 1].iter().chain(&d.gap[i]).any(|g| *g)
+    d.outside_share[i - 1] <= MAX_OUTSIDE_SHARE
+        && d.outside_share[i] <= MAX_OUTSIDE_SHARE
+        && !d.gap[i - 1].iter().chain(&d.gap[i]).any(|g| *g)
 }
 
 /// Height (static + smoothed motion) of a conductor at station `x` and sample `j`, by linear
@@ -67,7 +77,10 @@ pub fn minimum(
     // turning carries it out, a line's visible end wanders across it) or behind something:
     // its series is bridged and held there, and the model fitted through that bends over the
     // cycles beside the gap (gimbal-drift: 5.85 m at the end station for 6.32 m at every
-    // other). The minimum is searched on the stations both show throughout, when there are.
+    // other). So is a station the line's visible end wanders across with the galloping: it
+    // misses the same phase of every cycle, in bridges too short to be gaps, and the bridges
+    // cut the peaks (huaian: 7.88 m at the end station for 7.99 m). The minimum is searched
+    // on the stations both show throughout, when there are.
     let seen_throughout: Vec<f64> = stations
         .iter()
         .copied()
@@ -153,6 +166,7 @@ mod tests {
                 .collect(),
             static_z_m: vec![z0; xs.len()],
             gap: vec![vec![false; n]; xs.len()],
+            outside_share: vec![0.0; xs.len()],
         }
     }
 

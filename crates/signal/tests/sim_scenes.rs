@@ -496,3 +496,38 @@ fn a_range_error_widens_the_amplitude_interval_equally_both_ways() {
         );
     }
 }
+
+#[test]
+fn the_spacing_minimum_is_not_read_where_the_lines_visible_end_wanders() {
+    // On huaian the stations' outer ends lie beyond the line's visible end on a fifth of the
+    // frames, the same phase of each cycle; bridged, those series lost their peaks and the
+    // minimum was read there: 7.88 m at the end station for 7.99 m. What is left is the
+    // across-span motion one camera reads as height (-0.02 m here, none without it).
+    let scene = Scene::preset("huaian", 1).unwrap();
+    let (sim, clip) = common::clip(&scene, 2, 0.0, 1);
+    let truth = sim.truth();
+    let cfg = config(
+        &clip,
+        Mapping::SpanPlane,
+        PlaneSpec::vertical_arrangement(sim.conductor_count(), 1),
+    );
+    let m = measure(&clip.input(), &cfg).unwrap();
+    let mut checked = 0;
+    for p in m.pairs.iter().filter(|p| p.adjacent) {
+        let Some(t) = truth.spacing(p.a, p.b) else {
+            continue;
+        };
+        let s = p.spacing.value().unwrap();
+        assert!(
+            (s.min_spacing_m - t.min_spacing_m).abs() < 0.05,
+            "spacing {}-{}: {:.3} m at station {:.1} m, truth {:.3} m",
+            p.a,
+            p.b,
+            s.min_spacing_m,
+            s.station.x_m,
+            t.min_spacing_m
+        );
+        checked += 1;
+    }
+    assert!(checked >= 2, "{checked} pairs checked");
+}

@@ -306,6 +306,7 @@ mod tests {
             motion_m: vec![x],
             static_z_m: vec![0.0],
             gap: vec![vec![false; n]],
+            outside_share: vec![0.0],
         }
     }
 
