@@ -161,6 +161,10 @@ impl Active {
         g.laser_conductor = laser_tap;
         g.planes = taps.planes.clone();
         g.span_azimuth_deg = clip.meta.span_azimuth_deg;
+        // The operator states the line's orbit shape as they state its planes: an interval
+        // sized for the default's orbits (axis ratio up to 0.3) on a scene whose orbits are
+        // 0.1 would be wide for the wrong reason, as one without the instrument errors was.
+        cfg.measure.noise.unobserved_orbit_axis_ratio = clip.scene.gallop.axis_ratio;
         let scorer = RunScorer::new(&clip.truth, &taps.conductors, opts.tol_px, size.0);
         let (run, error, backend) = match v.backend.factory() {
             Ok(f) => {

@@ -332,6 +332,10 @@ pub struct Spacing {
     /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
     /// switched off and the interval is the first-order one).
     pub monte_carlo: Option<McSummary>,
+    /// Half-width added to the interval for the orbits' across-span motion, which one camera
+    /// does not see (`noise.unobserved_orbit_axis_ratio`), metres.
+    #[serde(default)]
+    pub unobserved_motion_m: f64,
     /// The spacing over the clip at the minimum's station (the spacing-time curve).
     #[serde(default)]
     pub series: SpacingSeries,

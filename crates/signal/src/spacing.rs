@@ -60,6 +60,18 @@ fn height(d: &Displacement, smooth: &[Vec<f64>], x: f64, j: usize) -> Option<(f6
     Some((st + lerp(smooth[i - 1][j], smooth[i][j]), st))
 }
 
+/// Static height of a conductor at station `x` above the camera, metres, by linear
+/// interpolation; `None` outside its stations.
+pub fn static_height(d: &Displacement, x: f64) -> Option<f64> {
+    let xs = &d.stations_x_m;
+    if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
+        return None;
+    }
+    let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
+    let w = (x - xs[i - 1]) / (xs[i] - xs[i - 1]);
+    Some(d.static_z_m[i - 1] + w * (d.static_z_m[i] - d.static_z_m[i - 1]))
+}
+
 /// The minimum over `stations` (a common grid of x) and all samples; `plane_offset_m` is the
 /// horizontal distance between the two planes.
 pub fn minimum(

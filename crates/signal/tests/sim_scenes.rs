@@ -216,10 +216,16 @@ fn horizontal_phases_use_the_stated_plane_offsets() {
         let bound = ratio * (half(p.a) + half(p.b)) * 5.0 / s.min_spacing_m.max(5.0);
         let widened = (s.ci95_m[1] - s.ci95_m[0]) - (s0.ci95_m[1] - s0.ci95_m[0]);
         assert!(bound > 0.1, "{bound}");
+        assert_eq!(s0.unobserved_motion_m, 0.0);
         assert!(
-            (widened - 2.0 * bound).abs() < 1e-9,
-            "{widened} vs 2 x {bound}"
+            (widened - 2.0 * s.unobserved_motion_m).abs() < 1e-9,
+            "{widened} vs 2 x {}",
+            s.unobserved_motion_m
         );
+        // Beside the planes' distance, the heights read in planes at 5 m different distances
+        // lean a little differently with the motion towards the camera.
+        let leak = s.unobserved_motion_m - bound;
+        assert!((0.0..0.2 * bound).contains(&leak), "{leak} beside {bound}");
     }
     let names = |m: &Measurement| {
         m.warnings
@@ -511,6 +517,9 @@ fn the_spacing_minimum_is_not_read_where_the_lines_visible_end_wanders() {
         Mapping::SpanPlane,
         PlaneSpec::vertical_arrangement(sim.conductor_count(), 1),
     );
+    let mut cfg = cfg;
+    // The scene's orbits, stated: the interval then allows for what is left.
+    cfg.noise.unobserved_orbit_axis_ratio = scene.gallop.axis_ratio;
     let m = measure(&clip.input(), &cfg).unwrap();
     let mut checked = 0;
     for p in m.pairs.iter().filter(|p| p.adjacent) {
@@ -527,6 +536,17 @@ fn the_spacing_minimum_is_not_read_where_the_lines_visible_end_wanders() {
             s.station.x_m,
             t.min_spacing_m
         );
+        // What is left is the orbits' motion towards the camera, read as height by planes
+        // seen at different elevations, and the interval's allowance for it predicts it.
+        let short = t.min_spacing_m - s.min_spacing_m;
+        assert!(
+            s.unobserved_motion_m > 0.01 && short < s.unobserved_motion_m + 0.005,
+            "spacing {}-{}: {short:.4} m short, {:.4} m allowed",
+            p.a,
+            p.b,
+            s.unobserved_motion_m
+        );
+        assert!(s.ci95_m[0] <= t.min_spacing_m && t.min_spacing_m <= s.ci95_m[1]);
         checked += 1;
     }
     assert!(checked >= 2, "{checked} pairs checked");

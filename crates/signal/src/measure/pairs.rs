@@ -98,29 +98,44 @@ impl Report<'_> {
             Err(why) => return Quantity::not(Reason::MostlyLost, why),
             Ok(v) => v,
         };
-        // Side-by-side phases: their across-span motion moves along the camera's rays and is
-        // not observed, yet it changes the distance between the planes. Bound it by an orbit
-        // of the noise model's axis ratio on each conductor's measured vertical amplitude,
-        // projected on the direction between the two (|Δy| / spacing).
+        // The across-span motion of galloping orbits moves along the camera's rays and is not
+        // observed, so it is not in the minimum, and it errs the minimum two ways. It changes
+        // the distance between side-by-side planes: bounded for orbits of any phase by the
+        // noise model's axis ratio on each conductor's measured vertical amplitude, projected
+        // on the direction between the two (|Δy| / spacing). And a conductor pushed towards
+        // the camera by δy is read in its plane higher by z/D δy (z its height above the
+        // camera, D its plane's distance). For orbits alike (one axis ratio and sense) the
+        // pair's difference in δy is nil when their vertical distance is extreme, where the
+        // minimum is read, and what is left is the common δy times the difference in z/D:
+        // stacked phases 9.3 m apart at 97 m read 0.02 m close for orbits of ratio 0.1.
         let ratio = cfg.noise.unobserved_orbit_axis_ratio;
-        let ci = if off.abs() > 1e-6 && ratio > 0.0 {
-            let half = |c: usize| {
-                results[c]
-                    .amplitude
-                    .value()
-                    .map_or(0.0, |x| 0.5 * x.amplitude_m)
-            };
-            let e = ratio * (half(a) + half(b)) * (off.abs() / m.spacing_m.max(off.abs()));
+        let half = |c: usize| {
+            results[c]
+                .amplitude
+                .value()
+                .map_or(0.0, |x| 0.5 * x.amplitude_m)
+        };
+        let side = if off.abs() > 1e-6 {
+            ratio * (half(a) + half(b)) * (off.abs() / m.spacing_m.max(off.abs()))
+        } else {
+            0.0
+        };
+        let slope = |c: usize, d: &crate::series::Displacement| {
+            spacing::static_height(d, m.x_m)
+                .map_or(0.0, |z| z / geo.report().planes[c].distance_m.max(1e-9))
+        };
+        let leak =
+            ratio * (slope(a, &da.disp) - slope(b, &db.disp)).abs() * 0.5 * (half(a) + half(b));
+        if side > 0.0 {
             warnings.push(format!(
                 "spacing {a}-{b}: the phases lie side by side ({:.2} m between their planes, {}); their across-span motion is not seen by one camera, so the interval allows ±{:.2} m for it (orbits up to axis ratio {ratio}, noise.unobserved_orbit_axis_ratio)",
                 off.abs(),
                 geo.report().planes[b].basis,
-                e
+                side + leak
             ));
-            [ci[0] - e, ci[1] + e]
-        } else {
-            ci
-        };
+        }
+        let unobserved_m = side + leak;
+        let ci = [ci[0] - unobserved_m, ci[1] + unobserved_m];
         let first = conductors[a].mapped.iter().position(|m| m.is_some());
         let px = first.and_then(|f| {
             input.centrelines[a][f]
@@ -150,6 +165,7 @@ impl Report<'_> {
             ),
             first_order,
             monte_carlo: mc,
+            unobserved_motion_m: unobserved_m,
             series,
         })
     }
