@@ -154,6 +154,32 @@ impl Targets {
     }
 }
 
+/// The median of |error| / interval half-width, beside what a calibrated interval gives
+/// (0.674 σ / 1.96 σ = 0.34). A count of misses over 20 seeds is coarse, and the values of
+/// one clip share its instrument errors: 20 of 20 held happens to a calibrated interval a
+/// third of the time, while this median tells an interval twice too wide (0.17) from one
+/// that is right.
+fn calibration(values: &[&ParamError]) -> String {
+    let mut r: Vec<f64> = values
+        .iter()
+        .filter_map(|v| {
+            let ([lo, hi], e) = (v.ci95?, v.error?);
+            (hi > lo).then(|| e.abs() / (0.5 * (hi - lo)))
+        })
+        .collect();
+    if r.is_empty() {
+        return String::new();
+    }
+    r.sort_by(f64::total_cmp);
+    let n = r.len();
+    let median = if n % 2 == 1 {
+        r[n / 2]
+    } else {
+        0.5 * (r[n / 2 - 1] + r[n / 2])
+    };
+    format!("; median |error| / half-width {median:.2} (0.34 calibrated)")
+}
+
 /// Issue 12's band for the share of 95 % intervals that hold the truth: not narrower (an
 /// interval that misses too often is overconfident) and not inflated far beyond.
 pub const COVERAGE_BAND: [f64; 2] = [0.93, 0.99];
@@ -204,7 +230,8 @@ impl Targets {
                         } else {
                             String::new()
                         }
-                    ) + &format!("; misses marked ok: {ok_misses}"),
+                    ) + &format!("; misses marked ok: {ok_misses}")
+                        + &calibration(&values),
                     !judged.is_empty() && (COVERAGE_BAND[0]..=COVERAGE_BAND[1]).contains(&share),
                 );
             }

@@ -176,6 +176,10 @@ pub struct Amplitude {
     /// The Monte-Carlo distribution behind the interval (`None` when the Monte Carlo was
     /// switched off and the interval is the first-order one).
     pub monte_carlo: Option<McSummary>,
+    /// How far below the interval's lower end was moved for the orbit's across-span motion,
+    /// which one camera reads as height (`noise.unobserved_orbit_axis_ratio`), metres.
+    #[serde(default)]
+    pub unobserved_motion_m: f64,
 }
 
 /// Amplitude at one station.

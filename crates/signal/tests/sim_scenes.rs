@@ -40,15 +40,15 @@ fn span_plane_meets_the_targets_from_15_to_60_degrees() {
         let scene = common::three_phases(elev, 0.0, 0.0, false, 7);
         let (sim, clip) = common::clip(&scene, 2, 0.3, 7);
         let truth = sim.truth();
-        let m = measure(
-            &clip.input(),
-            &config(
-                &clip,
-                Mapping::SpanPlane,
-                PlaneSpec::vertical_arrangement(3, 1),
-            ),
-        )
-        .unwrap();
+        let mut cfg = config(
+            &clip,
+            Mapping::SpanPlane,
+            PlaneSpec::vertical_arrangement(3, 1),
+        );
+        // In-plane galloping, stated (the default allows for orbits up to 0.3, which at 60°
+        // may read 13 % large; see the elliptical test).
+        cfg.noise.unobserved_orbit_axis_ratio = 0.0;
+        let m = measure(&clip.input(), &cfg).unwrap();
         for c in 0..3 {
             let a = m.conductors[c].amplitude.value().unwrap();
             let t = &truth.conductors[c];
@@ -278,6 +278,36 @@ fn elliptical_galloping_leaks_out_of_plane_motion() {
         (ratio - predicted).abs() < 0.04,
         "measured {ratio}, predicted {predicted}"
     );
+    // The interval moves its lower end by what an orbit of the stated ratio can add: with the
+    // scene's 0.4 stated it holds the truth; the default's 0.3 allows less than this orbit
+    // adds, and in-plane motion stated allows nothing.
+    let allowed = |r: f64| {
+        let mut cfg = config(
+            &clip,
+            Mapping::SpanPlane,
+            PlaneSpec::vertical_arrangement(3, 1),
+        );
+        cfg.noise.unobserved_orbit_axis_ratio = r;
+        let m = measure(&clip.input(), &cfg).unwrap();
+        let a = m.conductors[1].amplitude.value().unwrap().clone();
+        a
+    };
+    let t = truth.conductors[1].amplitude_m;
+    let stated = allowed(0.4);
+    assert!(
+        stated.ci95_m[0] <= t && t <= stated.ci95_m[1],
+        "{:?} for {t}",
+        stated.ci95_m
+    );
+    let default = allowed(NoiseModel::default().unobserved_orbit_axis_ratio);
+    assert!(
+        default.unobserved_motion_m > 0.1
+            && default.unobserved_motion_m < stated.unobserved_motion_m,
+        "{} m, {} m at 0.4",
+        default.unobserved_motion_m,
+        stated.unobserved_motion_m
+    );
+    assert_eq!(allowed(0.0).unobserved_motion_m, 0.0);
 }
 
 #[test]
@@ -486,6 +516,7 @@ fn a_range_error_widens_the_amplitude_interval_equally_both_ways() {
         angle_bias_sigma_deg: 0.0,
         span_azimuth_sigma_deg: 0.0,
         clock_ppm: 0.0,
+        unobserved_orbit_axis_ratio: 0.0,
         ..NoiseModel::default()
     };
     cfg.monte_carlo = 200;

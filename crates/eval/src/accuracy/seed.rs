@@ -65,7 +65,7 @@ const OPERATOR: Operator = Operator {
 
 /// The device's specification as a user would enter it: the laser's per-reading noise and
 /// accuracy class, the gimbal's encoder noise and a mounting-bias tolerance that the
-/// simulator's fixed biases (0.02°, -0.03°) fall within.
+/// simulator's fixed biases (0.02°, -0.03°) fall within; and the line's orbit shape.
 fn noise_model(sim: &Simulation) -> NoiseModel {
     let spec = &sim.scene().sensors;
     NoiseModel {
@@ -78,7 +78,9 @@ fn noise_model(sim: &Simulation) -> NoiseModel {
         // A camera crystal's tolerance; the simulator's clock is exact, so the frequency
         // intervals are conservative here.
         clock_ppm: 50.0,
-        unobserved_orbit_axis_ratio: NoiseModel::default().unobserved_orbit_axis_ratio,
+        // The scene's orbit shape, stated as the planes are: the in-plane rows then allow
+        // nothing for it and the elliptical rows what their orbits can add.
+        unobserved_orbit_axis_ratio: sim.scene().gallop.axis_ratio,
     }
 }
 

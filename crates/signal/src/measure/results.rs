@@ -262,9 +262,20 @@ impl Report<'_> {
                                 })
                             })
                             .collect();
+                        // The orbit's across-span motion δy is read as z/D δy more height
+                        // (z the station's height above the camera, D the plane's
+                        // distance). In quadrature with the vertical motion, as an orbit
+                        // with vertical and horizontal axes has it, that only ever adds:
+                        // A sqrt(1 + (r z/D)^2) is read for A, so the truth may lie below.
+                        let x = d.disp.stations_x_m[*k];
+                        let lean = crate::spacing::static_height(&d.disp, x).map_or(0.0, |z| {
+                            z / self.geo.report().planes[c].distance_m.max(1e-9)
+                        });
+                        let r = self.ctx.cfg.noise.unobserved_orbit_axis_ratio;
+                        let unobserved_m = a * (1.0 - 1.0 / (1.0 + (r * lean).powi(2)).sqrt());
                         Quantity::Measured(Amplitude {
                             amplitude_m: *a,
-                            ci95_m: [ci[0].max(0.0), ci[1]],
+                            ci95_m: [(ci[0] - unobserved_m).max(0.0), ci[1]],
                             station: self.station(c, first_frame, d.disp.stations_x_m[*k]),
                             time_s: grid.t(win.start) + win.len as f64 / 2.0 / fs,
                             window_s: win.len as f64 / fs,
@@ -272,6 +283,7 @@ impl Report<'_> {
                             envelope,
                             first_order,
                             monte_carlo: mc,
+                            unobserved_motion_m: unobserved_m,
                         })
                     }
                 }
