@@ -301,6 +301,51 @@ fn every_subcommand_has_help() {
     }
 }
 
+/// `bench accuracy` runs end to end and its targets fail on values it could not measure (it
+/// once stopped on the outer phases' pair the measurement gained, and passed its frequency
+/// target with no frequency measured).
+#[test]
+fn bench_accuracy_prints_its_tables_and_fails_what_it_did_not_measure() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("acc.png");
+    let run = |frames: &str| {
+        ok(&[
+            "bench",
+            "accuracy",
+            "--seeds",
+            "2",
+            "--frames",
+            frames,
+            "--replicates",
+            "20",
+            "--rows",
+            "elevation 15",
+            "--png",
+            png.to_str().unwrap(),
+        ])
+    };
+    let t = run("300");
+    for line in [
+        "amplitude error <= 0.05 m at elevation 15",
+        "frequency error <= 0.01 Hz",
+        "spacing error <= 0.2 m",
+    ] {
+        let l = t
+            .lines()
+            .find(|l| l.contains(line))
+            .unwrap_or_else(|| panic!("{line}: {t}"));
+        assert!(l.ends_with("PASS"), "{l}");
+    }
+    assert!(png.is_file());
+    // 6 s of a 0.5 Hz gallop is three cycles: too few for an amplitude or a frequency.
+    let t = run("150");
+    let l = t
+        .lines()
+        .find(|l| l.contains("frequency error <= 0.01 Hz"))
+        .unwrap();
+    assert!(l.contains("not measured") && l.ends_with("FAIL"), "{l}");
+}
+
 /// The case: three stacked phases, C raised to 4.6 m below B, tapped B, A, C.
 #[test]
 fn pairs_and_names_follow_space_whatever_the_click_order() {

@@ -194,8 +194,9 @@ pub(super) fn run_seed(row: &Row, seed: u64, s: &Settings) -> Result<SeedOutcome
         }
     }
     let m = main.expect("span-plane ran");
-    let spacing_truth: Vec<f64> = m
-        .pairs
+    // The truth lists the adjacent pairs; the outer phases' spacing is not a target.
+    let adjacent: Vec<_> = m.pairs.iter().filter(|p| p.adjacent).collect();
+    let spacing_truth: Vec<f64> = adjacent
         .iter()
         .map(|p| {
             truth
@@ -222,8 +223,7 @@ pub(super) fn run_seed(row: &Row, seed: u64, s: &Settings) -> Result<SeedOutcome
             .map(|c| c.frequency.value().map(|f| (f.frequency_hz, f.ci95_hz)))
             .collect(),
         frequency_truth: truth.conductors.iter().map(|c| c.frequency_hz).collect(),
-        spacing: m
-            .pairs
+        spacing: adjacent
             .iter()
             .map(|p| p.spacing.value().map(|s| (s.min_spacing_m, s.ci95_m)))
             .collect(),

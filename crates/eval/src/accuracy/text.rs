@@ -96,27 +96,46 @@ pub fn tables_text(settings: &Settings, rows: &[Row], stats: &[RowStats], second
     let in_plane: Vec<&RowStats> = stats.iter().filter(|s| s.in_plane).collect();
     for s in stats.iter().filter(|s| s.row.starts_with("elevation")) {
         let e = s.amplitude[2].mean_abs();
+        let not = s.amplitude[2].missing;
         let _ = writeln!(
             out,
-            "  amplitude error <= 0.05 m at {}: mean {:.3} m (max {:.3})  {}",
+            "  amplitude error <= 0.05 m at {}: mean {:.3} m (max {:.3}){}  {}",
             s.row,
             e,
             s.amplitude[2].max_abs,
-            pass(e <= 0.05 && s.amplitude[2].missing == 0)
+            if not > 0 {
+                format!(" ({not} not measured)")
+            } else {
+                String::new()
+            },
+            pass(e <= 0.05 && not == 0)
         );
     }
     let worst = |f: &dyn Fn(&RowStats) -> f64| in_plane.iter().map(|s| f(s)).fold(0.0, f64::max);
+    // A value not measured is a failure, not a row left out of the mean.
+    let missing = |f: &dyn Fn(&RowStats) -> usize| in_plane.iter().map(|s| f(s)).sum::<usize>();
+    let note = |n: usize| {
+        if n > 0 {
+            format!(" ({n} not measured)")
+        } else {
+            String::new()
+        }
+    };
     let fe = worst(&|s| s.frequency.mean_abs());
+    let fm = missing(&|s| s.frequency.missing);
     let _ = writeln!(
         out,
-        "  frequency error <= 0.01 Hz (worst row mean): {fe:.6} Hz  {}",
-        pass(fe <= 0.01)
+        "  frequency error <= 0.01 Hz (worst row mean): {fe:.6} Hz{}  {}",
+        note(fm),
+        pass(fe <= 0.01 && fm == 0 && !in_plane.is_empty())
     );
     let se = worst(&|s| s.spacing.mean_abs());
+    let sm = missing(&|s| s.spacing.missing);
     let _ = writeln!(
         out,
-        "  spacing error <= 0.2 m (worst row mean): {se:.3} m  {}",
-        pass(se <= 0.2)
+        "  spacing error <= 0.2 m (worst row mean): {se:.3} m{}  {}",
+        note(sm),
+        pass(se <= 0.2 && sm == 0 && !in_plane.is_empty())
     );
     let mut pooled = [Stat::default(); 3];
     for s in &in_plane {
