@@ -219,7 +219,18 @@ impl Conductor {
             .iter()
             .map(|m| smoother.apply(m, fs))
             .collect();
-        let all: Vec<usize> = (0..stations.len()).collect();
+        // Stations the line's visible end wanders across miss the same phase of every cycle
+        // and read low, and through the along-span fit they pulled the whole profile down
+        // (huaian seed 1 through the tracker: the two end stations took 0.07-0.12 % off all
+        // three amplitudes). Kept when they are most of the stations.
+        let seen: Vec<usize> = (0..stations.len())
+            .filter(|&k| disp.outside_share[k] <= crate::spacing::MAX_OUTSIDE_SHARE)
+            .collect();
+        let all: Vec<usize> = if seen.len() >= stations.len() / 2 {
+            seen
+        } else {
+            (0..stations.len()).collect()
+        };
         let amp = freq.as_ref().ok().and_then(|fi| {
             let scan = scan_amplitude(&disp, &all, fi, 1.0, &cfg.amplitude)
                 .smoothed(&disp.stations_x_m, profile_degree(all.len()));
@@ -319,4 +330,57 @@ pub(super) fn time_grid(times: &[f64]) -> Result<TimeGrid, MeasureError> {
     TimeGrid::for_frames(times)
         .filter(|g| g.len >= 16)
         .ok_or(MeasureError::TooFewFrames(times.len()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 2 m (peak-to-trough) gallop at 0.5 Hz, flat along the stretch, whose visible ends
+    /// pull in by up to 3 m while the conductor is high (a frame edge cutting it off).
+    fn wandering_ends() -> (Vec<Option<Vec<SpanPoint>>>, Vec<f64>) {
+        let fs = 12.5;
+        let times: Vec<f64> = (0..250).map(|j| j as f64 / fs).collect();
+        let frames = times
+            .iter()
+            .map(|t| {
+                let c = (std::f64::consts::TAU * 0.5 * t).cos();
+                let pull = 3.0 * (c - 0.4).max(0.0) / 0.6;
+                let (lo, hi) = (-30.0 + pull, 30.0 - pull);
+                let n = ((hi - lo) / 0.25) as usize;
+                Some(
+                    (0..=n)
+                        .map(|i| {
+                            let x = lo + (hi - lo) * i as f64 / n as f64;
+                            SpanPoint {
+                                x_m: x,
+                                z_m: 20.0 + c,
+                            }
+                        })
+                        .collect(),
+                )
+            })
+            .collect();
+        (frames, times)
+    }
+
+    #[test]
+    fn stations_the_visible_end_wanders_across_do_not_pull_the_amplitude_down() {
+        let (frames, times) = wandering_ends();
+        let grid = time_grid(&times).unwrap();
+        let cfg = MeasureConfig::default();
+        let c = Conductor::analyse(frames, &times, &grid, &cfg);
+        let d = c.data.as_ref().unwrap();
+        // The stretch seen in most frames reaches into the wander: its end stations miss
+        // the crest of every cycle.
+        let cut = d
+            .disp
+            .outside_share
+            .iter()
+            .filter(|s| **s > crate::spacing::MAX_OUTSIDE_SHARE)
+            .count();
+        assert!(cut >= 4, "{cut} stations cut");
+        let (_, a, k, _) = d.amp.as_ref().unwrap();
+        assert!((a - 2.0).abs() < 0.002, "amplitude {a} at station {k}");
+    }
 }
