@@ -121,8 +121,10 @@ impl Report<'_> {
             0.0
         };
         let slope = |c: usize, d: &crate::series::Displacement| {
+            let plane_m = geo.report().planes.get(c).map(|p| p.distance_m);
             spacing::static_height(d, m.x_m)
-                .map_or(0.0, |z| z / geo.report().planes[c].distance_m.max(1e-9))
+                .zip(plane_m)
+                .map_or(0.0, |(z, dist)| z / dist.max(1e-9))
         };
         let leak =
             ratio * (slope(a, &da.disp) - slope(b, &db.disp)).abs() * 0.5 * (half(a) + half(b));

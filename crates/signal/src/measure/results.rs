@@ -268,9 +268,10 @@ impl Report<'_> {
                         // with vertical and horizontal axes has it, that only ever adds:
                         // A sqrt(1 + (r z/D)^2) is read for A, so the truth may lie below.
                         let x = d.disp.stations_x_m[*k];
-                        let lean = crate::spacing::static_height(&d.disp, x).map_or(0.0, |z| {
-                            z / self.geo.report().planes[c].distance_m.max(1e-9)
-                        });
+                        let plane_m = self.geo.report().planes.get(c).map(|p| p.distance_m);
+                        let lean = crate::spacing::static_height(&d.disp, x)
+                            .zip(plane_m)
+                            .map_or(0.0, |(z, dist)| z / dist.max(1e-9));
                         let r = self.ctx.cfg.noise.unobserved_orbit_axis_ratio;
                         let unobserved_m = a * (1.0 - 1.0 / (1.0 + (r * lean).powi(2)).sqrt());
                         Quantity::Measured(Amplitude {
