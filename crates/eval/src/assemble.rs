@@ -629,8 +629,9 @@ impl CmpOpt for Option<f64> {
 mod tests {
     use super::*;
 
-    /// `n` amplitude rows of preset `p` (three per seed), the first `held` holding the truth.
-    fn rows(p: &str, n: usize, held: usize) -> Vec<ParamRow> {
+    /// `n` amplitude rows of preset `p` (three per seed), the first `held` holding the truth,
+    /// each `error` off in an interval of half-width 0.1.
+    fn rows(p: &str, n: usize, held: usize, error: f64) -> Vec<ParamRow> {
         (0..n)
             .map(|i| ParamRow {
                 preset: p.into(),
@@ -638,10 +639,10 @@ mod tests {
                 what: ["A", "B", "C"][i % 3].into(),
                 amplitude_m: Some(ParamError {
                     truth: 2.0,
-                    measured: Some(2.0),
-                    ci95: Some([1.9, 2.1]),
-                    error: Some(0.0),
-                    rel_error: Some(0.0),
+                    measured: Some(2.0 + error),
+                    ci95: Some([1.9 + error, 2.1 + error]),
+                    error: Some(error),
+                    rel_error: Some(error / 2.0),
                     covered: Some(i < held),
                     reason: None,
                     quality: Some(Status::Ok),
@@ -655,9 +656,9 @@ mod tests {
     #[test]
     fn coverage_must_be_neither_narrow_nor_inflated() {
         let mut t = Targets::default();
-        let mut all = rows("right", 60, 57);
-        all.extend(rows("wide", 60, 60));
-        all.extend(rows("narrow", 60, 50));
+        let mut all = rows("right", 60, 57, 0.034);
+        all.extend(rows("wide", 60, 60, 0.017));
+        all.extend(rows("narrow", 60, 50, 0.07));
         let presets: Vec<String> = ["right", "wide", "narrow"].map(String::from).to_vec();
         t.coverage(&presets, &all);
         let got: Vec<(&str, &str, bool)> = t
@@ -670,17 +671,17 @@ mod tests {
             [
                 (
                     "right amplitude, 20 seed(s)",
-                    "57 of 60 (95.0 %); misses marked ok: 3",
+                    "57 of 60 (95.0 %); misses marked ok: 3; median |error| / half-width 0.34 (0.34 calibrated)",
                     true
                 ),
                 (
                     "wide amplitude, 20 seed(s)",
-                    "60 of 60 (100.0 %); misses marked ok: 0",
+                    "60 of 60 (100.0 %); misses marked ok: 0; median |error| / half-width 0.17 (0.34 calibrated)",
                     false
                 ),
                 (
                     "narrow amplitude, 20 seed(s)",
-                    "50 of 60 (83.3 %); misses marked ok: 10",
+                    "50 of 60 (83.3 %); misses marked ok: 10; median |error| / half-width 0.70 (0.34 calibrated)",
                     false
                 ),
             ]
