@@ -114,6 +114,22 @@ pub struct Displacement {
     pub outside_share: Vec<f64>,
 }
 
+/// Largest share of a conductor's mapped frames a station may lie beyond its centreline on and
+/// still count as seen throughout: a frame or two whose centreline stops short (an occluded
+/// end) bridge one frame each, while a station the line's visible end wanders across misses
+/// a run of frames every cycle (huaian: a fifth of the frames at the end station, 6 % nine
+/// stations in).
+pub const MAX_OUTSIDE_SHARE: f64 = 0.02;
+
+impl Displacement {
+    /// Whether station `k` lay on the mapped centreline on all but [`MAX_OUTSIDE_SHARE`] of
+    /// the frames the conductor was mapped on: a station the line's visible end wanders
+    /// across is not, and its series has lost its crests (or troughs).
+    pub fn on_line_throughout(&self, k: usize) -> bool {
+        self.outside_share[k] <= MAX_OUTSIDE_SHARE
+    }
+}
+
 /// Heights of one mapped centreline at the stations (`None` outside its extent).
 pub fn heights_at(points: &[SpanPoint], stations: &[f64]) -> Vec<Option<f64>> {
     let mut p: Vec<SpanPoint> = points.to_vec();

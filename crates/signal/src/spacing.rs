@@ -23,23 +23,16 @@ pub struct MinSpacing {
     pub static_m: f64,
 }
 
-/// Largest share of a conductor's mapped frames a station may lie beyond its centreline on and
-/// still count as seen throughout: a frame or two whose centreline stops short (an occluded
-/// end) bridge one frame each, while a station the line's visible end wanders across misses
-/// a run of frames every cycle (huaian: a fifth of the frames at the end station, 6 % nine
-/// stations in).
-pub const MAX_OUTSIDE_SHARE: f64 = 0.02;
-
-/// Whether the grid stations around `x` were on the mapped centreline on all but
-/// [`MAX_OUTSIDE_SHARE`] of the frames the conductor was mapped on, and have no gap.
+/// Whether the grid stations around `x` were on the mapped centreline on nearly every frame
+/// ([`Displacement::on_line_throughout`]) and have no gap.
 fn seen_always(d: &Displacement, x: f64) -> bool {
     let xs = &d.stations_x_m;
     if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
         return false;
     }
     let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
-    d.outside_share[i - 1] <= MAX_OUTSIDE_SHARE
-        && d.outside_share[i] <= MAX_OUTSIDE_SHARE
+    d.on_line_throughout(i - 1)
+        && d.on_line_throughout(i)
         && !d.gap[i - 1].iter().chain(&d.gap[i]).any(|g| *g)
 }
 

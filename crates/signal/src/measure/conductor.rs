@@ -224,7 +224,7 @@ impl Conductor {
         // (huaian seed 1 through the tracker: the two end stations took 0.07-0.12 % off all
         // three amplitudes). Kept when they are most of the stations.
         let seen: Vec<usize> = (0..stations.len())
-            .filter(|&k| disp.outside_share[k] <= crate::spacing::MAX_OUTSIDE_SHARE)
+            .filter(|&k| disp.on_line_throughout(k))
             .collect();
         let all: Vec<usize> = if seen.len() >= stations.len() / 2 {
             seen
@@ -373,11 +373,8 @@ mod tests {
         let d = c.data.as_ref().unwrap();
         // The stretch seen in most frames reaches into the wander: its end stations miss
         // the crest of every cycle.
-        let cut = d
-            .disp
-            .outside_share
-            .iter()
-            .filter(|s| **s > crate::spacing::MAX_OUTSIDE_SHARE)
+        let cut = (0..d.disp.stations_x_m.len())
+            .filter(|&k| !d.disp.on_line_throughout(k))
             .count();
         assert!(cut >= 4, "{cut} stations cut");
         let (_, a, k, _) = d.amp.as_ref().unwrap();
