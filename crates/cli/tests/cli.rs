@@ -140,6 +140,59 @@ fn measure_reports_amplitude_and_frequency_near_the_truth() {
     );
 }
 
+/// The operator states the orbits' axis ratio; the amplitude interval's lower end allows for
+/// what such orbits add (nothing for purely vertical motion), and a ratio that is no ratio is
+/// refused naming the flag.
+#[test]
+fn the_stated_orbit_ratio_sets_the_allowance_for_unseen_motion() {
+    let cap = capture();
+    let allowance = |r: &str| {
+        let out = tempfile::tempdir().unwrap();
+        ok(&[
+            "measure",
+            cap.to_str().unwrap(),
+            "--click",
+            &tap(cap),
+            "--out",
+            out.path().to_str().unwrap(),
+            "--force",
+            "--no-html",
+            "--overlay-every",
+            "0",
+            "--orbit-axis-ratio",
+            r,
+        ]);
+        let report = valid_report(out.path());
+        let a = &report["details"]["conductors"][0]["amplitude"];
+        (
+            a["unobserved_motion_m"].as_f64().unwrap(),
+            report["settings"]["pipeline"]["orbit_axis_ratio"]
+                .as_f64()
+                .unwrap(),
+        )
+    };
+    assert_eq!(allowance("0"), (0.0, 0.0));
+    let (default, stated) = allowance("0.3");
+    assert!(default > 0.0 && stated == 0.3, "{default} m at {stated}");
+    for bad in ["1.5", "-0.1", "NaN"] {
+        let out = tempfile::tempdir().unwrap();
+        fails(
+            &[
+                "measure",
+                cap.to_str().unwrap(),
+                "--click",
+                &tap(cap),
+                "--out",
+                out.path().to_str().unwrap(),
+                "--force",
+                "--orbit-axis-ratio",
+                bad,
+            ],
+            "--orbit-axis-ratio",
+        );
+    }
+}
+
 #[test]
 fn a_clip_shorter_than_three_cycles_is_not_measurable_with_the_reason() {
     let cap = capture();

@@ -97,6 +97,16 @@ pub struct PipelineArgs {
     /// stabilisation was off).
     #[arg(long)]
     pub no_stabilise: bool,
+    /// Largest minor/major axis ratio of the galloping orbits (0 = purely vertical motion):
+    /// one camera does not see their across-span motion, which it reads as height, and the
+    /// amplitude and spacing intervals allow for what orbits up to this ratio can do.
+    // Hyphen values allowed: a negative ratio is refused naming the flag, not taken for one.
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        default_value_t = gallop_signal::uncertainty::NoiseModel::default().unobserved_orbit_axis_ratio
+    )]
+    pub orbit_axis_ratio: f64,
     /// Monte-Carlo replicates for the 95 % intervals.
     #[arg(long, default_value_t = 200)]
     pub monte_carlo: usize,
@@ -174,6 +184,11 @@ impl PipelineArgs {
         } else {
             self.arrangement_planes(conductors)?
         };
+        let r = self.orbit_axis_ratio;
+        if !(0.0..=1.0).contains(&r) {
+            bail!("--orbit-axis-ratio {r}: must be from 0 (purely vertical motion) to 1 (a circular orbit), the orbit's minor over its major axis");
+        }
+        cfg.measure.noise.unobserved_orbit_axis_ratio = r;
         cfg.measure.monte_carlo = self.monte_carlo;
         cfg.measure.seed = self.mc_seed;
         Ok(cfg)
