@@ -146,15 +146,11 @@ fn measure_reports_amplitude_and_frequency_near_the_truth() {
 #[test]
 fn the_stated_orbit_ratio_sets_the_allowance_for_unseen_motion() {
     let cap = capture();
+    let t = tap(cap);
     let allowance = |r: &str| {
         let out = tempfile::tempdir().unwrap();
-        ok(&[
-            "measure",
-            cap.to_str().unwrap(),
-            "--click",
-            &tap(cap),
-            "--out",
-            out.path().to_str().unwrap(),
+        let mut args = measure_args(out.path().to_str().unwrap(), &t);
+        args.extend([
             "--force",
             "--no-html",
             "--overlay-every",
@@ -162,6 +158,7 @@ fn the_stated_orbit_ratio_sets_the_allowance_for_unseen_motion() {
             "--orbit-axis-ratio",
             r,
         ]);
+        ok(&args);
         let report = valid_report(out.path());
         let a = &report["details"]["conductors"][0]["amplitude"];
         (
@@ -176,20 +173,9 @@ fn the_stated_orbit_ratio_sets_the_allowance_for_unseen_motion() {
     assert!(default > 0.0 && stated == 0.3, "{default} m at {stated}");
     for bad in ["1.5", "-0.1", "NaN"] {
         let out = tempfile::tempdir().unwrap();
-        fails(
-            &[
-                "measure",
-                cap.to_str().unwrap(),
-                "--click",
-                &tap(cap),
-                "--out",
-                out.path().to_str().unwrap(),
-                "--force",
-                "--orbit-axis-ratio",
-                bad,
-            ],
-            "--orbit-axis-ratio",
-        );
+        let mut args = measure_args(out.path().to_str().unwrap(), &t);
+        args.extend(["--force", "--orbit-axis-ratio", bad]);
+        fails(&args, "--orbit-axis-ratio");
     }
 }
 
