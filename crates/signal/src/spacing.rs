@@ -23,31 +23,34 @@ pub struct MinSpacing {
     pub static_m: f64,
 }
 
+/// The grid stations `i - 1, i` around `x` and the interpolation weight of `i`; `None`
+/// outside the stations.
+fn bracket(d: &Displacement, x: f64) -> Option<(usize, f64)> {
+    let xs = &d.stations_x_m;
+    if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
+        return None;
+    }
+    let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
+    Some((i, (x - xs[i - 1]) / (xs[i] - xs[i - 1])))
+}
+
 /// Whether the grid stations around `x` were on the mapped centreline on nearly every frame
 /// ([`Displacement::on_line_throughout`]) and have no gap.
 fn seen_always(d: &Displacement, x: f64) -> bool {
-    let xs = &d.stations_x_m;
-    if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
-        return false;
-    }
-    let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
-    d.on_line_throughout(i - 1)
-        && d.on_line_throughout(i)
-        && !d.gap[i - 1].iter().chain(&d.gap[i]).any(|g| *g)
+    bracket(d, x).is_some_and(|(i, _)| {
+        d.on_line_throughout(i - 1)
+            && d.on_line_throughout(i)
+            && !d.gap[i - 1].iter().chain(&d.gap[i]).any(|g| *g)
+    })
 }
 
 /// Height (static + smoothed motion) of a conductor at station `x` and sample `j`, by linear
 /// interpolation between its grid stations; `None` outside its stations or in a gap.
 fn height(d: &Displacement, smooth: &[Vec<f64>], x: f64, j: usize) -> Option<(f64, f64)> {
-    let xs = &d.stations_x_m;
-    if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
-        return None;
-    }
-    let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
+    let (i, w) = bracket(d, x)?;
     if d.gap[i - 1][j] || d.gap[i][j] {
         return None;
     }
-    let w = (x - xs[i - 1]) / (xs[i] - xs[i - 1]);
     let lerp = |a: f64, b: f64| a + w * (b - a);
     let st = lerp(d.static_z_m[i - 1], d.static_z_m[i]);
     Some((st + lerp(smooth[i - 1][j], smooth[i][j]), st))
@@ -56,12 +59,7 @@ fn height(d: &Displacement, smooth: &[Vec<f64>], x: f64, j: usize) -> Option<(f6
 /// Static height of a conductor at station `x` above the camera, metres, by linear
 /// interpolation; `None` outside its stations.
 pub fn static_height(d: &Displacement, x: f64) -> Option<f64> {
-    let xs = &d.stations_x_m;
-    if xs.len() < 2 || x < xs[0] || x > xs[xs.len() - 1] {
-        return None;
-    }
-    let i = xs.partition_point(|&v| v < x).clamp(1, xs.len() - 1);
-    let w = (x - xs[i - 1]) / (xs[i] - xs[i - 1]);
+    let (i, w) = bracket(d, x)?;
     Some(d.static_z_m[i - 1] + w * (d.static_z_m[i] - d.static_z_m[i - 1]))
 }
 
