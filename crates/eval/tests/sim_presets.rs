@@ -206,6 +206,41 @@ fn a_four_bundle_phase_is_tracked_from_its_centre() {
 }
 
 #[test]
+fn a_four_bundle_followed_onto_a_neighbouring_sub_line_is_centred_on_frame_0() {
+    // suqian seed 1's upper 4-bundle: the init trace loses its sub-line at u ~ 875 and takes
+    // up the one above, 4.9 px off. The centre then sat a sub-line's gap high over the right
+    // quarter of frame 0, the memory's anchor, and the amplitude read 1.650 m for 1.600.
+    let sim = Simulation::new(&Scene::preset("suqian", 1).unwrap()).unwrap();
+    let mut rgb = Default::default();
+    sim.render(0, &mut rgb, None);
+    let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb));
+    for clicks in [[638.37, 349.17], [639.36, 339.6], [640.0, 331.0]] {
+        let taps = adsorb_all(f0.luma(), &[clicks], &[], &AdsorbConfig::default()).unwrap();
+        let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
+        let (_, r) = TrackSession::start(
+            &LineFactory::default(),
+            &f0,
+            &prompts,
+            SessionConfig::default(),
+        )
+        .unwrap();
+        let cl = r.conductors[0].centreline.as_ref().expect("a centreline");
+        let truth = sim.true_centreline_px(0, 0);
+        let worst = cl
+            .points_px
+            .iter()
+            .filter_map(|p| {
+                let i = truth.partition_point(|q| q[0] < p[0]);
+                let (a, b) = (truth.get(i.checked_sub(1)?)?, truth.get(i)?);
+                let t = (p[0] - a[0]) / (b[0] - a[0]).max(1e-9);
+                Some((p[1] - (a[1] + t * (b[1] - a[1]))).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 1.5, "tap {clicks:?}: {worst:.2} px off the bundle's centre");
+    }
+}
+
+#[test]
 fn taps_beside_clutter_find_their_own_conductor() {
     // Taps of `gallop eval` that went astray: beside lianyungang's lowest phase the sky
     // darkens towards a cloud bank (the conductor read as a soft band and was set aside), and

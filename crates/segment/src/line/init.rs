@@ -75,6 +75,11 @@ impl LineTracker {
                 contrast = look.contrast;
                 width = look.width_px;
             }
+            if offsets.len() > 1 {
+                pts = onto_seed_sub_line(&pts, seed_line[0], &offsets, |x| {
+                    sub_scale(seed_line[0], growth, x)
+                });
+            }
             for p in pts {
                 u.push(p[0]);
                 v.push(p[1] + shift * sub_scale(seed_line[0], growth, p[0]));
@@ -368,6 +373,156 @@ pub(super) fn bundle_growth(
         return 0.0;
     }
     gallop_imgproc::stats::median_in_place(&mut rates)
+}
+
+/// Points at each end of a run of the trace whose straight line is carried to the next run
+/// (after the `HOP_END_SKIP` next to the junction).
+const HOP_SLOPE_POINTS: usize = 30;
+const HOP_END_SKIP: usize = 2;
+
+/// A step between neighbouring points of this share of the sub-lines' smallest gap off the
+/// run's line (or a jump of more than `HOP_RUN_GAP_COLS` columns) ends a run; a step between
+/// runs matched to a gap between sub-lines to within `HOP_MATCH_SHARE` of it is a hop.
+const HOP_MIN_SHARE: f64 = 0.5;
+/// Points before a step whose straight line predicts the next row.
+const HOP_BREAK_POINTS: usize = 12;
+const HOP_MATCH_SHARE: f64 = 0.3;
+const HOP_RUN_GAP_COLS: f64 = 3.0;
+
+/// Runs shorter than this are left out: the follower's points between two sub-lines, where
+/// it was taking one up again.
+const HOP_MIN_RUN: usize = 5;
+
+/// The trace `pts` (ordered by u, on the sub-line at offset 0 of `offsets` at column `u0`)
+/// moved back onto that sub-line where the follower hopped to a neighbour. Where a bundle's
+/// sub-lines are hidden for a few columns (a spacer, a flake) the follower takes up whichever
+/// sub-line it meets again; the centre, put at a fixed shift from the followed line, then
+/// steps by a sub-line's gap for the rest of the trace (suqian's 4-bundles: 5.4 px over the
+/// last quarter of frame 0, which is the memory's anchor, and +3 % amplitude there).
+///
+/// The trace is cut into runs where it steps off its own line or jumps columns; each run is
+/// on one sub-line. From the seed's run outwards both ways, the next run's line at the
+/// junction is compared with the last one's (both straight over `HOP_SLOPE_POINTS`), and a
+/// step that matches a gap between two sub-lines moves it to that sub-line; each point is
+/// then moved by its sub-line's offset. `scale(u)` is the bundle's spread along the image.
+pub(super) fn onto_seed_sub_line(
+    pts: &[[f64; 2]],
+    u0: f64,
+    offsets: &[f64],
+    scale: impl Fn(f64) -> f64,
+) -> Points {
+    let gap = min_spacing(offsets);
+    let Some(seed_sub) = (0..offsets.len())
+        .min_by(|&a, &b| offsets[a].abs().total_cmp(&offsets[b].abs()))
+        .filter(|_| pts.len() >= 2 && gap.is_finite() && gap > 0.0)
+    else {
+        return pts.to_vec();
+    };
+    // Runs as index ranges.
+    let mut runs: Vec<std::ops::Range<usize>> = Vec::new();
+    let mut start = 0;
+    for i in 1..=pts.len() {
+        let breaks = i == pts.len() || {
+            let (p, q) = (pts[i - 1], pts[i]);
+            let run = &pts[start.max(i.saturating_sub(HOP_BREAK_POINTS))..i];
+            let predicted = line_at(run, q[0]).unwrap_or(p[1]);
+            q[0] - p[0] > HOP_RUN_GAP_COLS
+                || (q[1] - predicted).abs() >= HOP_MIN_SHARE * gap * scale(q[0])
+        };
+        if breaks {
+            runs.push(start..i);
+            start = i;
+        }
+    }
+    let Some(seed_run) = runs
+        .iter()
+        .position(|r| pts[r.end - 1][0] >= u0)
+        .or(runs.len().checked_sub(1))
+    else {
+        return pts.to_vec();
+    };
+    // The sub-line of each kept run (None: too short, left out).
+    let mut sub: Vec<Option<usize>> = vec![None; runs.len()];
+    sub[seed_run] = Some(seed_sub);
+    let off = |k: usize, u: f64| (offsets[k] - offsets[seed_sub]) * scale(u);
+    for way in [1i64, -1] {
+        let mut cur = seed_run;
+        let mut r = seed_run as i64 + way;
+        while (0..runs.len() as i64).contains(&r) {
+            let next = r as usize;
+            r += way;
+            if runs[next].len() < HOP_MIN_RUN {
+                continue;
+            }
+            let (a, b) = (&pts[runs[cur].clone()], &pts[runs[next].clone()]);
+            // The ends that face each other, without their points next to the junction
+            // (where the follower lost or took up the line).
+            let facing = |run: &'_ [[f64; 2]], at_start: bool| -> Vec<[f64; 2]> {
+                let skip = if run.len() >= 2 * HOP_END_SKIP + HOP_MIN_RUN {
+                    HOP_END_SKIP
+                } else {
+                    0
+                };
+                let kept = if at_start {
+                    &run[skip..]
+                } else {
+                    &run[..run.len() - skip]
+                };
+                let n = kept.len().min(HOP_SLOPE_POINTS);
+                if at_start {
+                    kept[..n].to_vec()
+                } else {
+                    kept[kept.len() - n..].to_vec()
+                }
+            };
+            let (a_end, b_end) = (facing(a, way < 0), facing(b, way > 0));
+            let u_mid = 0.5
+                * (a_end[if way > 0 { a_end.len() - 1 } else { 0 }][0]
+                    + b_end[if way > 0 { 0 } else { b_end.len() - 1 }][0]);
+            let c = sub[cur].unwrap_or(seed_sub);
+            let (Some(va), Some(vb)) = (line_at(&a_end, u_mid), line_at(&b_end, u_mid)) else {
+                continue;
+            };
+            let target = off(c, u_mid) + (vb - va);
+            let k = (0..offsets.len())
+                .min_by(|&x, &y| {
+                    (off(x, u_mid) - target)
+                        .abs()
+                        .total_cmp(&(off(y, u_mid) - target).abs())
+                })
+                .filter(|&k| (off(k, u_mid) - target).abs() <= HOP_MATCH_SHARE * gap * scale(u_mid))
+                .unwrap_or(c);
+            sub[next] = Some(k);
+            cur = next;
+        }
+    }
+    runs.iter()
+        .zip(&sub)
+        .filter_map(|(r, s)| s.map(|k| (r, k)))
+        .flat_map(|(r, k)| {
+            pts[r.clone()]
+                .iter()
+                .map(move |p| [p[0], p[1] - off(k, p[0])])
+        })
+        .collect()
+}
+
+/// The row at column `u` of the least-squares straight line through `pts` (the last point's
+/// row when fewer than 3; `None` when empty).
+fn line_at(pts: &[[f64; 2]], u: f64) -> Option<f64> {
+    let last = *pts.last()?;
+    if pts.len() < 3 {
+        return Some(last[1]);
+    }
+    let n = pts.len() as f64;
+    let (mu, mv) = pts
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p[0] / n, a.1 + p[1] / n));
+    let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |a, p| {
+        (a.0 + (p[0] - mu) * (p[1] - mv), a.1 + (p[0] - mu).powi(2))
+    });
+    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    Some(mv + slope * (u - mu))
 }
 
 /// Smallest gap between neighbouring sub-lines (infinite for a single conductor), px.

@@ -493,3 +493,39 @@ fn bad_prompts_and_frames_are_clear_errors() {
         Err(SegmentError::FrameSize { .. })
     ));
 }
+
+#[test]
+fn a_trace_that_hopped_to_a_neighbouring_sub_line_is_moved_back() {
+    // A 4-bundle's trace from a seed on its second sub-line (offset 0) at u = 200: to the
+    // right it takes up the sub-line above at u = 300 and the one below at u = 420; to the
+    // left it takes up the lowest at u = 80. A step that matches no gap between sub-lines (a
+    // kink of the line itself, 2.6 px at u = 500) is left as it is.
+    let offsets = [-4.9, 0.0, 6.3, 11.1];
+    let line = |u: f64| 300.0 + 0.05 * u + if u >= 500.0 { 2.6 } else { 0.0 };
+    let on = |u: f64| match u {
+        u if u < 80.0 => 11.1,
+        u if (300.0..420.0).contains(&u) => -4.9,
+        u if u >= 420.0 => 6.3,
+        _ => 0.0,
+    };
+    // Where it hops at u = 300 the follower first lost the line for 25 columns and took it
+    // up with a point between the two sub-lines, which is left out.
+    let pts: Vec<[f64; 2]> = (0..640)
+        .map(|u| u as f64)
+        .filter(|u| !(300.0..325.0).contains(u))
+        .map(|u| [u, line(u) + if u == 325.0 { -2.4 } else { on(u) }])
+        .collect();
+    let pts = onto_seed_sub_line(&pts, 200.0, &offsets, |_| 1.0);
+    assert_eq!(pts.len(), 640 - 26);
+    for p in &pts {
+        assert!(
+            (p[1] - line(p[0])).abs() < 1e-9,
+            "u {}: {:.2} px off its sub-line",
+            p[0],
+            p[1] - line(p[0])
+        );
+    }
+    // A single conductor (no gaps) is left alone.
+    let single: Vec<[f64; 2]> = (0..100).map(|u| [u as f64, 10.0]).collect();
+    assert_eq!(onto_seed_sub_line(&single, 50.0, &[0.0], |_| 1.0), single);
+}
