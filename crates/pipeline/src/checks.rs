@@ -4,6 +4,7 @@
 
 use crate::run::FrameResult;
 use gallop_capture::Frame;
+use gallop_imgproc::bundle::bundle_around;
 use gallop_imgproc::support::{support, Support};
 use gallop_prompt::Adsorbed;
 use gallop_signal::{Measurement, Quality, Status};
@@ -28,6 +29,43 @@ const MIN_IMPLIED_DIAMETER_M: f64 = 0.004;
 const MIN_HEIGHT_M: f64 = 3.0;
 /// Below this (metres) two phases would have flashed over: the taps are not on two conductors.
 const MIN_PLAUSIBLE_SPACING_M: f64 = 0.3;
+
+/// The rows of a bundle's sub-lines relative to its centreline `pts`, found around the
+/// centreline's point nearest the tap's column, and a bar that fits between them. The tap's
+/// adsorption measured the bundle relative to its own centre, which may sit off the bundle's
+/// or see no bundle at all (suqian seed 1's lower phase: one 5 px bar across two sub-lines,
+/// 5.5 px below the centre), while the tracker centres the bundle it finds itself; judged at
+/// the tap's offsets, a centreline on the bundle read as off every line. The tap's own rows
+/// and width when no bundle is centred on the centreline there (a single conductor).
+fn sub_lines_around(frame: &Frame, pts: &[[f64; 2]], tap: &Adsorbed) -> (Vec<f64>, f64) {
+    let own = (tap.sub_offsets.clone(), tap.width_px);
+    let Some(centre) = pts.iter().min_by(|a, b| {
+        (a[0] - tap.centre_px[0])
+            .abs()
+            .total_cmp(&(b[0] - tap.centre_px[0]).abs())
+    }) else {
+        return own;
+    };
+    match bundle_around(frame.luma(), *centre, tap.polarity) {
+        Some(b) if b.sub_offsets.len() > 1 => {
+            // Offsets are from the sub-line point `line_px`; the centreline's row there is
+            // the centre's, carried along its slope.
+            let centre_v = centre[1] + b.slope * (b.line_px[0] - centre[0]);
+            let rows: Vec<f64> = b
+                .sub_offsets
+                .iter()
+                .map(|o| o + b.line_px[1] - centre_v)
+                .collect();
+            // As the tracker's bar: one that fits between neighbouring sub-lines.
+            let gap = rows
+                .windows(2)
+                .map(|w| (w[1] - w[0]).abs())
+                .fold(f64::INFINITY, f64::min);
+            (rows, tap.width_px.min((gap - 2.0).max(1.0)))
+        }
+        _ => own,
+    }
+}
 
 /// What the checks saw of one conductor over the frames judged.
 #[derive(Debug, Clone, Default)]
@@ -58,6 +96,9 @@ pub struct Checks {
     records: Vec<(usize, Vec<Seen>)>,
     /// Each conductor's extent on the first frame it was checked on (the tap's own verdict).
     first_extent: Vec<Option<f64>>,
+    /// Each conductor's sub-lines, rows from its centreline, and the bar width to look for
+    /// them with, found on the first frame it was checked on (see [`sub_lines_around`]).
+    sub_lines: Vec<Option<(Vec<f64>, f64)>>,
     analysed: usize,
 }
 
@@ -71,6 +112,9 @@ impl Checks {
             .collect();
         if self.first_extent.len() < centrelines.len() {
             self.first_extent.resize(centrelines.len(), None);
+        }
+        if self.sub_lines.len() < centrelines.len() {
+            self.sub_lines.resize(centrelines.len(), None);
         }
         let mut seen: Vec<Seen> = result
             .conductors
@@ -90,25 +134,19 @@ impl Checks {
         self.analysed += 1;
         if k.is_multiple_of(EVERY_FRAMES) {
             let width = frame.luma().width() as f64;
-            for (((c, pts), p), extent) in seen
+            for ((((c, pts), p), extent), subs) in seen
                 .iter_mut()
                 .zip(&centrelines)
                 .zip(prompts)
                 .zip(self.first_extent.iter_mut())
+                .zip(self.sub_lines.iter_mut())
             {
                 let Some(pts) = pts else { continue };
                 if extent.is_none() && pts.len() >= 2 {
                     *extent = Some((pts[pts.len() - 1][0] - pts[0][0]).abs() / width);
                 }
-                let s: Support = support(
-                    frame.luma(),
-                    pts,
-                    &p.sub_offsets,
-                    p.polarity,
-                    p.width_px,
-                    2.0,
-                    4.0,
-                );
+                let (subs, width_px) = subs.get_or_insert_with(|| sub_lines_around(frame, pts, p));
+                let s: Support = support(frame.luma(), pts, subs, p.polarity, *width_px, 2.0, 4.0);
                 if s.points > 0 {
                     c.support = Some((s.on_line_fraction, s.longest_gap_fraction));
                 }
@@ -122,6 +160,7 @@ impl Checks {
         Checks {
             records: self.records[k.min(self.records.len())..].to_vec(),
             first_extent: self.first_extent.clone(),
+            sub_lines: self.sub_lines.clone(),
             analysed: self.analysed,
         }
     }
@@ -385,6 +424,7 @@ mod tests {
             records,
             first_extent: vec![Some(0.9)],
             analysed: 40,
+            ..Default::default()
         }
     }
 
@@ -433,5 +473,67 @@ mod tests {
         c.forget(20);
         assert_eq!(c.conductors().remove(0).checked_frames, 2);
         assert!(!late.not_conductor_like(), "the tap's extent is kept");
+    }
+}
+
+#[cfg(test)]
+mod bundle_tests {
+    use super::*;
+    use gallop_capture::LumaImage;
+    use gallop_imgproc::ridge::Polarity;
+    use gallop_imgproc::synth::frame_from_luma;
+
+    #[test]
+    fn a_bundle_centreline_is_judged_at_the_sub_lines_found_around_it() {
+        // A 4-bundle, sub-lines 2 px wide at rows 40, 46, 52, 58 (centre 49), on a plain sky
+        // with a little noise. The tap's adsorption saw one wide bar across the two lower
+        // sub-lines, 6 px below the centre, and no bundle; the centreline runs at the
+        // bundle's centre, as the tracker puts it.
+        let luma = LumaImage::from_fn(400, 100, |u, v| {
+            let on = [40u32, 46, 52, 58].iter().any(|&r| v == r || v == r + 1);
+            let noise = ((u * 7919 + v * 104_729) % 17) as f32 / 17.0 * 0.01;
+            image::Luma([if on { 0.35 } else { 0.6 } + noise])
+        });
+        let frame = frame_from_luma(0, 0.0, &luma);
+        let tap = Adsorbed {
+            tap: 0,
+            tap_px: [200.0, 55.0],
+            init_px: [200.0, 55.0],
+            centre_px: [200.0, 55.5],
+            line_px: [200.0, 55.5],
+            sub_offsets: vec![0.0],
+            tangent: [1.0, 0.0],
+            polarity: Polarity::Dark,
+            width_px: 5.0,
+            edge_px: 0.0,
+            snr: 10.0,
+            moved_px: 0.0,
+        };
+        let pts: Vec<[f64; 2]> = (0..400).map(|u| [u as f64, 49.5]).collect();
+        let (rows, width) = sub_lines_around(&frame, &pts, &tap);
+        assert_eq!(rows.len(), 4, "{rows:?}");
+        for (r, want) in rows.iter().zip([-9.0, -3.0, 3.0, 9.0]) {
+            assert!((r - want).abs() < 1.0, "{rows:?}");
+        }
+        assert!(width <= 4.0, "a bar between the sub-lines: {width}");
+        let judged = support(frame.luma(), &pts, &rows, Polarity::Dark, width, 2.0, 4.0);
+        assert!(judged.on_line_fraction > 0.95, "{judged:?}");
+        // At the tap's own offsets and width, the same centreline was off every line.
+        let at_tap = support(
+            frame.luma(),
+            &pts,
+            &tap.sub_offsets,
+            Polarity::Dark,
+            5.0,
+            2.0,
+            4.0,
+        );
+        assert!(at_tap.on_line_fraction < 0.5, "{at_tap:?}");
+        // A single conductor keeps the tap's own.
+        let single = LumaImage::from_fn(400, 100, |_, v| {
+            image::Luma([if v == 49 || v == 50 { 0.35 } else { 0.6 }])
+        });
+        let one = sub_lines_around(&frame_from_luma(0, 0.0, &single), &pts, &tap);
+        assert_eq!(one, (vec![0.0], 5.0));
     }
 }
