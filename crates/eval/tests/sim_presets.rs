@@ -21,12 +21,13 @@ struct Scores {
 }
 
 fn run(preset: &str, frames: usize) -> Scores {
-    run_from(preset, frames, None)
+    run_from(preset, 1, frames, None)
 }
 
-/// As [`run`], from the given taps (default: each conductor's centre column, 8 px below).
-fn run_from(preset: &str, frames: usize, taps: Option<&[[f64; 2]]>) -> Scores {
-    let sim = Simulation::new(&Scene::preset(preset, 1).unwrap()).unwrap();
+/// As [`run`], with seed `seed`, from the given taps (default: each conductor's centre column,
+/// 8 px below).
+fn run_from(preset: &str, seed: u64, frames: usize, taps: Option<&[[f64; 2]]>) -> Scores {
+    let sim = Simulation::new(&Scene::preset(preset, seed).unwrap()).unwrap();
     let (mut rgb, mut labels) = Default::default();
     sim.render(0, &mut rgb, Some(&mut labels));
     let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb.clone()));
@@ -139,7 +140,12 @@ fn a_crossing_sweeping_along_the_image_does_not_pull_the_far_conductor_over() {
     // `gallop eval`'s taps, at the left: the two conductors gallop out of phase, so their
     // crossing sweeps across hundreds of columns, and the far one's curve used to make a
     // detour onto the near one there (tolerant IoU 0.74, 4 ID switches per 500 frames).
-    let s = run_from("crossing", 40, Some(&[[256.85, 318.42], [259.19, 366.08]]));
+    let s = run_from(
+        "crossing",
+        1,
+        40,
+        Some(&[[256.85, 318.42], [259.19, 366.08]]),
+    );
     for c in 0..2 {
         assert_eq!(s.present[c], s.frames, "conductor {c} lost");
         assert_eq!(s.switches[c], 0, "conductor {c} switched");
@@ -236,7 +242,32 @@ fn a_four_bundle_followed_onto_a_neighbouring_sub_line_is_centred_on_frame_0() {
                 Some((p[1] - (a[1] + t * (b[1] - a[1]))).abs())
             })
             .fold(0.0, f64::max);
-        assert!(worst < 1.5, "tap {clicks:?}: {worst:.2} px off the bundle's centre");
+        assert!(
+            worst < 1.5,
+            "tap {clicks:?}: {worst:.2} px off the bundle's centre"
+        );
+    }
+}
+
+#[test]
+fn a_four_bundle_whose_tap_lands_between_its_inner_sub_lines_is_tracked_as_a_bundle() {
+    // suqian seed 15's lower phase: the eval operator's tap adsorbs to a 9 px bar across the
+    // bundle's inner pair, where no sub-line is found beside it. Tracked as one wide
+    // conductor, its centre matched a sub-line's gap above or below the bundle frame by
+    // frame (5-7 px off) and the amplitude read +61 %.
+    let s = run_from(
+        "suqian",
+        15,
+        20,
+        Some(&[[640.443, 333.437], [640.572, 462.186]]),
+    );
+    for c in 0..2 {
+        assert_eq!(s.present[c], s.frames, "conductor {c} lost");
+        assert!(
+            s.distance_px[c] <= 0.6,
+            "conductor {c}: {} px",
+            s.distance_px[c]
+        );
     }
 }
 

@@ -40,9 +40,26 @@ impl LineTracker {
             // The object is the bundle the tap landed on (one sub-conductor of it): the
             // traced line is moved to the bundle's centre, and the sub-lines are remembered
             // relative to it.
-            let offsets = detect_bundle(luma, seed_line, a.slope(), look.polarity);
+            let mut offsets = detect_bundle(luma, seed_line, a.slope(), look.polarity);
             let mut look = look;
-            if offsets.len() > 1 {
+            // Where the trace runs between a bundle's sub-lines rather than on one.
+            let mut between = 0.0;
+            if offsets.len() == 1 {
+                // A bar as wide as a bundle's inner pair answers between them, at the bundle's
+                // centre, and no sub-line is found beside it (suqian seed 15's lower phase:
+                // a 9 px bar, tracked as one wide conductor that matched a sub-line's gap
+                // above or below the bundle frame by frame, +61 % amplitude). A bundle
+                // centred on the traced line is that line's: the trace is kept (a bar that
+                // fits between the sub-lines follows them for a few columns only), and the
+                // sub-lines are put relative to it.
+                if let Some(b) = bundle_around(luma, seed_line, look.polarity)
+                    .filter(|b| b.sub_offsets.len() > 1)
+                {
+                    between = b.line_px[1] - seed_line[1];
+                    offsets = b.sub_offsets.iter().map(|o| o + between).collect();
+                }
+            }
+            if offsets.len() > 1 && between == 0.0 {
                 let sub_w = (min_spacing(&offsets) - 2.0).max(1.0);
                 if look.width_px > sub_w {
                     // The first look's bar spanned two sub-lines: follow one with a bar that
@@ -62,7 +79,10 @@ impl LineTracker {
             }
             let shift = offsets.iter().sum::<f64>() / offsets.len() as f64;
             let growth = if offsets.len() > 1 {
-                bundle_growth(luma, &pts, seed_line[0], &offsets, look.polarity)
+                // Measured from points on a sub-line.
+                let on_sub: Points = pts.iter().map(|p| [p[0], p[1] + between]).collect();
+                let sub_offsets: Vec<f64> = offsets.iter().map(|o| o - between).collect();
+                bundle_growth(luma, &on_sub, seed_line[0], &sub_offsets, look.polarity)
             } else {
                 0.0
             };
@@ -75,7 +95,7 @@ impl LineTracker {
                 contrast = look.contrast;
                 width = look.width_px;
             }
-            if offsets.len() > 1 {
+            if offsets.len() > 1 && between == 0.0 {
                 pts = onto_seed_sub_line(&pts, seed_line[0], &offsets, |x| {
                     sub_scale(seed_line[0], growth, x)
                 });
