@@ -467,6 +467,17 @@ fn ls_line(x: &[f64], y: &[f64]) -> (f64, f64) {
     (my - b * mx, b)
 }
 
+/// The least-squares straight line through `pts` (`[u, v]`, at least one): the row at
+/// `u = 0` and the slope dv/du (0 when all share one column).
+pub fn fit_line(pts: &[[f64; 2]]) -> (f64, f64) {
+    let n = pts.len().max(1) as f64;
+    let (mu, mv) = pts
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p[0] / n, a.1 + p[1] / n));
+    let slope = ls_slope(pts.iter());
+    (mv - slope * mu, slope)
+}
+
 /// Least-squares slope dv/du of a set of points.
 fn ls_slope<'a>(pts: impl Iterator<Item = &'a [f64; 2]> + Clone) -> f64 {
     let n = pts.clone().count() as f64;

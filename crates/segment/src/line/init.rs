@@ -404,10 +404,11 @@ const HOP_END_SKIP: usize = 2;
 /// run's line (or a jump of more than `HOP_RUN_GAP_COLS` columns) ends a run; a step between
 /// runs matched to a gap between sub-lines to within `HOP_MATCH_SHARE` of it is a hop.
 const HOP_MIN_SHARE: f64 = 0.5;
-/// Points before a step whose straight line predicts the next row.
-const HOP_BREAK_POINTS: usize = 12;
 const HOP_MATCH_SHARE: f64 = 0.3;
 const HOP_RUN_GAP_COLS: f64 = 3.0;
+
+/// Points before a step whose straight line predicts the next row.
+const HOP_BREAK_POINTS: usize = 12;
 
 /// Runs shorter than this are left out: the follower's points between two sub-lines, where
 /// it was taking one up again.
@@ -534,15 +535,8 @@ fn line_at(pts: &[[f64; 2]], u: f64) -> Option<f64> {
     if pts.len() < 3 {
         return Some(last[1]);
     }
-    let n = pts.len() as f64;
-    let (mu, mv) = pts
-        .iter()
-        .fold((0.0, 0.0), |a, p| (a.0 + p[0] / n, a.1 + p[1] / n));
-    let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |a, p| {
-        (a.0 + (p[0] - mu) * (p[1] - mv), a.1 + (p[0] - mu).powi(2))
-    });
-    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-    Some(mv + slope * (u - mu))
+    let (v0, slope) = gallop_imgproc::trace::fit_line(pts);
+    Some(v0 + slope * u)
 }
 
 /// Smallest gap between neighbouring sub-lines (infinite for a single conductor), px.
