@@ -272,6 +272,51 @@ fn a_four_bundle_whose_tap_lands_between_its_inner_sub_lines_is_tracked_as_a_bun
 }
 
 #[test]
+fn a_tap_on_a_four_bundles_centre_is_taken_there() {
+    // The natural tap on a 500 kV phase is the middle of its bundle, in the sky between the
+    // sub-lines: on suqian seed 1's upper phase (still camera) the adsorption took a tangent
+    // across the bundle, put the centre 5.6 px high on sub-lines that are not there, and the
+    // tracker refused ("followed over 11 columns only").
+    let mut scene = Scene::preset("suqian", 1).unwrap();
+    scene.shake.rms_deg = 0.0;
+    let sim = Simulation::new(&scene).unwrap();
+    let mut rgb = Default::default();
+    sim.render(0, &mut rgb, None);
+    let f0 = Frame::new(0, 0.0, Pixels::Rgb8(rgb));
+    for c in 0..2 {
+        let truth = sim.true_centreline_px(c, 0);
+        let at = |u: f64| {
+            let i = truth
+                .partition_point(|q| q[0] < u)
+                .clamp(1, truth.len() - 1);
+            let (a, b) = (truth[i - 1], truth[i]);
+            a[1] + (u - a[0]) / (b[0] - a[0]).max(1e-9) * (b[1] - a[1])
+        };
+        for u in [560.0, 640.0, 720.0] {
+            let tap = [u, at(u)];
+            let taps = adsorb_all(f0.luma(), &[tap], &[], &AdsorbConfig::default()).unwrap();
+            assert!(
+                (taps[0].centre_px[1] - at(taps[0].centre_px[0])).abs() < 1.5,
+                "conductor {c}, tap {tap:?} on the centre: adsorbed to {:?}",
+                taps[0].centre_px
+            );
+            let prompts: Vec<_> = taps.iter().map(|t| prompts_for(t, &[])).collect();
+            let started = TrackSession::start(
+                &LineFactory::default(),
+                &f0,
+                &prompts,
+                SessionConfig::default(),
+            );
+            assert!(
+                started.is_ok(),
+                "conductor {c}, tap {tap:?}: {:?}",
+                started.err()
+            );
+        }
+    }
+}
+
+#[test]
 fn taps_beside_clutter_find_their_own_conductor() {
     // Taps of `gallop eval` that went astray: beside lianyungang's lowest phase the sky
     // darkens towards a cloud bank (the conductor read as a soft band and was set aside), and

@@ -678,6 +678,35 @@ pub(super) struct Excluded {
 
 /// Moves an adsorbed sub-conductor to the centre of its bundle, if it is one.
 fn with_bundle(luma: &LumaImage, mut a: Adsorbed) -> Adsorbed {
+    // A tap on a bundle's centre, where a crew taps a 500 kV phase, lies in the sky between
+    // its sub-lines: the line found next to it carries a tangent taken across the bundle,
+    // and the cross-section along it is smeared into sub-lines that are not there (suqian
+    // seed 1's upper phase: the centre put 5.6 px high, and no tracker could follow from
+    // it). The bundle centred on the tap, found over every slope, is the one tapped when
+    // what was adsorbed lies across it (one of its sub-lines, or a bar over two of them): a
+    // tap in the sky beside a single wire can be the centre of noise that looks like a
+    // bundle, with the wire far outside it.
+    let has_adsorbed_line = |b: &bundle::CentredBundle| {
+        let row = |o: f64| b.line_px[1] + o + b.slope * (a.centre_px[0] - b.line_px[0]);
+        let lo = b.sub_offsets.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = b
+            .sub_offsets
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        b.sub_offsets.len() > 1
+            && (row(lo) - SAME_SUB_LINE_PX..=row(hi) + SAME_SUB_LINE_PX).contains(&a.centre_px[1])
+    };
+    if let Some(b) = bundle::bundle_around(luma, a.tap_px, a.polarity).filter(has_adsorbed_line) {
+        let mean = b.sub_offsets.iter().sum::<f64>() / b.sub_offsets.len() as f64;
+        let n = b.slope.hypot(1.0);
+        a.line_px = b.line_px;
+        a.centre_px = [b.line_px[0], b.line_px[1] + mean];
+        a.tangent = [1.0 / n, b.slope / n];
+        a.sub_offsets = b.sub_offsets.iter().map(|o| o - mean).collect();
+        a.moved_px = (a.centre_px[0] - a.tap_px[0]).hypot(a.centre_px[1] - a.tap_px[1]);
+        return a;
+    }
     let offsets = bundle::detect_bundle(luma, a.centre_px, a.slope(), a.polarity);
     if offsets.len() > 1 {
         let mean = offsets.iter().sum::<f64>() / offsets.len() as f64;
@@ -688,6 +717,9 @@ fn with_bundle(luma: &LumaImage, mut a: Adsorbed) -> Adsorbed {
     }
     a
 }
+
+/// What was adsorbed lies across a bundle when it is within this of its outer rows, px.
+const SAME_SUB_LINE_PX: f64 = 1.5;
 
 /// How many too-wide picks one tap may set aside before giving up.
 const MAX_WIDE_REJECTIONS: usize = 6;
