@@ -42,8 +42,9 @@ impl LineTracker {
             // relative to it.
             let mut offsets = detect_bundle(luma, seed_line, a.slope(), look.polarity);
             let mut look = look;
-            // Where the trace runs between a bundle's sub-lines rather than on one.
-            let mut between = 0.0;
+            // Rows from the trace to the sub-line nearest it, where the trace runs between a
+            // bundle's sub-lines rather than on one.
+            let mut between: Option<f64> = None;
             if offsets.len() == 1 {
                 // A bar as wide as a bundle's inner pair answers between them, at the bundle's
                 // centre, and no sub-line is found beside it (suqian seed 15's lower phase:
@@ -55,11 +56,12 @@ impl LineTracker {
                 if let Some(b) = bundle_around(luma, seed_line, look.polarity)
                     .filter(|b| b.sub_offsets.len() > 1)
                 {
-                    between = b.line_px[1] - seed_line[1];
-                    offsets = b.sub_offsets.iter().map(|o| o + between).collect();
+                    let d = b.line_px[1] - seed_line[1];
+                    offsets = b.sub_offsets.iter().map(|o| o + d).collect();
+                    between = Some(d);
                 }
             }
-            if offsets.len() > 1 && between == 0.0 {
+            if offsets.len() > 1 && between.is_none() {
                 let sub_w = (min_spacing(&offsets) - 2.0).max(1.0);
                 if look.width_px > sub_w {
                     // The first look's bar spanned two sub-lines: follow one with a bar that
@@ -80,8 +82,9 @@ impl LineTracker {
             let shift = offsets.iter().sum::<f64>() / offsets.len() as f64;
             let growth = if offsets.len() > 1 {
                 // Measured from points on a sub-line.
-                let on_sub: Points = pts.iter().map(|p| [p[0], p[1] + between]).collect();
-                let sub_offsets: Vec<f64> = offsets.iter().map(|o| o - between).collect();
+                let d = between.unwrap_or(0.0);
+                let on_sub: Points = pts.iter().map(|p| [p[0], p[1] + d]).collect();
+                let sub_offsets: Vec<f64> = offsets.iter().map(|o| o - d).collect();
                 bundle_growth(luma, &on_sub, seed_line[0], &sub_offsets, look.polarity)
             } else {
                 0.0
@@ -95,7 +98,7 @@ impl LineTracker {
                 contrast = look.contrast;
                 width = look.width_px;
             }
-            if offsets.len() > 1 && between == 0.0 {
+            if offsets.len() > 1 && between.is_none() {
                 pts = onto_seed_sub_line(&pts, seed_line[0], &offsets, |x| {
                     sub_scale(seed_line[0], growth, x)
                 });
@@ -476,32 +479,13 @@ pub(super) fn onto_seed_sub_line(
                 continue;
             }
             let (a, b) = (&pts[runs[cur].clone()], &pts[runs[next].clone()]);
-            // The ends that face each other, without their points next to the junction
-            // (where the follower lost or took up the line).
-            let facing = |run: &'_ [[f64; 2]], at_start: bool| -> Vec<[f64; 2]> {
-                let skip = if run.len() >= 2 * HOP_END_SKIP + HOP_MIN_RUN {
-                    HOP_END_SKIP
-                } else {
-                    0
-                };
-                let kept = if at_start {
-                    &run[skip..]
-                } else {
-                    &run[..run.len() - skip]
-                };
-                let n = kept.len().min(HOP_SLOPE_POINTS);
-                if at_start {
-                    kept[..n].to_vec()
-                } else {
-                    kept[kept.len() - n..].to_vec()
-                }
-            };
+            // The ends that face each other.
             let (a_end, b_end) = (facing(a, way < 0), facing(b, way > 0));
             let u_mid = 0.5
                 * (a_end[if way > 0 { a_end.len() - 1 } else { 0 }][0]
                     + b_end[if way > 0 { 0 } else { b_end.len() - 1 }][0]);
             let c = sub[cur].unwrap_or(seed_sub);
-            let (Some(va), Some(vb)) = (line_at(&a_end, u_mid), line_at(&b_end, u_mid)) else {
+            let (Some(va), Some(vb)) = (line_at(a_end, u_mid), line_at(b_end, u_mid)) else {
                 continue;
             };
             let target = off(c, u_mid) + (vb - va);
@@ -526,6 +510,27 @@ pub(super) fn onto_seed_sub_line(
                 .map(move |p| [p[0], p[1] - off(k, p[0])])
         })
         .collect()
+}
+
+/// The up to `HOP_SLOPE_POINTS` points of `run` at its start (or end) that face a junction,
+/// without the `HOP_END_SKIP` next to it, where the follower lost or took up the line.
+fn facing(run: &[[f64; 2]], at_start: bool) -> &[[f64; 2]] {
+    let skip = if run.len() >= 2 * HOP_END_SKIP + HOP_MIN_RUN {
+        HOP_END_SKIP
+    } else {
+        0
+    };
+    let kept = if at_start {
+        &run[skip..]
+    } else {
+        &run[..run.len() - skip]
+    };
+    let n = kept.len().min(HOP_SLOPE_POINTS);
+    if at_start {
+        &kept[..n]
+    } else {
+        &kept[kept.len() - n..]
+    }
 }
 
 /// The row at column `u` of the least-squares straight line through `pts` (the last point's
