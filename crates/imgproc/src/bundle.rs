@@ -43,6 +43,22 @@ pub fn detect_bundle(luma: &LumaImage, seed: [f64; 2], slope: f64, polarity: Pol
     bundle_offsets(&prof, sign)
 }
 
+/// Smallest gap between neighbouring sub-lines of `offsets` (infinite for a single
+/// conductor), px.
+pub fn min_gap(offsets: &[f64]) -> f64 {
+    offsets
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The widest bar that looks at one sub-line of `offsets` without its flanks reaching the
+/// next (each sub-line's neighbours would darken them): the smallest gap less 2 px, at least
+/// 1 px.
+pub fn bar_between(offsets: &[f64]) -> f64 {
+    (min_gap(offsets) - 2.0).max(1.0)
+}
+
 /// A bundle found around its centre (see [`bundle_around`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CentredBundle {

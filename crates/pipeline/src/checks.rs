@@ -4,7 +4,7 @@
 
 use crate::run::FrameResult;
 use gallop_capture::Frame;
-use gallop_imgproc::bundle::bundle_around;
+use gallop_imgproc::bundle::{bar_between, bundle_around};
 use gallop_imgproc::support::{support, Support};
 use gallop_prompt::Adsorbed;
 use gallop_signal::{Measurement, Quality, Status};
@@ -57,11 +57,8 @@ fn sub_lines_around(frame: &Frame, pts: &[[f64; 2]], tap: &Adsorbed) -> (Vec<f64
                 .map(|o| o + b.line_px[1] - centre_v)
                 .collect();
             // As the tracker's bar: one that fits between neighbouring sub-lines.
-            let gap = rows
-                .windows(2)
-                .map(|w| (w[1] - w[0]).abs())
-                .fold(f64::INFINITY, f64::min);
-            (rows, tap.width_px.min((gap - 2.0).max(1.0)))
+            let width_px = tap.width_px.min(bar_between(&rows));
+            (rows, width_px)
         }
         _ => own,
     }

@@ -62,7 +62,7 @@ impl LineTracker {
                 }
             }
             if offsets.len() > 1 && between.is_none() {
-                let sub_w = (min_spacing(&offsets) - 2.0).max(1.0);
+                let sub_w = bar_between(&offsets);
                 if look.width_px > sub_w {
                     // The first look's bar spanned two sub-lines: follow one with a bar that
                     // fits between its neighbours.
@@ -144,13 +144,12 @@ impl LineTracker {
         let centred = bundle_around(luma, *p, Polarity::Dark)
             .and_then(|b| {
                 let a = on_point(k, *p, b.line_px, b.slope);
-                let spacing = min_spacing(&b.sub_offsets);
                 look_with_width(
                     luma,
                     a.line_px,
                     a.slope(),
                     a.polarity,
-                    (spacing - 2.0).max(1.0),
+                    bar_between(&b.sub_offsets),
                     &self.cfg.trace,
                 )
                 .map(|l| (a, l))
@@ -435,7 +434,7 @@ pub(super) fn onto_seed_sub_line(
     offsets: &[f64],
     scale: impl Fn(f64) -> f64,
 ) -> Points {
-    let gap = min_spacing(offsets);
+    let gap = min_gap(offsets);
     let Some(seed_sub) = (0..offsets.len())
         .min_by(|&a, &b| offsets[a].abs().total_cmp(&offsets[b].abs()))
         .filter(|_| pts.len() >= 2 && gap.is_finite() && gap > 0.0)
@@ -542,12 +541,4 @@ fn line_at(pts: &[[f64; 2]], u: f64) -> Option<f64> {
     }
     let (v0, slope) = gallop_imgproc::trace::fit_line(pts);
     Some(v0 + slope * u)
-}
-
-/// Smallest gap between neighbouring sub-lines (infinite for a single conductor), px.
-pub(super) fn min_spacing(offsets: &[f64]) -> f64 {
-    offsets
-        .windows(2)
-        .map(|w| (w[1] - w[0]).abs())
-        .fold(f64::INFINITY, f64::min)
 }

@@ -56,7 +56,6 @@ mod tests;
 mod track;
 mod width;
 
-use init::*;
 use paint::paint;
 use width::*;
 
@@ -65,7 +64,7 @@ use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactor
 use gallop_capture::{Frame, LumaImage};
 use gallop_imgproc::adsorb::look_of;
 use gallop_imgproc::adsorb::{adsorb, AdsorbConfig, Adsorbed};
-use gallop_imgproc::bundle::{bundle_around, detect_bundle};
+use gallop_imgproc::bundle::{bar_between, bundle_around, detect_bundle, min_gap};
 use gallop_imgproc::curve::{Curve, CurveModel};
 use gallop_imgproc::ridge::LineMeasure;
 use gallop_imgproc::ridge::{column_response, Bar, Polarity};

@@ -1,5 +1,6 @@
 //! The line tracker on synthetic scenes.
 
+use super::init::onto_seed_sub_line;
 use super::*;
 use gallop_imgproc::synth::{draw_scene, frame_from_luma, Line};
 

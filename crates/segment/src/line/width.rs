@@ -74,7 +74,7 @@ pub(super) fn measure_width(
         (Some(a), Some(b)) => scale(a.0 as f64).min(scale(b.0 as f64)),
         _ => 1.0,
     };
-    let spacing = min_spacing(offsets) * tightest;
+    let spacing = min_gap(offsets) * tightest;
     let cap = if spacing.is_finite() {
         ((spacing / 2.0).floor() as i64).max(3)
     } else {
