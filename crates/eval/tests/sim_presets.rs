@@ -272,6 +272,17 @@ fn a_four_bundle_whose_tap_lands_between_its_inner_sub_lines_is_tracked_as_a_bun
 }
 
 #[test]
+fn a_four_bundle_whose_centre_pair_nearly_touches_is_held_through_its_troughs() {
+    // wide-fittings' upper phase: a 4-bundle seen along its diagonal, two sub-conductors
+    // almost on top of each other at its centre (5.3 px apart on frame 0, 4 px at the
+    // trough). Followed as a 2-bundle with rigid offsets it was lost at every trough
+    // (video frames 16-26 first).
+    let s = run_from("wide-fittings", 1, 15, None);
+    assert_eq!(s.present[0], s.frames, "the bundle was lost");
+    assert!(s.distance_px[0] <= 1.0, "{} px", s.distance_px[0]);
+}
+
+#[test]
 fn a_tap_on_a_four_bundles_centre_is_taken_there() {
     // The natural tap on a 500 kV phase is the middle of its bundle, in the sky between the
     // sub-lines: on suqian seed 1's upper phase (still camera) the adsorption took a tangent

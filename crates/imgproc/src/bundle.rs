@@ -59,6 +59,41 @@ pub fn bar_between(offsets: &[f64]) -> f64 {
     (min_gap(offsets) - 2.0).max(1.0)
 }
 
+/// How dark (bright, for a bright line) the sky between two neighbouring sub-lines at rows
+/// `pair` (relative to `seed`, as [`detect_bundle`] gives them) stays, as a share of the
+/// shallower sub-line's darkness: 0 where the profile recovers to the background between
+/// them, near 1 where they touch. Same cross-section as [`detect_bundle`] (the median over
+/// 81 columns along `slope`); `None` off the image.
+pub fn valley_share(
+    luma: &LumaImage,
+    seed: [f64; 2],
+    slope: f64,
+    polarity: Polarity,
+    pair: [f64; 2],
+) -> Option<f64> {
+    let prof = bundle_profile(luma, seed, slope)?;
+    let dark = darkness(&prof, polarity.sign() as f64);
+    let c = BUNDLE_REACH as f64;
+    let row = |o: f64| (c + o).round().clamp(0.0, (dark.len() - 1) as f64) as usize;
+    let (a, b) = (row(pair[0].min(pair[1])), row(pair[0].max(pair[1])));
+    if b <= a + 1 {
+        return Some(1.0);
+    }
+    // Each sub-line's darkness: the deepest row within 1 px of it.
+    let peak = |k: usize| {
+        dark[k.saturating_sub(1)..=(k + 1).min(dark.len() - 1)]
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let shallower = peak(a).min(peak(b));
+    if shallower <= 0.0 {
+        return None;
+    }
+    let valley = dark[a + 1..b].iter().copied().fold(f64::INFINITY, f64::min);
+    Some((valley / shallower).max(0.0))
+}
+
 /// A bundle found around its centre (see [`bundle_around`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CentredBundle {
@@ -265,6 +300,23 @@ pub const BUNDLE_GAP_PX: f64 = 12.0;
 mod tests {
     use super::*;
     use crate::synth::{draw_scene, Line};
+
+    #[test]
+    fn the_sky_between_touching_sub_lines_stays_dark_and_between_parted_ones_does_not() {
+        // Two 3 px wires 5 px apart (2 px of sky between them, as at wide-fittings' touching
+        // pair; the tracker's threshold is 0.2), and 6 and 7 px apart (a wire's width of sky
+        // and more). Measured: 0.26, 0.07, 0.02.
+        for (gap, lo, hi) in [(5.0, 0.22, 0.5), (6.0, 0.0, 0.12), (7.0, 0.0, 0.05)] {
+            let ls = [0.0, gap].map(|o| Line::straight(0.05, 70.0 + o, 3.0));
+            let img = draw_scene(320, 160, &ls, 0.01, 0.7, 5);
+            let seed = [160.0, ls[0].v_at(160.0)];
+            let offsets = detect_bundle(&img, seed, 0.05, Polarity::Dark);
+            assert_eq!(offsets.len(), 2, "gap {gap}: {offsets:?}");
+            let share =
+                valley_share(&img, seed, 0.05, Polarity::Dark, [offsets[0], offsets[1]]).unwrap();
+            assert!((lo..=hi).contains(&share), "gap {gap}: share {share:.3}");
+        }
+    }
 
     #[test]
     fn a_bundle_is_found_around_its_centre_and_a_single_line_is_not_one() {

@@ -61,6 +61,38 @@ impl LineTracker {
                     between = Some(d);
                 }
             }
+            // Two sub-lines that barely part in the image are one line to follow, as wide as
+            // the pair. A 4-bundle seen along its diagonal shows two of its sub-conductors
+            // almost on top of each other at its centre, and their apparent gap changes as
+            // the bundle gallops (the view angle changes): `wide-fittings`' upper phase,
+            // followed as a 2-bundle with rigid offsets 5.3 px apart, was lost at every
+            // trough of its gallop, where the gap shrank to 4 px (39 of 125 frames, amplitude
+            // -21 %).
+            if offsets.len() == 2 && between.is_none() {
+                let share = valley_share(
+                    luma,
+                    seed_line,
+                    a.slope(),
+                    look.polarity,
+                    [offsets[0], offsets[1]],
+                );
+                if share.is_some_and(|s| s >= TOUCHING_SHARE) {
+                    let gap = (offsets[1] - offsets[0]).abs();
+                    let centre = [seed_line[0], seed_line[1] + 0.5 * (offsets[0] + offsets[1])];
+                    if let Some(l) = look_with_width(
+                        luma,
+                        centre,
+                        a.slope(),
+                        a.polarity,
+                        gap + look.width_px.min(gap),
+                        &self.cfg.trace,
+                    ) {
+                        look = l;
+                        pts = follow(&look, centre);
+                        offsets = vec![0.0];
+                    }
+                }
+            }
             if offsets.len() > 1 && between.is_none() {
                 let sub_w = bar_between(&offsets);
                 if look.width_px > sub_w {
@@ -542,3 +574,9 @@ fn line_at(pts: &[[f64; 2]], u: f64) -> Option<f64> {
     let (v0, slope) = gallop_imgproc::trace::fit_line(pts);
     Some(v0 + slope * u)
 }
+
+/// Share of the sub-lines' darkness the sky between two of them keeps (see
+/// [`valley_share`]) from which they are one line to follow: `detect_bundle` parts two lines
+/// whose valley keeps at most half of it; `wide-fittings`' touching pair keeps 0.29, a pair
+/// of 3 px wires with a wire's width of sky between them 0.07 (`imgproc::bundle`'s tests).
+const TOUCHING_SHARE: f64 = 0.2;

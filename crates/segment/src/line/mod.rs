@@ -64,7 +64,7 @@ use crate::{PointPrompt, SegmentError, SegmentOutput, Segmenter, SegmenterFactor
 use gallop_capture::{Frame, LumaImage};
 use gallop_imgproc::adsorb::look_of;
 use gallop_imgproc::adsorb::{adsorb, AdsorbConfig, Adsorbed};
-use gallop_imgproc::bundle::{bar_between, bundle_around, detect_bundle, min_gap};
+use gallop_imgproc::bundle::{bar_between, bundle_around, detect_bundle, min_gap, valley_share};
 use gallop_imgproc::curve::{Curve, CurveModel};
 use gallop_imgproc::ridge::LineMeasure;
 use gallop_imgproc::ridge::{column_response, Bar, Polarity};
