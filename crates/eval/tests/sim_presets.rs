@@ -283,6 +283,18 @@ fn a_four_bundle_whose_centre_pair_nearly_touches_is_held_through_its_troughs() 
 }
 
 #[test]
+fn a_wire_is_followed_past_the_clamp_on_it() {
+    // wide-fittings' lower wire (9 px) carries a clamp 27 px thick and 115 px long right of
+    // the tap: the init trace stopped there, and the tracker, which searches 96 px beyond
+    // what it has seen, never found the wire's right half (tolerant IoU 0.56). Now 0.84: the
+    // truth's mask also holds the wire under the clamp and behind the warning sphere at the
+    // image's edge, which nothing sees.
+    let s = run_from("wide-fittings", 1, 15, None);
+    assert_eq!(s.present[1], s.frames, "the wire was lost");
+    assert!(s.tolerant[1] >= 0.8, "tolerant IoU {:.3}", s.tolerant[1]);
+}
+
+#[test]
 fn a_tap_on_a_four_bundles_centre_is_taken_there() {
     // The natural tap on a 500 kV phase is the middle of its bundle, in the sky between the
     // sub-lines: on suqian seed 1's upper phase (still camera) the adsorption took a tangent

@@ -22,6 +22,10 @@ pub struct TraceConfig {
     pub search_growth_px: f64,
     /// Longest run of columns without an acceptable centre before the trace stops.
     pub max_gap_cols: usize,
+    /// Longest gap past which [`Follower::follow_both`] looks for the line's straight
+    /// continuation when the trace stopped inside the image (a fitting on the wire); 0: it
+    /// does not look.
+    pub far_gap_cols: usize,
     /// Fewest columns averaged each side along the predicted direction.
     pub min_smooth_cols: u32,
     /// Most columns averaged each side (a faint line at night).
@@ -44,6 +48,7 @@ impl Default for TraceConfig {
             search_px: 2.5,
             search_growth_px: 0.15,
             max_gap_cols: 48,
+            far_gap_cols: 0,
             min_smooth_cols: 2,
             max_smooth_cols: 16,
             target_snr: 6.0,
@@ -330,9 +335,25 @@ impl Follower<'_> {
     /// Follows the line through `seed` both ways across the whole image: the centres `[u, v]`
     /// ordered by u, the seed included. Each way is checked for a crossing taken the wrong
     /// way ([`Self::follow_untangled`]).
+    ///
+    /// With `far_gap_cols` set, a way that stopped inside the image is resumed where the line
+    /// shows again beyond the gap ([`Self::reappears_beyond`]), up to [`FAR_RESUMES`] times.
     pub fn follow_both(&self, seed: [f64; 2], slope: f64) -> Vec<[f64; 2]> {
         let mut left = self.follow_untangled(seed, slope, -1);
-        let right = self.follow_untangled(seed, slope, 1);
+        let mut right = self.follow_untangled(seed, slope, 1);
+        if self.cfg.far_gap_cols > self.cfg.max_gap_cols {
+            for (pts, dir) in [(&mut left, -1), (&mut right, 1)] {
+                for _ in 0..FAR_RESUMES {
+                    let mut way = vec![[seed[0].round(), seed[1]]];
+                    way.extend_from_slice(pts);
+                    let Some((p, s)) = self.reappears_beyond(&way, dir) else {
+                        break;
+                    };
+                    pts.push(p);
+                    pts.extend(self.follow(p, s, dir, None));
+                }
+            }
+        }
         left.reverse();
         left.push([seed[0].round(), seed[1]]);
         left.extend(right);
@@ -340,7 +361,117 @@ impl Follower<'_> {
     }
 }
 
+/// Most gaps one way of [`Follower::follow_both`] is resumed past.
+pub const FAR_RESUMES: usize = 3;
+/// Points at the end of a trace whose straight line is searched beyond a far gap.
+const FAR_FIT_POINTS: usize = 40;
+/// Columns in a row on which the line must answer beyond a far gap.
+const FAR_RUN_COLS: usize = 8;
+/// Half height of the search window beyond a far gap: the follower's, plus this share of
+/// the gap in px (the fitted slope's uncertainty), at most [`FAR_MAX_HALF_PX`].
+const FAR_GROWTH: f64 = 0.01;
+const FAR_MAX_HALF_PX: f64 = 6.0;
+/// Rows of the run beyond a far gap may step this far from each other, px.
+const FAR_RUN_TOL_PX: f64 = 1.5;
+
 impl Follower<'_> {
+    /// Where the line that `way` followed (seed first, in stepping order `dir`) shows again
+    /// beyond the gap it stopped at, and its slope there: a clamp, a sleeve or a spacer on
+    /// the wire is wider than the wire, so the wire's bar does not answer over it, and it
+    /// can be longer than `max_gap_cols` (`wide-fittings`' clamp: 115 px). The straight
+    /// line through the way's last points is searched, from where the follower gave up to
+    /// `far_gap_cols` columns past its last point, in a window that stays narrow (a slope
+    /// fitted over tens of columns holds across a fitting; a wide window would take another
+    /// line), and the line must answer there on `FAR_RUN_COLS` columns in a row, at rows that
+    /// agree, with the contrast the follower asks for. `None` when the way reached
+    /// the image's edge or nothing answers.
+    pub fn reappears_beyond(&self, way: &[[f64; 2]], dir: i64) -> Option<([f64; 2], f64)> {
+        let Follower {
+            luma,
+            look,
+            exclude,
+            cfg,
+        } = *self;
+        let width = luma.width() as i64;
+        let last = *way.last()?;
+        let end = last[0].round() as i64;
+        if way.len() < FAR_RUN_COLS || end + dir * (cfg.max_gap_cols as i64 + 1) < 0 {
+            return None;
+        }
+        let tail = &way[way.len().saturating_sub(FAR_FIT_POINTS)..];
+        let (v0, slope) = fit_line(tail);
+        let bar = Bar::for_width(look.width_px);
+        let threshold = (cfg.min_rel_contrast * look.contrast).max(cfg.min_snr * look.noise);
+        let k = look.smooth_cols as i64;
+        let (mut scratch, mut out) = (Vec::new(), Vec::new());
+        let mut run: Vec<[f64; 2]> = Vec::new();
+        for step in 1..=cfg.far_gap_cols as i64 {
+            let u = end + dir * step;
+            if u < 0 || u >= width {
+                return None;
+            }
+            let pred = v0 + slope * u as f64;
+            let r = (cfg.search_px + FAR_GROWTH * step as f64)
+                .min(FAR_MAX_HALF_PX)
+                .ceil() as i64;
+            let c = pred.round() as i64;
+            let mut acc = vec![0.0f32; (2 * r + 1) as usize];
+            let mut n = 0.0f32;
+            for du in -k..=k {
+                let uu = u + du;
+                if uu < 0 || uu >= width {
+                    continue;
+                }
+                let shift = (slope * du as f64).round() as i64;
+                column_response(
+                    luma,
+                    uu as u32,
+                    c - r + shift,
+                    c + r + shift,
+                    bar,
+                    look.polarity,
+                    &mut scratch,
+                    &mut out,
+                );
+                for (a, o) in acc.iter_mut().zip(&out) {
+                    *a += o;
+                }
+                n += 1.0;
+            }
+            let best = acc
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| {
+                    let v = (c - r + *i as i64) as f64;
+                    !exclude
+                        .iter()
+                        .any(|e| (e[0] - u as f64).hypot(e[1] - v) <= cfg.exclude_radius_px)
+                })
+                .max_by(|a, b| a.1.total_cmp(b.1));
+            // The best row must be a peak inside the window: at its edge it is the flank of
+            // something beside the line's continuation.
+            let hit = best
+                .filter(|(i, _)| *i > 0 && *i < acc.len() - 1)
+                .and_then(|(i, a)| {
+                    let v = (c - r + i as i64) as f64;
+                    let steady = run.last().is_none_or(|q| {
+                        (v - q[1] - slope * (u as f64 - q[0])).abs() <= FAR_RUN_TOL_PX
+                    });
+                    (*a / n.max(1.0) >= threshold && steady).then_some([u as f64, v])
+                });
+            match hit {
+                Some(p) => {
+                    run.push(p);
+                    if run.len() >= FAR_RUN_COLS {
+                        return Some((run[0], slope));
+                    }
+                }
+                None => run.clear(),
+            }
+        }
+        None
+    }
+
     /// As [`Self::follow`] to the image's edge, but where another line crosses at a shallow
     /// angle the two are one blur for tens of columns and the follower may come out on the
     /// wrong one. Following back from where it ended tells: if that leads to another row at
@@ -501,6 +632,56 @@ fn ls_slope<'a>(pts: impl Iterator<Item = &'a [f64; 2]> + Clone) -> f64 {
 mod tests {
     use super::*;
     use crate::synth::{blob, draw_scene, Line};
+
+    #[test]
+    fn a_trace_resumes_past_a_sleeve_on_the_wire_but_not_onto_another_line() {
+        // A 6 px wire with a flat dark sleeve on it, 120 px long and 30 px thick (the bar of
+        // a 6 px wire does not answer over it), and beyond a gap another wire 9 px lower.
+        let wire = Line::straight(0.04, 60.0, 6.0);
+        let mut img = draw_scene(640, 160, &[wire], 0.01, 0.8, 4);
+        for u in 200..320u32 {
+            let c = wire.v_at(u as f64);
+            for v in (c - 15.0).round() as u32..=(c + 15.0).round() as u32 {
+                img.put_pixel(u, v, image::Luma([0.25]));
+            }
+        }
+        let seed = [100.0, wire.v_at(100.0)];
+        let slope = wire.slope_at(100.0);
+        let near = TraceConfig::default();
+        let far = TraceConfig {
+            far_gap_cols: 320,
+            ..TraceConfig::default()
+        };
+        let look = look_at(&img, seed, slope, Polarity::Dark, &near).unwrap();
+        let trace = |cfg: &TraceConfig, img: &LumaImage| {
+            Follower {
+                luma: img,
+                look: &look,
+                exclude: &[],
+                cfg,
+            }
+            .follow_both(seed, slope)
+        };
+        let short = trace(&near, &img);
+        assert!(short.last().unwrap()[0] < 220.0, "{:?}", short.last());
+        let long = trace(&far, &img);
+        assert!(long.last().unwrap()[0] >= 638.0, "{:?}", long.last());
+        for p in long.iter().filter(|p| p[0] < 195.0 || p[0] > 325.0) {
+            assert!((p[1] - wire.v_at(p[0])).abs() < 1.0, "{p:?} off the wire");
+        }
+        // The wire ends at u = 200; another one starts at 330, 9 px lower.
+        let ends = Line {
+            u_range: [0.0, 200.0],
+            ..wire
+        };
+        let other = Line {
+            u_range: [330.0, 640.0],
+            ..Line::straight(0.04, 69.0, 6.0)
+        };
+        let img = draw_scene(640, 160, &[ends, other], 0.01, 0.8, 4);
+        let pts = trace(&far, &img);
+        assert!(pts.last().unwrap()[0] < 220.0, "{:?}", pts.last());
+    }
 
     #[test]
     fn follows_a_sagging_line_across_gaps_and_past_a_crossing() {

@@ -112,6 +112,13 @@ pub struct LineConfig {
     pub trace: TraceConfig,
 }
 
+/// How far past a gap the init trace looks for the conductor's continuation, px: a clamp or
+/// a sleeve on a wire filmed from close up is a few wire diameters thick and hundreds of
+/// pixels long (`wide-fittings`' clamp: 115 px on a 9 px wire), and the tracker's own search
+/// reaches only 96 px beyond what it has seen, so a part of the wire first missed beyond one
+/// is never found.
+pub const FAR_GAP_COLS: usize = 320;
+
 impl Default for LineConfig {
     fn default() -> Self {
         LineConfig {
@@ -134,7 +141,10 @@ impl Default for LineConfig {
             },
             blur_px: 0.75,
             adsorb: AdsorbConfig::default(),
-            trace: TraceConfig::default(),
+            trace: TraceConfig {
+                far_gap_cols: FAR_GAP_COLS,
+                ..TraceConfig::default()
+            },
         }
     }
 }
