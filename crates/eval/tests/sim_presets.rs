@@ -295,6 +295,17 @@ fn a_wire_is_followed_past_the_clamp_on_it() {
 }
 
 #[test]
+fn a_wire_lit_over_part_of_its_length_is_followed_on_both_sides_of_its_turn() {
+    // bright-wire's lowest phase: floodlit, brighter than the dusk sky, up to the middle of
+    // the view, dark on the sky beyond, and unseen where it turns (it matches the sky
+    // there). It was followed on its lit part only (tolerant IoU 0.55).
+    let s = run_from("bright-wire", 1, 15, None);
+    assert_eq!(s.present[2], s.frames, "the wire was lost");
+    assert!(s.tolerant[2] >= 0.85, "tolerant IoU {:.3}", s.tolerant[2]);
+    assert!(s.distance_px[2] <= 0.2, "{} px", s.distance_px[2]);
+}
+
+#[test]
 fn a_tap_on_a_four_bundles_centre_is_taken_there() {
     // The natural tap on a 500 kV phase is the middle of its bundle, in the sky between the
     // sub-lines: on suqian seed 1's upper phase (still camera) the adsorption took a tangent

@@ -37,6 +37,14 @@ impl Polarity {
             Polarity::Bright => -1.0,
         }
     }
+
+    /// The other polarity.
+    pub fn opposite(self) -> Polarity {
+        match self {
+            Polarity::Dark => Polarity::Bright,
+            Polarity::Bright => Polarity::Dark,
+        }
+    }
 }
 
 /// A bar detector across a line: `inner` rows each side of the centre row form the bar, then

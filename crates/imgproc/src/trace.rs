@@ -26,6 +26,9 @@ pub struct TraceConfig {
     /// continuation when the trace stopped inside the image (a fitting on the wire); 0: it
     /// does not look.
     pub far_gap_cols: usize,
+    /// Whether a way that stops inside the image may resume, past a far gap, as a line of
+    /// the other polarity (see [`Follower::follow_both_flipping`]).
+    pub flip_polarity: bool,
     /// Fewest columns averaged each side along the predicted direction.
     pub min_smooth_cols: u32,
     /// Most columns averaged each side (a faint line at night).
@@ -49,6 +52,7 @@ impl Default for TraceConfig {
             search_growth_px: 0.15,
             max_gap_cols: 48,
             far_gap_cols: 0,
+            flip_polarity: false,
             min_smooth_cols: 2,
             max_smooth_cols: 16,
             target_snr: 6.0,
@@ -339,27 +343,84 @@ impl Follower<'_> {
     /// With `far_gap_cols` set, a way that stopped inside the image is resumed where the line
     /// shows again beyond the gap ([`Self::reappears_beyond`]), up to [`FAR_RESUMES`] times.
     pub fn follow_both(&self, seed: [f64; 2], slope: f64) -> Vec<[f64; 2]> {
+        self.follow_both_flipping(seed, slope).0
+    }
+
+    /// As [`Self::follow_both`]; with `flip_polarity` set, a way that stopped inside the
+    /// image and shows no continuation of its own polarity is resumed, once, where its
+    /// straight continuation shows as a line of the other polarity: a wire lit by
+    /// floodlights or a low sun over part of its length is brighter than the sky there and
+    /// darker beyond, and where it turns it matches the sky and cannot be seen. The other
+    /// polarity must answer clearly ([`FLIP_CONTRAST_SHARE`] of the seed's contrast, twice the
+    /// follower's noise margin) on `FAR_RUN_COLS` columns in a row.
+    pub fn follow_both_flipping(
+        &self,
+        seed: [f64; 2],
+        slope: f64,
+    ) -> (Vec<[f64; 2]>, Option<Flip>) {
         let mut left = self.follow_untangled(seed, slope, -1);
         let mut right = self.follow_untangled(seed, slope, 1);
+        let mut flip = None;
         if self.cfg.far_gap_cols > self.cfg.max_gap_cols {
             for (pts, dir) in [(&mut left, -1), (&mut right, 1)] {
+                let mut flipped_look: Option<LineLook> = None;
                 for _ in 0..FAR_RESUMES {
                     let mut way = vec![[seed[0].round(), seed[1]]];
                     way.extend_from_slice(pts);
-                    let Some((p, s)) = self.reappears_beyond(&way, dir) else {
+                    let current = flipped_look.unwrap_or(*self.look);
+                    let f = Follower {
+                        look: &current,
+                        ..*self
+                    };
+                    let resumed = match f.reappears_beyond(&way, dir) {
+                        Some(r) => Some((r, None)),
+                        None if self.cfg.flip_polarity && flip.is_none() => f
+                            .reappears_flipped(&way, dir)
+                            .map(|(p, s, look)| ((p, s), Some(look))),
+                        None => None,
+                    };
+                    let Some(((p, s), new_look)) = resumed else {
                         break;
                     };
+                    if let (Some(look), Some(end)) = (new_look, way.last()) {
+                        flip = Some(Flip {
+                            u_px: 0.5 * (end[0] + p[0]),
+                            look,
+                            dir,
+                        });
+                        flipped_look = Some(look);
+                    }
+                    let current = flipped_look.unwrap_or(*self.look);
+                    let f = Follower {
+                        look: &current,
+                        ..*self
+                    };
                     pts.push(p);
-                    pts.extend(self.follow(p, s, dir, None));
+                    pts.extend(f.follow(p, s, dir, None));
                 }
             }
         }
         left.reverse();
         left.push([seed[0].round(), seed[1]]);
         left.extend(right);
-        left
+        (left, flip)
     }
 }
+
+/// Where a way of [`Follower::follow_both_flipping`] turned to the other polarity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Flip {
+    /// Column of the turn: half way between the last point of the seed's polarity and the
+    /// first of the other, px.
+    pub u_px: f64,
+    /// The line's look beyond the turn.
+    pub look: LineLook,
+    /// The way it turned on: -1 towards smaller u, +1 towards larger.
+    pub dir: i64,
+}
+
+/// Share of the seed's contrast the other polarity must show beyond a far gap.
+pub const FLIP_CONTRAST_SHARE: f32 = 0.2;
 
 /// Most gaps one way of [`Follower::follow_both`] is resumed past.
 pub const FAR_RESUMES: usize = 3;
@@ -386,6 +447,33 @@ impl Follower<'_> {
     /// agree, with the contrast the follower asks for. `None` when the way reached
     /// the image's edge or nothing answers.
     pub fn reappears_beyond(&self, way: &[[f64; 2]], dir: i64) -> Option<([f64; 2], f64)> {
+        let look = self.look;
+        let threshold =
+            (self.cfg.min_rel_contrast * look.contrast).max(self.cfg.min_snr * look.noise);
+        self.reappears(way, dir, look.polarity, threshold)
+    }
+
+    /// As [`Self::reappears_beyond`] for a line of the other polarity, with its look there.
+    fn reappears_flipped(&self, way: &[[f64; 2]], dir: i64) -> Option<([f64; 2], f64, LineLook)> {
+        let look = self.look;
+        let other = look.polarity.opposite();
+        let threshold =
+            (FLIP_CONTRAST_SHARE * look.contrast).max(2.0 * self.cfg.min_snr * look.noise);
+        let (p, s) = self.reappears(way, dir, other, threshold)?;
+        // Its look is taken where the columns it averages lie past the turn.
+        let du = dir as f64 * (LOOK_HALF_COLS + FAR_RUN_COLS as u32) as f64;
+        let q = [p[0] + du, p[1] + s * du];
+        let flipped = look_at(self.luma, q, s, other, self.cfg)?;
+        (flipped.contrast >= threshold).then_some((p, s, flipped))
+    }
+
+    fn reappears(
+        &self,
+        way: &[[f64; 2]],
+        dir: i64,
+        polarity: Polarity,
+        threshold: f32,
+    ) -> Option<([f64; 2], f64)> {
         let Follower {
             luma,
             look,
@@ -401,7 +489,6 @@ impl Follower<'_> {
         let tail = &way[way.len().saturating_sub(FAR_FIT_POINTS)..];
         let (v0, slope) = fit_line(tail);
         let bar = Bar::for_width(look.width_px);
-        let threshold = (cfg.min_rel_contrast * look.contrast).max(cfg.min_snr * look.noise);
         let k = look.smooth_cols as i64;
         let (mut scratch, mut out) = (Vec::new(), Vec::new());
         let mut run: Vec<[f64; 2]> = Vec::new();
@@ -429,7 +516,7 @@ impl Follower<'_> {
                     c - r + shift,
                     c + r + shift,
                     bar,
-                    look.polarity,
+                    polarity,
                     &mut scratch,
                     &mut out,
                 );
@@ -632,6 +719,54 @@ fn ls_slope<'a>(pts: impl Iterator<Item = &'a [f64; 2]> + Clone) -> f64 {
 mod tests {
     use super::*;
     use crate::synth::{blob, draw_scene, Line};
+
+    #[test]
+    fn a_wire_lit_over_part_of_its_length_is_followed_through_its_turn_to_dark() {
+        // Bright on the sky up to u = 290, unseen over 60 columns (it matches the sky), dark
+        // from u = 350.
+        let lit = Line {
+            u_range: [0.0, 290.0],
+            contrast: -0.5,
+            ..Line::straight(0.03, 70.0, 3.0)
+        };
+        let unlit = Line {
+            u_range: [350.0, 640.0],
+            contrast: 0.5,
+            ..lit
+        };
+        let img = draw_scene(640, 160, &[lit, unlit], 0.01, 0.5, 6);
+        let seed = [100.0, lit.v_at(100.0)];
+        let slope = lit.slope_at(100.0);
+        let cfg = TraceConfig {
+            far_gap_cols: 320,
+            flip_polarity: true,
+            ..TraceConfig::default()
+        };
+        let look = look_at(&img, seed, slope, Polarity::Bright, &cfg).unwrap();
+        let f = Follower {
+            luma: &img,
+            look: &look,
+            exclude: &[],
+            cfg: &cfg,
+        };
+        let (pts, flip) = f.follow_both_flipping(seed, slope);
+        let flip = flip.expect("the turn is found");
+        assert_eq!(flip.look.polarity, Polarity::Dark);
+        assert_eq!(flip.dir, 1);
+        assert!((290.0..=350.0).contains(&flip.u_px), "{flip:?}");
+        assert!(pts.last().unwrap()[0] >= 638.0, "{:?}", pts.last());
+        for p in &pts {
+            assert!((p[1] - lit.v_at(p[0])).abs() < 1.0, "{p:?} off the wire");
+        }
+        // Without the setting, the trace ends at the turn; so does the plain follower.
+        let plain = TraceConfig {
+            flip_polarity: false,
+            ..cfg.clone()
+        };
+        let f = Follower { cfg: &plain, ..f };
+        let (pts, flip) = f.follow_both_flipping(seed, slope);
+        assert!(flip.is_none() && pts.last().unwrap()[0] < 300.0);
+    }
 
     #[test]
     fn a_trace_resumes_past_a_sleeve_on_the_wire_but_not_onto_another_line() {

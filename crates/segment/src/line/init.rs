@@ -122,7 +122,23 @@ impl LineTracker {
                 0.0
             };
             if k == 0 {
-                self.polarity = look.polarity;
+                self.polarity = Polarities::one(look.polarity);
+                if offsets.len() == 1 && self.cfg.trace.flip_polarity {
+                    // A wire lit over part of its length turns from one polarity to the
+                    // other where it matches the sky (`bright-wire`'s lowest phase): the
+                    // trace of the seed's polarity ends there.
+                    let (turned, flip) = Follower {
+                        luma,
+                        look: &look,
+                        exclude: negatives,
+                        cfg: &self.cfg.trace,
+                    }
+                    .follow_both_flipping(seed_line, a.slope());
+                    if let Some(f) = flip {
+                        pts = turned;
+                        self.polarity = Polarities::turning(look.polarity, &f);
+                    }
+                }
                 self.smooth_k = look.smooth_cols;
                 self.sub_offsets = offsets.iter().map(|o| o - shift).collect();
                 self.sub_u0 = seed_line[0];

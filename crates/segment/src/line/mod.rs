@@ -68,7 +68,7 @@ use gallop_imgproc::bundle::{bar_between, bundle_around, detect_bundle, min_gap,
 use gallop_imgproc::curve::{Curve, CurveModel};
 use gallop_imgproc::ridge::LineMeasure;
 use gallop_imgproc::ridge::{column_response, Bar, Polarity};
-use gallop_imgproc::trace::{look_with_width, Follower, LineLook, TraceConfig};
+use gallop_imgproc::trace::{look_with_width, Flip, Follower, LineLook, TraceConfig};
 use image::GrayImage;
 
 /// Settings of the line tracker; [`Default`] gives the tuned defaults (N = 6 as the paper).
@@ -112,6 +112,51 @@ pub struct LineConfig {
     pub trace: TraceConfig,
 }
 
+/// The polarity a conductor shows along the image: one, or one each side of the column
+/// where a partly lit wire turns (see [`Follower::follow_both_flipping`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Polarities {
+    left: Polarity,
+    right: Polarity,
+    /// Columns from here on show `right`, px.
+    turn_u_px: f64,
+}
+
+impl Polarities {
+    /// The same polarity everywhere.
+    pub(super) fn one(p: Polarity) -> Polarities {
+        Polarities {
+            left: p,
+            right: p,
+            turn_u_px: f64::INFINITY,
+        }
+    }
+
+    /// `seed`'s polarity up to the turn `flip`, the other beyond it.
+    pub(super) fn turning(seed: Polarity, flip: &Flip) -> Polarities {
+        let other = flip.look.polarity;
+        let (left, right) = if flip.dir > 0 {
+            (seed, other)
+        } else {
+            (other, seed)
+        };
+        Polarities {
+            left,
+            right,
+            turn_u_px: flip.u_px,
+        }
+    }
+
+    /// The polarity at column `u_px`.
+    pub(super) fn at(&self, u_px: f64) -> Polarity {
+        if u_px < self.turn_u_px {
+            self.left
+        } else {
+            self.right
+        }
+    }
+}
+
 /// How far past a gap the init trace looks for the conductor's continuation, px: a clamp or
 /// a sleeve on a wire filmed from close up is a few wire diameters thick and hundreds of
 /// pixels long (`wide-fittings`' clamp: 115 px on a 9 px wire), and the tracker's own search
@@ -143,6 +188,7 @@ impl Default for LineConfig {
             adsorb: AdsorbConfig::default(),
             trace: TraceConfig {
                 far_gap_cols: FAR_GAP_COLS,
+                flip_polarity: true,
                 ..TraceConfig::default()
             },
         }
@@ -245,7 +291,7 @@ pub struct LineTracker {
     size: Option<(u32, u32)>,
     positives: Vec<[f64; 2]>,
     negatives: Vec<[f64; 2]>,
-    polarity: Polarity,
+    polarity: Polarities,
     /// Columns averaged each side along the predicted curve (from the look at init).
     smooth_k: u32,
     /// Rows of the sub-conductors relative to the tracked centre (`[0]` for a single one).
@@ -287,7 +333,7 @@ impl LineTracker {
             size: None,
             positives: Vec::new(),
             negatives: Vec::new(),
-            polarity: Polarity::Dark,
+            polarity: Polarities::one(Polarity::Dark),
             smooth_k: 2,
             sub_offsets: vec![0.0],
             sub_u0: 0.0,
@@ -350,9 +396,9 @@ impl LineTracker {
         &self.memory
     }
 
-    /// The conductor's polarity, as measured at init.
-    pub fn polarity(&self) -> Polarity {
-        self.polarity
+    /// The conductor's polarity at column `u_px`, as measured at init.
+    pub fn polarity_at(&self, u_px: f64) -> Polarity {
+        self.polarity.at(u_px)
     }
 
     fn check_frame(&self, frame: &Frame) -> Result<(), SegmentError> {
@@ -575,7 +621,7 @@ fn tracking_contrast(
                 row - 1,
                 row + 1,
                 bar,
-                t.polarity,
+                t.polarity.at(u as f64),
                 &mut scratch,
                 &mut out,
             );

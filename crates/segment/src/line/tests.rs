@@ -318,7 +318,7 @@ fn widths_are_deblurred() {
         &img,
         &curve,
         &cols,
-        Polarity::Dark,
+        Polarities::one(Polarity::Dark),
         3.0,
         0.75,
         SubRows {

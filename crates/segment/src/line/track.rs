@@ -240,7 +240,7 @@ impl LineTracker {
                 c - r - o_max,
                 c + r + o_max,
                 bar,
-                self.polarity,
+                self.polarity.at(u),
                 &mut self.col_scratch,
                 &mut self.col_out,
             );

@@ -57,7 +57,7 @@ pub(super) fn measure_width(
     luma: &LumaImage,
     curve: &Curve,
     cols: &[(u32, f64)],
-    polarity: Polarity,
+    polarity: Polarities,
     prior: f64,
     blur_px: f64,
     subs: SubRows,
@@ -84,7 +84,6 @@ pub(super) fn measure_width(
         .min(18)
         .min(cap);
     let off = offsets.first().copied().unwrap_or(0.0);
-    let sign = polarity.sign();
     let mut eqs = Vec::new();
     let mut us = Vec::new();
     let step = (cols.len() / 64).max(1);
@@ -93,6 +92,7 @@ pub(super) fn measure_width(
         if c - reach < 0 || c + reach >= h {
             continue;
         }
+        let sign = polarity.at(u as f64).sign();
         let at = |v: i64| luma.get_pixel(u, v as u32).0[0];
         let bg_a = 0.5 * (at(c - reach) + at(c - reach + 1));
         let bg_b = 0.5 * (at(c + reach) + at(c + reach - 1));
@@ -144,16 +144,16 @@ pub(super) fn measure_edge_widths(
     luma: &LumaImage,
     curve: &Curve,
     cols: &[(u32, f64)],
-    polarity: Polarity,
+    polarity: Polarities,
     prior: f64,
     table: &HalfDepthTable,
     width_at: &dyn Fn(f64) -> f64,
 ) -> WidthMeasure {
-    let sign = polarity.sign();
     let step = (cols.len() / WIDTH_SAMPLES_PER_FRAME).max(1);
     let mut samples = Vec::with_capacity(cols.len() / step + 1);
     for &(u, _) in cols.iter().step_by(step) {
         let uf = u as f64;
+        let sign = polarity.at(uf).sign();
         let n = (1.0 + curve.slope(uf).powi(2)).sqrt();
         // Along a column a line sloped by s is sqrt(1 + s^2) wider, its blur too.
         let half_col = 0.5 * width_at(uf).max(1.0) * n;
