@@ -123,20 +123,30 @@ impl LineTracker {
             };
             if k == 0 {
                 self.polarity = Polarities::one(look.polarity);
-                if offsets.len() == 1 && self.cfg.trace.flip_polarity {
-                    // A wire lit over part of its length turns from one polarity to the
-                    // other where it matches the sky (`bright-wire`'s lowest phase): the
-                    // trace of the seed's polarity ends there.
-                    let (turned, flip) = Follower {
+                if offsets.len() == 1 && self.cfg.far_gap_cols > 0 {
+                    // Past a fitting on the wire, and through the turn of a wire lit over
+                    // part of its length (see `FAR_GAP_COLS`).
+                    let far = TraceConfig {
+                        far_gap_cols: self.cfg.far_gap_cols,
+                        flip_polarity: true,
+                        ..self.cfg.trace.clone()
+                    };
+                    let (further, flip) = Follower {
                         luma,
                         look: &look,
                         exclude: negatives,
-                        cfg: &self.cfg.trace,
+                        cfg: &far,
                     }
                     .follow_both_flipping(seed_line, a.slope());
+                    let span = |p: &Points| match (p.first(), p.last()) {
+                        (Some(a), Some(b)) => b[0] - a[0],
+                        _ => 0.0,
+                    };
                     if let Some(f) = flip {
-                        pts = turned;
+                        pts = further;
                         self.polarity = Polarities::turning(look.polarity, &f);
+                    } else if span(&further) > span(&pts) + self.cfg.trace.max_gap_cols as f64 {
+                        pts = further;
                     }
                 }
                 self.smooth_k = look.smooth_cols;

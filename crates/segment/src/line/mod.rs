@@ -110,6 +110,9 @@ pub struct LineConfig {
     pub adsorb: AdsorbConfig,
     /// Follower settings (init).
     pub trace: TraceConfig,
+    /// How far past a gap the init trace of a single conductor looks for its continuation,
+    /// of its own polarity or the other, px (see [`FAR_GAP_COLS`]); 0: it does not.
+    pub far_gap_cols: usize,
 }
 
 /// The polarity a conductor shows along the image: one, or one each side of the column
@@ -157,11 +160,14 @@ impl Polarities {
     }
 }
 
-/// How far past a gap the init trace looks for the conductor's continuation, px: a clamp or
-/// a sleeve on a wire filmed from close up is a few wire diameters thick and hundreds of
-/// pixels long (`wide-fittings`' clamp: 115 px on a 9 px wire), and the tracker's own search
-/// reaches only 96 px beyond what it has seen, so a part of the wire first missed beyond one
-/// is never found.
+/// How far past a gap the init trace of a single conductor looks for its continuation, px: a
+/// clamp or a sleeve on a wire filmed from close up is a few wire diameters thick and
+/// hundreds of pixels long (`wide-fittings`' clamp: 115 px on a 9 px wire), a partly lit
+/// wire is unseen where it turns from brighter than the sky to darker (`bright-wire`: about
+/// 120 px), and the tracker's own search reaches only 96 px beyond what it has seen, so a
+/// part of the wire first missed beyond either is never found. Not for a bundle's sub-line:
+/// resumed past a gap it may come out on a neighbouring sub-line (`suqian` seed 1's upper
+/// phase read 1.626 m for 1.600 with it, 1.616 without).
 pub const FAR_GAP_COLS: usize = 320;
 
 impl Default for LineConfig {
@@ -186,11 +192,8 @@ impl Default for LineConfig {
             },
             blur_px: 0.75,
             adsorb: AdsorbConfig::default(),
-            trace: TraceConfig {
-                far_gap_cols: FAR_GAP_COLS,
-                flip_polarity: true,
-                ..TraceConfig::default()
-            },
+            trace: TraceConfig::default(),
+            far_gap_cols: FAR_GAP_COLS,
         }
     }
 }
