@@ -286,22 +286,23 @@ fn a_four_bundle_whose_centre_pair_nearly_touches_is_held_through_its_troughs() 
 fn a_wire_is_followed_past_the_clamp_on_it() {
     // wide-fittings' lower wire (9 px) carries a clamp 27 px thick and 115 px long right of
     // the tap: the init trace stopped there, and the tracker, which searches 96 px beyond
-    // what it has seen, never found the wire's right half (tolerant IoU 0.56). Now 0.84: the
-    // truth's mask also holds the wire under the clamp and behind the warning sphere at the
-    // image's edge, which nothing sees.
+    // what it has seen, never found the wire's right half (tolerant IoU 0.56). The mask is
+    // painted across the clamp, where the truth's holds the wire too; what is left is the
+    // wire behind the warning sphere at the image's edge, which nothing sees.
     let s = run_from("wide-fittings", 1, 15, None);
     assert_eq!(s.present[1], s.frames, "the wire was lost");
-    assert!(s.tolerant[1] >= 0.8, "tolerant IoU {:.3}", s.tolerant[1]);
+    assert!(s.tolerant[1] >= 0.9, "tolerant IoU {:.3}", s.tolerant[1]);
 }
 
 #[test]
 fn a_wire_lit_over_part_of_its_length_is_followed_on_both_sides_of_its_turn() {
     // bright-wire's lowest phase: floodlit, brighter than the dusk sky, up to the middle of
     // the view, dark on the sky beyond, and unseen where it turns (it matches the sky
-    // there). It was followed on its lit part only (tolerant IoU 0.55).
+    // there). It was followed on its lit part only (tolerant IoU 0.55); the mask is painted
+    // across the turn, where the truth's holds the wire too.
     let s = run_from("bright-wire", 1, 15, None);
     assert_eq!(s.present[2], s.frames, "the wire was lost");
-    assert!(s.tolerant[2] >= 0.85, "tolerant IoU {:.3}", s.tolerant[2]);
+    assert!(s.tolerant[2] >= 0.95, "tolerant IoU {:.3}", s.tolerant[2]);
     assert!(s.distance_px[2] <= 0.2, "{} px", s.distance_px[2]);
 }
 

@@ -343,7 +343,7 @@ impl Follower<'_> {
     /// With `far_gap_cols` set, a way that stopped inside the image is resumed where the line
     /// shows again beyond the gap ([`Self::reappears_beyond`]), up to [`FAR_RESUMES`] times.
     pub fn follow_both(&self, seed: [f64; 2], slope: f64) -> Vec<[f64; 2]> {
-        self.follow_both_flipping(seed, slope).0
+        self.follow_both_flipping(seed, slope).points
     }
 
     /// As [`Self::follow_both`]; with `flip_polarity` set, a way that stopped inside the
@@ -353,14 +353,11 @@ impl Follower<'_> {
     /// darker beyond, and where it turns it matches the sky and cannot be seen. The other
     /// polarity must answer clearly ([`FLIP_CONTRAST_SHARE`] of the seed's contrast, twice the
     /// follower's noise margin) on `FAR_RUN_COLS` columns in a row.
-    pub fn follow_both_flipping(
-        &self,
-        seed: [f64; 2],
-        slope: f64,
-    ) -> (Vec<[f64; 2]>, Option<Flip>) {
+    pub fn follow_both_flipping(&self, seed: [f64; 2], slope: f64) -> Followed {
         let mut left = self.follow_untangled(seed, slope, -1);
         let mut right = self.follow_untangled(seed, slope, 1);
         let mut flip = None;
+        let mut far_gaps = Vec::new();
         if self.cfg.far_gap_cols > self.cfg.max_gap_cols {
             for (pts, dir) in [(&mut left, -1), (&mut right, 1)] {
                 let mut flipped_look: Option<LineLook> = None;
@@ -382,6 +379,9 @@ impl Follower<'_> {
                     let Some(((p, s), new_look)) = resumed else {
                         break;
                     };
+                    if let Some(end) = way.last() {
+                        far_gaps.push([end[0].min(p[0]), end[0].max(p[0])]);
+                    }
                     if let (Some(look), Some(end)) = (new_look, way.last()) {
                         flip = Some(Flip {
                             u_px: 0.5 * (end[0] + p[0]),
@@ -403,8 +403,25 @@ impl Follower<'_> {
         left.reverse();
         left.push([seed[0].round(), seed[1]]);
         left.extend(right);
-        (left, flip)
+        far_gaps.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        Followed {
+            points: left,
+            flip,
+            far_gaps,
+        }
     }
+}
+
+/// What [`Follower::follow_both_flipping`] followed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Followed {
+    /// The centres `[u, v]` ordered by u, the seed included.
+    pub points: Vec<[f64; 2]>,
+    /// Where a way turned to the other polarity.
+    pub flip: Option<Flip>,
+    /// The far gaps resumed past, ordered by u: from the column of a way's last centre
+    /// before the gap to that of its first after it.
+    pub far_gaps: Vec<[f64; 2]>,
 }
 
 /// Where a way of [`Follower::follow_both_flipping`] turned to the other polarity.
@@ -749,8 +766,17 @@ mod tests {
             exclude: &[],
             cfg: &cfg,
         };
-        let (pts, flip) = f.follow_both_flipping(seed, slope);
+        let Followed {
+            points: pts,
+            flip,
+            far_gaps,
+        } = f.follow_both_flipping(seed, slope);
         let flip = flip.expect("the turn is found");
+        assert_eq!(far_gaps.len(), 1, "{far_gaps:?}");
+        assert!(
+            far_gaps[0][0] >= 285.0 && far_gaps[0][1] <= 356.0,
+            "{far_gaps:?}"
+        );
         assert_eq!(flip.look.polarity, Polarity::Dark);
         assert_eq!(flip.dir, 1);
         assert!((290.0..=350.0).contains(&flip.u_px), "{flip:?}");
@@ -764,8 +790,8 @@ mod tests {
             ..cfg.clone()
         };
         let f = Follower { cfg: &plain, ..f };
-        let (pts, flip) = f.follow_both_flipping(seed, slope);
-        assert!(flip.is_none() && pts.last().unwrap()[0] < 300.0);
+        let followed = f.follow_both_flipping(seed, slope);
+        assert!(followed.flip.is_none() && followed.points.last().unwrap()[0] < 300.0);
     }
 
     #[test]

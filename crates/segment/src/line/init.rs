@@ -123,6 +123,7 @@ impl LineTracker {
             };
             if k == 0 {
                 self.polarity = Polarities::one(look.polarity);
+                self.far_gaps.clear();
                 if offsets.len() == 1 && self.cfg.far_gap_cols > 0 {
                     // Past a fitting on the wire, and through the turn of a wire lit over
                     // part of its length (see `FAR_GAP_COLS`).
@@ -131,7 +132,11 @@ impl LineTracker {
                         flip_polarity: true,
                         ..self.cfg.trace.clone()
                     };
-                    let (further, flip) = Follower {
+                    let Followed {
+                        points: further,
+                        flip,
+                        far_gaps,
+                    } = Follower {
                         luma,
                         look: &look,
                         exclude: negatives,
@@ -145,8 +150,10 @@ impl LineTracker {
                     if let Some(f) = flip {
                         pts = further;
                         self.polarity = Polarities::turning(look.polarity, &f);
+                        self.far_gaps = far_gaps;
                     } else if span(&further) > span(&pts) + self.cfg.trace.max_gap_cols as f64 {
                         pts = further;
+                        self.far_gaps = far_gaps;
                     }
                 }
                 self.smooth_k = look.smooth_cols;

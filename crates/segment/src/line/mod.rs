@@ -56,7 +56,7 @@ mod tests;
 mod track;
 mod width;
 
-use paint::paint;
+use paint::{paint, Bridges};
 use width::*;
 
 use crate::memory::{FrameMemory, MemoryBank};
@@ -68,7 +68,7 @@ use gallop_imgproc::bundle::{bar_between, bundle_around, detect_bundle, min_gap,
 use gallop_imgproc::curve::{Curve, CurveModel};
 use gallop_imgproc::ridge::LineMeasure;
 use gallop_imgproc::ridge::{column_response, Bar, Polarity};
-use gallop_imgproc::trace::{look_with_width, Flip, Follower, LineLook, TraceConfig};
+use gallop_imgproc::trace::{look_with_width, Flip, Followed, Follower, LineLook, TraceConfig};
 use image::GrayImage;
 
 /// Settings of the line tracker; [`Default`] gives the tuned defaults (N = 6 as the paper).
@@ -295,6 +295,10 @@ pub struct LineTracker {
     positives: Vec<[f64; 2]>,
     negatives: Vec<[f64; 2]>,
     polarity: Polarities,
+    /// Columns where the init trace resumed past a far gap (a fitting on the wire, or where
+    /// a partly lit wire turns and matches the sky): the wire runs through them, and the
+    /// mask is painted across them (see [`paint`]).
+    far_gaps: Vec<[f64; 2]>,
     /// Columns averaged each side along the predicted curve (from the look at init).
     smooth_k: u32,
     /// Rows of the sub-conductors relative to the tracked centre (`[0]` for a single one).
@@ -337,6 +341,7 @@ impl LineTracker {
             positives: Vec::new(),
             negatives: Vec::new(),
             polarity: Polarities::one(Polarity::Dark),
+            far_gaps: Vec::new(),
             smooth_k: 2,
             sub_offsets: vec![0.0],
             sub_u0: 0.0,
@@ -516,7 +521,10 @@ impl LineTracker {
             frame.height(),
             &found.curve,
             &found.cols,
-            self.cfg.bridge_gap_cols,
+            Bridges {
+                gap_cols: self.cfg.bridge_gap_cols,
+                across: &self.far_gaps,
+            },
             SubRows {
                 offsets: &self.sub_offsets,
                 scale: &|u| self.sub_scale(u),

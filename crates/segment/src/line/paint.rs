@@ -5,7 +5,8 @@ use super::*;
 /// The mask: the pixels whose centre lies within max(width / 2, 0.5) px of the centreline
 /// (the simulator's label rule: a line thinner than a pixel still gets a one-pixel trace), in
 /// the supported columns and across gaps of at most `bridge` columns. Only those pixels are
-/// written. Where the support ends within `bridge` columns of a side of the image, or with
+/// written, and across the far gaps the init trace resumed past (`bridges.across`) when the
+/// support reaches both ends of one. Where the support ends within `bridge` columns of a side of the image, or with
 /// the line within its own width (at least 4 px) of the top or bottom border and leaving the
 /// image within `4 bridge` columns, the mask goes on along the centreline to the border: a
 /// conductor cut by the border has too little of its cross-section and flanks in the frame
@@ -16,9 +17,10 @@ pub(super) fn paint(
     h: u32,
     curve: &Curve,
     cols: &[(u32, f64)],
-    bridge: u32,
+    bridges: Bridges,
     subs: SubRows,
 ) -> GrayImage {
+    let bridge = bridges.gap_cols;
     let SubRows {
         offsets,
         scale,
@@ -52,7 +54,7 @@ pub(super) fn paint(
     let mut prev: Option<u32> = None;
     for &(u, _) in cols {
         if let Some(p) = prev {
-            if u > p + 1 && u - p - 1 <= bridge {
+            if u > p + 1 && (u - p - 1 <= bridge || bridges.spans(p, u)) {
                 for g in p + 1..u {
                     rows(g, &mut scratch);
                     draw_rows(g, &scratch);
@@ -119,4 +121,27 @@ pub(super) fn paint(
         }
     }
     mask
+}
+
+/// Which gaps between supported columns the mask is painted across.
+#[derive(Clone, Copy)]
+pub(super) struct Bridges<'a> {
+    /// Any gap of at most this many columns (a snow flake).
+    pub(super) gap_cols: u32,
+    /// Gaps within these column ranges, each widened by `gap_cols` or half its length,
+    /// whichever is more (a fitting on the wire, a lit wire's turn: the line beside them is
+    /// fainter than elsewhere, and on later frames the support stops short of where the
+    /// init trace did; `bright-wire`'s turn, traced at init over u 723-801, is supported
+    /// from u = 833 on frame 20).
+    pub(super) across: &'a [[f64; 2]],
+}
+
+impl Bridges<'_> {
+    /// Whether the gap between supported columns `a` and `b` lies within a far gap.
+    fn spans(&self, a: u32, b: u32) -> bool {
+        self.across.iter().any(|g| {
+            let slack = (self.gap_cols as f64).max(0.5 * (g[1] - g[0]));
+            a as f64 >= g[0] - slack && b as f64 <= g[1] + slack
+        })
+    }
 }
