@@ -254,29 +254,15 @@ impl Follower<'_> {
             let pred = last[1] + slope * (u as f64 - last[0]);
             let r = (cfg.search_px + cfg.search_growth_px * gap as f64).ceil() as i64;
             let c = pred.round() as i64;
-            let mut acc = vec![0.0f32; (2 * r + 1) as usize];
-            let mut n = 0.0;
-            for du in -k..=k {
-                let uu = u + du;
-                if uu < 0 || uu >= width {
-                    continue;
-                }
-                let shift = (slope * du as f64).round() as i64;
-                column_response(
-                    luma,
-                    uu as u32,
-                    c - r + shift,
-                    c + r + shift,
-                    bar,
-                    look.polarity,
-                    &mut scratch,
-                    &mut out,
-                );
-                for (a, o) in acc.iter_mut().zip(&out) {
-                    *a += o;
-                }
-                n += 1.0;
-            }
+            let (acc, n) = band_along(
+                luma,
+                [u, c, r, k],
+                slope,
+                bar,
+                look.polarity,
+                &mut scratch,
+                &mut out,
+            );
             let mut best: Option<(usize, f32)> = None;
             for (i, &a) in acc.iter().enumerate() {
                 // A mild preference for the predicted row, so that of two lines in the window
@@ -519,29 +505,15 @@ impl Follower<'_> {
                 .min(FAR_MAX_HALF_PX)
                 .ceil() as i64;
             let c = pred.round() as i64;
-            let mut acc = vec![0.0f32; (2 * r + 1) as usize];
-            let mut n = 0.0f32;
-            for du in -k..=k {
-                let uu = u + du;
-                if uu < 0 || uu >= width {
-                    continue;
-                }
-                let shift = (slope * du as f64).round() as i64;
-                column_response(
-                    luma,
-                    uu as u32,
-                    c - r + shift,
-                    c + r + shift,
-                    bar,
-                    polarity,
-                    &mut scratch,
-                    &mut out,
-                );
-                for (a, o) in acc.iter_mut().zip(&out) {
-                    *a += o;
-                }
-                n += 1.0;
-            }
+            let (acc, n) = band_along(
+                luma,
+                [u, c, r, k],
+                slope,
+                bar,
+                polarity,
+                &mut scratch,
+                &mut out,
+            );
             let best = acc
                 .iter()
                 .enumerate()
@@ -687,6 +659,45 @@ impl Follower<'_> {
         }
         out
     }
+}
+
+/// The bar responses at rows `c - r..=c + r` of column `u` summed over the `2k + 1` columns
+/// around it along `slope` (those on the image), and how many were summed: the follower's
+/// smoothing, which lifts a faint line out of the noise. `[u, c, r, k]` in px.
+fn band_along(
+    luma: &LumaImage,
+    [u, c, r, k]: [i64; 4],
+    slope: f64,
+    bar: Bar,
+    polarity: Polarity,
+    scratch: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) -> (Vec<f32>, f32) {
+    let width = luma.width() as i64;
+    let mut acc = vec![0.0f32; (2 * r + 1) as usize];
+    let mut n = 0.0f32;
+    for du in -k..=k {
+        let uu = u + du;
+        if uu < 0 || uu >= width {
+            continue;
+        }
+        let shift = (slope * du as f64).round() as i64;
+        column_response(
+            luma,
+            uu as u32,
+            c - r + shift,
+            c + r + shift,
+            bar,
+            polarity,
+            scratch,
+            out,
+        );
+        for (a, o) in acc.iter_mut().zip(out.iter()) {
+            *a += o;
+        }
+        n += 1.0;
+    }
+    (acc, n)
 }
 
 /// Least-squares line `y = a + b x`: `(a, b)`.
