@@ -124,9 +124,15 @@ impl LineTracker {
             if k == 0 {
                 self.polarity = Polarities::one(look.polarity);
                 self.far_gaps.clear();
-                if offsets.len() == 1 && self.cfg.far_gap_cols > 0 {
+                // A trace that stopped inside the image, not at its sides.
+                let edge = self.cfg.trace.max_gap_cols as f64 + 1.0;
+                let last_col = luma.width() as f64 - 1.0;
+                let stops_inside = pts.first().is_some_and(|p| p[0] > edge)
+                    || pts.last().is_some_and(|p| p[0] < last_col - edge);
+                if offsets.len() == 1 && self.cfg.far_gap_cols > 0 && stops_inside {
                     // Past a fitting on the wire, and through the turn of a wire lit over
-                    // part of its length (see `FAR_GAP_COLS`).
+                    // part of its length (see `FAR_GAP_COLS`). Only then: a tap's answer in
+                    // the web terminal runs this for every conductor tapped so far.
                     let far = TraceConfig {
                         far_gap_cols: self.cfg.far_gap_cols,
                         flip_polarity: true,
